@@ -1,0 +1,1 @@
+"""tandem's processes, one package each (``python -m services.<name>``)."""

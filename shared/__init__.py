@@ -1,0 +1,1 @@
+"""tandem's common library: keys, codec, bus, runtime, config, geometry, models."""

@@ -1,0 +1,13 @@
+"""The few error types tandem raises on purpose."""
+
+
+class TandemError(Exception):
+    """Base of every deliberate tandem error."""
+
+
+class ConfigError(TandemError):
+    """A deploy, map or scenario file is wrong; the message names file and key."""
+
+
+class DecodeError(TandemError):
+    """A bus payload is malformed; the receiving service counts and drops it."""
