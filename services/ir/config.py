@@ -1,0 +1,81 @@
+"""Config of the ``ir`` service (the ``[services.ir]`` table of a deploy file).
+
+Units are in the field names. ``validate()`` raises ``ValueError`` for values
+that cannot work; :func:`shared.config.load` turns that into a ``ConfigError``
+naming the file and section. Example::
+
+    [services.ir]
+    backend = "hardware"
+    port = "/dev/ttyACM0"
+    min_gap_ms = 200
+    stale_ms = 500
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+
+
+@dataclass(frozen=True)
+class IrConfig:
+    backend: Literal["sim", "hardware", "replay"] = "sim"
+    # commander (all backends)
+    min_gap_ms: float = 200.0          # least time between two IR codes
+    stale_ms: float = 500.0            # no command for this long -> stop
+    rate_hz: float = 50.0              # how often the service ticks the commander
+    stop_at_start: bool = True         # send stop on the first tick
+    # hardware backend: the serial IR transmitter (docs/protocols.md §1)
+    port: str = "/dev/ttyACM0"         # device path or pyserial URL (socket://, rfc2217://)
+    baud: int = 115200
+    ack_timeout_ms: float = 150.0      # wait for OK/ERR after each IR line
+    retries: int = 1                   # re-sends after a missing answer
+    handshake_timeout_ms: float = 2500.0  # PING/PONG at open (board reset on open ~2 s)
+
+    def validate(self) -> None:
+        if self.min_gap_ms < 0:
+            raise ValueError(f"min_gap_ms must be >= 0, got {self.min_gap_ms}")
+        if self.stale_ms <= 0:
+            raise ValueError(f"stale_ms must be > 0, got {self.stale_ms}")
+        if self.min_gap_ms >= self.stale_ms:
+            raise ValueError(f"min_gap_ms ({self.min_gap_ms}) must be below stale_ms ({self.stale_ms}), "
+                             "or a stale stop could wait longer than the staleness itself")
+        if not 0 < self.rate_hz <= 1000:
+            raise ValueError(f"rate_hz must be in (0, 1000], got {self.rate_hz}")
+        if 1000.0 / self.rate_hz > self.stale_ms / 2:
+            raise ValueError(f"rate_hz {self.rate_hz} is too slow for stale_ms {self.stale_ms}: "
+                             "tick at least twice per stale period")
+        if self.backend == "hardware" and not self.port.strip():
+            raise ValueError("port must name the IR transmitter's serial device for the hardware backend")
+        if self.baud not in STANDARD_BAUDS:
+            raise ValueError(f"baud must be one of {list(STANDARD_BAUDS)}, got {self.baud}")
+        if self.ack_timeout_ms <= 0 or self.ack_timeout_ms > 5000:
+            raise ValueError(f"ack_timeout_ms must be in (0, 5000], got {self.ack_timeout_ms}")
+        if not 0 <= self.retries <= 5:
+            raise ValueError(f"retries must be in 0..5, got {self.retries}")
+        if self.handshake_timeout_ms <= 0:
+            raise ValueError(f"handshake_timeout_ms must be > 0, got {self.handshake_timeout_ms}")
+
+    @property
+    def min_gap_s(self) -> float:
+        return self.min_gap_ms / 1000.0
+
+    @property
+    def stale_s(self) -> float:
+        return self.stale_ms / 1000.0
+
+    def transmitter_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``IrTransmitter(self.port, **kwargs)``."""
+        return {
+            "baud": self.baud,
+            "min_gap_s": self.min_gap_s,
+            "ack_timeout_s": self.ack_timeout_ms / 1000.0,
+            "retries": self.retries,
+            "handshake_timeout_s": self.handshake_timeout_ms / 1000.0,
+        }
+
+    def commander_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``IrCommander(transmitter, **kwargs)``."""
+        return {"min_gap_s": self.min_gap_s, "stale_s": self.stale_s, "stop_at_start": self.stop_at_start}

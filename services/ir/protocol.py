@@ -1,0 +1,279 @@
+"""Host side of the serial IR transmitter's line protocol (docs/protocols.md §1).
+
+The transmitter is a small microcontroller on a serial line (USB CDC or a
+UART at 115200 baud, 8N1) that emits Robosapien IR codes. The protocol is
+ASCII lines ending in ``\\n`` (the device also accepts ``\\r\\n``)::
+
+    host -> device         device -> host
+    PING                   PONG <firmware>        handshake, at open
+    IR <HH>                OK <HH>                code emitted (echoed)
+                           ERR <reason>           refused (bad syntax, bad code, ...)
+
+``<HH>`` is the 8-bit code as two upper-case hex digits (``IR 86``). The
+device answers ``OK <HH>`` once the code has been emitted (at most ~40 ms for
+an 8-bit Robosapien frame). The echoed code is the end-to-end check: a
+corrupted line in either direction shows as a mismatch, so no checksum.
+
+Timing and failure behaviour of :class:`IrTransmitter`:
+
+- At open it sends ``PING`` (every ``ping_interval_s``) until ``PONG`` arrives
+  or ``handshake_timeout_s`` passes; an Arduino-style board that resets when
+  the port opens needs ~2 s, hence the default. No answer raises
+  :class:`IrHandshakeError`; a port that cannot be opened raises
+  :class:`IrDeviceError`. Both carry ``.port``.
+- ``send(code)`` waits (blocking) until ``min_gap_s`` has passed since the
+  previous emission, writes ``IR <HH>``, and waits ``ack_timeout_s`` for
+  ``OK <HH>``. No answer: it retries once (same line, same gap rule), then
+  counts an error and returns ``False``. ``ERR`` counts an error at once (no
+  retry: the device understood and refused). I/O errors are counted and
+  logged too. ``send`` never raises for a device problem; only a code that
+  is not 0..255 raises ``ValueError``.
+- Lines the host did not expect (a ``BOOT`` banner, a late ``OK`` for an
+  earlier attempt) are logged at debug level and counted as ``unexpected``.
+
+A retry after a lost ``OK`` may emit the same code twice; Robosapien treats
+a repeated walk/turn/stop code as the same command, so that is harmless.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import serial
+
+from shared.errors import TandemError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BAUD = 115200
+MAX_LINE_BYTES = 80
+
+
+class IrDeviceError(TandemError):
+    """The IR transmitter cannot be used (missing port, no handshake); names the port."""
+
+    def __init__(self, port: str, message: str):
+        super().__init__(f"IR transmitter on {port}: {message}")
+        self.port = port
+
+
+class IrHandshakeError(IrDeviceError):
+    """The port opened but nothing answered ``PING`` with ``PONG``."""
+
+
+@dataclass
+class IrStats:
+    """Counters of one :class:`IrTransmitter` (monotonic, never reset)."""
+
+    sent: int = 0          # codes acknowledged by the device
+    errors: int = 0        # codes that failed (no answer twice, ERR, I/O error)
+    retries: int = 0       # lines re-sent after a missing answer
+    timeouts: int = 0      # answers that did not come within ack_timeout_s
+    device_errors: int = 0  # ERR lines received
+    unexpected: int = 0    # lines received that answered nothing we asked
+    io_errors: int = 0     # serial exceptions on read/write
+
+
+def format_ir(code: int) -> bytes:
+    """The host line for one code, e.g. ``b"IR 86\\n"``."""
+    if not isinstance(code, int) or isinstance(code, bool) or not 0 <= code <= 0xFF:
+        raise ValueError(f"IR code must be an int in 0..255, got {code!r}")
+    return f"IR {code:02X}\n".encode("ascii")
+
+
+def open_port(port: str, baud: int, timeout_s: float) -> serial.SerialBase:
+    """``serial.serial_for_url`` with errors turned into :class:`IrDeviceError`."""
+    try:
+        return serial.serial_for_url(port, baudrate=baud, timeout=timeout_s, write_timeout=0.5)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise IrDeviceError(port, f"cannot open the port ({exc}); is the transmitter plugged in?") from None
+
+
+class IrTransmitter:
+    """Sends IR codes through the serial IR transmitter; see the module docstring.
+
+    ``port`` is a pyserial URL or device path (``/dev/ttyACM0``, ``socket://host:port``,
+    ``loop://``) or an already open serial object (which this class then owns and
+    closes). Thread-safe: one ``send`` at a time.
+    """
+
+    def __init__(
+        self,
+        port: str | serial.SerialBase,
+        *,
+        baud: int = DEFAULT_BAUD,
+        min_gap_s: float = 0.2,
+        ack_timeout_s: float = 0.15,
+        retries: int = 1,
+        handshake: bool = True,
+        handshake_timeout_s: float = 2.5,
+        ping_interval_s: float = 0.25,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
+        if min_gap_s < 0 or ack_timeout_s <= 0 or retries < 0:
+            raise ValueError("min_gap_s >= 0, ack_timeout_s > 0 and retries >= 0 required")
+        self.min_gap_s = float(min_gap_s)
+        self.ack_timeout_s = float(ack_timeout_s)
+        self.retries = int(retries)
+        self._clock = clock
+        self._sleep = sleep
+        self._poll_s = min(0.02, self.ack_timeout_s / 4)
+        if isinstance(port, str):
+            self.port_name = port
+            self._ser = open_port(port, baud, self._poll_s)
+        else:
+            self.port_name = getattr(port, "port", None) or repr(port)
+            self._ser = port
+            self._ser.timeout = self._poll_s
+        self.stats = IrStats()
+        self.firmware: str | None = None
+        self._buf = bytearray()
+        self._last_emit: float | None = None
+        self._lock = threading.Lock()
+        self._closed = False
+        if handshake:
+            try:
+                self.firmware = self._handshake(handshake_timeout_s, ping_interval_s)
+            except BaseException:
+                self._close_port()
+                raise
+            log.info("IR transmitter on %s: firmware %r", self.port_name, self.firmware)
+
+    # -- public -------------------------------------------------------------
+
+    def send(self, code: int) -> bool:
+        """Emit one 8-bit code; ``True`` once the device acknowledged it.
+
+        Blocks for the minimum gap plus the answer (worst case about
+        ``min_gap_s + (retries + 1) * (min_gap_s + ack_timeout_s)``).
+        """
+        line = format_ir(code)
+        expect = f"OK {code:02X}"
+        with self._lock:
+            if self._closed:
+                self.stats.errors += 1
+                log.warning("IR transmitter on %s: send(0x%02X) after close", self.port_name, code)
+                return False
+            for attempt in range(self.retries + 1):
+                if attempt:
+                    self.stats.retries += 1
+                    log.warning("IR transmitter on %s: no answer to %r, retrying",
+                                self.port_name, line.decode().strip())
+                self._wait_gap()
+                if not self._write(line):
+                    break
+                self._last_emit = self._clock()
+                answer = self._wait_for(lambda s: s.upper() == expect or s.startswith("ERR"),
+                                        self.ack_timeout_s)
+                if answer is not None and answer.upper() == expect:
+                    self.stats.sent += 1
+                    return True
+                if answer is not None:  # ERR ...
+                    self.stats.device_errors += 1
+                    log.warning("IR transmitter on %s: %r answered %r",
+                                self.port_name, line.decode().strip(), answer)
+                    break
+                self.stats.timeouts += 1
+            self.stats.errors += 1
+            log.error("IR transmitter on %s: code 0x%02X not sent (%d errors so far)",
+                      self.port_name, code, self.stats.errors)
+            return False
+
+    def ping(self, timeout_s: float | None = None) -> str | None:
+        """Send ``PING``; the firmware string from ``PONG``, or ``None`` on no answer."""
+        with self._lock:
+            if self._closed or not self._write(b"PING\n"):
+                return None
+            answer = self._wait_for(lambda s: s.startswith("PONG"), timeout_s or self.ack_timeout_s)
+            return None if answer is None else answer[4:].strip()
+
+    def close(self) -> None:
+        """Close the port (idempotent). Does not send stop: the commander does that."""
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._close_port()
+
+    def __enter__(self) -> IrTransmitter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals ------------------------------------------------------------
+
+    def _handshake(self, timeout_s: float, interval_s: float) -> str:
+        deadline = self._clock() + timeout_s
+        while True:
+            if not self._write(b"PING\n"):
+                raise IrDeviceError(self.port_name, "cannot write to the port")
+            wait = min(interval_s, max(0.0, deadline - self._clock()))
+            answer = self._wait_for(lambda s: s.startswith("PONG"), wait)
+            if answer is not None:
+                return answer[4:].strip()
+            if self._clock() >= deadline:
+                raise IrHandshakeError(
+                    self.port_name,
+                    f"no 'PONG' answer to 'PING' within {timeout_s:g} s; is it the IR transmitter "
+                    f"and is its firmware flashed?")
+
+    def _wait_gap(self) -> None:
+        if self._last_emit is None:
+            return
+        while (left := self._last_emit + self.min_gap_s - self._clock()) > 0:
+            self._sleep(left)
+
+    def _write(self, line: bytes) -> bool:
+        try:
+            self._ser.write(line)
+            self._ser.flush()
+            return True
+        except (serial.SerialException, OSError) as exc:
+            self.stats.io_errors += 1
+            log.error("IR transmitter on %s: write failed: %s", self.port_name, exc)
+            return False
+
+    def _wait_for(self, accept: Callable[[str], bool], timeout_s: float) -> str | None:
+        """Read lines until one satisfies ``accept`` or ``timeout_s`` passes."""
+        deadline = self._clock() + timeout_s
+        while True:
+            for text in self._read_lines():
+                if accept(text):
+                    return text
+                self.stats.unexpected += 1
+                log.debug("IR transmitter on %s: ignoring line %r", self.port_name, text)
+            if self._clock() >= deadline:
+                return None
+
+    def _read_lines(self) -> list[str]:
+        try:
+            chunk = self._ser.read(max(1, self._ser.in_waiting))
+        except (serial.SerialException, OSError) as exc:
+            self.stats.io_errors += 1
+            log.error("IR transmitter on %s: read failed: %s", self.port_name, exc)
+            self._sleep(self._poll_s)
+            return []
+        self._buf += chunk
+        out = []
+        while (i := self._buf.find(b"\n")) >= 0:
+            raw = bytes(self._buf[:i]).strip()
+            del self._buf[: i + 1]
+            if raw:
+                out.append(raw.decode("ascii", errors="replace"))
+        if len(self._buf) > MAX_LINE_BYTES:
+            self.stats.unexpected += 1
+            log.debug("IR transmitter on %s: discarding %d bytes without newline",
+                      self.port_name, len(self._buf))
+            self._buf.clear()
+        return out
+
+    def _close_port(self) -> None:
+        try:
+            self._ser.close()
+        except (serial.SerialException, OSError) as exc:
+            log.debug("IR transmitter on %s: close failed: %s", self.port_name, exc)

@@ -1,0 +1,74 @@
+"""Wiring of Karel's localization; see docs/estimators.md for the equations.
+
+Keys in:  ``karel/wheels/ticks`` (karel.ticks), ``karel/vision/lines`` (karel.lines).
+Keys out: ``karel/pose`` (EKF), ``karel/pose/odometry`` and
+          ``karel/pose/geometric`` (the baselines of THESIS.md §5, same
+          streams), one per wheel sample (50 Hz), stamped with the sample's
+          time; ``karel/ekf/status`` (counters) at 1 Hz.
+Failure:  a counter jump larger than ``max_step_rad`` (device reset, wrap
+          misread) is dropped and counted; lines older than the history buffer
+          are dropped and counted by the filter.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
+from services.karel_ekf.config import EstimatorConfig
+from services.karel_ekf.ekf import KarelEKF
+from shared.runtime import Service, StatusPublisher, run
+
+log = logging.getLogger("karel_ekf")
+
+
+def main() -> None:
+    svc = Service("karel_ekf", EstimatorConfig)
+    cfg: EstimatorConfig = svc.config
+    model = svc.models.karel
+    filters = {"karel_pose": KarelEKF(cfg.filter, svc.models.floor, model)}
+    if cfg.baselines:
+        filters["karel_pose_odom"] = OdometryOnly(cfg.filter, svc.models.floor, model)
+        filters["karel_pose_geometric"] = GeometricCorrection(cfg.filter, svc.models.floor, model)
+    with svc.bus() as bus:
+        ticks = bus.subscribe(bus.keys.ticks, "karel.ticks")
+        lines = bus.subscribe(bus.keys.lines, "karel.lines")
+        pubs = {name: bus.publisher(getattr(bus.keys, name), "pose2d", "world") for name in filters}
+        ekf = filters["karel_pose"]
+        pub_status = bus.publisher(bus.keys.karel_ekf_status, "status", "karel")
+        status_due = svc.every(1.0)
+        health = StatusPublisher(svc, bus)
+        last_counts: tuple[int, int] | None = None
+        for _ in svc.loop(cfg.rate_hz):
+            events = [(m.stamp_ns, 0, m) for m in ticks.messages()] + [(m.stamp_ns, 1, m) for m in lines.messages()]
+            for stamp, kind, msg in sorted(events, key=lambda e: (e[0], e[1])):
+                if kind == 1:
+                    for f in filters.values():
+                        f.update_lines(stamp, msg["lines"])
+                    continue
+                counts = (msg["right"], msg["left"])
+                if last_counts is None:
+                    last_counts = counts
+                    continue
+                per_tick = 2 * math.pi / msg["ticks_per_rev"]
+                d_r, d_l = (counts[0] - last_counts[0]) * per_tick, (counts[1] - last_counts[1]) * per_tick
+                last_counts = counts
+                if max(abs(d_r), abs(d_l)) > cfg.max_step_rad:
+                    svc.count("dropped_jumps")
+                    log.warning("dropping an encoder jump of (%.1f, %.1f) rad", d_r, d_l)
+                    continue
+                for name, f in filters.items():
+                    f.predict(stamp, d_r, d_l)
+                    cov = f.Sigma if f.Sigma is not None else np.zeros((3, 3))
+                    pubs[name].put({"pose": f.mu, "cov": cov}, stamp)
+            if status_due():
+                st = ekf.status()
+                pub_status.put({"state": "running", "fields": st}, ekf.stamp_ns or 0)
+            health.maybe_publish()
+
+
+if __name__ == "__main__":
+    run(main)

@@ -1,0 +1,82 @@
+"""Config of Karel's localization (``[services.karel_ekf]``), units in the names.
+
+Wheel radii and separation are not here: they are the shared
+:class:`shared.models.KarelModel` (``[model.karel]``), passed to the filter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class KarelEKFConfig:
+    # odometry noise M (THESIS.md §3): std of a wheel increment per unit increment
+    alpha_right: float = 0.05
+    alpha_left: float = 0.05
+    wheel_std_floor_rad: float = 1e-6       # σ₀ added to both wheels (keeps Σ PD at rest)
+    # floor-line measurement noise R (THESIS.md §4.1), used when the caller gives none
+    line_rho_std_m: float = 0.03
+    line_alpha_std_deg: float = 2.0
+    gate_prob: float = 0.99                 # chi-square gate (2 dof) on the association
+    # out-of-order handling: how far back a line may be applied
+    history_s: float = 2.0
+    # initial state μ₀, Σ₀ = diag(σ_xy², σ_xy², σ_θ²)
+    initial_x_m: float = 0.0
+    initial_y_m: float = 0.0
+    initial_theta_deg: float = 0.0
+    initial_std_xy_m: float = 0.05
+    initial_std_theta_deg: float = 5.0
+    # geometric baseline (THESIS.md §5): a detection matches a grid line only
+    # if their angles differ by at most this much
+    geometric_angle_gate_deg: float = 30.0
+
+    def validate(self) -> None:
+        if not (self.alpha_right >= 0 and self.alpha_left >= 0 and self.wheel_std_floor_rad >= 0):
+            raise ValueError("alpha_right, alpha_left and wheel_std_floor_rad must be >= 0")
+        if not (self.line_rho_std_m > 0 and self.line_alpha_std_deg > 0):
+            raise ValueError("line_rho_std_m and line_alpha_std_deg must be > 0")
+        if not 0.0 < self.gate_prob < 1.0:
+            raise ValueError("gate_prob must be in (0, 1)")
+        if not 0.0 <= self.history_s <= 60.0:
+            raise ValueError("history_s must be in [0, 60]")
+        if not (self.initial_std_xy_m > 0 and self.initial_std_theta_deg > 0):
+            raise ValueError("initial standard deviations must be > 0")
+        if not 0.0 < self.geometric_angle_gate_deg <= 90.0:
+            raise ValueError("geometric_angle_gate_deg must be in (0, 90]")
+        for name in ("initial_x_m", "initial_y_m", "initial_theta_deg"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite")
+
+    @property
+    def line_R(self) -> np.ndarray:
+        """Default R = diag(σ_ρ², σ_α²) in (m², rad²)."""
+        return np.diag([self.line_rho_std_m ** 2, math.radians(self.line_alpha_std_deg) ** 2])
+
+    @property
+    def initial_mu(self) -> np.ndarray:
+        return np.array([self.initial_x_m, self.initial_y_m, math.radians(self.initial_theta_deg)])
+
+    @property
+    def initial_Sigma(self) -> np.ndarray:
+        sxy, sth = self.initial_std_xy_m, math.radians(self.initial_std_theta_deg)
+        return np.diag([sxy * sxy, sxy * sxy, sth * sth])
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The karel_ekf process (``[services.karel_ekf]``); the filter under ``filter``."""
+    rate_hz: float = 100.0                  # how often the inboxes are drained
+    baselines: bool = True                  # also run odometry-only and geometric correction
+    max_step_rad: float = 2.0               # a larger encoder jump between samples is dropped
+    filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
+
+    def validate(self) -> None:
+        if self.rate_hz <= 0 or self.max_step_rad <= 0:
+            raise ValueError("rate_hz and max_step_rad must be positive")
+
+
+CONFIG = EstimatorConfig

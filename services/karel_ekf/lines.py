@@ -1,0 +1,132 @@
+"""Floor-line measurement model (THESIS.md §4.1) and data association.
+
+A world line n·p = c, n = (cos β, sin β), seen from Karel's pose μ = (x, y, θ)
+is, in Karel's frame K (x forward, y left, metres), the line
+x·cos α + y·sin α = ρ with
+
+    ρ_raw = c − x·cos β − y·sin β        α_raw = β − θ
+    H_raw = ∂(ρ, α)/∂μ = [[−cos β, −sin β, 0], [0, 0, −1]]
+
+(ρ, α) and (−ρ, α + π) are the same line. **Normalization**: a measurement is
+stored with ρ ≥ 0 (α flipped by π when ρ < 0). A prediction is written in the
+representation with sign s ∈ {+1, −1}: ρ̂ = s·ρ_raw, α̂ = wrap(α_raw + (1−s)·π/2),
+H = diag(s, 1)·H_raw. :func:`predict_line` uses s = sign(ρ_raw) (plain ρ ≥ 0
+normalization). For the innovation (:func:`innovation`, :class:`LineMap`) s is
+chosen so that α̂ is the representation nearest the measured α (s = sign of
+cos(α_z − α_raw)). Away from ρ = 0 this is the same as normalizing both sides;
+when Karel stands on a line (ρ ≈ 0) it keeps the innovation small and
+continuous where independent normalization would jump by (2ρ, π).
+
+Innovation ν = (ρ_z − ρ̂, wrap(α_z − α̂)); S = H Σ Hᵀ + R; d² = νᵀ S⁻¹ ν.
+Association: the grid line with the smallest d², accepted if d² ≤ χ²₂(gate_prob).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.geometry import wrap, wrap_scalar
+
+TWO_PI = 2.0 * math.pi
+
+
+def normalize_line(rho: float, alpha: float) -> tuple[float, float]:
+    """(ρ, α) with ρ ≥ 0 and α in [−π, π)."""
+    if rho < 0.0:
+        return -rho, wrap_scalar(alpha + math.pi)
+    return rho, wrap_scalar(alpha)
+
+
+def predict_line(pose, beta: float, c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted (ρ ≥ 0, α) of world line (β, c) from ``pose`` and H (2×3)."""
+    x, y, th = pose
+    cb, sb = math.cos(beta), math.sin(beta)
+    rho = c - x * cb - y * sb
+    s = -1.0 if rho < 0.0 else 1.0
+    alpha = wrap_scalar(beta - th + (0.0 if s > 0 else math.pi))
+    H = np.array([[-s * cb, -s * sb, 0.0], [0.0, 0.0, -1.0]])
+    return np.array([s * rho, alpha]), H
+
+
+def innovation(z, pose, beta: float, c: float) -> tuple[np.ndarray, np.ndarray]:
+    """ν = z − ĥ(pose) (angle wrapped) and H, in the representation matching z."""
+    x, y, th = pose
+    cb, sb = math.cos(beta), math.sin(beta)
+    rho_raw, alpha_raw = c - x * cb - y * sb, beta - th
+    s = 1.0 if math.cos(z[1] - alpha_raw) >= 0.0 else -1.0
+    alpha_hat = alpha_raw + (0.0 if s > 0 else math.pi)
+    nu = np.array([z[0] - s * rho_raw, wrap_scalar(z[1] - alpha_hat)])
+    H = np.array([[-s * cb, -s * sb, 0.0], [0.0, 0.0, -1.0]])
+    return nu, H
+
+
+@dataclass(frozen=True)
+class Association:
+    """Best grid line for one detection: index into the map, d², ν, H, S."""
+    index: int
+    d2: float
+    nu: np.ndarray
+    H: np.ndarray
+    S: np.ndarray
+
+
+class LineMap:
+    """The known world lines, vectorized for association over the whole grid.
+
+    ``lines`` is a sequence of (β rad, c m) — e.g. ``FloorGrid.lines()`` — or
+    any object with a ``lines()`` method returning one.
+    """
+
+    def __init__(self, lines):
+        if hasattr(lines, "lines"):
+            lines = lines.lines()
+        arr = np.asarray(list(lines), dtype=float).reshape(-1, 2)
+        if len(arr) == 0:
+            raise ValueError("a line map needs at least one line")
+        self.beta, self.c = arr[:, 0].copy(), arr[:, 1].copy()
+        self.cos_b, self.sin_b = np.cos(self.beta), np.sin(self.beta)
+
+    def __len__(self) -> int:
+        return len(self.beta)
+
+    def innovations(self, z, pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For every map line: ν (N,2), sign s (N,), H (N,2,3), representation matching z."""
+        x, y, th = pose
+        rho_raw = self.c - x * self.cos_b - y * self.sin_b
+        alpha_raw = self.beta - th
+        s = np.where(np.cos(z[1] - alpha_raw) >= 0.0, 1.0, -1.0)
+        nu = np.empty((len(self), 2))
+        nu[:, 0] = z[0] - s * rho_raw
+        nu[:, 1] = wrap(z[1] - alpha_raw - np.where(s > 0, 0.0, math.pi))
+        H = np.zeros((len(self), 2, 3))
+        H[:, 0, 0] = -s * self.cos_b
+        H[:, 0, 1] = -s * self.sin_b
+        H[:, 1, 2] = -1.0
+        return nu, s, H
+
+    def associate(self, z, pose, Sigma, R) -> Association:
+        """The map line nearest to detection z = (ρ ≥ 0, α) in Mahalanobis distance."""
+        nu, s, H = self.innovations(z, pose)
+        a, b = H[:, 0, 0], H[:, 0, 1]
+        # S = H Σ Hᵀ + R in closed form (H's rows: (a, b, 0) and (0, 0, −1))
+        s11 = a * a * Sigma[0, 0] + 2 * a * b * Sigma[0, 1] + b * b * Sigma[1, 1] + R[0, 0]
+        s12 = -(a * Sigma[0, 2] + b * Sigma[1, 2]) + R[0, 1]
+        s22 = Sigma[2, 2] + R[1, 1]
+        det = s11 * s22 - s12 * s12
+        d2 = (s22 * nu[:, 0] ** 2 - 2 * s12 * nu[:, 0] * nu[:, 1] + s11 * nu[:, 1] ** 2) / det
+        i = int(np.argmin(d2))
+        S = np.array([[s11[i], s12[i]], [s12[i], s22]])
+        return Association(i, float(d2[i]), nu[i].copy(), H[i].copy(), S)
+
+    def nearest_plain(self, z, pose, max_angle_rad: float) -> int | None:
+        """Geometric baseline: among lines within ``max_angle_rad`` of z's α, the
+        one with the smallest |ρ_z − ρ̂| (plain distance, no covariance)."""
+        nu, _, _ = self.innovations(z, pose)
+        ok = np.abs(nu[:, 1]) <= max_angle_rad
+        if not ok.any():
+            return None
+        cost = np.where(ok, np.abs(nu[:, 0]), np.inf)
+        return int(np.argmin(cost))

@@ -1,0 +1,23 @@
+"""Config of the recorder (``[services.recorder]``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    rate_hz: float = 50.0            # how often the inbox is drained
+    rrd_name: str = "run.rrd"
+    bus_log_name: str = "bus.mcap"
+    jpeg_quality: int = 75
+    image_every: int = 1             # log every n-th camera frame to Rerun (the bus log keeps all)
+    map_file: str = ""               # arena drawn in the map view ("" = floor area)
+    depth: int = 20000               # inbox bound; overflow is counted
+
+    def validate(self) -> None:
+        if not 1 <= self.jpeg_quality <= 100 or self.image_every < 1 or self.rate_hz <= 0:
+            raise ValueError("jpeg_quality must be 1..100, image_every >= 1, rate_hz > 0")
+
+
+CONFIG = RecorderConfig

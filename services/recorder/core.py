@@ -1,0 +1,202 @@
+"""Bus messages -> Rerun entities. Pure translation: no bus inside.
+
+Map view entities (``map/...``) are drawn with y flipped (Rerun's 2D views
+point y down; the world's y points up). Every log call is placed on the
+``stamp`` timeline at the message's source stamp.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+
+import cv2
+import numpy as np
+import rerun as rr
+
+from shared.arena import Arena
+from shared.codec import Message
+from shared.keys import Keys
+from shared.models import Models
+
+GREEN, BLUE, RED, ORANGE, GREY, PURPLE = (40, 180, 60), (50, 110, 230), (220, 50, 50), (240, 150, 20), (120, 120, 120), (150, 60, 200)
+
+# key name -> (entity path, colour, truth key name to score it against)
+ESTIMATES = {
+    "truth_karel": ("map/karel/truth", GREEN, None),
+    "karel_pose": ("map/karel/ekf", BLUE, "truth_karel"),
+    "karel_pose_odom": ("map/karel/odometry", RED, "truth_karel"),
+    "karel_pose_geometric": ("map/karel/geometric", ORANGE, "truth_karel"),
+    "truth_humanoid": ("map/humanoid/truth", GREEN, None),
+    "humanoid_pose": ("map/humanoid/kf", PURPLE, "truth_humanoid"),
+    "humanoid_pose_geometric": ("map/humanoid/geometric", ORANGE, "truth_humanoid"),
+}
+
+
+def flip(xy) -> np.ndarray:
+    xy = np.asarray(xy, float).reshape(-1, 2).copy()
+    xy[:, 1] *= -1
+    return xy
+
+
+def ellipse(mean_xy, cov_xy, n_sigma: float = 2.0, n: int = 36) -> np.ndarray:
+    """Points of the n-sigma covariance ellipse."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov_xy + cov_xy.T))
+    vals = np.sqrt(np.clip(vals, 0.0, None)) * n_sigma
+    t = np.linspace(0, 2 * math.pi, n)
+    circle = np.stack([np.cos(t) * vals[0], np.sin(t) * vals[1]], axis=1)
+    return np.asarray(mean_xy) + circle @ vecs.T
+
+
+class TruthTrack:
+    """Recent true poses by stamp, interpolated to score estimates."""
+
+    def __init__(self, horizon: int = 2000):
+        self.stamps: deque[int] = deque(maxlen=horizon)
+        self.poses: deque[np.ndarray] = deque(maxlen=horizon)
+
+    def add(self, stamp_ns: int, pose: np.ndarray) -> None:
+        if self.stamps and stamp_ns <= self.stamps[-1]:
+            return
+        self.stamps.append(stamp_ns)
+        self.poses.append(np.asarray(pose, float))
+
+    def at(self, stamp_ns: int) -> np.ndarray | None:
+        if not self.stamps or stamp_ns < self.stamps[0] or stamp_ns > self.stamps[-1] + 50_000_000:
+            return None
+        i = bisect.bisect_left(self.stamps, stamp_ns)
+        if i >= len(self.stamps):
+            return self.poses[-1]
+        if self.stamps[i] == stamp_ns or i == 0:
+            return self.poses[i]
+        t0, t1 = self.stamps[i - 1], self.stamps[i]
+        a = (stamp_ns - t0) / (t1 - t0)
+        p0, p1 = self.poses[i - 1], self.poses[i]
+        dth = math.atan2(math.sin(p1[2] - p0[2]), math.cos(p1[2] - p0[2]))
+        return np.array([p0[0] + a * (p1[0] - p0[0]), p0[1] + a * (p1[1] - p0[1]), p0[2] + a * dth])
+
+
+class RerunLogger:
+    """Turn decoded bus messages into Rerun log calls on one recording."""
+
+    def __init__(self, rec: rr.RecordingStream, keys: Keys, models: Models, arena: Arena, jpeg_quality: int = 75):
+        self.rec, self.keys, self.models, self.jpeg_quality = rec, keys, models, jpeg_quality
+        self.truth = {"truth_karel": TruthTrack(), "truth_humanoid": TruthTrack()}
+        self.paths: dict[str, deque] = {}
+        self.logged = 0
+        self._log_static_map(arena)
+
+    def _log_static_map(self, arena: Arena) -> None:
+        b = arena.border
+        border = [[b.x0, b.y0], [b.x1, b.y0], [b.x1, b.y1], [b.x0, b.y1], [b.x0, b.y0]]
+        self.rec.log("map/arena/border", rr.LineStrips2D([flip(border)], colors=[GREY]), static=True)
+        if arena.obstacles:
+            rects = [flip([[o.x0, o.y0], [o.x1, o.y0], [o.x1, o.y1], [o.x0, o.y1], [o.x0, o.y0]]) for o in arena.obstacles]
+            self.rec.log("map/arena/obstacles", rr.LineStrips2D(rects, colors=[(60, 60, 60)], radii=0.02,
+                                                                labels=[o.name for o in arena.obstacles]), static=True)
+        f = self.models.floor
+        grid = []
+        for beta, c in f.lines():
+            if beta == 0.0:
+                grid.append(flip([[c, f.y_min_m], [c, f.y_max_m]]))
+            else:
+                grid.append(flip([[f.x_min_m, c], [f.x_max_m, c]]))
+        self.rec.log("map/floor_lines", rr.LineStrips2D(grid, colors=[(200, 200, 200)], radii=0.005), static=True)
+
+    def handle(self, key: str, msg: Message) -> None:
+        name = self.keys.name_of(key)
+        if name is None:
+            return
+        self.rec.set_time("stamp", timestamp=msg.stamp_ns * 1e-9)
+        handler = getattr(self, f"_on_{name}", None)
+        if name in ESTIMATES:
+            self._pose(name, msg)
+        elif handler is not None:
+            handler(msg)
+        else:
+            return
+        self.logged += 1
+
+    # --- poses -----------------------------------------------------------
+    def _pose(self, name: str, msg: Message) -> None:
+        entity, colour, truth_name = ESTIMATES[name]
+        pose = msg["pose"]
+        if name in self.truth:
+            self.truth[name].add(msg.stamp_ns, pose)
+        heading = 0.15 * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        self.rec.log(entity, rr.Points2D(flip(pose[:2]), colors=[colour], radii=0.04))
+        self.rec.log(f"{entity}/heading", rr.Arrows2D(vectors=flip(heading), origins=flip(pose[:2]), colors=[colour]))
+        path = self.paths.setdefault(entity, deque(maxlen=20000))
+        if not path or math.hypot(*(np.asarray(path[-1]) - pose[:2])) > 0.02:
+            path.append(pose[:2].copy())
+            if len(path) % 10 == 0:
+                self.rec.log(f"{entity}/path", rr.LineStrips2D([flip(np.array(path))], colors=[colour], radii=0.008))
+        if "cov" in msg.body:
+            self.rec.log(f"{entity}/cov", rr.LineStrips2D([flip(ellipse(pose[:2], msg["cov"][:2, :2]))],
+                                                          colors=[colour], radii=0.005))
+        if truth_name is not None:
+            truth = self.truth[truth_name].at(msg.stamp_ns)
+            if truth is not None:
+                what = entity.split("/")[1] + "/" + entity.split("/")[2]
+                self.rec.log(f"errors/{what}/position_m", rr.Scalars(float(np.hypot(*(pose[:2] - truth[:2])))))
+                dth = math.atan2(math.sin(pose[2] - truth[2]), math.cos(pose[2] - truth[2]))
+                self.rec.log(f"errors/{what}/heading_deg", rr.Scalars(math.degrees(abs(dth))))
+
+    # --- sensors ----------------------------------------------------------
+    def _on_ticks(self, msg: Message) -> None:
+        self.rec.log("sensors/ticks/right", rr.Scalars(float(msg["right"])))
+        self.rec.log("sensors/ticks/left", rr.Scalars(float(msg["left"])))
+
+    def _on_image(self, msg: Message) -> None:
+        enc = msg["encoding"]
+        if enc in ("jpeg", "png"):
+            data, media = msg["data"], f"image/{enc}"
+        else:
+            channels = 1 if enc == "mono8" else 3
+            img = np.frombuffer(msg["data"], np.uint8).reshape(msg["height"], msg["width"], channels)
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if not ok:
+                return
+            data, media = buf.tobytes(), "image/jpeg"
+        self.rec.log("camera/image", rr.EncodedImage(contents=data, media_type=media))
+
+    def _on_lines(self, msg: Message) -> None:
+        segs = msg["segments"]
+        self.rec.log("camera/lines", rr.LineStrips2D([s.reshape(2, 2) for s in segs], colors=[(0, 200, 255)], radii=1.5))
+
+    def _on_marker(self, msg: Message) -> None:
+        if msg["found"]:
+            self.rec.log("camera/marker", rr.Points2D(msg["points"], colors=[(255, 40, 40)], radii=3.0,
+                                                      labels=["top", "bottom", "left", "right", "centre"][: len(msg["points"])]))
+            for name, value in zip(("h_I", "u_I", "l1", "l2"), msg["features"]):
+                self.rec.log(f"vision/marker/{name}_px", rr.Scalars(float(value)))
+        else:
+            self.rec.log("camera/marker", rr.Clear(recursive=False))
+
+    # --- plan and status ------------------------------------------------
+    def _on_plan(self, msg: Message) -> None:
+        steps = msg["plan"].get("steps", []) if isinstance(msg["plan"], dict) else []
+        if not steps:
+            self.rec.log("map/plan", rr.Clear(recursive=True))
+            return
+        hum = np.array([s["humanoid"][:2] for s in steps])
+        kar = np.array([s["karel"][:2] for s in steps])
+        self.rec.log("map/plan/humanoid", rr.LineStrips2D([flip(hum)], colors=[PURPLE], radii=0.01))
+        self.rec.log("map/plan/karel", rr.LineStrips2D([flip(kar)], colors=[BLUE], radii=0.01))
+
+    def _status(self, prefix: str, msg: Message) -> None:
+        fields = msg["fields"] if isinstance(msg["fields"], dict) else {}
+        for k, v in fields.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                self.rec.log(f"{prefix}/{k}", rr.Scalars(float(v)))
+
+    def _on_executor_status(self, msg: Message) -> None:
+        self._status("status/executor", msg)
+        self.rec.log("status/executor/log", rr.TextLog(f"{msg['state']}: {msg['fields']}"))
+
+    def _on_karel_ekf_status(self, msg: Message) -> None:
+        self._status("status/karel_ekf", msg)
+
+    def _on_humanoid_kf_status(self, msg: Message) -> None:
+        self._status("status/humanoid_kf", msg)

@@ -1,0 +1,38 @@
+"""Wiring of the wheel driver; see the package docstring for the contract."""
+
+from __future__ import annotations
+
+from services.wheels.backends import open_backend
+from services.wheels.config import WheelsConfig
+from shared.runtime import Service, StatusPublisher, run
+
+
+def main() -> None:
+    svc = Service("wheels", WheelsConfig)
+    cfg: WheelsConfig = svc.config
+    timeout_ns = int(cfg.cmd_timeout_ms * 1e6)
+    with svc.bus() as bus:
+        backend = open_backend(cfg.backend, bus, svc.models.karel, cfg)
+        cmds = bus.subscribe(bus.keys.wheel_cmd, "karel.wheel_cmd")
+        ticks = bus.publisher(bus.keys.ticks, "karel.ticks", "karel")
+        status = StatusPublisher(svc, bus)
+        last_cmd_ns, stopped = 0, True
+        try:
+            for now in svc.loop(cfg.rate_hz):
+                for msg in cmds.messages():
+                    backend.set_speeds(msg["right_radps"], msg["left_radps"])
+                    last_cmd_ns, stopped = now, False
+                if not stopped and now - last_cmd_ns > timeout_ns:
+                    backend.set_speeds(0.0, 0.0)
+                    stopped = True
+                    svc.count("watchdog_stops")
+                for stamp, right, left in backend.poll(now):
+                    ticks.put({"right": right, "left": left,
+                               "ticks_per_rev": svc.models.karel.ticks_per_rev}, stamp)
+                status.maybe_publish()
+        finally:
+            backend.close()
+
+
+if __name__ == "__main__":
+    run(main)

@@ -1,0 +1,334 @@
+"""Karel's motor microcontroller over a serial line: the ``hardware`` wheels driver.
+
+:class:`SerialWheels` speaks the protocol of :mod:`services.wheels.protocol`
+(docs/protocols.md §2). It has no bus and no thread of its own; the wheels
+service calls, from its loop:
+
+- ``set_speeds(right_radps, left_radps)`` for each wheel command (wheel
+  angular speeds, rad/s, positive drives Karel forward);
+- ``tick()`` often (>= 10 Hz): the watchdog. When ``set_speeds`` has not been
+  called for ``cmd_timeout_s`` it sends zero speeds itself, and repeats them
+  every ``keepalive_s`` while commands stay stale (a lost zero line cannot
+  leave Karel driving; it also feeds the MCU's own watchdog);
+- ``poll()`` often (>= 50 Hz): the encoder reports received since the last
+  call, as :class:`EncoderSample` with unwrapped cumulative tick counts and
+  an unwrapped MCU time stamp; :meth:`SerialWheels.host_stamp_ns` maps that
+  stamp onto the host clock (for the bus message's ``stamp_ns``);
+- ``close()`` at exit: sends zeros and closes the port.
+
+Failure behaviour: a port that cannot be opened, or (with
+``ready_timeout_s``) a device that sends no encoder report in time, raises
+:class:`WheelsDeviceError` naming the port. After that nothing raises: I/O
+errors, bad lines, ``ERR`` lines and MCU resets are counted in
+:attr:`SerialWheels.stats` and logged. An MCU reset (``HELLO`` line, or its
+timer jumping against the host clock) does not make the cumulative counts
+jump: counting continues from the last values.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import serial
+
+from services.wheels.protocol import (
+    DeviceError,
+    EncoderReport,
+    Hello,
+    SpeedEncoder,
+    Unwrap32,
+    WheelsParser,
+)
+from shared.errors import TandemError
+from shared.models import KarelModel
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BAUD = 115200
+RESET_TOLERANCE_US = 1_000_000  # MCU time ahead of host time by more than this -> MCU reset
+
+
+class WheelsDeviceError(TandemError):
+    """The motor MCU cannot be used (port missing, no encoder stream); names the port."""
+
+    def __init__(self, port: str, message: str):
+        super().__init__(f"wheel MCU on {port}: {message}")
+        self.port = port
+
+
+class EncoderSample(NamedTuple):
+    """One encoder report: MCU time (ns, unwrapped) and cumulative ticks per wheel."""
+    mcu_stamp_ns: int
+    right_ticks: int
+    left_ticks: int
+
+
+@dataclass
+class WheelsStats:
+    """Counters of one :class:`SerialWheels` (monotonic); parser and encoder have their own."""
+    commands: int = 0        # S lines written for set_speeds
+    watchdog_stops: int = 0  # times commands went stale after having been given
+    keepalives: int = 0      # zero S lines written by the watchdog
+    samples: int = 0         # encoder reports delivered by poll()
+    mcu_errors: int = 0      # ERR lines from the MCU
+    mcu_resets: int = 0      # MCU reboots seen (HELLO or timer jump)
+    unexpected: int = 0      # well-formed lines the MCU should not send
+    io_errors: int = 0       # serial exceptions
+
+
+class SerialWheels:
+    """The motor MCU driver; see the module docstring."""
+
+    def __init__(
+        self,
+        port: str | serial.SerialBase,
+        model: KarelModel,
+        cmd_timeout_s: float = 0.5,
+        *,
+        baud: int = DEFAULT_BAUD,
+        keepalive_s: float = 0.2,
+        ready_timeout_s: float | None = 3.0,
+        clock_drift_ppm: float = 1000.0,
+        clock: Callable[[], float] = time.monotonic,
+        host_clock_ns: Callable[[], int] = time.time_ns,
+    ):
+        model.validate()
+        if cmd_timeout_s <= 0 or keepalive_s <= 0:
+            raise ValueError("cmd_timeout_s and keepalive_s must be positive")
+        self.model = model
+        self.cmd_timeout_s = float(cmd_timeout_s)
+        self.keepalive_s = float(keepalive_s)
+        self._drift = float(clock_drift_ppm) * 1e-6
+        self._clock = clock
+        self._host_ns = host_clock_ns
+        self.encoder = SpeedEncoder(model.max_wheel_speed_radps)
+        self.parser = WheelsParser()
+        self.stats = WheelsStats()
+        self.firmware: str | None = None
+        self.last_error: str | None = None
+        self._lock = threading.RLock()
+        self._closed = False
+        self._last_cmd: float | None = None
+        self._last_zero: float | None = None
+        self._stale = True
+        self._commanded = (0.0, 0.0)
+        self._time = Unwrap32(signed=False)
+        self._right = Unwrap32(signed=True)
+        self._left = Unwrap32(signed=True)
+        self._time_shift_us = 0
+        self._last_report_host_ns: int | None = None
+        self._last_report_mono: float | None = None
+        self._reset_pending = False
+        self._offset_ns: float | None = None
+        self._offset_mcu_ns = 0
+        self._pending: list[EncoderSample] = []
+
+        if isinstance(port, str):
+            self.port_name = port
+            try:
+                self._ser = serial.serial_for_url(port, baudrate=baud, timeout=0, write_timeout=0.2)
+            except (serial.SerialException, OSError, ValueError) as exc:
+                raise WheelsDeviceError(port, f"cannot open the port ({exc}); is the MCU plugged in?") from None
+        else:
+            self.port_name = getattr(port, "port", None) or repr(port)
+            self._ser = port
+            self._ser.timeout = 0
+        self._send_zeros(self._clock())
+        if ready_timeout_s is not None:
+            self._wait_ready(ready_timeout_s)
+
+    # -- commands ---------------------------------------------------------------
+
+    def set_speeds(self, right_radps: float, left_radps: float, now: float | None = None) -> tuple[float, float]:
+        """Command wheel speeds (rad/s); returns the speeds sent after the limit."""
+        with self._lock:
+            now = self._clock() if now is None else now
+            r, l = self.encoder.limit(right_radps, left_radps)
+            if self._write(self.encoder.encode(r, l)):
+                self.stats.commands += 1
+            if self._stale and self._last_cmd is not None:
+                log.info("wheel MCU on %s: commands resumed", self.port_name)
+            self._last_cmd = now
+            self._stale = False
+            self._commanded = (r, l)
+            return r, l
+
+    def tick(self, now: float | None = None) -> bool:
+        """The command watchdog; ``True`` when it wrote zero speeds now."""
+        with self._lock:
+            if self._closed:
+                return False
+            now = self._clock() if now is None else now
+            if not self._stale and (self._last_cmd is None or now - self._last_cmd > self.cmd_timeout_s):
+                self._stale = True
+                self.stats.watchdog_stops += 1
+                log.warning("wheel MCU on %s: no wheel command for %.2f s, stopping",
+                            self.port_name, self.cmd_timeout_s)
+                self._last_zero = None
+            if self._stale and (self._last_zero is None or now - self._last_zero >= self.keepalive_s):
+                self._send_zeros(now)
+                self.stats.keepalives += 1
+                return True
+            return False
+
+    def close(self) -> None:
+        """Send zero speeds and close the port (idempotent)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._send_zeros(self._clock())
+            try:
+                self._ser.flush()
+            except (serial.SerialException, OSError):
+                pass
+            self._closed = True
+            try:
+                self._ser.close()
+            except (serial.SerialException, OSError) as exc:
+                log.debug("wheel MCU on %s: close failed: %s", self.port_name, exc)
+
+    def __enter__(self) -> SerialWheels:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- encoder stream -----------------------------------------------------------
+
+    def poll(self) -> list[EncoderSample]:
+        """Encoder samples received since the last call (never blocks, never raises)."""
+        with self._lock:
+            if not self._closed:
+                self._read()
+            out, self._pending = self._pending, []
+            return out
+
+    def host_stamp_ns(self, mcu_stamp_ns: int) -> int:
+        """An MCU stamp (from :class:`EncoderSample`) on the host clock ``host_clock_ns``.
+
+        The offset is the smallest (arrival - MCU time) seen, relaxed by
+        ``clock_drift_ppm`` so it follows the two clocks' drift: the stamp is
+        the MCU's sampling instant plus the minimum transport latency.
+        """
+        off = self._offset_ns
+        if off is None:
+            return self._host_ns()
+        return int(mcu_stamp_ns + off)
+
+    @property
+    def commanded(self) -> tuple[float, float]:
+        """The last (right, left) speeds sent by ``set_speeds`` (rad/s; zeros when stale)."""
+        return (0.0, 0.0) if self._stale else self._commanded
+
+    @property
+    def stale(self) -> bool:
+        return self._stale
+
+    def stream_age_s(self, now: float | None = None) -> float:
+        """Seconds since the last encoder report (``inf`` before the first)."""
+        if self._last_report_mono is None:
+            return float("inf")
+        return (self._clock() if now is None else now) - self._last_report_mono
+
+    def status(self) -> dict[str, object]:
+        """Counters of the driver, the parser and the encoder, as one flat dict."""
+        with self._lock:
+            return {**asdict(self.stats),
+                    **{f"parser_{k}": v for k, v in asdict(self.parser.stats).items()},
+                    **{f"encoder_{k}": v for k, v in asdict(self.encoder.stats).items()},
+                    "stale": self._stale, "firmware": self.firmware, "last_error": self.last_error}
+
+    # -- internals ----------------------------------------------------------------
+
+    def _wait_ready(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._read()
+            if self._pending:
+                log.info("wheel MCU on %s: encoder stream up (firmware %r)", self.port_name, self.firmware)
+                return
+            if time.monotonic() >= deadline:
+                self.close()
+                raise WheelsDeviceError(
+                    self.port_name,
+                    f"no encoder report ('E ...') within {timeout_s:g} s; wrong port, baud or firmware?")
+            time.sleep(0.005)
+
+    def _send_zeros(self, now: float) -> None:
+        self._last_zero = now
+        self._write(self.encoder.encode(0.0, 0.0))
+
+    def _write(self, line: bytes) -> bool:
+        if self._closed:
+            return False
+        try:
+            self._ser.write(line)
+            return True
+        except (serial.SerialException, OSError) as exc:
+            self.stats.io_errors += 1
+            log.error("wheel MCU on %s: write failed: %s", self.port_name, exc)
+            return False
+
+    def _read(self) -> None:
+        try:
+            n = self._ser.in_waiting
+            data = self._ser.read(n) if n else b""
+        except (serial.SerialException, OSError) as exc:
+            self.stats.io_errors += 1
+            log.error("wheel MCU on %s: read failed: %s", self.port_name, exc)
+            return
+        if not data:
+            return
+        host_ns = self._host_ns()
+        mono = self._clock()
+        for msg in self.parser.feed(data):
+            if isinstance(msg, EncoderReport):
+                self._report(msg, host_ns, mono)
+            elif isinstance(msg, Hello):
+                self.firmware = msg.firmware
+                log.info("wheel MCU on %s: HELLO %r", self.port_name, msg.firmware)
+                if self._last_report_host_ns is not None:
+                    self._reset_pending = True
+            elif isinstance(msg, DeviceError):
+                self.stats.mcu_errors += 1
+                self.last_error = msg.reason
+                if self.stats.mcu_errors <= 10 or self.stats.mcu_errors % 100 == 0:
+                    log.warning("wheel MCU on %s: ERR %s (%d so far)",
+                                self.port_name, msg.reason, self.stats.mcu_errors)
+            else:
+                self.stats.unexpected += 1
+
+    def _report(self, msg: EncoderReport, host_ns: int, mono: float) -> None:
+        if self._last_report_host_ns is not None:
+            host_dt_us = max(0, (host_ns - self._last_report_host_ns) // 1000)
+            if not self._reset_pending and self._time.delta(msg.mcu_time_us) > host_dt_us + RESET_TOLERANCE_US:
+                self._reset_pending = True
+                log.warning("wheel MCU on %s: MCU timer jumped, assuming the MCU reset", self.port_name)
+            if self._reset_pending:
+                self._reset_pending = False
+                self.stats.mcu_resets += 1
+                self._time.rebase()
+                self._right.rebase()
+                self._left.rebase()
+                self._time_shift_us += max(1, host_dt_us)
+        t_us = self._time.update(msg.mcu_time_us) + self._time_shift_us
+        sample = EncoderSample(t_us * 1000, self._right.update(msg.right_count), self._left.update(msg.left_count))
+        self._last_report_host_ns = host_ns
+        self._last_report_mono = mono
+        self._track_offset(host_ns, sample.mcu_stamp_ns)
+        self.stats.samples += 1
+        self._pending.append(sample)
+
+    def _track_offset(self, host_ns: int, mcu_ns: int) -> None:
+        sample_off = host_ns - mcu_ns
+        if self._offset_ns is None:
+            self._offset_ns = float(sample_off)
+        else:
+            relaxed = self._offset_ns + self._drift * max(0, mcu_ns - self._offset_mcu_ns)
+            self._offset_ns = min(float(sample_off), relaxed)
+        self._offset_mcu_ns = mcu_ns

@@ -1,0 +1,61 @@
+"""Config of the wheels service's ``hardware`` backend (the serial motor MCU).
+
+Meant to sit in the wheels service config as a sub-table, e.g.
+``hardware: WheelsHardwareConfig`` loaded from::
+
+    [services.wheels.hardware]
+    port = "/dev/ttyACM1"
+    cmd_timeout_ms = 500
+
+The physical numbers (ticks per revolution, speed limit) come from
+``[model.karel]`` (:class:`shared.models.KarelModel`), not from here.
+``validate()`` raises ``ValueError``; :func:`shared.config.load` reports it
+with the file and section.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+
+
+@dataclass(frozen=True)
+class WheelsHardwareConfig:
+    port: str = "/dev/ttyACM0"       # device path or pyserial URL (socket://, rfc2217://)
+    baud: int = 115200
+    cmd_timeout_ms: float = 500.0    # no set_speeds for this long -> zeros
+    keepalive_ms: float = 200.0      # zeros repeated this often while stale
+    ready_timeout_ms: float = 3000.0  # first encoder report expected within this at open; 0 = don't wait
+    clock_drift_ppm: float = 1000.0  # bound on MCU vs host clock drift, for host stamps
+    poll_rate_hz: float = 100.0      # how often the service polls and ticks the driver
+
+    def validate(self) -> None:
+        if not self.port.strip():
+            raise ValueError("port must name the motor MCU's serial device")
+        if self.baud not in STANDARD_BAUDS:
+            raise ValueError(f"baud must be one of {list(STANDARD_BAUDS)}, got {self.baud}")
+        if not 0 < self.cmd_timeout_ms <= 10_000:
+            raise ValueError(f"cmd_timeout_ms must be in (0, 10000], got {self.cmd_timeout_ms}")
+        if not 0 < self.keepalive_ms <= self.cmd_timeout_ms:
+            raise ValueError(f"keepalive_ms must be in (0, cmd_timeout_ms], got {self.keepalive_ms}")
+        if self.ready_timeout_ms < 0:
+            raise ValueError(f"ready_timeout_ms must be >= 0, got {self.ready_timeout_ms}")
+        if not 0 <= self.clock_drift_ppm <= 100_000:
+            raise ValueError(f"clock_drift_ppm must be in [0, 100000], got {self.clock_drift_ppm}")
+        if not 0 < self.poll_rate_hz <= 1000:
+            raise ValueError(f"poll_rate_hz must be in (0, 1000], got {self.poll_rate_hz}")
+        if 1000.0 / self.poll_rate_hz > self.cmd_timeout_ms / 2:
+            raise ValueError(f"poll_rate_hz {self.poll_rate_hz} is too slow for cmd_timeout_ms "
+                             f"{self.cmd_timeout_ms}: tick at least twice per timeout")
+
+    def driver_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``SerialWheels(self.port, model, **kwargs)``."""
+        return {
+            "cmd_timeout_s": self.cmd_timeout_ms / 1000.0,
+            "baud": self.baud,
+            "keepalive_s": self.keepalive_ms / 1000.0,
+            "ready_timeout_s": self.ready_timeout_ms / 1000.0 if self.ready_timeout_ms > 0 else None,
+            "clock_drift_ppm": self.clock_drift_ppm,
+        }

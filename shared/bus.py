@@ -1,0 +1,188 @@
+"""The bus: a Zenoh session opened from the deploy file, typed in and out.
+
+* ``Bus(config, service)`` opens the session (peer on loopback, multicast
+  scouting off by default) and declares the service's liveliness token.
+* ``bus.publisher(key, schema)`` declares a publisher whose ``put`` encodes
+  the body with a header (source stamp, frame, sequence).
+* ``bus.subscribe(key)`` returns an :class:`Inbox`: the Zenoh callback only
+  decodes and appends to a bounded deque (``latest=True`` keeps only the
+  newest sample, for images), so a slow service never stalls the session.
+  Bad payloads are counted per key and logged once in a while, never raised.
+
+Always use the bus as a context manager: a Zenoh session left open keeps the
+process alive (PLATFORM-NOTES).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal
+
+import zenoh
+
+from shared import codec
+from shared.errors import DecodeError
+from shared.keys import Keys
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    namespace: str = "tandem"
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    connect: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False
+    lease_ms: int = 2000
+    hub_port: int = 7447            # loopback port of the launcher's discovery hub (0: any free port)
+    zenoh_config_file: str = ""     # optional JSON5 Zenoh config applied first (TLS, ACL...)
+
+    def validate(self) -> None:
+        Keys(self.namespace)
+        for ep in [*self.listen, *self.connect]:
+            if "/" not in ep:
+                raise ValueError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
+
+    def zenoh_config(self) -> zenoh.Config:
+        cfg = zenoh.Config.from_file(self.zenoh_config_file) if self.zenoh_config_file else zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.listen or self.mode != "client":
+            cfg.insert_json5("listen/endpoints", json.dumps(self.listen))
+        cfg.insert_json5("connect/endpoints", json.dumps(self.connect))
+        cfg.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        return cfg
+
+
+class Publisher:
+    """A declared publisher that encodes bodies under one schema."""
+
+    def __init__(self, pub: zenoh.Publisher, schema: str, frame: str):
+        self._pub, self.schema, self.frame, self.seq = pub, schema, frame, 0
+
+    def put(self, body: dict[str, Any], stamp_ns: int, frame: str | None = None) -> None:
+        self.seq += 1
+        self._pub.put(codec.encode(self.schema, body, stamp_ns, self.frame if frame is None else frame, self.seq))
+
+    def put_raw(self, payload: bytes) -> None:
+        """Publish an already encoded payload (replay)."""
+        self._pub.put(payload)
+
+    @property
+    def matched(self) -> bool:
+        return bool(self._pub.matching_status.matching)
+
+
+class Inbox:
+    """Decoded messages from one subscription, waiting for the service loop."""
+
+    def __init__(self, key: str, schema: str | None, depth: int, raw: bool = False):
+        self.key, self.schema, self.raw = key, schema, raw
+        self._q: collections.deque = collections.deque(maxlen=depth)
+        self._cv = threading.Condition()
+        self.received = self.dropped_bad = self.dropped_overflow = 0
+        self._last_warn = 0.0
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        self.received += 1
+        if self.raw:
+            item: tuple = (str(sample.key_expr), payload, time.time_ns())
+        else:
+            try:
+                item = (str(sample.key_expr), codec.decode(payload, self.schema))
+            except DecodeError as exc:
+                self.dropped_bad += 1
+                now = time.monotonic()
+                if now - self._last_warn > 5.0:
+                    self._last_warn = now
+                    log.warning("dropped bad payload on %s (%d so far): %s", sample.key_expr, self.dropped_bad, exc)
+                return
+        with self._cv:
+            if len(self._q) == self._q.maxlen:
+                self.dropped_overflow += 1
+            self._q.append(item)
+            self._cv.notify()
+
+    def drain(self) -> list:
+        """All waiting items, oldest first: (key, Message), or (key, bytes, receive_ns) when raw."""
+        with self._cv:
+            items = list(self._q)
+            self._q.clear()
+        return items
+
+    def messages(self) -> list[codec.Message]:
+        return [item[1] for item in self.drain()]
+
+    def latest(self) -> codec.Message | None:
+        items = self.drain()
+        return items[-1][1] if items else None
+
+    def wait(self, timeout: float) -> bool:
+        """Block until something is waiting or ``timeout`` s pass."""
+        with self._cv:
+            return self._cv.wait_for(lambda: bool(self._q), timeout)
+
+    def counters(self) -> dict[str, int]:
+        return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow}
+
+
+class Bus:
+    """One service's view of the bus."""
+
+    def __init__(self, config: BusConfig, service: str):
+        self.config, self.service, self.keys = config, service, Keys(config.namespace)
+        self.session: zenoh.Session | None = None
+        self._token = None
+        self._subs: list[tuple[zenoh.Subscriber, Inbox]] = []
+        self._queryables: list = []
+
+    def __enter__(self) -> "Bus":
+        self.session = zenoh.open(self.config.zenoh_config())
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.session is None:
+            return
+        for sub, _ in self._subs:
+            try:
+                sub.undeclare()
+            except zenoh.ZError:
+                pass
+        try:
+            if self._token is not None:
+                self._token.undeclare()
+        except zenoh.ZError:
+            pass
+        self.session.close()
+        self.session = None
+
+    def publisher(self, key: str, schema: str, frame: str = "") -> Publisher:
+        assert self.session is not None, "open the bus first"
+        return Publisher(self.session.declare_publisher(key), schema, frame)
+
+    def subscribe(self, key: str, schema: str | None = None, depth: int = 1000, latest: bool = False,
+                  raw: bool = False) -> Inbox:
+        """Subscribe ``key``; ``latest`` keeps only the newest; ``raw`` skips decoding."""
+        assert self.session is not None, "open the bus first"
+        inbox = Inbox(key, schema, 1 if latest else depth, raw)
+        sub = self.session.declare_subscriber(key, inbox._on_sample)
+        self._subs.append((sub, inbox))
+        return inbox
+
+    def queryable(self, key: str, handler: Callable[[zenoh.Query], None]) -> None:
+        assert self.session is not None, "open the bus first"
+        self._queryables.append(self.session.declare_queryable(key, handler))
+
+    def inbox_counters(self) -> dict[str, dict[str, int]]:
+        return {inbox.key: inbox.counters() for _, inbox in self._subs}

@@ -1,0 +1,158 @@
+"""The one codec of the bus: msgpack maps with a versioned header.
+
+``encode`` builds a payload; ``decode`` validates it against
+:data:`shared.messages.SCHEMAS` and raises :class:`DecodeError` (only that) on
+anything wrong: truncated bytes, a wrong version, a missing or mistyped field,
+a NaN or infinite float. Arrays travel as raw little-endian bytes with dtype
+and shape, never as lists.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from shared.errors import DecodeError
+from shared.messages import SCHEMAS
+
+VERSION = 1
+_ARRAY = re.compile(r"array\[([0-9*,]+)\]")
+_DTYPES = {"<f8", "<f4", "<i4", "<i8", "|u1", "<u2"}
+
+
+@dataclass
+class Message:
+    schema: str
+    stamp_ns: int
+    frame: str
+    seq: int
+    body: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.body[name]
+
+    def get(self, name: str, default: Any = None) -> Any:
+        return self.body.get(name, default)
+
+
+def _pack_value(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        arr = np.ascontiguousarray(value)
+        if arr.dtype.kind == "f":
+            arr = arr.astype("<f8", copy=False)
+        elif arr.dtype.kind in "iu" and arr.dtype.itemsize > 1:
+            arr = arr.astype("<i8", copy=False)
+        return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _pack_value(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_pack_value(v) for v in value]
+    return value
+
+
+def encode(schema: str, body: dict[str, Any], stamp_ns: int, frame: str = "", seq: int = 0) -> bytes:
+    """Pack a message. ``body`` may hold numpy arrays and scalars."""
+    if schema not in SCHEMAS:
+        raise ValueError(f"unknown schema {schema!r}")
+    return msgpack.packb(
+        {"v": VERSION, "schema": schema, "stamp_ns": int(stamp_ns), "frame": frame, "seq": int(seq),
+         "body": _pack_value(body)},
+        use_bin_type=True,
+    )
+
+
+def _unpack_array(value: Any, spec: str, where: str) -> np.ndarray:
+    if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
+        raise DecodeError(f"{where}: expected an array map with dtype, shape, data")
+    dtype, shape, data = value["dtype"], value["shape"], value["data"]
+    if dtype not in _DTYPES or not isinstance(shape, list) or not isinstance(data, bytes):
+        raise DecodeError(f"{where}: bad array header dtype={dtype!r} shape={shape!r}")
+    if not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise DecodeError(f"{where}: bad array shape {shape!r}")
+    want = _ARRAY.fullmatch(spec).group(1).split(",")  # type: ignore[union-attr]
+    if len(want) != len(shape) or any(w != "*" and int(w) != n for w, n in zip(want, shape)):
+        raise DecodeError(f"{where}: shape {shape} does not match {spec}")
+    dt = np.dtype(dtype)
+    if dt.itemsize * math.prod(shape) != len(data):
+        raise DecodeError(f"{where}: {len(data)} bytes do not fill shape {shape} of {dtype}")
+    arr = np.frombuffer(data, dtype=dt).reshape(shape)
+    if dt.kind == "f" and not np.all(np.isfinite(arr)):
+        raise DecodeError(f"{where}: array holds NaN or infinity")
+    return arr
+
+
+def _check(value: Any, spec: str, where: str) -> Any:
+    if spec.startswith("array["):
+        return _unpack_array(value, spec, where)
+    if spec == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise DecodeError(f"{where}: expected float, got {type(value).__name__}")
+        if not math.isfinite(value):
+            raise DecodeError(f"{where}: not a finite number")
+        return float(value)
+    if spec == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise DecodeError(f"{where}: expected int, got {type(value).__name__}")
+        return value
+    kinds = {"str": str, "bool": bool, "bytes": bytes}
+    if spec in kinds:
+        if not isinstance(value, kinds[spec]):
+            raise DecodeError(f"{where}: expected {spec}, got {type(value).__name__}")
+        return value
+    if spec == "any":
+        return value
+    raise DecodeError(f"{where}: schema uses unknown kind {spec!r}")
+
+
+def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -> Message:
+    """Unpack and validate a payload; raise DecodeError on anything wrong."""
+    try:
+        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several types: normalize to one
+        raise DecodeError(f"not a msgpack payload: {exc}") from None
+    if not isinstance(raw, dict):
+        raise DecodeError("payload is not a map")
+    if raw.get("v") != VERSION:
+        raise DecodeError(f"unsupported version {raw.get('v')!r} (this build speaks {VERSION})")
+    schema = raw.get("schema")
+    if schema not in SCHEMAS:
+        raise DecodeError(f"unknown schema {schema!r}")
+    if expect is not None and schema != expect:
+        raise DecodeError(f"expected schema {expect!r}, got {schema!r}")
+    stamp, frame, seq, body = raw.get("stamp_ns"), raw.get("frame"), raw.get("seq"), raw.get("body")
+    if isinstance(stamp, bool) or not isinstance(stamp, int) or stamp < 0:
+        raise DecodeError("header stamp_ns must be a non-negative int")
+    if not isinstance(frame, str) or isinstance(seq, bool) or not isinstance(seq, int):
+        raise DecodeError("header frame must be str and seq int")
+    if not isinstance(body, dict):
+        raise DecodeError("body must be a map")
+    out: dict[str, Any] = {}
+    for name, spec in SCHEMAS[schema].items():
+        optional = name.endswith("?")
+        name = name.rstrip("?")
+        if name not in body:
+            if optional:
+                continue
+            raise DecodeError(f"{schema}.{name}: missing")
+        out[name] = _check(body[name], spec, f"{schema}.{name}")
+    return Message(schema, stamp, frame, seq, out)
+
+
+def to_plain(value: Any) -> Any:
+    """A decoded body as JSON-friendly data (arrays as nested lists)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, bytes):
+        return f"<{len(value)} bytes>"
+    if isinstance(value, dict):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [to_plain(v) for v in value]
+    return value

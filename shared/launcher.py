@@ -1,0 +1,215 @@
+"""The launcher: one deploy file in, every service as its own OS process.
+
+``tandem launch deploy/sim.toml`` resolves the deploy file (run id, run
+folder, discovery hub endpoint, duration, scenario), writes it to
+``recordings/<run-id>/config.toml``, starts ``python -m services.<name>
+--deploy <that file>`` for every enabled service, prefixes their output with
+``[name]``, restarts a service that exits according to its
+``[services.<name>.launch]`` policy, and on Ctrl-C, SIGTERM or the end of
+``--duration`` stops the producers first and the recorder last, kills what
+does not stop within the grace period, and exits 0. Children get
+``PR_SET_PDEATHSIG`` so even a SIGKILLed launcher leaves no orphan.
+
+The launcher holds one Zenoh peer session listening on a loopback port: the
+services connect to it to discover each other (gossip) and then talk peer to
+peer; the launcher's session also watches their liveliness tokens.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import importlib
+import json
+import logging
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from shared.bus import Bus
+from shared.config import dump_toml, from_dict, read_toml
+from shared.errors import ConfigError
+from shared.runtime import Deployment, LaunchPolicy
+
+log = logging.getLogger("launcher")
+LAST_STOPPED = ("recorder",)       # stopped after everything else, so it records the end
+PR_SET_PDEATHSIG = 1
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def new_run_id() -> str:
+    return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(2)
+
+
+def _die_with_parent() -> None:
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def validate_services(dep: Deployment) -> dict[str, LaunchPolicy]:
+    """Check every service section against its config class; return launch policies."""
+    policies = {}
+    for name in dep.services:
+        policy = dep.launch_policy(name)
+        module = policy.module or f"services.{name}"
+        try:
+            config_module = importlib.import_module(f"{module}.config")
+        except ModuleNotFoundError:
+            raise ConfigError(f"{dep.path}: services.{name}: no service package {module!r}") from None
+        dep.service_config(name, config_module.CONFIG)
+        policies[name] = policy
+    return policies
+
+
+@dataclass
+class Child:
+    name: str
+    policy: LaunchPolicy
+    argv: list[str]
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    exits: list[int] = field(default_factory=list)
+    gave_up: bool = False
+
+    def start(self, out_lock: threading.Lock) -> None:
+        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
+        threading.Thread(target=self._pump, args=(self.proc, out_lock), daemon=True).start()
+
+    def _pump(self, proc: subprocess.Popen, out_lock: threading.Lock) -> None:
+        assert proc.stdout is not None
+        for raw in proc.stdout:
+            with out_lock:
+                sys.stdout.write(f"[{self.name}] {raw.decode(errors='replace')}")
+                sys.stdout.flush()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            assert self.proc is not None
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+
+class Launcher:
+    def __init__(self, deploy: str | Path, duration_s: float | None = None, scenario: str | None = None,
+                 run_id: str | None = None, port: int | None = None, grace_s: float = 5.0):
+        self.source = Path(deploy)
+        self.dep = Deployment.load(self.source)
+        self.policies = validate_services(self.dep)
+        run = self.dep.run
+        self.duration_s = run.duration_s if duration_s is None else duration_s
+        self.run_id = run_id or new_run_id()
+        self.run_dir = Path(run.recordings_dir) / self.run_id
+        self.port = port or self.dep.bus.hub_port or free_port()
+        self.scenario = scenario if scenario is not None else run.scenario
+        self.grace_s = grace_s
+        self._stop = threading.Event()
+        self._out_lock = threading.Lock()
+        self.children: dict[str, Child] = {}
+
+    def resolved(self) -> dict:
+        data = read_toml(self.source)
+        run = data.setdefault("run", {})
+        run.update(run_id=self.run_id, run_dir=str(self.run_dir), hub=f"tcp/127.0.0.1:{self.port}",
+                   duration_s=float(self.duration_s), scenario=self.scenario or "")
+        return data
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        log.info("%s: stopping all services", signal.Signals(signum).name)
+        self._stop.set()
+
+    def run(self) -> int:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        resolved_path = self.run_dir / "config.toml"
+        resolved_path.write_text(f"# resolved deploy file of run {self.run_id} (from {self.source})\n"
+                                 + dump_toml(self.resolved()))
+        dep = Deployment.load(resolved_path)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+        hub_cfg = dataclasses.replace(dep.bus, listen=[dep.run.hub], connect=[])
+        log.info("run %s -> %s (%d services, hub %s)", self.run_id, self.run_dir, len(self.policies), dep.run.hub)
+        with Bus(hub_cfg, "launcher"):
+            for name, policy in self.policies.items():
+                if not policy.enabled:
+                    continue
+                module = policy.module or f"services.{name}"
+                child = Child(name, policy, [sys.executable, "-m", module, "--deploy", str(resolved_path)])
+                self.children[name] = child
+                child.start(self._out_lock)
+            t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
+            while not self._stop.is_set():
+                if t_end is not None and time.monotonic() >= t_end:
+                    log.info("duration of %.1f s reached", self.duration_s)
+                    break
+                self._supervise()
+                self._stop.wait(0.1)
+            self._shutdown()
+        self._write_summary()
+        return 0
+
+    def _supervise(self) -> None:
+        for child in self.children.values():
+            if child.alive() or child.gave_up or child.proc is None:
+                continue
+            rc = child.proc.returncode
+            child.exits.append(rc)
+            p = child.policy
+            wanted = p.restart == "always" or (p.restart == "on-failure" and rc != 0)
+            if not wanted:
+                log.info("%s exited with %s; policy %s: not restarting", child.name, rc, p.restart)
+                child.gave_up = True
+            elif child.restarts >= p.max_restarts:
+                log.error("%s exited with %s; gave up after %d restarts", child.name, rc, child.restarts)
+                child.gave_up = True
+            else:
+                child.restarts += 1
+                log.warning("%s exited with %s; restart %d/%d", child.name, rc, child.restarts, p.max_restarts)
+                time.sleep(p.restart_delay_s)
+                child.start(self._out_lock)
+
+    def _stop_group(self, children: list[Child]) -> None:
+        for c in children:
+            c.signal(signal.SIGINT)
+        deadline = time.monotonic() + self.grace_s
+        while any(c.alive() for c in children) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for c in children:
+            if c.alive():
+                log.warning("%s did not stop within %.1f s: killing it", c.name, self.grace_s)
+                c.signal(signal.SIGKILL)
+                assert c.proc is not None
+                c.proc.wait()
+
+    def _shutdown(self) -> None:
+        first = [c for n, c in self.children.items() if n not in LAST_STOPPED]
+        last = [c for n, c in self.children.items() if n in LAST_STOPPED]
+        self._stop_group(first)
+        self._stop_group(last)
+        for c in self.children.values():
+            if c.proc is not None and not c.gave_up:
+                c.exits.append(c.proc.returncode)
+
+    def _write_summary(self) -> None:
+        summary = {"run_id": self.run_id, "services": {
+            n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up} for n, c in self.children.items()}}
+        (self.run_dir / "launcher.json").write_text(json.dumps(summary, indent=2))

@@ -1,0 +1,200 @@
+"""The process runtime every service shares.
+
+``Service(name, ConfigClass)`` parses the command line the launcher gives
+(``--deploy FILE [--run-dir DIR]``), loads the service's section
+``[services.<name>]`` and the shared ``[model.*]`` and ``[bus]`` sections,
+sets up logging prefixed with the service name, and turns SIGINT/SIGTERM into
+a stop flag. ``service.loop(rate_hz)`` is a fixed-rate loop that counts
+overruns and ends on the stop flag; ``run(main)`` maps a ConfigError to exit
+code 2 with a one-line message instead of a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from shared.bus import Bus, BusConfig
+from shared.config import from_dict, read_toml
+from shared.errors import ConfigError
+from shared.models import Models
+
+log = logging.getLogger(__name__)
+C = TypeVar("C")
+
+
+@dataclass(frozen=True)
+class LaunchPolicy:
+    """How the launcher runs a service (``[services.<name>.launch]``)."""
+    enabled: bool = True
+    restart: Literal["always", "on-failure", "never"] = "on-failure"
+    max_restarts: int = 5
+    restart_delay_s: float = 0.5
+    module: str = ""                 # default: services.<name>
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``[run]``: what the whole deployment shares."""
+    duration_s: float = 0.0          # 0: until Ctrl-C
+    seed: int = 1
+    recordings_dir: str = "recordings"
+    scenario: str = ""               # planner scenario file (the executor's mission)
+    run_id: str = ""                 # filled in by the launcher
+    run_dir: str = ""                # filled in by the launcher
+    hub: str = ""                    # filled in by the launcher: discovery endpoint
+
+
+@dataclass(frozen=True)
+class Deployment:
+    """A whole deploy file, with each service section left raw."""
+    path: Path
+    run: RunConfig
+    bus: BusConfig
+    model: Models
+    services: dict[str, dict[str, Any]]
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Deployment":
+        path = Path(path)
+        data = read_toml(path)
+        unknown = sorted(set(data) - {"run", "bus", "model", "services"})
+        if unknown:
+            raise ConfigError(f"{path}: unknown section [{unknown[0]}] (known: run, bus, model, services)")
+        services = data.get("services", {})
+        if not isinstance(services, dict) or not all(isinstance(v, dict) for v in services.values()):
+            raise ConfigError(f"{path}: [services.<name>] must be tables")
+        return cls(
+            path=path,
+            run=from_dict(RunConfig, data.get("run", {}), f"{path}: run"),
+            bus=from_dict(BusConfig, data.get("bus", {}), f"{path}: bus"),
+            model=from_dict(Models, data.get("model", {}), f"{path}: model"),
+            services=services,
+        )
+
+    def launch_policy(self, name: str) -> LaunchPolicy:
+        return from_dict(LaunchPolicy, self.services[name].get("launch", {}), f"{self.path}: services.{name}.launch")
+
+    def service_config(self, name: str, cls: type[C]) -> C:
+        section = {k: v for k, v in self.services.get(name, {}).items() if k != "launch"}
+        return from_dict(cls, section, f"{self.path}: services.{name}")
+
+    def seed_for(self, name: str) -> int:
+        """A stable per-service seed derived from the run seed."""
+        digest = hashlib.sha256(f"{self.run.seed}:{name}".encode()).digest()
+        return int.from_bytes(digest[:4], "little")
+
+
+def setup_logging(name: str, level: int = logging.INFO) -> None:
+    logging.basicConfig(level=level, stream=sys.stderr, force=True,
+                        format=f"%(asctime)s.%(msecs)03d {name} %(levelname)s %(message)s", datefmt="%H:%M:%S")
+
+
+class Service:
+    """One running service: its config, its stop flag, its loops."""
+
+    def __init__(self, name: str, config_cls: type[C] | None = None, argv: list[str] | None = None):
+        parser = argparse.ArgumentParser(prog=f"services.{name}")
+        parser.add_argument("--deploy", default="deploy/sim.toml", help="deploy file (TOML)")
+        parser.add_argument("--log-level", default="INFO")
+        args = parser.parse_args(argv)
+        self.name = name
+        setup_logging(name, getattr(logging, args.log_level.upper(), logging.INFO))
+        self.deployment = Deployment.load(args.deploy)
+        self.config = self.deployment.service_config(name, config_cls) if config_cls else None
+        self.models = self.deployment.model
+        self.seed = self.deployment.seed_for(name)
+        self.run_dir = Path(self.deployment.run.run_dir) if self.deployment.run.run_dir else None
+        self.stop = threading.Event()
+        self.overruns = 0
+        self.counters: dict[str, int] = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        log.info("received %s, stopping", signal.Signals(signum).name)
+        self.stop.set()
+
+    def bus(self) -> Bus:
+        bus_cfg = self.deployment.bus
+        hub = self.deployment.run.hub
+        if hub and hub not in bus_cfg.connect:
+            bus_cfg = dataclasses.replace(bus_cfg, connect=[*bus_cfg.connect, hub])
+        return Bus(bus_cfg, self.name)
+
+    def count(self, what: str, n: int = 1) -> None:
+        self.counters[what] = self.counters.get(what, 0) + n
+
+    def loop(self, rate_hz: float) -> Iterator[int]:
+        """Yield wall-clock ``time.time_ns()`` at ``rate_hz`` until stopped.
+
+        A tick that starts later than one period after its deadline counts as
+        an overrun; the schedule then restarts from now (no burst catch-up).
+        """
+        period = 1.0 / rate_hz
+        next_t = time.monotonic()
+        while not self.stop.is_set():
+            yield time.time_ns()
+            next_t += period
+            now = time.monotonic()
+            if now - next_t > period:
+                self.overruns += 1
+                next_t = now
+            else:
+                self.stop.wait(max(0.0, next_t - now))
+
+    def every(self, period_s: float) -> Callable[[], bool]:
+        """A cheap 'is it time yet?' check for periodic side jobs."""
+        last = [0.0]
+
+        def due() -> bool:
+            now = time.monotonic()
+            if now - last[0] >= period_s:
+                last[0] = now
+                return True
+            return False
+
+        return due
+
+    def health(self, bus: Bus) -> dict[str, Any]:
+        return {"overruns": self.overruns, **self.counters,
+                "inboxes": bus.inbox_counters()}
+
+
+def run(main: Callable[[], None]) -> None:
+    """Run a service's main; config errors exit 2 with one clear line."""
+    try:
+        main()
+    except ConfigError as exc:
+        logging.getLogger("tandem").error("config error: %s", exc)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        pass
+    sys.exit(0)
+
+
+@dataclass
+class StatusPublisher:
+    """Publish a service's health counters at 1 Hz on its status key."""
+    service: Service
+    bus: Bus
+    extra: Callable[[], dict[str, Any]] = field(default=lambda: {})
+
+    def __post_init__(self) -> None:
+        self._pub = self.bus.publisher(self.bus.keys.service_status(self.service.name), "status")
+        self._due = self.service.every(1.0)
+
+    def maybe_publish(self) -> None:
+        if self._due():
+            self._pub.put({"state": "running", "fields": {**self.service.health(self.bus), **self.extra()}},
+                          time.time_ns())

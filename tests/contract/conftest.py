@@ -1,0 +1,102 @@
+"""Shared plumbing for device contract tests: a fake serial device on a pseudo-terminal.
+
+The code under test opens ``device.port`` (the pty's slave path) like a real
+serial port; the fake device runs in a thread on the master side, sees the
+exact bytes the host wrote and answers through ``handler(device, line)``.
+Loopback only, no network, threads always stopped by the fixture.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable, Iterator
+
+import pytest
+
+Handler = Callable[["PtyDevice", bytes], None]
+
+
+class PtyDevice:
+    """A fake serial device; ``received`` holds ``(monotonic_time, line)`` in order."""
+
+    def __init__(self, handler: Handler | None = None):
+        self.handler = handler
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo, no newline translation, before the host opens it
+        self.port = os.ttyname(self._slave)
+        self.received: list[tuple[float, bytes]] = []
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._buf = bytearray()
+        self._thread = threading.Thread(target=self._run, name="pty-device", daemon=True)
+        self._thread.start()
+
+    def write(self, data: bytes) -> None:
+        os.write(self.master, data)
+
+    def lines(self) -> list[bytes]:
+        with self._cond:
+            return [line for _, line in self.received]
+
+    def wait_lines(self, n: int, timeout_s: float = 2.0) -> list[bytes]:
+        """Block until at least ``n`` lines came in (or fail the test)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while len(self.received) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"device got {len(self.received)} lines, wanted {n}: "
+                                         f"{[line for _, line in self.received]}")
+                self._cond.wait(left)
+            return [line for _, line in self.received]
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        for fd in (self.master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self.master], [], [], 0.01)
+                if not ready:
+                    continue
+                chunk = os.read(self.master, 4096)
+            except OSError:
+                return
+            now = time.monotonic()
+            self._buf += chunk
+            while (i := self._buf.find(b"\n")) >= 0:
+                line = bytes(self._buf[: i + 1])
+                del self._buf[: i + 1]
+                with self._cond:
+                    self.received.append((now, line))
+                    self._cond.notify_all()
+                if self.handler is not None:
+                    try:
+                        self.handler(self, line)
+                    except OSError:
+                        return
+
+
+@pytest.fixture
+def pty_device() -> Iterator[Callable[..., PtyDevice]]:
+    """Factory: ``pty_device(handler)`` starts a fake device; all are stopped after the test."""
+    made: list[PtyDevice] = []
+
+    def make(handler: Handler | None = None) -> PtyDevice:
+        dev = PtyDevice(handler)
+        made.append(dev)
+        return dev
+
+    yield make
+    for dev in made:
+        dev.stop()
