@@ -56,7 +56,7 @@ class Keys:
             raise AttributeError(f"no bus key named {name!r}") from None
         return f"{self.namespace}/{path}"
 
-    def service_status(self, service: str) -> str:
+    def status_of(self, service: str) -> str:
         return f"{self.namespace}/service/{service}/status"
 
     def alive(self, service: str) -> str:

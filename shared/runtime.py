@@ -191,7 +191,7 @@ class StatusPublisher:
     extra: Callable[[], dict[str, Any]] = field(default=lambda: {})
 
     def __post_init__(self) -> None:
-        self._pub = self.bus.publisher(self.bus.keys.service_status(self.service.name), "status")
+        self._pub = self.bus.publisher(self.bus.keys.status_of(self.service.name), "status")
         self._due = self.service.every(1.0)
 
     def maybe_publish(self) -> None:

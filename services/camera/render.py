@@ -183,6 +183,22 @@ class _Canvas:
         cv2.fillConvexPoly(self.img, pts, int(shade), cv2.LINE_8, _SHIFT)
 
 
+def add_noise(img: np.ndarray, noise_std: float, rng: np.random.Generator | int | None) -> np.ndarray:
+    """Add zero-mean Gaussian grey noise (std in grey levels), saturating at 0 and 255.
+
+    One random byte per pixel indexes a 256-entry inverse-CDF table of the
+    normal distribution (a 256-level quantized Gaussian): ~10× faster than
+    ``Generator.normal`` and reproducible from the seed.
+    """
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
+    idx = np.frombuffer(gen.bytes(img.size), np.uint8).reshape(img.shape)
+    table = np.round(_NOISE_TABLE * noise_std)
+    pos = np.clip(table, 0, 255).astype(np.uint8)
+    neg = np.clip(-table, 0, 255).astype(np.uint8)
+    # each pixel gets either a positive or a negative part, so saturation is exact
+    return cv2.subtract(cv2.add(img, cv2.LUT(idx, pos)), cv2.LUT(idx, neg))
+
+
 def _as_prisms(obstacles) -> list[Prism]:
     return [o if isinstance(o, Prism) else obstacle_prism(o) for o in (obstacles or ())]
 
@@ -230,9 +246,5 @@ def render(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | None,
     if s > 1:
         img = cv2.resize(img, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
     if noise_std > 0:
-        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
-        idx = np.frombuffer(gen.bytes(img.size), np.uint8).reshape(img.shape)
-        table = np.round(_NOISE_TABLE * noise_std).astype(np.int16)
-        noisy = img.astype(np.int16) + table[idx]
-        img = np.clip(noisy, 0, 255).astype(np.uint8)
+        img = add_noise(img, noise_std, rng)
     return img

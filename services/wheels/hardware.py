@@ -124,7 +124,7 @@ class SerialWheels:
         self._last_report_host_ns: int | None = None
         self._last_report_mono: float | None = None
         self._reset_pending = False
-        self._offset_ns: float | None = None
+        self._offset_ns: int | None = None
         self._offset_mcu_ns = 0
         self._pending: list[EncoderSample] = []
 
@@ -218,7 +218,7 @@ class SerialWheels:
         off = self._offset_ns
         if off is None:
             return self._host_ns()
-        return int(mcu_stamp_ns + off)
+        return mcu_stamp_ns + off
 
     @property
     def commanded(self) -> tuple[float, float]:
@@ -327,8 +327,8 @@ class SerialWheels:
     def _track_offset(self, host_ns: int, mcu_ns: int) -> None:
         sample_off = host_ns - mcu_ns
         if self._offset_ns is None:
-            self._offset_ns = float(sample_off)
-        else:
-            relaxed = self._offset_ns + self._drift * max(0, mcu_ns - self._offset_mcu_ns)
-            self._offset_ns = min(float(sample_off), relaxed)
+            self._offset_ns = sample_off
+        else:  # integers: host stamps are ~1.7e18 ns, beyond float64's exact range
+            relaxed = self._offset_ns + int(self._drift * max(0, mcu_ns - self._offset_mcu_ns))
+            self._offset_ns = min(sample_off, relaxed)
         self._offset_mcu_ns = mcu_ns

@@ -234,10 +234,16 @@ def test_geometric_correction_sets_perpendicular_coordinate_and_heading():
     assert geo.Sigma is None and geo.counters["accepted"] == 2
 
 
-def test_disturbance_ekf_recovers_geometric_worse():
-    """Thesis §5 robustness: 10× wheel-noise variance for a while; the EKF returns to the truth."""
-    ekf, errs, _ = run_all(seed=21, duration_s=30.0)
-    assert pos_rms(errs["ekf"][-250:]) < 0.03
+def test_disturbance_ekf_recovers_and_stays_best():
+    """Thesis §5 robustness: 10× wheel-noise variance for 6 s; the EKF (told by noise_scale) keeps
+    tracking and returns to the truth; odometry is left with the error."""
+    _, errs, nees = run_all(seed=21, duration_s=30.0, disturb=(8.0, 14.0))
+    during, after = slice(400, 700), slice(-250, None)
+    assert pos_rms(errs["ekf"][during]) < 0.015
+    assert pos_rms(errs["ekf"][after]) < 0.01
+    assert pos_rms(errs["odo"][after]) > 10 * pos_rms(errs["ekf"][after])
+    assert pos_rms(errs["geo"][after]) > 2 * pos_rms(errs["ekf"][after])
+    assert nees.mean() < 5.0
 
 
 def test_invalid_inputs_are_counted_not_raised():

@@ -1,0 +1,88 @@
+"""Sub-pixel helpers shared by the detectors: bilinear sampling, level crossings, line fits.
+
+Image coordinates are pixels (u right, v down) with pixel centres at integer
+values, as in :class:`~shared.models.CameraModel`.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def as_gray(image: np.ndarray) -> np.ndarray:
+    """A uint8 single-channel view of ``image`` (grey or BGR)."""
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return image
+
+
+def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear grey values (float32) at float pixel positions (arrays of one shape).
+
+    Exact bilinear interpolation in numpy (cv2.remap quantizes positions to
+    1/32 px); positions are clamped to the image.
+    """
+    h, w = gray.shape
+    u = np.clip(np.asarray(u, np.float32), 0, w - 1.001)
+    v = np.clip(np.asarray(v, np.float32), 0, h - 1.001)
+    u0, v0 = u.astype(np.intp), v.astype(np.intp)
+    fu, fv = u - u0, v - v0
+    flat = gray.reshape(-1)
+    i = v0 * w + u0
+    a, b = flat[i].astype(np.float32), flat[i + 1].astype(np.float32)
+    c, d = flat[i + w].astype(np.float32), flat[i + w + 1].astype(np.float32)
+    return (a + (b - a) * fu) * (1 - fv) + (c + (d - c) * fu) * fv
+
+
+def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | float) -> np.ndarray:
+    """Position along ``s`` where each row of ``profiles`` rises through ``level``.
+
+    profiles: (N, M) values sampled at the M abscissae ``s`` (ascending).
+    Of all rising crossings of a row the one nearest s = 0 is returned
+    (linear interpolation); NaN for rows without one.
+    """
+    lev = np.broadcast_to(np.asarray(level, np.float32).reshape(-1, 1), (profiles.shape[0], 1))
+    a, b = profiles[:, :-1], profiles[:, 1:]
+    rising = (a < lev) & (b >= lev)
+    frac = (lev - a) / np.where(b - a == 0, 1, b - a)
+    pos = s[:-1] + frac * (s[1:] - s[:-1])
+    pos = np.where(rising, pos, np.inf)
+    k = np.argmin(np.abs(pos), axis=1)
+    out = pos[np.arange(len(pos)), k]
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.15
+             ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray] | None:
+    """Total-least-squares line through (N, 2) points, with one outlier-rejection pass.
+
+    Returns (point on line, unit direction, rms residual px, inlier mask) or
+    None with fewer than 3 points.
+    """
+    pts = np.asarray(points, float)
+    mask = np.all(np.isfinite(pts), axis=1)
+    for _ in range(2):
+        if mask.sum() < 3:
+            return None
+        p = pts[mask]
+        c = p.mean(axis=0)
+        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+        direction, normal = vt[0], vt[1]
+        res = np.abs((pts - c) @ normal)
+        rms = float(np.sqrt(np.mean(res[mask] ** 2)))
+        new = np.isfinite(res) & (res <= max(reject_sigma * rms, min_tol))
+        if np.array_equal(new, mask):
+            break
+        mask = new
+    return c, direction, rms, mask
+
+
+def intersect(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray) -> np.ndarray | None:
+    """Intersection of the lines p1 + t·d1 and p2 + s·d2 (None if nearly parallel)."""
+    a = np.array([[d1[0], -d2[0]], [d1[1], -d2[1]]])
+    if abs(np.linalg.det(a)) < 1e-9:
+        return None
+    t, _ = np.linalg.solve(a, p2 - p1)
+    return p1 + t * d1

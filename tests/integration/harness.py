@@ -1,0 +1,138 @@
+"""Run a real deployment for a test: the launcher and its services as OS processes.
+
+Everything is on loopback: the launcher's hub on a free port, every service
+listening on 127.0.0.1:0. Processes are stopped by process id.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import zenoh
+
+from shared.config import dump_toml, read_toml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def deep_update(base: dict, over: dict) -> dict:
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            deep_update(base[k], v)
+        else:
+            base[k] = v
+    return base
+
+
+def write_deploy(tmp: Path, overrides: dict | None = None, source: str = "deploy/sim.toml") -> tuple[Path, int]:
+    data = read_toml(ROOT / source)
+    port = free_port()
+    deep_update(data, {"run": {"recordings_dir": str(tmp / "recordings")}, "bus": {"hub_port": port}})
+    deep_update(data, overrides or {})
+    path = tmp / "deploy.toml"
+    path.write_text(dump_toml(data))
+    return path, port
+
+
+def children_of(pid: int) -> dict[int, str]:
+    """Direct children of ``pid``: {child pid: command line}."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                out[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def pid_of(launcher_pid: int, service: str) -> int | None:
+    for pid, cmd in children_of(launcher_pid).items():
+        if f"-m services.{service} " in cmd:
+            return pid
+    return None
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def client_session(port: int) -> zenoh.Session:
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    return zenoh.open(cfg)
+
+
+class Run:
+    def __init__(self, proc: subprocess.Popen, deploy: Path, port: int, log_path: Path):
+        self.proc, self.deploy, self.port, self.log_path = proc, deploy, port, log_path
+
+    @property
+    def recordings(self) -> Path:
+        return Path(read_toml(self.deploy)["run"]["recordings_dir"])
+
+    def run_dir(self) -> Path:
+        dirs = [d for d in self.recordings.iterdir() if d.is_dir()]
+        assert len(dirs) == 1, dirs
+        return dirs[0]
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        return self.proc.wait(timeout)
+
+
+@contextmanager
+def launched(tmp: Path, overrides: dict | None = None, extra_args: list[str] | None = None,
+             source: str = "deploy/sim.toml"):
+    deploy, port = write_deploy(tmp, overrides, source)
+    log_path = tmp / "launcher.log"
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "launch", str(deploy), *(extra_args or [])],
+                                cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    run = Run(proc, deploy, port, log_path)
+    try:
+        yield run
+    finally:
+        if proc.poll() is None:
+            for pid in children_of(proc.pid):
+                os.kill(pid, signal.SIGKILL)
+            proc.kill()
+            proc.wait(10)
+
+
+def wait_for(cond, timeout: float, step: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(step)
+    return bool(cond())

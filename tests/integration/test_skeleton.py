@@ -1,0 +1,80 @@
+"""The walking skeleton as real processes on a real Zenoh session on loopback."""
+
+import threading
+import time
+
+import numpy as np
+from rerun.chunk import RrdReader
+
+from shared import codec
+from shared.keys import Keys
+from tests.integration.harness import children_of, client_session, launched, pid_alive, pid_of, wait_for
+
+K = Keys()
+
+
+class Counter:
+    def __init__(self):
+        self.stamps, self.bad, self.lock = [], 0, threading.Lock()
+
+    def __call__(self, sample):
+        try:
+            msg = codec.decode(sample.payload.to_bytes())
+        except Exception:
+            self.bad += 1
+            return
+        with self.lock:
+            self.stamps.append(msg.stamp_ns)
+
+    def rate_over(self, seconds: float) -> float:
+        with self.lock:
+            n0 = len(self.stamps)
+        time.sleep(seconds)
+        with self.lock:
+            return (len(self.stamps) - n0) / seconds
+
+
+def test_launch_flow_restart_and_clean_stop(tmp_path):
+    with launched(tmp_path) as run:
+        with client_session(run.port) as session:
+            ticks, poses = Counter(), Counter()
+            alive = set()
+            subs = [session.declare_subscriber(K.ticks, ticks), session.declare_subscriber(K.karel_pose, poses),
+                    session.liveliness().declare_subscriber(K.alive_all, history=True,
+                                                           handler=lambda s: alive.add(str(s.key_expr)))]
+            assert wait_for(lambda: len(ticks.stamps) > 20 and len(poses.stamps) > 20, 30), run.output()
+            tick_rate, pose_rate = ticks.rate_over(3.0), poses.rate_over(2.0)
+            assert 40 <= tick_rate <= 60, tick_rate
+            assert 40 <= pose_rate <= 60, pose_rate
+            assert ticks.bad == 0 and poses.bad == 0
+            stamps = np.array(ticks.stamps)
+            assert np.all(np.diff(stamps) > 0), "ticks carry increasing source stamps"
+            assert {K.alive(s) for s in ("world", "wheels", "karel_ekf", "recorder", "mission")} <= alive
+
+            # SIGKILL the wheel driver: the launcher restarts it and ticks resume
+            old = pid_of(run.proc.pid, "wheels")
+            assert old is not None
+            import os
+            import signal
+            os.kill(old, signal.SIGKILL)
+            assert wait_for(lambda: (p := pid_of(run.proc.pid, "wheels")) is not None and p != old, 15), run.output()
+            n = len(ticks.stamps)
+            assert wait_for(lambda: len(ticks.stamps) > n + 25, 20), "ticks did not resume after the restart"
+            for s in subs:
+                s.undeclare()
+
+        pids = list(children_of(run.proc.pid))
+        assert len(pids) == 5
+        assert run.stop() == 0, run.output()
+        assert not any(pid_alive(p) for p in pids), "a service outlived the launcher"
+        out = run.output()
+        assert "wheels exited with -9; restart 1/5" in out
+
+        run_dir = run.run_dir()
+        assert (run_dir / "config.toml").exists()
+        import json
+        summary = json.loads((run_dir / "launcher.json").read_text())
+        assert summary["services"]["wheels"]["restarts"] == 1
+        assert summary["services"]["world"]["restarts"] == 0
+        entities = {chunk.entity_path for chunk in RrdReader(run_dir / "run.rrd").stream()}
+        assert "/map/karel/ekf" in entities and "/map/karel/truth" in entities, sorted(entities)
