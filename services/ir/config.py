@@ -79,3 +79,6 @@ class IrConfig:
     def commander_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``IrCommander(transmitter, **kwargs)``."""
         return {"min_gap_s": self.min_gap_s, "stale_s": self.stale_s, "stop_at_start": self.stop_at_start}
+
+
+CONFIG = IrConfig

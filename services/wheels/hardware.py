@@ -10,10 +10,13 @@ service calls, from its loop:
   called for ``cmd_timeout_s`` it sends zero speeds itself, and repeats them
   every ``keepalive_s`` while commands stay stale (a lost zero line cannot
   leave Karel driving; it also feeds the MCU's own watchdog);
-- ``poll()`` often (>= 50 Hz): the encoder reports received since the last
-  call, as :class:`EncoderSample` with unwrapped cumulative tick counts and
-  an unwrapped MCU time stamp; :meth:`SerialWheels.host_stamp_ns` maps that
-  stamp onto the host clock (for the bus message's ``stamp_ns``);
+- ``poll(now_ns)`` often (>= 50 Hz): the encoder reports received since the
+  last call, as :class:`EncoderSample` ``(stamp_ns, right_ticks, left_ticks)``
+  with unwrapped cumulative tick counts. ``stamp_ns`` is the instant the MCU
+  sampled the counters, on the host clock (``host_clock_ns``, by default
+  ``time.time_ns``, the bus clock; strictly increasing), or with
+  ``stamps="mcu"`` the unwrapped MCU timer in ns. ``poll`` also runs
+  ``tick()``, so a loop that polls gets the watchdog for free;
 - ``close()`` at exit: sends zeros and closes the port.
 
 Failure behaviour: a port that cannot be opened, or (with
@@ -32,7 +35,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import serial
 
@@ -62,8 +65,8 @@ class WheelsDeviceError(TandemError):
 
 
 class EncoderSample(NamedTuple):
-    """One encoder report: MCU time (ns, unwrapped) and cumulative ticks per wheel."""
-    mcu_stamp_ns: int
+    """One encoder report: sampling instant (ns; host or MCU clock) and cumulative ticks."""
+    stamp_ns: int
     right_ticks: int
     left_ticks: int
 
@@ -94,12 +97,16 @@ class SerialWheels:
         keepalive_s: float = 0.2,
         ready_timeout_s: float | None = 3.0,
         clock_drift_ppm: float = 1000.0,
+        stamps: Literal["host", "mcu"] = "host",
         clock: Callable[[], float] = time.monotonic,
         host_clock_ns: Callable[[], int] = time.time_ns,
     ):
         model.validate()
         if cmd_timeout_s <= 0 or keepalive_s <= 0:
             raise ValueError("cmd_timeout_s and keepalive_s must be positive")
+        if stamps not in ("host", "mcu"):
+            raise ValueError(f"stamps must be 'host' or 'mcu', got {stamps!r}")
+        self.stamps = stamps
         self.model = model
         self.cmd_timeout_s = float(cmd_timeout_s)
         self.keepalive_s = float(keepalive_s)
@@ -126,7 +133,8 @@ class SerialWheels:
         self._reset_pending = False
         self._offset_ns: int | None = None
         self._offset_mcu_ns = 0
-        self._pending: list[EncoderSample] = []
+        self._pending: list[EncoderSample] = []   # stamped with unwrapped MCU time
+        self._last_out_ns: int | None = None
 
         if isinstance(port, str):
             self.port_name = port
@@ -138,6 +146,10 @@ class SerialWheels:
             self.port_name = getattr(port, "port", None) or repr(port)
             self._ser = port
             self._ser.timeout = 0
+        try:
+            self._ser.reset_input_buffer()  # reports buffered before we opened are stale
+        except (serial.SerialException, OSError):
+            pass
         self._send_zeros(self._clock())
         if ready_timeout_s is not None:
             self._wait_ready(ready_timeout_s)
@@ -200,16 +212,31 @@ class SerialWheels:
 
     # -- encoder stream -----------------------------------------------------------
 
-    def poll(self) -> list[EncoderSample]:
-        """Encoder samples received since the last call (never blocks, never raises)."""
+    def poll(self, now_ns: int | None = None) -> list[EncoderSample]:
+        """Encoder samples received since the last call (never blocks, never raises).
+
+        ``now_ns``: the host time of this poll on the ``host_clock_ns`` clock
+        (the arrival time of the bytes read now); by default ``host_clock_ns()``.
+        """
         with self._lock:
-            if not self._closed:
-                self._read()
-            out, self._pending = self._pending, []
+            if self._closed:
+                return []
+            self.tick()
+            self._read(now_ns)
+            raw, self._pending = self._pending, []
+            if self.stamps == "mcu":
+                return raw
+            out = []
+            for s in raw:
+                stamp = self.host_stamp_ns(s.stamp_ns)
+                if self._last_out_ns is not None and stamp <= self._last_out_ns:
+                    stamp = self._last_out_ns + 1  # the offset estimate dropped: keep stamps increasing
+                self._last_out_ns = stamp
+                out.append(s._replace(stamp_ns=stamp))
             return out
 
     def host_stamp_ns(self, mcu_stamp_ns: int) -> int:
-        """An MCU stamp (from :class:`EncoderSample`) on the host clock ``host_clock_ns``.
+        """An unwrapped MCU stamp (``stamps="mcu"``) on the host clock ``host_clock_ns``.
 
         The offset is the smallest (arrival - MCU time) seen, relaxed by
         ``clock_drift_ppm`` so it follows the two clocks' drift: the stamp is
@@ -248,7 +275,7 @@ class SerialWheels:
     def _wait_ready(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while True:
-            self._read()
+            self._read(None)
             if self._pending:
                 log.info("wheel MCU on %s: encoder stream up (firmware %r)", self.port_name, self.firmware)
                 return
@@ -274,7 +301,7 @@ class SerialWheels:
             log.error("wheel MCU on %s: write failed: %s", self.port_name, exc)
             return False
 
-    def _read(self) -> None:
+    def _read(self, host_ns: int | None) -> None:
         try:
             n = self._ser.in_waiting
             data = self._ser.read(n) if n else b""
@@ -284,7 +311,7 @@ class SerialWheels:
             return
         if not data:
             return
-        host_ns = self._host_ns()
+        host_ns = self._host_ns() if host_ns is None else host_ns
         mono = self._clock()
         for msg in self.parser.feed(data):
             if isinstance(msg, EncoderReport):
@@ -320,7 +347,7 @@ class SerialWheels:
         sample = EncoderSample(t_us * 1000, self._right.update(msg.right_count), self._left.update(msg.left_count))
         self._last_report_host_ns = host_ns
         self._last_report_mono = mono
-        self._track_offset(host_ns, sample.mcu_stamp_ns)
+        self._track_offset(host_ns, sample.stamp_ns)
         self.stats.samples += 1
         self._pending.append(sample)
 

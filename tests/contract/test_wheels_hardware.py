@@ -96,7 +96,7 @@ REPORTS = [  # (time printed, right printed int32, left printed uint32)
     ((T0 + 40_000) % (1 << 32), -2147483606, 4294967294),   # right wraps up, left wraps down
     ((T0 + 60_000) % (1 << 32), -2147483556, 4294967289),
 ]
-EXPECTED = [  # unwrapped: (mcu_stamp_ns, right cumulative, left cumulative)
+EXPECTED = [  # unwrapped: (MCU stamp_ns, right cumulative, left cumulative)
     (T0 * 1000, 2147483600, 5),
     ((T0 + 20_000) * 1000, 2147483640, 1),
     ((T0 + 40_000) * 1000, 2147483690, -2),
@@ -169,6 +169,7 @@ def test_unwrap32_signed_and_unsigned():
 
 def open_wheels(dev, **kw) -> SerialWheels:
     kw.setdefault("ready_timeout_s", None)
+    kw.setdefault("stamps", "mcu")  # the unwrapped MCU timer: exact values to check
     return SerialWheels(dev.port, MODEL, **kw)
 
 
@@ -245,12 +246,12 @@ def test_ready_handshake_hello_and_mcu_resets(pty_device):
         assert w.stats.mcu_errors == 1 and w.last_error == "watchdog"
         dev.write(mcu_line("HELLO fake-mcu 2.1") + mcu_line("E 500 3 -2") + mcu_line("E 20500 13 -12"))
         (a, b) = poll_until(w, 2)
-        assert a.right_ticks == 150 and a.left_ticks == -150 and a.mcu_stamp_ns > 1_020_000_000
-        assert (b.mcu_stamp_ns - a.mcu_stamp_ns, b.right_ticks, b.left_ticks) == (20_000_000, 160, -160)
+        assert a.right_ticks == 150 and a.left_ticks == -150 and a.stamp_ns > 1_020_000_000
+        assert (b.stamp_ns - a.stamp_ns, b.right_ticks, b.left_ticks) == (20_000_000, 160, -160)
         dev.write(mcu_line("E 4000000000 13 -12") + mcu_line("E 4000020000 14 -12"))  # timer jump, no HELLO
         (c, d) = poll_until(w, 2)
-        assert c.mcu_stamp_ns > b.mcu_stamp_ns and c.mcu_stamp_ns - b.mcu_stamp_ns < 1_000_000_000
-        assert (c.right_ticks, d.right_ticks, d.mcu_stamp_ns - c.mcu_stamp_ns) == (160, 161, 20_000_000)
+        assert c.stamp_ns > b.stamp_ns and c.stamp_ns - b.stamp_ns < 1_000_000_000
+        assert (c.right_ticks, d.right_ticks, d.stamp_ns - c.stamp_ns) == (160, 161, 20_000_000)
         assert w.stats.mcu_resets == 2
         assert w.status()["mcu_resets"] == 2 and w.status()["parser_messages"] == 9
 
@@ -274,21 +275,39 @@ def test_missing_device_raises_a_clear_error_naming_the_port():
 # -- host time stamps (loop://: what the host writes comes back, here as "unexpected") ------------
 
 
-def test_mcu_stamps_map_to_the_host_clock_with_the_minimum_latency():
+def test_stamps_are_on_the_host_clock_with_the_minimum_latency():
     ser = serial.serial_for_url("loop://", timeout=0)
-    base = 1_700_000_000_000_000_000
-    host = [base]
-    w = SerialWheels(ser, MODEL, ready_timeout_s=None, host_clock_ns=lambda: host[0])
+    base = 1_700_000_000_000_000_000  # time.time_ns() scale: beyond float64's exact integers
+    w = SerialWheels(ser, MODEL, ready_timeout_s=None)
     latencies_ms = [3.0, 1.0, 5.0, 2.0, 4.0]
+    stamps = []
     for k, lat in enumerate(latencies_ms):
         t_us = 1_000_000 + 20_000 * k
-        host[0] = base + t_us * 1000 + int(lat * 1e6)
         ser.write(mcu_line(f"E {t_us} {k} {-k}"))
-        (s,) = w.poll()
-    assert w.stats.unexpected == 1  # our own S 0 0, looped back
-    stamp = w.host_stamp_ns(s.mcu_stamp_ns)
-    true_sampling_time = base + s.mcu_stamp_ns
-    assert 1_000_000 <= stamp - true_sampling_time <= 1_000_000 + 3 * 20_000 * 1000 * 1e-3 + 1
+        (s,) = w.poll(now_ns=base + t_us * 1000 + int(lat * 1e6))  # arrival time on the host
+        stamps.append(s.stamp_ns)
+        assert (s.right_ticks, s.left_ticks) == (k, -k)
+    assert w.stats.unexpected >= 1  # our own S 0 0, looped back
+    # the sampling instant plus the smallest latency seen (1 ms), relaxed by 1000 ppm for 3 x 20 ms
+    assert stamps[-1] - (base + 1_080_000 * 1000) == 1_000_000 + 60_000
+    assert stamps == sorted(stamps)
+    w.close()
+
+
+def test_host_stamps_stay_increasing_when_the_offset_estimate_drops():
+    ser = serial.serial_for_url("loop://", timeout=0)
+    w = SerialWheels(ser, MODEL, ready_timeout_s=None, host_clock_ns=lambda: 0)
+    ser.write(mcu_line("E 0 0 0"))
+    (a,) = w.poll(now_ns=10**18 + 50_000_000)        # a first report that sat 50 ms in a buffer
+    ser.write(mcu_line("E 20000 1 1"))
+    (b,) = w.poll(now_ns=10**18 + 21_000_000)        # the next one arrives after 1 ms
+    assert a.stamp_ns == 10**18 + 50_000_000 and b.stamp_ns == a.stamp_ns + 1
+    ser.write(mcu_line("E 40000 2 2"))
+    (c,) = w.poll(now_ns=10**18 + 41_000_000)
+    assert c.stamp_ns == b.stamp_ns + 1                 # still behind what was already published
+    ser.write(mcu_line("E 60000 3 3"))
+    (d,) = w.poll(now_ns=10**18 + 61_000_000)
+    assert d.stamp_ns == 10**18 + 61_000_000          # settled: sampling time + 1 ms latency
     w.close()
 
 

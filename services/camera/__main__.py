@@ -1,0 +1,46 @@
+"""Wiring of the camera driver.
+
+Keys out: ``karel/camera/image`` (karel.image) at ``rate_hz`` (15 Hz).
+Backends: ``sim`` (renders ``sim/truth/*``; stamped with the truth time it
+          shows), ``hardware`` (OpenCV device, file or URL; stamped at capture).
+Failure:  a source that cannot open at start is a clear error (exit 2); a
+          source lost while running is reopened every ``reconnect_s``.
+"""
+
+from __future__ import annotations
+
+from services.camera.backends import CameraError, CvCamera, SimCamera, image_body
+from services.camera.config import CameraConfig
+from shared import arena
+from shared.errors import ConfigError
+from shared.runtime import Service, StatusPublisher, run
+
+
+def main() -> None:
+    svc = Service("camera", CameraConfig)
+    cfg: CameraConfig = svc.config
+    with svc.bus() as bus:
+        if cfg.backend == "sim":
+            cam = SimCamera(bus, svc.models, arena.load_for(cfg.map_file, svc.models), cfg, svc.seed)
+        else:
+            try:
+                cam = CvCamera(cfg, svc.models)
+            except CameraError as exc:
+                raise ConfigError(str(exc)) from None
+        pub = bus.publisher(bus.keys.image, "karel.image", "camera")
+        status = StatusPublisher(svc, bus, lambda: {"reconnects": getattr(cam, "reconnects", 0)})
+        last_stamp = -1
+        try:
+            for now in svc.loop(cfg.rate_hz):
+                frame = cam.grab(now)
+                if frame is not None and frame[0] > last_stamp:
+                    last_stamp = frame[0]
+                    pub.put(image_body(frame[1], cfg.encoding), frame[0])
+                    svc.count("frames")
+                status.maybe_publish()
+        finally:
+            cam.close()
+
+
+if __name__ == "__main__":
+    run(main)

@@ -1,0 +1,95 @@
+"""Geometric inversion of the marker features (THESIS.md §6 baseline).
+
+From one detection (h_I, u_I, l1, l2), l_I = l1 + l2, a = Dh/2:
+
+    d_m = f·Dv / h_I        e_m = Dv·u_I / h_I
+    sin ψ = clip((2·l1/l_I − 1)·d_m / a, −1, 1)      (inverting l1/l_I = (d_m + a sin ψ)/(2 d_m))
+
+then (d, e, ψ) of the humanoid's centre (marker offset b: d = d_m + b cos ψ,
+e = e_m − b sin ψ) and its world pose by composing with Karel's pose
+(:func:`~services.humanoid_kf.model.world_pose`).
+
+Covariance (first order): Σ_rel = (Jᵀ R_z⁻¹ J + P⁻¹)⁻¹ with J = ∂z/∂(d, e, ψ)
+and an optional prior information P⁻¹ = diag(0, 0, 1/σ_ψ²) on ψ (without it
+Σ_rel = J⁻¹ R_z J⁻ᵀ, which is huge for ψ: l1/l_I changes by only a/(2d) per
+radian); the world covariance adds Karel's through the composition Jacobians.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import HumanoidKFConfig
+from .model import MarkerMeasurement, world_with_cov
+
+
+def invert(feat, mm: MarkerMeasurement) -> np.ndarray:
+    """(d, e, ψ) of the humanoid's centre from features (h_I, u_I, l1, l2)."""
+    h, u, l1, l2 = feat
+    dm = mm.f * mm.Dv / h
+    em = mm.Dv * u / h
+    s = (2.0 * l1 / (l1 + l2) - 1.0) * dm / mm.a
+    psi = math.asin(min(1.0, max(-1.0, s)))
+    return mm.from_centre(dm, em, psi)
+
+
+def measurement_noise(feat, mm: MarkerMeasurement, config: HumanoidKFConfig) -> np.ndarray:
+    """R_z for one detection, by the configured ``noise_mode``."""
+    if config.noise_mode == "direct":
+        return np.diag([config.z_std_h_px ** 2, config.z_std_u_ratio ** 2, config.z_std_l_ratio ** 2])
+    return mm.feature_noise(feat, config.pixel_std_px)
+
+
+def inversion_covariance(rel, R_z, mm: MarkerMeasurement, psi_prior_std: float | None = None) -> np.ndarray:
+    """Σ_rel of the inversion; with a ψ prior of std ``psi_prior_std`` (rad) if given."""
+    J = mm.jac_rel(rel)
+    info = J.T @ np.linalg.solve(R_z, J)
+    # without a prior, a negligible 1e-9 rad⁻² keeps the matrix invertible when cos ψ = 0
+    info[2, 2] += 1e-9 if psi_prior_std is None else 1.0 / psi_prior_std ** 2
+    S = np.linalg.inv(info)
+    return 0.5 * (S + S.T)
+
+
+def valid_features(feat) -> bool:
+    return len(feat) == 4 and all(math.isfinite(v) for v in feat) and feat[0] > 0 and feat[2] > 0 and feat[3] > 0
+
+
+class GeometricHumanoid:
+    """The baseline with the filter's interface: each detection sets the pose; no motion model.
+
+    ``mu`` is the last inverted world pose, ``Sigma`` its first-order covariance
+    (pixel noise, plus Karel's covariance when given; no ψ prior).
+    """
+
+    def __init__(self, config: HumanoidKFConfig | None = None, camera=None, marker=None):
+        self.config = config or HumanoidKFConfig()
+        self.config.validate()
+        self.mm = MarkerMeasurement(camera, marker)
+        self.mu: np.ndarray | None = None
+        self.Sigma: np.ndarray | None = None
+        self.stamp_ns: int | None = None
+        self.counters = dict(predictions=0, accepted=0, rejected_invalid=0)
+
+    @property
+    def initialized(self) -> bool:
+        return self.mu is not None
+
+    def predict(self, stamp_ns: int, v: float, w: float) -> None:
+        self.counters["predictions"] += 1
+
+    def update(self, stamp_ns: int, features, karel_pose, karel_cov=None) -> bool:
+        feat = np.asarray(features, dtype=float)
+        if not valid_features(feat):
+            self.counters["rejected_invalid"] += 1
+            return False
+        rel = invert(feat, self.mm)
+        S_rel = inversion_covariance(rel, measurement_noise(feat, self.mm, self.config), self.mm)
+        self.mu, self.Sigma = world_with_cov(rel, S_rel, karel_pose, karel_cov, self.mm.D_C)
+        self.stamp_ns = int(stamp_ns)
+        self.counters["accepted"] += 1
+        return True
+
+    def status(self) -> dict:
+        return dict(self.counters, stamp_ns=self.stamp_ns, initialized=self.initialized)

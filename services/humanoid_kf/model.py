@@ -1,0 +1,186 @@
+"""Marker measurement model (THESIS.md §6) and relative/world pose conversions.
+
+Poses: humanoid H = (x_H, y_H, θ_H) and Karel R = (x_R, y_R, θ_R) in the world
+frame W (m, rad). Relative pose rel = (d, e, ψ) of the humanoid's centre seen
+from the camera (D_C ahead of Karel's centre, level, along θ_R): depth d (m),
+lateral e (m, positive to Karel's right), relative heading ψ (rad):
+
+    d = (x_H − x_R)·cos θ_R + (y_H − y_R)·sin θ_R − D_C
+    e = (x_H − x_R)·sin θ_R − (y_H − y_R)·cos θ_R
+    ψ = wrap(θ_H − θ_R)
+
+Marker centre (plane ``back_offset_m`` = b behind the humanoid's centre, 0 in
+§6): d_m = d − b·cos ψ, e_m = e + b·sin ψ. With a = Dh/2 and focal f (px):
+
+    z = (h_I, u_I/h_I, l1/l_I) = (f·Dv/d_m,  e_m/Dv,  (d_m + a·sin ψ)/(2·d_m))
+
+Jacobians (c = cos θ_R, s = sin θ_R):
+
+    D = ∂z/∂(d_m, e_m, ψ) = [[−f·Dv/d_m², 0, 0], [0, 1/Dv, 0], [−a·sin ψ/(2d_m²), 0, a·cos ψ/(2d_m)]]
+    C = ∂(d_m, e_m, ψ)/∂(d, e, ψ) = [[1, 0, b·sin ψ], [0, 1, b·cos ψ], [0, 0, 1]]
+    A_H = ∂(d, e, ψ)/∂H = [[c, s, 0], [s, −c, 0], [0, 0, 1]]
+    A_R = ∂(d, e, ψ)/∂R = [[−c, −s, −e], [−s, c, d + D_C], [0, 0, −1]]
+    H = D·C·A_H (3×3; with b = 0 it has the §6 pattern [[h11, h12, 0], [h21, h22, 0], [h31, h32, h33]])
+    J_R = D·C·A_R
+
+Measurement noise. ``feature_noise`` propagates pixel noise σ_px on the five
+image points (top, bottom: v; centre, left, right vertices: u — each an
+independent N(0, σ_px²)) to z to first order: h_I = v_b − v_t, u_I = u_c,
+l1 = u_c − u_l, l2 = u_r − u_c, then R_z = J σ_px² Jᵀ with J = ∂z/∂points.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shared.geometry import wrap_scalar
+from shared.models import CameraModel, MarkerModel
+
+
+# ------------------------------------------------------------ relative pose
+def relative_pose(human, karel, D_C: float) -> np.ndarray:
+    """(d, e, ψ) of the humanoid seen from Karel's camera."""
+    dx, dy = human[0] - karel[0], human[1] - karel[1]
+    c, s = math.cos(karel[2]), math.sin(karel[2])
+    return np.array([dx * c + dy * s - D_C, dx * s - dy * c, wrap_scalar(human[2] - karel[2])])
+
+
+def relative_jacobians(human, karel, D_C: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A_H, A_R) = ∂(d, e, ψ)/∂H and ∂(d, e, ψ)/∂R."""
+    d, e, _ = relative_pose(human, karel, D_C)
+    c, s = math.cos(karel[2]), math.sin(karel[2])
+    A_H = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, 1.0]])
+    A_R = np.array([[-c, -s, -e], [-s, c, d + D_C], [0.0, 0.0, -1.0]])
+    return A_H, A_R
+
+
+def world_pose(rel, karel, D_C: float) -> np.ndarray:
+    """Humanoid world pose from (d, e, ψ) and Karel's pose (inverse of :func:`relative_pose`)."""
+    d, e, psi = rel
+    c, s = math.cos(karel[2]), math.sin(karel[2])
+    return np.array([karel[0] + (d + D_C) * c + e * s, karel[1] + (d + D_C) * s - e * c,
+                     wrap_scalar(karel[2] + psi)])
+
+
+def world_jacobians(rel, karel, D_C: float) -> tuple[np.ndarray, np.ndarray]:
+    """(B_rel, B_R) = ∂H/∂(d, e, ψ) and ∂H/∂R of :func:`world_pose`."""
+    d, e, _ = rel
+    c, s = math.cos(karel[2]), math.sin(karel[2])
+    B_rel = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, 1.0]])
+    B_R = np.array([[1.0, 0.0, -(d + D_C) * s + e * c], [0.0, 1.0, (d + D_C) * c + e * s], [0.0, 0.0, 1.0]])
+    return B_rel, B_R
+
+
+def world_with_cov(rel, Sigma_rel, karel, Sigma_R, D_C: float) -> tuple[np.ndarray, np.ndarray]:
+    """World pose and Σ_H = B_rel Σ_rel B_relᵀ + B_R Σ_R B_Rᵀ (rel and Karel independent).
+
+    ``Sigma_R`` None ignores Karel's uncertainty (what the thesis does).
+    """
+    B_rel, B_R = world_jacobians(rel, karel, D_C)
+    S = B_rel @ np.asarray(Sigma_rel) @ B_rel.T
+    if Sigma_R is not None:
+        S = S + B_R @ np.asarray(Sigma_R) @ B_R.T
+    return world_pose(rel, karel, D_C), 0.5 * (S + S.T)
+
+
+def relative_with_cov(human, Sigma_H, karel, Sigma_R, D_C: float) -> tuple[np.ndarray, np.ndarray]:
+    """(d, e, ψ) and Σ_rel = A_H Σ_H A_Hᵀ (+ A_R Σ_R A_Rᵀ if ``Sigma_R`` is given).
+
+    For a KF estimate whose Σ_H already contains Karel's uncertainty (through
+    R_eff), pass ``Sigma_R=None``: the errors of H and R are then correlated
+    and adding Karel's term again would count it twice.
+    """
+    A_H, A_R = relative_jacobians(human, karel, D_C)
+    S = A_H @ np.asarray(Sigma_H) @ A_H.T
+    if Sigma_R is not None:
+        S = S + A_R @ np.asarray(Sigma_R) @ A_R.T
+    return relative_pose(human, karel, D_C), 0.5 * (S + S.T)
+
+
+# ------------------------------------------------------- measurement model
+class MarkerMeasurement:
+    """z = (h_I px, u_I/h_I, l1/l_I) of the rhombus marker for a level camera (pitch 0)."""
+
+    def __init__(self, camera: CameraModel | None = None, marker: MarkerModel | None = None):
+        camera = camera or CameraModel()
+        marker = marker or MarkerModel()
+        self.f = float(camera.focal_px)
+        self.D_C = float(camera.offset_m)
+        self.cam_height = float(camera.height_m)
+        self.Dv = float(marker.diag_v_m)
+        self.a = 0.5 * float(marker.diag_h_m)
+        self.b = float(marker.back_offset_m)
+        self.marker_height = float(marker.centre_height_m)
+
+    # relative pose -> marker centre
+    def centre(self, rel) -> tuple[float, float, float]:
+        d, e, psi = rel
+        return d - self.b * math.cos(psi), e + self.b * math.sin(psi), psi
+
+    def from_centre(self, dm: float, em: float, psi: float) -> np.ndarray:
+        """Relative pose of the humanoid's centre from the marker centre's (d_m, e_m, ψ)."""
+        return np.array([dm + self.b * math.cos(psi), em - self.b * math.sin(psi), wrap_scalar(psi)])
+
+    def z_rel(self, rel) -> np.ndarray:
+        dm, em, psi = self.centre(rel)
+        return np.array([self.f * self.Dv / dm, em / self.Dv, 0.5 + self.a * math.sin(psi) / (2.0 * dm)])
+
+    def jac_rel(self, rel) -> np.ndarray:
+        """∂z/∂(d, e, ψ) = D·C."""
+        dm, _, psi = self.centre(rel)
+        sp, cp = math.sin(psi), math.cos(psi)
+        D = np.array([[-self.f * self.Dv / dm ** 2, 0.0, 0.0],
+                      [0.0, 1.0 / self.Dv, 0.0],
+                      [-self.a * sp / (2.0 * dm ** 2), 0.0, self.a * cp / (2.0 * dm)]])
+        if self.b == 0.0:
+            return D
+        C = np.array([[1.0, 0.0, self.b * sp], [0.0, 1.0, self.b * cp], [0.0, 0.0, 1.0]])
+        return D @ C
+
+    def predict(self, human, karel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ẑ, H = ∂z/∂H, J_R = ∂z/∂R) at the humanoid's and Karel's world poses."""
+        rel = relative_pose(human, karel, self.D_C)
+        A_H, A_R = relative_jacobians(human, karel, self.D_C)
+        Dz = self.jac_rel(rel)
+        return self.z_rel(rel), Dz @ A_H, Dz @ A_R
+
+    # features
+    def image_points(self, rel) -> dict[str, tuple[float, float]]:
+        """The five marker points (u − c_u, v − c_v) in pixels: top, bottom, centre, left, right."""
+        dm, em, psi = self.centre(rel)
+        f, a = self.f, self.a
+        vc = f * (self.cam_height - self.marker_height) / dm
+        half_h = 0.5 * f * self.Dv / dm
+        uc = f * em / dm
+        ul = f * (em - a * math.cos(psi)) / (dm - a * math.sin(psi))
+        ur = f * (em + a * math.cos(psi)) / (dm + a * math.sin(psi))
+        return {"top": (uc, vc - half_h), "bottom": (uc, vc + half_h), "centre": (uc, vc),
+                "left": (ul, vc), "right": (ur, vc)}
+
+    @staticmethod
+    def features_from_points(pts) -> np.ndarray:
+        """(h_I, u_I, l1, l2) from the five points (see :meth:`image_points`)."""
+        uc = pts["centre"][0]
+        return np.array([pts["bottom"][1] - pts["top"][1], uc, uc - pts["left"][0], pts["right"][0] - uc])
+
+    def features(self, rel) -> np.ndarray:
+        """Exact (h_I, u_I, l1, l2) of §6 for a relative pose."""
+        return self.features_from_points(self.image_points(rel))
+
+    @staticmethod
+    def z_from_features(feat) -> np.ndarray:
+        h, u, l1, l2 = feat
+        return np.array([h, u / h, l1 / (l1 + l2)])
+
+    @staticmethod
+    def feature_noise(feat, pixel_std_px: float) -> np.ndarray:
+        """R_z (3×3) from independent pixel noise σ on the five points, first order."""
+        h, u, l1, l2 = feat
+        L = l1 + l2
+        # z w.r.t. (v_top, v_bottom, u_centre, u_left, u_right)
+        J = np.array([[-1.0, 1.0, 0.0, 0.0, 0.0],
+                      [u / h ** 2, -u / h ** 2, 1.0 / h, 0.0, 0.0],
+                      [0.0, 0.0, (l2 + l1) / L ** 2, -l2 / L ** 2, -l1 / L ** 2]])
+        return pixel_std_px ** 2 * (J @ J.T)

@@ -1,0 +1,181 @@
+"""The team constraints between the two robots (THESIS.md §2 and §7, thesis 3.2).
+
+With Δx, Δy the humanoid's centre minus Karel's centre (metres, frame W), the
+humanoid relative to Karel's camera is
+
+    d = Δx·cos θ_R + Δy·sin θ_R − D_C      (depth along Karel's heading)
+    e = Δx·sin θ_R − Δy·cos θ_R            (lateral, positive to Karel's right)
+    ψ = wrap(θ_H − θ_R)
+
+and the marker (at the humanoid's centre) must satisfy
+
+    distance       D_min ≤ √(d² + e²) ≤ D_max
+    field of view  |atan2(e, d)| ≤ α_cam_max
+    marker angle   |ψ| ≤ α_mar_max
+    view angle     |wrap(ψ + atan2(e, d))| ≤ view_angle_max   (optional, see PlannerParams)
+    no overlap     √(Δx² + Δy²) ≥ r_H + r_K
+
+These depend on the lattice offset and the two headings only, so PairTable
+tabulates them once. Line of sight depends on where the team is and is
+computed lazily (LineOfSight).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.planner.lattice import EPS_M, Lattice
+from services.planner.params import PlannerParams
+from services.planner.shapes import point_rect_distance, point_segment_distance
+from shared.geometry import wrap
+
+EPS_RAD = 1e-9
+
+
+def pair_conditions(dx_m, dy_m, theta_h, theta_r, params: PlannerParams) -> dict[str, np.ndarray]:
+    """Each team constraint between the robots, True where satisfied (arrays broadcast)."""
+    d = dx_m * np.cos(theta_r) + dy_m * np.sin(theta_r) - params.camera_offset_m
+    e = dx_m * np.sin(theta_r) - dy_m * np.cos(theta_r)
+    psi = wrap(theta_h - theta_r)
+    bearing = np.arctan2(e, d)
+    distance = np.hypot(d, e)
+    conditions = {
+        "distance": (distance >= params.d_min_m - EPS_M) & (distance <= params.d_max_m + EPS_M),
+        "field of view": np.abs(bearing) <= math.radians(params.cam_fov_max_deg) + EPS_RAD,
+        "marker angle": np.abs(psi) <= math.radians(params.marker_angle_max_deg) + EPS_RAD,
+        "no overlap": np.hypot(dx_m, dy_m) >= params.humanoid_radius_m + params.karel_radius_m - EPS_M,
+    }
+    if params.view_angle_max_deg is not None:
+        conditions["view angle"] = np.abs(wrap(psi + bearing)) <= math.radians(params.view_angle_max_deg) + EPS_RAD
+    return conditions
+
+
+class PairTable:
+    """Validity of every relative placement, and of every relative straight step.
+
+    ``ok[key(dx, dy, t_h, t_r)]`` is 1 when the humanoid at lattice offset
+    (dx, dy) cells from Karel, with headings t_h and t_r, satisfies all
+    constraints of :func:`pair_conditions`. ``sweep_ok[sweep_key(dx, dy, t, sign)]``
+    is 1 when moving that offset by sign·v_t (one robot's straight step) keeps
+    the two discs apart along the whole step, not only at its ends.
+    """
+
+    def __init__(self, lattice: Lattice, params: PlannerParams):
+        self.lattice, self.params = lattice, params
+        reach = (params.d_max_m + params.camera_offset_m) / lattice.step_m
+        self.radius = math.ceil(reach + 1e-9) + max(max(abs(a), abs(b)) for a, b in lattice.primitives)
+        self.width = 2 * self.radius + 1
+        nt = lattice.nt
+        cells = np.arange(-self.radius, self.radius + 1)
+        dx = cells[:, None, None, None] * lattice.step_m
+        dy = cells[None, :, None, None] * lattice.step_m
+        theta = np.array(lattice.heading_rad)
+        conditions = pair_conditions(dx, dy, theta[None, None, :, None], theta[None, None, None, :], params)
+        ok = np.logical_and.reduce([np.broadcast_to(c, (self.width, self.width, nt, nt)) for c in conditions.values()])
+        self.ok = bytes(ok.ravel())
+        clearance = params.humanoid_radius_m + params.karel_radius_m - EPS_M
+        px, py = dx[:, :, 0, 0, None], dy[:, :, 0, 0, None]     # (W, W, 1)
+        sweep = np.zeros((self.width, self.width, nt, 2), dtype=bool)
+        for t, (a, b) in enumerate(lattice.primitives):
+            for side, sign in enumerate((1, -1)):
+                qx, qy = px + sign * a * lattice.step_m, py + sign * b * lattice.step_m
+                sweep[:, :, t, side] = (point_segment_distance(0.0, 0.0, px, py, qx, qy) >= clearance)[:, :, 0]
+        self.sweep_ok = bytes(sweep.ravel())
+
+    def offset_key(self, dx: int, dy: int) -> int:
+        """The position part of the keys: (dx + R)·W + (dy + R)."""
+        return (dx + self.radius) * self.width + (dy + self.radius)
+
+    def key(self, dx: int, dy: int, t_h: int, t_r: int) -> int:
+        nt = self.lattice.nt
+        return (self.offset_key(dx, dy) * nt + t_h) * nt + t_r
+
+    def sweep_key(self, dx: int, dy: int, t: int, sign: int) -> int:
+        return (self.offset_key(dx, dy) * self.lattice.nt + t) * 2 + (0 if sign > 0 else 1)
+
+    def failed(self, dx: int, dy: int, t_h: int, t_r: int) -> list[str]:
+        """Names of the constraints the placement violates, with the offending values."""
+        p, lat = self.params, self.lattice
+        th, tr = lat.heading_rad[t_h], lat.heading_rad[t_r]
+        dxm, dym = dx * lat.step_m, dy * lat.step_m
+        conditions = pair_conditions(dxm, dym, th, tr, p)
+        d = dxm * math.cos(tr) + dym * math.sin(tr) - p.camera_offset_m
+        e = dxm * math.sin(tr) - dym * math.cos(tr)
+        psi = math.degrees(float(wrap(th - tr)))
+        bearing = math.degrees(math.atan2(e, d))
+        detail = {
+            "distance": f"camera–marker distance {math.hypot(d, e):.3f} m outside [{p.d_min_m:g}, {p.d_max_m:g}] m",
+            "field of view": f"marker bearing {bearing:.1f}° beyond cam_fov_max {p.cam_fov_max_deg:g}°",
+            "marker angle": f"marker angle θ_H − θ_R = {psi:.1f}° beyond marker_angle_max {p.marker_angle_max_deg:g}°",
+            "no overlap": f"humanoid and Karel overlap (centres {math.hypot(dxm, dym):.3f} m apart)",
+            "view angle": f"view angle {float(wrap(math.radians(psi + bearing))) * 180 / math.pi:.1f}° "
+                          f"beyond view_angle_max {p.view_angle_max_deg}°",
+        }
+        return [detail[name] for name, good in conditions.items() if not bool(good)]
+
+
+class LineOfSight:
+    """Line of sight [reconstructed]: the segment camera → marker meets no obstacle.
+
+    Touching an obstacle's edge counts as blocked. ``clear(h, k)`` takes the
+    two robots' lattice states; results are cached. A humanoid farther than
+    D_max from every obstacle is always in sight (the segment is no longer than D_max).
+    """
+
+    def __init__(self, lattice: Lattice, params: PlannerParams):
+        self.lattice = lattice
+        self.rects = [(o.name, o.x_min_m - EPS_M, o.x_max_m + EPS_M, o.y_min_m - EPS_M, o.y_max_m + EPS_M)
+                      for o in lattice.world.obstacles]
+        self.camera_dx = [params.camera_offset_m * math.cos(th) for th in lattice.heading_rad]
+        self.camera_dy = [params.camera_offset_m * math.sin(th) for th in lattice.heading_rad]
+        x, y = lattice.grid()
+        near = np.zeros(x.shape, dtype=bool)
+        for _, x0, x1, y0, y1 in self.rects:
+            near |= point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M
+        self.near = bytes(near.ravel())        # indexed by position i·ny + j
+        self._cache: dict[int, bool] = {}
+
+    def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
+        """(camera x, camera y, marker x, marker y) in metres."""
+        lat = self.lattice
+        hx, hy = lat.position_m(h)
+        kx, ky = lat.position_m(k)
+        t = k % lat.nt
+        return kx + self.camera_dx[t], ky + self.camera_dy[t], hx, hy
+
+    def clear(self, h: int, k: int) -> bool:
+        nt = self.lattice.nt
+        if not self.near[h // nt]:
+            return True
+        key = (h // nt) * self.lattice.n_states + k
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self._cache[key] = self.blocker(h, k) is None
+        return hit
+
+    def blocker(self, h: int, k: int) -> str | None:
+        """The name of the first obstacle the sight line meets, or None."""
+        ax, ay, bx, by = self.segment(h, k)
+        for name, x0, x1, y0, y1 in self.rects:
+            if _segment_meets(ax, ay, bx, by, x0, x1, y0, y1):
+                return name
+        return None
+
+
+def _segment_meets(ax: float, ay: float, bx: float, by: float, x0: float, x1: float, y0: float, y1: float) -> bool:
+    """Liang–Barsky: does segment a→b have a point in the closed box [x0, x1] × [y0, y1]?"""
+    t_in, t_out = 0.0, 1.0
+    for p, dp, lo, hi in ((ax, bx - ax, x0, x1), (ay, by - ay, y0, y1)):
+        if dp == 0.0:
+            if p < lo or p > hi:
+                return False
+            continue
+        ta, tb = (lo - p) / dp, (hi - p) / dp
+        if ta > tb:
+            ta, tb = tb, ta
+        t_in, t_out = max(t_in, ta), min(t_out, tb)
+        if t_in > t_out:
+            return False
+    return True

@@ -1,0 +1,288 @@
+"""Detect the rhombus marker and measure its §6 features (THESIS.md §6).
+
+Pipeline (pure function of one grey or BGR frame):
+
+1. **Candidates.** The frame is halved (area average), Otsu-thresholded for
+   dark pixels, and the outer contours (``RETR_CCOMP``, so a rhombus inside the
+   patch inside the dark body is found) with a plausible area are reduced to
+   polygons (``approxPolyDP``). Convex quadrilaterals not touching the image
+   border are kept.
+2. **Edge fitting.** For each of the four edges, grey profiles are sampled
+   across the edge (bilinear, full resolution) and the point where the grey
+   rises through the mid level between the rhombus (dark) and the patch
+   (light) is located to sub-pixel; a total-least-squares line is fitted to
+   these points (the thesis's Hough lines of the rhombus's edges, replaced by a
+   sub-pixel line fit seeded by the contour). Two passes: the second restarts
+   from the vertices of the first.
+3. **Vertices.** Adjacent edge lines intersect at the four vertices; the
+   diagonals top–bottom and left–right intersect at the fifth point.
+4. **Checks** (anything failing gives no detection, never a guess): the
+   vertical diagonal within 20° of vertical and the horizontal one within 25°
+   of horizontal, opposite edges parallel within 12°, the intersection near
+   the middle of each diagonal, edge-fit residuals below 0.6 px, a uniform dark
+   inside and a uniform light ring (the patch) around it with at least
+   ``min_contrast`` grey levels between them, and every vertex at least
+   ``border_px`` inside the image (a marker cut by the border is rejected).
+
+Features (pixels): ``h_I`` = |top − bottom|; ``u_I`` = u(centre) − c_u;
+``l1`` = u(centre) − u(left); ``l2`` = u(right) − u(centre), see
+:mod:`services.vision.features`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from services.vision.features import MarkerFeatures
+from services.vision.subpixel import as_gray, fit_line, intersect, rising_crossing, sample
+from shared.models import CameraModel, HumanoidModel, MarkerModel
+
+log = logging.getLogger(__name__)
+
+Point = tuple[float, float]
+
+MAX_TILT_V_DEG = 20.0       # vertical diagonal off vertical
+MAX_TILT_H_DEG = 25.0       # horizontal diagonal off horizontal
+MAX_NONPARALLEL_DEG = 20.0  # opposite edges (perspective makes them converge up close)
+MAX_EDGE_RMS_PX = 0.6
+RING_SCALES = (1.15, 1.22, 1.3)   # the light ring sampled around the rhombus (inside the patch)
+INNER_SCALES = (0.2, 0.45, 0.7)
+
+
+@dataclass(frozen=True)
+class MarkerDetection:
+    """The rhombus's five image points (u, v) in pixels and its §6 features."""
+    top: Point
+    bottom: Point
+    left: Point
+    right: Point
+    centre: Point
+    features: MarkerFeatures
+    contrast: float        # patch minus rhombus grey level
+    edge_rms_px: float     # worst edge-fit residual
+
+    def points(self) -> np.ndarray:
+        """(5, 2) array: top, bottom, left, right, centre."""
+        return np.array([self.top, self.bottom, self.left, self.right, self.centre])
+
+
+def _order_quad(q: np.ndarray) -> np.ndarray | None:
+    """Order 4 points as top, right, bottom, left (None if not rhombus-like)."""
+    top, bottom = int(np.argmin(q[:, 1])), int(np.argmax(q[:, 1]))
+    rest = [i for i in range(4) if i not in (top, bottom)]
+    if top == bottom or len(rest) != 2:
+        return None
+    left, right = sorted(rest, key=lambda i: q[i, 0])
+    return q[[top, right, bottom, left]]
+
+
+def _fit_edges(gray: np.ndarray, quad: np.ndarray, half_width: float, t0: float,
+               level: float) -> list[tuple[np.ndarray, np.ndarray, float]] | None:
+    """Fit the four edge lines of quad (top, right, bottom, left) to the ``level`` crossing."""
+    centre = quad.mean(axis=0)
+    s = np.arange(-half_width, half_width + 1e-6, 0.5, dtype=np.float32)
+    edges = []
+    for i in range(4):
+        a, b = quad[i], quad[(i + 1) % 4]
+        length = float(np.hypot(*(b - a)))
+        n_samples = int(np.clip(length / 1.5, 6, 40))
+        t = np.linspace(t0, 1 - t0, n_samples)
+        base = a + t[:, None] * (b - a)
+        normal = np.array([(b - a)[1], -(b - a)[0]]) / length
+        if normal @ (a - centre) < 0:
+            normal = -normal  # outward: dark inside to light outside
+        pu = base[:, 0:1] + s[None, :] * normal[0]
+        pv = base[:, 1:2] + s[None, :] * normal[1]
+        prof = sample(gray, pu, pv)
+        off = rising_crossing(prof, s, level)
+        ok = np.isfinite(off)
+        if ok.sum() < max(4, n_samples // 2):
+            return None
+        pts = base[ok] + off[ok, None] * normal
+        fit = fit_line(pts)
+        if fit is None:
+            return None
+        p, d, rms, _ = fit
+        edges.append((p, d, rms))
+    return edges
+
+
+def _vertices(edges) -> np.ndarray | None:
+    out = []
+    for i in range(4):  # vertex i between edge i-1 and edge i: top, right, bottom, left
+        (p1, d1, _), (p2, d2, _) = edges[i - 1], edges[i]
+        x = intersect(p1, d1, p2, d2)
+        if x is None:
+            return None
+        out.append(x)
+    return np.array(out)
+
+
+def _levels(gray: np.ndarray, quad: np.ndarray) -> tuple[float, float, float, float]:
+    """(dark median, dark spread, light median, light spread) inside and around the rhombus."""
+    c = quad.mean(axis=0)
+    t = np.linspace(0, 1, 12, endpoint=False)
+    outline = np.concatenate([quad[i] + t[:, None] * (quad[(i + 1) % 4] - quad[i]) for i in range(4)])
+    inner = np.concatenate([c + k * (outline - c) for k in INNER_SCALES])
+    ring = np.concatenate([c + k * (outline - c) for k in RING_SCALES])
+    dark = sample(gray, inner[:, 0], inner[:, 1])
+    light = sample(gray, ring[:, 0], ring[:, 1])
+    q = np.percentile
+    return (float(np.median(dark)), float(q(dark, 90) - q(dark, 10)),
+            float(np.median(light)), float(q(light, 90) - q(light, 10)))
+
+
+def _angle_deg(v: np.ndarray) -> float:
+    return math.degrees(math.atan2(v[1], v[0]))
+
+
+def _plausible(quad: np.ndarray, slack_deg: float = 0.0) -> bool:
+    """Shape checks on (top, right, bottom, left) vertices; ``slack_deg`` loosens the angles."""
+    top, right, bottom, left = quad
+    vert = bottom - top
+    horiz = right - left
+    if (abs(_angle_deg(vert) - 90.0) > MAX_TILT_V_DEG + slack_deg
+            or abs(_angle_deg(horiz)) > MAX_TILT_H_DEG + slack_deg):
+        return False
+    h, l = float(np.hypot(*vert)), float(np.hypot(*horiz))
+    if not (0.8 <= h / max(l, 1e-9) <= 8.0):
+        return False
+    for a, b in ((right - top, bottom - left), (bottom - right, top - left)):
+        ang = abs(_angle_deg(a) - _angle_deg(b)) % 180.0
+        if min(ang, 180.0 - ang) > MAX_NONPARALLEL_DEG + slack_deg:
+            return False
+    x = intersect(top, vert, left, horiz)
+    if x is None:
+        return False
+    sv = float((x - top) @ vert) / (h * h)
+    sh = float((x - left) @ horiz) / (l * l)
+    return 0.35 <= sv <= 0.65 and 0.25 <= sh <= 0.75
+
+
+def _contrast_ok(gray: np.ndarray, quad: np.ndarray, min_contrast: float, max_spread: float
+                 ) -> tuple[float, float] | None:
+    """(dark, light) levels if the rhombus is uniformly dark inside a uniform light ring."""
+    dark, dark_spread, light, light_spread = _levels(gray, quad)
+    contrast = light - dark
+    if contrast < min_contrast or max(dark_spread, light_spread) > max_spread * contrast:
+        return None
+    return dark, light
+
+
+def _inside(quad: np.ndarray, shape: tuple[int, int], border_px: float) -> bool:
+    h, w = shape
+    return bool(quad[:, 0].min() >= border_px and quad[:, 1].min() >= border_px
+                and quad[:, 0].max() <= w - 1 - border_px and quad[:, 1].max() <= h - 1 - border_px)
+
+
+def _refine(gray: np.ndarray, quad: np.ndarray, camera: CameraModel, min_contrast: float,
+            border_px: float) -> MarkerDetection | None:
+    levels = _contrast_ok(gray, quad, min_contrast, 1.0)  # coarse vertices: contrast only
+    if levels is None:
+        log.debug("candidate %s: no dark rhombus in a light ring", quad.round(1).tolist())
+        return None
+    level = 0.5 * sum(levels)
+    edges = None
+    size = float(np.hypot(*(quad[2] - quad[0])))
+    for half_width, t0 in ((4.0, 0.25), (3.0, 0.2), (2.5, 0.18)):
+        edges = _fit_edges(gray, quad, half_width, t0, level)
+        if edges is None:
+            log.debug("candidate %s: edge fit failed", quad.round(1).tolist())
+            return None
+        new = _vertices(edges)
+        if new is None or np.max(np.abs(new - quad)) > max(6.0, 0.15 * size):
+            log.debug("candidate %s: vertices moved too far", quad.round(1).tolist())
+            return None
+        quad = new
+    rms = max(e[2] for e in edges)
+    if rms > MAX_EDGE_RMS_PX or not _plausible(quad) or not _inside(quad, gray.shape, border_px):
+        log.debug("candidate %s: rms %.2f px, shape or border check failed", quad.round(1).tolist(), rms)
+        return None
+    levels = _contrast_ok(gray, quad, min_contrast, 0.25)
+    if levels is None:
+        log.debug("candidate %s: contrast check failed after refinement", quad.round(1).tolist())
+        return None
+    contrast = levels[1] - levels[0]
+    top, right, bottom, left = quad
+    centre = intersect(top, bottom - top, left, right - left)
+    feats = MarkerFeatures(h_I=float(np.hypot(*(bottom - top))), u_I=float(centre[0] - camera.cu_px),
+                           l1=float(centre[0] - left[0]), l2=float(right[0] - centre[0]))
+    if feats.l1 <= 0 or feats.l2 <= 0:
+        return None
+    as_pt = lambda p: (float(p[0]), float(p[1]))  # noqa: E731
+    return MarkerDetection(top=as_pt(top), bottom=as_pt(bottom), left=as_pt(left), right=as_pt(right),
+                           centre=as_pt(centre), features=feats, contrast=contrast, edge_rms_px=rms)
+
+
+def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float) -> list[np.ndarray]:
+    """Convex dark quadrilaterals (full-resolution vertices, top/right/bottom/left)."""
+    small = cv2.resize(gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return []
+    hs, ws = small.shape
+    out = []
+    for c, hier in zip(contours, hierarchy.reshape(-1, 4)):
+        if hier[3] != -1:
+            continue
+        area = cv2.contourArea(c) * 4.0
+        if not (min_area_px <= area <= max_area_px):
+            continue
+        x, y, bw, bh = cv2.boundingRect(c)
+        if x <= 0 or y <= 0 or x + bw >= ws or y + bh >= hs:
+            continue  # touches the border: possibly cut
+        poly = cv2.approxPolyDP(c, 0.05 * cv2.arcLength(c, True), True)
+        if len(poly) != 4 or not cv2.isContourConvex(poly):
+            continue
+        # the contour's extreme points are the vertices of a rhombus with near
+        # vertical / horizontal diagonals, and better placed than approxPolyDP's
+        pts = c.reshape(-1, 2)
+        ext = pts[[np.argmin(pts[:, 1]), np.argmax(pts[:, 0]), np.argmax(pts[:, 1]), np.argmin(pts[:, 0])]]
+        quad = _order_quad(ext.astype(float) * 2.0 + 0.5)
+        if quad is not None and _plausible(quad, slack_deg=15.0):
+            out.append(quad)
+    return out
+
+
+def detect_marker(image: np.ndarray, camera: CameraModel, marker: MarkerModel, *,
+                  min_contrast: float = 40.0, border_px: float = 2.0, min_area_px: float = 60.0,
+                  max_area_fraction: float = 0.25) -> MarkerDetection | None:
+    """Find the rhombus in a grey or BGR frame; None when absent, cut or implausible.
+
+    ``marker`` is accepted for the API's symmetry (the detector needs only the
+    shape, not the sizes). Areas are in full-resolution px². With several
+    valid candidates the one with the highest contrast wins.
+    """
+    del marker  # the shape tests are scale free
+    gray = as_gray(image)
+    max_area = max_area_fraction * gray.shape[0] * gray.shape[1]
+    best = None
+    for quad in _candidates(gray, min_area_px, max_area):
+        det = _refine(gray, quad, camera, min_contrast, border_px)
+        if det is not None and (best is None or det.contrast > best.contrast):
+            best = det
+    return best
+
+
+def exclusion_box(det: MarkerDetection, camera: CameraModel, marker: MarkerModel,
+                  humanoid: HumanoidModel, margin: float = 0.25) -> tuple[int, int, int, int]:
+    """Image box (u0, v0, u1, v1) px that holds the humanoid seen behind ``det``.
+
+    The marker's scale gives its depth d = f·Dv/h_I; the body (width and
+    height of ``humanoid``, grown by ``margin`` of itself) is placed at that
+    depth under the marker. Level-camera approximation; for masking only.
+    """
+    d = camera.focal_px * marker.diag_v_m / det.features.h_I
+    k = camera.focal_px / d
+    half_w = (0.5 + margin) * max(humanoid.body_width_m, marker.patch_width_m) * k
+    u_c, v_c = det.centre
+    top_m = max(humanoid.body_height_m, marker.centre_height_m + marker.patch_height_m / 2)
+    v0 = v_c - (top_m - marker.centre_height_m + margin * 0.1) * k
+    v1 = v_c + (marker.centre_height_m + margin * 0.1) * k
+    return int(u_c - half_w), int(v0), int(math.ceil(u_c + half_w)), int(math.ceil(v1))
