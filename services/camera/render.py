@@ -206,7 +206,7 @@ def _as_prisms(obstacles) -> list[Prism]:
 def render(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | None,
            obstacles: Sequence[Sequence[float]] | None = None, models: Models | None = None,
            rng: np.random.Generator | int | None = None, noise_std: float = 2.0,
-           supersample: int = 4, far_m: float = FAR_M) -> np.ndarray:
+           supersample: int = 3, far_m: float = FAR_M) -> np.ndarray:
     """Render Karel's camera frame.
 
     karel_pose, humanoid_pose: world (x, y, θ) in m / rad; ``humanoid_pose``

@@ -52,6 +52,14 @@ def inversion_covariance(rel, R_z, mm: MarkerMeasurement, psi_prior_std: float |
     return 0.5 * (S + S.T)
 
 
+def as_features(features) -> np.ndarray:
+    """(h_I, u_I, l1, l2) as a float array, from a sequence or an object with those attributes
+    (e.g. ``services.vision.features.MarkerFeatures``)."""
+    if hasattr(features, "h_I"):
+        features = (features.h_I, features.u_I, features.l1, features.l2)
+    return np.asarray(features, dtype=float).reshape(-1)
+
+
 def valid_features(feat) -> bool:
     return len(feat) == 4 and all(math.isfinite(v) for v in feat) and feat[0] > 0 and feat[2] > 0 and feat[3] > 0
 
@@ -80,7 +88,7 @@ class GeometricHumanoid:
         self.counters["predictions"] += 1
 
     def update(self, stamp_ns: int, features, karel_pose, karel_cov=None) -> bool:
-        feat = np.asarray(features, dtype=float)
+        feat = as_features(features)
         if not valid_features(feat):
             self.counters["rejected_invalid"] += 1
             return False

@@ -29,11 +29,14 @@ Karel's covariance through the composition Jacobians. The state's stamp is
 then max(detection stamp, last command stamp).
 
 Marker lost / re-acquisition: ``lost_for_s`` is the time from the last
-accepted detection to the newest stamp seen; ``marker_lost`` once it exceeds
-``lost_timeout_s``. While lost, if ``reacquire_after_n`` detections in a row
-are rejected by the gate and their geometric inversions lie within
-``reacquire_spread_m`` of each other, the filter re-initializes from the
-newest of them (counted ``reinitialized``).
+accepted detection to the newest stamp seen; ``marker_lost`` is true once it
+exceeds ``lost_timeout_s``, and stays true (latched) until
+``reacquire_after_n`` detections in a row are accepted — after a long loss the
+covariance is wide, so a stray first detection can pass the gate while the
+estimate is still off. While lost, if ``reacquire_after_n`` detections in a row
+are rejected by the gate and their geometric inversions all lie within
+``reacquire_spread_m`` of their mean position, the filter re-initializes from
+the newest of them (counted ``reinitialized``; this ends the loss).
 
 Out-of-order detections (vision latency): as in Karel's EKF, inputs of the
 last ``history_s`` are kept with the posterior after each; a detection older
@@ -57,8 +60,8 @@ from services.karel_ekf.stats import chi2_ppf
 from shared.geometry import wrap_scalar
 
 from .config import HumanoidKFConfig
-from .geometric import inversion_covariance, invert, measurement_noise, valid_features
-from .model import MarkerMeasurement, world_pose, relative_with_cov, world_with_cov
+from .geometric import as_features, inversion_covariance, invert, measurement_noise, valid_features
+from .model import MarkerMeasurement, relative_with_cov, world_pose, world_with_cov
 
 log = logging.getLogger(__name__)
 _I3 = np.eye(3)
@@ -97,6 +100,8 @@ class HumanoidKF:
         self._newest: int | None = None
         self._last_accept: int | None = None
         self._rejected_run: list[np.ndarray] = []
+        self._accepted_run = 0
+        self._lost_episode = False
         self.counters = dict(predictions=0, updates=0, accepted=0, rejected_gate=0, rejected_invalid=0,
                              rejected_depth=0, dropped_stale=0, late_command=0, out_of_order=0,
                              replayed_events=0, initialized=0, reinitialized=0)
@@ -127,9 +132,11 @@ class HumanoidKF:
     def reset(self, stamp_ns: int, mu, Sigma) -> None:
         self._mu, self._Sigma = np.array(mu, dtype=float), np.array(Sigma, dtype=float)
         self._t = int(stamp_ns)
-        self._newest = max(self._newest or self._t, self._t)
+        self._newest = self._t if self._newest is None else max(self._newest, self._t)
         self._last_accept = self._t
         self._rejected_run.clear()
+        self._accepted_run = 0
+        self._lost_episode = False
         self._hist.reset(self._t, self._snapshot())
 
     def status(self, now_ns: int | None = None) -> dict:
@@ -140,7 +147,8 @@ class HumanoidKF:
             lost_for = max(0.0, (now - self._last_accept) * 1e-9)
         st = dict(self.counters)
         st.update(initialized=self.initialized, lost_for_s=lost_for,
-                  marker_lost=(not self.initialized) or lost_for > self.config.lost_timeout_s,
+                  marker_lost=(not self.initialized) or self._lost_episode
+                  or lost_for > self.config.lost_timeout_s,
                   stamp_ns=self._t)
         return st
 
@@ -159,10 +167,11 @@ class HumanoidKF:
         self._process(Event(stamp_ns, "cmd", (float(v), float(w))))
 
     def update(self, stamp_ns: int, features, karel_pose, karel_cov=None) -> UpdateResult:
-        """Correct with one detection: features (h_I px, u_I px, l1 px, l2 px) seen at ``stamp_ns``
-        from Karel's pose (x, y, θ) with covariance ``karel_cov`` (3×3, None: exact)."""
+        """Correct with one detection: features (h_I px, u_I px, l1 px, l2 px) — a sequence or an
+        object with those attributes — seen at ``stamp_ns`` from Karel's pose (x, y, θ) with
+        covariance ``karel_cov`` (3×3; None: Karel's pose taken as exact)."""
         stamp_ns = int(stamp_ns)
-        feat = np.asarray(features, dtype=float).reshape(-1)
+        feat = as_features(features)
         karel = np.asarray(karel_pose, dtype=float)
         cov = None if karel_cov is None else np.asarray(karel_cov, dtype=float)
         if not valid_features(feat) or not np.all(np.isfinite(karel)):
@@ -170,7 +179,7 @@ class HumanoidKF:
             return UpdateResult(False, "invalid", math.nan, 0)
         self._newest = stamp_ns if self._newest is None else max(self._newest, stamp_ns)
         if not self.initialized:
-            self._initialize(max(stamp_ns, self._t or stamp_ns), feat, karel, cov)
+            self._initialize(stamp_ns if self._t is None else max(stamp_ns, self._t), feat, karel, cov)
             self.counters["initialized"] += 1
             return UpdateResult(True, "initialized", math.nan, 0)
         return self._process(Event(stamp_ns, "meas", (feat, karel, cov)))
@@ -247,6 +256,8 @@ class HumanoidKF:
                 self.counters["predictions"] += 1
             return UpdateResult(True, "command", math.nan, 0)
         feat, karel, cov = ev.payload
+        if live and (ev.stamp_ns - self._last_accept) * 1e-9 > self.config.lost_timeout_s:
+            self._lost_episode = True
         res = self._correct(feat, karel, cov)
         if not live:
             return res
@@ -255,7 +266,11 @@ class HumanoidKF:
             self.counters["accepted"] += 1
             self._last_accept = max(self._last_accept, ev.stamp_ns)
             self._rejected_run.clear()
+            self._accepted_run += 1
+            if self._accepted_run >= self.config.reacquire_after_n:
+                self._lost_episode = False
             return res
+        self._accepted_run = 0
         self.counters["rejected_" + res.reason] += 1
         if head:
             return self._maybe_reacquire(ev, feat, karel, cov, res)
@@ -263,8 +278,8 @@ class HumanoidKF:
 
     def _correct(self, feat, karel, karel_cov) -> UpdateResult:
         c = self.config
-        rel = (self._mu[0] - karel[0]) * math.cos(karel[2]) + (self._mu[1] - karel[1]) * math.sin(karel[2])
-        if rel - self.mm.D_C - abs(self.mm.b) < c.min_depth_m:
+        depth = (self._mu[0] - karel[0]) * math.cos(karel[2]) + (self._mu[1] - karel[1]) * math.sin(karel[2])
+        if depth - self.mm.D_C - abs(self.mm.b) < c.min_depth_m:     # d_m ≥ d − |b|
             return UpdateResult(False, "depth", math.nan, 0)
         z = self.mm.z_from_features(feat)
         z_hat, H, J_R = self.mm.predict(self._mu, karel)
@@ -289,8 +304,7 @@ class HumanoidKF:
         c = self.config
         self._rejected_run.append(world_pose(invert(feat, self.mm), karel, self.mm.D_C))
         self._rejected_run = self._rejected_run[-c.reacquire_after_n:]
-        lost = (ev.stamp_ns - self._last_accept) * 1e-9 > c.lost_timeout_s
-        if not lost or len(self._rejected_run) < c.reacquire_after_n:
+        if not self._lost_episode or len(self._rejected_run) < c.reacquire_after_n:
             return res
         pts = np.array([p[:2] for p in self._rejected_run])
         spread = float(np.max(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))

@@ -21,7 +21,7 @@ STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 @dataclass(frozen=True)
 class IrConfig:
-    backend: Literal["sim", "hardware", "replay"] = "sim"
+    backend: Literal["sim", "hardware"] = "sim"     # replay: `tandem replay` takes the driver's place
     # commander (all backends)
     min_gap_ms: float = 200.0          # least time between two IR codes
     stale_ms: float = 500.0            # no command for this long -> stop

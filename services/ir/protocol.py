@@ -26,8 +26,9 @@ Timing and failure behaviour of :class:`IrTransmitter`:
   ``OK <HH>``. No answer: it retries once (same line, same gap rule), then
   counts an error and returns ``False``. ``ERR`` counts an error at once (no
   retry: the device understood and refused). I/O errors are counted and
-  logged too. ``send`` never raises for a device problem; only a code that
-  is not 0..255 raises ``ValueError``.
+  logged too; a port that failed (cable pulled) is closed and reopened
+  every ``reconnect_s`` by later sends. ``send`` never raises for a device
+  problem; only a code that is not 0..255 raises ``ValueError``.
 - Lines the host did not expect (a ``BOOT`` banner, a late ``OK`` for an
   earlier attempt) are logged at debug level and counted as ``unexpected``.
 
@@ -112,6 +113,7 @@ class IrTransmitter:
         handshake: bool = True,
         handshake_timeout_s: float = 2.5,
         ping_interval_s: float = 0.25,
+        reconnect_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ):
@@ -123,11 +125,15 @@ class IrTransmitter:
         self._clock = clock
         self._sleep = sleep
         self._poll_s = min(0.02, self.ack_timeout_s / 4)
+        self._baud = baud
+        self.reconnect_s = float(reconnect_s)
+        self._broken = False      # the port failed; reopened every reconnect_s (URL ports only)
+        self._next_reopen = 0.0
         if isinstance(port, str):
-            self.port_name = port
+            self.port_name, self._url = port, port
             self._ser = open_port(port, baud, self._poll_s)
         else:
-            self.port_name = getattr(port, "port", None) or repr(port)
+            self.port_name, self._url = getattr(port, "port", None) or repr(port), None
             self._ser = port
             self._ser.timeout = self._poll_s
         self.stats = IrStats()
@@ -162,8 +168,7 @@ class IrTransmitter:
             for attempt in range(self.retries + 1):
                 if attempt:
                     self.stats.retries += 1
-                    log.warning("IR transmitter on %s: no answer to %r, retrying",
-                                self.port_name, line.decode().strip())
+                    self._log(logging.WARNING, "no answer to %r, retrying", line.decode().strip())
                 self._wait_gap()
                 if not self._write(line):
                     break
@@ -175,13 +180,11 @@ class IrTransmitter:
                     return True
                 if answer is not None:  # ERR ...
                     self.stats.device_errors += 1
-                    log.warning("IR transmitter on %s: %r answered %r",
-                                self.port_name, line.decode().strip(), answer)
+                    self._log(logging.WARNING, "%r answered %r", line.decode().strip(), answer)
                     break
                 self.stats.timeouts += 1
             self.stats.errors += 1
-            log.error("IR transmitter on %s: code 0x%02X not sent (%d errors so far)",
-                      self.port_name, code, self.stats.errors)
+            self._log(logging.ERROR, "code 0x%02X not sent (%d errors so far)", code, self.stats.errors)
             return False
 
     def ping(self, timeout_s: float | None = None) -> str | None:
@@ -207,6 +210,13 @@ class IrTransmitter:
 
     # -- internals ------------------------------------------------------------
 
+    def _log(self, level: int, msg: str, *args: object) -> None:
+        """Log at ``level`` for the first 10 errors and every 100th, else at debug (no floods)."""
+        n = self.stats.errors
+        if n >= 10 and n % 100:
+            level = logging.DEBUG
+        log.log(level, "IR transmitter on %s: " + msg, self.port_name, *args)
+
     def _handshake(self, timeout_s: float, interval_s: float) -> str:
         deadline = self._clock() + timeout_s
         while True:
@@ -228,14 +238,41 @@ class IrTransmitter:
         while (left := self._last_emit + self.min_gap_s - self._clock()) > 0:
             self._sleep(left)
 
+    def _io_failed(self, what: str, exc: Exception) -> None:
+        self.stats.io_errors += 1
+        if not self._broken:
+            log.error("IR transmitter on %s: I/O error (%s): %s; %s", self.port_name, what, exc,
+                      f"reopening every {self.reconnect_s:g} s" if self._url else "giving up")
+        self._broken = True
+        self._next_reopen = self._clock() + self.reconnect_s
+        self._close_port()
+
+    def _usable(self) -> bool:
+        """Open and healthy, or reopened now (no handshake: the next answer tells)."""
+        if not self._broken:
+            return True
+        if self._url is None or self._clock() < self._next_reopen:
+            return False
+        self._next_reopen = self._clock() + self.reconnect_s
+        try:
+            self._ser = open_port(self._url, self._baud, self._poll_s)
+        except IrDeviceError as exc:
+            log.debug("%s", exc)
+            return False
+        self._broken = False
+        self._buf.clear()
+        log.warning("IR transmitter on %s: port reopened", self.port_name)
+        return True
+
     def _write(self, line: bytes) -> bool:
+        if not self._usable():
+            return False
         try:
             self._ser.write(line)
             self._ser.flush()
             return True
         except (serial.SerialException, OSError) as exc:
-            self.stats.io_errors += 1
-            log.error("IR transmitter on %s: write failed: %s", self.port_name, exc)
+            self._io_failed("write", exc)
             return False
 
     def _wait_for(self, accept: Callable[[str], bool], timeout_s: float) -> str | None:
@@ -251,12 +288,13 @@ class IrTransmitter:
                 return None
 
     def _read_lines(self) -> list[str]:
+        if self._broken:
+            self._sleep(self._poll_s)
+            return []
         try:
             chunk = self._ser.read(max(1, self._ser.in_waiting))
         except (serial.SerialException, OSError) as exc:
-            self.stats.io_errors += 1
-            log.error("IR transmitter on %s: read failed: %s", self.port_name, exc)
-            self._sleep(self._poll_s)
+            self._io_failed("read", exc)
             return []
         self._buf += chunk
         out = []

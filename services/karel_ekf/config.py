@@ -80,3 +80,19 @@ class EstimatorConfig:
 
 
 CONFIG = EstimatorConfig
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """``[services.karel_ekf]``: the service around the filter (``filter`` is ``[services.karel_ekf.filter]``)."""
+    rate_hz: float = 50.0            # service loop rate (drains the subscribers, publishes)
+    baselines: bool = True           # also run OdometryOnly and GeometricCorrection (THESIS.md §5)
+    max_step_rad: float = 6.0        # a wheel increment above this per sample is a counter glitch, dropped
+    filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
+
+    def validate(self) -> None:
+        if not self.rate_hz > 0:
+            raise ValueError("rate_hz must be > 0")
+        if not self.max_step_rad > 0:
+            raise ValueError("max_step_rad must be > 0")
+        self.filter.validate()

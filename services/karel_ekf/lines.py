@@ -30,8 +30,6 @@ import numpy as np
 
 from shared.geometry import wrap, wrap_scalar
 
-TWO_PI = 2.0 * math.pi
-
 
 def normalize_line(rho: float, alpha: float) -> tuple[float, float]:
     """(ρ, α) with ρ ≥ 0 and α in [−π, π)."""

@@ -39,7 +39,8 @@ class Chains:
 
     ``cells[c, k]`` is the flat position index (i·ny + j) of the k-th cell of
     chain c, or the padding index nx·ny past a chain's end; cell k + 1 is cell
-    k plus v.
+    k plus v. ``real_slots`` are the flat slots of ``cells`` holding a cell and
+    ``real_cells`` those cells.
     """
 
     def __init__(self, lattice: Lattice, a: int, b: int):
@@ -57,54 +58,80 @@ class Chains:
             raise ValueError(f"lattice too fine: chains of {back.max() + 1} cells (at most {MAX_CHAIN})")
         self.cells = np.full((chain.max() + 1, back.max() + 1), nx * ny, dtype=np.int64)
         self.cells[chain, back.ravel()] = np.arange(nx * ny)
-        self.real = self.cells < nx * ny
+        self.real_slots = np.flatnonzero(self.cells < nx * ny)     # chain slots holding a cell
+        self.real_cells = self.cells.ravel()[self.real_slots]
 
 
-def solo_cost_to_go(space: SoloSpace, costs: StepCosts, targets: np.ndarray,
-                    chains: list[Chains]) -> np.ndarray:
-    """D, shape (nx, ny, nt), int64 cost units: the exact cost for the robot alone to reach
-    ``targets`` (bool, same shape) from each state; INF where it cannot."""
-    lat = space.lattice
-    nxy = lat.nx * lat.ny
-    dist = np.where(targets & space.free[:, :, None], 0, INF).astype(np.int64)
-    while True:
-        before = dist.copy()
-        for t in range(lat.nt):
-            _relax_straight(dist, t, space.step_ok[:, :, t], chains[t], costs.forward[t], costs.backward[t], nxy)
-        _relax_turns(dist, costs.turn)
-        if np.array_equal(before, dist):
-            return dist
+class SoloCostToGo:
+    """Solver of one robot's exact cost-to-go on one map (see the module doc).
 
+    Built once per robot, map and parameters: for each heading it keeps the
+    chains and, per chain cell, the offsets that turn the two straight
+    relaxations into plain cumulative minima. ``solve(targets)`` sweeps the
+    headings in turn (Gauss–Seidel: a heading's result feeds its neighbours at
+    once) until a sweep changes nothing; a heading whose layer did not change
+    since its last relaxation is skipped.
+    """
 
-def _relax_straight(dist: np.ndarray, t: int, step_ok: np.ndarray, chains: Chains,
-                    c_forward: int, c_backward: int, nxy: int) -> None:
-    """Relax every run of forward and backward steps at heading t, in place."""
-    layer = np.append(dist[:, :, t].ravel(), INF)
-    link = np.append(step_ok.ravel(), False)[chains.cells]      # link[c, k]: step k → k+1 allowed
-    values = layer[chains.cells]
-    k = np.arange(values.shape[1], dtype=np.int64)
-    # run index along each chain: increases after each forbidden link, so an
-    # offset of 2·INF per run stops the cumulative minimum at run ends
-    run = np.zeros(values.shape, dtype=np.int64)
-    run[:, 1:] = np.cumsum(~link[:, :-1], axis=1)
-    big = 2 * INF
-    fwd = np.minimum.accumulate((values + c_forward * k + big * run)[:, ::-1], axis=1)[:, ::-1]
-    fwd = fwd - big * run - c_forward * k
-    bwd = np.minimum.accumulate(values - c_backward * k - big * run, axis=1) + big * run + c_backward * k
-    best = np.minimum(np.minimum(values, fwd), bwd)
-    best = np.minimum(best, INF)
-    layer[chains.cells[chains.real]] = best[chains.real]
-    dist[:, :, t] = layer[:nxy].reshape(dist.shape[:2])
+    def __init__(self, space: SoloSpace, costs: StepCosts, chains: list[Chains]):
+        lat = space.lattice
+        self.space, self.costs, self.chains = space, costs, chains
+        self.nt, self.nxy = lat.nt, lat.nx * lat.ny
+        self.forward_offset, self.backward_offset = [], []
+        self._scratch: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for t, ch in enumerate(chains):
+            link = np.append(space.step_ok[:, :, t].ravel(), False)[ch.cells]   # step k → k+1 allowed
+            # run index along each chain, bumped after each forbidden step: an
+            # offset of 2·INF per run stops the cumulative minima at run ends
+            run = np.zeros(ch.cells.shape, dtype=np.int64)
+            run[:, 1:] = np.cumsum(~link[:, :-1], axis=1)
+            k = np.arange(ch.cells.shape[1], dtype=np.int64)
+            self.forward_offset.append(costs.forward[t] * k + 2 * INF * run)
+            self.backward_offset.append(-costs.backward[t] * k - 2 * INF * run)
 
+    def solve(self, targets: np.ndarray) -> np.ndarray:
+        """D, shape (nx, ny, nt), int64 cost units: the exact cost for the robot alone to
+        reach ``targets`` (bool, same shape) from each state; INF where it cannot."""
+        nt, nxy, c_turn = self.nt, self.nxy, self.costs.turn
+        # layer t holds heading t over the flat positions, plus one INF cell for chain padding
+        dist = np.full((nt, nxy + 1), INF, dtype=np.int64)
+        dist[:, :nxy][(np.moveaxis(targets, 2, 0) & self.space.free[None]).reshape(nt, nxy)] = 0
+        dirty = [True] * nt
+        while any(dirty):
+            for t in range(nt):
+                if not dirty[t]:
+                    continue
+                dirty[t] = False
+                self._relax_straight(dist[t], t)
+                for u in ((t + 1) % nt, (t - 1) % nt):      # one turn from u reaches t
+                    lowered = dist[t] + c_turn < dist[u]
+                    if lowered.any():
+                        np.minimum(dist[u], dist[t] + c_turn, out=dist[u])
+                        dirty[u] = True
+        return np.ascontiguousarray(dist[:, :nxy].T).reshape(targets.shape)
 
-def _relax_turns(dist: np.ndarray, c_turn: int) -> None:
-    """Close over turns in place: D(t) ← D(t ∓ 1) + c_turn, two laps each way round the
-    heading cycle, which covers every shortest sequence of turns."""
-    nt = dist.shape[2]
-    for direction in (1, -1):
-        for n in range(2 * nt):
-            t = (direction * n) % nt
-            np.minimum(dist[:, :, t], dist[:, :, (t - direction) % nt] + c_turn, out=dist[:, :, t])
+    def _relax_straight(self, layer: np.ndarray, t: int) -> None:
+        """Heading t, in place: D(p_k) ← min(D(p_m) + c_f·(m − k) for m ≥ k,
+        D(p_m) + c_b·(k − m) for m ≤ k), m within k's run of allowed steps."""
+        ch = self.chains[t]
+        fo, bo = self.forward_offset[t], self.backward_offset[t]
+        values, forward, backward = self._buffers(ch.cells.shape)
+        np.take(layer, ch.cells, out=values)
+        np.add(values, fo, out=forward)
+        np.minimum.accumulate(forward[:, ::-1], axis=1, out=forward[:, ::-1])   # min over m ≥ k
+        np.subtract(forward, fo, out=forward)
+        np.add(values, bo, out=backward)
+        np.minimum.accumulate(backward, axis=1, out=backward)                 # min over m ≤ k
+        np.subtract(backward, bo, out=backward)
+        np.minimum(forward, backward, out=forward)
+        np.minimum(forward, INF, out=forward)
+        layer[ch.real_cells] = forward.ravel()[ch.real_slots]
+
+    def _buffers(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Three scratch int64 arrays of this shape, reused across passes."""
+        if shape not in self._scratch:
+            self._scratch[shape] = tuple(np.empty(shape, dtype=np.int64) for _ in range(3))
+        return self._scratch[shape]
 
 
 def to_lookup(dist: np.ndarray) -> array:

@@ -137,8 +137,12 @@ class SoloSpace:
             src = (slice(max(0, -a), lat.nx - max(0, a)), slice(max(0, -b), lat.ny - max(0, b)))
             dst = (slice(max(0, a), lat.nx - max(0, -a)), slice(max(0, b), lat.ny - max(0, -b)))
             ok = self.free[src] & self.free[dst]
+            step_m = lat.step_length_m[t]
             for o in world.obstacles:
-                ok &= segment_rect_distance(x[src], y[src], x[dst], y[dst], _rect(o)) >= radius_m - EPS_M
+                # only a start within radius + step of the obstacle can sweep into it
+                near = ok & (point_rect_distance(x[src], y[src], _rect(o)) < radius_m + step_m)
+                ok[near] = segment_rect_distance(x[src][near], y[src][near], x[dst][near], y[dst][near],
+                                                 _rect(o)) >= radius_m - EPS_M
             self.step_ok[src + (t,)] = ok
         back = np.zeros_like(self.step_ok)
         for t, (a, b) in enumerate(lat.primitives):

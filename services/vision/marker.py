@@ -50,8 +50,9 @@ MAX_TILT_V_DEG = 20.0       # vertical diagonal off vertical
 MAX_TILT_H_DEG = 25.0       # horizontal diagonal off horizontal
 MAX_NONPARALLEL_DEG = 20.0  # opposite edges (perspective makes them converge up close)
 MAX_EDGE_RMS_PX = 0.6
-RING_SCALES = (1.15, 1.22, 1.3)   # the light ring sampled around the rhombus (inside the patch)
-INNER_SCALES = (0.2, 0.45, 0.7)
+RING_GAP_PX = 1.5            # the light ring is sampled this far outside each edge,
+RING_GAP_FRACTION = 0.04     # plus this fraction of the vertical diagonal (stays in the patch)
+INNER_SCALES = (0.15, 0.3, 0.45)  # dark samples on the diagonals, fractions of the half-diagonals
 
 
 @dataclass(frozen=True)
@@ -124,12 +125,25 @@ def _vertices(edges) -> np.ndarray | None:
 
 
 def _levels(gray: np.ndarray, quad: np.ndarray) -> tuple[float, float, float, float]:
-    """(dark median, dark spread, light median, light spread) inside and around the rhombus."""
+    """(dark median, dark spread, light median, light spread) inside and around the rhombus.
+
+    Inside: points on the diagonals near the centre. Around: points a few
+    pixels outside each edge (perpendicular), well inside the light patch.
+    Spreads are 90th minus 10th percentile.
+    """
     c = quad.mean(axis=0)
-    t = np.linspace(0, 1, 12, endpoint=False)
-    outline = np.concatenate([quad[i] + t[:, None] * (quad[(i + 1) % 4] - quad[i]) for i in range(4)])
-    inner = np.concatenate([c + k * (outline - c) for k in INNER_SCALES])
-    ring = np.concatenate([c + k * (outline - c) for k in RING_SCALES])
+    inner = np.concatenate([c + k * (quad - c) for k in INNER_SCALES])
+    size = float(np.hypot(*(quad[2] - quad[0])))
+    gap = RING_GAP_PX + RING_GAP_FRACTION * size
+    t = np.linspace(0.1, 0.9, 10)[:, None]
+    ring = []
+    for i in range(4):
+        a, b = quad[i], quad[(i + 1) % 4]
+        normal = np.array([(b - a)[1], -(b - a)[0]]) / max(float(np.hypot(*(b - a))), 1e-9)
+        if normal @ (a - c) < 0:
+            normal = -normal
+        ring.append(a + t * (b - a) + gap * normal)
+    ring = np.concatenate(ring)
     dark = sample(gray, inner[:, 0], inner[:, 1])
     light = sample(gray, ring[:, 0], ring[:, 1])
     q = np.percentile
@@ -195,7 +209,7 @@ def _refine(gray: np.ndarray, quad: np.ndarray, camera: CameraModel, min_contras
             log.debug("candidate %s: edge fit failed", quad.round(1).tolist())
             return None
         new = _vertices(edges)
-        if new is None or np.max(np.abs(new - quad)) > max(6.0, 0.15 * size):
+        if new is None or np.max(np.abs(new - quad)) > max(6.0, 0.2 * size):
             log.debug("candidate %s: vertices moved too far", quad.round(1).tolist())
             return None
         quad = new
@@ -217,6 +231,24 @@ def _refine(gray: np.ndarray, quad: np.ndarray, camera: CameraModel, min_contras
     as_pt = lambda p: (float(p[0]), float(p[1]))  # noqa: E731
     return MarkerDetection(top=as_pt(top), bottom=as_pt(bottom), left=as_pt(left), right=as_pt(right),
                            centre=as_pt(centre), features=feats, contrast=contrast, edge_rms_px=rms)
+
+
+def _extremes(pts: np.ndarray, tol: float = 1.0) -> np.ndarray:
+    """Top, right, bottom, left extreme points of a contour (N, 2).
+
+    Each is the middle of the contour points within ``tol`` of the extreme
+    coordinate, so a blunt vertex (a flat run) is placed at its centre.
+    """
+    out = []
+    for axis, sign in ((1, -1), (0, 1), (1, 1), (0, -1)):
+        val = sign * pts[:, axis]
+        run = pts[val >= val.max() - tol]
+        other = 1 - axis
+        p = np.empty(2)
+        p[axis] = pts[np.argmax(val), axis]
+        p[other] = 0.5 * (run[:, other].min() + run[:, other].max())
+        out.append(p)
+    return np.array(out)
 
 
 def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float) -> list[np.ndarray]:
@@ -242,9 +274,7 @@ def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float) -> lis
             continue
         # the contour's extreme points are the vertices of a rhombus with near
         # vertical / horizontal diagonals, and better placed than approxPolyDP's
-        pts = c.reshape(-1, 2)
-        ext = pts[[np.argmin(pts[:, 1]), np.argmax(pts[:, 0]), np.argmax(pts[:, 1]), np.argmin(pts[:, 0])]]
-        quad = _order_quad(ext.astype(float) * 2.0 + 0.5)
+        quad = _order_quad(_extremes(c.reshape(-1, 2).astype(float)) * 2.0 + 0.5)
         if quad is not None and _plausible(quad, slack_deg=15.0):
             out.append(quad)
     return out

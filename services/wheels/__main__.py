@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from services.wheels.backends import open_backend
 from services.wheels.config import WheelsConfig
+from shared.errors import ConfigError, TandemError
 from shared.runtime import Service, StatusPublisher, run
 
 
@@ -12,7 +13,10 @@ def main() -> None:
     cfg: WheelsConfig = svc.config
     timeout_ns = int(cfg.cmd_timeout_ms * 1e6)
     with svc.bus() as bus:
-        backend = open_backend(cfg.backend, bus, svc.models.karel, cfg)
+        try:
+            backend = open_backend(cfg.backend, bus, svc.models.karel, cfg)
+        except TandemError as exc:  # a missing or silent motor board
+            raise ConfigError(str(exc)) from None
         cmds = bus.subscribe(bus.keys.wheel_cmd, "karel.wheel_cmd")
         ticks = bus.publisher(bus.keys.ticks, "karel.ticks", "karel")
         status = StatusPublisher(svc, bus)

@@ -44,4 +44,4 @@ def open_backend(backend: str, bus: Bus, model: KarelModel, cfg) -> object:
         return SimWheels(bus, model)
     from services.wheels.hardware import SerialWheels
 
-    return SerialWheels(cfg.port, model, cmd_timeout_s=cfg.cmd_timeout_ms / 1000.0, baud=cfg.baud)
+    return SerialWheels(cfg.hardware.port, model, **cfg.hardware.driver_kwargs())

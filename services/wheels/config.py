@@ -1,18 +1,19 @@
-"""Config of the wheel driver (``[services.wheels]``)."""
+"""Config of the wheel driver (``[services.wheels]``; serial settings under ``hardware``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
+
+from services.wheels.hardware_config import WheelsHardwareConfig
 
 
 @dataclass(frozen=True)
 class WheelsConfig:
-    backend: Literal["sim", "hardware"] = "sim"
+    backend: Literal["sim", "hardware"] = "sim"   # replay: `tandem replay` takes the driver's place
     rate_hz: float = 50.0
     cmd_timeout_ms: float = 500.0
-    port: str = "/dev/ttyACM0"       # hardware: serial device or pyserial URL
-    baud: int = 115200
+    hardware: WheelsHardwareConfig = field(default_factory=WheelsHardwareConfig)
 
     def validate(self) -> None:
         if self.rate_hz <= 0 or self.cmd_timeout_ms <= 0:

@@ -23,9 +23,11 @@ Failure behaviour: a port that cannot be opened, or (with
 ``ready_timeout_s``) a device that sends no encoder report in time, raises
 :class:`WheelsDeviceError` naming the port. After that nothing raises: I/O
 errors, bad lines, ``ERR`` lines and MCU resets are counted in
-:attr:`SerialWheels.stats` and logged. An MCU reset (``HELLO`` line, or its
-timer jumping against the host clock) does not make the cumulative counts
-jump: counting continues from the last values.
+:attr:`SerialWheels.stats` and logged. A port that fails (USB cable pulled)
+is closed and reopened every ``reconnect_s`` by later calls; once back,
+zeros are sent first. An MCU reset (``HELLO`` line, or its timer jumping
+against the host clock) does not make the cumulative counts jump: counting
+continues from the last values.
 """
 
 from __future__ import annotations
@@ -39,14 +41,7 @@ from typing import Literal, NamedTuple
 
 import serial
 
-from services.wheels.protocol import (
-    DeviceError,
-    EncoderReport,
-    Hello,
-    SpeedEncoder,
-    Unwrap32,
-    WheelsParser,
-)
+from services.wheels.protocol import DeviceError, EncoderReport, Hello, SpeedEncoder, Unwrap32, WheelsParser
 from shared.errors import TandemError
 from shared.models import KarelModel
 
@@ -82,6 +77,7 @@ class WheelsStats:
     mcu_resets: int = 0      # MCU reboots seen (HELLO or timer jump)
     unexpected: int = 0      # well-formed lines the MCU should not send
     io_errors: int = 0       # serial exceptions
+    reconnects: int = 0      # successful reopenings after an I/O error
 
 
 class SerialWheels:
@@ -98,6 +94,7 @@ class SerialWheels:
         ready_timeout_s: float | None = 3.0,
         clock_drift_ppm: float = 1000.0,
         stamps: Literal["host", "mcu"] = "host",
+        reconnect_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
         host_clock_ns: Callable[[], int] = time.time_ns,
     ):
@@ -135,21 +132,21 @@ class SerialWheels:
         self._offset_mcu_ns = 0
         self._pending: list[EncoderSample] = []   # stamped with unwrapped MCU time
         self._last_out_ns: int | None = None
+        self._baud = baud
+        self.reconnect_s = float(reconnect_s)
+        self._broken = False          # the port failed; reopened every reconnect_s (URL ports only)
+        self._next_reopen = 0.0
 
         if isinstance(port, str):
-            self.port_name = port
+            self.port_name, self._url = port, port
             try:
-                self._ser = serial.serial_for_url(port, baudrate=baud, timeout=0, write_timeout=0.2)
+                self._open()
             except (serial.SerialException, OSError, ValueError) as exc:
                 raise WheelsDeviceError(port, f"cannot open the port ({exc}); is the MCU plugged in?") from None
         else:
-            self.port_name = getattr(port, "port", None) or repr(port)
+            self.port_name, self._url = getattr(port, "port", None) or repr(port), None
             self._ser = port
             self._ser.timeout = 0
-        try:
-            self._ser.reset_input_buffer()  # reports buffered before we opened are stale
-        except (serial.SerialException, OSError):
-            pass
         self._send_zeros(self._clock())
         if ready_timeout_s is not None:
             self._wait_ready(ready_timeout_s)
@@ -195,7 +192,8 @@ class SerialWheels:
                 return
             self._send_zeros(self._clock())
             try:
-                self._ser.flush()
+                if not self._broken:
+                    self._ser.flush()
             except (serial.SerialException, OSError):
                 pass
             self._closed = True
@@ -286,28 +284,69 @@ class SerialWheels:
                     f"no encoder report ('E ...') within {timeout_s:g} s; wrong port, baud or firmware?")
             time.sleep(0.005)
 
+    def _open(self) -> None:
+        self._ser = serial.serial_for_url(self._url, baudrate=self._baud, timeout=0, write_timeout=0.2)
+        try:
+            self._ser.reset_input_buffer()  # reports buffered before we opened are stale
+        except (serial.SerialException, OSError):
+            pass
+
+    def _io_failed(self, what: str, exc: Exception) -> None:
+        self.stats.io_errors += 1
+        if not self._broken:
+            log.error("wheel MCU on %s: I/O error (%s): %s; %s", self.port_name, what, exc,
+                      f"reopening every {self.reconnect_s:g} s" if self._url else "giving up")
+        self._broken = True
+        self._next_reopen = self._clock() + self.reconnect_s
+        try:
+            self._ser.close()
+        except (serial.SerialException, OSError):
+            pass
+
+    def _usable(self) -> bool:
+        """Open and healthy, or reopened now (MCU state unknown: zeros, new baseline)."""
+        if self._closed:
+            return False
+        if not self._broken:
+            return True
+        if self._url is None or self._clock() < self._next_reopen:
+            return False
+        self._next_reopen = self._clock() + self.reconnect_s
+        try:
+            self._open()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            log.debug("wheel MCU on %s: reopen failed: %s", self.port_name, exc)
+            return False
+        self._broken = False
+        self.stats.reconnects += 1
+        self.parser.reset()
+        self._reset_pending = self._last_report_host_ns is not None
+        log.warning("wheel MCU on %s: port reopened (%d reconnects)", self.port_name, self.stats.reconnects)
+        self._send_zeros(self._clock())
+        return True
+
     def _send_zeros(self, now: float) -> None:
         self._last_zero = now
         self._write(self.encoder.encode(0.0, 0.0))
 
     def _write(self, line: bytes) -> bool:
-        if self._closed:
+        if not self._usable():
             return False
         try:
             self._ser.write(line)
             return True
         except (serial.SerialException, OSError) as exc:
-            self.stats.io_errors += 1
-            log.error("wheel MCU on %s: write failed: %s", self.port_name, exc)
+            self._io_failed("write", exc)
             return False
 
     def _read(self, host_ns: int | None) -> None:
+        if not self._usable():
+            return
         try:
             n = self._ser.in_waiting
             data = self._ser.read(n) if n else b""
         except (serial.SerialException, OSError) as exc:
-            self.stats.io_errors += 1
-            log.error("wheel MCU on %s: read failed: %s", self.port_name, exc)
+            self._io_failed("read", exc)
             return
         if not data:
             return

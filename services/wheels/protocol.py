@@ -27,7 +27,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Union
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +82,7 @@ class SpeedCommand:
     left_mrad_s: int
 
 
-Message = Union[EncoderReport, Hello, DeviceError, SpeedCommand]
+Message = EncoderReport | Hello | DeviceError | SpeedCommand
 
 
 @dataclass
@@ -150,6 +149,11 @@ class WheelsParser:
         self.stats = ParserStats()
         self._buf = bytearray()
         self._discarding = False   # inside an overlong line, until the next newline
+
+    def reset(self) -> None:
+        """Forget a partial line (after the port was reopened); counters are kept."""
+        self._buf.clear()
+        self._discarding = False
 
     def feed(self, data: bytes) -> list[Message]:
         out: list[Message] = []

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import select
+import socket
 import threading
 import time
 import tty
@@ -85,6 +86,102 @@ class PtyDevice:
                         self.handler(self, line)
                     except OSError:
                         return
+
+
+class TcpDevice:
+    """The same fake device behind ``socket://127.0.0.1:PORT`` (pyserial's TCP URL).
+
+    One client at a time; :meth:`drop` closes the current connection (a
+    pulled cable), and the device accepts the client's next connection.
+    """
+
+    def __init__(self, handler: Handler | None = None):
+        self.handler = handler
+        self._srv = socket.create_server(("127.0.0.1", 0))
+        self._srv.settimeout(0.01)
+        self.port = f"socket://127.0.0.1:{self._srv.getsockname()[1]}"
+        self.received: list[tuple[float, bytes]] = []
+        self.connections = 0
+        self._conn: socket.socket | None = None
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="tcp-device", daemon=True)
+        self._thread.start()
+
+    def write(self, data: bytes) -> None:
+        conn = self._conn
+        if conn is not None:
+            conn.sendall(data)
+
+    def drop(self) -> None:
+        conn, self._conn = self._conn, None
+        if conn is not None:
+            conn.close()
+
+    lines = PtyDevice.lines
+    wait_lines = PtyDevice.wait_lines
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.drop()
+        self._srv.close()
+
+    def _run(self) -> None:
+        buf = bytearray()
+        while not self._stop.is_set():
+            conn = self._conn
+            if conn is None:
+                try:
+                    conn, _ = self._srv.accept()
+                except OSError:  # timeout: look at the stop flag again
+                    continue
+                conn.settimeout(0.01)
+                buf.clear()
+                self._conn = conn
+                with self._cond:
+                    self.connections += 1
+                    self._cond.notify_all()
+                continue
+            try:
+                chunk = conn.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                self._conn = None
+                continue
+            if not chunk:  # the host closed its end
+                self._conn = None
+                conn.close()
+                continue
+            now = time.monotonic()
+            buf += chunk
+            while (i := buf.find(b"\n")) >= 0:
+                line = bytes(buf[: i + 1])
+                del buf[: i + 1]
+                with self._cond:
+                    self.received.append((now, line))
+                    self._cond.notify_all()
+                if self.handler is not None:
+                    try:
+                        self.handler(self, line)
+                    except OSError:
+                        pass
+
+
+@pytest.fixture
+def tcp_device() -> Iterator[Callable[..., TcpDevice]]:
+    """Factory: ``tcp_device(handler)`` starts a fake device on loopback TCP; stopped after the test."""
+    made: list[TcpDevice] = []
+
+    def make(handler: Handler | None = None) -> TcpDevice:
+        dev = TcpDevice(handler)
+        made.append(dev)
+        return dev
+
+    yield make
+    for dev in made:
+        dev.stop()
 
 
 @pytest.fixture

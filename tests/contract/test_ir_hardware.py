@@ -105,7 +105,7 @@ def test_transmitter_itself_honours_the_minimum_gap(pty_device):
         dev.wait_lines(4)
     t = ir_times(dev)
     assert ir_lines(dev) == [b"IR 86\n", b"IR 88\n", b"IR 8E\n"]
-    assert min(b - a for a, b in zip(t, t[1:])) >= 0.1 - 0.01
+    assert min(b - a for a, b in zip(t, t[1:], strict=False)) >= 0.1 - 0.01
 
 
 def test_device_not_answering_is_retried_once_then_counted(pty_device):
@@ -153,6 +153,18 @@ def test_missing_device_raises_a_clear_error_naming_the_port():
         IrTransmitter(url)
 
 
+def test_transmitter_reopens_a_lost_port(tcp_device):
+    dev = tcp_device(fake_ir())   # socket://127.0.0.1:PORT
+    with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.1, reconnect_s=0.05) as tx:
+        assert tx.send(0x86)
+        dev.drop()                # the cable is pulled and plugged back in
+        deadline = time.monotonic() + 3.0
+        while not tx.send(0x8E) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert dev.connections == 2 and tx.stats.io_errors >= 1
+        assert ir_lines(dev)[0] == b"IR 86\n" and ir_lines(dev)[-1] == b"IR 8E\n"
+
+
 # -- the commander on the wire (real clock) -------------------------------------------------
 
 
@@ -184,7 +196,7 @@ def test_commander_sends_on_change_in_order_with_the_gap(pty_device):
         dev.wait_lines(5)
     assert ir_lines(dev) == [b"IR 86\n", b"IR 87\n", b"IR 80\n", b"IR 8E\n"]
     t = ir_times(dev)
-    assert min(b - a for a, b in zip(t, t[1:])) >= gap - 0.01
+    assert min(b - a for a, b in zip(t, t[1:], strict=False)) >= gap - 0.01
     s = commander.stats
     assert (s.sent, s.dropped, s.errors, s.stale_stops) == (4, 1, 0, 0)
 

@@ -272,6 +272,30 @@ def test_missing_device_raises_a_clear_error_naming_the_port():
     assert err.value.port == port
 
 
+def test_lost_port_is_reopened_zeros_first_and_counts_continue(tcp_device):
+    dev = tcp_device()            # socket://127.0.0.1:PORT
+    w = SerialWheels(dev.port, MODEL, ready_timeout_s=None, stamps="mcu", reconnect_s=0.05, keepalive_s=0.02)
+    assert dev.wait_lines(1) == [ZEROS]
+    dev.write(mcu_line("E 1000 5 -5"))
+    assert poll_until(w, 1) == [(1_000_000, 5, -5)]
+    dev.drop()                    # the cable is pulled and plugged back in
+    deadline = time.monotonic() + 3.0
+    while dev.connections < 2 and time.monotonic() < deadline:
+        assert w.poll() == []
+        time.sleep(0.005)
+    assert dev.connections == 2 and w.stats.reconnects == 1 and w.stats.io_errors >= 1
+    n = len(dev.received)
+    while len(dev.received) <= n and time.monotonic() < deadline:  # a line on the new connection
+        w.poll()
+        time.sleep(0.005)
+    assert dev.received[-1][1] == ZEROS
+    dev.write(mcu_line("E 500 1 1"))  # the MCU rebooted meanwhile: counts continue, no jump
+    (s,) = poll_until(w, 1)
+    assert (s.right_ticks, s.left_ticks) == (5, -5) and s.stamp_ns > 1_000_000
+    assert w.stats.mcu_resets == 1
+    w.close()
+
+
 # -- host time stamps (loop://: what the host writes comes back, here as "unexpected") ------------
 
 

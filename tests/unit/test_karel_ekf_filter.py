@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
-from services.karel_ekf.config import KarelEKFConfig
+from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
 from services.karel_ekf.lines import LineMap, normalize_line
 from services.karel_ekf.odometry import ArcOdometry
 from services.karel_ekf.stats import chi2_ppf
 from shared.config import from_dict
 from shared.errors import ConfigError
-from shared.geometry import wrap, wrap_scalar
+from shared.geometry import wrap_scalar
 from shared.models import FloorGrid, KarelModel
 
 KAREL = KarelModel()
@@ -263,3 +263,12 @@ def test_config_from_dict_and_validation():
     with pytest.raises(ConfigError):
         from_dict(KarelEKFConfig, {"alpha": 0.1}, "t.toml:")
     assert KarelEKF(cfg, GRID).gate_d2 == pytest.approx(5.991, abs=1e-3)
+
+
+def test_service_config_nests_the_filter_config():
+    cfg = from_dict(EstimatorConfig, {"baselines": False, "filter": {"initial_x_m": 1.5}}, "t.toml:")
+    assert cfg.baselines is False and cfg.filter.initial_x_m == 1.5
+    with pytest.raises(ConfigError):
+        from_dict(EstimatorConfig, {"filter": {"gate_prob": 2.0}}, "t.toml:")
+    with pytest.raises(ConfigError):
+        from_dict(EstimatorConfig, {"rate_hz": 0.0}, "t.toml:")

@@ -1,4 +1,5 @@
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,9 +93,9 @@ def test_deploy_file_validated_whole(tmp_path):
         Deployment.load(f)
 
 
-def test_shipped_deploy_files_validate():
-    dep = Deployment.load("deploy/sim.toml")
-    assert "world" in validate_services(dep)
+@pytest.mark.parametrize("path", sorted(str(p) for p in Path("deploy").glob("*.toml")))
+def test_shipped_deploy_files_validate(path):
+    assert validate_services(Deployment.load(path))
 
 
 def test_dump_toml_round_trips(tmp_path):

@@ -1,0 +1,97 @@
+"""Config of the plan executor (``[services.executor]``), units in the field names.
+
+``validate()`` raises ``ValueError`` for values that cannot work. The
+humanoid's nominal gait (v_walk, w_turn) and Karel's wheel geometry come from
+``[model.humanoid]`` and ``[model.karel]`` (shared/models.py), not from here.
+See docs/executor.md for what each group does. Example::
+
+    [services.executor]
+    rate_hz = 20.0
+    min_gap_s = 0.25
+    drift_pos_m = 0.08
+    marker_timeout_s = 2.0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    rate_hz: float = 20.0                 # update() rate the caller keeps (used for checks and leads)
+    # humanoid (IR) timing
+    min_gap_s: float = 0.25               # least time between two different IR codes (transmitter)
+    ir_stale_s: float = 0.5               # the IR driver stops the toy when commands are older than this
+    humanoid_settle_s: float = 0.3        # after stop: wait before the next code / the end-of-segment check
+    humanoid_stop_lead_s: float = 0.025   # stop this early (remaining <= speed * lead) for the IR latency
+    time_margin: float = 1.5              # time limit = margin * amount / nominal speed + extra
+    time_extra_s: float = 0.5
+    align_tol_deg: float = 6.0            # before a walk: turn first when the heading is off by more
+    align_to_line: bool = True            # humanoid walks aim at the planned start→end line
+    # Karel controller (P on the pose estimate, clamped)
+    karel_speed_mps: float = 0.15         # top forward speed
+    karel_min_speed_mps: float = 0.02     # least speed while the target is out of tolerance
+    karel_turn_rate_radps: float = 0.8    # top yaw rate
+    karel_min_turn_rate_radps: float = 0.1
+    karel_kp_dist_per_s: float = 2.0      # v = kp * remaining distance
+    karel_kp_heading_per_s: float = 3.0   # w = kp * heading error
+    karel_k_lateral_per_m: float = 15.0   # heading correction atan(k * lateral error) on straight legs
+    karel_pos_tol_m: float = 0.008        # straight leg done within this of its end (along the leg)
+    karel_heading_tol_deg: float = 2.0    # turn done within this of its end heading
+    karel_settle_s: float = 0.2           # wheels at zero this long before the end-of-segment check
+    # drift and re-planning
+    drift_pos_m: float = 0.08             # either robot this far from the plan -> replan
+    drift_heading_deg: float = 15.0       # either robot's heading this far off -> replan
+    check_drift_continuously: bool = True  # also check while moving (else only between segments)
+    marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
+    max_replans: int = 20                 # more re-plans than this -> failed
+    # goal (the final humanoid pose of the plan)
+    goal_pos_m: float = 0.08
+    goal_heading_deg: float = 15.0
+
+    def validate(self) -> None:
+        positive = ("rate_hz", "ir_stale_s", "humanoid_settle_s", "time_margin", "align_tol_deg",
+                    "karel_speed_mps", "karel_min_speed_mps", "karel_turn_rate_radps",
+                    "karel_min_turn_rate_radps", "karel_kp_dist_per_s", "karel_kp_heading_per_s",
+                    "karel_pos_tol_m", "karel_heading_tol_deg", "drift_pos_m", "drift_heading_deg",
+                    "marker_timeout_s", "goal_pos_m", "goal_heading_deg")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("min_gap_s", "humanoid_stop_lead_s", "time_extra_s", "karel_k_lateral_per_m",
+                     "karel_settle_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.time_margin < 1.0:
+            raise ValueError(f"time_margin must be >= 1 (a limit below the nominal time cuts every move), "
+                             f"got {self.time_margin}")
+        if self.min_gap_s >= self.ir_stale_s:
+            raise ValueError(f"min_gap_s ({self.min_gap_s}) must be below ir_stale_s ({self.ir_stale_s})")
+        if 1.0 / self.rate_hz > self.ir_stale_s / 2:
+            raise ValueError(f"rate_hz {self.rate_hz} is too slow to repeat IR commands within "
+                             f"ir_stale_s {self.ir_stale_s} (need at least two updates per period)")
+        if self.humanoid_settle_s < self.min_gap_s:
+            raise ValueError(f"humanoid_settle_s ({self.humanoid_settle_s}) must be >= min_gap_s "
+                             f"({self.min_gap_s}) so the next code may follow the settle")
+        if self.karel_min_speed_mps > self.karel_speed_mps:
+            raise ValueError("karel_min_speed_mps must not exceed karel_speed_mps")
+        if self.karel_min_turn_rate_radps > self.karel_turn_rate_radps:
+            raise ValueError("karel_min_turn_rate_radps must not exceed karel_turn_rate_radps")
+        if self.drift_heading_deg >= 180 or self.goal_heading_deg >= 180 or self.align_tol_deg >= 90:
+            raise ValueError("heading tolerances must be below 180° (align_tol_deg below 90°)")
+        if self.max_replans < 0:
+            raise ValueError(f"max_replans must be >= 0, got {self.max_replans}")
+
+    def replace(self, **changes) -> ExecutorConfig:
+        """A validated copy with some fields changed."""
+        known = {f.name for f in fields(self)}
+        unknown = set(changes) - known
+        if unknown:
+            raise ValueError(f"unknown executor config fields: {sorted(unknown)}")
+        cfg = ExecutorConfig(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
+        cfg.validate()
+        return cfg
+
+
+CONFIG = ExecutorConfig

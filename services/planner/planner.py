@@ -1,0 +1,195 @@
+"""plan(): the planner's entry point, from poses to a PlanResult (THESIS.md §7).
+
+Pure: no bus, no clock except the time budget. ``Problem`` holds what depends
+only on the map and the parameters (the team graph) and, per goal, the goal
+sets and heuristics, so that re-planning towards the same goal is cheap.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from array import array
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import numpy as np
+
+from services.planner.heuristic import INF, SoloCostToGo, chains_of, euclidean_lower_bound, to_lookup
+from services.planner.lattice import COST_UNIT, EPS_M
+from services.planner.params import PlannerParams
+from services.planner.result import PlanResult, Step
+from services.planner.scenario import Pose, Scenario
+from services.planner.search import astar
+from services.planner.shapes import segment_meets_rect
+from services.planner.team import ACTIONS, TeamGraph
+from services.planner.world import WorldMap
+from shared.errors import TandemError
+
+log = logging.getLogger(__name__)
+
+Heuristic = Literal["team", "euclidean", "zero"]
+
+
+class InvalidRequest(TandemError):
+    """A plan request that cannot be planned at all: a start pose breaks a constraint."""
+
+
+@dataclass(frozen=True)
+class GoalSets:
+    """Lattice states (bool arrays of shape (nx, ny, nt)) that end a plan."""
+    humanoid: np.ndarray     # humanoid within the tolerance at the goal heading, with room for Karel
+    karel: np.ndarray        # Karel states that fit at least one of those
+
+
+class Problem:
+    """A map and planner parameters, and what the planner derives from them.
+
+    The team graph and the solo cost-to-go solvers are built on first use;
+    goal sets and heuristics are cached per goal state and heuristic kind.
+    """
+
+    def __init__(self, world: WorldMap, params: PlannerParams):
+        self.world, self.params = world, params
+        self._heuristics: dict[tuple[int, str], tuple[array, array, bytes]] = {}
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> Problem:
+        return cls(scenario.world, scenario.params)
+
+    @cached_property
+    def graph(self) -> TeamGraph:
+        return TeamGraph(self.world, self.params)
+
+    @cached_property
+    def solvers(self) -> tuple[SoloCostToGo, SoloCostToGo]:
+        chains = chains_of(self.graph.lattice)
+        return (SoloCostToGo(self.graph.humanoid.space, self.graph.humanoid.costs, chains),
+                SoloCostToGo(self.graph.karel.space, self.graph.karel.costs, chains))
+
+    def goal_sets(self, goal: Pose) -> GoalSets:
+        """The humanoid's goal states and the Karel states that can watch it there."""
+        g, lat, p = self.graph, self.graph.lattice, self.params
+        x, y = lat.grid()
+        near = np.hypot(x - goal.x_m, y - goal.y_m) <= p.goal_tolerance_m + EPS_M
+        t_goal = lat.snap(goal) % lat.nt
+        humanoid = np.zeros((lat.nx, lat.ny, lat.nt), dtype=bool)
+        karel = np.zeros_like(humanoid)
+        table = np.frombuffer(g.pairs.ok, dtype=np.uint8).reshape(g.pairs.width, g.pairs.width, lat.nt, lat.nt)
+        dxi, dyi, tr = np.nonzero(table[:, :, t_goal, :])
+        dx, dy = dxi - g.pairs.radius, dyi - g.pairs.radius
+        camera_dx = p.camera_offset_m * np.cos(np.array(lat.heading_rad))[tr]
+        camera_dy = p.camera_offset_m * np.sin(np.array(lat.heading_rad))[tr]
+        for hi, hj in zip(*np.nonzero(near & g.humanoid.space.free)):
+            ki, kj = hi - dx, hj - dy
+            inside = (ki >= 0) & (ki < lat.nx) & (kj >= 0) & (kj < lat.ny)
+            ki, kj, kt = ki[inside], kj[inside], tr[inside]
+            fits = g.karel.space.free[ki, kj]
+            cx, cy = lat.xs[ki] + camera_dx[inside], lat.ys[kj] + camera_dy[inside]
+            for o in self.world.obstacles:
+                fits &= ~segment_meets_rect(cx, cy, lat.xs[hi], lat.ys[hj],
+                                            (o.x_min_m - EPS_M, o.x_max_m + EPS_M, o.y_min_m - EPS_M, o.y_max_m + EPS_M))
+            if fits.any():
+                humanoid[hi, hj, t_goal] = True
+                karel[ki[fits], kj[fits], kt[fits]] = True
+        return GoalSets(humanoid, karel)
+
+    def heuristic(self, goal: Pose, kind: Heuristic) -> tuple[array, array, bytes]:
+        """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state."""
+        key = (self.graph.lattice.snap(goal), kind, goal.x_m, goal.y_m)
+        if key not in self._heuristics:
+            sets = self.goal_sets(goal)
+            zeros = np.zeros(sets.humanoid.shape, dtype=np.int64)
+            if kind == "team":
+                solve_h, solve_k = self.solvers
+                h_h, h_k = solve_h.solve(sets.humanoid), solve_k.solve(sets.karel)
+            elif kind == "euclidean":
+                per_metre = min(self.params.K1, self.params.K2)
+                h_h = euclidean_lower_bound(self.graph.lattice, (goal.x_m, goal.y_m), self.params.goal_tolerance_m,
+                                            per_metre)
+                h_k = zeros
+            elif kind == "zero":
+                h_h = h_k = zeros
+            else:
+                raise ValueError(f"unknown heuristic {kind!r} (team, euclidean, zero)")
+            self._heuristics[key] = (to_lookup(h_h), to_lookup(h_k), bytes(sets.humanoid.ravel()))
+        return self._heuristics[key]
+
+
+def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goal: Pose,
+         heuristic: Heuristic = "team", max_expansions: int | None = None,
+         max_seconds: float | None = None) -> PlanResult:
+    """Plan the team from the start poses until the humanoid reaches ``humanoid_goal``.
+
+    Start poses are snapped to the nearest lattice pose. Raises InvalidRequest
+    when a start pose is outside the map or breaks a constraint; an infeasible
+    or unreachable goal or an exhausted budget gives status "no path" with the
+    reason. Budgets default to the parameters' max_expansions / max_seconds.
+    """
+    t0 = time.perf_counter()
+    params = problem.params
+    deadline = t0 + (params.max_seconds if max_seconds is None else max_seconds)
+    budget = params.max_expansions if max_expansions is None else max_expansions
+    for name, pose in (("humanoid", humanoid_start), ("karel", karel_start)):
+        if not problem.world.contains(pose.x_m, pose.y_m):
+            raise InvalidRequest(f"start invalid: {name} at ({pose.x_m:g}, {pose.y_m:g}) is outside the "
+                                 f"{problem.world.describe()}")
+    graph = problem.graph
+    lat = graph.lattice
+    h0, k0 = lat.snap(humanoid_start), lat.snap(karel_start)
+    broken = graph.violations(h0, k0)
+    if broken:
+        raise InvalidRequest("start invalid: " + "; ".join(broken))
+    t_graph = time.perf_counter()
+
+    def result(status: str, reason: str, cost: float | None = None, steps: tuple[Step, ...] = (),
+               expansions: int = 0, reopened: int = 0, t_heuristic: float | None = None) -> PlanResult:
+        now = time.perf_counter()
+        t_h = now if t_heuristic is None else t_heuristic
+        if reason:
+            log.info("no path: %s", reason)
+        return PlanResult(status, reason, cost, expansions, now - t0, lat.pose(h0), lat.pose(k0), humanoid_goal,
+                          steps, heuristic, reopened,
+                          {"graph": t_graph - t0, "heuristic": t_h - t_graph, "search": now - t_h})
+
+    if not problem.world.contains(humanoid_goal.x_m, humanoid_goal.y_m):
+        return result("no path", f"goal infeasible: ({humanoid_goal.x_m:g}, {humanoid_goal.y_m:g}) is outside "
+                                 f"the {problem.world.describe()}")
+    h_humanoid, h_karel, goal_mask = problem.heuristic(humanoid_goal, heuristic)
+    t_heuristic = time.perf_counter()
+    if not any(goal_mask):
+        return result("no path", _goal_infeasible(problem, humanoid_goal), t_heuristic=t_heuristic)
+    if h_humanoid[h0] >= INF or h_karel[k0] >= INF:
+        who = "humanoid" if h_humanoid[h0] >= INF else "Karel"
+        return result("no path", f"goal unreachable: the {who} alone cannot reach it from its start",
+                      t_heuristic=t_heuristic)
+    outcome = astar(graph, graph.encode(h0, k0), h_humanoid, h_karel, goal_mask, budget, deadline)
+    if outcome.path is None:
+        return result("no path", outcome.reason, expansions=outcome.expansions, reopened=outcome.reopened,
+                      t_heuristic=t_heuristic)
+    steps, cost, s = [], 0.0, graph.encode(h0, k0)
+    for action, s2 in outcome.path:
+        cost += graph.action_cost(action, *graph.decode(s))
+        h, k = graph.decode(s2)
+        steps.append(Step(ACTIONS[action], lat.pose(h), lat.pose(k)))
+        s = s2
+    assert math.isclose(cost, outcome.cost_units * COST_UNIT, rel_tol=1e-6, abs_tol=1e-6)
+    return result("ok", "", cost, tuple(steps), outcome.expansions, outcome.reopened, t_heuristic)
+
+
+def plan_scenario(scenario: Scenario, problem: Problem | None = None, **options) -> PlanResult:
+    """plan() for a loaded scenario; ``options`` as for plan()."""
+    problem = problem or Problem.of(scenario)
+    return plan(problem, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal, **options)
+
+
+def _goal_infeasible(problem: Problem, goal: Pose) -> str:
+    lat, p = problem.graph.lattice, problem.params
+    x, y = lat.grid()
+    near = np.hypot(x - goal.x_m, y - goal.y_m) <= p.goal_tolerance_m + EPS_M
+    where = f"within {p.goal_tolerance_m:g} m of ({goal.x_m:g}, {goal.y_m:g}) at heading {goal.theta_deg:g}°"
+    if not (near & problem.graph.humanoid.space.free).any():
+        return f"goal infeasible: no humanoid pose {where} is free of obstacles and the map border"
+    return f"goal infeasible: no valid place for Karel to watch the humanoid {where}"

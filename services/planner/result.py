@@ -1,0 +1,62 @@
+"""What the planner returns: a status, the plan's steps and the search's figures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from services.planner.scenario import Pose
+
+
+@dataclass(frozen=True)
+class Step:
+    """One team action and the two robots' poses after it (world frame W, metres, degrees)."""
+    action: str          # "humanoid_forward", ..., "karel_turn_left" (team.ACTIONS)
+    humanoid: Pose
+    karel: Pose
+
+    @property
+    def robot(self) -> str:
+        return self.action.split("_", 1)[0]
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    status: str                      # "ok" | "no path"
+    reason: str                      # why there is no path; "" when ok
+    cost: float | None               # sum of the thesis step costs (3.8); None without a path
+    expansions: int
+    seconds: float                   # wall time of the whole plan() call
+    humanoid_start: Pose             # the lattice poses the plan starts from
+    karel_start: Pose
+    humanoid_goal: Pose              # as requested
+    steps: tuple[Step, ...] = ()
+    heuristic: str = "team"
+    reopened: int = 0                # closed nodes reached again more cheaply (0 for a consistent h)
+    timing_s: dict[str, float] = field(default_factory=dict)   # graph, heuristic, search
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def steps_per_robot(self) -> dict[str, int]:
+        counts = {"humanoid": 0, "karel": 0}
+        for step in self.steps:
+            counts[step.robot] += 1
+        return counts
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain JSON-able data: status, cost, expansions, seconds, reason, steps, steps_per_robot, ..."""
+        return {
+            "status": self.status,
+            "reason": self.reason,
+            "cost": self.cost,
+            "expansions": self.expansions,
+            "seconds": round(self.seconds, 4),
+            "heuristic": self.heuristic,
+            "steps_per_robot": self.steps_per_robot(),
+            "start": {"humanoid": self.humanoid_start.as_list(), "karel": self.karel_start.as_list()},
+            "goal": {"humanoid": self.humanoid_goal.as_list()},
+            "steps": [{"action": s.action, "humanoid": s.humanoid.as_list(), "karel": s.karel.as_list()}
+                      for s in self.steps],
+        }
