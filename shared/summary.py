@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from services.recorder.buslog import read_bus_log
-from services.recorder.core import TruthTrack
 from shared import codec
 from shared.errors import DecodeError
 from shared.keys import Keys
+from shared.tracks import PoseTrack
 
 SCORED = {"karel_pose": "truth_karel", "karel_pose_odom": "truth_karel", "karel_pose_geometric": "truth_karel",
           "humanoid_pose": "truth_humanoid", "humanoid_pose_geometric": "truth_humanoid"}
@@ -21,7 +21,7 @@ SCORED = {"karel_pose": "truth_karel", "karel_pose_odom": "truth_karel", "karel_
 def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
     run_dir = Path(run_dir)
     keys = Keys(namespace)
-    truth = {"truth_karel": TruthTrack(horizon=10**7), "truth_humanoid": TruthTrack(horizon=10**7)}
+    truth = {"truth_karel": PoseTrack(horizon=10**7), "truth_humanoid": PoseTrack(horizon=10**7)}
     estimates: dict[str, list[tuple[int, np.ndarray]]] = {}
     counts: dict[str, int] = {}
     bad = 0

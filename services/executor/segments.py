@@ -203,3 +203,24 @@ def build_segments(steps: Iterable[dict], start_humanoid: Pose, start_karel: Pos
         segments.append(Segment(parsed[run_start][0], parsed[run_start][1], amount, seg_h0, seg_k0,
                                 prev_h, prev_k, run_start, len(parsed) - 1))
     return segments
+
+
+def infer_start(steps: Sequence[dict], humanoid_est: Pose, karel_est: Pose) -> tuple[Pose, Pose]:
+    """Start poses for a plan that does not state its start (poses in radians).
+
+    Steps give poses *after* each step, so the first step leaves its still
+    robot where it started: that robot starts at its step-0 pose. The robot that
+    moves in step 0 starts at its estimate, except for what the move keeps: a
+    walk keeps the planned heading, a turn keeps the planned position. With no
+    steps the estimates are the start.
+    """
+    h0, k0 = tuple(map(float, humanoid_est)), tuple(map(float, karel_est))
+    if not steps:
+        return h0, k0
+    (robot, move, h, k), = read_steps(steps[:1])
+    moved_est, moved_plan = (h0, h) if robot == "humanoid" else (k0, k)
+    if move in ("turn_left", "turn_right"):
+        start = (moved_plan[0], moved_plan[1], moved_est[2])
+    else:
+        start = (moved_est[0], moved_est[1], moved_plan[2])
+    return (start, k) if robot == "humanoid" else (h, start)

@@ -6,7 +6,7 @@ Camera, marker and gait numbers are the shared :mod:`shared.models`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True)
@@ -59,3 +59,20 @@ class HumanoidKFConfig:
             raise ValueError("reacquire_after_n must be >= 1 and reacquire_spread_m > 0")
         if not 0.0 <= self.history_s <= 60.0:
             raise ValueError("history_s must be in [0, 60]")
+
+
+@dataclass(frozen=True)
+class HumanoidServiceConfig:
+    """The humanoid_kf process (``[services.humanoid_kf]``); the filter under ``filter``."""
+    rate_hz: float = 50.0                 # how often the inboxes are drained
+    publish_lost_hz: float = 10.0         # predictions published while no frame arrives
+    karel_max_age_ms: float = 100.0       # Karel's pose may be at most this older than a frame
+    geometric_baseline: bool = True
+    filter: HumanoidKFConfig = field(default_factory=HumanoidKFConfig)
+
+    def validate(self) -> None:
+        if self.rate_hz <= 0 or self.publish_lost_hz <= 0 or self.karel_max_age_ms <= 0:
+            raise ValueError("rate_hz, publish_lost_hz and karel_max_age_ms must be positive")
+
+
+CONFIG = HumanoidServiceConfig

@@ -55,8 +55,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from services.karel_ekf.history import Event, History
-from services.karel_ekf.stats import chi2_ppf
+from shared.history import Event, History
+from shared.stats import chi2_ppf
 from shared.geometry import wrap_scalar
 
 from .config import HumanoidKFConfig
@@ -118,6 +118,11 @@ class HumanoidKF:
     @property
     def Sigma(self) -> np.ndarray | None:
         return None if self._Sigma is None else self._Sigma.copy()
+
+    @property
+    def command(self) -> tuple[float, float]:
+        """The (v m/s, w rad/s) in force from the state's stamp on."""
+        return self._cmd
 
     @property
     def stamp_ns(self) -> int | None:

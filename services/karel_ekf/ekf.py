@@ -17,7 +17,7 @@ Update (per detected line z = (ρ, α) in Karel's frame, :mod:`.lines`):
 Time and out-of-order policy. A wheel sample stamped t carries the motion
 over (t_prev, t]; the state's stamp is the stamp of the newest input applied.
 Every input is kept for ``history_s`` (newest stamp minus history_s) with the
-posterior after it (:class:`~services.karel_ekf.history.History`):
+posterior after it (:class:`~shared.history.History`):
 
 - an input stamped at or after the state's stamp is applied at once;
 - lines stamped older than the state are applied at the last state at or
@@ -49,10 +49,10 @@ from shared.geometry import wrap_scalar
 from shared.models import FloorGrid, KarelModel
 
 from .config import KarelEKFConfig
-from .history import Event, History
+from shared.history import Event, History
 from .lines import LineMap, normalize_line
 from .odometry import ArcOdometry
-from .stats import chi2_ppf
+from shared.stats import chi2_ppf
 
 log = logging.getLogger(__name__)
 
@@ -223,7 +223,7 @@ class KarelEKF:
         """Sequential EKF updates, one per detection; returns (accepted, gated, duplicate)."""
         acc = gated = dup = 0
         used: set[int] = set()
-        for zi, R in zip(z, Rs):
+        for zi, R in zip(z, Rs, strict=True):
             a = self.map.associate(zi, self._mu, self._Sigma, R)
             if a.d2 > self.gate_d2:
                 gated += 1

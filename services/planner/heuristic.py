@@ -52,8 +52,10 @@ class Chains:
                 back = np.minimum(back, idx // comp)
             elif comp < 0:
                 back = np.minimum(back, (n - 1 - idx) // -comp)
-        start = (i - back * a) * ny + (j - back * b)
-        _, chain = np.unique(start.ravel(), return_inverse=True)
+        start = ((i - back * a) * ny + (j - back * b)).ravel()
+        chain_of_start = np.full(nx * ny, -1)
+        chain_of_start[back.ravel() == 0] = np.arange(np.count_nonzero(back == 0))
+        chain = chain_of_start[start]
         if back.max() >= MAX_CHAIN:
             raise ValueError(f"lattice too fine: chains of {back.max() + 1} cells (at most {MAX_CHAIN})")
         self.cells = np.full((chain.max() + 1, back.max() + 1), nx * ny, dtype=np.int64)
@@ -68,9 +70,9 @@ class SoloCostToGo:
     Built once per robot, map and parameters: for each heading it keeps the
     chains and, per chain cell, the offsets that turn the two straight
     relaxations into plain cumulative minima. ``solve(targets)`` sweeps the
-    headings in turn (Gauss–Seidel: a heading's result feeds its neighbours at
-    once) until a sweep changes nothing; a heading whose layer did not change
-    since its last relaxation is skipped.
+    headings in turn, in alternating directions (Gauss–Seidel: a heading's
+    result feeds its neighbours at once), until nothing changes; a heading
+    whose layer did not change since its last relaxation is skipped.
     """
 
     def __init__(self, space: SoloSpace, costs: StepCosts, chains: list[Chains]):
@@ -97,16 +99,19 @@ class SoloCostToGo:
         dist = np.full((nt, nxy + 1), INF, dtype=np.int64)
         dist[:, :nxy][(np.moveaxis(targets, 2, 0) & self.space.free[None]).reshape(nt, nxy)] = 0
         dirty = [True] * nt
+        sweep = 0
         while any(dirty):
-            for t in range(nt):
+            order = range(nt) if sweep % 2 == 0 else range(nt - 1, -1, -1)   # alternate directions
+            sweep += 1
+            for t in order:
                 if not dirty[t]:
                     continue
                 dirty[t] = False
                 self._relax_straight(dist[t], t)
                 for u in ((t + 1) % nt, (t - 1) % nt):      # one turn from u reaches t
-                    lowered = dist[t] + c_turn < dist[u]
-                    if lowered.any():
-                        np.minimum(dist[u], dist[t] + c_turn, out=dist[u])
+                    lowered = dist[t] + c_turn
+                    if (lowered < dist[u]).any():
+                        np.minimum(dist[u], lowered, out=dist[u])
                         dirty[u] = True
         return np.ascontiguousarray(dist[:, :nxy].T).reshape(targets.shape)
 

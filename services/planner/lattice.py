@@ -130,17 +130,17 @@ class SoloSpace:
         x, y = lattice.grid()
         self.free = ((x - radius_m >= world.x_min_m - EPS_M) & (x + radius_m <= world.x_max_m + EPS_M)
                      & (y - radius_m >= world.y_min_m - EPS_M) & (y + radius_m <= world.y_max_m + EPS_M))
-        for o in world.obstacles:
-            self.free &= point_rect_distance(x, y, _rect(o)) >= radius_m - EPS_M
+        clearance = [point_rect_distance(x, y, _rect(o)) for o in world.obstacles]
+        for c in clearance:
+            self.free &= c >= radius_m - EPS_M
         self.step_ok = np.zeros((lat.nx, lat.ny, lat.nt), dtype=bool)
         for t, (a, b) in enumerate(lat.primitives):
             src = (slice(max(0, -a), lat.nx - max(0, a)), slice(max(0, -b), lat.ny - max(0, b)))
             dst = (slice(max(0, a), lat.nx - max(0, -a)), slice(max(0, b), lat.ny - max(0, -b)))
             ok = self.free[src] & self.free[dst]
-            step_m = lat.step_length_m[t]
-            for o in world.obstacles:
-                # only a start within radius + step of the obstacle can sweep into it
-                near = ok & (point_rect_distance(x[src], y[src], _rect(o)) < radius_m + step_m)
+            for o, c in zip(world.obstacles, clearance):
+                # only a step starting within radius + step length of the obstacle can sweep into it
+                near = ok & (c[src] < radius_m + lat.step_length_m[t])
                 ok[near] = segment_rect_distance(x[src][near], y[src][near], x[dst][near], y[dst][near],
                                                  _rect(o)) >= radius_m - EPS_M
             self.step_ok[src + (t,)] = ok

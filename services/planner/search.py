@@ -6,6 +6,9 @@ heuristic are integers (lattice.COST_UNIT), so ties are exact. A node is
 closed when popped at its best g; stale heap entries are skipped. Should a
 cheaper path reach a closed node (only an inconsistent heuristic allows that)
 the node is reopened, so the result stays optimal for any admissible h.
+
+The successor rules are TeamGraph.successors(), unrolled here for speed
+(the search spends its time in this loop); tests check that both agree.
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ import time
 from array import array
 from dataclasses import dataclass
 
-from services.planner.team import TeamGraph
+from services.planner.heuristic import INF
+from services.planner.team import (HUMANOID_BACKWARD, HUMANOID_FORWARD, HUMANOID_LEFT, HUMANOID_RIGHT,
+                                   KAREL_BACKWARD, KAREL_FORWARD, KAREL_LEFT, KAREL_RIGHT, TeamGraph)
 
 CHECK_CLOCK_EVERY = 512      # expansions between deadline checks
 
@@ -33,28 +38,39 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
           max_expansions: int, deadline: float) -> SearchOutcome:
     """Least-cost path from ``start`` to a configuration whose humanoid state h has ``goal[h]``.
 
-    h(s) = h_humanoid[h] + h_karel[k]; a value ≥ heuristic.INF in either marks
-    a node that cannot reach the goal, which is pruned. ``deadline`` is a
-    time.perf_counter() value.
+    h(s) = h_humanoid[h] + h_karel[k] for s = h·N + k; a value ≥ INF in either
+    marks a node that cannot reach the goal: such nodes sort last and are never
+    expanded. ``deadline`` is a time.perf_counter() value.
     """
-    from services.planner.heuristic import INF
-
-    n = graph.n
-    h0, k0 = divmod(start, n)
+    n, nt = graph.n, graph.lattice.nt
+    pair_ok, sweep_ok, clear = graph.pairs.ok, graph.pairs.sweep_ok, graph.sight.clear
+    hum, kar = graph.humanoid, graph.karel
+    hum_forward_ok, hum_backward_ok = hum.space.forward_ok, hum.space.backward_ok
+    kar_forward_ok, kar_backward_ok = kar.space.forward_ok, kar.space.backward_ok
+    hum_forward_cost, hum_backward_cost, hum_turn_cost = hum.costs.forward, hum.costs.backward, hum.costs.turn
+    kar_forward_cost, kar_backward_cost, kar_turn_cost = kar.costs.forward, kar.costs.backward, kar.costs.turn
+    state_step, key_step = graph.state_step, graph.key_step
+    turn_right, turn_left = graph.turn_right, graph.turn_left
+    h_start, k_start = divmod(start, n)
     best = {start: 0}
     parent: dict[int, int] = {start: -1}        # parent[s] = previous configuration · 8 + action
-    open_heap = [(h_humanoid[h0] + h_karel[k0], 0, start)]
+    open_heap = [(h_humanoid[h_start] + h_karel[k_start], 0, start, graph.pair_key(h_start, k_start))]
     closed: set[int] = set()
     expansions = reopened = 0
+    push, pop, get = heapq.heappush, heapq.heappop, best.get
+
     while open_heap:
-        _, neg_g, s = heapq.heappop(open_heap)
+        f, neg_g, s, key = pop(open_heap)
+        if f >= INF:
+            break                                # only nodes that cannot reach the goal are left
         g = -neg_g
         if g > best[s]:
             continue                             # stale: s was pushed again with a smaller g
         if s in closed:
             reopened += 1
         closed.add(s)
-        if goal[s // n]:
+        h, k = divmod(s, n)
+        if goal[h]:
             return SearchOutcome(_unwind(parent, s), "", g, expansions, reopened)
         expansions += 1
         if expansions >= max_expansions:
@@ -62,16 +78,47 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         if expansions % CHECK_CLOCK_EVERY == 0 and time.perf_counter() > deadline:
             return SearchOutcome(None, f"budget exhausted after {expansions} expansions (time limit)", 0,
                                  expansions, reopened)
-        for s2, action, cost in graph.successors(s):
-            g2 = g + cost
-            if g2 < best.get(s2, INF):
-                h2, k2 = divmod(s2, n)
-                h = h_humanoid[h2] + h_karel[k2]
-                if h >= INF:
-                    continue
-                best[s2] = g2
-                parent[s2] = s * 8 + action
-                heapq.heappush(open_heap, (g2 + h, -g2, s2))
+        ht, kt = h % nt, k % nt
+        hv_h, hv_k = h_humanoid[h], h_karel[k]
+        sweep = key // (nt * nt) * nt             # the offset part of the pair key, for sweep_ok
+        # Each action: the static checks (solo step, pair table, swept discs), then
+        # "is this a cheaper way to s2?", then the line of sight, then the push.
+        # --- the humanoid moves, Karel stands still
+        dh, dkey = state_step[ht], key_step[ht]
+        if hum_forward_ok[h] and pair_ok[key + dkey] and sweep_ok[(sweep + ht) * 2]:
+            s2, g2 = s + dh * n, g + hum_forward_cost[ht]
+            if g2 < get(s2, INF) and clear(h + dh, k):
+                best[s2], parent[s2] = g2, s * 8 + HUMANOID_FORWARD
+                push(open_heap, (g2 + h_humanoid[h + dh] + hv_k, -g2, s2, key + dkey))
+        if hum_backward_ok[h] and pair_ok[key - dkey] and sweep_ok[(sweep + ht) * 2 + 1]:
+            s2, g2 = s - dh * n, g + hum_backward_cost[ht]
+            if g2 < get(s2, INF) and clear(h - dh, k):
+                best[s2], parent[s2] = g2, s * 8 + HUMANOID_BACKWARD
+                push(open_heap, (g2 + h_humanoid[h - dh] + hv_k, -g2, s2, key - dkey))
+        g2 = g + hum_turn_cost
+        for action, dt in ((HUMANOID_RIGHT, turn_right[ht]), (HUMANOID_LEFT, turn_left[ht])):
+            s2 = s + dt * n                       # turning in place moves neither disc nor sight line
+            if pair_ok[key + dt * nt] and g2 < get(s2, INF):
+                best[s2], parent[s2] = g2, s * 8 + action
+                push(open_heap, (g2 + h_humanoid[h + dt] + hv_k, -g2, s2, key + dt * nt))
+        # --- Karel moves, the humanoid stands still: the offset humanoid − Karel moves by −v
+        dk, dkey = state_step[kt], key_step[kt]
+        if kar_forward_ok[k] and pair_ok[key - dkey] and sweep_ok[(sweep + kt) * 2 + 1]:
+            s2, g2 = s + dk, g + kar_forward_cost[kt]
+            if g2 < get(s2, INF) and clear(h, k + dk):
+                best[s2], parent[s2] = g2, s * 8 + KAREL_FORWARD
+                push(open_heap, (g2 + hv_h + h_karel[k + dk], -g2, s2, key - dkey))
+        if kar_backward_ok[k] and pair_ok[key + dkey] and sweep_ok[(sweep + kt) * 2]:
+            s2, g2 = s - dk, g + kar_backward_cost[kt]
+            if g2 < get(s2, INF) and clear(h, k - dk):
+                best[s2], parent[s2] = g2, s * 8 + KAREL_BACKWARD
+                push(open_heap, (g2 + hv_h + h_karel[k - dk], -g2, s2, key + dkey))
+        g2 = g + kar_turn_cost
+        for action, dt in ((KAREL_RIGHT, turn_right[kt]), (KAREL_LEFT, turn_left[kt])):
+            s2 = s + dt                           # the camera swings round Karel's centre
+            if pair_ok[key + dt] and g2 < get(s2, INF) and clear(h, k + dt):
+                best[s2], parent[s2] = g2, s * 8 + action
+                push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
                          expansions, reopened)
 

@@ -7,7 +7,6 @@ point y down; the world's y points up). Every log call is placed on the
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections import deque
 
@@ -19,6 +18,7 @@ from shared.arena import Arena
 from shared.codec import Message
 from shared.keys import Keys
 from shared.models import Models
+from shared.tracks import PoseTrack
 
 GREEN, BLUE, RED, ORANGE, GREY, PURPLE = (40, 180, 60), (50, 110, 230), (220, 50, 50), (240, 150, 20), (120, 120, 120), (150, 60, 200)
 
@@ -49,40 +49,12 @@ def ellipse(mean_xy, cov_xy, n_sigma: float = 2.0, n: int = 36) -> np.ndarray:
     return np.asarray(mean_xy) + circle @ vecs.T
 
 
-class TruthTrack:
-    """Recent true poses by stamp, interpolated to score estimates."""
-
-    def __init__(self, horizon: int = 2000):
-        self.stamps: deque[int] = deque(maxlen=horizon)
-        self.poses: deque[np.ndarray] = deque(maxlen=horizon)
-
-    def add(self, stamp_ns: int, pose: np.ndarray) -> None:
-        if self.stamps and stamp_ns <= self.stamps[-1]:
-            return
-        self.stamps.append(stamp_ns)
-        self.poses.append(np.asarray(pose, float))
-
-    def at(self, stamp_ns: int) -> np.ndarray | None:
-        if not self.stamps or stamp_ns < self.stamps[0] or stamp_ns > self.stamps[-1] + 50_000_000:
-            return None
-        i = bisect.bisect_left(self.stamps, stamp_ns)
-        if i >= len(self.stamps):
-            return self.poses[-1]
-        if self.stamps[i] == stamp_ns or i == 0:
-            return self.poses[i]
-        t0, t1 = self.stamps[i - 1], self.stamps[i]
-        a = (stamp_ns - t0) / (t1 - t0)
-        p0, p1 = self.poses[i - 1], self.poses[i]
-        dth = math.atan2(math.sin(p1[2] - p0[2]), math.cos(p1[2] - p0[2]))
-        return np.array([p0[0] + a * (p1[0] - p0[0]), p0[1] + a * (p1[1] - p0[1]), p0[2] + a * dth])
-
-
 class RerunLogger:
     """Turn decoded bus messages into Rerun log calls on one recording."""
 
     def __init__(self, rec: rr.RecordingStream, keys: Keys, models: Models, arena: Arena, jpeg_quality: int = 75):
         self.rec, self.keys, self.models, self.jpeg_quality = rec, keys, models, jpeg_quality
-        self.truth = {"truth_karel": TruthTrack(), "truth_humanoid": TruthTrack()}
+        self.truth = {"truth_karel": PoseTrack(), "truth_humanoid": PoseTrack()}
         self.paths: dict[str, deque] = {}
         self.logged = 0
         self._log_static_map(arena)

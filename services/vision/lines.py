@@ -56,6 +56,8 @@ class FloorLine:
     segment_px: tuple[float, float, float, float]
     n_points: int       # profile samples supporting the fit
     rms_px: float       # residual of the image-line fit
+    cov: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    """Estimated covariance of (ρ [m], α [rad]) from the fit (see :func:`detect_floor_lines`)."""
 
     @property
     def rho_alpha(self) -> tuple[float, float]:
@@ -142,14 +144,20 @@ def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: flo
 
 def _predicted_width(camera: CameraModel, pts: np.ndarray, normal_img: np.ndarray,
                      line_width_m: float) -> np.ndarray:
-    """Image width (px, across the image line) of a floor strip ``line_width_m`` wide at pts."""
-    floor = camera.pixels_to_floor(pts)
-    p, q = camera.pixels_to_floor(pts - 2.0 * normal_img), camera.pixels_to_floor(pts + 2.0 * normal_img)
-    step = np.linalg.norm(q - p, axis=1) / 4.0  # metres of floor per pixel across the line
+    """Image width (px, across the image line) of a floor strip ``line_width_m`` wide at pts.
+
+    ``normal_img`` is the unit normal of the image line. Moving one pixel
+    along it moves the floor point by Δ; only Δ's component across the floor
+    line (whose direction is the back-projected image line) changes the
+    distance to the line, so the width is line_width_m / |Δ·n_floor|.
+    """
+    along = np.array([normal_img[1], -normal_img[0]])
+    f_along = camera.pixels_to_floor(pts + 2.0 * along) - camera.pixels_to_floor(pts - 2.0 * along)
+    delta = (camera.pixels_to_floor(pts + 2.0 * normal_img) - camera.pixels_to_floor(pts - 2.0 * normal_img)) / 4.0
     with np.errstate(invalid="ignore", divide="ignore"):
-        width = line_width_m / step
-    width[~np.all(np.isfinite(floor), axis=1)] = np.nan
-    return width
+        n_floor = np.column_stack([-f_along[:, 1], f_along[:, 0]]) / np.hypot(f_along[:, 0], f_along[:, 1])[:, None]
+        width = line_width_m / np.abs(np.sum(delta * n_floor, axis=1))
+    return width  # NaN above the horizon
 
 
 def _profile_centres(gray: np.ndarray, base: np.ndarray, normal: np.ndarray, width: np.ndarray,
@@ -196,80 +204,149 @@ def _profile_centres(gray: np.ndarray, base: np.ndarray, normal: np.ndarray, wid
     return np.where(ok, centre, np.nan)
 
 
-def _refine(gray: np.ndarray, camera: CameraModel, group: np.ndarray, v0: int, exclude,
-            line_width_m: float, min_contrast: float, step_px: float, max_rms_px: float) -> FloorLine | None:
+@dataclass(frozen=True)
+class _Setup:
+    """Everything the per-line refinement needs about the frame and the tunables."""
+    gray: np.ndarray
+    camera: CameraModel
+    v0: int
+    exclude: tuple
+    line_width_m: float
+    min_contrast: float
+    step_px: float
+    max_rms_px: float
+    max_range_m: float
+    sigma_floor_px: float
+    max_sigma_rho_m: float
+    max_sigma_alpha_rad: float
+
+
+def _positions(st: _Setup, c: np.ndarray, d: np.ndarray, t_min: float, t_max: float) -> np.ndarray:
+    """Sample points along the image line c + t·d inside the usable floor region."""
+    base = c + np.arange(t_min, t_max, st.step_px)[:, None] * d
+    h, w = st.gray.shape
+    keep = (base[:, 0] >= 3) & (base[:, 0] <= w - 4) & (base[:, 1] >= st.v0) & (base[:, 1] <= h - 4)
+    for u_a, v_a, u_b, v_b in st.exclude:
+        keep &= ~((base[:, 0] >= u_a) & (base[:, 0] <= u_b) & (base[:, 1] >= v_a) & (base[:, 1] <= v_b))
+    base = base[keep]
+    floor = st.camera.pixels_to_floor(base)
+    with np.errstate(invalid="ignore"):
+        near = np.hypot(floor[:, 0] - st.camera.offset_m, floor[:, 1]) <= st.max_range_m
+    return base[near]
+
+
+def _centres(st: _Setup, base: np.ndarray, normal: np.ndarray, max_offset: float) -> np.ndarray:
+    """Line-centre points (N, 2) found across the line at ``base``; NaN rows where none."""
+    width = _predicted_width(st.camera, base, normal, st.line_width_m)
+    off = _profile_centres(st.gray, base, normal, width, st.min_contrast,
+                           max_offset + 0.5 * float(np.nanmax(width, initial=0.0)))
+    return base + off[:, None] * normal
+
+
+def _refine(st: _Setup, group: np.ndarray) -> FloorLine | None:
+    """Measure the line seeded by a group of Hough segments; None if it is not a floor line."""
     ends = group.reshape(-1, 2)
-    fit = fit_line(ends, reject_sigma=10.0, min_tol=50.0)
+    fit = fit_line(ends, reject_sigma=10.0, min_tol=50.0, min_points=2)
     if fit is None:
         return None
     c, d, _, _ = fit
-    normal = np.array([-d[1], d[0]])
     proj = (ends - c) @ d
-    t = np.arange(proj.min() - 10.0, proj.max() + 10.0, step_px)
-    base = c + t[:, None] * d
-    h, w = gray.shape
-    inside = (base[:, 0] >= 3) & (base[:, 0] <= w - 4) & (base[:, 1] >= v0) & (base[:, 1] <= h - 4)
-    for u_a, v_a, u_b, v_b in exclude:
-        inside &= ~((base[:, 0] >= u_a) & (base[:, 0] <= u_b) & (base[:, 1] >= v_a) & (base[:, 1] <= v_b))
-    base = base[inside]
-    if len(base) < 8:
+    base = _positions(st, c, d, proj.min() - 10.0, proj.max() + 10.0)
+    if len(base) < 10:
         return None
-    for max_offset in (4.0, 1.5):  # the second pass re-centres the profiles on the fitted line
-        width = _predicted_width(camera, base, normal, line_width_m)
-        off = _profile_centres(gray, base, normal, width, min_contrast,
-                               max_offset + 0.5 * float(np.nanmax(width, initial=0.0)))
-        good = np.isfinite(off)
-        if good.sum() < 10:
-            return None
-        fit = fit_line(base[good] + off[good, None] * normal, reject_sigma=3.0, min_tol=0.3)
-        if fit is None:
-            return None
-        c, d, rms, mask = fit
-        normal = np.array([-d[1], d[0]])
-        base = c + ((base - c) @ d)[:, None] * d
-    pts = base[good][mask]
-    if len(pts) < 10 or rms > max_rms_px:
+    # pass 1, on every third position: cheap rejection and a first sub-pixel line
+    pts = _centres(st, base[::3], np.array([-d[1], d[0]]), 4.0)
+    good = np.isfinite(pts[:, 0])
+    if good.sum() < 4 or good.mean() < 0.3:
+        return None
+    fit = fit_line(pts[good], reject_sigma=3.0, min_tol=0.5)
+    if fit is None:
+        return None
+    c, d, _, _ = fit
+    # pass 2, every position, profiles centred on the pass-1 line
+    base = c + ((base - c) @ d)[:, None] * d
+    pts = _centres(st, base, np.array([-d[1], d[0]]), 1.5)
+    pts = pts[np.isfinite(pts[:, 0])]
+    fit = fit_line(pts, reject_sigma=3.0, min_tol=0.3)
+    if fit is None:
+        return None
+    c, d, rms, mask = fit
+    pts = pts[mask]
+    if len(pts) < 10 or rms > st.max_rms_px:
         return None
     along = (pts - c) @ d
     a, b = c + along.min() * d, c + along.max() * d
-    floor = camera.pixels_to_floor(np.array([a, b]))
+    floor = st.camera.pixels_to_floor(np.array([a, b]))
     if not np.all(np.isfinite(floor)) or np.linalg.norm(floor[1] - floor[0]) < 0.2 or np.hypot(*(b - a)) < 30:
         return None
     rho, alpha = line_from_floor_points(floor[0], floor[1])
+    cov = _covariance(st.camera, a, b, (rho, alpha), max(rms, st.sigma_floor_px), len(pts))
+    if cov is None or cov[0, 0] > st.max_sigma_rho_m ** 2 or cov[1, 1] > st.max_sigma_alpha_rad ** 2:
+        return None
     return FloorLine(rho_m=rho, alpha_rad=alpha, segment_px=(float(a[0]), float(a[1]), float(b[0]), float(b[1])),
-                     n_points=int(len(pts)), rms_px=float(rms))
+                     n_points=int(len(pts)), rms_px=float(rms), cov=tuple(map(tuple, cov.tolist())))
+
+
+def _covariance(camera: CameraModel, a: np.ndarray, b: np.ndarray, line: tuple[float, float],
+                sigma_px: float, n: int) -> np.ndarray | None:
+    """2×2 covariance of (ρ, α) for an image line fitted to n points a..b with residual sigma_px.
+
+    The fitted line's offset and angle have standard deviations σ/√n and
+    σ·√(12/n)/L (uniform points over length L); they are propagated to the
+    floor by finite differences of the back-projection.
+    """
+    length = float(np.hypot(*(b - a)))
+    d = (b - a) / length
+    normal = np.array([-d[1], d[0]])
+    mid = 0.5 * (a + b)
+    sig = np.array([sigma_px / math.sqrt(n), sigma_px * math.sqrt(12.0 / n) / length])
+    jac = np.empty((2, 2))
+    for k, (da, db) in enumerate(((normal, normal), (-0.5 * length * normal, 0.5 * length * normal))):
+        h = 0.5 if k == 0 else 0.5 / length  # a half-pixel shift / a small rotation (rad)
+        fl = camera.pixels_to_floor(np.array([a + h * da, b + h * db]))
+        if not np.all(np.isfinite(fl)):
+            return None
+        r2, a2 = line_from_floor_points(fl[0], fl[1])
+        if abs(wrap_scalar(a2 - line[1])) > math.pi / 2:  # flipped through ρ = 0
+            r2, a2 = -r2, a2 + math.pi
+        jac[:, k] = [(r2 - line[0]) / h, wrap_scalar(a2 - line[1]) / h]
+    return jac @ np.diag(sig ** 2) @ jac.T
 
 
 def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: float = 0.02,
                        max_range_m: float = 2.0, exclude: Sequence[Sequence[float]] = (),
                        min_contrast: float = 15.0, merge_rho_m: float = 0.08,
                        merge_alpha_deg: float = 4.0, step_px: float = 3.0,
-                       max_rms_px: float = 0.35) -> list[FloorLine]:
+                       max_rms_px: float = 0.35, sigma_floor_px: float = 0.15,
+                       max_sigma_rho_m: float = 0.01, max_sigma_alpha_deg: float = 0.5) -> list[FloorLine]:
     """Floor lines in Karel's frame from a grey or BGR frame (see the module docstring).
 
     line_width_m: physical width of the floor lines. max_range_m: farthest
-    floor distance ahead of the camera used. exclude: image rectangles
+    floor distance from the camera used. exclude: image rectangles
     (u0, v0, u1, v1) px to ignore. min_contrast: grey levels a line must be
-    darker than the floor. Returns lines sorted by support (best first).
+    darker than the floor. merge_*: two measurements closer than these are
+    one line. step_px: spacing of the profiles along a line. max_rms_px: the
+    largest residual of a line fit accepted. Returns lines, best supported first.
     """
     gray = as_gray(image)
     h, _ = gray.shape
     v0 = int(math.ceil(max(camera.horizon_v_px + 2.0, _floor_row(camera, max_range_m))))
     if v0 >= h - 10:
         return []
-    # the black-hat must span the thickest line: at the bottom row, plus a margin
-    near = camera.pixels_to_floor(np.array([[camera.cu_px, h - 1.0]]))[0]
-    kernel_px = 25
-    if np.all(np.isfinite(near)):
-        kernel_px = int(np.clip(2.0 * _predicted_width(camera, np.array([[camera.cu_px, h - 1.0]]),
-                                                        np.array([0.0, 1.0]), line_width_m)[0] + 5, 9, 61)) | 1
+    # the black-hat kernel must span the thickest line, found at the bottom row
+    bottom = np.array([[camera.cu_px, h - 1.0]])
+    thick = _predicted_width(camera, bottom, np.array([0.0, 1.0]), line_width_m)[0]
+    kernel_px = int(np.clip(2.0 * thick + 5.0, 9, 61)) | 1 if np.isfinite(thick) else 25
+    exclude = tuple(tuple(float(x) for x in box) for box in exclude)
     segs = _segments(gray, v0, exclude, kernel_px, min_contrast)
+    st = _Setup(gray, camera, v0, exclude, line_width_m, min_contrast, step_px, max_rms_px, max_range_m,
+                sigma_floor_px, max_sigma_rho_m, math.radians(max_sigma_alpha_deg))
     merge_alpha = math.radians(merge_alpha_deg)
     lines: list[FloorLine] = []
     for rough, group in _group(segs, camera, merge_rho_m, merge_alpha):
         if any(same_line(other.rho_alpha, rough, merge_rho_m, merge_alpha) for other in lines):
             continue  # already measured
-        line = _refine(gray, camera, group, v0, exclude, line_width_m, min_contrast, step_px, max_rms_px)
+        line = _refine(st, group)
         if line is None:
             continue
         for i, other in enumerate(lines):

@@ -54,17 +54,18 @@ def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | flo
     return out
 
 
-def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.15
+def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.15, min_points: int = 3
              ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray] | None:
     """Total-least-squares line through (N, 2) points, with one outlier-rejection pass.
 
-    Returns (point on line, unit direction, rms residual px, inlier mask) or
-    None with fewer than 3 points.
+    Points farther than max(reject_sigma·rms, min_tol) from the first fit are
+    dropped and the line refitted. Returns (point on line, unit direction,
+    rms residual, inlier mask) or None with fewer than ``min_points`` points.
     """
     pts = np.asarray(points, float)
     mask = np.all(np.isfinite(pts), axis=1)
     for _ in range(2):
-        if mask.sum() < 3:
+        if mask.sum() < max(2, min_points):
             return None
         p = pts[mask]
         c = p.mean(axis=0)

@@ -117,7 +117,9 @@ def test_karel_covariance_propagated_into_measurement_noise():
 def test_marker_lost_status_grows_and_reacquires():
     """Detections stop for 4 s; meanwhile the filter is told 'stop' but the humanoid keeps walking.
     Afterwards the gate rejects the (consistent) detections until re-initialization."""
-    override = lambda t, cmd: (cmd[0], 0.0, 0.0) if 8.0 <= t < 12.0 else cmd
+    def override(t, cmd):
+        return (cmd[0], 0.0, 0.0) if 8.0 <= t < 12.0 else cmd
+
     kf = HumanoidKF(CFG, CAM, MARKER)
     lost_seen, after = [], []
     for ev in simulate(3, duration_s=16.0, drop=(8.0, 12.0), cmd_override=override,
@@ -133,7 +135,7 @@ def test_marker_lost_status_grows_and_reacquires():
         res = kf.update(stamp, feat, karel, cov)
         if stamp * 1e-9 >= 12.0:
             after.append((res.reason, np.hypot(*(kf.mu - truth)[:2]), lost_before))
-    ts, lost_for, lost = map(np.array, zip(*lost_seen))
+    ts, lost_for, lost = map(np.array, zip(*lost_seen, strict=True))
     assert np.all(np.diff(lost_for) >= 0) and lost_for[-1] > 3.9
     assert not lost[ts < 8.9].any() and lost[ts > 9.1].all()
     reasons = [r for r, _, _ in after]
@@ -181,7 +183,10 @@ def test_out_of_order_detection_applied_at_its_stamp():
                 kf.update(ev[1], ev[2], ev[3], ev[4])
     feed(a, events)
     first_feat = next(i for i, ev in enumerate(events) if ev[0] == "feat")
-    arrival = lambda iev: iev[1][1] + (delay if iev[1][0] == "feat" and iev[0] > first_feat else 0)
+
+    def arrival(iev):
+        return iev[1][1] + (delay if iev[1][0] == "feat" and iev[0] > first_feat else 0)
+
     feed(b, [ev for _, ev in sorted(enumerate(events), key=lambda iev: (arrival(iev), iev[0]))])
     assert b.counters["out_of_order"] > 50 and a.counters["out_of_order"] == 0
     assert b.counters["accepted"] == a.counters["accepted"]

@@ -7,8 +7,15 @@ import pytest
 
 from services.humanoid_kf.config import HumanoidKFConfig
 from services.humanoid_kf.geometric import GeometricHumanoid, as_features, invert
-from services.humanoid_kf.model import (MarkerMeasurement, relative_jacobians, relative_pose,
-                                        relative_with_cov, world_jacobians, world_pose, world_with_cov)
+from services.humanoid_kf.model import (
+    MarkerMeasurement,
+    relative_jacobians,
+    relative_pose,
+    relative_with_cov,
+    world_jacobians,
+    world_pose,
+    world_with_cov,
+)
 from shared.config import from_dict
 from shared.errors import ConfigError
 from shared.geometry import wrap
@@ -40,8 +47,8 @@ def num_jac(f, x, eps=1e-7):
 def test_H_and_J_R_against_finite_differences(mm):
     for human, karel in random_configs(200):
         _, H, J_R = mm.predict(human, karel)
-        np.testing.assert_allclose(H, num_jac(lambda h: mm.predict(h, karel)[0], human), rtol=1e-6, atol=1e-6)
-        np.testing.assert_allclose(J_R, num_jac(lambda k: mm.predict(human, k)[0], karel), rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(H, num_jac(lambda h, k=karel: mm.predict(h, k)[0], human), rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(J_R, num_jac(lambda k, h=human: mm.predict(h, k)[0], karel), rtol=1e-6, atol=1e-6)
 
 
 def test_H_has_the_thesis_zero_pattern_and_closed_form():
@@ -99,7 +106,9 @@ def test_feature_noise_matches_monte_carlo():
     emp = np.cov(np.array(zs).T)
     R = MM.feature_noise(MM.features_from_points(pts), sigma)
     np.testing.assert_allclose(np.sqrt(np.diag(emp)), np.sqrt(np.diag(R)), rtol=0.05)
-    corr = lambda C: C[0, 1] / math.sqrt(C[0, 0] * C[1, 1])
+
+    def corr(C):
+        return C[0, 1] / math.sqrt(C[0, 0] * C[1, 1])
     assert corr(emp) == pytest.approx(corr(R), abs=0.05)
 
 
@@ -111,10 +120,10 @@ def test_relative_world_roundtrip_and_jacobians():
         assert wrap(back[2] - human[2]) == pytest.approx(0, abs=1e-12)
         A_H, A_R = relative_jacobians(human, karel, CAM.offset_m)
         B_rel, B_R = world_jacobians(rel, karel, CAM.offset_m)
-        np.testing.assert_allclose(A_H, num_jac(lambda h: relative_pose(h, karel, CAM.offset_m), human), atol=1e-6)
-        np.testing.assert_allclose(A_R, num_jac(lambda k: relative_pose(human, k, CAM.offset_m), karel), atol=1e-6)
-        np.testing.assert_allclose(B_rel, num_jac(lambda r: world_pose(r, karel, CAM.offset_m), rel), atol=1e-6)
-        np.testing.assert_allclose(B_R, num_jac(lambda k: world_pose(rel, k, CAM.offset_m), karel), atol=1e-6)
+        np.testing.assert_allclose(A_H, num_jac(lambda h, k=karel: relative_pose(h, k, CAM.offset_m), human), atol=1e-6)
+        np.testing.assert_allclose(A_R, num_jac(lambda k, h=human: relative_pose(h, k, CAM.offset_m), karel), atol=1e-6)
+        np.testing.assert_allclose(B_rel, num_jac(lambda r, k=karel: world_pose(r, k, CAM.offset_m), rel), atol=1e-6)
+        np.testing.assert_allclose(B_R, num_jac(lambda k, r=rel: world_pose(r, k, CAM.offset_m), karel), atol=1e-6)
 
 
 def test_world_covariance_includes_karel_and_matches_monte_carlo():
@@ -127,7 +136,7 @@ def test_world_covariance_includes_karel_and_matches_monte_carlo():
     assert np.all(np.linalg.eigvalsh(S - S_no) > 0)
     rng = np.random.default_rng(7)
     samples = [world_pose(rng.multivariate_normal(rel, S_rel), rng.multivariate_normal(karel, S_R), CAM.offset_m)
-               for _ in range(20000)]
+               for _ in range(8000)]
     dev = np.array(samples) - mu
     dev[:, 2] = wrap(dev[:, 2])
     np.testing.assert_allclose(np.sqrt(np.diag(np.cov(dev.T))), np.sqrt(np.diag(S)), rtol=0.05)

@@ -10,7 +10,7 @@ from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
 from services.karel_ekf.lines import LineMap, normalize_line
 from services.karel_ekf.odometry import ArcOdometry
-from services.karel_ekf.stats import chi2_ppf
+from shared.stats import chi2_ppf
 from shared.config import from_dict
 from shared.errors import ConfigError
 from shared.geometry import wrap_scalar
@@ -26,7 +26,7 @@ def visible_lines(pose, lm, x_range=(0.3, 2.0), y_half=1.0):
     """Raw (ρ, α) in K of the grid lines crossing the camera's floor patch."""
     out = []
     corners = [(x, y) for x in x_range for y in (-y_half, y_half)]
-    for beta, c in zip(lm.beta, lm.c):
+    for beta, c in zip(lm.beta, lm.c, strict=True):
         rho = c - pose[0] * math.cos(beta) - pose[1] * math.sin(beta)
         alpha = beta - pose[2]
         f = [x * math.cos(alpha) + y * math.sin(alpha) - rho for x, y in corners]

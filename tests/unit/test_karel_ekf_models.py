@@ -68,7 +68,7 @@ def test_G_and_V_against_central_differences(dth):
         mu = np.array([0.3, -1.2, th])
         G, V = ODO.jacobians(mu, dr, dl)
         Gn = num_jac(lambda m: ODO.g(m, dr, dl), mu, 1e-6)
-        Vn = num_jac(lambda u: ODO.g(mu, u[0], u[1]), [dr, dl], 1e-6)
+        Vn = num_jac(lambda u, mu=mu: ODO.g(mu, u[0], u[1]), [dr, dl], 1e-6)
         np.testing.assert_allclose(G, Gn, atol=1e-8)
         np.testing.assert_allclose(V, Vn, atol=1e-8)
 

@@ -1,0 +1,519 @@
+"""The plan executor: a pure state machine fed at a fixed rate (docs/executor.md).
+
+``Executor.update(now_s, humanoid_est, karel_est, marker_visible)`` is called
+at ``rate_hz`` with both robots' estimated poses ``(x m, y m, theta rad)`` and
+returns :class:`Commands`: the humanoid's IR command name (repeated every
+cycle while a plan is loaded, so the IR driver's staleness stop never fires),
+Karel's wheel speeds ``(right, left)`` in rad/s, a status dict and, once per
+re-planning episode, a :class:`ReplanRequest`. No bus, no clock: time comes in
+as ``now_s``.
+
+States: ``idle`` (no plan) → ``running`` → ``done`` | ``replanning`` (stopped,
+waiting for ``load``) | ``failed``. While one robot moves the other is held
+(humanoid: ``stop``; Karel: zero wheel speeds).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from services.executor.config import ExecutorConfig
+from services.executor.segments import (Pose, Segment, build_segments, infer_start, pose_from_plan, pose_to_plan,
+                                        read_steps)
+from services.ir.codes import IrCommand
+from services.mission.core import wheel_speeds
+from shared.geometry import wrap_scalar
+from shared.models import Models
+
+log = logging.getLogger(__name__)
+
+STATES = ("idle", "running", "replanning", "done", "failed")
+#: plan ``status`` values that mean "a path was found"; a plan without ``status`` is accepted too
+OK_PLAN_STATUSES = frozenset({"ok", "found", "success", "solved", "reached", "goal"})
+STOP = IrCommand.STOP
+
+
+@dataclass(frozen=True)
+class ReplanRequest:
+    """Why and from where to plan again; poses are estimates with both robots stopped."""
+    reason: str          # "drift" | "marker_lost" | "goal_missed"
+    detail: str
+    humanoid: Pose       # (x m, y m, theta rad)
+    karel: Pose
+    time_s: float
+
+    def start_poses(self) -> dict[str, list[float]]:
+        """The poses as plan JSON ``[x m, y m, theta deg]`` (a planner request's start)."""
+        return {"humanoid": pose_to_plan(self.humanoid), "karel": pose_to_plan(self.karel)}
+
+
+@dataclass(frozen=True)
+class Commands:
+    ir: str | None                 # IR command name to (re)send; None only when idle (no plan ever loaded)
+    wheels: tuple[float, float]    # Karel's (right, left) wheel speeds, rad/s
+    status: dict[str, Any]
+    replan: ReplanRequest | None = None   # set on the one update that asks for a new plan
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def _speed(err: float, kp: float, lo: float, hi: float) -> float:
+    """Signed P command kp·err with magnitude clamped to [lo, hi]."""
+    return math.copysign(_clamp(abs(kp * err), lo, hi), err)
+
+
+class _Line:
+    """A straight leg from a to b (positions), with its unit direction u and length."""
+
+    def __init__(self, a: Pose, b: Pose, heading_if_zero: float):
+        self.ax, self.ay = a[0], a[1]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        self.length = math.hypot(dx, dy)
+        if self.length > 1e-9:
+            self.ux, self.uy = dx / self.length, dy / self.length
+        else:
+            self.ux, self.uy = math.cos(heading_if_zero), math.sin(heading_if_zero)
+
+    def along(self, p: Pose) -> float:
+        return (p[0] - self.ax) * self.ux + (p[1] - self.ay) * self.uy
+
+    def lateral(self, p: Pose) -> float:
+        """Signed distance left of the line."""
+        return self.ux * (p[1] - self.ay) - self.uy * (p[0] - self.ax)
+
+    def distance(self, p: Pose) -> float:
+        """Distance to the nearest point of the segment [a, b]."""
+        t = _clamp(self.along(p), 0.0, self.length)
+        return math.hypot(p[0] - self.ax - t * self.ux, p[1] - self.ay - t * self.uy)
+
+
+class _Turn:
+    """Heading change toward an absolute target, tracked cumulatively (turns beyond 180° work)."""
+
+    def __init__(self, target: float, nominal: float, start_heading: float):
+        self.needed = nominal + wrap_scalar(target - start_heading - nominal)
+        self.sign = 1.0 if self.needed >= 0 else -1.0
+        self.turned = 0.0
+        self._prev = start_heading
+
+    def track(self, heading: float) -> None:
+        self.turned += wrap_scalar(heading - self._prev)
+        self._prev = heading
+
+    @property
+    def remaining(self) -> float:
+        return abs(self.needed) - self.sign * self.turned
+
+    @property
+    def error(self) -> float:
+        return self.needed - self.turned
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if abs(self.needed) < 1e-9 else _clamp(self.sign * self.turned / abs(self.needed), 0.0, 1.0)
+
+
+class _HumanoidMotion:
+    """One IR command held until the estimate shows it done (or its time limit passes)."""
+
+    def __init__(self, kind: str, cfg: ExecutorConfig, models: Models, pose: Pose, *,
+                 line: _Line | None = None, command: IrCommand | None = None,
+                 target: float = 0.0, nominal: float = 0.0):
+        h = models.humanoid
+        self.kind = kind                      # "walk" | "turn" | "align"
+        self.line, self.turn = line, None
+        if kind == "walk":
+            self.command = command
+            self.lead = h.walk_speed_mps * cfg.humanoid_stop_lead_s
+            size, rate = line.length, h.walk_speed_mps
+        else:
+            self.turn = _Turn(target, nominal, pose[2])
+            self.command = IrCommand.TURN_LEFT if self.turn.needed > 0 else IrCommand.TURN_RIGHT
+            self.lead = h.turn_rate_radps * cfg.humanoid_stop_lead_s
+            size, rate = abs(self.turn.needed), h.turn_rate_radps
+        self.time_limit_s = cfg.time_margin * size / rate + cfg.time_extra_s
+        self.active_since: float | None = None
+        self.timed_out = False
+
+    def track(self, pose: Pose) -> None:
+        if self.turn is not None:
+            self.turn.track(pose[2])
+
+    def remaining(self, pose: Pose) -> float:
+        if self.turn is not None:
+            return self.turn.remaining
+        return self.line.length - self.line.along(pose)
+
+    def progress(self, pose: Pose) -> float:
+        if self.turn is not None:
+            return self.turn.progress
+        return 1.0 if self.line.length < 1e-9 else _clamp(self.line.along(pose) / self.line.length, 0.0, 1.0)
+
+
+class _KarelLeg:
+    """P control of Karel toward a segment's end: a straight leg or a turn in place."""
+
+    def __init__(self, seg: Segment, cfg: ExecutorConfig, models: Models, pose: Pose):
+        self.cfg, self.model = cfg, models.karel
+        self.turn: _Turn | None = None
+        self.line: _Line | None = None
+        if seg.is_turn:
+            self.turn = _Turn(seg.end_karel[2], seg.amount, pose[2])
+            self.time_limit_s = (cfg.time_margin * (abs(self.turn.needed) / cfg.karel_turn_rate_radps
+                                                    + 1.0 / cfg.karel_kp_heading_per_s) + cfg.time_extra_s)
+        else:
+            self.direction = -1.0 if seg.move == "backward" else 1.0
+            self.line = _Line(seg.start_karel, seg.end_karel, wrap_scalar(
+                seg.start_karel[2] + (math.pi if self.direction < 0 else 0.0)))
+            self.heading_ref = math.atan2(self.line.uy, self.line.ux) + (math.pi if self.direction < 0 else 0.0)
+            self.time_limit_s = (cfg.time_margin * (self.line.length / cfg.karel_speed_mps
+                                                    + 1.0 / cfg.karel_kp_dist_per_s) + cfg.time_extra_s)
+        self.started: float | None = None
+
+    def control(self, now: float, pose: Pose) -> tuple[float, float, bool]:
+        """(v m/s, w rad/s, finished) for this cycle."""
+        c = self.cfg
+        if self.started is None:
+            self.started = now
+        if self.turn is not None:
+            self.turn.track(pose[2])
+            err = self.turn.error
+            if abs(err) <= math.radians(c.karel_heading_tol_deg):
+                return 0.0, 0.0, True
+            return 0.0, _speed(err, c.karel_kp_heading_per_s, c.karel_min_turn_rate_radps,
+                               c.karel_turn_rate_radps), False
+        remaining = self.line.length - self.line.along(pose)
+        if abs(remaining) <= c.karel_pos_tol_m:
+            return 0.0, 0.0, True
+        v_line = _speed(remaining, c.karel_kp_dist_per_s, c.karel_min_speed_mps, c.karel_speed_mps)
+        lateral = self.line.lateral(pose)
+        desired = self.heading_ref - math.copysign(math.atan(c.karel_k_lateral_per_m * lateral), v_line)
+        herr = wrap_scalar(desired - pose[2])
+        w = _clamp(c.karel_kp_heading_per_s * herr, -c.karel_turn_rate_radps, c.karel_turn_rate_radps)
+        return self.direction * v_line * max(0.0, math.cos(herr)), w, False
+
+    def progress(self, pose: Pose) -> float:
+        if self.turn is not None:
+            return self.turn.progress
+        return 1.0 if self.line.length < 1e-9 else _clamp(self.line.along(pose) / self.line.length, 0.0, 1.0)
+
+
+class Executor:
+    """Executes a plan segment by segment; see the module docstring and docs/executor.md."""
+
+    def __init__(self, config: ExecutorConfig | None = None, models: Models | None = None):
+        self.cfg = config or ExecutorConfig()
+        self.cfg.validate()
+        self.models = models or Models()
+        self.models.humanoid.validate()
+        self.models.karel.validate()
+        self._ir: IrCommand | None = None        # IR command being output
+        self._ir_since: float | None = None      # when it last changed
+        self.replans = 0
+        self._clear()
+        self.state = "idle"
+
+    # -- plan ---------------------------------------------------------------------------
+
+    def _clear(self) -> None:
+        self.state, self.reason, self.detail = "idle", "", ""
+        self.plan: dict[str, Any] | None = None
+        self.segments: list[Segment] | None = None
+        self.index = 0
+        self._steps: list[dict] = []
+        self._start: tuple[Pose, Pose] | None = None
+        self._motions: list[_HumanoidMotion] | None = None
+        self._leg: _KarelLeg | None = None
+        self._phase = ""
+        self._phase_since = 0.0
+        self._marker_seen: float | None = None
+        self.pending_replan: ReplanRequest | None = None
+        self._request_sent = False
+        self._drift = (0.0, 0.0)
+        self._seg_progress = 0.0
+
+    def reset(self) -> None:
+        """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
+        self._clear()
+        self.replans = 0
+
+    def load(self, plan: dict[str, Any] | str, humanoid_start: Pose | None = None,
+             karel_start: Pose | None = None) -> None:
+        """Execute ``plan`` (planner JSON, a dict or its text) from now on.
+
+        The start poses of the first segment are, in order of preference, the
+        plan's ``start`` entry (``{"humanoid": [x, y, deg], "karel": [...]}``), the
+        arguments (radians), or the estimates of the first ``update``. A plan
+        whose ``status`` is not a success puts the executor in ``failed``; a
+        malformed plan raises ``ValueError`` (state ``failed`` too). The re-plan
+        count is kept (see :meth:`reset`).
+        """
+        was = self.state
+        replans = self.replans
+        self._clear()
+        self.replans = replans
+        try:
+            if isinstance(plan, str):
+                plan = json.loads(plan)
+            if not isinstance(plan, dict):
+                raise ValueError(f"a plan is a JSON object, got {type(plan).__name__}")
+            steps = plan.get("steps") or []
+            read_steps(steps)   # raises ValueError on a malformed step
+            start = plan.get("start")
+            if start:
+                self._start = (pose_from_plan(start["humanoid"]), pose_from_plan(start["karel"]))
+            elif humanoid_start is not None and karel_start is not None:
+                self._start = (tuple(map(float, humanoid_start)), tuple(map(float, karel_start)))
+        except (ValueError, KeyError, TypeError) as exc:
+            self._set_final("failed", "bad_plan", str(exc))
+            raise ValueError(f"cannot execute plan: {exc}") from None
+        self.plan, self._steps = plan, list(steps)
+        status = plan.get("status")
+        if status is not None and str(status).lower() not in OK_PLAN_STATUSES:
+            self._set_final("failed", "plan_failed", f"planner status {status!r}")
+            return
+        self.state = "running"
+        log.info("executor: plan loaded (%d steps, was %s, %d re-plans so far)", len(steps), was, self.replans)
+        if self._start is not None:
+            self._build(*self._start)
+
+    def _build(self, h0: Pose, k0: Pose) -> None:
+        self.segments = build_segments(self._steps, h0, k0)
+        log.info("executor: %d steps in %d segments", len(self._steps), len(self.segments))
+
+    def _set_final(self, state: str, reason: str, detail: str) -> None:
+        self.state, self.reason, self.detail = state, reason, detail
+        (log.info if state == "done" else log.error)("executor: %s (%s: %s)", state, reason, detail)
+
+    # -- the cycle ----------------------------------------------------------------------
+
+    def update(self, now_s: float, humanoid_est: Pose, karel_est: Pose, marker_visible: bool) -> Commands:
+        """One control cycle; call at ``rate_hz`` with the latest estimates (radians)."""
+        now = float(now_s)
+        h = tuple(float(v) for v in humanoid_est)
+        k = tuple(float(v) for v in karel_est)
+        if marker_visible or self._marker_seen is None:
+            self._marker_seen = now
+        wheels = (0.0, 0.0)
+        request = None
+        if self.state == "running":
+            wheels = self._run(now, h, k)
+        if self.state == "replanning":
+            wheels = (0.0, 0.0)
+            request = self._wait_for_plan(now, h, k)
+        elif self.state in ("done", "failed"):
+            self._want(now, STOP)
+        return Commands(None if self._ir is None else str(self._ir), wheels, self.status(now), request)
+
+    def _run(self, now: float, h: Pose, k: Pose) -> tuple[float, float]:
+        if self.segments is None:
+            self._build(*infer_start(self._steps, h, k))
+        if not self.segments:
+            self._want(now, STOP)
+            self._set_final("done", "empty_plan", "nothing to do")
+            return (0.0, 0.0)
+        if now - self._marker_seen > self.cfg.marker_timeout_s:
+            self._trigger(now, "marker_lost", f"marker unseen for {now - self._marker_seen:.2f} s")
+            return (0.0, 0.0)
+        seg = self.segments[self.index]
+        if seg.robot == "humanoid":
+            wheels = (0.0, 0.0)
+            self._run_humanoid(now, seg, h, k)
+        else:
+            wheels = self._run_karel(now, seg, h, k)
+        if self.state == "running" and self.cfg.check_drift_continuously and self._phase:
+            self._check_drift(now, self.segments[self.index], h, k, moving=True)
+        return wheels if self.state == "running" else (0.0, 0.0)
+
+    def _want(self, now: float, cmd: IrCommand) -> bool:
+        """Ask for an IR command; True once it is the one output (the minimum gap allowing)."""
+        if self._ir == cmd:
+            return True
+        if self._ir_since is not None and now - self._ir_since < self.cfg.min_gap_s - 1e-9:
+            return False
+        log.debug("executor: IR %s -> %s at %.3f s", self._ir, cmd, now)
+        self._ir, self._ir_since = cmd, now
+        return True
+
+    # -- humanoid segments ------------------------------------------------------------------
+
+    def _humanoid_motions(self, seg: Segment, h: Pose) -> list[_HumanoidMotion]:
+        c, m = self.cfg, self.models
+        if seg.is_turn:
+            target = seg.end_humanoid[2]
+            nxt = next((s for s in self.segments[self.index + 1:] if s.robot == "humanoid"), None)
+            if c.align_to_line and nxt is not None and not nxt.is_turn:
+                offset = wrap_scalar(nxt.line_heading - target)
+                if abs(offset) <= math.radians(c.align_tol_deg):
+                    target = wrap_scalar(target + offset)
+            return [_HumanoidMotion("turn", c, m, h, target=target, nominal=seg.amount)]
+        heading = seg.line_heading if c.align_to_line else seg.start_humanoid[2]
+        line = _Line(seg.start_humanoid, seg.end_humanoid, seg.line_heading)
+        walk = _HumanoidMotion("walk", c, m, h, line=line, command=IrCommand(seg.move))
+        if abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
+            return [_HumanoidMotion("align", c, m, h, target=heading, nominal=wrap_scalar(heading - h[2])), walk]
+        return [walk]
+
+    def _run_humanoid(self, now: float, seg: Segment, h: Pose, k: Pose) -> None:
+        if self._motions is None:
+            self._motions = self._humanoid_motions(seg, h)
+            self._phase, self._phase_since = "go", now
+            log.info("executor: segment %d/%d humanoid %s %.3f %s (%s)", self.index + 1, len(self.segments),
+                     seg.move, seg.amount if not seg.is_turn else math.degrees(seg.amount),
+                     "°" if seg.is_turn else "m", "+".join(mo.kind for mo in self._motions))
+        mo = self._motions[0]
+        mo.track(h)
+        self._seg_progress = mo.progress(h) if mo.kind != "align" else 0.0
+        if self._phase == "go":
+            if mo.active_since is None:
+                if mo.remaining(h) <= mo.lead:
+                    self._phase, self._phase_since = "stop", now      # nothing to do: no code sent
+                elif self._want(now, mo.command):
+                    mo.active_since = now
+            elif mo.remaining(h) <= mo.lead or now - mo.active_since > mo.time_limit_s:
+                if mo.remaining(h) > mo.lead:
+                    mo.timed_out = True
+                    log.warning("executor: humanoid %s timed out after %.2f s, %.3f short", mo.kind,
+                                now - mo.active_since, mo.remaining(h))
+                self._phase, self._phase_since = "stop", now
+        if self._phase == "stop":
+            # settle from the moment stop went out (at once when no code was sent for this motion)
+            if self._want(now, STOP) and now - self._ir_since >= self.cfg.humanoid_settle_s:
+                self._motions.pop(0)
+                if self._motions:
+                    self._phase, self._phase_since = "go", now
+                else:
+                    self._end_segment(now, h, k)
+        elif self._ir != mo.command:
+            self._want(now, STOP)     # waiting for the gap: keep the humanoid still
+
+    # -- Karel segments ---------------------------------------------------------------------
+
+    def _run_karel(self, now: float, seg: Segment, h: Pose, k: Pose) -> tuple[float, float]:
+        self._want(now, STOP)
+        if self._leg is None:
+            self._leg = _KarelLeg(seg, self.cfg, self.models, k)
+            self._phase, self._phase_since = "go", now
+            log.info("executor: segment %d/%d karel %s %.3f %s", self.index + 1, len(self.segments), seg.move,
+                     math.degrees(seg.amount) if seg.is_turn else seg.amount, "°" if seg.is_turn else "m")
+        if self._ir != STOP:
+            return (0.0, 0.0)          # the humanoid is not yet commanded still
+        if self._phase == "go":
+            v, w, finished = self._leg.control(now, k)
+            self._seg_progress = self._leg.progress(k)
+            if not finished and now - self._leg.started > self._leg.time_limit_s:
+                log.warning("executor: karel %s timed out after %.2f s", seg.move, now - self._leg.started)
+                finished = True
+            if not finished:
+                return wheel_speeds(v, w, self.models.karel)
+            self._phase, self._phase_since = "settle", now
+        if now - self._phase_since >= self.cfg.karel_settle_s:
+            self._end_segment(now, h, k)
+        return (0.0, 0.0)
+
+    # -- checks -------------------------------------------------------------------------
+
+    def _end_segment(self, now: float, h: Pose, k: Pose) -> None:
+        seg = self.segments[self.index]
+        self._seg_progress = 1.0
+        if self.index == len(self.segments) - 1:
+            goal = seg.end_humanoid
+            d = math.hypot(h[0] - goal[0], h[1] - goal[1])
+            dth = abs(math.degrees(wrap_scalar(h[2] - goal[2])))
+            self._phase = ""
+            if d <= self.cfg.goal_pos_m and dth <= self.cfg.goal_heading_deg:
+                self._want(now, STOP)
+                self._set_final("done", "goal_reached", f"humanoid {d:.3f} m, {dth:.1f}° from the goal")
+            else:
+                self._trigger(now, "goal_missed", f"humanoid {d:.3f} m, {dth:.1f}° from the goal")
+            return
+        if self._check_drift(now, seg, h, k, moving=False):
+            self.index += 1
+            self._motions, self._leg, self._phase, self._seg_progress = None, None, "", 0.0
+
+    def _check_drift(self, now: float, seg: Segment, h: Pose, k: Pose, moving: bool) -> bool:
+        """Compare the estimates with the plan; trigger a re-plan and return False when they drift."""
+        worst: list[tuple[str, float, float | None]] = []
+        for robot, est in (("humanoid", h), ("karel", k)):
+            end = seg.end_humanoid if robot == "humanoid" else seg.end_karel
+            if not moving or robot != seg.robot:
+                worst.append((robot, math.hypot(est[0] - end[0], est[1] - end[1]),
+                              abs(wrap_scalar(est[2] - end[2]))))
+                continue
+            start = seg.start
+            if seg.is_turn or (robot == "humanoid" and self._motions and self._motions[0].kind == "align"):
+                worst.append((robot, math.hypot(est[0] - start[0], est[1] - start[1]), None))
+            else:
+                dist = _Line(start, end, start[2]).distance(est)
+                worst.append((robot, dist, abs(wrap_scalar(est[2] - start[2]))))
+        self._drift = (max(w[1] for w in worst), math.degrees(max((w[2] or 0.0) for w in worst)))
+        for robot, dist, dth in worst:
+            if dist > self.cfg.drift_pos_m or (dth is not None and math.degrees(dth) > self.cfg.drift_heading_deg):
+                deg = "" if dth is None else f", {math.degrees(dth):.1f}°"
+                self._trigger(now, "drift", f"{robot} {dist:.3f} m{deg} off the plan in segment "
+                              f"{self.index + 1} ({'moving' if moving else 'end'})")
+                return False
+        return True
+
+    # -- re-planning ------------------------------------------------------------------------
+
+    def _trigger(self, now: float, reason: str, detail: str) -> None:
+        log.warning("executor: stopping to re-plan: %s (%s)", reason, detail)
+        self.state, self.reason, self.detail = "replanning", reason, detail
+        self._phase, self._phase_since = "stopping", now
+        self._request_sent = False
+        self._want(now, STOP)
+
+    def _wait_for_plan(self, now: float, h: Pose, k: Pose) -> ReplanRequest | None:
+        stopped = self._want(now, STOP)
+        if self._request_sent or not stopped:
+            return None
+        if now - self._ir_since < self.cfg.humanoid_settle_s or now - self._phase_since < self.cfg.karel_settle_s:
+            return None
+        self._request_sent = True
+        self._phase = "waiting"
+        if self.replans >= self.cfg.max_replans:
+            self._set_final("failed", "too_many_replans", f"{self.replans} re-plans; last: {self.reason}: {self.detail}")
+            return None
+        self.replans += 1
+        self.pending_replan = ReplanRequest(self.reason, self.detail, h, k, now)
+        log.info("executor: re-plan %d requested (%s)", self.replans, self.reason)
+        return self.pending_replan
+
+    # -- status -------------------------------------------------------------------------
+
+    def status(self, now: float | None = None) -> dict[str, Any]:
+        """A plain, JSON-friendly dict (see docs/executor.md for the keys)."""
+        segs = self.segments or []
+        seg = segs[self.index] if segs and self.index < len(segs) else None
+        n_steps = len(self._steps)
+        if self.state == "done":
+            progress = 1.0
+        elif seg is not None and n_steps:
+            progress = (seg.first_step + self._seg_progress * seg.n_steps) / n_steps
+        else:
+            progress = 0.0
+        return {
+            "state": self.state,
+            "reason": self.reason,
+            "detail": self.detail,
+            "segment": self.index if seg is not None else -1,
+            "segments": len(segs),
+            "robot": seg.robot if seg is not None else None,
+            "move": seg.move if seg is not None else None,
+            "phase": self._phase,
+            "progress": round(_clamp(progress, 0.0, 1.0), 4),
+            "segment_progress": round(self._seg_progress, 4),
+            "steps": n_steps,
+            "replans": self.replans,
+            "ir": None if self._ir is None else str(self._ir),
+            "drift_m": round(self._drift[0], 4),
+            "drift_deg": round(self._drift[1], 2),
+            "time_s": now,
+        }

@@ -1,0 +1,92 @@
+"""Wiring of the humanoid's localization; see docs/estimators.md for the equations.
+
+Keys in:  ``humanoid/vision/marker`` (features of every frame, found or not),
+          ``humanoid/ir/sent`` (the IR codes actually emitted: the prediction's
+          input), ``karel/pose`` (Karel's EKF pose and covariance).
+Keys out: ``humanoid/pose`` (world, with covariance), ``humanoid/pose/relative``
+          ((d, e, ψ) in Karel's camera frame, with covariance), both per frame
+          and stamped with the image time; ``humanoid/pose/geometric`` (the
+          inversion baseline); ``humanoid/kf/status`` ("tracking" or "marker
+          lost", with ``lost_for_s``) at 1 Hz and on every change.
+Failure:  a frame without Karel's pose near its stamp is skipped and counted;
+          a detection outside the gate is rejected and counted by the filter.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from services.humanoid_kf.config import HumanoidServiceConfig
+from services.humanoid_kf.geometric import GeometricHumanoid
+from services.humanoid_kf.kf import HumanoidKF
+from services.ir.codes import command_velocity
+from shared.runtime import Service, StatusPublisher, run
+from shared.tracks import PoseTrack
+
+log = logging.getLogger("humanoid_kf")
+
+
+def main() -> None:
+    svc = Service("humanoid_kf", HumanoidServiceConfig)
+    cfg: HumanoidServiceConfig = svc.config
+    m = svc.models
+    kf = HumanoidKF(cfg.filter, m.camera, m.marker)
+    geo = GeometricHumanoid(cfg.filter, m.camera, m.marker) if cfg.geometric_baseline else None
+    karel = PoseTrack(horizon=500)
+    max_age = int(cfg.karel_max_age_ms * 1e6)
+    with svc.bus() as bus:
+        k = bus.keys
+        markers = bus.subscribe(k.marker, "humanoid.marker")
+        sent = bus.subscribe(k.ir_sent, "humanoid.ir_cmd")
+        karel_in = bus.subscribe(k.karel_pose, "pose2d")
+        pub_world = bus.publisher(k.humanoid_pose, "pose2d", "world")
+        pub_rel = bus.publisher(k.humanoid_pose_rel, "pose2d", "camera")
+        pub_geo = bus.publisher(k.humanoid_pose_geometric, "pose2d", "world")
+        pub_status = bus.publisher(k.humanoid_kf_status, "status", "humanoid")
+        health = StatusPublisher(svc, bus)
+        status_due, lost_due = svc.every(1.0), svc.every(1.0 / cfg.publish_lost_hz)
+        last_state = None
+
+        def publish(stamp: int, karel_pose) -> None:
+            if kf.initialized:
+                pub_world.put({"pose": kf.mu, "cov": kf.Sigma}, stamp)
+                rel, rel_cov = kf.relative(karel_pose)
+                pub_rel.put({"pose": rel, "cov": rel_cov}, stamp)
+
+        for now in svc.loop(cfg.rate_hz):
+            for msg in karel_in.messages():
+                karel.add(msg.stamp_ns, msg["pose"], msg["cov"])
+            events = [(msg.stamp_ns, 0, msg) for msg in sent.messages()]
+            events += [(msg.stamp_ns, 1, msg) for msg in markers.messages()]
+            for stamp, kind, msg in sorted(events, key=lambda e: (e[0], e[1])):
+                if kind == 0:
+                    v, w = command_velocity(msg["command"], m.humanoid.walk_speed_mps, m.humanoid.turn_rate_radps)
+                    kf.predict(stamp, v, w)
+                    if geo is not None:
+                        geo.predict(stamp, v, w)
+                    continue
+                pose = karel.at(stamp, max_age)
+                if pose is None:
+                    svc.count("frames_without_karel_pose")
+                    continue
+                if msg["found"]:
+                    kf.update(stamp, msg["features"], pose, karel.cov_at(stamp))
+                    if geo is not None and geo.update(stamp, msg["features"], pose, karel.cov_at(stamp)):
+                        pub_geo.put({"pose": geo.mu, "cov": geo.Sigma}, stamp)
+                elif kf.initialized:
+                    kf.predict(stamp, *kf.command)
+                publish(stamp, pose)
+            st = kf.status(time.time_ns())
+            state = "marker lost" if st["marker_lost"] else "tracking"
+            if state != last_state or status_due():
+                pub_status.put({"state": state, "fields": st}, now)
+                last_state = state
+            if state == "marker lost" and kf.initialized and not events and lost_due() and karel.stamps:
+                kf.predict(now, *kf.command)
+                publish(now, karel.poses[-1])
+            health.maybe_publish()
+
+
+if __name__ == "__main__":
+    run(main)

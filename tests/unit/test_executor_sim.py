@@ -1,0 +1,262 @@
+"""The executor driving the pure simulator (services/world/core.py) through hand-written plans.
+
+Physics at 100 Hz, the executor at 20 Hz; estimates are the true poses plus
+small Gaussian noise (3 mm, 0.5°); the world's gait and wheel noise are on.
+Plans are written as the planner would: one lattice step per step, 30° turns,
+diagonal steps on the (2, 1) lattice vector (services/planner/lattice.py).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.executor.config import ExecutorConfig
+from services.executor.core import Executor
+from services.world.config import WorldConfig
+from services.world.core import World
+from shared.arena import floor_area
+from shared.models import Models
+
+H0, K0 = (2.0, 1.5, 0.0), (1.6, 1.5, 0.0)
+MOVES = [("humanoid_forward", 5), ("karel_forward", 5), ("humanoid_turn_left", 1), ("humanoid_forward", 4),
+         ("karel_turn_left", 1), ("karel_forward", 4), ("humanoid_turn_right", 1), ("humanoid_forward", 5),
+         ("humanoid_backward", 2), ("karel_turn_right", 1), ("karel_backward", 2)]
+MOVING = {"forward", "backward", "turn_left", "turn_right"}
+
+
+def primitive(deg):
+    """The planner's lattice step at a heading: the least n·(cos, sin) rounding within Δθ/8."""
+    th = math.radians(deg)
+    for n in range(1, 64):
+        a, b = round(n * math.cos(th)), round(n * math.sin(th))
+        if (a, b) != (0, 0) and abs(math.remainder(math.atan2(b, a) - th, 2 * math.pi)) <= math.radians(3.75):
+            return a, b
+    raise AssertionError(deg)
+
+
+def make_plan(h0, k0, moves, step_m=0.02, step_deg=30.0):
+    h, k = list(h0), list(k0)
+    steps = []
+    for action, n in moves:
+        robot, move = action.split("_", 1)
+        for _ in range(n):
+            p = h if robot == "humanoid" else k
+            if move in ("forward", "backward"):
+                a, b = primitive(p[2])
+                s = 1 if move == "forward" else -1
+                p[0], p[1] = round(p[0] + s * a * step_m, 6), round(p[1] + s * b * step_m, 6)
+            else:
+                p[2] = (p[2] + (step_deg if move == "turn_left" else -step_deg) + 180.0) % 360.0 - 180.0
+            steps.append({"action": action, "humanoid": list(h), "karel": list(k)})
+    return {"status": "found", "cost": 1.0, "expansions": 10, "seconds": 0.01, "steps": steps}
+
+
+class Sim:
+    """World at 100 Hz, executor at 20 Hz; records every executor cycle."""
+
+    def __init__(self, h0=H0, k0=K0, seed=1, cfg=None, est_noise=(0.003, 0.5), **world):
+        self.models = Models()
+        self.world = World(WorldConfig(karel_start=tuple(k0), humanoid_start=tuple(h0), **world),
+                           self.models, floor_area(self.models), seed)
+        self.ex = Executor(cfg or ExecutorConfig(), self.models)
+        self.rng = np.random.default_rng(seed + 1000)
+        self.noise = np.array([est_noise[0], est_noise[0], math.radians(est_noise[1])])
+        self.t, self.i = 0.0, 0
+        self.log = []             # (t, Commands, true humanoid, true karel)
+
+    def run(self, t_max=90.0, marker=lambda t: True, hook=None, until_replan=True):
+        while self.t < t_max:
+            if hook:
+                hook(self)
+            h = self.world.humanoid + self.rng.normal(0.0, self.noise)
+            k = self.world.karel + self.rng.normal(0.0, self.noise)
+            cmd = self.ex.update(self.t, h, k, marker(self.t))
+            self.log.append((self.t, cmd, self.world.humanoid.copy(), self.world.karel.copy()))
+            if cmd.ir is not None:
+                self.world.set_command(cmd.ir)
+            self.world.set_wheel_speeds(*cmd.wheels)
+            if self.ex.state in ("done", "failed") or (until_replan and cmd.replan is not None):
+                return cmd
+            for _ in range(5):
+                self.world.step(0.01)
+            self.i += 1
+            self.t = self.i * 0.05
+        raise AssertionError(f"not finished after {t_max} s: {self.ex.status()}")
+
+
+def goal_error(sim, goal):
+    h = sim.world.humanoid
+    return math.hypot(h[0] - goal[0], h[1] - goal[1]), abs(math.degrees(math.remainder(h[2] - math.radians(goal[2]), 2 * math.pi)))
+
+
+@pytest.mark.parametrize("seed, gain", [(1, None), (2, None), (3, 1.1), (4, 0.9)])
+def test_plan_is_executed_to_the_goal(seed, gain):
+    """Humanoid within 0.10 m / 15° of the goal; gait gains forced to ±10% in two cases."""
+    plan = make_plan(H0, K0, MOVES)
+    sim = Sim(seed=seed, walk_speed_std_frac=0.05, turn_rate_std_frac=0.05)
+    sim.ex.load(plan)
+
+    def force_gain(s):
+        if gain is not None:
+            s.world._gain = (gain, gain)
+
+    sim.run(hook=force_gain)
+    goal = plan["steps"][-1]["humanoid"]
+    d, dth = goal_error(sim, goal)
+    assert sim.ex.state == "done" and sim.ex.reason == "goal_reached"
+    assert d < 0.10 and dth < 15.0
+    assert sim.ex.replans == 0
+    kgoal = plan["steps"][-1]["karel"]
+    assert math.hypot(sim.world.karel[0] - kgoal[0], sim.world.karel[1] - kgoal[1]) < 0.05
+    # the team stayed close to the plan, so the camera-marker distance stayed near its 0.2-0.6 m band
+    for _, _, h, k in sim.log:
+        dist = math.hypot(h[0] - k[0] - 0.08 * math.cos(k[2]), h[1] - k[1] - 0.08 * math.sin(k[2]))
+        assert 0.15 < dist < 0.65
+    status = sim.log[-1][1].status
+    assert status["progress"] == 1.0 and status["segments"] == 11 and status["segment"] == 10
+
+
+def test_one_robot_moves_at_a_time_and_commands_repeat():
+    sim = Sim(seed=5)
+    sim.ex.load(make_plan(H0, K0, MOVES))
+    sim.run()
+    humanoid_cycles = karel_cycles = 0
+    for _, cmd, _, _ in sim.log:
+        assert cmd.ir is not None                       # repeated every cycle: never stale
+        if cmd.ir in MOVING:
+            humanoid_cycles += 1
+            assert cmd.wheels == (0.0, 0.0)
+        if cmd.wheels != (0.0, 0.0):
+            karel_cycles += 1
+            assert cmd.ir == "stop"
+    assert humanoid_cycles > 40 and karel_cycles > 40
+    progress = [c.status["progress"] for _, c, _, _ in sim.log]
+    assert all(b >= a - 0.02 for a, b in zip(progress, progress[1:]))
+
+
+@pytest.mark.parametrize("gap", [0.25, 0.45])
+def test_min_gap_between_different_ir_codes(gap):
+    # single-step humanoid segments (0.25 s walks) make the gap bind
+    moves = [("humanoid_forward", 1), ("humanoid_backward", 1), ("humanoid_turn_left", 1),
+             ("humanoid_forward", 1), ("karel_forward", 1), ("humanoid_turn_right", 1), ("humanoid_forward", 2)]
+    cfg = ExecutorConfig(min_gap_s=gap, humanoid_settle_s=max(0.3, gap), drift_pos_m=0.1)
+    sim = Sim(seed=6, cfg=cfg)
+    sim.ex.load(make_plan(H0, K0, moves))
+    sim.run()
+    changes = [(t, c.ir) for (t, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
+    assert len(changes) >= 11          # 6 moving codes, each followed by stop
+    times = [sim.log[0][0]] + [t for t, _ in changes]
+    assert min(b - a for a, b in zip(times, times[1:])) >= gap - 1e-9
+    assert all(ir == "stop" for _, ir in changes[1::2])     # every move ends with stop
+
+
+def test_large_drift_triggers_replan_and_stops_both():
+    plan = make_plan(H0, K0, MOVES)
+    sim = Sim(seed=7)
+    sim.ex.load(plan)
+    pushed = []
+
+    def push(s):   # shove the humanoid sideways while it walks its 30° leg (segment 4)
+        st = s.ex.status()
+        if not pushed and st["segment"] == 3 and st["segment_progress"] > 0.3:
+            s.world.humanoid = s.world.humanoid + np.array([0.0, 0.15, 0.0])
+            pushed.append(s.t)
+
+    cmd = sim.run(hook=push)
+    assert pushed and cmd.replan is not None
+    assert cmd.replan.reason == "drift" and "humanoid" in cmd.replan.detail
+    assert sim.ex.state == "replanning" and cmd.status["replans"] == 1
+    assert pushed[0] < cmd.replan.time_s < pushed[0] + 1.0
+    after = [c for t, c, _, _ in sim.log if t > pushed[0] + 0.3]
+    assert after and all(c.ir == "stop" and c.wheels == (0.0, 0.0) for c in after)
+    assert abs(cmd.replan.humanoid[1] - sim.world.humanoid[1]) < 0.02      # the request carries the estimate
+    assert cmd.replan.start_poses()["humanoid"][2] == pytest.approx(math.degrees(cmd.replan.humanoid[2]))
+
+
+def test_small_disturbance_does_not_replan():
+    sim = Sim(seed=8)
+    plan = make_plan(H0, K0, MOVES)
+    sim.ex.load(plan)
+    done = []
+
+    def nudge(s):
+        if not done and s.t > 6.0:
+            s.world.humanoid = s.world.humanoid + np.array([0.0, 0.03, 0.0])
+            done.append(1)
+
+    sim.run(hook=nudge)
+    assert done and sim.ex.state == "done" and sim.ex.replans == 0
+
+
+def replan_humanoid(req, goal, k):
+    """A stand-in planner: from the request's humanoid estimate, turn to ±90°, walk out the y error, turn back,
+    walk out the x error (Karel still)."""
+    hx, hy = round(req.humanoid[0] / 0.02) * 0.02, round(req.humanoid[1] / 0.02) * 0.02
+    hth = round(math.degrees(req.humanoid[2]) / 30.0) * 30.0
+    assert hth == 0.0
+    ny, nx = round((goal[1] - hy) / 0.02), round((goal[0] - hx) / 0.02)
+    turn = "humanoid_turn_left" if ny > 0 else "humanoid_turn_right"
+    back = "humanoid_turn_right" if ny > 0 else "humanoid_turn_left"
+    moves = [(turn, 3), ("humanoid_forward", abs(ny)), (back, 3),
+             ("humanoid_forward" if nx > 0 else "humanoid_backward", abs(nx))]
+    return make_plan((hx, hy, hth), k, [m for m in moves if m[1]])
+
+
+def test_replan_then_load_reaches_the_goal():
+    h0, k0 = (2.0, 1.5, 0.0), (1.5, 1.5, 0.0)
+    plan = make_plan(h0, k0, [("humanoid_forward", 15)])
+    goal = plan["steps"][-1]["humanoid"]
+    sim = Sim(h0, k0, seed=9)
+    sim.ex.load(plan)
+    pushed = []
+
+    def push(s):
+        if not pushed and s.t > 1.5:
+            s.world.humanoid = s.world.humanoid + np.array([0.0, -0.12, 0.0])
+            pushed.append(s.t)
+
+    cmd = sim.run(hook=push)
+    assert cmd.replan is not None and cmd.replan.reason == "drift"
+    sim.ex.load(replan_humanoid(cmd.replan, goal, k0))
+    assert sim.ex.state == "running" and sim.ex.pending_replan is None
+    sim.run()
+    d, dth = goal_error(sim, goal)
+    assert sim.ex.state == "done" and sim.ex.replans == 1
+    assert d < 0.10 and dth < 15.0
+
+
+def test_marker_lost_beyond_timeout_triggers_replan():
+    cfg = ExecutorConfig(marker_timeout_s=1.5)
+    sim = Sim(seed=10, cfg=cfg)
+    sim.ex.load(make_plan(H0, K0, MOVES))
+    cmd = sim.run(marker=lambda t: t < 3.0)
+    assert cmd.replan is not None and cmd.replan.reason == "marker_lost"
+    lost_at = 3.0
+    triggered = next(t for t, c, _, _ in sim.log if c.status["state"] == "replanning")
+    assert lost_at + 1.5 < triggered <= lost_at + 1.5 + 0.1
+    assert cmd.replan.time_s <= triggered + 0.3 + 0.25 + 0.1     # settle (and a possible IR gap)
+    assert all(c.ir == "stop" and c.wheels == (0.0, 0.0) for t, c, _, _ in sim.log if t > triggered + 0.3)
+
+
+def test_marker_dropout_shorter_than_timeout_is_tolerated():
+    sim = Sim(seed=11, cfg=ExecutorConfig(marker_timeout_s=1.5))
+    sim.ex.load(make_plan(H0, K0, MOVES))
+    sim.run(marker=lambda t: not (3.0 <= t < 4.2 or 8.0 <= t < 9.2))
+    assert sim.ex.state == "done" and sim.ex.replans == 0
+
+
+def test_karel_controller_tracks_its_legs_despite_wheel_errors():
+    moves = [("karel_forward", 10), ("karel_turn_left", 2), ("karel_forward", 8), ("karel_turn_right", 3),
+             ("karel_backward", 6), ("karel_turn_left", 1)]
+    sim = Sim(h0=(3.0, 3.0, 0.0), k0=(2.0, 2.0, 0.0), seed=12, wheel_radius_error_right=0.03,
+              wheel_radius_error_left=-0.03, slip_std=0.05)
+    plan = make_plan((3.0, 3.0, 0.0), (2.0, 2.0, 0.0), moves)
+    sim.ex.load(plan)
+    sim.run(marker=lambda t: True)
+    assert sim.ex.state == "done"
+    end = plan["steps"][-1]["karel"]
+    k = sim.world.karel
+    assert math.hypot(k[0] - 2.0, k[1] - 2.0) > 0.2                     # it really moved
+    assert math.hypot(k[0] - end[0], k[1] - end[1]) < 0.02
+    assert abs(math.degrees(math.remainder(k[2] - math.radians(end[2]), 2 * math.pi))) < 4.0
