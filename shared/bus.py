@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import json
+import queue
 import logging
 import threading
 import time
@@ -26,7 +27,7 @@ from typing import Any, Callable, Literal
 import zenoh
 
 from shared import codec
-from shared.errors import DecodeError
+from shared.errors import DecodeError, TandemError
 from shared.keys import Keys
 
 log = logging.getLogger(__name__)
@@ -133,6 +134,47 @@ class Inbox:
         return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow}
 
 
+class RequestError(TandemError):
+    """A query that got no reply, an error reply, or a reply that does not decode."""
+
+
+class QueryInbox:
+    """Queries waiting for the service loop: ``(Message | DecodeError, reply(schema, body, stamp))``."""
+
+    def __init__(self, depth: int):
+        self._q: queue.Queue = queue.Queue(depth)
+        self.dropped = 0
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            msg: codec.Message | DecodeError = codec.decode(query.payload.to_bytes() if query.payload else b"")
+        except DecodeError as exc:
+            msg = exc
+        try:
+            self._q.put_nowait((msg, query))
+        except queue.Full:
+            self.dropped += 1
+            query.reply_err("busy: too many queries waiting")
+            query.drop()
+
+    def get(self, timeout_s: float) -> tuple[codec.Message | DecodeError, Callable[..., None]] | None:
+        try:
+            msg, query = self._q.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+        def reply(schema: str | None, body: dict[str, Any] | str, stamp_ns: int = 0) -> None:
+            try:
+                if schema is None:
+                    query.reply_err(str(body))
+                else:
+                    query.reply(query.key_expr, codec.encode(schema, body, stamp_ns or time.time_ns()))
+            finally:
+                query.drop()
+
+        return msg, reply
+
+
 class Bus:
     """One service's view of the bus."""
 
@@ -180,9 +222,25 @@ class Bus:
         self._subs.append((sub, inbox))
         return inbox
 
-    def queryable(self, key: str, handler: Callable[[zenoh.Query], None]) -> None:
+    def queryable(self, key: str, depth: int = 16) -> "QueryInbox":
+        """Declare a queryable; its queries wait in the returned inbox for the service loop."""
         assert self.session is not None, "open the bus first"
-        self._queryables.append(self.session.declare_queryable(key, handler))
+        inbox = QueryInbox(depth)
+        self._queryables.append(self.session.declare_queryable(key, inbox._on_query))
+        return inbox
+
+    def request(self, key: str, schema: str, body: dict[str, Any], timeout_s: float) -> codec.Message:
+        """Send a query and return the first reply, decoded; raise RequestError on none or an error reply."""
+        assert self.session is not None, "open the bus first"
+        replies = self.session.get(key, payload=codec.encode(schema, body, time.time_ns()), timeout=timeout_s)
+        for reply in replies:
+            if reply.ok is not None:
+                try:
+                    return codec.decode(reply.ok.payload.to_bytes())
+                except DecodeError as exc:
+                    raise RequestError(f"{key}: bad reply: {exc}") from None
+            raise RequestError(f"{key}: {reply.err.payload.to_string()}")
+        raise RequestError(f"{key}: no reply within {timeout_s:g} s (is the service running?)")
 
     def inbox_counters(self) -> dict[str, dict[str, int]]:
         return {inbox.key: inbox.counters() for _, inbox in self._subs}

@@ -16,11 +16,16 @@ the four frustum sides (with a margin) and, for floor lines, a far plane, so
 nothing behind the camera is projected. They are rasterized with
 ``cv2.fillConvexPoly`` (8 fractional bits) at ``supersample``× resolution and
 box-filtered down (``INTER_AREA``): each pixel gets its area coverage, so an
-edge's 50 % grey level lies on the true projected edge. OpenCV's rasterizer
-fills a polygon grown by ~½ sub-pixel (in the L1 sense); every polygon is
-shrunk by that amount first, which leaves edge errors of ~0.03 px (mean
-0.01 px) at the default 4×. Floor lines beyond ``far_m`` are not drawn (they
-would be far thinner than a pixel and alias).
+edge's 50 % grey level lies on the true projected edge. (``fillPoly`` with
+``LINE_AA`` was measured to grow shapes by ~0.8 px, too much for sub-pixel
+features.) OpenCV's rasterizer fills the pixels between the rounded ends of
+each span, i.e. grows a polygon by ~½ sub-pixel (in the L1 sense); every
+polygon is shrunk by that amount first. The default factor is odd (3): with
+an even factor the many vertices at integer pixel coordinates (the principal
+point's row and column) land exactly on the rasterizer's rounding ties,
+which biased the rhombus's lower half by 0.1 px. Measured edge error at 3×:
+mean 0.014 px, standard deviation 0.036 px. Floor lines beyond ``far_m`` are
+not drawn (far thinner than a pixel, they would only alias).
 
 Painter's algorithm: floor, then floor lines, then boxes ordered back to front
 by a separating-line test on their footprints (exact for disjoint convex
@@ -32,7 +37,6 @@ drawn from ``rng`` through a 256-entry inverse-CDF table (fast and seeded).
 
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Sequence
 from statistics import NormalDist
@@ -50,8 +54,6 @@ from services.camera.scene import (
     prism_faces,
 )
 from shared.models import CameraModel, Models
-
-log = logging.getLogger(__name__)
 
 NEAR_M = 0.05          # near clipping plane, camera depth z_c (m)
 FAR_M = 6.0            # floor lines are drawn up to this camera depth (m)

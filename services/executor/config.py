@@ -14,7 +14,7 @@ See docs/executor.md for what each group does. Example::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,7 @@ class ExecutorConfig:
     karel_kp_dist_per_s: float = 2.0      # v = kp * remaining distance
     karel_kp_heading_per_s: float = 3.0   # w = kp * heading error
     karel_k_lateral_per_m: float = 15.0   # heading correction atan(k * lateral error) on straight legs
+    karel_max_correction_deg: float = 10.0  # ... at most this (stays inside drift_heading_deg)
     karel_pos_tol_m: float = 0.008        # straight leg done within this of its end (along the leg)
     karel_heading_tol_deg: float = 2.0    # turn done within this of its end heading
     karel_settle_s: float = 0.2           # wheels at zero this long before the end-of-segment check
@@ -54,7 +55,8 @@ class ExecutorConfig:
         positive = ("rate_hz", "ir_stale_s", "humanoid_settle_s", "time_margin", "align_tol_deg",
                     "karel_speed_mps", "karel_min_speed_mps", "karel_turn_rate_radps",
                     "karel_min_turn_rate_radps", "karel_kp_dist_per_s", "karel_kp_heading_per_s",
-                    "karel_pos_tol_m", "karel_heading_tol_deg", "drift_pos_m", "drift_heading_deg",
+                    "karel_pos_tol_m", "karel_heading_tol_deg", "karel_max_correction_deg",
+                    "drift_pos_m", "drift_heading_deg",
                     "marker_timeout_s", "goal_pos_m", "goal_heading_deg")
         for name in positive:
             if not getattr(self, name) > 0:
@@ -80,6 +82,9 @@ class ExecutorConfig:
             raise ValueError("karel_min_turn_rate_radps must not exceed karel_turn_rate_radps")
         if self.drift_heading_deg >= 180 or self.goal_heading_deg >= 180 or self.align_tol_deg >= 90:
             raise ValueError("heading tolerances must be below 180° (align_tol_deg below 90°)")
+        if self.karel_max_correction_deg >= self.drift_heading_deg:
+            raise ValueError("karel_max_correction_deg must be below drift_heading_deg, or steering back onto "
+                             "a leg would itself count as drift")
         if self.max_replans < 0:
             raise ValueError(f"max_replans must be >= 0, got {self.max_replans}")
 
@@ -94,4 +99,19 @@ class ExecutorConfig:
         return cfg
 
 
-CONFIG = ExecutorConfig
+
+
+@dataclass(frozen=True)
+class ExecutorServiceConfig:
+    """The executor process (``[services.executor]``); the controller under ``control``."""
+    scenario: str = ""                    # goal and map; "" = [run] scenario
+    plan_timeout_s: float = 15.0          # wait for the planner's answer
+    status_hz: float = 2.0
+    control: ExecutorConfig = field(default_factory=ExecutorConfig)
+
+    def validate(self) -> None:
+        if self.plan_timeout_s <= 0 or self.status_hz <= 0:
+            raise ValueError("plan_timeout_s and status_hz must be positive")
+
+
+CONFIG = ExecutorServiceConfig

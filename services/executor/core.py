@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.executor.config import ExecutorConfig
+from services.executor.motion import HumanoidMotion, KarelLeg, Line, clamp
 from services.executor.segments import (Pose, Segment, build_segments, infer_start, pose_from_plan, pose_to_plan,
                                         read_steps)
 from services.ir.codes import IrCommand
@@ -59,151 +60,6 @@ class Commands:
     replan: ReplanRequest | None = None   # set on the one update that asks for a new plan
 
 
-def _clamp(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x
-
-
-def _speed(err: float, kp: float, lo: float, hi: float) -> float:
-    """Signed P command kp·err with magnitude clamped to [lo, hi]."""
-    return math.copysign(_clamp(abs(kp * err), lo, hi), err)
-
-
-class _Line:
-    """A straight leg from a to b (positions), with its unit direction u and length."""
-
-    def __init__(self, a: Pose, b: Pose, heading_if_zero: float):
-        self.ax, self.ay = a[0], a[1]
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        self.length = math.hypot(dx, dy)
-        if self.length > 1e-9:
-            self.ux, self.uy = dx / self.length, dy / self.length
-        else:
-            self.ux, self.uy = math.cos(heading_if_zero), math.sin(heading_if_zero)
-
-    def along(self, p: Pose) -> float:
-        return (p[0] - self.ax) * self.ux + (p[1] - self.ay) * self.uy
-
-    def lateral(self, p: Pose) -> float:
-        """Signed distance left of the line."""
-        return self.ux * (p[1] - self.ay) - self.uy * (p[0] - self.ax)
-
-    def distance(self, p: Pose) -> float:
-        """Distance to the nearest point of the segment [a, b]."""
-        t = _clamp(self.along(p), 0.0, self.length)
-        return math.hypot(p[0] - self.ax - t * self.ux, p[1] - self.ay - t * self.uy)
-
-
-class _Turn:
-    """Heading change toward an absolute target, tracked cumulatively (turns beyond 180° work)."""
-
-    def __init__(self, target: float, nominal: float, start_heading: float):
-        self.needed = nominal + wrap_scalar(target - start_heading - nominal)
-        self.sign = 1.0 if self.needed >= 0 else -1.0
-        self.turned = 0.0
-        self._prev = start_heading
-
-    def track(self, heading: float) -> None:
-        self.turned += wrap_scalar(heading - self._prev)
-        self._prev = heading
-
-    @property
-    def remaining(self) -> float:
-        return abs(self.needed) - self.sign * self.turned
-
-    @property
-    def error(self) -> float:
-        return self.needed - self.turned
-
-    @property
-    def progress(self) -> float:
-        return 1.0 if abs(self.needed) < 1e-9 else _clamp(self.sign * self.turned / abs(self.needed), 0.0, 1.0)
-
-
-class _HumanoidMotion:
-    """One IR command held until the estimate shows it done (or its time limit passes)."""
-
-    def __init__(self, kind: str, cfg: ExecutorConfig, models: Models, pose: Pose, *,
-                 line: _Line | None = None, command: IrCommand | None = None,
-                 target: float = 0.0, nominal: float = 0.0):
-        h = models.humanoid
-        self.kind = kind                      # "walk" | "turn" | "align"
-        self.line, self.turn = line, None
-        if kind == "walk":
-            self.command = command
-            self.lead = h.walk_speed_mps * cfg.humanoid_stop_lead_s
-            size, rate = line.length, h.walk_speed_mps
-        else:
-            self.turn = _Turn(target, nominal, pose[2])
-            self.command = IrCommand.TURN_LEFT if self.turn.needed > 0 else IrCommand.TURN_RIGHT
-            self.lead = h.turn_rate_radps * cfg.humanoid_stop_lead_s
-            size, rate = abs(self.turn.needed), h.turn_rate_radps
-        self.time_limit_s = cfg.time_margin * size / rate + cfg.time_extra_s
-        self.active_since: float | None = None
-        self.timed_out = False
-
-    def track(self, pose: Pose) -> None:
-        if self.turn is not None:
-            self.turn.track(pose[2])
-
-    def remaining(self, pose: Pose) -> float:
-        if self.turn is not None:
-            return self.turn.remaining
-        return self.line.length - self.line.along(pose)
-
-    def progress(self, pose: Pose) -> float:
-        if self.turn is not None:
-            return self.turn.progress
-        return 1.0 if self.line.length < 1e-9 else _clamp(self.line.along(pose) / self.line.length, 0.0, 1.0)
-
-
-class _KarelLeg:
-    """P control of Karel toward a segment's end: a straight leg or a turn in place."""
-
-    def __init__(self, seg: Segment, cfg: ExecutorConfig, models: Models, pose: Pose):
-        self.cfg, self.model = cfg, models.karel
-        self.turn: _Turn | None = None
-        self.line: _Line | None = None
-        if seg.is_turn:
-            self.turn = _Turn(seg.end_karel[2], seg.amount, pose[2])
-            self.time_limit_s = (cfg.time_margin * (abs(self.turn.needed) / cfg.karel_turn_rate_radps
-                                                    + 1.0 / cfg.karel_kp_heading_per_s) + cfg.time_extra_s)
-        else:
-            self.direction = -1.0 if seg.move == "backward" else 1.0
-            self.line = _Line(seg.start_karel, seg.end_karel, wrap_scalar(
-                seg.start_karel[2] + (math.pi if self.direction < 0 else 0.0)))
-            self.heading_ref = math.atan2(self.line.uy, self.line.ux) + (math.pi if self.direction < 0 else 0.0)
-            self.time_limit_s = (cfg.time_margin * (self.line.length / cfg.karel_speed_mps
-                                                    + 1.0 / cfg.karel_kp_dist_per_s) + cfg.time_extra_s)
-        self.started: float | None = None
-
-    def control(self, now: float, pose: Pose) -> tuple[float, float, bool]:
-        """(v m/s, w rad/s, finished) for this cycle."""
-        c = self.cfg
-        if self.started is None:
-            self.started = now
-        if self.turn is not None:
-            self.turn.track(pose[2])
-            err = self.turn.error
-            if abs(err) <= math.radians(c.karel_heading_tol_deg):
-                return 0.0, 0.0, True
-            return 0.0, _speed(err, c.karel_kp_heading_per_s, c.karel_min_turn_rate_radps,
-                               c.karel_turn_rate_radps), False
-        remaining = self.line.length - self.line.along(pose)
-        if abs(remaining) <= c.karel_pos_tol_m:
-            return 0.0, 0.0, True
-        v_line = _speed(remaining, c.karel_kp_dist_per_s, c.karel_min_speed_mps, c.karel_speed_mps)
-        lateral = self.line.lateral(pose)
-        desired = self.heading_ref - math.copysign(math.atan(c.karel_k_lateral_per_m * lateral), v_line)
-        herr = wrap_scalar(desired - pose[2])
-        w = _clamp(c.karel_kp_heading_per_s * herr, -c.karel_turn_rate_radps, c.karel_turn_rate_radps)
-        return self.direction * v_line * max(0.0, math.cos(herr)), w, False
-
-    def progress(self, pose: Pose) -> float:
-        if self.turn is not None:
-            return self.turn.progress
-        return 1.0 if self.line.length < 1e-9 else _clamp(self.line.along(pose) / self.line.length, 0.0, 1.0)
-
-
 class Executor:
     """Executes a plan segment by segment; see the module docstring and docs/executor.md."""
 
@@ -228,8 +84,8 @@ class Executor:
         self.index = 0
         self._steps: list[dict] = []
         self._start: tuple[Pose, Pose] | None = None
-        self._motions: list[_HumanoidMotion] | None = None
-        self._leg: _KarelLeg | None = None
+        self._motions: list[HumanoidMotion] | None = None
+        self._leg: KarelLeg | None = None
         self._phase = ""
         self._phase_since = 0.0
         self._marker_seen: float | None = None
@@ -343,7 +199,7 @@ class Executor:
 
     # -- humanoid segments ------------------------------------------------------------------
 
-    def _humanoid_motions(self, seg: Segment, h: Pose) -> list[_HumanoidMotion]:
+    def _humanoid_motions(self, seg: Segment, h: Pose) -> list[HumanoidMotion]:
         c, m = self.cfg, self.models
         if seg.is_turn:
             target = seg.end_humanoid[2]
@@ -352,12 +208,12 @@ class Executor:
                 offset = wrap_scalar(nxt.line_heading - target)
                 if abs(offset) <= math.radians(c.align_tol_deg):
                     target = wrap_scalar(target + offset)
-            return [_HumanoidMotion("turn", c, m, h, target=target, nominal=seg.amount)]
+            return [HumanoidMotion("turn", c, m, h, target=target, nominal=seg.amount)]
         heading = seg.line_heading if c.align_to_line else seg.start_humanoid[2]
-        line = _Line(seg.start_humanoid, seg.end_humanoid, seg.line_heading)
-        walk = _HumanoidMotion("walk", c, m, h, line=line, command=IrCommand(seg.move))
+        line = Line(seg.start_humanoid, seg.end_humanoid, seg.line_heading)
+        walk = HumanoidMotion("walk", c, m, h, line=line, command=IrCommand(seg.move))
         if abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
-            return [_HumanoidMotion("align", c, m, h, target=heading, nominal=wrap_scalar(heading - h[2])), walk]
+            return [HumanoidMotion("align", c, m, h, target=heading, nominal=wrap_scalar(heading - h[2])), walk]
         return [walk]
 
     def _run_humanoid(self, now: float, seg: Segment, h: Pose, k: Pose) -> None:
@@ -390,15 +246,13 @@ class Executor:
                     self._phase, self._phase_since = "go", now
                 else:
                     self._end_segment(now, h, k)
-        elif self._ir != mo.command:
-            self._want(now, STOP)     # waiting for the gap: keep the humanoid still
 
     # -- Karel segments ---------------------------------------------------------------------
 
     def _run_karel(self, now: float, seg: Segment, h: Pose, k: Pose) -> tuple[float, float]:
         self._want(now, STOP)
         if self._leg is None:
-            self._leg = _KarelLeg(seg, self.cfg, self.models, k)
+            self._leg = KarelLeg(seg, self.cfg, self.models, k)
             self._phase, self._phase_since = "go", now
             log.info("executor: segment %d/%d karel %s %.3f %s", self.index + 1, len(self.segments), seg.move,
                      math.degrees(seg.amount) if seg.is_turn else seg.amount, "°" if seg.is_turn else "m")
@@ -450,7 +304,7 @@ class Executor:
             if seg.is_turn or (robot == "humanoid" and self._motions and self._motions[0].kind == "align"):
                 worst.append((robot, math.hypot(est[0] - start[0], est[1] - start[1]), None))
             else:
-                dist = _Line(start, end, start[2]).distance(est)
+                dist = Line(start, end, start[2]).distance(est)
                 worst.append((robot, dist, abs(wrap_scalar(est[2] - start[2]))))
         self._drift = (max(w[1] for w in worst), math.degrees(max((w[2] or 0.0) for w in worst)))
         for robot, dist, dth in worst:
@@ -479,7 +333,8 @@ class Executor:
         self._request_sent = True
         self._phase = "waiting"
         if self.replans >= self.cfg.max_replans:
-            self._set_final("failed", "too_many_replans", f"{self.replans} re-plans; last: {self.reason}: {self.detail}")
+            self._set_final("failed", "too_many_replans",
+                            f"{self.replans} re-plans; last: {self.reason}: {self.detail}")
             return None
         self.replans += 1
         self.pending_replan = ReplanRequest(self.reason, self.detail, h, k, now)
@@ -508,7 +363,7 @@ class Executor:
             "robot": seg.robot if seg is not None else None,
             "move": seg.move if seg is not None else None,
             "phase": self._phase,
-            "progress": round(_clamp(progress, 0.0, 1.0), 4),
+            "progress": round(clamp(progress, 0.0, 1.0), 4),
             "segment_progress": round(self._seg_progress, 4),
             "steps": n_steps,
             "replans": self.replans,

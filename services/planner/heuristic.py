@@ -35,12 +35,16 @@ MAX_CHAIN = 2 ** 11         # keeps the run offsets 2·INF·run below 2**63
 
 
 class Chains:
-    """The lattice cells arranged in chains along one heading's step v = (a, b).
+    """The lattice cells arranged along one heading's step v = (a, b), in rows.
 
-    ``cells[c, k]`` is the flat position index (i·ny + j) of the k-th cell of
-    chain c, or the padding index nx·ny past a chain's end; cell k + 1 is cell
-    k plus v. ``real_slots`` are the flat slots of ``cells`` holding a cell and
-    ``real_cells`` those cells.
+    A chain is a maximal run of grid cells p, p + v, p + 2v, ... Chains are
+    packed end to end into rows of one length (the longest chain first, topped
+    up with the shortest), so that little of the matrix is padding.
+    ``cells[r, k]`` is the flat position index i·ny + j in slot k of row r, or
+    the padding index nx·ny. Slot k + 1 holds cell(k) + v except after a
+    chain's last cell, whose step leaves the grid and so is never allowed:
+    that forbidden step is what keeps packed chains apart. ``real_slots`` are
+    the flat slots holding a cell and ``real_cells`` those cells.
     """
 
     def __init__(self, lattice: Lattice, a: int, b: int):
@@ -52,16 +56,39 @@ class Chains:
                 back = np.minimum(back, idx // comp)
             elif comp < 0:
                 back = np.minimum(back, (n - 1 - idx) // -comp)
-        start = ((i - back * a) * ny + (j - back * b)).ravel()
+        back = back.ravel()
+        start = (i.ravel() - back * a) * ny + (j.ravel() - back * b)
         chain_of_start = np.full(nx * ny, -1)
-        chain_of_start[back.ravel() == 0] = np.arange(np.count_nonzero(back == 0))
+        chain_of_start[back == 0] = np.arange(np.count_nonzero(back == 0))
         chain = chain_of_start[start]
-        if back.max() >= MAX_CHAIN:
-            raise ValueError(f"lattice too fine: chains of {back.max() + 1} cells (at most {MAX_CHAIN})")
-        self.cells = np.full((chain.max() + 1, back.max() + 1), nx * ny, dtype=np.int64)
-        self.cells[chain, back.ravel()] = np.arange(nx * ny)
-        self.real_slots = np.flatnonzero(self.cells < nx * ny)     # chain slots holding a cell
-        self.real_cells = self.cells.ravel()[self.real_slots]
+        length = np.bincount(chain)
+        width = int(length.max())
+        if width > MAX_CHAIN:
+            raise ValueError(f"lattice too fine: chains of {width} cells (at most {MAX_CHAIN})")
+        row, column = np.zeros_like(length), np.zeros_like(length)
+        order = np.argsort(-length, kind="stable").tolist()
+        lo, hi, r = 0, len(order) - 1, 0
+        while lo <= hi:
+            c, lo = order[lo], lo + 1
+            row[c], column[c], used = r, 0, length[c]
+            while lo <= hi and used + length[order[hi]] <= width:
+                c, hi = order[hi], hi - 1
+                row[c], column[c], used = r, used, used + length[c]
+            r += 1
+        cells = np.full((r, width), nx * ny, dtype=np.int64)
+        cells[row[chain], column[chain] + back] = np.arange(nx * ny)
+        self._set(cells, nx * ny)
+
+    def _set(self, cells: np.ndarray, padding: int) -> None:
+        self.cells, self.padding = cells, padding
+        self.real_slots = np.flatnonzero(cells < padding)
+        self.real_cells = cells.ravel()[self.real_slots]
+
+    def reversed(self) -> Chains:
+        """The chains of the opposite step −v: every row read backwards."""
+        other = object.__new__(Chains)
+        other._set(np.ascontiguousarray(self.cells[:, ::-1]), self.padding)
+        return other
 
 
 class SoloCostToGo:
@@ -154,4 +181,11 @@ def euclidean_lower_bound(lattice: Lattice, goal_xy: tuple[float, float], tolera
 
 
 def chains_of(lattice: Lattice) -> list[Chains]:
-    return [Chains(lattice, a, b) for a, b in lattice.primitives]
+    """The chains of every heading; those of −v are those of v with each row reversed."""
+    built: dict[tuple[int, int], Chains] = {}
+    for a, b in lattice.primitives:
+        if (-a, -b) in built:
+            built[(a, b)] = built[(-a, -b)].reversed()
+        elif (a, b) not in built:
+            built[(a, b)] = Chains(lattice, a, b)
+    return [built[v] for v in lattice.primitives]

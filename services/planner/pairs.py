@@ -32,6 +32,9 @@ from services.planner.shapes import point_rect_distance, point_segment_distance
 from shared.geometry import wrap
 
 EPS_RAD = 1e-9
+# bit of each action in PairTable.moves, in team.ACTIONS order
+(HUMANOID_FORWARD_BIT, HUMANOID_BACKWARD_BIT, HUMANOID_RIGHT_BIT, HUMANOID_LEFT_BIT,
+ KAREL_FORWARD_BIT, KAREL_BACKWARD_BIT, KAREL_RIGHT_BIT, KAREL_LEFT_BIT) = range(8)
 
 
 def pair_conditions(dx_m, dy_m, theta_h, theta_r, params: PlannerParams) -> dict[str, np.ndarray]:
@@ -53,47 +56,65 @@ def pair_conditions(dx_m, dy_m, theta_h, theta_r, params: PlannerParams) -> dict
 
 
 class PairTable:
-    """Validity of every relative placement, and of every relative straight step.
+    """Validity of every relative placement and of every action from it.
 
-    ``ok[key(dx, dy, t_h, t_r)]`` is 1 when the humanoid at lattice offset
-    (dx, dy) cells from Karel, with headings t_h and t_r, satisfies all
-    constraints of :func:`pair_conditions`. ``sweep_ok[sweep_key(dx, dy, t, sign)]``
-    is 1 when moving that offset by sign·v_t (one robot's straight step) keeps
-    the two discs apart along the whole step, not only at its ends.
+    A placement is the humanoid's lattice offset (dx, dy) cells from Karel and
+    the two headings (t_h, t_r), encoded as ``key(dx, dy, t_h, t_r)``.
+    ``ok[key]`` is 1 when it satisfies all constraints of :func:`pair_conditions`.
+    ``moves[key]`` has bit a (team.ACTIONS order) set when action a from that
+    placement leads to a placement that is ok, and, for a straight step, the
+    moving disc stays clear of the other all along the step, not only at its
+    ends. What depends on where the team is (the map) is not in this table.
     """
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
         self.lattice, self.params = lattice, params
         reach = (params.d_max_m + params.camera_offset_m) / lattice.step_m
         self.radius = math.ceil(reach + 1e-9) + max(max(abs(a), abs(b)) for a, b in lattice.primitives)
-        self.width = 2 * self.radius + 1
+        self.width = w = 2 * self.radius + 1
         nt = lattice.nt
         cells = np.arange(-self.radius, self.radius + 1)
-        dx = cells[:, None, None, None] * lattice.step_m
-        dy = cells[None, :, None, None] * lattice.step_m
         theta = np.array(lattice.heading_rad)
-        conditions = pair_conditions(dx, dy, theta[None, None, :, None], theta[None, None, None, :], params)
-        ok = np.logical_and.reduce([np.broadcast_to(c, (self.width, self.width, nt, nt)) for c in conditions.values()])
+        conditions = pair_conditions(cells[:, None, None, None] * lattice.step_m,
+                                     cells[None, :, None, None] * lattice.step_m,
+                                     theta[None, None, :, None], theta[None, None, None, :], params)
+        ok = np.logical_and.reduce([np.broadcast_to(c, (w, w, nt, nt)) for c in conditions.values()])
         self.ok = bytes(ok.ravel())
-        clearance = params.humanoid_radius_m + params.karel_radius_m - EPS_M
-        px, py = dx[:, :, 0, 0, None], dy[:, :, 0, 0, None]     # (W, W, 1)
-        sweep = np.zeros((self.width, self.width, nt, 2), dtype=bool)
-        for t, (a, b) in enumerate(lattice.primitives):
-            for side, sign in enumerate((1, -1)):
-                qx, qy = px + sign * a * lattice.step_m, py + sign * b * lattice.step_m
-                sweep[:, :, t, side] = (point_segment_distance(0.0, 0.0, px, py, qx, qy) >= clearance)[:, :, 0]
-        self.sweep_ok = bytes(sweep.ravel())
+        self.moves = bytes(self._moves(ok).ravel())
 
-    def offset_key(self, dx: int, dy: int) -> int:
-        """The position part of the keys: (dx + R)·W + (dy + R)."""
-        return (dx + self.radius) * self.width + (dy + self.radius)
+    def _moves(self, ok: np.ndarray) -> np.ndarray:
+        lat, p, r, w = self.lattice, self.params, self.radius, self.width
+        pad = max(max(abs(a), abs(b)) for a, b in lat.primitives)
+        padded = np.pad(ok, ((pad, pad), (pad, pad), (0, 0), (0, 0)))        # False beyond the table
+        offset_m = (np.arange(w) - r) * lat.step_m
+        px, py = offset_m[:, None], offset_m[None, :]
+        clearance = p.humanoid_radius_m + p.karel_radius_m - EPS_M
+
+        def ok_shifted(sx: int, sy: int) -> np.ndarray:
+            """ok at the offset shifted by (sx, sy) cells, all headings."""
+            return padded[pad + sx:pad + sx + w, pad + sy:pad + sy + w]
+
+        def apart(sx: int, sy: int) -> np.ndarray:
+            """(W, W): moving the offset by (sx, sy) cells keeps the discs apart all along the step."""
+            return point_segment_distance(0.0, 0.0, px, py, px + sx * lat.step_m, py + sy * lat.step_m) >= clearance
+
+        bits = np.zeros(ok.shape, dtype=np.uint8)
+        for t, (a, b) in enumerate(lat.primitives):
+            # humanoid steps at heading t move the offset by ±v_t, Karel's by ∓v_t
+            bits[:, :, t, :] |= _bits(ok_shifted(a, b)[:, :, t, :] & apart(a, b)[:, :, None], HUMANOID_FORWARD_BIT)
+            bits[:, :, t, :] |= _bits(ok_shifted(-a, -b)[:, :, t, :] & apart(-a, -b)[:, :, None], HUMANOID_BACKWARD_BIT)
+            bits[:, :, :, t] |= _bits(ok_shifted(-a, -b)[:, :, :, t] & apart(-a, -b)[:, :, None], KAREL_FORWARD_BIT)
+            bits[:, :, :, t] |= _bits(ok_shifted(a, b)[:, :, :, t] & apart(a, b)[:, :, None], KAREL_BACKWARD_BIT)
+        # turns: heading t − 1 (right, clockwise) or t + 1 (left)
+        bits |= _bits(np.roll(ok, 1, axis=2), HUMANOID_RIGHT_BIT)
+        bits |= _bits(np.roll(ok, -1, axis=2), HUMANOID_LEFT_BIT)
+        bits |= _bits(np.roll(ok, 1, axis=3), KAREL_RIGHT_BIT)
+        bits |= _bits(np.roll(ok, -1, axis=3), KAREL_LEFT_BIT)
+        return bits
 
     def key(self, dx: int, dy: int, t_h: int, t_r: int) -> int:
         nt = self.lattice.nt
-        return (self.offset_key(dx, dy) * nt + t_h) * nt + t_r
-
-    def sweep_key(self, dx: int, dy: int, t: int, sign: int) -> int:
-        return (self.offset_key(dx, dy) * self.lattice.nt + t) * 2 + (0 if sign > 0 else 1)
+        return (((dx + self.radius) * self.width + (dy + self.radius)) * nt + t_h) * nt + t_r
 
     def failed(self, dx: int, dy: int, t_h: int, t_r: int) -> list[str]:
         """Names of the constraints the placement violates, with the offending values."""
@@ -126,30 +147,30 @@ class LineOfSight:
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
         self.lattice = lattice
+        self.nt, self.n = lattice.nt, lattice.n_states
         self.rects = [(o.name, o.x_min_m - EPS_M, o.x_max_m + EPS_M, o.y_min_m - EPS_M, o.y_max_m + EPS_M)
                       for o in lattice.world.obstacles]
         self.camera_dx = [params.camera_offset_m * math.cos(th) for th in lattice.heading_rad]
         self.camera_dy = [params.camera_offset_m * math.sin(th) for th in lattice.heading_rad]
         x, y = lattice.grid()
+        self.x, self.y = x.ravel().tolist(), y.ravel().tolist()     # by position index i·ny + j
         near = np.zeros(x.shape, dtype=bool)
         for _, x0, x1, y0, y1 in self.rects:
             near |= point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M
-        self.near = bytes(near.ravel())        # indexed by position i·ny + j
+        self.near = bytes(near.ravel())
         self._cache: dict[int, bool] = {}
 
     def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
         """(camera x, camera y, marker x, marker y) in metres."""
-        lat = self.lattice
-        hx, hy = lat.position_m(h)
-        kx, ky = lat.position_m(k)
-        t = k % lat.nt
-        return kx + self.camera_dx[t], ky + self.camera_dy[t], hx, hy
+        kp, kt = divmod(k, self.nt)
+        hp = h // self.nt
+        return self.x[kp] + self.camera_dx[kt], self.y[kp] + self.camera_dy[kt], self.x[hp], self.y[hp]
 
     def clear(self, h: int, k: int) -> bool:
-        nt = self.lattice.nt
-        if not self.near[h // nt]:
+        hp = h // self.nt
+        if not self.near[hp]:
             return True
-        key = (h // nt) * self.lattice.n_states + k
+        key = hp * self.n + k
         hit = self._cache.get(key)
         if hit is None:
             hit = self._cache[key] = self.blocker(h, k) is None
@@ -159,9 +180,14 @@ class LineOfSight:
         """The name of the first obstacle the sight line meets, or None."""
         ax, ay, bx, by = self.segment(h, k)
         for name, x0, x1, y0, y1 in self.rects:
-            if _segment_meets(ax, ay, bx, by, x0, x1, y0, y1):
+            if min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0 \
+                    and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1):
                 return name
         return None
+
+
+def _bits(mask: np.ndarray, bit: int) -> np.ndarray:
+    return mask.astype(np.uint8) << bit
 
 
 def _segment_meets(ax: float, ay: float, bx: float, by: float, x0: float, x1: float, y0: float, y1: float) -> bool:

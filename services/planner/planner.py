@@ -159,7 +159,7 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
                                  f"the {problem.world.describe()}")
     h_humanoid, h_karel, goal_mask = problem.heuristic(humanoid_goal, heuristic)
     t_heuristic = time.perf_counter()
-    if not any(goal_mask):
+    if 1 not in goal_mask:
         return result("no path", _goal_infeasible(problem, humanoid_goal), t_heuristic=t_heuristic)
     if h_humanoid[h0] >= INF or h_karel[k0] >= INF:
         who = "humanoid" if h_humanoid[h0] >= INF else "Karel"

@@ -7,8 +7,10 @@ closed when popped at its best g; stale heap entries are skipped. Should a
 cheaper path reach a closed node (only an inconsistent heuristic allows that)
 the node is reopened, so the result stays optimal for any admissible h.
 
-The successor rules are TeamGraph.successors(), unrolled here for speed
-(the search spends its time in this loop); tests check that both agree.
+The loop below is the successor function of team.py written out: the search
+spends its time there. Per action it checks the mover's solo step (SoloSpace),
+the pair table's move bit (PairTable.moves), then whether this is a cheaper
+way to the successor, and only then the line of sight (the costly test).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from services.planner.team import (HUMANOID_BACKWARD, HUMANOID_FORWARD, HUMANOID
                                    KAREL_BACKWARD, KAREL_FORWARD, KAREL_LEFT, KAREL_RIGHT, TeamGraph)
 
 CHECK_CLOCK_EVERY = 512      # expansions between deadline checks
+HF, HB, HR, HL, KF, KB, KR, KL = (1 << a for a in range(8))     # PairTable.moves bits
 
 
 @dataclass
@@ -43,7 +46,7 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
     expanded. ``deadline`` is a time.perf_counter() value.
     """
     n, nt = graph.n, graph.lattice.nt
-    pair_ok, sweep_ok, clear = graph.pairs.ok, graph.pairs.sweep_ok, graph.sight.clear
+    moves, clear = graph.pairs.moves, graph.sight.clear
     hum, kar = graph.humanoid, graph.karel
     hum_forward_ok, hum_backward_ok = hum.space.forward_ok, hum.space.backward_ok
     kar_forward_ok, kar_backward_ok = kar.space.forward_ok, kar.space.backward_ok
@@ -53,7 +56,7 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
     turn_right, turn_left = graph.turn_right, graph.turn_left
     h_start, k_start = divmod(start, n)
     best = {start: 0}
-    parent: dict[int, int] = {start: -1}        # parent[s] = previous configuration · 8 + action
+    parent: dict[int, int] = {start: -1}        # the action that reached each node at its best g
     open_heap = [(h_humanoid[h_start] + h_karel[k_start], 0, start, graph.pair_key(h_start, k_start))]
     closed: set[int] = set()
     expansions = reopened = 0
@@ -71,7 +74,7 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         closed.add(s)
         h, k = divmod(s, n)
         if goal[h]:
-            return SearchOutcome(_unwind(parent, s), "", g, expansions, reopened)
+            return SearchOutcome(_unwind(graph, parent, s), "", g, expansions, reopened)
         expansions += 1
         if expansions >= max_expansions:
             return SearchOutcome(None, f"budget exhausted after {expansions} expansions", 0, expansions, reopened)
@@ -80,54 +83,51 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
                                  expansions, reopened)
         ht, kt = h % nt, k % nt
         hv_h, hv_k = h_humanoid[h], h_karel[k]
-        sweep = key // (nt * nt) * nt             # the offset part of the pair key, for sweep_ok
-        # Each action: the static checks (solo step, pair table, swept discs), then
-        # "is this a cheaper way to s2?", then the line of sight, then the push.
+        allowed = moves[key]
         # --- the humanoid moves, Karel stands still
         dh, dkey = state_step[ht], key_step[ht]
-        if hum_forward_ok[h] and pair_ok[key + dkey] and sweep_ok[(sweep + ht) * 2]:
+        if allowed & HF and hum_forward_ok[h]:
             s2, g2 = s + dh * n, g + hum_forward_cost[ht]
             if g2 < get(s2, INF) and clear(h + dh, k):
-                best[s2], parent[s2] = g2, s * 8 + HUMANOID_FORWARD
+                best[s2], parent[s2] = g2, HUMANOID_FORWARD
                 push(open_heap, (g2 + h_humanoid[h + dh] + hv_k, -g2, s2, key + dkey))
-        if hum_backward_ok[h] and pair_ok[key - dkey] and sweep_ok[(sweep + ht) * 2 + 1]:
+        if allowed & HB and hum_backward_ok[h]:
             s2, g2 = s - dh * n, g + hum_backward_cost[ht]
             if g2 < get(s2, INF) and clear(h - dh, k):
-                best[s2], parent[s2] = g2, s * 8 + HUMANOID_BACKWARD
+                best[s2], parent[s2] = g2, HUMANOID_BACKWARD
                 push(open_heap, (g2 + h_humanoid[h - dh] + hv_k, -g2, s2, key - dkey))
         g2 = g + hum_turn_cost
-        for action, dt in ((HUMANOID_RIGHT, turn_right[ht]), (HUMANOID_LEFT, turn_left[ht])):
+        for action, bit, dt in ((HUMANOID_RIGHT, HR, turn_right[ht]), (HUMANOID_LEFT, HL, turn_left[ht])):
             s2 = s + dt * n                       # turning in place moves neither disc nor sight line
-            if pair_ok[key + dt * nt] and g2 < get(s2, INF):
-                best[s2], parent[s2] = g2, s * 8 + action
+            if allowed & bit and g2 < get(s2, INF):
+                best[s2], parent[s2] = g2, action
                 push(open_heap, (g2 + h_humanoid[h + dt] + hv_k, -g2, s2, key + dt * nt))
         # --- Karel moves, the humanoid stands still: the offset humanoid − Karel moves by −v
         dk, dkey = state_step[kt], key_step[kt]
-        if kar_forward_ok[k] and pair_ok[key - dkey] and sweep_ok[(sweep + kt) * 2 + 1]:
+        if allowed & KF and kar_forward_ok[k]:
             s2, g2 = s + dk, g + kar_forward_cost[kt]
             if g2 < get(s2, INF) and clear(h, k + dk):
-                best[s2], parent[s2] = g2, s * 8 + KAREL_FORWARD
+                best[s2], parent[s2] = g2, KAREL_FORWARD
                 push(open_heap, (g2 + hv_h + h_karel[k + dk], -g2, s2, key - dkey))
-        if kar_backward_ok[k] and pair_ok[key + dkey] and sweep_ok[(sweep + kt) * 2]:
+        if allowed & KB and kar_backward_ok[k]:
             s2, g2 = s - dk, g + kar_backward_cost[kt]
             if g2 < get(s2, INF) and clear(h, k - dk):
-                best[s2], parent[s2] = g2, s * 8 + KAREL_BACKWARD
+                best[s2], parent[s2] = g2, KAREL_BACKWARD
                 push(open_heap, (g2 + hv_h + h_karel[k - dk], -g2, s2, key + dkey))
         g2 = g + kar_turn_cost
-        for action, dt in ((KAREL_RIGHT, turn_right[kt]), (KAREL_LEFT, turn_left[kt])):
+        for action, bit, dt in ((KAREL_RIGHT, KR, turn_right[kt]), (KAREL_LEFT, KL, turn_left[kt])):
             s2 = s + dt                           # the camera swings round Karel's centre
-            if pair_ok[key + dt] and g2 < get(s2, INF) and clear(h, k + dt):
-                best[s2], parent[s2] = g2, s * 8 + action
+            if allowed & bit and g2 < get(s2, INF) and clear(h, k + dt):
+                best[s2], parent[s2] = g2, action
                 push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
                          expansions, reopened)
 
 
-def _unwind(parent: dict[int, int], s: int) -> list[tuple[int, int]]:
+def _unwind(graph: TeamGraph, parent: dict[int, int], s: int) -> list[tuple[int, int]]:
     path = []
     while parent[s] >= 0:
-        prev, action = divmod(parent[s], 8)
-        path.append((action, s))
-        s = prev
+        path.append((parent[s], s))
+        s = graph.predecessor(s, parent[s])
     path.reverse()
     return path

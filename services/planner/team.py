@@ -3,14 +3,16 @@
 A node is a configuration q = (x_H, y_H, θ_H, x_R, y_R, θ_R) on the lattice,
 encoded as ``s = h·N + k`` with h and k the humanoid's and Karel's lattice
 states (lattice.py) and N their count. It has up to 8 successors: one robot
-steps forward or backward or turns by Δθ either way while the other stands
-still. A configuration is valid when both discs are free on the map, the pair
-constraints hold (pairs.py) and the line of sight is clear; a transition is
-valid when both ends are valid and the moving disc's swept capsule stays off
-the obstacles and off the other robot. Visibility (distance, field of view,
-marker angle, line of sight) is required at the configurations, the thesis's
-definition: between two configurations a robot moves at most 0.045 m or turns
-Δθ in place.
+steps forward or backward along its heading, or turns in place by Δθ either
+way, while the other stands still (search.py generates them).
+
+A configuration is valid when both discs are free on the map (SoloSpace), the
+constraints between the robots hold (PairTable) and the line of sight is clear
+(LineOfSight). A transition is valid when both ends are valid and the moving
+disc's swept capsule stays off the obstacles and off the other robot. The
+visibility constraints (distance, field of view, marker angle, line of sight)
+hold at the configurations, the thesis's definition; between two
+configurations a robot moves at most one step (≤ 0.045 m) or turns Δθ in place.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from services.planner.pairs import LineOfSight, PairTable
 from services.planner.params import PlannerParams
 from services.planner.world import WorldMap
 
-# action index → name; the robot's commands follow the IR remote's words (THESIS.md §1)
+# action index → name; the commands are the IR remote's words (THESIS.md §1); right = clockwise
 ACTIONS = ("humanoid_forward", "humanoid_backward", "humanoid_turn_right", "humanoid_turn_left",
            "karel_forward", "karel_backward", "karel_turn_right", "karel_turn_left")
 HUMANOID_FORWARD, HUMANOID_BACKWARD, HUMANOID_RIGHT, HUMANOID_LEFT, \
@@ -38,7 +40,7 @@ class Robot:
 
 
 class TeamGraph:
-    """Configurations, validity and successors of the team; static per map and parameters."""
+    """Configurations and validity of the team; static per map and parameters."""
 
     def __init__(self, world: WorldMap, params: PlannerParams):
         self.lattice = lat = Lattice(world, params)
@@ -52,9 +54,10 @@ class TeamGraph:
         self.n = lat.n_states
         nt, w = lat.nt, self.pairs.width
         # per heading: change of a lattice state for one forward step, and of the pair key
+        # when that step moves the offset humanoid − Karel by +v
         self.state_step = [(a * lat.ny + b) * nt for a, b in lat.primitives]
         self.key_step = [(a * w + b) * nt * nt for a, b in lat.primitives]
-        self.turn_left = [(t + 1) % nt - t for t in range(nt)]     # Δ of the state for a +Δθ turn
+        self.turn_left = [(t + 1) % nt - t for t in range(nt)]     # change of a state for a +Δθ turn
         self.turn_right = [(t - 1) % nt - t for t in range(nt)]
 
     def encode(self, h: int, k: int) -> int:
@@ -68,9 +71,6 @@ class TeamGraph:
         hi, hj, ht = lat.decode(h)
         ki, kj, kt = lat.decode(k)
         return self.pairs.key(hi - ki, hj - kj, ht, kt)
-
-    def valid(self, h: int, k: int) -> bool:
-        return not self.violations(h, k)
 
     def violations(self, h: int, k: int) -> list[str]:
         """Every constraint the configuration (h, k) breaks, named with the robot."""
@@ -88,43 +88,20 @@ class TeamGraph:
             out.append(f"line of sight from Karel's camera to the marker blocked by obstacle {blocker}")
         return out
 
-    def successors(self, s: int) -> list[tuple[int, int, int]]:
-        """[(successor, action, cost in COST_UNITs)] of a valid configuration s."""
+    def predecessor(self, s: int, action: int) -> int:
+        """The configuration from which ``action`` leads to s."""
         h, k = divmod(s, self.n)
-        nt, n = self.lattice.nt, self.n
+        nt = self.lattice.nt
         ht, kt = h % nt, k % nt
-        key = self.pair_key(h, k)
-        sweep = (key // (nt * nt)) * nt
-        ok, sweep_ok, sight = self.pairs.ok, self.pairs.sweep_ok, self.sight
-        hum, kar = self.humanoid, self.karel
-        out = []
-        # the humanoid moves, Karel stands still
-        if hum.space.forward_ok[h] and ok[key + self.key_step[ht]] and sweep_ok[(sweep + ht) * 2] \
-                and sight.clear(h + self.state_step[ht], k):
-            out.append((s + self.state_step[ht] * n, HUMANOID_FORWARD, hum.costs.forward[ht]))
-        if hum.space.backward_ok[h] and ok[key - self.key_step[ht]] and sweep_ok[(sweep + ht) * 2 + 1] \
-                and sight.clear(h - self.state_step[ht], k):
-            out.append((s - self.state_step[ht] * n, HUMANOID_BACKWARD, hum.costs.backward[ht]))
-        for action, dt in ((HUMANOID_RIGHT, self.turn_right[ht]), (HUMANOID_LEFT, self.turn_left[ht])):
-            if ok[key + dt * nt]:                      # turning in place changes no position
-                out.append((s + dt * n, action, hum.costs.turn))
-        # Karel moves, the humanoid stands still: the offset humanoid − Karel moves by −v
-        if kar.space.forward_ok[k] and ok[key - self.key_step[kt]] and sweep_ok[(sweep + kt) * 2 + 1] \
-                and sight.clear(h, k + self.state_step[kt]):
-            out.append((s + self.state_step[kt], KAREL_FORWARD, kar.costs.forward[kt]))
-        if kar.space.backward_ok[k] and ok[key + self.key_step[kt]] and sweep_ok[(sweep + kt) * 2] \
-                and sight.clear(h, k - self.state_step[kt]):
-            out.append((s - self.state_step[kt], KAREL_BACKWARD, kar.costs.backward[kt]))
-        for action, dt in ((KAREL_RIGHT, self.turn_right[kt]), (KAREL_LEFT, self.turn_left[kt])):
-            if ok[key + dt] and sight.clear(h, k + dt):   # the camera swings round Karel's centre
-                out.append((s + dt, action, kar.costs.turn))
-        return out
+        return s - (self.state_step[ht] * self.n, -self.state_step[ht] * self.n,
+                    -self.turn_left[ht] * self.n, -self.turn_right[ht] * self.n,
+                    self.state_step[kt], -self.state_step[kt],
+                    -self.turn_left[kt], -self.turn_right[kt])[action]
 
     def action_cost(self, action: int, h: int, k: int) -> float:
-        """The thesis cost (3.8) of an action taken from (h, k), in cost units (floats)."""
+        """The thesis cost (3.8) of an action taken from (h, k): K·ΔL for steps, K·Δθ·L/2 for turns."""
         lat, p = self.lattice, self.params
-        t = (h if action < KAREL_FORWARD else k) % lat.nt
-        length = lat.step_length_m[t]
+        length = lat.step_length_m[(h if action < KAREL_FORWARD else k) % lat.nt]
         turn = p.step_rad
         return (p.K1 * length, p.K2 * length, p.K3 * turn * p.L_hum_m / 2, p.K3 * turn * p.L_hum_m / 2,
                 p.K4 * length, p.K5 * length, p.K6 * turn * p.L_rob_m / 2, p.K6 * turn * p.L_rob_m / 2)[action]

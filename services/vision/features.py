@@ -86,7 +86,8 @@ def features_from_relative(d: float, e: float, psi: float, camera: CameraModel,
     """Exact §6 features for the humanoid at (d, e, ψ) (its centre; m, m, rad).
 
     Raises ValueError when the marker (or a side vertex) is not in front of
-    the camera.
+    the camera, or when its face is seen edge-on or from behind (viewing
+    angle ≥ 90°, where l1 and l2 would turn negative).
     """
     dm, em = marker_centre_relative(d, e, psi, marker)
     a = marker.diag_h_m / 2.0
@@ -95,6 +96,8 @@ def features_from_relative(d: float, e: float, psi: float, camera: CameraModel,
     if dm <= 0 or dm - a * abs(s) <= 0:
         raise ValueError(f"marker not in front of the camera (d = {dm:.3f} m)")
     num = f * a * (dm * c - em * s)
+    if num <= 0:
+        raise ValueError("marker seen edge-on or from behind")
     return MarkerFeatures(h_I=f * marker.diag_v_m / dm, u_I=f * em / dm,
                           l1=num / (dm * (dm - a * s)), l2=num / (dm * (dm + a * s)))
 

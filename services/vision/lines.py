@@ -41,7 +41,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from services.vision.subpixel import as_gray, fit_line, sample
+from services.vision.line_profiles import line_covariance, predicted_width, profile_centres
+from services.vision.subpixel import as_gray, fit_line
 from shared.geometry import wrap_scalar
 from shared.models import CameraModel
 
@@ -142,71 +143,9 @@ def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: flo
     return [(groups[i][0], segs[groups[i][1]]) for i in order]
 
 
-def _predicted_width(camera: CameraModel, pts: np.ndarray, normal_img: np.ndarray,
-                     line_width_m: float) -> np.ndarray:
-    """Image width (px, across the image line) of a floor strip ``line_width_m`` wide at pts.
-
-    ``normal_img`` is the unit normal of the image line. Moving one pixel
-    along it moves the floor point by Δ; only Δ's component across the floor
-    line (whose direction is the back-projected image line) changes the
-    distance to the line, so the width is line_width_m / |Δ·n_floor|.
-    """
-    along = np.array([normal_img[1], -normal_img[0]])
-    f_along = camera.pixels_to_floor(pts + 2.0 * along) - camera.pixels_to_floor(pts - 2.0 * along)
-    delta = (camera.pixels_to_floor(pts + 2.0 * normal_img) - camera.pixels_to_floor(pts - 2.0 * normal_img)) / 4.0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n_floor = np.column_stack([-f_along[:, 1], f_along[:, 0]]) / np.hypot(f_along[:, 0], f_along[:, 1])[:, None]
-        width = line_width_m / np.abs(np.sum(delta * n_floor, axis=1))
-    return width  # NaN above the horizon
-
-
-def _profile_centres(gray: np.ndarray, base: np.ndarray, normal: np.ndarray, width: np.ndarray,
-                     min_contrast: float, max_offset: float) -> np.ndarray:
-    """Sub-pixel offsets (along ``normal``) of the line centre at each base point; NaN if not a floor line."""
-    n = len(base)
-    half = np.nan_to_num(width, nan=1.0) / 2.0
-    reach = float(np.clip(np.nanmax(half) + 5.0, 5.0, 20.0)) if n else 5.0
-    s = np.arange(-reach, reach + 1e-6, 0.5, dtype=np.float32)
-    prof = sample(gray, base[:, 0:1] + s[None, :] * normal[0], base[:, 1:2] + s[None, :] * normal[1])
-    inner = half[:, None] + 1.5
-    core = np.abs(s)[None, :] <= inner
-    left = (s[None, :] < -inner) & (s[None, :] >= -inner - 3.0)
-    right = (s[None, :] > inner) & (s[None, :] <= inner + 3.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        b_left = np.sum(np.where(left, prof, 0.0), axis=1) / np.sum(left, axis=1)
-        b_right = np.sum(np.where(right, prof, 0.0), axis=1) / np.sum(right, axis=1)
-    core_prof = np.where(core, prof, np.inf)
-    k = np.argmin(core_prof, axis=1)
-    i_min = core_prof[np.arange(n), k]
-    bg = np.minimum(b_left, b_right)
-    depth = bg - i_min
-    level = (bg + i_min) / 2.0
-    idx = np.arange(len(s))[None, :]
-    above = prof >= level[:, None]
-    j_l = np.max(np.where(above & (idx < k[:, None]), idx, -1), axis=1)
-    j_r = np.min(np.where(above & (idx > k[:, None]), idx, len(s)), axis=1)
-    ok = (j_l >= 0) & (j_r < len(s)) & (depth >= min_contrast)
-    ok &= np.abs(b_left - b_right) <= np.maximum(12.0, 0.3 * depth)
-    j_l, j_r = np.clip(j_l, 0, len(s) - 2), np.clip(j_r, 1, len(s) - 1)
-    rows = np.arange(n)
-    a0, a1 = prof[rows, j_l], prof[rows, j_l + 1]  # falling: a0 >= level > a1
-    c0, c1 = prof[rows, j_r - 1], prof[rows, j_r]  # rising: c0 < level <= c1
-    with np.errstate(invalid="ignore", divide="ignore"):
-        x_l = s[j_l] + 0.5 * (a0 - level) / (a0 - a1)
-        x_r = s[j_r - 1] + 0.5 * (level - c0) / (c1 - c0)
-    measured = x_r - x_l
-    pred = np.nan_to_num(width, nan=0.0)
-    ok &= np.where(pred >= 2.0, (measured >= 0.6 * pred) & (measured <= 1.6 * pred + 0.5),
-                   measured <= pred + 2.2)
-    with np.errstate(invalid="ignore"):
-        centre = 0.5 * (x_l + x_r)
-        ok &= np.isfinite(centre) & np.isfinite(width) & (np.abs(centre) <= max_offset)
-    return np.where(ok, centre, np.nan)
-
-
 @dataclass(frozen=True)
 class _Setup:
-    """Everything the per-line refinement needs about the frame and the tunables."""
+    """The frame and the tunables of one detection."""
     gray: np.ndarray
     camera: CameraModel
     v0: int
@@ -221,51 +160,61 @@ class _Setup:
     max_sigma_alpha_rad: float
 
 
-def _positions(st: _Setup, c: np.ndarray, d: np.ndarray, t_min: float, t_max: float) -> np.ndarray:
-    """Sample points along the image line c + t·d inside the usable floor region."""
-    base = c + np.arange(t_min, t_max, st.step_px)[:, None] * d
+def _positions(st: _Setup, lines: list[tuple[np.ndarray, np.ndarray, float, float]]) -> list[np.ndarray]:
+    """For each image line (c, d, t_min, t_max): points c + t·d every ``step_px`` in the usable floor."""
     h, w = st.gray.shape
+    bases = [c + np.arange(t0, t1, st.step_px)[:, None] * d for c, d, t0, t1 in lines]
+    if not bases:
+        return []
+    base = np.concatenate(bases)
     keep = (base[:, 0] >= 3) & (base[:, 0] <= w - 4) & (base[:, 1] >= st.v0) & (base[:, 1] <= h - 4)
     for u_a, v_a, u_b, v_b in st.exclude:
         keep &= ~((base[:, 0] >= u_a) & (base[:, 0] <= u_b) & (base[:, 1] >= v_a) & (base[:, 1] <= v_b))
-    base = base[keep]
     floor = st.camera.pixels_to_floor(base)
     with np.errstate(invalid="ignore"):
-        near = np.hypot(floor[:, 0] - st.camera.offset_m, floor[:, 1]) <= st.max_range_m
-    return base[near]
+        keep &= np.hypot(floor[:, 0] - st.camera.offset_m, floor[:, 1]) <= st.max_range_m
+    parts = np.split(np.arange(len(base)), np.cumsum([len(b) for b in bases])[:-1])
+    return [base[i[keep[i]]] for i in parts]
 
 
-def _centres(st: _Setup, base: np.ndarray, normal: np.ndarray, max_offset: float) -> np.ndarray:
-    """Line-centre points (N, 2) found across the line at ``base``; NaN rows where none."""
-    width = _predicted_width(st.camera, base, normal, st.line_width_m)
-    off = _profile_centres(st.gray, base, normal, width, st.min_contrast,
-                           max_offset + 0.5 * float(np.nanmax(width, initial=0.0)))
-    return base + off[:, None] * normal
+def _centres(st: _Setup, bases: list[np.ndarray], dirs: list[np.ndarray], max_offset: float) -> list[np.ndarray]:
+    """Line-centre points for several lines in one batch: one (N_i, 2) array each, NaN rows where none."""
+    if not bases:
+        return []
+    counts = [len(b) for b in bases]
+    base = np.concatenate(bases)
+    normals = np.concatenate([np.tile([-d[1], d[0]], (n, 1)) for d, n in zip(dirs, counts, strict=True)])
+    width = predicted_width(st.camera, base, normals, st.line_width_m)
+    off = profile_centres(st.gray, base, normals, width, st.min_contrast, max_offset + 0.5 * np.nan_to_num(width))
+    pts = base + off[:, None] * normals
+    return np.split(pts, np.cumsum(counts)[:-1])
 
 
-def _refine(st: _Setup, group: np.ndarray) -> FloorLine | None:
-    """Measure the line seeded by a group of Hough segments; None if it is not a floor line."""
-    ends = group.reshape(-1, 2)
-    fit = fit_line(ends, reject_sigma=10.0, min_tol=50.0, min_points=2)
-    if fit is None:
+def _to_floor_line(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray):
+    """(ρ, α) and the image end points of the fitted line over the extent of pts."""
+    along = (pts - c) @ d
+    a, b = c + along.min() * d, c + along.max() * d
+    floor = st.camera.pixels_to_floor(np.array([a, b]))
+    if not np.all(np.isfinite(floor)) or np.linalg.norm(floor[1] - floor[0]) < 1e-6:
         return None
-    c, d, _, _ = fit
-    proj = (ends - c) @ d
-    base = _positions(st, c, d, proj.min() - 10.0, proj.max() + 10.0)
-    if len(base) < 10:
-        return None
-    # pass 1, on every third position: cheap rejection and a first sub-pixel line
-    pts = _centres(st, base[::3], np.array([-d[1], d[0]]), 4.0)
-    good = np.isfinite(pts[:, 0])
-    if good.sum() < 4 or good.mean() < 0.3:
-        return None
-    fit = fit_line(pts[good], reject_sigma=3.0, min_tol=0.5)
-    if fit is None:
-        return None
-    c, d, _, _ = fit
-    # pass 2, every position, profiles centred on the pass-1 line
-    base = c + ((base - c) @ d)[:, None] * d
-    pts = _centres(st, base, np.array([-d[1], d[0]]), 1.5)
+    return line_from_floor_points(floor[0], floor[1]), a, b, float(np.linalg.norm(floor[1] - floor[0]))
+
+
+def _seeds(st: _Setup, groups: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(c, d, positions) of the image line through each group's segment end points."""
+    lines = []
+    for group in groups:
+        ends = group.reshape(-1, 2)
+        fit = fit_line(ends, reject_sigma=10.0, min_tol=50.0, min_points=2)
+        if fit is not None:
+            c, d, _, _ = fit
+            proj = (ends - c) @ d
+            lines.append((c, d, proj.min() - 10.0, proj.max() + 10.0))
+    return [(c, d, base) for (c, d, _, _), base in zip(lines, _positions(st, lines), strict=True) if len(base) >= 10]
+
+
+def _finish(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray) -> FloorLine | None:
+    """Final fit of one line's centre points, with the quality gates."""
     pts = pts[np.isfinite(pts[:, 0])]
     fit = fit_line(pts, reject_sigma=3.0, min_tol=0.3)
     if fit is None:
@@ -274,43 +223,18 @@ def _refine(st: _Setup, group: np.ndarray) -> FloorLine | None:
     pts = pts[mask]
     if len(pts) < 10 or rms > st.max_rms_px:
         return None
-    along = (pts - c) @ d
-    a, b = c + along.min() * d, c + along.max() * d
-    floor = st.camera.pixels_to_floor(np.array([a, b]))
-    if not np.all(np.isfinite(floor)) or np.linalg.norm(floor[1] - floor[0]) < 0.2 or np.hypot(*(b - a)) < 30:
+    res = _to_floor_line(st, c, d, pts)
+    if res is None:
         return None
-    rho, alpha = line_from_floor_points(floor[0], floor[1])
-    cov = _covariance(st.camera, a, b, (rho, alpha), max(rms, st.sigma_floor_px), len(pts))
+    (rho, alpha), a, b, floor_len = res
+    if floor_len < 0.2 or np.hypot(*(b - a)) < 30:
+        return None
+    cov = line_covariance(st.camera, a, b, (rho, alpha), max(rms, st.sigma_floor_px), len(pts),
+                          line_from_floor_points)
     if cov is None or cov[0, 0] > st.max_sigma_rho_m ** 2 or cov[1, 1] > st.max_sigma_alpha_rad ** 2:
         return None
     return FloorLine(rho_m=rho, alpha_rad=alpha, segment_px=(float(a[0]), float(a[1]), float(b[0]), float(b[1])),
                      n_points=int(len(pts)), rms_px=float(rms), cov=tuple(map(tuple, cov.tolist())))
-
-
-def _covariance(camera: CameraModel, a: np.ndarray, b: np.ndarray, line: tuple[float, float],
-                sigma_px: float, n: int) -> np.ndarray | None:
-    """2×2 covariance of (ρ, α) for an image line fitted to n points a..b with residual sigma_px.
-
-    The fitted line's offset and angle have standard deviations σ/√n and
-    σ·√(12/n)/L (uniform points over length L); they are propagated to the
-    floor by finite differences of the back-projection.
-    """
-    length = float(np.hypot(*(b - a)))
-    d = (b - a) / length
-    normal = np.array([-d[1], d[0]])
-    mid = 0.5 * (a + b)
-    sig = np.array([sigma_px / math.sqrt(n), sigma_px * math.sqrt(12.0 / n) / length])
-    jac = np.empty((2, 2))
-    for k, (da, db) in enumerate(((normal, normal), (-0.5 * length * normal, 0.5 * length * normal))):
-        h = 0.5 if k == 0 else 0.5 / length  # a half-pixel shift / a small rotation (rad)
-        fl = camera.pixels_to_floor(np.array([a + h * da, b + h * db]))
-        if not np.all(np.isfinite(fl)):
-            return None
-        r2, a2 = line_from_floor_points(fl[0], fl[1])
-        if abs(wrap_scalar(a2 - line[1])) > math.pi / 2:  # flipped through ρ = 0
-            r2, a2 = -r2, a2 + math.pi
-        jac[:, k] = [(r2 - line[0]) / h, wrap_scalar(a2 - line[1]) / h]
-    return jac @ np.diag(sig ** 2) @ jac.T
 
 
 def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: float = 0.02,
@@ -321,12 +245,15 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
                        max_sigma_rho_m: float = 0.01, max_sigma_alpha_deg: float = 0.5) -> list[FloorLine]:
     """Floor lines in Karel's frame from a grey or BGR frame (see the module docstring).
 
-    line_width_m: physical width of the floor lines. max_range_m: farthest
-    floor distance from the camera used. exclude: image rectangles
+    line_width_m: physical width of the floor lines (m). max_range_m: the
+    farthest floor point used, from the camera (m). exclude: image rectangles
     (u0, v0, u1, v1) px to ignore. min_contrast: grey levels a line must be
     darker than the floor. merge_*: two measurements closer than these are
-    one line. step_px: spacing of the profiles along a line. max_rms_px: the
-    largest residual of a line fit accepted. Returns lines, best supported first.
+    one line. step_px: spacing of the profiles along a line. max_rms_px:
+    largest residual of an accepted line fit. sigma_floor_px: least pixel
+    noise assumed in the covariance; lines whose σ_ρ or σ_α exceed
+    max_sigma_rho_m / max_sigma_alpha_deg are dropped (short or far lines).
+    Returns lines, best supported first.
     """
     gray = as_gray(image)
     h, _ = gray.shape
@@ -334,26 +261,46 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
     if v0 >= h - 10:
         return []
     # the black-hat kernel must span the thickest line, found at the bottom row
-    bottom = np.array([[camera.cu_px, h - 1.0]])
-    thick = _predicted_width(camera, bottom, np.array([0.0, 1.0]), line_width_m)[0]
+    thick = predicted_width(camera, np.array([[camera.cu_px, h - 1.0]]), np.array([[0.0, 1.0]]), line_width_m)[0]
     kernel_px = int(np.clip(2.0 * thick + 5.0, 9, 61)) | 1 if np.isfinite(thick) else 25
     exclude = tuple(tuple(float(x) for x in box) for box in exclude)
-    segs = _segments(gray, v0, exclude, kernel_px, min_contrast)
     st = _Setup(gray, camera, v0, exclude, line_width_m, min_contrast, step_px, max_rms_px, max_range_m,
                 sigma_floor_px, max_sigma_rho_m, math.radians(max_sigma_alpha_deg))
     merge_alpha = math.radians(merge_alpha_deg)
+
+    groups = _group(_segments(gray, v0, exclude, kernel_px, min_contrast), camera, merge_rho_m, merge_alpha)
+    seeds = _seeds(st, [g for _, g in groups])
+    # pass 1, every third position of all hypotheses at once: reject non-lines, first sub-pixel fit
+    firsts: list[tuple[tuple[float, float], int, np.ndarray, np.ndarray, np.ndarray]] = []
+    sparse = _centres(st, [s[2][::3] for s in seeds], [s[1] for s in seeds], 4.0)
+    for (_, _, base), pts in zip(seeds, sparse, strict=True):
+        good = np.isfinite(pts[:, 0])
+        if good.sum() < 4 or good.mean() < 0.3:
+            continue
+        fit = fit_line(pts[good], reject_sigma=3.0, min_tol=0.5)
+        res = None if fit is None else _to_floor_line(st, fit[0], fit[1], pts[good])
+        if res is None:
+            continue
+        rough = res[0]
+        dup = [i for i, f in enumerate(firsts) if same_line(f[0], rough, merge_rho_m, merge_alpha)]
+        if dup and firsts[dup[0]][1] >= good.sum():
+            continue
+        entry = (rough, int(good.sum()), fit[0], fit[1], base)
+        if dup:
+            firsts[dup[0]] = entry
+        else:
+            firsts.append(entry)
+    # pass 2, every position, profiles centred on the pass-1 lines
+    bases = [c + ((base - c) @ d)[:, None] * d for _, _, c, d, base in firsts]
     lines: list[FloorLine] = []
-    for rough, group in _group(segs, camera, merge_rho_m, merge_alpha):
-        if any(same_line(other.rho_alpha, rough, merge_rho_m, merge_alpha) for other in lines):
-            continue  # already measured
-        line = _refine(st, group)
+    for (_, _, c, d, _), pts in zip(firsts, _centres(st, bases, [f[3] for f in firsts], 1.5), strict=True):
+        line = _finish(st, c, d, pts)
         if line is None:
             continue
-        for i, other in enumerate(lines):
-            if same_line(other.rho_alpha, line.rho_alpha, merge_rho_m, merge_alpha):
-                if line.n_points > other.n_points:
-                    lines[i] = line
-                break
-        else:
+        dup = [i for i, o in enumerate(lines) if same_line(o.rho_alpha, line.rho_alpha, merge_rho_m, merge_alpha)]
+        if not dup:
             lines.append(line)
+        elif line.n_points > lines[dup[0]].n_points:
+            lines[dup[0]] = line
+    log.debug("%d Hough hypotheses, %d after pass 1, %d lines", len(seeds), len(firsts), len(lines))
     return sorted(lines, key=lambda ln: -ln.n_points)

@@ -84,28 +84,34 @@ def _order_quad(q: np.ndarray) -> np.ndarray | None:
 
 def _fit_edges(gray: np.ndarray, quad: np.ndarray, half_width: float, t0: float,
                level: float) -> list[tuple[np.ndarray, np.ndarray, float]] | None:
-    """Fit the four edge lines of quad (top, right, bottom, left) to the ``level`` crossing."""
+    """Fit the four edge lines of quad (top, right, bottom, left) to the ``level`` crossing.
+
+    Profiles of all four edges are sampled in one batch; returns
+    [(point, unit direction, rms px)] per edge, or None if an edge is not found.
+    """
     centre = quad.mean(axis=0)
     s = np.arange(-half_width, half_width + 1e-6, 0.5, dtype=np.float32)
-    edges = []
+    bases, normals, counts = [], [], []
     for i in range(4):
         a, b = quad[i], quad[(i + 1) % 4]
         length = float(np.hypot(*(b - a)))
         n_samples = int(np.clip(length / 1.5, 6, 40))
-        t = np.linspace(t0, 1 - t0, n_samples)
-        base = a + t[:, None] * (b - a)
+        base = a + np.linspace(t0, 1 - t0, n_samples)[:, None] * (b - a)
         normal = np.array([(b - a)[1], -(b - a)[0]]) / length
         if normal @ (a - centre) < 0:
             normal = -normal  # outward: dark inside to light outside
-        pu = base[:, 0:1] + s[None, :] * normal[0]
-        pv = base[:, 1:2] + s[None, :] * normal[1]
-        prof = sample(gray, pu, pv)
-        off = rising_crossing(prof, s, level)
-        ok = np.isfinite(off)
+        bases.append(base)
+        normals.append(np.tile(normal, (n_samples, 1)))
+        counts.append(n_samples)
+    base, normal = np.concatenate(bases), np.concatenate(normals)
+    prof = sample(gray, base[:, 0:1] + s[None, :] * normal[:, 0:1], base[:, 1:2] + s[None, :] * normal[:, 1:2])
+    pts = base + rising_crossing(prof, s, level)[:, None] * normal
+    edges = []
+    for edge_pts, n_samples in zip(np.split(pts, np.cumsum(counts)[:-1]), counts, strict=True):
+        ok = np.isfinite(edge_pts[:, 0])
         if ok.sum() < max(4, n_samples // 2):
             return None
-        pts = base[ok] + off[ok, None] * normal
-        fit = fit_line(pts)
+        fit = fit_line(edge_pts[ok])
         if fit is None:
             return None
         p, d, rms, _ = fit
@@ -144,19 +150,25 @@ def _levels(gray: np.ndarray, quad: np.ndarray) -> tuple[float, float, float, fl
             normal = -normal
         ring.append(a + t * (b - a) + gap * normal)
     ring = np.concatenate(ring)
-    dark = sample(gray, inner[:, 0], inner[:, 1])
-    light = sample(gray, ring[:, 0], ring[:, 1])
-    q = np.percentile
-    return (float(np.median(dark)), float(q(dark, 90) - q(dark, 10)),
-            float(np.median(light)), float(q(light, 90) - q(light, 10)))
+    vals = sample(gray, np.concatenate([inner[:, 0], ring[:, 0]]), np.concatenate([inner[:, 1], ring[:, 1]]))
+    out = []
+    for v in (np.sort(vals[:len(inner)]), np.sort(vals[len(inner):])):
+        n = len(v)
+        out += [float(v[n // 2]), float(v[(9 * n) // 10] - v[n // 10])]
+    return out[0], out[1], out[2], out[3]
 
 
 def _angle_deg(v: np.ndarray) -> float:
     return math.degrees(math.atan2(v[1], v[0]))
 
 
-def _plausible(quad: np.ndarray, slack_deg: float = 0.0) -> bool:
-    """Shape checks on (top, right, bottom, left) vertices; ``slack_deg`` loosens the angles."""
+def _plausible(quad: np.ndarray, aspect: float, slack_deg: float = 0.0) -> bool:
+    """Shape checks on (top, right, bottom, left) vertices; ``slack_deg`` loosens the angles.
+
+    ``aspect`` is the marker's Dv/Dh; the image ratio h_I/l_I may range from
+    half of it (off-axis stretching up close) to five times it (a face seen
+    ~75° off its normal).
+    """
     top, right, bottom, left = quad
     vert = bottom - top
     horiz = right - left
@@ -164,7 +176,7 @@ def _plausible(quad: np.ndarray, slack_deg: float = 0.0) -> bool:
             or abs(_angle_deg(horiz)) > MAX_TILT_H_DEG + slack_deg):
         return False
     h, l = float(np.hypot(*vert)), float(np.hypot(*horiz))
-    if not (0.8 <= h / max(l, 1e-9) <= 8.0):
+    if not (0.5 * aspect <= h / max(l, 1e-9) <= 5.0 * aspect):
         return False
     for a, b in ((right - top, bottom - left), (bottom - right, top - left)):
         ang = abs(_angle_deg(a) - _angle_deg(b)) % 180.0
@@ -195,7 +207,8 @@ def _inside(quad: np.ndarray, shape: tuple[int, int], border_px: float) -> bool:
 
 
 def _refine(gray: np.ndarray, quad: np.ndarray, camera: CameraModel, min_contrast: float,
-            border_px: float) -> MarkerDetection | None:
+            border_px: float, aspect: float) -> MarkerDetection | None:
+    """Sub-pixel vertices, checks and features of one candidate (None if it fails a check)."""
     levels = _contrast_ok(gray, quad, min_contrast, 1.0)  # coarse vertices: contrast only
     if levels is None:
         log.debug("candidate %s: no dark rhombus in a light ring", quad.round(1).tolist())
@@ -214,7 +227,7 @@ def _refine(gray: np.ndarray, quad: np.ndarray, camera: CameraModel, min_contras
             return None
         quad = new
     rms = max(e[2] for e in edges)
-    if rms > MAX_EDGE_RMS_PX or not _plausible(quad) or not _inside(quad, gray.shape, border_px):
+    if rms > MAX_EDGE_RMS_PX or not _plausible(quad, aspect) or not _inside(quad, gray.shape, border_px):
         log.debug("candidate %s: rms %.2f px, shape or border check failed", quad.round(1).tolist(), rms)
         return None
     levels = _contrast_ok(gray, quad, min_contrast, 0.25)
@@ -251,7 +264,7 @@ def _extremes(pts: np.ndarray, tol: float = 1.0) -> np.ndarray:
     return np.array(out)
 
 
-def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float) -> list[np.ndarray]:
+def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float, aspect: float) -> list[np.ndarray]:
     """Convex dark quadrilaterals (full-resolution vertices, top/right/bottom/left)."""
     small = cv2.resize(gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA)
     _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
@@ -260,7 +273,7 @@ def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float) -> lis
         return []
     hs, ws = small.shape
     out = []
-    for c, hier in zip(contours, hierarchy.reshape(-1, 4)):
+    for c, hier in zip(contours, hierarchy.reshape(-1, 4), strict=True):
         if hier[3] != -1:
             continue
         area = cv2.contourArea(c) * 4.0
@@ -275,7 +288,7 @@ def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float) -> lis
         # the contour's extreme points are the vertices of a rhombus with near
         # vertical / horizontal diagonals, and better placed than approxPolyDP's
         quad = _order_quad(_extremes(c.reshape(-1, 2).astype(float)) * 2.0 + 0.5)
-        if quad is not None and _plausible(quad, slack_deg=15.0):
+        if quad is not None and _plausible(quad, aspect, slack_deg=15.0):
             out.append(quad)
     return out
 
@@ -285,16 +298,19 @@ def detect_marker(image: np.ndarray, camera: CameraModel, marker: MarkerModel, *
                   max_area_fraction: float = 0.25) -> MarkerDetection | None:
     """Find the rhombus in a grey or BGR frame; None when absent, cut or implausible.
 
-    ``marker`` is accepted for the API's symmetry (the detector needs only the
-    shape, not the sizes). Areas are in full-resolution px². With several
-    valid candidates the one with the highest contrast wins.
+    camera: for the principal point (u_I). marker: its diagonals' ratio bounds
+    the accepted shapes. min_contrast: grey levels between the light patch
+    and the dark rhombus. border_px: every vertex must be this far inside the
+    image. min_area_px, max_area_fraction: the rhombus's area bounds (px², and
+    a fraction of the image). With several valid candidates the one with the
+    highest contrast wins.
     """
-    del marker  # the shape tests are scale free
     gray = as_gray(image)
+    aspect = marker.diag_v_m / marker.diag_h_m
     max_area = max_area_fraction * gray.shape[0] * gray.shape[1]
     best = None
-    for quad in _candidates(gray, min_area_px, max_area):
-        det = _refine(gray, quad, camera, min_contrast, border_px)
+    for quad in _candidates(gray, min_area_px, max_area, aspect):
+        det = _refine(gray, quad, camera, min_contrast, border_px, aspect)
         if det is not None and (best is None or det.contrast > best.contrast):
             best = det
     return best

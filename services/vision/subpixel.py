@@ -6,6 +6,8 @@ values, as in :class:`~shared.models.CameraModel`.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -69,11 +71,16 @@ def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.1
             return None
         p = pts[mask]
         c = p.mean(axis=0)
-        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-        direction, normal = vt[0], vt[1]
-        res = np.abs((pts - c) @ normal)
+        q = p - c
+        sxx, syy, sxy = float(q[:, 0] @ q[:, 0]), float(q[:, 1] @ q[:, 1]), float(q[:, 0] @ q[:, 1])
+        ang = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # principal axis of the scatter
+        direction = np.array([math.cos(ang), math.sin(ang)])
+        normal = np.array([-direction[1], direction[0]])
+        with np.errstate(invalid="ignore"):
+            res = np.abs((pts - c) @ normal)
         rms = float(np.sqrt(np.mean(res[mask] ** 2)))
-        new = np.isfinite(res) & (res <= max(reject_sigma * rms, min_tol))
+        with np.errstate(invalid="ignore"):
+            new = np.isfinite(res) & (res <= max(reject_sigma * rms, min_tol))
         if np.array_equal(new, mask):
             break
         mask = new

@@ -87,7 +87,8 @@ class Sim:
 
 def goal_error(sim, goal):
     h = sim.world.humanoid
-    return math.hypot(h[0] - goal[0], h[1] - goal[1]), abs(math.degrees(math.remainder(h[2] - math.radians(goal[2]), 2 * math.pi)))
+    dth = math.remainder(h[2] - math.radians(goal[2]), 2 * math.pi)
+    return math.hypot(h[0] - goal[0], h[1] - goal[1]), abs(math.degrees(dth))
 
 
 @pytest.mark.parametrize("seed, gain", [(1, None), (2, None), (3, 1.1), (4, 0.9)])
@@ -144,11 +145,13 @@ def test_min_gap_between_different_ir_codes(gap):
     sim = Sim(seed=6, cfg=cfg)
     sim.ex.load(make_plan(H0, K0, moves))
     sim.run()
-    changes = [(t, c.ir) for (t, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
-    assert len(changes) >= 11          # 6 moving codes, each followed by stop
-    times = [sim.log[0][0]] + [t for t, _ in changes]
+    codes = [(sim.log[0][0], sim.log[0][1].ir)]
+    codes += [(t, c.ir) for (t, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
+    assert [ir for _, ir in codes] == ["forward", "stop", "backward", "stop", "turn_left", "stop", "forward",
+                                       "stop", "turn_right", "stop", "forward", "stop"]
+    times = [t for t, _ in codes]
     assert min(b - a for a, b in zip(times, times[1:])) >= gap - 1e-9
-    assert all(ir == "stop" for _, ir in changes[1::2])     # every move ends with stop
+    assert sim.ex.state == "done"
 
 
 def test_large_drift_triggers_replan_and_stops_both():
@@ -232,9 +235,9 @@ def test_marker_lost_beyond_timeout_triggers_replan():
     sim.ex.load(make_plan(H0, K0, MOVES))
     cmd = sim.run(marker=lambda t: t < 3.0)
     assert cmd.replan is not None and cmd.replan.reason == "marker_lost"
-    lost_at = 3.0
+    last_seen = max(t for t, _, _, _ in sim.log if t < 3.0)
     triggered = next(t for t, c, _, _ in sim.log if c.status["state"] == "replanning")
-    assert lost_at + 1.5 < triggered <= lost_at + 1.5 + 0.1
+    assert last_seen + 1.5 < triggered <= last_seen + 1.5 + 0.05 + 1e-9      # the first cycle past the timeout
     assert cmd.replan.time_s <= triggered + 0.3 + 0.25 + 0.1     # settle (and a possible IR gap)
     assert all(c.ir == "stop" and c.wheels == (0.0, 0.0) for t, c, _, _ in sim.log if t > triggered + 0.3)
 
@@ -260,3 +263,40 @@ def test_karel_controller_tracks_its_legs_despite_wheel_errors():
     assert math.hypot(k[0] - 2.0, k[1] - 2.0) > 0.2                     # it really moved
     assert math.hypot(k[0] - end[0], k[1] - end[1]) < 0.02
     assert abs(math.degrees(math.remainder(k[2] - math.radians(end[2]), 2 * math.pi))) < 4.0
+
+
+def test_heading_off_before_a_walk_is_aligned_first():
+    """Started 12° off the planned heading, the humanoid turns back before walking, then reaches the goal."""
+    h0 = (2.0, 1.5, 12.0)
+    plan = make_plan((2.0, 1.5, 0.0), K0, [("humanoid_forward", 10)])
+    sim = Sim(h0=h0, seed=13)
+    sim.ex.load(plan)
+    sim.run()
+    codes = [c.ir for (_, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
+    assert sim.log[0][1].ir == "turn_right" and codes[:3] == ["stop", "forward", "stop"]
+    d, dth = goal_error(sim, plan["steps"][-1]["humanoid"])
+    assert sim.ex.state == "done" and d < 0.03 and dth < 5.0
+
+
+def test_karel_converges_onto_its_line_from_a_side_offset():
+    """Karel starts 3 cm left of its planned leg (plan start given): the lateral term brings it onto the line."""
+    plan = make_plan(H0, (1.3, 1.5, 0.0), [("karel_forward", 15)])
+    plan["start"] = {"humanoid": list(H0), "karel": [1.3, 1.5, 0.0]}
+    sim = Sim(k0=(1.3, 1.53, 0.0), seed=14)
+    sim.ex.load(plan)
+    sim.run()
+    assert sim.ex.state == "done"
+    assert abs(sim.world.karel[1] - 1.5) < 0.01 and abs(sim.world.karel[0] - 1.6) < 0.02
+
+
+def test_humanoid_walks_the_lattice_line_not_the_rounded_heading():
+    """At 30° the lattice step points at 26.6°: the turn before the walk ends on the line's heading, so a
+    1.07 m walk ends on the plan instead of 6 cm beside it."""
+    moves = [("humanoid_turn_left", 1), ("karel_turn_left", 1), ("humanoid_forward", 12), ("karel_forward", 12),
+             ("humanoid_forward", 12)]
+    plan = make_plan(H0, K0, moves)
+    sim = Sim(seed=15, cfg=ExecutorConfig(drift_pos_m=0.1))
+    sim.ex.load(plan)
+    sim.run()
+    d, dth = goal_error(sim, plan["steps"][-1]["humanoid"])
+    assert sim.ex.state == "done" and d < 0.025 and dth < 6.0

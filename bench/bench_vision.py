@@ -1,0 +1,85 @@
+"""Per-frame cost of the camera renderer and the vision detectors at 640×480.
+
+Run: ``python bench/bench_vision.py [--frames 200] [--seed 1]``. Frames show
+Karel at random places on the 10 m × 7 m grid with the humanoid ahead inside
+the planner's constraints (distance 0.2–0.6 m, bearing and relative heading
+within ±45°) and the three planner-map obstacles. Prints the median and p95
+time of each stage; targets: marker ≤ 5 ms, lines ≤ 10 ms (median).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from services.camera.render import render  # noqa: E402
+from services.vision.lines import detect_floor_lines  # noqa: E402
+from services.vision.marker import detect_marker, exclusion_box  # noqa: E402
+from shared.geometry import compose  # noqa: E402
+from shared.models import Models  # noqa: E402
+
+OBSTACLES = [(2.0, 2.6, 0.0, 3.5), (3.8, 7.5, 2.4, 3.0), (1.0, 5.0, 4.8, 5.4)]
+TARGETS_MS = {"marker": 5.0, "lines": 10.0}
+
+
+def poses(n: int, rng: np.random.Generator):
+    cam = Models().camera
+    out = []
+    while len(out) < n:
+        karel = (rng.uniform(0.3, 9.7), rng.uniform(0.3, 6.7), rng.uniform(-math.pi, math.pi))
+        if any(o[0] - 0.3 <= karel[0] <= o[1] + 0.3 and o[2] - 0.3 <= karel[1] <= o[3] + 0.3 for o in OBSTACLES):
+            continue
+        r, b, psi = rng.uniform(0.2, 0.6), rng.uniform(-0.78, 0.78), rng.uniform(-0.78, 0.78)
+        out.append((karel, compose(karel, (cam.offset_m + r * math.cos(b), -r * math.sin(b), psi))))
+    return out
+
+
+def timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    result = fn(*args, **kwargs)
+    return result, (time.perf_counter() - t0) * 1e3
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--supersample", type=int, default=3)
+    args = ap.parse_args()
+    models = Models()
+    cam = models.camera
+    rng = np.random.default_rng(args.seed)
+    times: dict[str, list[float]] = {"render": [], "marker": [], "lines": [], "lines (humanoid masked)": []}
+    detected = 0
+    for karel, hp in poses(args.frames, rng):
+        img, t = timed(render, karel, hp, OBSTACLES, models, rng=rng, supersample=args.supersample)
+        times["render"].append(t)
+        det, t = timed(detect_marker, img, cam, models.marker)
+        times["marker"].append(t)
+        detected += det is not None
+        _, t = timed(detect_floor_lines, img, cam, line_width_m=models.floor.line_width_m)
+        times["lines"].append(t)
+        exclude = [exclusion_box(det, cam, models.marker, models.humanoid)] if det is not None else []
+        _, t = timed(detect_floor_lines, img, cam, line_width_m=models.floor.line_width_m, exclude=exclude)
+        times["lines (humanoid masked)"].append(t)
+    print(f"{args.frames} frames {cam.width_px}x{cam.height_px}, supersample {args.supersample}, "
+          f"marker found in {detected}")
+    print(f"{'stage':26s} {'median ms':>10s} {'p95 ms':>8s}  target")
+    ok = True
+    for name, ts in times.items():
+        med, p95 = float(np.median(ts)), float(np.percentile(ts, 95))
+        target = TARGETS_MS.get(name.split()[0] if name != "render" else "render")
+        ok &= target is None or med <= target
+        print(f"{name:26s} {med:10.2f} {p95:8.2f}  {'' if target is None else f'<= {target:.0f} ms'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""Per-segment controllers of the executor (pure): where a robot is along its segment.
+
+- :class:`Line` and :class:`Turn`: progress along a straight leg (projection on
+  the planned start → end line) and along a turn (heading change accumulated
+  cycle by cycle from wrapped differences, so turns beyond 180° work).
+- :class:`HumanoidMotion`: one IR command held until the estimate shows it
+  done (remaining ≤ speed × stop lead) or its time limit
+  ``time_margin · amount / nominal speed + time_extra_s`` passes.
+- :class:`KarelLeg`: P control of Karel toward a segment's end, clamped
+  speeds; straight legs steer back onto the line (a lateral term), turns in
+  place use a heading term.
+
+See docs/executor.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+from services.executor.config import ExecutorConfig
+from services.executor.segments import Pose, Segment
+from services.ir.codes import IrCommand
+from shared.geometry import wrap_scalar
+from shared.models import Models
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def p_speed(err: float, kp: float, lo: float, hi: float) -> float:
+    """Signed P command kp·err with magnitude clamped to [lo, hi]."""
+    return math.copysign(clamp(abs(kp * err), lo, hi), err)
+
+
+class Line:
+    """A straight leg from a to b (positions), with its unit direction u and length."""
+
+    def __init__(self, a: Pose, b: Pose, heading_if_zero: float):
+        self.ax, self.ay = a[0], a[1]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        self.length = math.hypot(dx, dy)
+        if self.length > 1e-9:
+            self.ux, self.uy = dx / self.length, dy / self.length
+        else:
+            self.ux, self.uy = math.cos(heading_if_zero), math.sin(heading_if_zero)
+
+    def along(self, p: Pose) -> float:
+        return (p[0] - self.ax) * self.ux + (p[1] - self.ay) * self.uy
+
+    def lateral(self, p: Pose) -> float:
+        """Signed distance left of the line."""
+        return self.ux * (p[1] - self.ay) - self.uy * (p[0] - self.ax)
+
+    def distance(self, p: Pose) -> float:
+        """Distance to the nearest point of the segment [a, b]."""
+        t = clamp(self.along(p), 0.0, self.length)
+        return math.hypot(p[0] - self.ax - t * self.ux, p[1] - self.ay - t * self.uy)
+
+
+class Turn:
+    """Heading change toward an absolute target, tracked cumulatively (turns beyond 180° work)."""
+
+    def __init__(self, target: float, nominal: float, start_heading: float):
+        self.needed = nominal + wrap_scalar(target - start_heading - nominal)
+        self.sign = 1.0 if self.needed >= 0 else -1.0
+        self.turned = 0.0
+        self._prev = start_heading
+
+    def track(self, heading: float) -> None:
+        self.turned += wrap_scalar(heading - self._prev)
+        self._prev = heading
+
+    @property
+    def remaining(self) -> float:
+        return abs(self.needed) - self.sign * self.turned
+
+    @property
+    def error(self) -> float:
+        return self.needed - self.turned
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if abs(self.needed) < 1e-9 else clamp(self.sign * self.turned / abs(self.needed), 0.0, 1.0)
+
+
+class HumanoidMotion:
+    """One IR command held until the estimate shows it done (or its time limit passes)."""
+
+    def __init__(self, kind: str, cfg: ExecutorConfig, models: Models, pose: Pose, *,
+                 line: Line | None = None, command: IrCommand | None = None,
+                 target: float = 0.0, nominal: float = 0.0):
+        h = models.humanoid
+        self.kind = kind                      # "walk" | "turn" | "align"
+        self.line, self.turn = line, None
+        if kind == "walk":
+            self.command = command
+            self.lead = h.walk_speed_mps * cfg.humanoid_stop_lead_s
+            size, rate = line.length, h.walk_speed_mps
+        else:
+            self.turn = Turn(target, nominal, pose[2])
+            self.command = IrCommand.TURN_LEFT if self.turn.needed > 0 else IrCommand.TURN_RIGHT
+            self.lead = h.turn_rate_radps * cfg.humanoid_stop_lead_s
+            size, rate = abs(self.turn.needed), h.turn_rate_radps
+        self.time_limit_s = cfg.time_margin * size / rate + cfg.time_extra_s
+        self.active_since: float | None = None
+        self.timed_out = False
+
+    def track(self, pose: Pose) -> None:
+        if self.turn is not None:
+            self.turn.track(pose[2])
+
+    def remaining(self, pose: Pose) -> float:
+        if self.turn is not None:
+            return self.turn.remaining
+        return self.line.length - self.line.along(pose)
+
+    def progress(self, pose: Pose) -> float:
+        if self.turn is not None:
+            return self.turn.progress
+        return 1.0 if self.line.length < 1e-9 else clamp(self.line.along(pose) / self.line.length, 0.0, 1.0)
+
+
+class KarelLeg:
+    """P control of Karel toward a segment's end: a straight leg or a turn in place."""
+
+    def __init__(self, seg: Segment, cfg: ExecutorConfig, models: Models, pose: Pose):
+        self.cfg, self.model = cfg, models.karel
+        self.turn: Turn | None = None
+        self.line: Line | None = None
+        if seg.is_turn:
+            self.turn = Turn(seg.end_karel[2], seg.amount, pose[2])
+            self.time_limit_s = (cfg.time_margin * (abs(self.turn.needed) / cfg.karel_turn_rate_radps
+                                                    + 1.0 / cfg.karel_kp_heading_per_s) + cfg.time_extra_s)
+        else:
+            self.direction = -1.0 if seg.move == "backward" else 1.0
+            self.line = Line(seg.start_karel, seg.end_karel, wrap_scalar(
+                seg.start_karel[2] + (math.pi if self.direction < 0 else 0.0)))
+            self.heading_ref = math.atan2(self.line.uy, self.line.ux) + (math.pi if self.direction < 0 else 0.0)
+            self.time_limit_s = (cfg.time_margin * (self.line.length / cfg.karel_speed_mps
+                                                    + 1.0 / cfg.karel_kp_dist_per_s) + cfg.time_extra_s)
+        self.started: float | None = None
+
+    def control(self, now: float, pose: Pose) -> tuple[float, float, bool]:
+        """(v m/s, w rad/s, finished) for this cycle."""
+        c = self.cfg
+        if self.started is None:
+            self.started = now
+        if self.turn is not None:
+            self.turn.track(pose[2])
+            err = self.turn.error
+            if abs(err) <= math.radians(c.karel_heading_tol_deg):
+                return 0.0, 0.0, True
+            return 0.0, p_speed(err, c.karel_kp_heading_per_s, c.karel_min_turn_rate_radps,
+                               c.karel_turn_rate_radps), False
+        remaining = self.line.length - self.line.along(pose)
+        if abs(remaining) <= c.karel_pos_tol_m:
+            return 0.0, 0.0, True
+        v_line = p_speed(remaining, c.karel_kp_dist_per_s, c.karel_min_speed_mps, c.karel_speed_mps)
+        lateral = self.line.lateral(pose)
+        correction = min(math.atan(c.karel_k_lateral_per_m * abs(lateral)), math.radians(c.karel_max_correction_deg))
+        desired = self.heading_ref - math.copysign(correction, v_line * lateral)
+        herr = wrap_scalar(desired - pose[2])
+        w = clamp(c.karel_kp_heading_per_s * herr, -c.karel_turn_rate_radps, c.karel_turn_rate_radps)
+        return self.direction * v_line * max(0.0, math.cos(herr)), w, False
+
+    def progress(self, pose: Pose) -> float:
+        if self.turn is not None:
+            return self.turn.progress
+        return 1.0 if self.line.length < 1e-9 else clamp(self.line.along(pose) / self.line.length, 0.0, 1.0)

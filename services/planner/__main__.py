@@ -1,0 +1,93 @@
+"""Wiring of the planner.
+
+Queryable: ``plan/request`` (plan.request: a goal, and start poses or none for
+           "from the current estimates") -> reply ``plan`` (the plan JSON of
+           ``tandem plan --json``; status "ok", "no path" with the reason, or
+           "invalid request" naming the broken constraint and robot).
+Keys in:   ``humanoid/pose``, ``karel/pose`` (the current estimates).
+Keys out:  ``plan`` (the current plan), on every new plan and every ``republish_s``.
+Failure:   a malformed request gets an error reply; planning never exceeds the
+           budget (``max_seconds``, and the scenario's ``max_expansions``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+from services.planner.planner import InvalidRequest, Problem, plan
+from services.planner.scenario import Pose, load_scenario
+from services.planner.config import PlannerServiceConfig
+from shared.errors import ConfigError, DecodeError
+from shared.runtime import Service, StatusPublisher, run
+
+log = logging.getLogger("planner")
+
+
+def main() -> None:
+    svc = Service("planner", PlannerServiceConfig)
+    cfg: PlannerServiceConfig = svc.config
+    path = cfg.scenario or svc.deployment.run.scenario
+    if not path:
+        raise ConfigError(f"{svc.deployment.path}: services.planner.scenario: no scenario (set it or [run] scenario)")
+    scenario = load_scenario(path)
+    problem = Problem.of(scenario)
+    with svc.bus() as bus:
+        k = bus.keys
+        estimates = {"humanoid": bus.subscribe(k.humanoid_pose, "pose2d", latest=True),
+                     "karel": bus.subscribe(k.karel_pose, "pose2d", latest=True)}
+        latest: dict[str, Pose] = {}
+        queries = bus.queryable(k.plan_request)
+        pub = bus.publisher(k.plan, "plan", "world")
+        status = StatusPublisher(svc, bus)
+        current: dict | None = None
+        republish = svc.every(cfg.republish_s)
+        while not svc.stop.is_set():
+            for robot, inbox in estimates.items():
+                msg = inbox.latest()
+                if msg is not None:
+                    latest[robot] = Pose.from_rad(*msg["pose"])
+            got = queries.get(0.05)
+            if got is not None:
+                request, reply = got
+                if isinstance(request, DecodeError) or request.schema != "plan.request":
+                    svc.count("bad_requests")
+                    reply(None, f"bad plan request: {request if isinstance(request, DecodeError) else request.schema}")
+                else:
+                    result = answer(request.body, latest, problem, cfg)
+                    reply("plan", {"plan": result})
+                    svc.count("plans")
+                    if result["status"] == "ok":
+                        current = result
+                        pub.put({"plan": current}, time.time_ns())
+            if current is not None and republish():
+                pub.put({"plan": current}, time.time_ns())
+            status.maybe_publish()
+
+
+def answer(body: dict, latest: dict[str, Pose], problem: Problem, cfg: PlannerServiceConfig) -> dict:
+    """The plan JSON for one request; never raises for a bad request."""
+    starts = {}
+    for robot in ("humanoid", "karel"):
+        given = body.get(f"{robot}_start")
+        if given is not None:
+            starts[robot] = Pose.from_rad(*given)
+        elif robot in latest:
+            starts[robot] = latest[robot]
+        else:
+            return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
+    gx, gy, gth = body["humanoid_goal"]
+    goal = Pose(gx, gy, math.degrees(gth))
+    try:
+        result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
+                      max_seconds=cfg.max_seconds)
+    except InvalidRequest as exc:
+        log.warning("%s", exc)
+        return {"status": "invalid request", "reason": str(exc)}
+    log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
+    return result.to_json()
+
+
+if __name__ == "__main__":
+    run(main)

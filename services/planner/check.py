@@ -1,0 +1,207 @@
+"""An independent check of a plan, recomputed from its poses in floats.
+
+Written apart from the planner: it uses none of the planner's lattice, masks,
+tables or geometry, only the input types (map, parameters, plan) and the
+rules of THESIS.md §7 and docs/planner.md, re-derived here from the poses in
+metres and degrees. ``check_plan`` returns every violation found, as text;
+an empty list means the plan is valid.
+
+Tolerances are looser (1e-6) than the planner's (1e-9), so that a plan the
+planner built exactly at a limit (robots touching an obstacle) passes, while
+any real violation does not.
+"""
+
+from __future__ import annotations
+
+import math
+
+from services.planner.params import PlannerParams
+from services.planner.result import PlanResult
+from services.planner.scenario import Pose
+from services.planner.world import WorldMap
+
+TOL = 1e-6          # metres, degrees and cost units alike
+
+
+def check_plan(world: WorldMap, params: PlannerParams, plan: PlanResult, humanoid_start: Pose,
+               karel_start: Pose, humanoid_goal: Pose) -> list[str]:
+    """Violations of a plan for the request (start poses, goal); [] when valid.
+
+    A "no path" result has no configurations and is not checked.
+    """
+    if plan.status != "ok":
+        return []
+    out = []
+    for name, requested, used in (("humanoid", humanoid_start, plan.humanoid_start),
+                                  ("karel", karel_start, plan.karel_start)):
+        out += [f"start: {name} {msg}" for msg in _start_problems(world, params, requested, used)]
+    configs = [(plan.humanoid_start, plan.karel_start)] + [(s.humanoid, s.karel) for s in plan.steps]
+    for i, (hum, kar) in enumerate(configs):
+        out += [f"configuration {i}: {msg}" for msg in configuration_problems(world, params, hum, kar)]
+    cost = 0.0
+    for i, step in enumerate(plan.steps, 1):
+        (hum0, kar0), (hum1, kar1) = configs[i - 1], configs[i]
+        problems, step_cost = _transition(world, params, step.action, hum0, kar0, hum1, kar1)
+        out += [f"step {i} ({step.action}): {msg}" for msg in problems]
+        cost += step_cost
+    final = configs[-1][0]
+    miss = math.hypot(final.x_m - humanoid_goal.x_m, final.y_m - humanoid_goal.y_m)
+    if miss > params.goal_tolerance_m + TOL:
+        out.append(f"goal: the humanoid ends {miss:.3f} m from the goal (tolerance {params.goal_tolerance_m} m)")
+    goal_heading = round(humanoid_goal.theta_deg / params.step_deg) * params.step_deg
+    if abs(_wrap_deg(final.theta_deg - goal_heading)) > TOL:
+        out.append(f"goal: the humanoid ends at heading {final.theta_deg:g}°, not {goal_heading:g}°")
+    if plan.cost is None or abs(plan.cost - cost) > TOL * max(1.0, cost):
+        out.append(f"cost: reported {plan.cost}, the steps add up to {cost:.9f}")
+    return out
+
+
+def configuration_problems(world: WorldMap, params: PlannerParams, hum: Pose, kar: Pose) -> list[str]:
+    """Every THESIS.md §7 constraint the configuration breaks."""
+    p = params
+    out = []
+    for name, pose, r in (("humanoid", hum, p.humanoid_radius_m), ("karel", kar, p.karel_radius_m)):
+        if (pose.x_m - r < world.x_min_m - TOL or pose.x_m + r > world.x_max_m + TOL
+                or pose.y_m - r < world.y_min_m - TOL or pose.y_m + r > world.y_max_m + TOL):
+            out.append(f"{name} crosses the map border")
+        for o in world.obstacles:
+            if _point_box_distance(pose.x_m, pose.y_m, o) < r - TOL:
+                out.append(f"{name} overlaps obstacle {o.name}")
+    centres = math.hypot(hum.x_m - kar.x_m, hum.y_m - kar.y_m)
+    if centres < p.humanoid_radius_m + p.karel_radius_m - TOL:
+        out.append(f"the robots overlap (centres {centres:.4f} m apart)")
+    th_r = math.radians(kar.theta_deg)
+    cam_x, cam_y = kar.x_m + p.camera_offset_m * math.cos(th_r), kar.y_m + p.camera_offset_m * math.sin(th_r)
+    # THESIS.md §2, with the camera point written out: d along Karel's heading, e to its right
+    d = (hum.x_m - cam_x) * math.cos(th_r) + (hum.y_m - cam_y) * math.sin(th_r)
+    e = (hum.x_m - cam_x) * math.sin(th_r) - (hum.y_m - cam_y) * math.cos(th_r)
+    distance = math.hypot(hum.x_m - cam_x, hum.y_m - cam_y)
+    if not p.d_min_m - TOL <= distance <= p.d_max_m + TOL:
+        out.append(f"camera–marker distance {distance:.4f} m outside [{p.d_min_m}, {p.d_max_m}] m")
+    bearing = math.degrees(math.atan2(e, d))
+    if abs(bearing) > p.cam_fov_max_deg + TOL:
+        out.append(f"marker bearing {bearing:.2f}° outside the field of view ±{p.cam_fov_max_deg}°")
+    psi = _wrap_deg(hum.theta_deg - kar.theta_deg)
+    if abs(psi) > p.marker_angle_max_deg + TOL:
+        out.append(f"marker angle {psi:.2f}° beyond ±{p.marker_angle_max_deg}°")
+    if p.view_angle_max_deg is not None:
+        # the camera's direction seen from the marker, against the marker's outward normal (−heading)
+        to_camera = math.degrees(math.atan2(cam_y - hum.y_m, cam_x - hum.x_m))
+        view = _wrap_deg(to_camera - (hum.theta_deg + 180.0))
+        if abs(view) > p.view_angle_max_deg + TOL:
+            out.append(f"view angle {view:.2f}° beyond ±{p.view_angle_max_deg}°")
+    for o in world.obstacles:
+        if _segment_enters_box(cam_x, cam_y, hum.x_m, hum.y_m, o):
+            out.append(f"line of sight crosses obstacle {o.name}")
+    return out
+
+
+def lattice_step(theta_deg: float, step_deg: float) -> tuple[int, int]:
+    """The lattice step (cells) of a heading, by the rule of docs/planner.md: the least n ≥ 1
+    for which n·(cos θ, sin θ), rounded half away from zero, points within Δθ/8 of θ."""
+    def rounded(v: float) -> int:
+        return int(math.floor(abs(v) + 0.5)) * (1 if v >= 0 else -1)
+    n = 1
+    while True:
+        a, b = rounded(n * math.cos(math.radians(theta_deg))), rounded(n * math.sin(math.radians(theta_deg)))
+        if (a or b) and abs(_wrap_deg(math.degrees(math.atan2(b, a)) - theta_deg)) <= step_deg / 8 + 1e-9:
+            return a, b
+        n += 1
+
+
+def _transition(world: WorldMap, params: PlannerParams, action: str, hum0: Pose, kar0: Pose,
+                hum1: Pose, kar1: Pose) -> tuple[list[str], float]:
+    """Problems of one step and its cost (thesis 3.8)."""
+    p = params
+    robot, _, move = action.partition("_")
+    if robot not in ("humanoid", "karel") or move not in ("forward", "backward", "turn_right", "turn_left"):
+        return [f"unknown action {action!r}"], 0.0
+    before, after, still0, still1 = (hum0, hum1, kar0, kar1) if robot == "humanoid" else (kar0, kar1, hum0, hum1)
+    k_forward, k_backward, k_turn, length = ((p.K1, p.K2, p.K3, p.L_hum_m) if robot == "humanoid"
+                                             else (p.K4, p.K5, p.K6, p.L_rob_m))
+    radius = p.humanoid_radius_m if robot == "humanoid" else p.karel_radius_m
+    out = []
+    if not _same(still0, still1):
+        out.append("the other robot moved too")
+    dx, dy = after.x_m - before.x_m, after.y_m - before.y_m
+    turned = _wrap_deg(after.theta_deg - before.theta_deg)
+    if move.startswith("turn"):
+        want = -p.step_deg if move == "turn_right" else p.step_deg
+        if math.hypot(dx, dy) > TOL:
+            out.append(f"a turn moved the {robot} by {math.hypot(dx, dy):.4f} m")
+        if abs(_wrap_deg(turned - want)) > TOL:
+            out.append(f"turned by {turned:g}°, expected {want:g}°")
+        return out, k_turn * math.radians(p.step_deg) * length / 2
+    if abs(turned) > TOL:
+        out.append(f"a straight step turned the {robot} by {turned:g}°")
+    a, b = lattice_step(before.theta_deg, p.step_deg)
+    sign = 1 if move == "forward" else -1
+    if math.hypot(dx - sign * a * p.step_m, dy - sign * b * p.step_m) > TOL:
+        out.append(f"moved by ({dx:.4f}, {dy:.4f}) m, expected {sign * a * p.step_m:.4f}, {sign * b * p.step_m:.4f}")
+    for o in world.obstacles:
+        if _segment_box_distance(before.x_m, before.y_m, after.x_m, after.y_m, o) < radius - TOL:
+            out.append(f"the {robot} sweeps into obstacle {o.name}")
+    gap = _point_segment_distance(still0.x_m, still0.y_m, before.x_m, before.y_m, after.x_m, after.y_m)
+    if gap < p.humanoid_radius_m + p.karel_radius_m - TOL:
+        out.append(f"the {robot} sweeps into the other robot")
+    step_length = math.hypot(dx, dy)
+    return out, (k_forward if move == "forward" else k_backward) * step_length
+
+
+def _start_problems(world: WorldMap, params: PlannerParams, requested: Pose, used: Pose) -> list[str]:
+    out = []
+    for value, origin in ((used.x_m, world.x_min_m), (used.y_m, world.y_min_m)):
+        cells = (value - origin) / params.step_m
+        if abs(cells - round(cells)) > TOL:
+            out.append(f"starts off the lattice at {value}")
+    if abs(_wrap_deg(used.theta_deg - round(used.theta_deg / params.step_deg) * params.step_deg)) > TOL:
+        out.append(f"starts at heading {used.theta_deg}°, not a multiple of {params.step_deg}°")
+    if max(abs(used.x_m - requested.x_m), abs(used.y_m - requested.y_m)) > params.step_m / 2 + TOL \
+            or abs(_wrap_deg(used.theta_deg - requested.theta_deg)) > params.step_deg / 2 + TOL:
+        out.append(f"starts at {used}, not the lattice pose nearest {requested}")
+    return out
+
+
+def _same(a: Pose, b: Pose) -> bool:
+    return abs(a.x_m - b.x_m) <= TOL and abs(a.y_m - b.y_m) <= TOL and abs(_wrap_deg(a.theta_deg - b.theta_deg)) <= TOL
+
+
+def _wrap_deg(angle: float) -> float:
+    """To [−180, 180)."""
+    return (angle + 180.0) % 360.0 - 180.0
+
+
+def _point_box_distance(x: float, y: float, o) -> float:
+    return math.hypot(max(o.x_min_m - x, 0.0, x - o.x_max_m), max(o.y_min_m - y, 0.0, y - o.y_max_m))
+
+
+def _point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    ux, uy = bx - ax, by - ay
+    length2 = ux * ux + uy * uy
+    t = 0.0 if length2 == 0 else min(1.0, max(0.0, ((px - ax) * ux + (py - ay) * uy) / length2))
+    return math.hypot(px - ax - t * ux, py - ay - t * uy)
+
+
+def _segment_box_distance(ax: float, ay: float, bx: float, by: float, o) -> float:
+    """0 when the segment meets the box; else the least endpoint–box or corner–segment distance."""
+    if _segment_enters_box(ax, ay, bx, by, o, shrink=0.0):
+        return 0.0
+    corners = ((o.x_min_m, o.y_min_m), (o.x_min_m, o.y_max_m), (o.x_max_m, o.y_min_m), (o.x_max_m, o.y_max_m))
+    return min([_point_box_distance(ax, ay, o), _point_box_distance(bx, by, o)]
+               + [_point_segment_distance(cx, cy, ax, ay, bx, by) for cx, cy in corners])
+
+
+def _segment_enters_box(ax: float, ay: float, bx: float, by: float, o, shrink: float = TOL) -> bool:
+    """Does the segment reach the box shrunk by ``shrink`` on every side? (sampled-free:
+    the parametric interval of the segment inside both slabs is non-empty)."""
+    lo, hi = 0.0, 1.0
+    for p0, p1, b0, b1 in ((ax, bx, o.x_min_m + shrink, o.x_max_m - shrink),
+                           (ay, by, o.y_min_m + shrink, o.y_max_m - shrink)):
+        delta = p1 - p0
+        if abs(delta) < 1e-15:
+            if not b0 <= p0 <= b1:
+                return False
+        else:
+            t0, t1 = sorted(((b0 - p0) / delta, (b1 - p0) / delta))
+            lo, hi = max(lo, t0), min(hi, t1)
+    return lo <= hi

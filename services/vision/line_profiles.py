@@ -1,0 +1,122 @@
+"""Sub-pixel measurement across floor lines: the profile analysis behind :mod:`services.vision.lines`.
+
+All positions are image pixels (u right, v down, pixel centres at integers);
+floor quantities are in Karel's frame K (metres), through
+``CameraModel.pixels_to_floor``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.vision.subpixel import sample
+from shared.geometry import wrap_scalar
+from shared.models import CameraModel
+
+
+def predicted_width(camera: CameraModel, pts: np.ndarray, normals: np.ndarray,
+                    line_width_m: float) -> np.ndarray:
+    """Image width (px, across the image line) of a floor strip ``line_width_m`` wide at each point.
+
+    pts (N, 2) lie on image lines with unit normals ``normals`` (N, 2). A
+    one-pixel step along the normal moves the floor point by Δ; only Δ's
+    component across the floor line (the back-projected image line) changes
+    the distance to it, so the width is line_width_m / |Δ·n_floor|. NaN at or
+    above the horizon.
+    """
+    along = np.column_stack([normals[:, 1], -normals[:, 0]])
+    n = len(pts)
+    fl = camera.pixels_to_floor(np.concatenate([pts + 2.0 * along, pts - 2.0 * along,
+                                                pts + 2.0 * normals, pts - 2.0 * normals]))
+    f_along = fl[:n] - fl[n:2 * n]
+    delta = (fl[2 * n:3 * n] - fl[3 * n:]) / 4.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_floor = np.column_stack([-f_along[:, 1], f_along[:, 0]]) / np.hypot(f_along[:, 0], f_along[:, 1])[:, None]
+        return line_width_m / np.abs(np.sum(delta * n_floor, axis=1))
+
+
+def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, width: np.ndarray,
+                    min_contrast: float, max_offset: np.ndarray | float) -> np.ndarray:
+    """Offsets (px, along each normal) of the floor-line centre at each base point; NaN if none.
+
+    At each point a grey profile across the line is sampled every 0.5 px.
+    The dark bump's centre is the midpoint of its two crossings of the level
+    halfway between its darkest value and the floor beside it; for a wide
+    line these are its two edges, so the result is the centre line. A sample
+    is kept only if it looks like a floor line of the predicted ``width``:
+
+    - at least ``min_contrast`` grey levels darker than the floor,
+    - floor of about equal brightness on both sides (rejects the edge of a
+      dark object: the rhombus, a box, the body),
+    - measured width within [0.6, 1.6]·predicted + 0.5 px for lines at least
+      2 px wide, and at most predicted + 2.2 px for thinner ones (blur),
+    - centre within ``max_offset`` of the base point.
+    """
+    n = len(base)
+    if n == 0:
+        return np.zeros(0)
+    half = np.nan_to_num(width, nan=1.0) / 2.0
+    reach = float(np.clip(half.max() + 5.0, 5.0, 20.0))
+    s = np.arange(-reach, reach + 1e-6, 0.5, dtype=np.float32)
+    prof = sample(gray, base[:, 0:1] + s[None, :] * normals[:, 0:1], base[:, 1:2] + s[None, :] * normals[:, 1:2])
+    inner = half[:, None] + 1.5
+    core = np.abs(s)[None, :] <= inner
+    left = (s[None, :] < -inner) & (s[None, :] >= -inner - 3.0)
+    right = (s[None, :] > inner) & (s[None, :] <= inner + 3.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        b_left = np.sum(np.where(left, prof, 0.0), axis=1) / np.sum(left, axis=1)
+        b_right = np.sum(np.where(right, prof, 0.0), axis=1) / np.sum(right, axis=1)
+    core_prof = np.where(core, prof, np.inf)
+    k = np.argmin(core_prof, axis=1)
+    rows = np.arange(n)
+    i_min = core_prof[rows, k]
+    bg = np.minimum(b_left, b_right)
+    depth = bg - i_min
+    level = (bg + i_min) / 2.0
+    idx = np.arange(len(s))[None, :]
+    above = prof >= level[:, None]
+    j_l = np.max(np.where(above & (idx < k[:, None]), idx, -1), axis=1)
+    j_r = np.min(np.where(above & (idx > k[:, None]), idx, len(s)), axis=1)
+    ok = (j_l >= 0) & (j_r < len(s)) & (depth >= min_contrast)
+    ok &= np.abs(b_left - b_right) <= np.maximum(12.0, 0.3 * depth)
+    j_l, j_r = np.clip(j_l, 0, len(s) - 2), np.clip(j_r, 1, len(s) - 1)
+    a0, a1 = prof[rows, j_l], prof[rows, j_l + 1]  # falling through the level
+    c0, c1 = prof[rows, j_r - 1], prof[rows, j_r]  # rising through the level
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x_l = s[j_l] + 0.5 * (a0 - level) / (a0 - a1)
+        x_r = s[j_r - 1] + 0.5 * (level - c0) / (c1 - c0)
+        measured = x_r - x_l
+        pred = np.nan_to_num(width, nan=0.0)
+        ok &= np.where(pred >= 2.0, (measured >= 0.6 * pred) & (measured <= 1.6 * pred + 0.5),
+                       measured <= pred + 2.2)
+        centre = 0.5 * (x_l + x_r)
+        ok &= np.isfinite(centre) & np.isfinite(width) & (np.abs(centre) <= max_offset)
+    return np.where(ok, centre, np.nan)
+
+
+def line_covariance(camera: CameraModel, a: np.ndarray, b: np.ndarray, line: tuple[float, float],
+                    sigma_px: float, n: int, line_from_points) -> np.ndarray | None:
+    """2×2 covariance of (ρ [m], α [rad]) for an image line fitted to n points spread over a..b.
+
+    The fitted line's offset and angle have standard deviations σ/√n and
+    σ·√(12/n)/L (points uniform over length L, residual σ); they are
+    propagated to the floor by finite differences of the back-projection.
+    ``line_from_points(p, q)`` gives (ρ, α) of two floor points.
+    """
+    length = float(np.hypot(*(b - a)))
+    d = (b - a) / length
+    normal = np.array([-d[1], d[0]])
+    sig = np.array([sigma_px / math.sqrt(n), sigma_px * math.sqrt(12.0 / n) / length])
+    jac = np.empty((2, 2))
+    for k, (da, db, h) in enumerate(((normal, normal, 0.5),                       # shift 0.5 px
+                                     (-0.5 * length * normal, 0.5 * length * normal, 0.5 / length))):  # rotate
+        fl = camera.pixels_to_floor(np.array([a + h * da, b + h * db]))
+        if not np.all(np.isfinite(fl)):
+            return None
+        r2, a2 = line_from_points(fl[0], fl[1])
+        if abs(wrap_scalar(a2 - line[1])) > math.pi / 2:  # flipped through ρ = 0
+            r2, a2 = -r2, a2 + math.pi
+        jac[:, k] = [(r2 - line[0]) / h, wrap_scalar(a2 - line[1]) / h]
+    return jac @ np.diag(sig ** 2) @ jac.T

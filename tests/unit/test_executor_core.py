@@ -1,0 +1,128 @@
+"""Executor state machine without a simulator: estimates are fed by hand."""
+
+import json
+import math
+
+import pytest
+
+from services.executor.config import ExecutorConfig
+from services.executor.core import Executor
+from shared.models import Models
+
+H0, K0 = (2.0, 1.5, 0.0), (1.6, 1.5, 0.0)
+STATUS_KEYS = {"state", "reason", "detail", "segment", "segments", "robot", "move", "phase", "progress",
+               "segment_progress", "steps", "replans", "ir", "drift_m", "drift_deg", "time_s"}
+
+
+def walk_plan(n=5, status="found"):
+    steps = [{"action": "humanoid_forward", "humanoid": [2.0 + 0.02 * (i + 1), 1.5, 0.0], "karel": list(K0)}
+             for i in range(n)]
+    return {"status": status, "cost": 0.1, "expansions": 3, "seconds": 0.0, "steps": steps}
+
+
+def feed(ex, t0, t1, h=H0, k=K0, marker=True, rate=20.0):
+    """Update from t0 to t1 with constant estimates; returns [(t, Commands)]."""
+    out = []
+    n = round((t1 - t0) * rate)
+    for i in range(n + 1):
+        t = t0 + i / rate
+        out.append((t, ex.update(t, h, k, marker)))
+    return out
+
+
+def test_idle_outputs_nothing_and_status_has_all_keys():
+    ex = Executor(ExecutorConfig(), Models())
+    cmd = ex.update(0.0, H0, K0, True)
+    assert cmd.ir is None and cmd.wheels == (0.0, 0.0) and cmd.replan is None
+    assert set(cmd.status) == STATUS_KEYS and cmd.status["state"] == "idle"
+    assert json.dumps(cmd.status)
+
+
+def test_walk_ends_by_time_limit_when_the_estimate_does_not_move():
+    """A humanoid that never moves: forward is held for margin·L/v + extra, then stop; the goal is missed."""
+    cfg = ExecutorConfig()
+    ex = Executor(cfg, Models())
+    ex.load(walk_plan(5))
+    log = feed(ex, 0.0, 5.0)
+    forward = [t for t, c in log if c.ir == "forward"]
+    limit = cfg.time_margin * 0.10 / Models().humanoid.walk_speed_mps + cfg.time_extra_s
+    assert forward[0] == 0.0 and limit - 0.05 <= forward[-1] <= limit + 0.06
+    req = [c.replan for _, c in log if c.replan is not None]
+    assert len(req) == 1 and req[0].reason == "goal_missed"        # only once per episode
+    assert ex.state == "replanning" and ex.pending_replan is req[0]
+    assert all(c.ir == "stop" for t, c in log if t > limit + 0.1)
+
+
+def test_walk_ends_on_estimated_progress():
+    ex = Executor(ExecutorConfig(), Models())
+    ex.load(walk_plan(5))
+    log = feed(ex, 0.0, 0.5)
+    log += feed(ex, 0.55, 1.5, h=(2.0995, 1.5, 0.0))          # the estimate arrives at the end
+    first_stop = next(t for t, c in log if c.ir == "stop")
+    assert first_stop == pytest.approx(0.55)
+    assert ex.state == "done" and ex.reason == "goal_reached"
+
+
+def test_turn_segment_reads_cumulative_heading():
+    steps = [{"action": "humanoid_turn_left", "humanoid": [2.0, 1.5, d], "karel": list(K0)} for d in (30, 60, 90)]
+    ex = Executor(ExecutorConfig(), Models())
+    ex.load({"status": "found", "steps": steps})
+    cmds = []
+    for i in range(80):
+        t = i * 0.05
+        heading = min(math.radians(2.0) * i, math.radians(90.0))      # turning 40°/s, then still
+        cmds.append(ex.update(t, (2.0, 1.5, heading), K0, True))
+        if ex.state != "running":
+            break
+    assert cmds[0].ir == "turn_left"
+    stop_at = next(i for i, c in enumerate(cmds) if c.ir == "stop")
+    assert 43 <= stop_at <= 45            # 90° reached at i = 45 (minus the stop lead)
+    assert ex.state == "done"
+
+
+def test_too_many_replans_fail():
+    ex = Executor(ExecutorConfig(max_replans=1, marker_timeout_s=1.0), Models())
+    ex.load(walk_plan(5))
+    log = feed(ex, 0.0, 3.0, marker=False)
+    assert [c.replan.reason for _, c in log if c.replan] == ["marker_lost"] and ex.replans == 1
+    ex.load(walk_plan(5))
+    feed(ex, 3.05, 6.0, marker=False)
+    assert ex.state == "failed" and ex.reason == "too_many_replans" and ex.replans == 1
+    ex.reset()
+    assert ex.state == "idle" and ex.replans == 0
+
+
+def test_failed_plan_status_and_malformed_plans():
+    ex = Executor(ExecutorConfig(), Models())
+    ex.load(walk_plan(5, status="no_path"))
+    assert ex.state == "failed" and ex.reason == "plan_failed"
+    assert ex.update(0.0, H0, K0, True).ir == "stop"
+    with pytest.raises(ValueError):
+        ex.load({"status": "found", "steps": [{"action": "humanoid_fly", "humanoid": [0, 0, 0], "karel": [0, 0, 0]}]})
+    assert ex.state == "failed" and ex.reason == "bad_plan"
+    with pytest.raises(ValueError):
+        ex.load("not json")
+    ex.load(json.dumps(walk_plan(2)))                       # JSON text is accepted
+    assert ex.state == "running"
+
+
+def test_empty_plan_is_done_at_once():
+    ex = Executor(ExecutorConfig(), Models())
+    ex.load({"status": "found", "steps": []})
+    cmd = ex.update(0.0, H0, K0, True)
+    assert ex.state == "done" and cmd.ir == "stop" and cmd.status["progress"] == 1.0
+
+
+def test_load_resets_the_marker_timer_and_keeps_the_ir_gap():
+    ex = Executor(ExecutorConfig(marker_timeout_s=1.0), Models())
+    ex.load(walk_plan(5))
+    t = 0.0
+    while ex.state == "running":
+        cmd = ex.update(t, H0, K0, False)
+        t += 0.05
+    t_stop = t - 0.05
+    assert cmd.ir == "stop" and cmd.status["reason"] == "marker_lost" and 1.0 < t_stop <= 1.1
+    ex.load(walk_plan(5))                      # at once, before the gap after that stop has passed
+    assert ex.update(t_stop + 0.1, H0, K0, False).ir == "stop"      # forward waits for the gap
+    assert ex.update(t_stop + 0.25, H0, K0, False).ir == "forward"
+    assert ex.state == "running"               # the marker timer restarted at the load

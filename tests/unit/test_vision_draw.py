@@ -1,0 +1,52 @@
+"""The detection overlay (recorder, docs) and the two-detector frame pipeline."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.camera.render import render
+from services.vision.draw import CENTRE_COLOUR, LINE_COLOUR, VERTEX_COLOUR, draw_detections
+from services.vision.lines import detect_floor_lines
+from services.vision.marker import detect_marker
+from services.vision.pipeline import process_frame
+from shared.geometry import compose
+from shared.models import Models
+
+MODELS = Models()
+
+
+def test_overlay_marks_lines_and_the_five_points():
+    karel = (3.3, 1.4, math.radians(60))
+    img = render(karel, compose(karel, (0.45, 0.05, 0.2)), None, MODELS, rng=1)
+    before = img.copy()
+    det = detect_marker(img, MODELS.camera, MODELS.marker)
+    lines = detect_floor_lines(img, MODELS.camera)
+    out = draw_detections(img, lines, det)
+    assert np.array_equal(img, before)                       # input untouched
+    assert out.shape == img.shape + (3,) and out.dtype == np.uint8
+    u0, v0, u1, v1 = lines[0].segment_px
+    mid = out[int(round((v0 + v1) / 2)), int(round((u0 + u1) / 2))]
+    assert np.abs(mid.astype(int) - LINE_COLOUR).max() < 60
+    cu, cv = (int(round(c)) for c in det.centre)
+    assert np.abs(out[cv, cu].astype(int) - CENTRE_COLOUR).max() < 60
+    u, v = det.top
+    ring = out[int(round(v)) - 5:int(round(v)) + 6, int(round(u)) - 5:int(round(u)) + 6].reshape(-1, 3)
+    assert np.any(np.abs(ring.astype(int) - VERTEX_COLOUR).max(axis=1) < 40)
+
+
+def test_overlay_without_detections_is_the_frame_in_colour():
+    img = render((1.0, 1.0, 0.0), None, None, MODELS, rng=2)
+    out = draw_detections(img, [], None)
+    assert np.array_equal(out[..., 0], img) and np.array_equal(out[..., 2], img)
+    assert np.array_equal(draw_detections(out), out)
+
+
+def test_process_frame_runs_both_detectors():
+    karel = (3.3, 1.4, math.radians(60))
+    img = render(karel, compose(karel, (0.45, 0.05, 0.2)), None, MODELS, rng=1)
+    res = process_frame(img, MODELS)
+    assert res.marker == detect_marker(img, MODELS.camera, MODELS.marker)
+    assert len(res.exclude) == 1 and res.lines
+    assert process_frame(render(karel, None, None, MODELS, rng=1), MODELS).exclude == []
