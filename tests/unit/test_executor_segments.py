@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from services.executor.config import CONFIG, ExecutorConfig
+from services.executor.config import CONFIG, ExecutorConfig, ExecutorServiceConfig
 from services.executor.segments import MOVES, build_segments, infer_start, parse_action, pose_from_plan
 
 PLANNER_NAMES = ("humanoid_forward", "humanoid_backward", "humanoid_turn_right", "humanoid_turn_left",
@@ -110,7 +110,7 @@ def test_infer_start_keeps_what_the_first_step_does_not_move():
 
 
 def test_config_defaults_validate_and_bad_values_raise():
-    assert CONFIG is ExecutorConfig
+    assert CONFIG is ExecutorServiceConfig and ExecutorServiceConfig().control == ExecutorConfig()
     ExecutorConfig().validate()
     for change in ({"min_gap_s": 0.6}, {"rate_hz": 2.0}, {"drift_pos_m": 0.0}, {"time_margin": 0.9},
                    {"humanoid_settle_s": 0.1}, {"karel_min_speed_mps": 0.5}, {"max_replans": -1},

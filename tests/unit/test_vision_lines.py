@@ -144,3 +144,20 @@ def test_line_helpers():
     assert line_from_floor_points(np.array([1.0, -1.0]), np.array([1.0, 1.0])) == pytest.approx((1.0, 0.0))
     assert same_line((0.01, 0.3), (0.01, 0.3 - math.pi), 0.03, 0.01)   # the flip through ρ = 0
     assert not same_line((1.0, 0.3), (1.2, 0.3), 0.05, 0.01)
+
+
+def test_blurred_noisier_frames_still_meet_the_accuracy():
+    """Gaussian blur σ = 1 px and grey noise σ = 6 on top of the renderer."""
+    rng = np.random.default_rng(12)
+    errors = []
+    for i in range(25):
+        karel = (rng.uniform(0.3, 9.7), rng.uniform(0.3, 6.7), rng.uniform(-math.pi, math.pi))
+        img = cv2.GaussianBlur(render(karel, None, None, MODELS, rng=i, noise_std=6.0), (0, 0), 1.0)
+        tl = truth(karel)
+        for ln in detect_floor_lines(img, CAM):
+            _, err = nearest(tl, ln.rho_alpha)
+            assert err[0] <= GATE_RHO and err[1] <= GATE_ALPHA
+            errors.append(err)
+    e = np.array(errors)
+    assert len(e) >= 50
+    assert np.median(e[:, 0]) <= 0.01 and np.median(e[:, 1]) <= math.radians(0.5)

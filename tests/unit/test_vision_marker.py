@@ -155,3 +155,24 @@ def test_bgr_input_and_exclusion_box():
     rows, cols = np.nonzero(dark[: CAM.height_px - 1])
     body = (cols > 0.5 * (u0 + u1) - 200) & (cols < 0.5 * (u0 + u1) + 200) & (rows < 400)
     assert np.mean((cols[body] >= u0) & (cols[body] <= u1) & (rows[body] >= v0) & (rows[body] <= v1)) > 0.9
+
+
+def test_blurred_noisier_frames_still_meet_the_accuracy():
+    """A real lens blurs: Gaussian blur σ = 1 px and grey noise σ = 6 on top of the renderer."""
+    rng = np.random.default_rng(11)
+    errors, missed, n = [], 0, 0
+    for r, b, psi in list(_domain_poses(rng))[::4]:
+        karel = (rng.uniform(0.5, 9.5), rng.uniform(0.5, 6.5), rng.uniform(-math.pi, math.pi))
+        hp = place(karel, r, b, psi)
+        if viewing_angle(*relative_from_poses(karel, hp, CAM)) > MAX_VIEW:
+            continue
+        n += 1
+        img = cv2.GaussianBlur(render(karel, hp, models=MODELS, rng=n, noise_std=6.0), (0, 0), 1.0)
+        det = detect_marker(img, CAM, MARKER)
+        if det is None:
+            missed += 1
+            continue
+        f, g = features_from_poses(karel, hp, CAM, MARKER), det.features
+        errors.append(np.abs([g.h_I - f.h_I, g.u_I - f.u_I, g.l1 - f.l1, g.l2 - f.l2]))
+    assert n >= 70 and missed <= 0.01 * n
+    assert np.all(np.median(errors, axis=0) <= 1.0) and np.all(np.max(errors, axis=0) <= 3.0)
