@@ -1,6 +1,8 @@
 """Per-frame cost of the camera renderer and the vision detectors at 640×480.
 
-Run: ``python bench/bench_vision.py [--frames 200] [--seed 1]``. Frames show
+Run: ``python bench/bench_vision.py [--frames 200] [--seed 1]``; with
+``--sample docs/camera-sample.png`` it also writes the docs' sample frame with
+the detections drawn on it. Frames show
 Karel at random places on the 10 m × 7 m grid with the humanoid ahead inside
 the planner's constraints (distance 0.2–0.6 m, bearing and relative heading
 within ±45°) and the three planner-map obstacles. Prints the median and p95
@@ -15,13 +17,17 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.camera.render import render  # noqa: E402
+from services.vision.draw import draw_detections  # noqa: E402
+from services.vision.features import relative_from_poses, viewing_angle  # noqa: E402
 from services.vision.lines import detect_floor_lines  # noqa: E402
 from services.vision.marker import detect_marker, exclusion_box  # noqa: E402
+from services.vision.pipeline import process_frame  # noqa: E402
 from shared.geometry import compose  # noqa: E402
 from shared.models import Models  # noqa: E402
 
@@ -47,18 +53,33 @@ def timed(fn, *args, **kwargs):
     return result, (time.perf_counter() - t0) * 1e3
 
 
+def write_sample(path: str) -> None:
+    """The frame of docs/vision.md: Karel at (3.05, 1.35, 62°), the humanoid 0.5 m ahead."""
+    models = Models()
+    karel = (3.05, 1.35, math.radians(62))
+    hp = compose(karel, (models.camera.offset_m + 0.42, -0.06, math.radians(15)))
+    img = render(karel, hp, OBSTACLES, models, rng=1)
+    found = process_frame(img, models)
+    cv2.imwrite(path, draw_detections(img, found.lines, found.marker))
+    print(f"wrote {path}: {len(found.lines)} lines, marker {'found' if found.marker else 'not found'}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--supersample", type=int, default=3)
+    ap.add_argument("--sample", metavar="PNG", help="also write the docs' sample frame here")
     args = ap.parse_args()
+    if args.sample:
+        write_sample(args.sample)
     models = Models()
     cam = models.camera
     rng = np.random.default_rng(args.seed)
     times: dict[str, list[float]] = {"render": [], "marker": [], "lines": [], "lines (humanoid masked)": []}
-    detected = 0
+    detected = oblique = 0
     for karel, hp in poses(args.frames, rng):
+        oblique += viewing_angle(*relative_from_poses(karel, hp, cam)) > math.radians(60)
         img, t = timed(render, karel, hp, OBSTACLES, models, rng=rng, supersample=args.supersample)
         times["render"].append(t)
         det, t = timed(detect_marker, img, cam, models.marker)
@@ -70,7 +91,7 @@ def main() -> int:
         _, t = timed(detect_floor_lines, img, cam, line_width_m=models.floor.line_width_m, exclude=exclude)
         times["lines (humanoid masked)"].append(t)
     print(f"{args.frames} frames {cam.width_px}x{cam.height_px}, supersample {args.supersample}, "
-          f"marker found in {detected}")
+          f"marker found in {detected} ({oblique} seen > 60° off its normal; obstacles may hide others)")
     print(f"{'stage':26s} {'median ms':>10s} {'p95 ms':>8s}  target")
     ok = True
     for name, ts in times.items():

@@ -36,6 +36,7 @@ SCHEMAS: dict[str, dict[str, str]] = {
     "karel.lines": {
         "lines": "array[*,2]",       # rows (rho m, alpha rad) in Karel's frame
         "segments": "array[*,4]",    # image segments u1 v1 u2 v2 px, same order
+        "covs?": "array[*,2,2]",     # the detector's covariance of each (rho, alpha), m^2 and rad^2
     },
     "humanoid.marker": {
         "found": "bool",

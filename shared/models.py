@@ -160,6 +160,11 @@ class KarelModel:
     def rad_per_tick(self) -> float:
         return 2.0 * math.pi / self.ticks_per_rev
 
+    def wheel_speeds(self, v_mps: float, w_radps: float) -> tuple[float, float]:
+        """Right and left wheel speeds (rad/s) for body speeds (v, w): THESIS.md §3 inverted."""
+        half = w_radps * self.wheel_separation_m / 2
+        return (v_mps + half) / self.wheel_radius_right_m, (v_mps - half) / self.wheel_radius_left_m
+
 
 @dataclass(frozen=True)
 class HumanoidModel:

@@ -26,7 +26,6 @@ from services.executor.motion import HumanoidMotion, KarelLeg, Line, clamp
 from services.executor.segments import (Pose, Segment, build_segments, infer_start, pose_from_plan, pose_to_plan,
                                         read_steps)
 from services.ir.codes import IrCommand
-from services.mission.core import wheel_speeds
 from shared.geometry import wrap_scalar
 from shared.models import Models
 
@@ -265,7 +264,7 @@ class Executor:
                 log.warning("executor: karel %s timed out after %.2f s", seg.move, now - self._leg.started)
                 finished = True
             if not finished:
-                return wheel_speeds(v, w, self.models.karel)
+                return self.models.karel.wheel_speeds(v, w)
             self._phase, self._phase_since = "settle", now
         if now - self._phase_since >= self.cfg.karel_settle_s:
             self._end_segment(now, h, k)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from services.mission.config import LoopConfig
-from services.mission.core import SquareLoop, wheel_speeds
+from services.mission.core import SquareLoop
 from shared.runtime import Service, StatusPublisher, run
 
 
@@ -20,7 +20,7 @@ def main() -> None:
         t0 = time.monotonic()
         for now in svc.loop(cfg.rate_hz):
             v, w, state["leg"], state["lap"] = route.command(time.monotonic() - t0)
-            right, left = wheel_speeds(v, w, svc.models.karel)
+            right, left = svc.models.karel.wheel_speeds(v, w)
             cmd.put({"right_radps": right, "left_radps": left}, now)
             status.maybe_publish()
         cmd.put({"right_radps": 0.0, "left_radps": 0.0}, time.time_ns())

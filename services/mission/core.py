@@ -4,14 +4,6 @@ from __future__ import annotations
 
 import math
 from services.mission.config import LoopConfig
-from shared.models import KarelModel
-
-
-def wheel_speeds(v_mps: float, w_radps: float, model: KarelModel) -> tuple[float, float]:
-    """Right and left wheel speeds (rad/s) for body speeds (v, w), inverse of THESIS.md §3."""
-    b = model.wheel_separation_m
-    return ((v_mps + w_radps * b / 2) / model.wheel_radius_right_m,
-            (v_mps - w_radps * b / 2) / model.wheel_radius_left_m)
 
 
 class SquareLoop:

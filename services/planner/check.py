@@ -41,7 +41,7 @@ def check_plan(world: WorldMap, params: PlannerParams, plan: PlanResult, humanoi
     cost = 0.0
     for i, step in enumerate(plan.steps, 1):
         (hum0, kar0), (hum1, kar1) = configs[i - 1], configs[i]
-        problems, step_cost = _transition(world, params, step.action, hum0, kar0, hum1, kar1)
+        problems, step_cost = transition_problems(world, params, step.action, hum0, kar0, hum1, kar1)
         out += [f"step {i} ({step.action}): {msg}" for msg in problems]
         cost += step_cost
     final = configs[-1][0]
@@ -109,9 +109,14 @@ def lattice_step(theta_deg: float, step_deg: float) -> tuple[int, int]:
         n += 1
 
 
-def _transition(world: WorldMap, params: PlannerParams, action: str, hum0: Pose, kar0: Pose,
-                hum1: Pose, kar1: Pose) -> tuple[list[str], float]:
-    """Problems of one step and its cost (thesis 3.8)."""
+def transition_problems(world: WorldMap, params: PlannerParams, action: str, hum0: Pose, kar0: Pose,
+                        hum1: Pose, kar1: Pose) -> tuple[list[str], float]:
+    """What is wrong with one step (its end configurations aside) and its cost (thesis 3.8).
+
+    The step must be the named action: the named robot moved by its heading's
+    lattice step (or turned by ±Δθ in place), the other did not move, and the
+    mover's swept disc stays off the obstacles and off the other robot.
+    """
     p = params
     robot, _, move = action.partition("_")
     if robot not in ("humanoid", "karel") or move not in ("forward", "backward", "turn_right", "turn_left"):
@@ -192,8 +197,8 @@ def _segment_box_distance(ax: float, ay: float, bx: float, by: float, o) -> floa
 
 
 def _segment_enters_box(ax: float, ay: float, bx: float, by: float, o, shrink: float = TOL) -> bool:
-    """Does the segment reach the box shrunk by ``shrink`` on every side? (sampled-free:
-    the parametric interval of the segment inside both slabs is non-empty)."""
+    """Does the segment reach the box shrunk by ``shrink`` on every side? (The parameter
+    interval of the segment inside both slabs is not empty.)"""
     lo, hi = 0.0, 1.0
     for p0, p1, b0, b1 in ((ax, bx, o.x_min_m + shrink, o.x_max_m - shrink),
                            (ay, by, o.y_min_m + shrink, o.y_max_m - shrink)):

@@ -1,4 +1,8 @@
-"""Config of the planner process (``[services.planner]``)."""
+"""Config of the planner service (``[services.planner]``), units in the names.
+
+The map and the planner parameters come from the scenario file (its
+``[planner]`` table overrides services.planner.params.PlannerParams).
+"""
 
 from __future__ import annotations
 
@@ -8,13 +12,13 @@ from typing import Literal
 
 @dataclass(frozen=True)
 class PlannerServiceConfig:
-    scenario: str = ""               # map and planner parameters; "" = [run] scenario
-    heuristic: Literal["team", "euclidean", "zero"] = "team"
-    max_seconds: float = 10.0        # budget of one request
-    republish_s: float = 1.0         # the current plan is re-published this often (late joiners)
+    scenario: str = ""                      # scenario file; "" = the deployment's [run] scenario
+    heuristic: Literal["team", "euclidean"] = "team"
+    max_seconds: float = 5.0                # time budget of one plan request
+    republish_s: float = 1.0                # the current plan is re-published this often
 
     def validate(self) -> None:
-        if self.max_seconds <= 0 or self.republish_s <= 0:
+        if not (self.max_seconds > 0 and self.republish_s > 0):
             raise ValueError("max_seconds and republish_s must be positive")
 
 

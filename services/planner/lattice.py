@@ -138,7 +138,7 @@ class SoloSpace:
             src = (slice(max(0, -a), lat.nx - max(0, a)), slice(max(0, -b), lat.ny - max(0, b)))
             dst = (slice(max(0, a), lat.nx - max(0, -a)), slice(max(0, b), lat.ny - max(0, -b)))
             ok = self.free[src] & self.free[dst]
-            for o, c in zip(world.obstacles, clearance):
+            for o, c in zip(world.obstacles, clearance, strict=True):
                 # only a step starting within radius + step length of the obstacle can sweep into it
                 near = ok & (c[src] < radius_m + lat.step_length_m[t])
                 ok[near] = segment_rect_distance(x[src][near], y[src][near], x[dst][near], y[dst][near],

@@ -121,19 +121,21 @@ class PairTable:
         p, lat = self.params, self.lattice
         th, tr = lat.heading_rad[t_h], lat.heading_rad[t_r]
         dxm, dym = dx * lat.step_m, dy * lat.step_m
-        conditions = pair_conditions(dxm, dym, th, tr, p)
         d = dxm * math.cos(tr) + dym * math.sin(tr) - p.camera_offset_m
         e = dxm * math.sin(tr) - dym * math.cos(tr)
-        psi = math.degrees(float(wrap(th - tr)))
-        bearing = math.degrees(math.atan2(e, d))
+        psi = float(wrap(th - tr))
+        bearing = math.atan2(e, d)
         detail = {
             "distance": f"camera–marker distance {math.hypot(d, e):.3f} m outside [{p.d_min_m:g}, {p.d_max_m:g}] m",
-            "field of view": f"marker bearing {bearing:.1f}° beyond cam_fov_max {p.cam_fov_max_deg:g}°",
-            "marker angle": f"marker angle θ_H − θ_R = {psi:.1f}° beyond marker_angle_max {p.marker_angle_max_deg:g}°",
+            "field of view": f"marker bearing {math.degrees(bearing):.1f}° beyond cam_fov_max "
+                             f"{p.cam_fov_max_deg:g}°",
+            "marker angle": f"marker angle θ_H − θ_R = {math.degrees(psi):.1f}° beyond marker_angle_max "
+                            f"{p.marker_angle_max_deg:g}°",
             "no overlap": f"humanoid and Karel overlap (centres {math.hypot(dxm, dym):.3f} m apart)",
-            "view angle": f"view angle {float(wrap(math.radians(psi + bearing))) * 180 / math.pi:.1f}° "
-                          f"beyond view_angle_max {p.view_angle_max_deg}°",
+            "view angle": f"view angle {math.degrees(float(wrap(psi + bearing))):.1f}° beyond view_angle_max "
+                          f"{p.view_angle_max_deg}°",
         }
+        conditions = pair_conditions(dxm, dym, th, tr, p)
         return [detail[name] for name, good in conditions.items() if not bool(good)]
 
 

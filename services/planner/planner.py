@@ -53,7 +53,7 @@ class Problem:
 
     def __init__(self, world: WorldMap, params: PlannerParams):
         self.world, self.params = world, params
-        self._heuristics: dict[tuple[int, str], tuple[array, array, bytes]] = {}
+        self._heuristics: dict[tuple[Pose, str], tuple[array, array, bytes]] = {}
 
     @classmethod
     def of(cls, scenario: Scenario) -> Problem:
@@ -82,7 +82,7 @@ class Problem:
         dx, dy = dxi - g.pairs.radius, dyi - g.pairs.radius
         camera_dx = p.camera_offset_m * np.cos(np.array(lat.heading_rad))[tr]
         camera_dy = p.camera_offset_m * np.sin(np.array(lat.heading_rad))[tr]
-        for hi, hj in zip(*np.nonzero(near & g.humanoid.space.free)):
+        for hi, hj in zip(*np.nonzero(near & g.humanoid.space.free), strict=True):
             ki, kj = hi - dx, hj - dy
             inside = (ki >= 0) & (ki < lat.nx) & (kj >= 0) & (kj < lat.ny)
             ki, kj, kt = ki[inside], kj[inside], tr[inside]
@@ -98,7 +98,7 @@ class Problem:
 
     def heuristic(self, goal: Pose, kind: Heuristic) -> tuple[array, array, bytes]:
         """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state."""
-        key = (self.graph.lattice.snap(goal), kind, goal.x_m, goal.y_m)
+        key = (goal, kind)
         if key not in self._heuristics:
             sets = self.goal_sets(goal)
             zeros = np.zeros(sets.humanoid.shape, dtype=np.int64)

@@ -21,8 +21,17 @@ from array import array
 from dataclasses import dataclass
 
 from services.planner.heuristic import INF
-from services.planner.team import (HUMANOID_BACKWARD, HUMANOID_FORWARD, HUMANOID_LEFT, HUMANOID_RIGHT,
-                                   KAREL_BACKWARD, KAREL_FORWARD, KAREL_LEFT, KAREL_RIGHT, TeamGraph)
+from services.planner.team import (
+    HUMANOID_BACKWARD,
+    HUMANOID_FORWARD,
+    HUMANOID_LEFT,
+    HUMANOID_RIGHT,
+    KAREL_BACKWARD,
+    KAREL_FORWARD,
+    KAREL_LEFT,
+    KAREL_RIGHT,
+    TeamGraph,
+)
 
 CHECK_CLOCK_EVERY = 512      # expansions between deadline checks
 HF, HB, HR, HL, KF, KB, KR, KL = (1 << a for a in range(8))     # PairTable.moves bits

@@ -18,17 +18,24 @@ Pipeline (pure function of one grey or BGR frame):
 3. **Hypotheses.** Segments are back-projected through the floor homography
    into K and grouped when their floor lines agree (both edges and the inside
    of a 2 cm line give one group).
-4. **Sub-pixel refinement.** Along each hypothesis, grey profiles across the
-   line are sampled at full resolution; at each, the dark bump's centre is
-   the midpoint of its two half-depth crossings (so a wide line gives the
-   centre line between its two edges). A sample counts only if it looks like
-   a floor line: light floor of equal brightness on both sides, enough
-   depth, and a width matching the image width of a ``line_width_m`` strip
-   at that place (predicted through the homography). This rejects the
-   rhombus's edges, box edges and the like. A robust straight-line fit to the
-   centres, back-projected to the floor at its two ends, gives (ρ, α).
-5. **Merging.** Lines that agree within ``merge_rho_m`` and ``merge_alpha_deg``
-   are one physical line; the best supported is kept.
+4. **Sub-pixel refinement** (:mod:`services.vision.line_profiles`). Along
+   each hypothesis, grey profiles across the line are sampled at full
+   resolution; at each, the dark bump's centre is the midpoint of its two
+   half-depth crossings (so a wide line gives the centre line between its
+   two edges). A sample counts only if it looks like a floor line: light
+   floor of equal brightness on both sides, enough depth, and a width
+   matching the image width of a ``line_width_m`` strip at that place
+   (predicted through the homography). This rejects the rhombus's edges, box
+   edges and the like. Pass 1 probes every third position of all hypotheses
+   in one batch and drops the ones that are not lines; pass 2 re-centres the
+   profiles on the pass-1 line and samples every ``step_px``. A robust
+   straight-line fit to the centres, back-projected to the floor at its two
+   ends, gives (ρ, α).
+5. **Gates and merging.** A fit must have a small residual and an estimated
+   σ_ρ ≤ ``max_sigma_rho_m`` and σ_α ≤ ``max_sigma_alpha_deg`` (short or far
+   lines fail); the covariance is returned with the line for the filter.
+   Lines that agree within ``merge_rho_m`` and ``merge_alpha_deg`` are one
+   physical line; the best supported is kept.
 """
 
 from __future__ import annotations

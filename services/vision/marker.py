@@ -4,25 +4,26 @@ Pipeline (pure function of one grey or BGR frame):
 
 1. **Candidates.** The frame is halved (area average), Otsu-thresholded for
    dark pixels, and the outer contours (``RETR_CCOMP``, so a rhombus inside the
-   patch inside the dark body is found) with a plausible area are reduced to
-   polygons (``approxPolyDP``). Convex quadrilaterals not touching the image
-   border are kept.
-2. **Edge fitting.** For each of the four edges, grey profiles are sampled
-   across the edge (bilinear, full resolution) and the point where the grey
-   rises through the mid level between the rhombus (dark) and the patch
-   (light) is located to sub-pixel; a total-least-squares line is fitted to
-   these points (the thesis's Hough lines of the rhombus's edges, replaced by a
-   sub-pixel line fit seeded by the contour). Two passes: the second restarts
-   from the vertices of the first.
+   patch inside the dark body is found) with a plausible area that reduce to
+   a convex quadrilateral (``approxPolyDP``) and do not touch the image border
+   are kept. Their coarse vertices are the contour's extreme points.
+2. **Edge fitting.** Across each of the four edges, grey profiles are sampled
+   (bilinear, full resolution) and the point where the grey rises through the
+   mid level between the rhombus (dark) and the patch (light) is located to
+   sub-pixel; a total-least-squares line is fitted to these points. This
+   stands for the thesis's Hough lines of the rhombus's edges: the same four
+   straight lines, found to sub-pixel instead of to an accumulator's bins.
+   Three passes, each from the vertices of the one before.
 3. **Vertices.** Adjacent edge lines intersect at the four vertices; the
    diagonals top–bottom and left–right intersect at the fifth point.
 4. **Checks** (anything failing gives no detection, never a guess): the
    vertical diagonal within 20° of vertical and the horizontal one within 25°
-   of horizontal, opposite edges parallel within 12°, the intersection near
-   the middle of each diagonal, edge-fit residuals below 0.6 px, a uniform dark
-   inside and a uniform light ring (the patch) around it with at least
-   ``min_contrast`` grey levels between them, and every vertex at least
-   ``border_px`` inside the image (a marker cut by the border is rejected).
+   of horizontal, opposite edges within 20° of parallel, h_I/l_I between half
+   and five times Dv/Dh, the intersection near the middle of each diagonal,
+   edge-fit residuals below 0.6 px, a uniform dark inside and a uniform light
+   ring (the patch) around it with at least ``min_contrast`` grey levels
+   between them, and every vertex at least ``border_px`` inside the image (a
+   marker cut by the border is rejected).
 
 Features (pixels): ``h_I`` = |top − bottom|; ``u_I`` = u(centre) − c_u;
 ``l1`` = u(centre) − u(left); ``l2`` = u(right) − u(centre), see

@@ -1,0 +1,151 @@
+"""Thesis section 4.1 in simulation: Karel's three localization systems compared.
+
+The 10 m × 7 m map with its 1 m floor grid; Karel drives a closed loop that
+passes (6.5, 4.5) (driven from ground truth, so that every estimator sees the
+same trajectory); the encoder ticks and the camera frames feed, in the same
+order as on the bus, the EKF, odometry only and geometric correction. The
+floor lines come from the rendering camera through the real vision code.
+Run "disturbed" repeats it with the wheel slip variance ten times larger within
+``zone_radius_m`` of (6.5, 4.5) (THESIS.md §5's robustness test).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from experiments import metrics
+from experiments.rig import Frame, Rig, Tick, stamp_s
+from experiments.routes import WaypointDriver
+from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
+from services.karel_ekf.config import KarelEKFConfig
+from services.karel_ekf.ekf import KarelEKF
+from services.vision.pipeline import process_frame
+from services.world.config import Disturbance, WorldConfig
+from shared.arena import floor_area
+from shared.models import Models
+
+METHODS = ("ekf", "geometric", "odometry")
+ROUTE = [(1.5, 1.5), (8.5, 1.5), (8.5, 4.5), (1.5, 4.5), (1.5, 1.5)]   # the top leg passes (6.5, 4.5)
+
+
+@dataclass(frozen=True)
+class Setup:
+    seed: int = 7
+    speed_mps: float = 0.3
+    zone_centre_m: tuple[float, float] = (6.5, 4.5)
+    zone_radius_m: float = 0.75
+    zone_variance_factor: float = 10.0
+    max_duration_s: float = 200.0
+    world: WorldConfig = field(default_factory=lambda: WorldConfig(karel_start=(1.5, 1.5, 0.0),
+                                                                   humanoid_start=(9.5, 6.5, 0.0)))
+    ekf: KarelEKFConfig = field(default_factory=lambda: KarelEKFConfig(initial_x_m=1.5, initial_y_m=1.5))
+
+
+@dataclass
+class Trace:
+    """Per wheel sample: time, truth, each method's estimate, the EKF covariance, in the zone or not."""
+    t: list[float] = field(default_factory=list)
+    truth: list[np.ndarray] = field(default_factory=list)
+    est: dict[str, list[np.ndarray]] = field(default_factory=lambda: {m: [] for m in METHODS})
+    cov: list[np.ndarray] = field(default_factory=list)
+    in_zone: list[bool] = field(default_factory=list)
+    frames: int = 0
+    lines: int = 0
+    ekf_status: dict = field(default_factory=dict)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"t": np.array(self.t), "truth": np.array(self.truth), "cov": np.array(self.cov),
+                "in_zone": np.array(self.in_zone), **{m: np.array(v) for m, v in self.est.items()}}
+
+
+def simulate(setup: Setup, models: Models, disturbed: bool, log_to=None) -> Trace:
+    """One run; ``log_to(name, stamp_ns, body)`` receives what the bus would carry (for Rerun)."""
+    zone = Disturbance(centre_m=setup.zone_centre_m, radius_m=setup.zone_radius_m if disturbed else 0.0,
+                       slip_variance_factor=setup.zone_variance_factor)
+    rig = Rig(models, replace(setup.world, disturbance=zone), floor_area(models), setup.seed, render_humanoid=False)
+    filters = {"ekf": KarelEKF(setup.ekf, models.floor, models.karel),
+               "odometry": OdometryOnly(setup.ekf, models.floor, models.karel),
+               "geometric": GeometricCorrection(setup.ekf, models.floor, models.karel)}
+    driver = WaypointDriver(ROUTE, setup.speed_mps)
+
+    def control(_t: float, world) -> None:
+        world.set_wheel_speeds(*models.karel.wheel_speeds(*driver.command(world.karel)))
+
+    trace, last = Trace(), None
+    per_tick = models.karel.rad_per_tick
+    for ev in rig.run(setup.max_duration_s, control):
+        if isinstance(ev, Tick):
+            if last is not None:
+                d_r, d_l = (ev.right - last.right) * per_tick, (ev.left - last.left) * per_tick
+                for f in filters.values():
+                    f.predict(ev.stamp_ns, d_r, d_l)
+                truth = rig.world.karel.copy()
+                trace.t.append(stamp_s(ev.stamp_ns))
+                trace.truth.append(truth)
+                for name, f in filters.items():
+                    trace.est[name].append(f.mu)
+                trace.cov.append(filters["ekf"].Sigma)
+                trace.in_zone.append(zone.radius_m > 0 and math.hypot(truth[0] - zone.centre_m[0],
+                                                                      truth[1] - zone.centre_m[1]) < zone.radius_m)
+                if log_to:
+                    log_to("truth_karel", ev.stamp_ns, {"pose": truth})
+                    for key, name in (("karel_pose", "ekf"), ("karel_pose_odom", "odometry"),
+                                      ("karel_pose_geometric", "geometric")):
+                        cov = filters[name].Sigma
+                        log_to(key, ev.stamp_ns, {"pose": filters[name].mu, "cov": cov if cov is not None else np.zeros((3, 3))})
+            last = ev
+            if driver.done:
+                break
+        elif isinstance(ev, Frame):
+            found = process_frame(ev.image, models)
+            z = [ln.rho_alpha for ln in found.lines]
+            trace.frames += 1
+            trace.lines += len(z)
+            if z:
+                for f in filters.values():
+                    f.update_lines(ev.stamp_ns, z)
+            if log_to:
+                log_to("image", ev.stamp_ns, {"encoding": "mono8", "width": ev.image.shape[1],
+                                              "height": ev.image.shape[0], "data": ev.image.tobytes()})
+                log_to("lines", ev.stamp_ns, {"lines": np.array(z).reshape(-1, 2),
+                                              "segments": np.array([ln.segment_px for ln in found.lines]).reshape(-1, 4)})
+    trace.ekf_status = filters["ekf"].status()
+    return trace
+
+
+def recovery_s(a: dict[str, np.ndarray], method: str, threshold_m: float) -> float | None:
+    """Seconds from leaving the zone (last exit) until the error stays under ``threshold_m``."""
+    zone = a["in_zone"]
+    if not zone.any():
+        return None
+    exit_i = int(np.nonzero(zone)[0][-1]) + 1
+    err, _ = metrics.errors(a[method], a["truth"])
+    above = np.nonzero(err[exit_i:] >= threshold_m)[0]
+    if len(above) == 0:
+        return 0.0
+    last_above = exit_i + int(above[-1])
+    return float(a["t"][min(last_above + 1, len(a["t"]) - 1)] - a["t"][exit_i])
+
+
+def evaluate(trace: Trace) -> dict:
+    a = trace.arrays()
+    out = {m: metrics.summary(a[m], a["truth"]) for m in METHODS}
+    nees = metrics.nees(a["ekf"], a["cov"], a["truth"])
+    # consecutive samples are strongly correlated: the bounds use one independent sample per
+    # camera frame interval... conservatively per second of driving
+    n_ind = max(1, int(a["t"][-1] - a["t"][0]))
+    lo, hi = metrics.nees_bounds(n_ind)
+    out["ekf"].update(nees_mean=float(nees.mean()), nees_bounds_95=[lo, hi], nees_independent_samples=n_ind)
+    out["duration_s"] = float(a["t"][-1] - a["t"][0])
+    out["distance_m"] = float(np.sum(np.hypot(*np.diff(a["truth"][:, :2], axis=0).T)))
+    out["frames"], out["lines_detected"] = trace.frames, trace.lines
+    out["ekf_counters"] = {k: v for k, v in trace.ekf_status.items() if isinstance(v, int)}
+    if a["in_zone"].any():
+        out["zone_time_s"] = float(a["in_zone"].sum() / 50.0)
+        for m in METHODS:
+            out[m]["recovery_to_0.10m_s"] = recovery_s(a, m, 0.10)
+    return out

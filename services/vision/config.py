@@ -1,0 +1,18 @@
+"""Config of the vision process (``[services.vision]``); the optics are ``[model.camera]``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    rate_hz: float = 100.0           # how often the image inbox is polled (latest frame wins)
+    max_range_m: float = 2.0         # floor lines are searched this far ahead (near floor only)
+
+    def validate(self) -> None:
+        if self.rate_hz <= 0 or self.max_range_m <= 0.3:
+            raise ValueError("rate_hz must be positive and max_range_m above 0.3 m")
+
+
+CONFIG = VisionConfig
