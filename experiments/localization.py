@@ -149,3 +149,80 @@ def evaluate(trace: Trace) -> dict:
         for m in METHODS:
             out[m]["recovery_to_0.10m_s"] = recovery_s(a, m, 0.10)
     return out
+
+
+def setup_from_deploy(path: str | Path, seed: int | None = None) -> tuple[Setup, Models]:
+    """The experiment on a deployment's models, world noise and filter tuning."""
+    from services.karel_ekf.config import EstimatorConfig
+    from shared.runtime import Deployment
+
+    dep = Deployment.load(path)
+    world = replace(dep.service_config("world", WorldConfig), karel_start=(1.5, 1.5, 0.0),
+                    humanoid_start=(9.5, 6.5, 0.0))
+    ekf = replace(dep.service_config("karel_ekf", EstimatorConfig).filter, initial_x_m=1.5, initial_y_m=1.5,
+                  initial_theta_deg=0.0)
+    return Setup(seed=dep.run.seed if seed is None else seed, world=world, ekf=ekf), dep.model
+
+
+def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | None = None,
+        max_duration_s: float | None = None) -> dict:
+    """Both runs, figures, tables and recordings into ``out``; returns the metrics."""
+    import rerun as rr
+
+    from experiments import report
+    from services.recorder.core import RerunLogger
+    from shared.codec import Message
+    from shared.keys import KEYS, Keys
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    setup, models = setup_from_deploy(deploy, seed)
+    if max_duration_s is not None:
+        setup = replace(setup, max_duration_s=max_duration_s)
+    keys = Keys()
+    results, arrays = {}, {}
+    for run_name, disturbed in (("normal", False), ("disturbed", True)):
+        rec = rr.RecordingStream("tandem", recording_id=f"localization-{run_name}-{setup.seed}")
+        rec.save(out / f"localization-{run_name}.rrd")
+        logger = RerunLogger(rec, keys, models, floor_area(models))
+        frames = [0]
+
+        def log_to(name: str, stamp_ns: int, body: dict) -> None:
+            if name == "image":
+                frames[0] += 1
+                if frames[0] % 3:
+                    return
+            logger.handle(getattr(keys, name), Message(KEYS[name][1], stamp_ns, "world", 0, body))
+
+        trace = simulate(setup, models, disturbed, log_to)
+        rec.flush()
+        rec.disconnect()
+        results[run_name] = evaluate(trace)
+        arrays[run_name] = trace.arrays()
+
+    zone = (*setup.zone_centre_m, setup.zone_radius_m)
+    for run_name, a in arrays.items():
+        series = {"truth": a["truth"][:, :2], "ekf": a["ekf"][:, :2], "geometric": a["geometric"][:, :2],
+                  "odometry": a["odometry"][:, :2]}
+        report.paths_figure(out / f"localization-{run_name}-map.png",
+                            f"Karel's localization, {run_name} run (seed {setup.seed})", series, floor=models.floor,
+                            zone=zone if run_name == "disturbed" else None,
+                            styles={"truth": "-", "ekf": "--", "geometric": ":", "odometry": "-."})
+        errs = {m: metrics.errors(a[m], a["truth"])[0] for m in METHODS}
+        report.error_figure(out / f"localization-{run_name}-error.png",
+                            f"Position error against time, {run_name} run", a["t"] - a["t"][0], errs,
+                            shade=a["in_zone"], log=True)
+    header = ["run", "method", "position RMSE (m)", "max (m)", "final (m)", "heading RMSE (°)",
+              "back under 0.10 m after the zone (s)"]
+    rows = [[r, m, res[m]["position_rmse_m"], res[m]["position_max_m"], res[m]["position_final_m"],
+             res[m]["heading_rmse_deg"], res[m].get("recovery_to_0.10m_s")]
+            for r, res in results.items() for m in METHODS]
+    ekf = results["normal"]["ekf"]
+    notes = [f"Seed {setup.seed}; {results['normal']['distance_m']:.1f} m driven in {results['normal']['duration_s']:.0f} s; "
+             f"{results['normal']['frames']} camera frames, {results['normal']['lines_detected']} floor lines detected.",
+             f"EKF average NEES {ekf['nees_mean']:.2f} (95% bounds {ekf['nees_bounds_95'][0]:.2f}–"
+             f"{ekf['nees_bounds_95'][1]:.2f} for {ekf['nees_independent_samples']} independent samples, one per second).",
+             f"Disturbed run: wheel slip variance x{setup.zone_variance_factor:g} within {setup.zone_radius_m} m of "
+             f"{setup.zone_centre_m}, {results['disturbed'].get('zone_time_s', 0):.1f} s inside the zone."]
+    report.write_tables(out, "localization-metrics", header, rows, {"seed": setup.seed, **results}, notes)
+    return results

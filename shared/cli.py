@@ -169,6 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_keys)
 
     sub.add_parser("plan", help="plan a scenario (tandem plan --help)", add_help=False)
+    sub.add_parser("experiment", help="run a thesis experiment (tandem experiment --help)", add_help=False)
     return p
 
 
@@ -177,6 +178,10 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging("tandem", logging.INFO)
     if argv[:1] == ["plan"]:
         return cmd_plan(argv[1:])
+    if argv[:1] == ["experiment"]:
+        from experiments.cli import main as experiment_main
+
+        return experiment_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -1,0 +1,23 @@
+"""``tandem experiment NAME --out DIR``: the thesis's experiments in simulation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="tandem experiment", description=__doc__)
+    p.add_argument("name", choices=["localization", "humanoid"])
+    p.add_argument("--out", required=True, help="folder for figures, tables and recordings")
+    p.add_argument("--deploy", default="deploy/sim.toml", help="models, noise and filter tuning")
+    p.add_argument("--seed", type=int, default=None, help="default: the deploy file's [run] seed")
+    args = p.parse_args(argv)
+    if args.name == "localization":
+        from experiments.localization import run
+    else:
+        from experiments.humanoid import run
+    results = run(args.out, args.deploy, args.seed)
+    print(json.dumps(results, indent=2))
+    print(f"figures, tables and recordings in {args.out}")
+    return 0

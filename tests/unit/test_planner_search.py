@@ -1,0 +1,248 @@
+"""Planning: the thesis scenarios, bad requests, budgets, the result's JSON, the CLI and the checker."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from services.planner import (InvalidRequest, PlannerParams, PlanResult, Pose, Problem, Step, WorldMap,
+                              check_plan, load_scenario, plan, plan_scenario)
+from services.planner.cli import main as cli_main
+from services.planner.heuristic import INF
+from services.planner.team import ACTIONS
+from services.planner.world import Obstacle
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+THESIS_COSTS = {"scenario1": 17.575364121, "scenario2": 20.740189992}
+
+
+def checked(problem: Problem, result: PlanResult, humanoid: Pose, karel: Pose, goal: Pose) -> PlanResult:
+    assert check_plan(problem.world, problem.params, result, humanoid, karel, goal) == []
+    return result
+
+
+def coarse(scenario, **changes):
+    """The scenario on a coarser lattice (0.1 m, 30° unless changed)."""
+    return dataclasses.replace(scenario, params=dataclasses.replace(scenario.params, **({"step_m": 0.1} | changes)))
+
+
+@pytest.fixture(scope="module", params=["scenario1", "scenario2"])
+def thesis(request):
+    scenario = load_scenario(DEPLOY / "scenarios" / f"{request.param}.toml")
+    problem = Problem.of(scenario)
+    result = plan_scenario(scenario, problem)
+    checked(problem, result, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal)
+    return request.param, scenario, problem, result
+
+
+@pytest.fixture(scope="module")
+def scenario1_coarse():
+    scenario = coarse(load_scenario(DEPLOY / "scenarios" / "scenario1.toml"))
+    return scenario, Problem.of(scenario)
+
+
+# --- the thesis scenarios at the thesis resolution ------------------------------------------------
+
+def test_thesis_scenario_is_solved_with_the_known_optimal_cost(thesis):
+    name, _, _, result = thesis
+    assert result.status == "ok" and result.reason == ""
+    assert result.cost == pytest.approx(THESIS_COSTS[name], abs=1e-6)
+    assert result.reopened == 0                      # the heuristic is consistent
+    counts = result.steps_per_robot()
+    assert counts["humanoid"] > 150 and counts["karel"] > 150
+
+
+def test_team_heuristic_is_consistent_along_the_plan(thesis):
+    _, scenario, problem, result = thesis
+    h_humanoid, h_karel, goal = problem.heuristic(scenario.humanoid_goal, "team")
+    lat = problem.graph.lattice
+    states = [(lat.snap(result.humanoid_start), lat.snap(result.karel_start))]
+    states += [(lat.snap(s.humanoid), lat.snap(s.karel)) for s in result.steps]
+    h = [(h_humanoid[a] + h_karel[b]) * 1e-9 for a, b in states]
+    for i, step in enumerate(result.steps):
+        cost = problem.graph.action_cost(ACTIONS.index(step.action), *states[i])
+        assert h[i] <= cost + h[i + 1] + 1e-9
+    assert h[-1] == 0.0 and goal[states[-1][0]]
+    # h counts in integer nano-units; the plan's cost sums the float step costs
+    assert h[0] <= result.cost + 1e-6 and result.cost - h[0] < 0.1     # and strong: within 0.1 of the optimum
+
+
+def test_the_humanoid_goes_round_the_wall_in_scenario_1(thesis):
+    name, _, _, result = thesis
+    if name != "scenario1":
+        pytest.skip("scenario 1 only")
+    # O1 spans y ∈ [0, 3.5]: the only way from x = 0.2 to x = 5 is over its top
+    assert max(s.humanoid.y_m for s in result.steps) > 3.5 + 0.12
+    assert result.steps[-1].humanoid.theta_deg == -90.0
+
+
+# --- bad requests ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("humanoid, karel, message", [
+    (Pose(2.1, 1.0, 0.0), Pose(1.7, 1.0, 0.0), "start invalid: humanoid collides with obstacle O1"),
+    (Pose(1.0, 1.0, 90.0), Pose(0.1, 1.0, 0.0), "start invalid: karel collides with the map border"),
+    (Pose(1.0, 1.0, 90.0), Pose(1.0, 0.2, 90.0), "camera–marker distance 0.720 m outside"),
+    (Pose(1.0, 1.0, -90.0), Pose(1.0, 0.6, 90.0), "marker angle"),
+    (Pose(1.0, 1.0, 0.0), Pose(1.0, 0.6, 0.0), "marker bearing"),
+    (Pose(1.0, 1.0, 90.0), Pose(9.0, 0.6, 90.0), r"start invalid: karel at \(9, 0.6\) is outside the map"),
+])
+def test_invalid_start_names_the_robot_and_constraint(scenario1_coarse, humanoid, karel, message):
+    scenario, problem = scenario1_coarse
+    with pytest.raises(InvalidRequest, match=message):
+        plan(problem, humanoid, karel, scenario.humanoid_goal)
+
+
+@pytest.mark.parametrize("goal, reason", [
+    (Pose(5.0, 2.7, 0.0), "goal infeasible: no humanoid pose within 0.05 m of (5, 2.7) at heading 0°"),
+    (Pose(0.2, 3.0, 0.0), "goal infeasible: no valid place for Karel to watch the humanoid"),
+    (Pose(8.0, 1.0, 0.0), r"goal infeasible: \(8, 1\) is outside the map"),
+])
+def test_infeasible_goal_is_no_path(scenario1_coarse, goal, reason):
+    scenario, problem = scenario1_coarse
+    result = plan(problem, scenario.humanoid_start, scenario.karel_start, goal)
+    assert result.status == "no path"
+    assert result.reason.startswith(reason.replace("\\", "")) or reason in result.reason
+    assert result.steps == () and result.cost is None
+
+
+WALLED = WorldMap(0.0, 3.0, 0.0, 2.0, "walled", (Obstacle("wall", 1.4, 1.6, 0.0, 2.0),))
+WALLED_PARAMS = PlannerParams(step_m=0.1, step_deg=45.0)
+
+
+def test_goal_behind_a_wall_is_unreachable_at_once_with_the_team_heuristic():
+    problem = Problem(WALLED, WALLED_PARAMS)
+    result = plan(problem, Pose(0.5, 1.0, 0.0), Pose(0.1 + 0.1, 1.0, 0.0), Pose(2.5, 1.0, 0.0))
+    assert result.status == "no path"
+    assert result.reason == "goal unreachable: the humanoid alone cannot reach it from its start"
+    assert result.expansions == 0
+
+
+def test_goal_behind_a_wall_exhausts_the_open_list_without_a_heuristic():
+    problem = Problem(WALLED, WALLED_PARAMS)
+    result = plan(problem, Pose(0.5, 1.0, 0.0), Pose(0.2, 1.0, 0.0), Pose(2.5, 1.0, 0.0), heuristic="zero")
+    assert result.status == "no path"
+    assert result.reason.startswith("goal unreachable: open list empty after ")
+    assert result.expansions > 100
+
+
+def test_expansion_budget(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    result = plan_scenario(scenario, problem, max_expansions=50)
+    assert (result.status, result.reason, result.expansions) == ("no path", "budget exhausted after 50 expansions", 50)
+
+
+def test_time_budget(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    result = plan_scenario(scenario, problem, heuristic="zero", max_seconds=0.0)
+    assert result.status == "no path"
+    assert result.reason == "budget exhausted after 512 expansions (time limit)"
+
+
+def test_start_at_the_goal_is_an_empty_plan(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    result = plan(problem, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_start)
+    assert (result.status, result.cost, result.steps) == ("ok", 0.0, ())
+
+
+def test_off_lattice_start_is_snapped(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    humanoid, karel = Pose(0.23, 0.52, 80.0), Pose(0.19, 0.18, 95.0)
+    result = plan(problem, humanoid, karel, scenario.humanoid_goal)
+    assert result.humanoid_start == Pose(0.2, 0.5, 90.0) and result.karel_start == Pose(0.2, 0.2, 90.0)
+    checked(problem, result, humanoid, karel, scenario.humanoid_goal)
+
+
+# --- the result -----------------------------------------------------------------------------------
+
+def test_json_of_a_plan(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    result = plan_scenario(scenario, problem)
+    data = json.loads(json.dumps(result.to_json()))
+    assert {"status", "cost", "expansions", "seconds", "reason", "steps", "steps_per_robot"} <= set(data)
+    assert data["status"] == "ok" and data["cost"] == pytest.approx(result.cost)
+    assert data["steps_per_robot"]["humanoid"] + data["steps_per_robot"]["karel"] == len(data["steps"])
+    first = data["steps"][0]
+    assert first["action"] in ACTIONS and len(first["humanoid"]) == 3 and len(first["karel"]) == 3
+    assert data["steps"][-1]["humanoid"] == result.steps[-1].humanoid.as_list()
+
+
+def test_json_of_no_path(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    data = json.loads(json.dumps(plan_scenario(scenario, problem, max_expansions=5).to_json()))
+    assert (data["status"], data["cost"], data["steps"]) == ("no path", None, [])
+    assert data["reason"] == "budget exhausted after 5 expansions"
+
+
+# --- the checker ------------------------------------------------------------------------------
+
+def test_checker_flags_tampered_plans(scenario1_coarse):
+    scenario, problem = scenario1_coarse
+    result = plan_scenario(scenario, problem)
+    args = (scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal)
+
+    def problems(**changes) -> list[str]:
+        return check_plan(problem.world, problem.params, dataclasses.replace(result, **changes), *args)
+
+    steps = list(result.steps)
+    i = next(n for n, s in enumerate(steps) if s.action == "humanoid_forward")
+    jump = dataclasses.replace(steps[i].humanoid, x_m=steps[i].humanoid.x_m + 0.1)
+    assert any("moved by" in p for p in problems(steps=tuple(steps[:i] + [dataclasses.replace(steps[i], humanoid=jump)])))
+    both = dataclasses.replace(steps[i], karel=steps[i - 1].karel if i else result.karel_start)
+    both = dataclasses.replace(both, karel=dataclasses.replace(both.karel, y_m=both.karel.y_m + 0.1))
+    assert any("the other robot moved too" in p for p in problems(steps=tuple(steps[:i] + [both] + steps[i + 1:])))
+    assert any(p.startswith("cost: reported") for p in problems(cost=result.cost + 0.01))
+    assert any(p.startswith("goal:") for p in problems(steps=tuple(steps[:-3])))
+    renamed = [dataclasses.replace(steps[0], action="humanoid_jump")] + steps[1:]
+    assert any("unknown action" in p for p in problems(steps=tuple(renamed)))
+    wrong_way = [dataclasses.replace(steps[i], action="humanoid_backward")]
+    assert any("moved by" in p for p in problems(steps=tuple(steps[:i] + wrong_way + steps[i + 1:])))
+
+
+def test_checker_sees_a_step_through_a_thin_wall():
+    world = WorldMap(0.0, 2.0, 0.0, 2.0, "wall", (Obstacle("W", 1.02, 1.03, 0.0, 1.2),))
+    p = PlannerParams(step_m=0.1, step_deg=90.0, humanoid_radius_m=0.01, karel_radius_m=0.01)
+    hum0, kar0 = Pose(1.0, 0.5, 0.0), Pose(0.6, 0.5, 0.0)
+    hum1 = Pose(1.1, 0.5, 0.0)
+    fake = PlanResult("ok", "", 0.1, 1, 0.0, hum0, kar0, hum1, (Step("humanoid_forward", hum1, kar0),))
+    violations = check_plan(world, p, fake, hum0, kar0, hum1)
+    assert "step 1 (humanoid_forward): the humanoid sweeps into obstacle W" in violations
+    assert "configuration 1: line of sight crosses obstacle W" in violations
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+def coarse_scenario_file(tmp_path: Path, extra: str = "") -> Path:
+    text = (DEPLOY / "scenarios" / "scenario2.toml").read_text()
+    text = text.replace('map = "../maps/thesis.toml"', f'map = "{DEPLOY / "maps" / "thesis.toml"}"')
+    path = tmp_path / "coarse.toml"
+    path.write_text(text + "step_m = 0.1\n" + extra)
+    return path
+
+
+def test_cli_prints_the_plan(tmp_path, capsys):
+    assert cli_main([str(coarse_scenario_file(tmp_path))]) == 0
+    out = capsys.readouterr().out
+    assert "status     ok" in out and "steps      humanoid " in out and "expansions " in out
+
+
+def test_cli_json_and_plot(tmp_path, capsys):
+    png = tmp_path / "plan.png"
+    assert cli_main([str(coarse_scenario_file(tmp_path)), "--json", "--plot", str(png)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["status"] == "ok" and data["steps"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_no_path_and_bad_file(tmp_path, capsys):
+    assert cli_main([str(coarse_scenario_file(tmp_path)), "--max-expansions", "3"]) == 1
+    assert "budget exhausted after 3 expansions" in capsys.readouterr().out
+    bad = coarse_scenario_file(tmp_path, "K9 = 1.0\n")
+    assert cli_main([str(bad)]) == 2
+    assert "coarse.toml: planner: unknown key 'K9'" in capsys.readouterr().err
+
+
+def test_unreachable_sentinel_is_far_above_real_costs():
+    assert INF * 1e-9 > 1e5
