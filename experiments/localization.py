@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments import metrics
+from services.camera.config import CameraConfig
 from experiments.rig import Frame, Rig, Tick, stamp_s
 from experiments.routes import WaypointDriver
 from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
@@ -40,6 +41,7 @@ class Setup:
     zone_radius_m: float = 0.75
     zone_variance_factor: float = 10.0
     max_duration_s: float = 200.0
+    camera: CameraConfig = field(default_factory=CameraConfig)
     world: WorldConfig = field(default_factory=lambda: WorldConfig(karel_start=(1.5, 1.5, 0.0),
                                                                    humanoid_start=(9.5, 6.5, 0.0)))
     ekf: KarelEKFConfig = field(default_factory=lambda: KarelEKFConfig(initial_x_m=1.5, initial_y_m=1.5))
@@ -66,7 +68,8 @@ def simulate(setup: Setup, models: Models, disturbed: bool, log_to=None) -> Trac
     """One run; ``log_to(name, stamp_ns, body)`` receives what the bus would carry (for Rerun)."""
     zone = Disturbance(centre_m=setup.zone_centre_m, radius_m=setup.zone_radius_m if disturbed else 0.0,
                        slip_variance_factor=setup.zone_variance_factor)
-    rig = Rig(models, replace(setup.world, disturbance=zone), floor_area(models), setup.seed, render_humanoid=False)
+    rig = Rig(models, replace(setup.world, disturbance=zone), floor_area(models), setup.seed, setup.camera,
+              render_humanoid=False)
     filters = {"ekf": KarelEKF(setup.ekf, models.floor, models.karel),
                "odometry": OdometryOnly(setup.ekf, models.floor, models.karel),
                "geometric": GeometricCorrection(setup.ekf, models.floor, models.karel)}
@@ -161,7 +164,8 @@ def setup_from_deploy(path: str | Path, seed: int | None = None) -> tuple[Setup,
                     humanoid_start=(9.5, 6.5, 0.0))
     ekf = replace(dep.service_config("karel_ekf", EstimatorConfig).filter, initial_x_m=1.5, initial_y_m=1.5,
                   initial_theta_deg=0.0)
-    return Setup(seed=dep.run.seed if seed is None else seed, world=world, ekf=ekf), dep.model
+    return Setup(seed=dep.run.seed if seed is None else seed, world=world, ekf=ekf,
+                 camera=dep.service_config("camera", CameraConfig)), dep.model
 
 
 def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | None = None,
@@ -185,13 +189,8 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
         rec = rr.RecordingStream("tandem", recording_id=f"localization-{run_name}-{setup.seed}")
         rec.save(out / f"localization-{run_name}.rrd")
         logger = RerunLogger(rec, keys, models, floor_area(models))
-        frames = [0]
 
         def log_to(name: str, stamp_ns: int, body: dict) -> None:
-            if name == "image":
-                frames[0] += 1
-                if frames[0] % 3:
-                    return
             logger.handle(getattr(keys, name), Message(KEYS[name][1], stamp_ns, "world", 0, body))
 
         trace = simulate(setup, models, disturbed, log_to)

@@ -38,9 +38,13 @@ def save(fig, path: Path) -> None:
 
 
 def paths_figure(path: Path, title: str, series: dict[str, np.ndarray], floor=None, arena=None,
-                 zone: tuple[float, float, float] | None = None, styles: dict[str, str] | None = None) -> None:
+                 zone: tuple[float, float, float] | None = None, styles: dict[str, str] | None = None,
+                 limits: tuple | None = None) -> None:
     fig, ax = plt.subplots(figsize=(8, 5.8))
     axes_map(ax, floor, arena)
+    if limits is not None:
+        ax.set_xlim(limits[0][0], limits[1][0])
+        ax.set_ylim(limits[0][1], limits[1][1])
     if zone is not None:
         ax.add_patch(plt.Circle(zone[:2], zone[2], color="#ffbb78", alpha=0.4, label="disturbance zone"))
     for name, xy in series.items():

@@ -6,7 +6,7 @@ yields sensor events in time order, exactly as the drivers would publish them:
 * ``Tick(stamp_ns, right, left)``: cumulative encoder counts at ``tick_hz``
   (the true wheel rotation quantized, as the sim wheel backend does);
 * ``Frame(stamp_ns, image, karel, humanoid)``: a rendered camera image at
-  ``camera_hz`` and the true poses it shows (for scoring only).
+  the camera's ``rate_hz`` and the true poses it shows (for scoring only).
 
 ``control(t_s, world)`` is called before every physics step to set the
 actuators (``world.set_wheel_speeds``, ``world.set_command``).
@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.camera.config import CameraConfig
 from services.camera.render import render
 from services.world.config import WorldConfig
 from services.world.core import World
@@ -46,13 +47,14 @@ class Frame:
 
 class Rig:
     def __init__(self, models: Models, world_cfg: WorldConfig, arena: Arena, seed: int,
-                 physics_hz: float = 100.0, tick_hz: float = 50.0, camera_hz: float = 15.0,
-                 noise_std: float = 2.0, render_humanoid: bool = True, supersample: int = 3):
+                 camera: CameraConfig | None = None, physics_hz: float = 100.0, tick_hz: float = 50.0,
+                 render_humanoid: bool = True):
         self.models, self.arena = models, arena
         self.world = World(world_cfg, models, arena, seed)
         self.rng = np.random.default_rng(seed + 1)
-        self.physics_hz, self.tick_hz, self.camera_hz = physics_hz, tick_hz, camera_hz
-        self.noise_std, self.render_humanoid, self.supersample = noise_std, render_humanoid, supersample
+        self.camera = camera or CameraConfig()
+        self.physics_hz, self.tick_hz, self.camera_hz = physics_hz, tick_hz, self.camera.rate_hz
+        self.render_humanoid = render_humanoid
         self.obstacles = [(o.x0, o.x1, o.y0, o.y1, arena.obstacle_height_m) for o in arena.obstacles]
 
     def counts(self) -> tuple[int, int]:
@@ -62,8 +64,9 @@ class Rig:
     def frame(self, stamp_ns: int) -> Frame:
         w = self.world
         hum = w.humanoid.copy() if self.render_humanoid else None
-        img = render(w.karel, hum, self.obstacles, self.models, rng=self.rng, noise_std=self.noise_std,
-                     supersample=self.supersample)
+        c = self.camera
+        img = render(w.karel, hum, self.obstacles, self.models, rng=self.rng, noise_std=c.noise_std,
+                     blur_px=c.blur_px, supersample=c.supersample)
         return Frame(stamp_ns, img, w.karel.copy(), w.humanoid.copy())
 
     def run(self, duration_s: float, control: Callable[[float, World], None]) -> Iterator[Tick | Frame]:

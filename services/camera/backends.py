@@ -48,7 +48,7 @@ class SimCamera:
             return None
         hpose = self._last_humanoid["pose"] if self._last_humanoid is not None else None
         img = render(karel["pose"], hpose, self.obstacles, self.models, rng=self.rng,
-                     noise_std=self.cfg.noise_std, supersample=self.cfg.supersample)
+                     noise_std=self.cfg.noise_std, blur_px=self.cfg.blur_px, supersample=self.cfg.supersample)
         return karel.stamp_ns, img
 
     def close(self) -> None:

@@ -11,7 +11,8 @@ class CameraConfig:
     backend: Literal["sim", "hardware"] = "sim"
     rate_hz: float = 15.0
     # sim backend
-    noise_std: float = 2.0           # grey levels
+    noise_std: float = 6.0           # grey levels (a webcam's sensor noise)
+    blur_px: float = 1.0             # Gaussian lens blur, sigma in pixels
     supersample: int = 3             # anti-aliasing factor of the renderer
     map_file: str = ""               # obstacles to render ("" = none)
     # hardware backend: anything cv2.VideoCapture opens
@@ -21,8 +22,8 @@ class CameraConfig:
     encoding: Literal["mono8", "bgr8", "jpeg"] = "mono8"
 
     def validate(self) -> None:
-        if self.rate_hz <= 0 or self.reconnect_s < 0 or self.supersample < 1 or self.noise_std < 0:
-            raise ValueError("rate_hz > 0, reconnect_s >= 0, supersample >= 1, noise_std >= 0")
+        if self.rate_hz <= 0 or self.reconnect_s < 0 or self.supersample < 1 or self.noise_std < 0 or self.blur_px < 0:
+            raise ValueError("rate_hz > 0, reconnect_s >= 0, supersample >= 1, noise_std >= 0, blur_px >= 0")
 
 
 CONFIG = CameraConfig

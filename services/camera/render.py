@@ -207,7 +207,7 @@ def _as_prisms(obstacles) -> list[Prism]:
 
 def render(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | None,
            obstacles: Sequence[Sequence[float]] | None = None, models: Models | None = None,
-           rng: np.random.Generator | int | None = None, noise_std: float = 2.0,
+           rng: np.random.Generator | int | None = None, noise_std: float = 2.0, blur_px: float = 0.0,
            supersample: int = 3, far_m: float = FAR_M) -> np.ndarray:
     """Render Karel's camera frame.
 
@@ -215,7 +215,8 @@ def render(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | None,
     None leaves the humanoid out. obstacles: (x0, x1, y0, y1[, height]) world
     rectangles in m (height 0.5 m by default). models: the physical models
     (defaults if None). rng: a numpy Generator or an int seed for the pixel
-    noise (None: seed 0, so a call is deterministic); ``noise_std`` in grey
+    noise (None: seed 0, so a call is deterministic); ``blur_px`` the sigma of a
+    Gaussian lens blur in pixels (0: none); ``noise_std`` in grey
     levels, 0 for none. Returns a (height_px, width_px) uint8 grey image.
     """
     models = models or Models()
@@ -247,6 +248,8 @@ def render(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | None,
     img = canvas.img
     if s > 1:
         img = cv2.resize(img, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
+    if blur_px > 0:  # the lens's point spread (Gaussian, sigma in pixels)
+        img = cv2.GaussianBlur(img, (0, 0), blur_px)
     if noise_std > 0:
         img = add_noise(img, noise_std, rng)
     return img

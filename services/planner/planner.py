@@ -8,7 +8,6 @@ sets and heuristics, so that re-planning towards the same goal is cheap.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from array import array
 from dataclasses import dataclass
@@ -18,7 +17,7 @@ from typing import Literal
 import numpy as np
 
 from services.planner.heuristic import INF, SoloCostToGo, chains_of, euclidean_lower_bound, to_lookup
-from services.planner.lattice import COST_UNIT, EPS_M
+from services.planner.lattice import EPS_M
 from services.planner.params import PlannerParams
 from services.planner.result import PlanResult, Step
 from services.planner.scenario import Pose, Scenario
@@ -123,15 +122,16 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
          max_seconds: float | None = None) -> PlanResult:
     """Plan the team from the start poses until the humanoid reaches ``humanoid_goal``.
 
-    Start poses are snapped to the nearest lattice pose. Raises InvalidRequest
-    when a start pose is outside the map or breaks a constraint; an infeasible
-    or unreachable goal or an exhausted budget gives status "no path" with the
-    reason. Budgets default to the parameters' max_expansions / max_seconds.
+    Poses are in the world frame W (metres, degrees). Start poses are snapped to
+    the nearest lattice pose. Raises InvalidRequest when a start pose is outside
+    the map or breaks a constraint; an infeasible or unreachable goal or an
+    exhausted budget gives status "no path" with the reason. The budgets
+    default to the parameters' max_expansions and max_seconds; the time
+    budget counts the whole call (building the graph and the heuristics too).
     """
-    t0 = time.perf_counter()
+    watch = _Stopwatch()
     params = problem.params
-    deadline = t0 + (params.max_seconds if max_seconds is None else max_seconds)
-    budget = params.max_expansions if max_expansions is None else max_expansions
+    deadline = watch.start + (params.max_seconds if max_seconds is None else max_seconds)
     for name, pose in (("humanoid", humanoid_start), ("karel", karel_start)):
         if not problem.world.contains(pose.x_m, pose.y_m):
             raise InvalidRequest(f"start invalid: {name} at ({pose.x_m:g}, {pose.y_m:g}) is outside the "
@@ -142,47 +142,60 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
     broken = graph.violations(h0, k0)
     if broken:
         raise InvalidRequest("start invalid: " + "; ".join(broken))
-    t_graph = time.perf_counter()
+    watch.lap("graph")
 
-    def result(status: str, reason: str, cost: float | None = None, steps: tuple[Step, ...] = (),
-               expansions: int = 0, reopened: int = 0, t_heuristic: float | None = None) -> PlanResult:
-        now = time.perf_counter()
-        t_h = now if t_heuristic is None else t_heuristic
-        if reason:
-            log.info("no path: %s", reason)
-        return PlanResult(status, reason, cost, expansions, now - t0, lat.pose(h0), lat.pose(k0), humanoid_goal,
-                          steps, heuristic, reopened,
-                          {"graph": t_graph - t0, "heuristic": t_h - t_graph, "search": now - t_h})
-
+    outcome = None
     if not problem.world.contains(humanoid_goal.x_m, humanoid_goal.y_m):
-        return result("no path", f"goal infeasible: ({humanoid_goal.x_m:g}, {humanoid_goal.y_m:g}) is outside "
-                                 f"the {problem.world.describe()}")
-    h_humanoid, h_karel, goal_mask = problem.heuristic(humanoid_goal, heuristic)
-    t_heuristic = time.perf_counter()
-    if 1 not in goal_mask:
-        return result("no path", _goal_infeasible(problem, humanoid_goal), t_heuristic=t_heuristic)
-    if h_humanoid[h0] >= INF or h_karel[k0] >= INF:
-        who = "humanoid" if h_humanoid[h0] >= INF else "Karel"
-        return result("no path", f"goal unreachable: the {who} alone cannot reach it from its start",
-                      t_heuristic=t_heuristic)
-    outcome = astar(graph, graph.encode(h0, k0), h_humanoid, h_karel, goal_mask, budget, deadline)
-    if outcome.path is None:
-        return result("no path", outcome.reason, expansions=outcome.expansions, reopened=outcome.reopened,
-                      t_heuristic=t_heuristic)
-    steps, cost, s = [], 0.0, graph.encode(h0, k0)
-    for action, s2 in outcome.path:
-        cost += graph.action_cost(action, *graph.decode(s))
-        h, k = graph.decode(s2)
-        steps.append(Step(ACTIONS[action], lat.pose(h), lat.pose(k)))
-        s = s2
-    assert math.isclose(cost, outcome.cost_units * COST_UNIT, rel_tol=1e-6, abs_tol=1e-6)
-    return result("ok", "", cost, tuple(steps), outcome.expansions, outcome.reopened, t_heuristic)
+        reason = (f"goal infeasible: ({humanoid_goal.x_m:g}, {humanoid_goal.y_m:g}) is outside the "
+                  f"{problem.world.describe()}")
+    else:
+        h_humanoid, h_karel, goal_mask = problem.heuristic(humanoid_goal, heuristic)
+        watch.lap("heuristic")
+        if 1 not in goal_mask:
+            reason = _goal_infeasible(problem, humanoid_goal)
+        elif h_humanoid[h0] >= INF or h_karel[k0] >= INF:
+            reason = (f"goal unreachable: the {'humanoid' if h_humanoid[h0] >= INF else 'Karel'} alone "
+                      f"cannot reach it from its start")
+        else:
+            budget = params.max_expansions if max_expansions is None else max_expansions
+            outcome = astar(graph, graph.encode(h0, k0), h_humanoid, h_karel, goal_mask, budget, deadline)
+            watch.lap("search")
+            reason = outcome.reason
+    steps: list[Step] = []
+    cost = None
+    if outcome is not None and outcome.path is not None:
+        cost, s = 0.0, graph.encode(h0, k0)
+        for action, s2 in outcome.path:
+            cost += graph.action_cost(action, *graph.decode(s))
+            h, k = graph.decode(s2)
+            steps.append(Step(ACTIONS[action], lat.pose(h), lat.pose(k)))
+            s = s2
+    else:
+        log.info("no path: %s", reason)
+    return PlanResult("no path" if reason else "ok", reason, cost,
+                      outcome.expansions if outcome else 0, watch.total(), lat.pose(h0), lat.pose(k0),
+                      humanoid_goal, tuple(steps), heuristic, outcome.reopened if outcome else 0, watch.laps)
 
 
 def plan_scenario(scenario: Scenario, problem: Problem | None = None, **options) -> PlanResult:
     """plan() for a loaded scenario; ``options`` as for plan()."""
     problem = problem or Problem.of(scenario)
     return plan(problem, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal, **options)
+
+
+class _Stopwatch:
+    """Wall time of one plan() call and of its phases, in seconds."""
+
+    def __init__(self) -> None:
+        self.start = self._mark = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.laps[phase], self._mark = now - self._mark, now
+
+    def total(self) -> float:
+        return time.perf_counter() - self.start
 
 
 def _goal_infeasible(problem: Problem, goal: Pose) -> str:

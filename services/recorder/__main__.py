@@ -28,10 +28,10 @@ def main() -> None:
     buslog = BusLogWriter(out / cfg.bus_log_name)
     try:
         with svc.bus() as bus:
-            logger = RerunLogger(rec, bus.keys, svc.models, arena.load_for(cfg.map_file, svc.models), cfg.jpeg_quality)
+            logger = RerunLogger(rec, bus.keys, svc.models, arena.load_for(cfg.map_file, svc.models), cfg.jpeg_quality,
+                                 cfg.image_every)
             inbox = bus.subscribe(bus.keys.everything, raw=True, depth=cfg.depth)
             status = StatusPublisher(svc, bus, lambda: {"bus_log_messages": buslog.count, "rerun_logged": logger.logged})
-            images = 0
             while True:
                 for key, payload, recv_ns in inbox.drain():
                     try:
@@ -41,10 +41,6 @@ def main() -> None:
                         buslog.write(key, "undecodable", payload, recv_ns, recv_ns)
                         continue
                     buslog.write(key, msg.schema, payload, recv_ns, msg.stamp_ns)
-                    if msg.schema == "karel.image":
-                        images += 1
-                        if (images - 1) % cfg.image_every:
-                            continue
                     try:
                         logger.handle(key, msg)
                     except Exception:  # a drawing bug must not stop the recording

@@ -52,8 +52,10 @@ def ellipse(mean_xy, cov_xy, n_sigma: float = 2.0, n: int = 36) -> np.ndarray:
 class RerunLogger:
     """Turn decoded bus messages into Rerun log calls on one recording."""
 
-    def __init__(self, rec: rr.RecordingStream, keys: Keys, models: Models, arena: Arena, jpeg_quality: int = 75):
+    def __init__(self, rec: rr.RecordingStream, keys: Keys, models: Models, arena: Arena, jpeg_quality: int = 60,
+                 image_every: int = 3):
         self.rec, self.keys, self.models, self.jpeg_quality = rec, keys, models, jpeg_quality
+        self.image_every, self._images = image_every, 0
         self.truth = {"truth_karel": PoseTrack(), "truth_humanoid": PoseTrack()}
         self.paths: dict[str, deque] = {}
         self.logged = 0
@@ -121,6 +123,9 @@ class RerunLogger:
         self.rec.log("sensors/ticks/left", rr.Scalars(float(msg["left"])))
 
     def _on_image(self, msg: Message) -> None:
+        self._images += 1
+        if (self._images - 1) % self.image_every:
+            return
         enc = msg["encoding"]
         if enc in ("jpeg", "png"):
             data, media = msg["data"], f"image/{enc}"

@@ -42,6 +42,7 @@ def small_problems(draw, step_deg: float = 45.0):
     goal = Pose(draw(st.integers(1, cells - 1)) / 10, draw(st.integers(1, cells - 1)) / 10,
                 draw(st.integers(0, round(360 / step_deg) - 1)) * step_deg)
     assume(world.contains(kx, ky) and not configuration_problems(world, params, humanoid, karel))
+    assume(world.arena().disc_free(goal.x_m, goal.y_m, params.humanoid_radius_m))   # infeasible goals: elsewhere
     return world, params, humanoid, karel, goal
 
 
@@ -53,7 +54,7 @@ def solve(world, params, humanoid, karel, goal, heuristic):
     return result
 
 
-SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much,
+SETTINGS = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.filter_too_much,
                                                                            HealthCheck.too_slow])
 
 
@@ -120,7 +121,7 @@ def reference_cost(world, params, humanoid, karel, goal) -> float | None:
     return None
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(small_problems())
 def test_team_astar_cost_equals_an_independent_reference_search(case):
     team = solve(*case, "team")
@@ -131,16 +132,15 @@ def test_team_astar_cost_equals_an_independent_reference_search(case):
 
 
 def test_the_oracle_catches_an_inadmissible_heuristic():
-    """The comparison above has teeth: an inflated heuristic (3·h) returns a dearer plan on this map."""
-    world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.5, 0.7, 0.0, 0.8),))
-    params = PlannerParams(step_m=STEP_M, step_deg=45.0)
-    humanoid, karel, goal = Pose(0.2, 0.6, 90.0), Pose(0.2, 0.2, 90.0), Pose(1.0, 0.3, -90.0)
+    """The comparisons above have teeth: with 3·h (inadmissible) A* returns a dearer plan here."""
+    world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.8, 1.2, 0.9, 1.2),))
+    params = PlannerParams(step_m=STEP_M, step_deg=45.0, K5=3.0)
+    humanoid, karel, goal = Pose(0.2, 0.9, 135.0), Pose(0.4, 0.7, 135.0), Pose(0.3, 0.6, 225.0)
     problem = Problem(world, params)
     optimal = plan(problem, humanoid, karel, goal)
+    assert optimal.ok and optimal.cost == pytest.approx(reference_cost(world, params, humanoid, karel, goal))
     h_h, h_k, goal_mask = problem.heuristic(goal, "team")
     graph, lat = problem.graph, problem.graph.lattice
     inflated = [array("q", (min(3 * v, 2 ** 50) for v in table)) for table in (h_h, h_k)]
-    start = graph.encode(lat.snap(humanoid), lat.snap(karel))
-    greedy = astar(graph, start, *inflated, goal_mask, 10**6, math.inf)
-    assert optimal.ok and greedy.path is not None
-    assert greedy.cost_units * 1e-9 > optimal.cost + 1e-6
+    greedy = astar(graph, graph.encode(lat.snap(humanoid), lat.snap(karel)), *inflated, goal_mask, 10**6, math.inf)
+    assert greedy.path is not None and greedy.cost_units * 1e-9 > optimal.cost + 0.1

@@ -8,8 +8,19 @@ from pathlib import Path
 
 import pytest
 
-from services.planner import (InvalidRequest, PlannerParams, PlanResult, Pose, Problem, Step, WorldMap,
-                              check_plan, load_scenario, plan, plan_scenario)
+from services.planner import (
+    InvalidRequest,
+    PlannerParams,
+    PlanResult,
+    Pose,
+    Problem,
+    Step,
+    WorldMap,
+    check_plan,
+    load_scenario,
+    plan,
+    plan_scenario,
+)
 from services.planner.cli import main as cli_main
 from services.planner.heuristic import INF
 from services.planner.team import ACTIONS
@@ -29,13 +40,20 @@ def coarse(scenario, **changes):
     return dataclasses.replace(scenario, params=dataclasses.replace(scenario.params, **({"step_m": 0.1} | changes)))
 
 
-@pytest.fixture(scope="module", params=["scenario1", "scenario2"])
-def thesis(request):
-    scenario = load_scenario(DEPLOY / "scenarios" / f"{request.param}.toml")
-    problem = Problem.of(scenario)
-    result = plan_scenario(scenario, problem)
-    checked(problem, result, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal)
-    return request.param, scenario, problem, result
+@pytest.fixture(scope="module")
+def solved():
+    """The thesis scenarios planned at the thesis resolution, each once: name → (scenario, problem, result)."""
+    cache = {}
+
+    def get(name: str):
+        if name not in cache:
+            scenario = load_scenario(DEPLOY / "scenarios" / f"{name}.toml")
+            problem = Problem.of(scenario)
+            result = plan_scenario(scenario, problem)
+            checked(problem, result, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal)
+            cache[name] = scenario, problem, result
+        return cache[name]
+    return get
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +64,9 @@ def scenario1_coarse():
 
 # --- the thesis scenarios at the thesis resolution ------------------------------------------------
 
-def test_thesis_scenario_is_solved_with_the_known_optimal_cost(thesis):
-    name, _, _, result = thesis
+@pytest.mark.parametrize("name", ["scenario1", "scenario2"])
+def test_thesis_scenario_is_solved_with_the_known_optimal_cost(solved, name):
+    _, _, result = solved(name)
     assert result.status == "ok" and result.reason == ""
     assert result.cost == pytest.approx(THESIS_COSTS[name], abs=1e-6)
     assert result.reopened == 0                      # the heuristic is consistent
@@ -55,8 +74,9 @@ def test_thesis_scenario_is_solved_with_the_known_optimal_cost(thesis):
     assert counts["humanoid"] > 150 and counts["karel"] > 150
 
 
-def test_team_heuristic_is_consistent_along_the_plan(thesis):
-    _, scenario, problem, result = thesis
+@pytest.mark.parametrize("name", ["scenario1", "scenario2"])
+def test_team_heuristic_is_consistent_along_the_plan(solved, name):
+    scenario, problem, result = solved(name)
     h_humanoid, h_karel, goal = problem.heuristic(scenario.humanoid_goal, "team")
     lat = problem.graph.lattice
     states = [(lat.snap(result.humanoid_start), lat.snap(result.karel_start))]
@@ -70,10 +90,8 @@ def test_team_heuristic_is_consistent_along_the_plan(thesis):
     assert h[0] <= result.cost + 1e-6 and result.cost - h[0] < 0.1     # and strong: within 0.1 of the optimum
 
 
-def test_the_humanoid_goes_round_the_wall_in_scenario_1(thesis):
-    name, _, _, result = thesis
-    if name != "scenario1":
-        pytest.skip("scenario 1 only")
+def test_the_humanoid_goes_round_the_wall_in_scenario_1(solved):
+    _, _, result = solved("scenario1")
     # O1 spans y ∈ [0, 3.5]: the only way from x = 0.2 to x = 5 is over its top
     assert max(s.humanoid.y_m for s in result.steps) > 3.5 + 0.12
     assert result.steps[-1].humanoid.theta_deg == -90.0

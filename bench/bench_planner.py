@@ -1,0 +1,92 @@
+"""Benchmark of the planner on the thesis scenarios at the thesis resolution (0.02 m, 30°).
+
+For each scenario: A* with the team heuristic (cold: a fresh process builds the
+lattice, the heuristics and searches), then plain A* with the Euclidean
+heuristic on the same problem, capped at 10× the team A*'s expansions.
+Each run is a separate process, so its peak resident memory is its own.
+Prints expansions, wall and CPU seconds, peak memory, cost and the ratio of
+expansions. Usage: ``python bench/bench_planner.py [--repeat N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ("scenario1", "scenario2")
+
+
+def run_one(name: str, heuristic: str, max_expansions: int | None) -> dict:
+    """Plan one scenario in this process; the figures as a dict."""
+    sys.path.insert(0, str(ROOT))
+    from services.planner import Problem, check_plan, load_scenario, plan_scenario
+
+    scenario = load_scenario(ROOT / "deploy" / "scenarios" / f"{name}.toml")
+    cpu0 = time.process_time()
+    result = plan_scenario(scenario, Problem.of(scenario), heuristic=heuristic, max_expansions=max_expansions,
+                           max_seconds=600.0)
+    cpu = time.process_time() - cpu0
+    violations = check_plan(scenario.world, scenario.params, result, scenario.humanoid_start, scenario.karel_start,
+                            scenario.humanoid_goal)
+    return {"scenario": name, "heuristic": heuristic, "status": result.status, "reason": result.reason,
+            "cost": result.cost, "expansions": result.expansions, "seconds": result.seconds, "cpu_seconds": cpu,
+            "timing_s": result.timing_s, "steps": result.steps_per_robot(), "violations": len(violations),
+            "reopened": result.reopened, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def in_child(name: str, heuristic: str, max_expansions: int | None = None) -> dict:
+    argv = [sys.executable, __file__, "--child", name, heuristic, str(max_expansions or 0)]
+    out = subprocess.run(argv, check=True, capture_output=True, text=True, cwd=ROOT).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3, help="cold runs of the team A* per scenario")
+    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        name, heuristic, cap = args.child
+        print(json.dumps(run_one(name, heuristic, int(cap) or None)))
+        return 0
+    print(f"planner benchmark, thesis resolution, {args.repeat} cold runs per scenario; "
+          f"wall/CPU seconds min and median, peak RSS of the process\n")
+    failed = False
+    for name in SCENARIOS:
+        runs = [in_child(name, "team") for _ in range(args.repeat)]
+        team = runs[0]
+        walls, cpus = [r["seconds"] for r in runs], [r["cpu_seconds"] for r in runs]
+        cap = 10 * team["expansions"]
+        euclid = in_child(name, "euclidean", cap)
+        finished = euclid["status"] == "ok"
+        print(f"{name}")
+        print(f"  team A*       {team['status']}, cost {team['cost']:.6f}, {team['expansions']} expansions, "
+              f"wall {min(walls):.2f}/{statistics.median(walls):.2f} s, cpu {min(cpus):.2f}/{statistics.median(cpus):.2f} s, "
+              f"peak {max(r['peak_rss_mb'] for r in runs):.0f} MB, steps {team['steps']}, "
+              f"checker violations {team['violations']}, reopened {team['reopened']}")
+        print("                time split (first run): "
+              + ", ".join(f"{k} {v:.2f} s" for k, v in team["timing_s"].items()))
+        if finished:
+            ratio = euclid["expansions"] / team["expansions"]
+            print(f"  Euclidean A*  ok, cost {euclid['cost']:.6f}, {euclid['expansions']} expansions, "
+                  f"wall {euclid['seconds']:.2f} s, peak {euclid['peak_rss_mb']:.0f} MB")
+            print(f"  ratio         {ratio:.1f}× fewer expansions with the team heuristic")
+            failed |= ratio < 10 or abs(euclid["cost"] - team["cost"]) > 1e-6
+        else:
+            print(f"  Euclidean A*  not finished after {euclid['expansions']} expansions "
+                  f"({euclid['reason']}), wall {euclid['seconds']:.2f} s, peak {euclid['peak_rss_mb']:.0f} MB")
+            print("  ratio         ≥ 10× fewer expansions with the team heuristic")
+        failed |= team["status"] != "ok" or team["violations"] > 0
+        print()
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

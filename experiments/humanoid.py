@@ -1,0 +1,265 @@
+"""Thesis section 4.2 in simulation: the humanoid's localization from the marker.
+
+(a) ``still``: Karel stands still while the humanoid walks away, turns and
+    comes back; (b) ``follow``: Karel follows the walking humanoid, keeping it
+    about 0.35 m ahead (driven from ground truth, so both estimators see the
+    same images). The humanoid obeys IR commands with the world's gait noise;
+    the filter predicts from the commands actually sent and is updated with
+    the features the real vision code finds in the rendered frames, through
+    Karel's EKF pose (floor lines + odometry) and its covariance. The
+    geometric inversion baseline inverts the same features frame by frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from experiments import metrics
+from services.camera.config import CameraConfig
+from experiments.rig import Frame, Rig, Tick, stamp_s
+from services.humanoid_kf.config import HumanoidKFConfig, HumanoidServiceConfig
+from services.humanoid_kf.geometric import GeometricHumanoid
+from services.humanoid_kf.kf import HumanoidKF
+from services.humanoid_kf.model import relative_pose
+from services.ir.codes import command_velocity
+from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
+from services.karel_ekf.ekf import KarelEKF
+from services.vision.pipeline import process_frame
+from services.world.config import WorldConfig
+from shared.arena import floor_area
+from shared.geometry import wrap_scalar
+from shared.models import Models
+
+KAREL_START = (2.0, 2.0, 0.0)
+HUMANOID_START = (2.35, 2.0, 0.0)
+# (command, seconds): the humanoid's programme in each run
+PROGRAMMES = {
+    "still": [("forward", 3.5), ("turn_left", 1.0), ("turn_right", 2.0), ("turn_left", 1.0), ("backward", 3.0),
+              ("forward", 3.0), ("turn_right", 0.8), ("turn_left", 1.6), ("turn_right", 0.8), ("backward", 3.0),
+              ("forward", 3.0), ("backward", 3.0), ("forward", 2.5), ("stop", 1.0)],
+    "follow": [("forward", 6.0), ("turn_left", 1.2), ("forward", 5.0), ("turn_right", 2.4), ("forward", 5.0),
+               ("turn_left", 1.2), ("forward", 6.0), ("stop", 1.0)],
+}
+
+
+@dataclass(frozen=True)
+class Setup:
+    seed: int = 7
+    follow_distance_m: float = 0.35
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    ekf: KarelEKFConfig = field(default_factory=KarelEKFConfig)
+    kf: HumanoidKFConfig = field(default_factory=HumanoidKFConfig)
+
+
+class Programme:
+    """A timed list of IR commands; the command changes are what the IR driver would send."""
+
+    def __init__(self, steps):
+        self.steps, self.t_end = [], 0.0
+        for cmd, dur in steps:
+            self.steps.append((self.t_end, cmd))
+            self.t_end += dur
+
+    def at(self, t: float) -> str:
+        cmd = "stop"
+        for t0, c in self.steps:
+            if t >= t0:
+                cmd = c
+        return cmd
+
+
+def follow_command(karel, humanoid, distance_m: float, camera_offset_m: float) -> tuple[float, float]:
+    """Body velocities that keep the humanoid ``distance_m`` ahead of the camera, on the axis."""
+    dx, dy = humanoid[0] - karel[0], humanoid[1] - karel[1]
+    c, s = math.cos(karel[2]), math.sin(karel[2])
+    ahead, left = c * dx + s * dy - camera_offset_m, -s * dx + c * dy
+    bearing = math.atan2(left, ahead)
+    w = max(-0.8, min(0.8, 2.5 * bearing + 0.8 * wrap_scalar(humanoid[2] - karel[2]) * (abs(bearing) < 0.3)))
+    v = max(-0.15, min(0.15, 1.5 * (ahead - distance_m))) if abs(bearing) < 0.6 else 0.0
+    return v, w
+
+
+@dataclass
+class Trace:
+    t: list[float] = field(default_factory=list)
+    truth: list[np.ndarray] = field(default_factory=list)        # humanoid world pose
+    truth_rel: list[np.ndarray] = field(default_factory=list)    # (d, e, psi)
+    kf: list[np.ndarray] = field(default_factory=list)
+    kf_rel: list[np.ndarray] = field(default_factory=list)
+    geo: list[np.ndarray] = field(default_factory=list)
+    geo_rel: list[np.ndarray] = field(default_factory=list)
+    karel_err: list[float] = field(default_factory=list)
+    frames: int = 0
+    detected: int = 0
+    kf_status: dict = field(default_factory=dict)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) for k, v in self.__dict__.items() if isinstance(v, list)}
+
+
+def simulate(setup: Setup, models: Models, run_name: str, log_to=None) -> Trace:
+    programme = Programme(PROGRAMMES[run_name])
+    world_cfg = replace(setup.world, karel_start=KAREL_START, humanoid_start=HUMANOID_START)
+    rig = Rig(models, world_cfg, floor_area(models), setup.seed, setup.camera)
+    ekf = KarelEKF(replace(setup.ekf, initial_x_m=KAREL_START[0], initial_y_m=KAREL_START[1],
+                           initial_theta_deg=KAREL_START[2]), models.floor, models.karel)
+    kf = HumanoidKF(setup.kf, models.camera, models.marker)
+    geo = GeometricHumanoid(setup.kf, models.camera, models.marker)
+    h = models.humanoid
+    sent = {"cmd": None}
+    pending: list[tuple[int, str]] = []
+
+    def control(t: float, world) -> None:
+        cmd = programme.at(t)
+        if cmd != sent["cmd"]:
+            world.set_command(cmd)
+            sent["cmd"] = cmd
+            pending.append((rig_stamp(t), cmd))
+        if run_name == "follow":
+            v, w = follow_command(world.karel, world.humanoid, setup.follow_distance_m, models.camera.offset_m)
+            world.set_wheel_speeds(*models.karel.wheel_speeds(v, w))
+
+    trace, last = Trace(), None
+    per_tick = models.karel.rad_per_tick
+    for ev in rig.run(programme.t_end, control):
+        for stamp, cmd in pending:                 # the IR codes actually emitted
+            v, w = command_velocity(cmd, h.walk_speed_mps, h.turn_rate_radps)
+            kf.predict(stamp, v, w)
+            if log_to:
+                log_to("ir_sent", stamp, {"command": cmd})
+        pending.clear()
+        if isinstance(ev, Tick):
+            if last is not None:
+                ekf.predict(ev.stamp_ns, (ev.right - last.right) * per_tick, (ev.left - last.left) * per_tick)
+                if log_to:
+                    log_to("karel_pose", ev.stamp_ns, {"pose": ekf.mu, "cov": ekf.Sigma})
+                    log_to("truth_karel", ev.stamp_ns, {"pose": rig.world.karel.copy()})
+                    log_to("truth_humanoid", ev.stamp_ns, {"pose": rig.world.humanoid.copy()})
+            last = ev
+            continue
+        found = process_frame(ev.image, models)
+        if found.lines:
+            ekf.update_lines(ev.stamp_ns, [ln.rho_alpha for ln in found.lines])
+        karel, karel_cov = ekf.mu, ekf.Sigma
+        trace.frames += 1
+        if found.marker is not None:
+            trace.detected += 1
+            kf.update(ev.stamp_ns, found.marker.features, karel, karel_cov)
+            geo.update(ev.stamp_ns, found.marker.features, karel, karel_cov)
+        else:
+            kf.predict(ev.stamp_ns, *kf.command)
+        if log_to:
+            log_to("image", ev.stamp_ns, {"encoding": "mono8", "width": ev.image.shape[1],
+                                          "height": ev.image.shape[0], "data": ev.image.tobytes()})
+            m = found.marker
+            log_to("marker", ev.stamp_ns, {"found": m is not None, "points": m.points() if m else np.zeros((0, 2)),
+                                           "features": np.array([m.features.h_I, m.features.u_I, m.features.l1,
+                                                                 m.features.l2]) if m else np.zeros(0)})
+            if kf.initialized:
+                log_to("humanoid_pose", ev.stamp_ns, {"pose": kf.mu, "cov": kf.Sigma})
+            if geo.initialized:
+                log_to("humanoid_pose_geometric", ev.stamp_ns, {"pose": geo.mu, "cov": geo.Sigma})
+        if not (kf.initialized and geo.initialized):
+            continue
+        trace.t.append(stamp_s(ev.stamp_ns))
+        trace.truth.append(ev.humanoid)
+        trace.truth_rel.append(relative_pose(ev.humanoid, ev.karel, models.camera.offset_m))
+        trace.kf.append(kf.mu)
+        trace.kf_rel.append(relative_pose(kf.mu, karel, models.camera.offset_m))
+        trace.geo.append(geo.mu)
+        trace.geo_rel.append(relative_pose(geo.mu, karel, models.camera.offset_m))
+        trace.karel_err.append(math.hypot(*(karel[:2] - ev.karel[:2])))
+    trace.kf_status = kf.status()
+    return trace
+
+
+def rig_stamp(t_s: float) -> int:
+    from experiments.rig import T0_NS
+    return T0_NS + int(round(t_s * 1e9))
+
+
+def evaluate(trace: Trace) -> dict:
+    a = trace.arrays()
+    rel_err = {m: np.hypot(*(a[f"{m}_rel"][:, :2] - a["truth_rel"][:, :2]).T) for m in ("kf", "geo")}
+    head_err = {m: np.degrees(np.abs(np.array([wrap_scalar(x) for x in a[f"{m}_rel"][:, 2] - a["truth_rel"][:, 2]])))
+                for m in ("kf", "geo")}
+    in_band = (a["truth_rel"][:, 0] + 0.08 >= 0.2) & (a["truth_rel"][:, 0] <= 0.6)
+    out = {"frames": trace.frames, "detected": trace.detected, "scored_frames": int(in_band.sum()),
+           "distance_walked_m": float(np.sum(np.hypot(*np.diff(a["truth"][:, :2], axis=0).T))),
+           "karel_position_rmse_m": float(np.sqrt(np.mean(a["karel_err"] ** 2)))}
+    for m, name in (("kf", "kf"), ("geo", "geometric")):
+        abs_err = np.hypot(*(a[m][:, :2] - a["truth"][:, :2]).T)
+        out[name] = {"relative_position_rmse_m": float(np.sqrt(np.mean(rel_err[m][in_band] ** 2))),
+                     "relative_heading_rmse_deg": float(np.sqrt(np.mean(head_err[m][in_band] ** 2))),
+                     "absolute_position_rmse_m": float(np.sqrt(np.mean(abs_err ** 2))),
+                     "absolute_position_max_m": float(abs_err.max())}
+    out["kf_over_geometric"] = out["kf"]["relative_position_rmse_m"] / out["geometric"]["relative_position_rmse_m"]
+    out["kf_counters"] = {k: v for k, v in trace.kf_status.items() if isinstance(v, (int, bool))}
+    return out
+
+
+def setup_from_deploy(path: str | Path, seed: int | None = None) -> tuple[Setup, Models]:
+    from shared.runtime import Deployment
+
+    dep = Deployment.load(path)
+    return Setup(seed=dep.run.seed if seed is None else seed, world=dep.service_config("world", WorldConfig),
+                 camera=dep.service_config("camera", CameraConfig),
+                 ekf=dep.service_config("karel_ekf", EstimatorConfig).filter,
+                 kf=dep.service_config("humanoid_kf", HumanoidServiceConfig).filter), dep.model
+
+
+def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | None = None) -> dict:
+    """Both runs, figures, tables and recordings into ``out``; returns the metrics."""
+    import rerun as rr
+
+    from experiments import report
+    from services.recorder.core import RerunLogger
+    from shared.codec import Message
+    from shared.keys import KEYS, Keys
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    setup, models = setup_from_deploy(deploy, seed)
+    keys = Keys()
+    results = {}
+    for run_name in PROGRAMMES:
+        rec = rr.RecordingStream("tandem", recording_id=f"humanoid-{run_name}-{setup.seed}")
+        rec.save(out / f"humanoid-{run_name}.rrd")
+        logger = RerunLogger(rec, keys, models, floor_area(models))
+
+        def log_to(name: str, stamp_ns: int, body: dict) -> None:
+            logger.handle(getattr(keys, name), Message(KEYS[name][1], stamp_ns, "world", 0, body))
+
+        trace = simulate(setup, models, run_name, log_to)
+        rec.flush()
+        rec.disconnect()
+        results[run_name] = evaluate(trace)
+        a = trace.arrays()
+        lo = np.minimum(a["truth"][:, :2].min(axis=0), a["kf"][:, :2].min(axis=0)) - 0.3
+        hi = np.maximum(a["truth"][:, :2].max(axis=0), a["kf"][:, :2].max(axis=0)) + 0.3
+        report.paths_figure(out / f"humanoid-{run_name}-paths.png",
+                            f"The humanoid's path, run {run_name} (seed {setup.seed})",
+                            {"truth": a["truth"][:, :2], "kf": a["kf"][:, :2], "geometric": a["geo"][:, :2]},
+                            floor=models.floor, styles={"truth": "-", "kf": "--", "geometric": ":"},
+                            limits=(lo, hi))
+        walked = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(a["truth"][:, :2], axis=0).T))])
+        rel_err = {name: np.hypot(*(a[f"{m}_rel"][:, :2] - a["truth_rel"][:, :2]).T)
+                   for m, name in (("kf", "kf"), ("geo", "geometric"))}
+        report.error_figure(out / f"humanoid-{run_name}-error.png",
+                            f"Relative position error against distance walked, run {run_name}", walked, rel_err,
+                            xlabel="distance walked (m)")
+    header = ["run", "method", "relative position RMSE (m)", "relative heading RMSE (°)",
+              "absolute position RMSE (m)", "absolute max (m)"]
+    rows = [[r, name, res[name]["relative_position_rmse_m"], res[name]["relative_heading_rmse_deg"],
+             res[name]["absolute_position_rmse_m"], res[name]["absolute_position_max_m"]]
+            for r, res in results.items() for name in ("kf", "geometric")]
+    notes = [f"Seed {setup.seed}. Run {r}: {res['distance_walked_m']:.2f} m walked, marker detected in "
+             f"{res['detected']} of {res['frames']} frames, KF/geometric relative RMSE {res['kf_over_geometric']:.2f}, "
+             f"Karel's own EKF position RMSE {res['karel_position_rmse_m'] * 1000:.1f} mm." for r, res in results.items()]
+    report.write_tables(out, "humanoid-metrics", header, rows, {"seed": setup.seed, **results}, notes)
+    return results
