@@ -5,7 +5,9 @@ lattice, the heuristics and searches), then plain A* with the Euclidean
 heuristic on the same problem, capped at 10× the team A*'s expansions.
 Each run is a separate process, so its peak resident memory is its own.
 Prints expansions, wall and CPU seconds, peak memory, cost and the ratio of
-expansions. Usage: ``python bench/bench_planner.py [--repeat N]``.
+expansions. Then, as a check of optimality on the thesis map itself, both
+heuristics at 0.1 m, where the Euclidean A* runs to the end: the costs must
+agree. Usage: ``python bench/bench_planner.py [--repeat N] [--no-coarse]``.
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("scenario1", "scenario2")
 
 
-def run_one(name: str, heuristic: str, max_expansions: int | None) -> dict:
-    """Plan one scenario in this process; the figures as a dict."""
+def run_one(name: str, heuristic: str, max_expansions: int | None, step_m: float | None = None) -> dict:
+    """Plan one scenario in this process (on a step_m lattice if given); the figures as a dict."""
     sys.path.insert(0, str(ROOT))
-    from services.planner import Problem, check_plan, load_scenario, plan_scenario
+    from services.planner import PlannerParams, Problem, check_plan, load_scenario, plan_scenario
 
-    scenario = load_scenario(ROOT / "deploy" / "scenarios" / f"{name}.toml")
+    base = PlannerParams(step_m=step_m) if step_m else None
+    scenario = load_scenario(ROOT / "deploy" / "scenarios" / f"{name}.toml", base=base)
     cpu0 = time.process_time()
     result = plan_scenario(scenario, Problem.of(scenario), heuristic=heuristic, max_expansions=max_expansions,
                            max_seconds=600.0)
@@ -41,8 +44,8 @@ def run_one(name: str, heuristic: str, max_expansions: int | None) -> dict:
             "reopened": result.reopened, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
-def in_child(name: str, heuristic: str, max_expansions: int | None = None) -> dict:
-    argv = [sys.executable, __file__, "--child", name, heuristic, str(max_expansions or 0)]
+def in_child(name: str, heuristic: str, max_expansions: int | None = None, step_m: float | None = None) -> dict:
+    argv = [sys.executable, __file__, "--child", name, heuristic, str(max_expansions or 0), str(step_m or 0)]
     out = subprocess.run(argv, check=True, capture_output=True, text=True, cwd=ROOT).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -50,11 +53,12 @@ def in_child(name: str, heuristic: str, max_expansions: int | None = None) -> di
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="cold runs of the team A* per scenario")
-    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument("--no-coarse", action="store_true", help="skip the 0.1 m optimality cross-check")
+    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        name, heuristic, cap = args.child
-        print(json.dumps(run_one(name, heuristic, int(cap) or None)))
+        name, heuristic, cap, step_m = args.child
+        print(json.dumps(run_one(name, heuristic, int(cap) or None, float(step_m) or None)))
         return 0
     print(f"planner benchmark, thesis resolution, {args.repeat} cold runs per scenario; "
           f"wall/CPU seconds min and median, peak RSS of the process\n")
@@ -85,6 +89,15 @@ def main() -> int:
             print("  ratio         ≥ 10× fewer expansions with the team heuristic")
         failed |= team["status"] != "ok" or team["violations"] > 0
         print()
+    if not args.no_coarse:
+        print("optimality cross-check at 0.1 m, 30° (Euclidean A* to the end)")
+        for name in SCENARIOS:
+            team, euclid = in_child(name, "team", step_m=0.1), in_child(name, "euclidean", step_m=0.1)
+            agree = team["status"] == euclid["status"] == "ok" and abs(team["cost"] - euclid["cost"]) < 1e-6
+            print(f"  {name}: team cost {team['cost']:.6f} in {team['expansions']} expansions, Euclidean "
+                  f"{euclid['cost']:.6f} in {euclid['expansions']} ({euclid['seconds']:.1f} s, "
+                  f"{euclid['peak_rss_mb']:.0f} MB): {'same cost' if agree else 'DIFFERENT'}")
+            failed |= not agree
     return 1 if failed else 0
 
 

@@ -127,6 +127,19 @@ def keys_markdown(namespace: str = "tandem") -> str:
     return "\n".join(lines)
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from shared.replay import replay
+
+    out = replay(args.run_dir, speed=args.speed, recordings=args.recordings)
+    if args.summary:
+        from shared.summary import print_summary
+
+        print_summary(out)
+    else:
+        print(f"replay recorded in {out}")
+    return 0
+
+
 def cmd_plan(args: list[str]) -> int:
     from services.planner.cli import main as plan_main
 
@@ -167,6 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--markdown", action="store_true")
     sp.add_argument("--namespace", default="tandem")
     sp.set_defaults(func=cmd_keys)
+
+    sp = sub.add_parser("replay", help="re-publish a run's driver streams through its estimators")
+    sp.add_argument("run_dir", help="recordings/<run-id>")
+    sp.add_argument("--speed", type=float, default=1.0, help="pace relative to the original (2 = twice as fast)")
+    sp.add_argument("--recordings", default=None, help="where the replay's run folder goes (default: beside the run)")
+    sp.add_argument("--summary", action="store_true")
+    sp.set_defaults(func=cmd_replay)
 
     sub.add_parser("plan", help="plan a scenario (tandem plan --help)", add_help=False)
     sub.add_parser("experiment", help="run a thesis experiment (tandem experiment --help)", add_help=False)

@@ -22,6 +22,7 @@ from services.humanoid_kf.geometric import GeometricHumanoid
 from services.humanoid_kf.kf import HumanoidKF
 from services.ir.codes import command_velocity
 from shared.runtime import Service, StatusPublisher, run
+from shared.sequencer import Sequencer
 from shared.tracks import PoseTrack
 
 log = logging.getLogger("humanoid_kf")
@@ -54,13 +55,21 @@ def main() -> None:
                 rel, rel_cov = kf.relative(karel_pose)
                 pub_rel.put({"pose": rel, "cov": rel_cov}, stamp)
 
+        # stamp order: a frame waits for Karel's pose at or after its stamp, a command for the
+        # next frame (at most max_wait), so that a replay gives the same estimates
+        seq = Sequencer(["ir_sent", "marker", "karel"], gating=["marker", "karel"],
+                        max_wait_ns=int(cfg.max_wait_ms * 1e6))
         for now in svc.loop(cfg.rate_hz):
             for msg in karel_in.messages():
                 karel.add(msg.stamp_ns, msg["pose"], msg["cov"])
-            events = [(msg.stamp_ns, 0, msg) for msg in sent.messages()]
-            events += [(msg.stamp_ns, 1, msg) for msg in markers.messages()]
-            for stamp, kind, msg in sorted(events, key=lambda e: (e[0], e[1])):
-                if kind == 0:
+                seq.advance("karel", msg.stamp_ns)
+            for msg in sent.messages():
+                seq.push("ir_sent", msg.stamp_ns, msg, now)
+            for msg in markers.messages():
+                seq.push("marker", msg.stamp_ns, msg, now)
+            events = seq.pop_ready(now)
+            for stamp, kind, msg in events:
+                if kind == "ir_sent":
                     v, w = command_velocity(msg["command"], m.humanoid.walk_speed_mps, m.humanoid.turn_rate_radps)
                     kf.predict(stamp, v, w)
                     if geo is not None:

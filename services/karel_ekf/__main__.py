@@ -5,6 +5,10 @@ Keys out: ``karel/pose`` (EKF), ``karel/pose/odometry`` and
           ``karel/pose/geometric`` (the baselines of THESIS.md §5, same
           streams), one per wheel sample (50 Hz), stamped with the sample's
           time; ``karel/ekf/status`` (counters) at 1 Hz.
+Order:    ticks and lines are processed in stamp order: a tick waits until the
+          frame at or after its stamp has been seen, at most ``max_wait_ms``
+          (the pose lags the wheels by about one camera period; a replay gives
+          the same estimates as the live run).
 Failure:  a counter jump larger than ``max_step_rad`` (device reset, wrap
           misread) is dropped and counted; lines older than the history buffer
           are dropped and counted by the filter.
@@ -21,6 +25,7 @@ from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
 from services.karel_ekf.config import EstimatorConfig
 from services.karel_ekf.ekf import KarelEKF
 from shared.runtime import Service, StatusPublisher, run
+from shared.sequencer import Sequencer
 
 log = logging.getLogger("karel_ekf")
 
@@ -40,12 +45,18 @@ def main() -> None:
         ekf = filters["karel_pose"]
         pub_status = bus.publisher(bus.keys.karel_ekf_status, "status", "karel")
         status_due = svc.every(1.0)
-        health = StatusPublisher(svc, bus)
+        health = StatusPublisher(svc, bus, lambda: {"released_by_timeout": seq.released_by_timeout})
         last_counts: tuple[int, int] | None = None
-        for _ in svc.loop(cfg.rate_hz):
-            events = [(m.stamp_ns, 0, m) for m in ticks.messages()] + [(m.stamp_ns, 1, m) for m in lines.messages()]
-            for stamp, kind, msg in sorted(events, key=lambda e: (e[0], e[1])):
-                if kind == 1:
+        # stamp order: a tick waits for the frame at or after it (or max_wait), so that
+        # a replay of the same streams gives the same estimates
+        seq = Sequencer(["ticks", "lines"], max_wait_ns=int(cfg.max_wait_ms * 1e6))
+        for now in svc.loop(cfg.rate_hz):
+            for m in ticks.messages():
+                seq.push("ticks", m.stamp_ns, m, now)
+            for m in lines.messages():
+                seq.push("lines", m.stamp_ns, m, now)
+            for stamp, kind, msg in seq.pop_ready(now):
+                if kind == "lines":
                     for f in filters.values():
                         f.update_lines(stamp, msg["lines"])
                     continue

@@ -72,27 +72,13 @@ class EstimatorConfig:
     rate_hz: float = 100.0                  # how often the inboxes are drained
     baselines: bool = True                  # also run odometry-only and geometric correction
     max_step_rad: float = 2.0               # a larger encoder jump between samples is dropped
+    max_wait_ms: float = 300.0              # a tick waits at most this long for the camera's lines
     filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
 
     def validate(self) -> None:
-        if self.rate_hz <= 0 or self.max_step_rad <= 0:
-            raise ValueError("rate_hz and max_step_rad must be positive")
+        if self.rate_hz <= 0 or self.max_step_rad <= 0 or self.max_wait_ms < 0:
+            raise ValueError("rate_hz and max_step_rad must be positive, max_wait_ms >= 0")
+        self.filter.validate()
 
 
 CONFIG = EstimatorConfig
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """``[services.karel_ekf]``: the service around the filter (``filter`` is ``[services.karel_ekf.filter]``)."""
-    rate_hz: float = 50.0            # service loop rate (drains the subscribers, publishes)
-    baselines: bool = True           # also run OdometryOnly and GeometricCorrection (THESIS.md §5)
-    max_step_rad: float = 6.0        # a wheel increment above this per sample is a counter glitch, dropped
-    filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
-
-    def validate(self) -> None:
-        if not self.rate_hz > 0:
-            raise ValueError("rate_hz must be > 0")
-        if not self.max_step_rad > 0:
-            raise ValueError("max_step_rad must be > 0")
-        self.filter.validate()

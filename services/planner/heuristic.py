@@ -14,12 +14,17 @@ the same cost, so h drops by at most the step cost.
 
 The solo cost-to-go D solves D = 0 on the targets and
 D(s) = min over actions a (cost(a) + D(succ(s, a))) elsewhere. It is computed
-with numpy by alternating two exact relaxations until nothing changes:
+with numpy by alternating two relaxations until nothing changes:
 
-- straight runs: along a chain p, p + v, p + 2v, ... of heading t, with c the
-  step cost, D(p_k) ← min over reachable m ≥ k of D(p_m) + c·(m − k)
-  (forward steps; backward steps the same with m ≤ k), a cumulative minimum;
-- turns in place: D(p, t) ← min over t' of D(p, t') + c_turn·(cyclic |t − t'|).
+- straight runs, exact in one pass: along a chain p, p + v, p + 2v, ... of
+  heading t, with c the step cost, D(p_k) ← min over m ≥ k reachable by
+  allowed steps of D(p_m) + c·(m − k) (forward steps; backward steps the same
+  with m ≤ k): a cumulative minimum;
+- turns in place: D(p, t ± 1) ← D(p, t) + c_turn.
+
+Starting from D = ∞ off the targets, every value is the cost of some path, and
+the fixed point of these relaxations is the Bellman equation above, so the
+result is exact (tests compare it with a plain Dijkstra).
 """
 
 from __future__ import annotations
@@ -168,7 +173,7 @@ class SoloCostToGo:
 
 def to_lookup(dist: np.ndarray) -> array:
     """A flat array('q') indexed by lattice state, fast to index from Python."""
-    return array("q", dist.astype(np.int64).ravel().tobytes())
+    return array("q", np.ascontiguousarray(dist, dtype=np.int64).tobytes())
 
 
 def euclidean_lower_bound(lattice: Lattice, goal_xy: tuple[float, float], tolerance_m: float,

@@ -149,7 +149,6 @@ class SoloSpace:
             src = (slice(max(0, a), lat.nx - max(0, -a)), slice(max(0, b), lat.ny - max(0, -b)))
             dst = (slice(max(0, -a), lat.nx - max(0, a)), slice(max(0, -b), lat.ny - max(0, b)))
             back[src + (t,)] = self.step_ok[dst + (t,)]
-        self.free_state = bytes(np.repeat(self.free[:, :, None], lat.nt, axis=2).ravel())
         self.forward_ok = bytes(self.step_ok.ravel())
         self.backward_ok = bytes(back.ravel())
 

@@ -26,15 +26,23 @@ import math
 
 import numpy as np
 
+from services.planner.actions import (
+    HUMANOID_BACKWARD,
+    HUMANOID_FORWARD,
+    HUMANOID_LEFT,
+    HUMANOID_RIGHT,
+    KAREL_BACKWARD,
+    KAREL_FORWARD,
+    KAREL_LEFT,
+    KAREL_RIGHT,
+)
 from services.planner.lattice import EPS_M, Lattice
 from services.planner.params import PlannerParams
 from services.planner.shapes import point_rect_distance, point_segment_distance
 from shared.geometry import wrap
 
 EPS_RAD = 1e-9
-# bit of each action in PairTable.moves, in team.ACTIONS order
-(HUMANOID_FORWARD_BIT, HUMANOID_BACKWARD_BIT, HUMANOID_RIGHT_BIT, HUMANOID_LEFT_BIT,
- KAREL_FORWARD_BIT, KAREL_BACKWARD_BIT, KAREL_RIGHT_BIT, KAREL_LEFT_BIT) = range(8)
+CACHE_LIMIT = 2_000_000     # line-of-sight results kept (~200 MB); then the cache starts afresh
 
 
 def pair_conditions(dx_m, dy_m, theta_h, theta_r, params: PlannerParams) -> dict[str, np.ndarray]:
@@ -61,7 +69,7 @@ class PairTable:
     A placement is the humanoid's lattice offset (dx, dy) cells from Karel and
     the two headings (t_h, t_r), encoded as ``key(dx, dy, t_h, t_r)``.
     ``ok[key]`` is 1 when it satisfies all constraints of :func:`pair_conditions`.
-    ``moves[key]`` has bit a (team.ACTIONS order) set when action a from that
+    ``moves[key]`` has bit a (actions.py) set when action a from that
     placement leads to a placement that is ok, and, for a straight step, the
     moving disc stays clear of the other all along the step, not only at its
     ends. What depends on where the team is (the map) is not in this table.
@@ -101,15 +109,15 @@ class PairTable:
         bits = np.zeros(ok.shape, dtype=np.uint8)
         for t, (a, b) in enumerate(lat.primitives):
             # humanoid steps at heading t move the offset by ±v_t, Karel's by ∓v_t
-            bits[:, :, t, :] |= _bits(ok_shifted(a, b)[:, :, t, :] & apart(a, b)[:, :, None], HUMANOID_FORWARD_BIT)
-            bits[:, :, t, :] |= _bits(ok_shifted(-a, -b)[:, :, t, :] & apart(-a, -b)[:, :, None], HUMANOID_BACKWARD_BIT)
-            bits[:, :, :, t] |= _bits(ok_shifted(-a, -b)[:, :, :, t] & apart(-a, -b)[:, :, None], KAREL_FORWARD_BIT)
-            bits[:, :, :, t] |= _bits(ok_shifted(a, b)[:, :, :, t] & apart(a, b)[:, :, None], KAREL_BACKWARD_BIT)
+            bits[:, :, t, :] |= _bits(ok_shifted(a, b)[:, :, t, :] & apart(a, b)[:, :, None], HUMANOID_FORWARD)
+            bits[:, :, t, :] |= _bits(ok_shifted(-a, -b)[:, :, t, :] & apart(-a, -b)[:, :, None], HUMANOID_BACKWARD)
+            bits[:, :, :, t] |= _bits(ok_shifted(-a, -b)[:, :, :, t] & apart(-a, -b)[:, :, None], KAREL_FORWARD)
+            bits[:, :, :, t] |= _bits(ok_shifted(a, b)[:, :, :, t] & apart(a, b)[:, :, None], KAREL_BACKWARD)
         # turns: heading t − 1 (right, clockwise) or t + 1 (left)
-        bits |= _bits(np.roll(ok, 1, axis=2), HUMANOID_RIGHT_BIT)
-        bits |= _bits(np.roll(ok, -1, axis=2), HUMANOID_LEFT_BIT)
-        bits |= _bits(np.roll(ok, 1, axis=3), KAREL_RIGHT_BIT)
-        bits |= _bits(np.roll(ok, -1, axis=3), KAREL_LEFT_BIT)
+        bits |= _bits(np.roll(ok, 1, axis=2), HUMANOID_RIGHT)
+        bits |= _bits(np.roll(ok, -1, axis=2), HUMANOID_LEFT)
+        bits |= _bits(np.roll(ok, 1, axis=3), KAREL_RIGHT)
+        bits |= _bits(np.roll(ok, -1, axis=3), KAREL_LEFT)
         return bits
 
     def key(self, dx: int, dy: int, t_h: int, t_r: int) -> int:
@@ -175,6 +183,8 @@ class LineOfSight:
         key = hp * self.n + k
         hit = self._cache.get(key)
         if hit is None:
+            if len(self._cache) >= CACHE_LIMIT:
+                self._cache.clear()
             hit = self._cache[key] = self.blocker(h, k) is None
         return hit
 

@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from services.planner.actions import ACTIONS
 from services.planner.heuristic import INF, SoloCostToGo, chains_of, euclidean_lower_bound, to_lookup
 from services.planner.lattice import EPS_M
 from services.planner.params import PlannerParams
@@ -23,13 +24,14 @@ from services.planner.result import PlanResult, Step
 from services.planner.scenario import Pose, Scenario
 from services.planner.search import astar
 from services.planner.shapes import segment_meets_rect
-from services.planner.team import ACTIONS, TeamGraph
+from services.planner.team import TeamGraph
 from services.planner.world import WorldMap
 from shared.errors import TandemError
 
 log = logging.getLogger(__name__)
 
 Heuristic = Literal["team", "euclidean", "zero"]
+KEEP_GOALS = 4              # heuristics kept per Problem, the most recent goals
 
 
 class InvalidRequest(TandemError):
@@ -47,7 +49,8 @@ class Problem:
     """A map and planner parameters, and what the planner derives from them.
 
     The team graph and the solo cost-to-go solvers are built on first use;
-    goal sets and heuristics are cached per goal state and heuristic kind.
+    goal sets and heuristics are cached per goal and heuristic kind (the
+    KEEP_GOALS most recent), so re-planning towards the same goal skips them.
     """
 
     def __init__(self, world: WorldMap, params: PlannerParams):
@@ -99,6 +102,8 @@ class Problem:
         """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state."""
         key = (goal, kind)
         if key not in self._heuristics:
+            if len(self._heuristics) >= KEEP_GOALS:        # ~25 MB each at the thesis resolution
+                del self._heuristics[next(iter(self._heuristics))]
             sets = self.goal_sets(goal)
             zeros = np.zeros(sets.humanoid.shape, dtype=np.int64)
             if kind == "team":

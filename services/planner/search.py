@@ -7,10 +7,12 @@ closed when popped at its best g; stale heap entries are skipped. Should a
 cheaper path reach a closed node (only an inconsistent heuristic allows that)
 the node is reopened, so the result stays optimal for any admissible h.
 
-The loop below is the successor function of team.py written out: the search
-spends its time there. Per action it checks the mover's solo step (SoloSpace),
-the pair table's move bit (PairTable.moves), then whether this is a cheaper
-way to the successor, and only then the line of sight (the costly test).
+The loop generates the successors itself (the rules are in team.py's
+docstring), one block per action, since the search spends its time there.
+Each block checks the mover's solo step (SoloSpace), the pair table's move bit
+(PairTable.moves), then whether this is a cheaper way to the successor, and
+only then the line of sight, the costly test. The independent checker and the
+reference search of the tests recompute these rules from poses.
 """
 
 from __future__ import annotations
@@ -20,8 +22,7 @@ import time
 from array import array
 from dataclasses import dataclass
 
-from services.planner.heuristic import INF
-from services.planner.team import (
+from services.planner.actions import (
     HUMANOID_BACKWARD,
     HUMANOID_FORWARD,
     HUMANOID_LEFT,
@@ -30,11 +31,14 @@ from services.planner.team import (
     KAREL_FORWARD,
     KAREL_LEFT,
     KAREL_RIGHT,
-    TeamGraph,
 )
+from services.planner.heuristic import INF
+from services.planner.team import TeamGraph
 
 CHECK_CLOCK_EVERY = 512      # expansions between deadline checks
-HF, HB, HR, HL, KF, KB, KR, KL = (1 << a for a in range(8))     # PairTable.moves bits
+HF, HB, HR, HL, KF, KB, KR, KL = (1 << a for a in (HUMANOID_FORWARD, HUMANOID_BACKWARD, HUMANOID_RIGHT,
+                                                   HUMANOID_LEFT, KAREL_FORWARD, KAREL_BACKWARD,
+                                                   KAREL_RIGHT, KAREL_LEFT))           # PairTable.moves bits
 
 
 @dataclass
@@ -105,11 +109,18 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
             if g2 < get(s2, INF) and clear(h - dh, k):
                 best[s2], parent[s2] = g2, HUMANOID_BACKWARD
                 push(open_heap, (g2 + h_humanoid[h - dh] + hv_k, -g2, s2, key - dkey))
-        g2 = g + hum_turn_cost
-        for action, bit, dt in ((HUMANOID_RIGHT, HR, turn_right[ht]), (HUMANOID_LEFT, HL, turn_left[ht])):
-            s2 = s + dt * n                       # turning in place moves neither disc nor sight line
-            if allowed & bit and g2 < get(s2, INF):
-                best[s2], parent[s2] = g2, action
+        g2 = g + hum_turn_cost                    # turning in place moves neither disc nor sight line
+        if allowed & HR:
+            dt = turn_right[ht]
+            s2 = s + dt * n
+            if g2 < get(s2, INF):
+                best[s2], parent[s2] = g2, HUMANOID_RIGHT
+                push(open_heap, (g2 + h_humanoid[h + dt] + hv_k, -g2, s2, key + dt * nt))
+        if allowed & HL:
+            dt = turn_left[ht]
+            s2 = s + dt * n
+            if g2 < get(s2, INF):
+                best[s2], parent[s2] = g2, HUMANOID_LEFT
                 push(open_heap, (g2 + h_humanoid[h + dt] + hv_k, -g2, s2, key + dt * nt))
         # --- Karel moves, the humanoid stands still: the offset humanoid − Karel moves by −v
         dk, dkey = state_step[kt], key_step[kt]
@@ -123,11 +134,18 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
             if g2 < get(s2, INF) and clear(h, k - dk):
                 best[s2], parent[s2] = g2, KAREL_BACKWARD
                 push(open_heap, (g2 + hv_h + h_karel[k - dk], -g2, s2, key + dkey))
-        g2 = g + kar_turn_cost
-        for action, bit, dt in ((KAREL_RIGHT, KR, turn_right[kt]), (KAREL_LEFT, KL, turn_left[kt])):
-            s2 = s + dt                           # the camera swings round Karel's centre
-            if allowed & bit and g2 < get(s2, INF) and clear(h, k + dt):
-                best[s2], parent[s2] = g2, action
+        g2 = g + kar_turn_cost                    # the camera swings round Karel's centre
+        if allowed & KR:
+            dt = turn_right[kt]
+            s2 = s + dt
+            if g2 < get(s2, INF) and clear(h, k + dt):
+                best[s2], parent[s2] = g2, KAREL_RIGHT
+                push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
+        if allowed & KL:
+            dt = turn_left[kt]
+            s2 = s + dt
+            if g2 < get(s2, INF) and clear(h, k + dt):
+                best[s2], parent[s2] = g2, KAREL_LEFT
                 push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
                          expansions, reopened)

@@ -19,16 +19,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from services.planner.actions import ACTIONS as ACTIONS  # re-exported: the executor reads team.ACTIONS
+from services.planner.actions import KAREL_FORWARD
 from services.planner.lattice import Lattice, SoloSpace, StepCosts
 from services.planner.pairs import LineOfSight, PairTable
 from services.planner.params import PlannerParams
 from services.planner.world import WorldMap
-
-# action index → name; the commands are the IR remote's words (THESIS.md §1); right = clockwise
-ACTIONS = ("humanoid_forward", "humanoid_backward", "humanoid_turn_right", "humanoid_turn_left",
-           "karel_forward", "karel_backward", "karel_turn_right", "karel_turn_left")
-HUMANOID_FORWARD, HUMANOID_BACKWARD, HUMANOID_RIGHT, HUMANOID_LEFT, \
-    KAREL_FORWARD, KAREL_BACKWARD, KAREL_RIGHT, KAREL_LEFT = range(8)
 
 
 @dataclass(frozen=True)

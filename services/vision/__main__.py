@@ -1,6 +1,7 @@
 """Wiring of the vision process.
 
-Keys in:  ``karel/camera/image`` (latest frame wins: a slow frame never queues).
+Keys in:  ``karel/camera/image``: every frame, in a short queue (``queue_frames``):
+          when vision falls behind, the oldest frames are dropped and counted.
 Keys out: ``karel/vision/lines`` (floor lines (ρ, α) in Karel's frame with their
           image segments and covariances) and ``humanoid/vision/marker`` (found
           or not; the five points and the features h_I, u_I, l1, l2), one each
@@ -28,13 +29,12 @@ def main() -> None:
     svc = Service("vision", VisionConfig)
     cfg: VisionConfig = svc.config
     with svc.bus() as bus:
-        images = bus.subscribe(bus.keys.image, "karel.image", latest=True)
+        images = bus.subscribe(bus.keys.image, "karel.image", depth=cfg.queue_frames)
         pub_lines = bus.publisher(bus.keys.lines, "karel.lines", "karel")
         pub_marker = bus.publisher(bus.keys.marker, "humanoid.marker", "camera")
         status = StatusPublisher(svc, bus)
         for _ in svc.loop(cfg.rate_hz):
-            msg = images.latest()
-            if msg is not None:
+            for msg in images.messages():
                 try:
                     gray = as_gray(decode_image(msg.body))
                 except ValueError as exc:

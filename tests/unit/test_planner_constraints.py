@@ -8,13 +8,14 @@ import math
 import numpy as np
 import pytest
 
+from services.planner.actions import HUMANOID_FORWARD
 from services.planner.check import configuration_problems, lattice_step, transition_problems
 from services.planner.heuristic import INF, SoloCostToGo, chains_of
 from services.planner.lattice import Lattice, SoloSpace, StepCosts, heading_primitive
 from services.planner.pairs import PairTable
 from services.planner.params import PlannerParams
 from services.planner.scenario import Pose
-from services.planner.team import HUMANOID_FORWARD, TeamGraph
+from services.planner.team import TeamGraph
 from services.planner.world import Obstacle, WorldMap
 
 THESIS = WorldMap(0.0, 7.5, 0.0, 7.0, "thesis", (Obstacle("O1", 2.0, 2.6, 0.0, 3.5),
@@ -142,9 +143,10 @@ def test_view_angle_option(thesis_pairs):
 
 
 
-def test_pair_table_agrees_with_the_checker(thesis_pairs):
-    p = thesis_pairs.params
-    karel = Pose(1.5, 1.5, 0.0)
+@pytest.mark.parametrize("view_angle_max_deg", [None, 30.0])
+def test_pair_table_agrees_with_the_checker(view_angle_max_deg):
+    p = PlannerParams(view_angle_max_deg=view_angle_max_deg)
+    thesis_pairs = PairTable(Lattice(OPEN, p), p)
     r = thesis_pairs.radius - 2
     compared = 0
     for tr in (0, 1, 3):
@@ -156,7 +158,7 @@ def test_pair_table_agrees_with_the_checker(thesis_pairs):
                     table = bool(thesis_pairs.ok[thesis_pairs.key(dx, dy, th, tr)])
                     assert table == (not configuration_problems(OPEN, p, hum, karel)), (hum, karel)
                     compared += table
-    assert compared > 500
+    assert compared > 300
 
 
 def test_a_step_past_the_other_robot_is_checked_along_the_way():

@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from services.planner import PlannerParams, Pose, Problem, WorldMap, check_plan, plan
+from services.planner.actions import ACTIONS
 from services.planner.check import configuration_problems, lattice_step, transition_problems
 from services.planner.search import astar
-from services.planner.team import ACTIONS
 from services.planner.world import Obstacle
 
 SIDE_M = 1.2

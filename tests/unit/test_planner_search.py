@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -21,9 +22,9 @@ from services.planner import (
     plan,
     plan_scenario,
 )
+from services.planner.actions import ACTIONS
 from services.planner.cli import main as cli_main
 from services.planner.heuristic import INF
-from services.planner.team import ACTIONS
 from services.planner.world import Obstacle
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
@@ -114,7 +115,7 @@ def test_invalid_start_names_the_robot_and_constraint(scenario1_coarse, humanoid
 
 
 @pytest.mark.parametrize("goal, reason", [
-    (Pose(5.0, 2.7, 0.0), "goal infeasible: no humanoid pose within 0.05 m of (5, 2.7) at heading 0°"),
+    (Pose(5.0, 2.7, 0.0), r"goal infeasible: no humanoid pose within 0.05 m of \(5, 2.7\) at heading 0°"),
     (Pose(0.2, 3.0, 0.0), "goal infeasible: no valid place for Karel to watch the humanoid"),
     (Pose(8.0, 1.0, 0.0), r"goal infeasible: \(8, 1\) is outside the map"),
 ])
@@ -122,7 +123,7 @@ def test_infeasible_goal_is_no_path(scenario1_coarse, goal, reason):
     scenario, problem = scenario1_coarse
     result = plan(problem, scenario.humanoid_start, scenario.karel_start, goal)
     assert result.status == "no path"
-    assert result.reason.startswith(reason.replace("\\", "")) or reason in result.reason
+    assert re.match(reason, result.reason), result.reason
     assert result.steps == () and result.cost is None
 
 
@@ -163,6 +164,7 @@ def test_start_at_the_goal_is_an_empty_plan(scenario1_coarse):
     scenario, problem = scenario1_coarse
     result = plan(problem, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_start)
     assert (result.status, result.cost, result.steps) == ("ok", 0.0, ())
+    checked(problem, result, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_start)
 
 
 def test_off_lattice_start_is_snapped(scenario1_coarse):
@@ -177,7 +179,8 @@ def test_off_lattice_start_is_snapped(scenario1_coarse):
 
 def test_json_of_a_plan(scenario1_coarse):
     scenario, problem = scenario1_coarse
-    result = plan_scenario(scenario, problem)
+    result = checked(problem, plan_scenario(scenario, problem), scenario.humanoid_start, scenario.karel_start,
+                     scenario.humanoid_goal)
     data = json.loads(json.dumps(result.to_json()))
     assert {"status", "cost", "expansions", "seconds", "reason", "steps", "steps_per_robot"} <= set(data)
     assert data["status"] == "ok" and data["cost"] == pytest.approx(result.cost)
@@ -204,6 +207,7 @@ def test_checker_flags_tampered_plans(scenario1_coarse):
     def problems(**changes) -> list[str]:
         return check_plan(problem.world, problem.params, dataclasses.replace(result, **changes), *args)
 
+    assert problems() == []
     steps = list(result.steps)
     i = next(n for n, s in enumerate(steps) if s.action == "humanoid_forward")
     jump = dataclasses.replace(steps[i].humanoid, x_m=steps[i].humanoid.x_m + 0.1)
@@ -248,9 +252,14 @@ def test_cli_prints_the_plan(tmp_path, capsys):
 
 def test_cli_json_and_plot(tmp_path, capsys):
     png = tmp_path / "plan.png"
-    assert cli_main([str(coarse_scenario_file(tmp_path)), "--json", "--plot", str(png)]) == 0
+    path = coarse_scenario_file(tmp_path)
+    assert cli_main([str(path), "--json", "--plot", str(png)]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["status"] == "ok" and data["steps"]
+    scenario = load_scenario(path)
+    problem = Problem.of(scenario)
+    direct = checked(problem, plan_scenario(scenario, problem), scenario.humanoid_start, scenario.karel_start,
+                     scenario.humanoid_goal)
+    assert data["status"] == "ok" and data["steps"] == direct.to_json()["steps"]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

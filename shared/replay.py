@@ -1,0 +1,103 @@
+"""``tandem replay RUN_DIR``: a recorded run's driver streams, re-published in place of the drivers.
+
+The replay runs the recorded deployment (``RUN_DIR/config.toml``) with its
+drivers, the simulator and the mission sources switched off, so the
+estimators, vision and recorder run exactly as configured live; then it
+re-publishes the driver streams from ``RUN_DIR/bus.mcap`` (encoder ticks,
+camera frames, IR codes sent, and the simulator's truth for scoring) with
+their original payloads, stamps included, at their original pace (or
+``--speed``). The replay's own run folder gets its recording and bus log.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from services.recorder.buslog import read_bus_log
+from shared.bus import Bus, BusConfig
+from shared.config import dump_toml, read_toml
+from shared.errors import ConfigError
+from shared.keys import Keys
+from shared.launcher import free_port, new_run_id
+
+log = logging.getLogger("replay")
+DRIVER_STREAMS = ("ticks", "image", "ir_sent", "truth_karel", "truth_humanoid")
+REPLACED = ("world", "camera", "wheels", "ir", "mission", "executor", "planner")
+
+
+def replay_deploy(run_dir: Path, recordings: str) -> dict:
+    """The recorded deploy file with the replaced services off."""
+    path = run_dir / "config.toml"
+    if not path.exists():
+        raise ConfigError(f"{run_dir}: not a run folder (no config.toml)")
+    data = read_toml(path)
+    for name in REPLACED:
+        if name in data.get("services", {}):
+            data["services"][name].setdefault("launch", {})["enabled"] = False
+    run = data.setdefault("run", {})
+    for k in ("run_id", "run_dir", "hub"):
+        run.pop(k, None)
+    run["recordings_dir"] = recordings
+    run["duration_s"] = 0.0
+    return data
+
+
+def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = None, settle_s: float = 2.0) -> Path:
+    run_dir = Path(run_dir)
+    log_path = run_dir / "bus.mcap"
+    if not log_path.exists():
+        raise ConfigError(f"{run_dir}: no bus log (bus.mcap)")
+    data = replay_deploy(run_dir, recordings or str(run_dir.parent))
+    keys = Keys(data.get("bus", {}).get("namespace", "tandem"))
+    wanted = {getattr(keys, name) for name in DRIVER_STREAMS}
+    live = [n for n, s in data["services"].items() if s.get("launch", {}).get("enabled", True)]
+    port = free_port()
+    run_id = f"{run_dir.name}-replay-{new_run_id()[-4:]}"
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+        fh.write(dump_toml(data))
+    proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "launch", fh.name, "--port", str(port),
+                             "--run-id", run_id])
+    try:
+        with Bus(BusConfig(namespace=keys.namespace, connect=[f"tcp/127.0.0.1:{port}"]), "replay") as bus:
+            _wait_for_services(bus, keys, live, timeout_s=30.0)
+            pubs = {}
+            t0_log = t0_wall = None
+            sent = 0
+            for key, payload, log_time, _stamp in read_bus_log(log_path):
+                if key not in wanted:
+                    continue
+                if t0_log is None:
+                    t0_log, t0_wall = log_time, time.monotonic()
+                delay = (log_time - t0_log) * 1e-9 / speed - (time.monotonic() - t0_wall)
+                if delay > 0:
+                    time.sleep(delay)
+                if key not in pubs:
+                    pubs[key] = bus.publisher(key, keys.schema_of(key) or "status")
+                pubs[key].put_raw(payload)
+                sent += 1
+            log.info("re-published %d messages; letting the estimators settle", sent)
+            time.sleep(settle_s)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(30)
+    return Path(data["run"]["recordings_dir"]) / run_id
+
+
+def _wait_for_services(bus: Bus, keys: Keys, services: list[str], timeout_s: float) -> None:
+    assert bus.session is not None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        replies = bus.session.liveliness().get(keys.alive_all, timeout=1.0)
+        alive = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
+        if set(services) <= alive:
+            time.sleep(1.0)           # subscribers declared: give the routes a moment (PLATFORM-NOTES)
+            return
+        time.sleep(0.2)
+    raise ConfigError(f"replay: services {sorted(set(services))} did not come up within {timeout_s:g} s")
