@@ -147,15 +147,18 @@ class Launcher:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
         hub_cfg = dataclasses.replace(dep.bus, listen=[dep.run.hub], connect=[])
-        log.info("run %s -> %s (%d services, hub %s)", self.run_id, self.run_dir, len(self.policies), dep.run.hub)
-        with Bus(hub_cfg, "launcher"):
-            for name, policy in self.policies.items():
-                if not policy.enabled:
-                    continue
-                module = policy.module or f"services.{name}"
-                child = Child(name, policy, [sys.executable, "-m", module, "--deploy", str(resolved_path)])
-                self.children[name] = child
-                child.start(self._out_lock)
+        log.info("run %s -> %s (hub %s)", self.run_id, self.run_dir, dep.run.hub)
+        with Bus(hub_cfg, "launcher") as hub:
+            enabled = [n for n, p in self.policies.items() if p.enabled and self._wanted(p)]
+            first = [n for n in enabled if n in LAST_STOPPED]       # the recorder starts first...
+            for group in (first, [n for n in enabled if n not in LAST_STOPPED]):
+                for name in group:
+                    policy = self.policies[name]
+                    module = policy.module or f"services.{name}"
+                    child = Child(name, policy, [sys.executable, "-m", module, "--deploy", str(resolved_path)])
+                    self.children[name] = child
+                    child.start(self._out_lock)
+                self._wait_alive(hub, group, timeout_s=20.0)       # ...and records from the first message
             t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
             while not self._stop.is_set():
                 if t_end is not None and time.monotonic() >= t_end:
@@ -166,6 +169,21 @@ class Launcher:
             self._shutdown()
         self._write_summary()
         return 0
+
+    def _wanted(self, policy: LaunchPolicy) -> bool:
+        return policy.when == "always" or (policy.when == "scenario") == bool(self.scenario)
+
+    def _wait_alive(self, hub: Bus, names: list[str], timeout_s: float) -> None:
+        assert hub.session is not None
+        deadline = time.monotonic() + timeout_s
+        while names and time.monotonic() < deadline and not self._stop.is_set():
+            replies = hub.session.liveliness().get(hub.keys.alive_all, timeout=0.5)
+            alive = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
+            if set(names) <= alive or any(not self.children[n].alive() for n in names):
+                return
+            time.sleep(0.05)
+        if names and not self._stop.is_set():
+            log.warning("%s not alive after %.0f s; going on", ", ".join(names), timeout_s)
 
     def _supervise(self) -> None:
         for child in self.children.values():

@@ -66,7 +66,11 @@ def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = Non
     try:
         with Bus(BusConfig(namespace=keys.namespace, connect=[f"tcp/127.0.0.1:{port}"]), "replay") as bus:
             _wait_for_services(bus, keys, live, timeout_s=30.0)
-            pubs = {}
+            pubs = {key: bus.publisher(key, keys.schema_of(key) or "status") for key in wanted}
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and not any(p.matched for p in pubs.values()):
+                time.sleep(0.05)
+            time.sleep(0.5)
             t0_log = t0_wall = None
             sent = 0
             for key, payload, log_time, _stamp in read_bus_log(log_path):
@@ -77,8 +81,6 @@ def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = Non
                 delay = (log_time - t0_log) * 1e-9 / speed - (time.monotonic() - t0_wall)
                 if delay > 0:
                     time.sleep(delay)
-                if key not in pubs:
-                    pubs[key] = bus.publisher(key, keys.schema_of(key) or "status")
                 pubs[key].put_raw(payload)
                 sent += 1
             log.info("re-published %d messages; letting the estimators settle", sent)

@@ -41,6 +41,7 @@ class LaunchPolicy:
     max_restarts: int = 5
     restart_delay_s: float = 0.5
     module: str = ""                 # default: services.<name>
+    when: Literal["always", "scenario", "no-scenario"] = "always"   # run only with / without a scenario
 
 
 @dataclass(frozen=True)
