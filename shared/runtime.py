@@ -12,6 +12,7 @@ code 2 with a one-line message instead of a traceback.
 from __future__ import annotations
 
 import argparse
+import functools
 import dataclasses
 import hashlib
 import logging
@@ -24,10 +25,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
+from shared.arena import Arena, load_for
 from shared.bus import Bus, BusConfig
 from shared.config import from_dict, read_toml
 from shared.errors import ConfigError
 from shared.models import Models
+from shared.scenario import Setting, load_setting
 
 log = logging.getLogger(__name__)
 C = TypeVar("C")
@@ -125,6 +128,18 @@ class Service:
     def _on_signal(self, signum: int, _frame: Any) -> None:
         log.info("received %s, stopping", signal.Signals(signum).name)
         self.stop.set()
+
+    @functools.cached_property
+    def scenario(self) -> Setting | None:
+        """The run's scenario file (``[run] scenario``), read and checked, or None."""
+        path = self.deployment.run.scenario
+        return load_setting(path) if path else None
+
+    def arena(self, map_file: str = "") -> Arena:
+        """Where the robots are: the scenario's map, else ``map_file``, else the floor grid's area."""
+        if self.scenario is not None:
+            return self.scenario.world.arena()
+        return load_for(map_file, self.models)
 
     def bus(self) -> Bus:
         bus_cfg = self.deployment.bus

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from services.camera.backends import CameraError, CvCamera, SimCamera, image_body
 from services.camera.config import CameraConfig
-from shared import arena
 from shared.errors import ConfigError
 from shared.runtime import Service, StatusPublisher, run
 
@@ -21,7 +20,7 @@ def main() -> None:
     cfg: CameraConfig = svc.config
     with svc.bus() as bus:
         if cfg.backend == "sim":
-            cam = SimCamera(bus, svc.models, arena.load_for(cfg.map_file, svc.models), cfg, svc.seed)
+            cam = SimCamera(bus, svc.models, svc.arena(cfg.map_file), cfg, svc.seed)
         else:
             try:
                 cam = CvCamera(cfg, svc.models)

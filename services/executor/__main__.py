@@ -21,10 +21,10 @@ import numpy as np
 
 from services.executor.config import ExecutorServiceConfig
 from services.executor.core import Executor
-from services.planner.scenario import load_scenario
 from shared.bus import RequestError
 from shared.errors import ConfigError
 from shared.runtime import Service, run
+from shared.scenario import load_setting
 
 log = logging.getLogger("executor")
 
@@ -35,7 +35,7 @@ def main() -> None:
     path = cfg.scenario or svc.deployment.run.scenario
     if not path:
         raise ConfigError(f"{svc.deployment.path}: services.executor.scenario: no scenario (set it or [run] scenario)")
-    g = load_scenario(path).humanoid_goal
+    g = load_setting(path).humanoid_goal
     goal = np.array([g.x_m, g.y_m, math.radians(g.theta_deg)])
     ex = Executor(cfg.control, svc.models)
     with svc.bus() as bus:

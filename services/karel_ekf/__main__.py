@@ -16,6 +16,7 @@ Failure:  a counter jump larger than ``max_step_rad`` (device reset, wrap
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -34,6 +35,10 @@ def main() -> None:
     svc = Service("karel_ekf", EstimatorConfig)
     cfg: EstimatorConfig = svc.config
     model = svc.models.karel
+    if svc.scenario is not None:       # the scenario says where Karel starts
+        k0 = svc.scenario.karel_start
+        cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, initial_x_m=k0.x_m, initial_y_m=k0.y_m,
+                                                                  initial_theta_deg=k0.theta_deg))
     filters = {"karel_pose": KarelEKF(cfg.filter, svc.models.floor, model)}
     if cfg.baselines:
         filters["karel_pose_odom"] = OdometryOnly(cfg.filter, svc.models.floor, model)

@@ -19,7 +19,7 @@ from services.planner.params import PlannerParams
 from services.planner.planner import InvalidRequest, Problem, plan, plan_scenario
 from services.planner.result import PlanResult, Step
 from services.planner.scenario import Pose, Scenario, load_scenario
-from services.planner.world import Obstacle, WorldMap, load_map
+from shared.maps import Obstacle, WorldMap, load_map
 
 __all__ = ["InvalidRequest", "Obstacle", "PlanResult", "PlannerParams", "Pose", "Problem", "Scenario", "Step",
            "WorldMap", "check_plan", "load_map", "load_scenario", "plan", "plan_scenario"]

@@ -18,7 +18,7 @@ import math
 from services.planner.params import PlannerParams
 from services.planner.result import PlanResult
 from services.planner.scenario import Pose
-from services.planner.world import WorldMap
+from shared.maps import WorldMap
 
 TOL = 1e-6          # metres, degrees and cost units alike
 

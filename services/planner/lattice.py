@@ -26,7 +26,7 @@ import numpy as np
 from services.planner.params import PlannerParams
 from services.planner.scenario import Pose
 from services.planner.shapes import point_rect_distance, segment_rect_distance
-from services.planner.world import WorldMap
+from shared.maps import WorldMap
 
 COST_UNIT = 1e-9          # one integer cost unit, in thesis cost units (metres for K = 1)
 EPS_M = 1e-9              # geometric slack: touching is allowed, overlap is not

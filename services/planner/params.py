@@ -37,6 +37,7 @@ class PlannerParams:
     K6: float = 1.0                         # Karel turn, per radian · L_rob/2
     # goal: the humanoid within this of the goal position, at the goal heading
     goal_tolerance_m: float = 0.05
+    group_moves: bool = True                # re-interleave the optimal plan into long runs (grouping.py)
     # search budget
     max_expansions: int = 3_000_000
     max_seconds: float = 30.0

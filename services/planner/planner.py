@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 
 from services.planner.actions import ACTIONS
+from services.planner.grouping import group_moves
 from services.planner.heuristic import INF, SoloCostToGo, chains_of, euclidean_lower_bound, to_lookup
 from services.planner.lattice import EPS_M
 from services.planner.params import PlannerParams
@@ -25,7 +26,7 @@ from services.planner.scenario import Pose, Scenario
 from services.planner.search import astar
 from services.planner.shapes import segment_meets_rect
 from services.planner.team import TeamGraph
-from services.planner.world import WorldMap
+from shared.maps import WorldMap
 from shared.errors import TandemError
 
 log = logging.getLogger(__name__)
@@ -166,6 +167,9 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
             outcome = astar(graph, graph.encode(h0, k0), h_humanoid, h_karel, goal_mask, budget, deadline)
             watch.lap("search")
             reason = outcome.reason
+            if outcome.path is not None and params.group_moves:
+                outcome.path = group_moves(graph, h0, k0, outcome.path)
+                watch.lap("grouping")
     steps: list[Step] = []
     cost = None
     if outcome is not None and outcome.path is not None:

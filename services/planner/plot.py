@@ -12,7 +12,7 @@ import matplotlib.patches as patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 
 from services.planner.result import PlanResult  # noqa: E402
-from services.planner.world import WorldMap  # noqa: E402
+from shared.maps import WorldMap  # noqa: E402
 
 
 def plot_plan(world: WorldMap, plan: PlanResult, path: str | Path, title: str = "") -> None:

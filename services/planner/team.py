@@ -24,7 +24,7 @@ from services.planner.actions import KAREL_FORWARD
 from services.planner.lattice import Lattice, SoloSpace, StepCosts
 from services.planner.pairs import LineOfSight, PairTable
 from services.planner.params import PlannerParams
-from services.planner.world import WorldMap
+from shared.maps import WorldMap
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,32 @@ class TeamGraph:
         if blocker is not None:
             out.append(f"line of sight from Karel's camera to the marker blocked by obstacle {blocker}")
         return out
+
+    def successor(self, h: int, k: int, action: int) -> tuple[int, int] | None:
+        """The configuration ``action`` leads to from (h, k), or None when the transition is invalid.
+
+        The same rules as the search's inner loop (search.py), one action at a time.
+        """
+        nt = self.lattice.nt
+        if not self.pairs.moves[self.pair_key(h, k)] & (1 << action):
+            return None
+        robot, state = (self.humanoid, h) if action < KAREL_FORWARD else (self.karel, k)
+        t = state % nt
+        kind = action % 4                      # forward, backward, right, left (actions.py)
+        if kind == 0:
+            if not robot.space.forward_ok[state]:
+                return None
+            new = state + self.state_step[t]
+        elif kind == 1:
+            if not robot.space.backward_ok[state]:
+                return None
+            new = state - self.state_step[t]
+        else:
+            new = state + (self.turn_right if kind == 2 else self.turn_left)[t]
+        h2, k2 = (new, k) if robot is self.humanoid else (h, new)
+        if (kind < 2 or robot is self.karel) and not self.sight.clear(h2, k2):
+            return None
+        return h2, k2
 
     def predecessor(self, s: int, action: int) -> int:
         """The configuration from which ``action`` leads to s."""

@@ -10,7 +10,7 @@ import rerun as rr
 from services.recorder.buslog import BusLogWriter
 from services.recorder.config import RecorderConfig
 from services.recorder.core import RerunLogger
-from shared import arena, codec
+from shared import codec
 from shared.errors import DecodeError
 from shared.runtime import Service, StatusPublisher, run
 
@@ -28,7 +28,7 @@ def main() -> None:
     buslog = BusLogWriter(out / cfg.bus_log_name)
     try:
         with svc.bus() as bus:
-            logger = RerunLogger(rec, bus.keys, svc.models, arena.load_for(cfg.map_file, svc.models), cfg.jpeg_quality,
+            logger = RerunLogger(rec, bus.keys, svc.models, svc.arena(cfg.map_file), cfg.jpeg_quality,
                                  cfg.image_every)
             inbox = bus.subscribe(bus.keys.everything, raw=True, depth=cfg.depth)
             status = StatusPublisher(svc, bus, lambda: {"bus_log_messages": buslog.count, "rerun_logged": logger.logged})

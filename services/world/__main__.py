@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 
 from services.world.config import WorldConfig
 from services.world.core import World
-from shared import arena
 from shared.runtime import Service, StatusPublisher, run
 
 log = logging.getLogger("world")
@@ -16,7 +16,12 @@ log = logging.getLogger("world")
 def main() -> None:
     svc = Service("world", WorldConfig)
     cfg: WorldConfig = svc.config
-    world = World(cfg, svc.models, arena.load_for(cfg.map_file, svc.models), svc.seed)
+    if svc.scenario is not None:       # a scenario sets where both robots start
+        sc = svc.scenario
+        cfg = dataclasses.replace(cfg, karel_start=(sc.karel_start.x_m, sc.karel_start.y_m, sc.karel_start.theta_deg),
+                                  humanoid_start=(sc.humanoid_start.x_m, sc.humanoid_start.y_m,
+                                                  sc.humanoid_start.theta_deg))
+    world = World(cfg, svc.models, svc.arena(cfg.map_file), svc.seed)
     timeout_ns = int(cfg.actuator_timeout_ms * 1e6)
     with svc.bus() as bus:
         k = bus.keys

@@ -16,7 +16,7 @@ from services.planner.pairs import PairTable
 from services.planner.params import PlannerParams
 from services.planner.scenario import Pose
 from services.planner.team import TeamGraph
-from services.planner.world import Obstacle, WorldMap
+from shared.maps import Obstacle, WorldMap
 
 THESIS = WorldMap(0.0, 7.5, 0.0, 7.0, "thesis", (Obstacle("O1", 2.0, 2.6, 0.0, 3.5),
                                                  Obstacle("O2", 3.8, 7.5, 2.4, 3.0),

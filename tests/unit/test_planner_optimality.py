@@ -16,7 +16,7 @@ from services.planner import PlannerParams, Pose, Problem, WorldMap, check_plan,
 from services.planner.actions import ACTIONS
 from services.planner.check import configuration_problems, lattice_step, transition_problems
 from services.planner.search import astar
-from services.planner.world import Obstacle
+from shared.maps import Obstacle
 
 SIDE_M = 1.2
 STEP_M = 0.1

@@ -25,7 +25,7 @@ from services.planner import (
 from services.planner.actions import ACTIONS
 from services.planner.cli import main as cli_main
 from services.planner.heuristic import INF
-from services.planner.world import Obstacle
+from shared.maps import Obstacle
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 THESIS_COSTS = {"scenario1": 17.575364121, "scenario2": 20.740189992}
@@ -273,3 +273,19 @@ def test_cli_no_path_and_bad_file(tmp_path, capsys):
 
 def test_unreachable_sentinel_is_far_above_real_costs():
     assert INF * 1e-9 > 1e5
+
+
+def test_grouping_keeps_the_cost_and_validity_and_shortens_the_plan_to_few_segments():
+    from services.planner import check_plan, load_scenario, plan_scenario
+    from services.planner.grouping import runs
+    from services.planner.params import PlannerParams
+
+    sc = load_scenario("deploy/scenarios/scenario1.toml", PlannerParams(step_m=0.05))
+    ungrouped_sc = load_scenario("deploy/scenarios/scenario1.toml", PlannerParams(step_m=0.05, group_moves=False))
+    a, b = plan_scenario(ungrouped_sc), plan_scenario(sc)
+    assert a.ok and b.ok
+    assert abs(a.cost - b.cost) < 1e-9
+    assert sorted(s.action for s in a.steps) == sorted(s.action for s in b.steps)
+    assert check_plan(sc.world, sc.params, b, sc.humanoid_start, sc.karel_start, sc.humanoid_goal) == []
+    segs_a, segs_b = runs([s.action for s in a.steps]), runs([s.action for s in b.steps])
+    assert segs_b <= segs_a and segs_b < 0.5 * len(b.steps), (segs_a, segs_b, len(b.steps))

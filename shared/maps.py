@@ -1,4 +1,4 @@
-"""The planner's map: a rectangular border and axis-aligned rectangular obstacles.
+"""Map files: a rectangular border and axis-aligned rectangular obstacles (the planner, the simulator, the camera and the recorder share them).
 
 A map file (``deploy/maps/*.toml``) is a TOML table with the border
 ``x_min_m, x_max_m, y_min_m, y_max_m`` and an array ``[[obstacles]]`` of named
