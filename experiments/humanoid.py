@@ -218,6 +218,7 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
     import rerun as rr
 
     from experiments import report
+    from services.recorder.blueprint import default_blueprint
     from services.recorder.core import RerunLogger
     from shared.codec import Message
     from shared.keys import KEYS, Keys
@@ -229,7 +230,7 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
     results = {}
     for run_name in PROGRAMMES:
         rec = rr.RecordingStream("tandem", recording_id=f"humanoid-{run_name}-{setup.seed}")
-        rec.save(out / f"humanoid-{run_name}.rrd")
+        rec.save(out / f"humanoid-{run_name}.rrd", default_blueprint=default_blueprint())
         logger = RerunLogger(rec, keys, models, floor_area(models))
 
         def log_to(name: str, stamp_ns: int, body: dict) -> None:

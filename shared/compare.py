@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.recorder.buslog import read_bus_log
+from shared.buslog import read_bus_log
 from shared import codec
 from shared.errors import DecodeError
 from shared.keys import Keys

@@ -6,8 +6,10 @@ folder, discovery hub endpoint, duration, scenario), writes it to
 --deploy <that file>`` for every enabled service, prefixes their output with
 ``[name]``, restarts a service that exits according to its
 ``[services.<name>.launch]`` policy, and on Ctrl-C, SIGTERM or the end of
-``--duration`` stops the producers first and the recorder last, kills what
-does not stop within the grace period, and exits 0. Children get
+``--duration`` (or, in a scenario run, when the executor reports the mission
+done or failed) stops the producers first and the recorder last, kills what
+does not stop within the grace period, and exits 0. A scenario run prints a
+progress line every few seconds. Children get
 ``PR_SET_PDEATHSIG`` so even a SIGKILLed launcher leaves no orphan.
 
 The launcher holds one Zenoh peer session listening on a loopback port: the
@@ -112,7 +114,8 @@ class Child:
 
 class Launcher:
     def __init__(self, deploy: str | Path, duration_s: float | None = None, scenario: str | None = None,
-                 run_id: str | None = None, port: int | None = None, grace_s: float = 5.0):
+                 run_id: str | None = None, port: int | None = None, grace_s: float = 5.0,
+                 progress_s: float = 5.0):
         self.source = Path(deploy)
         self.dep = Deployment.load(self.source)
         self.policies = validate_services(self.dep)
@@ -122,7 +125,7 @@ class Launcher:
         self.run_dir = Path(run.recordings_dir) / self.run_id
         self.port = port or self.dep.bus.hub_port or free_port()
         self.scenario = scenario if scenario is not None else run.scenario
-        self.grace_s = grace_s
+        self.grace_s, self.progress_s = grace_s, progress_s
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
@@ -160,15 +163,38 @@ class Launcher:
                     child.start(self._out_lock)
                 self._wait_alive(hub, group, timeout_s=20.0)       # ...and records from the first message
             t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
+            mission = hub.subscribe(hub.keys.executor_status, "status", latest=True) if self.scenario else None
+            progress_due, finished_at = time.monotonic(), None
             while not self._stop.is_set():
                 if t_end is not None and time.monotonic() >= t_end:
                     log.info("duration of %.1f s reached", self.duration_s)
                     break
                 self._supervise()
+                status = mission.latest() if mission is not None else None
+                if status is not None:
+                    if time.monotonic() >= progress_due or status["state"] in ("done", "failed"):
+                        self._progress(status)
+                        progress_due = time.monotonic() + self.progress_s
+                    if status["state"] in ("done", "failed") and finished_at is None:
+                        finished_at = time.monotonic()
+                if finished_at is not None and time.monotonic() - finished_at > 2.0:
+                    log.info("the mission ended: stopping")
+                    break
                 self._stop.wait(0.1)
             self._shutdown()
         self._write_summary()
         return 0
+
+    def _progress(self, status) -> None:
+        f = status["fields"] if isinstance(status["fields"], dict) else {}
+        line = (f"[progress] {status['state']}: segment {f.get('segment', 0) + 1}/{f.get('segments', '?')}, "
+                f"{100 * float(f.get('progress', 0.0)):.0f}% of the plan, {f.get('replans', 0)} re-plans, "
+                f"t = {float(f.get('time_s', 0.0)):.0f} s")
+        if f.get("reason"):
+            line += f" ({f['reason']})"
+        with self._out_lock:
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
 
     def _wanted(self, policy: LaunchPolicy) -> bool:
         return policy.when == "always" or (policy.when == "scenario") == bool(self.scenario)

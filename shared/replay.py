@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from services.recorder.buslog import read_bus_log
+from shared.buslog import read_bus_log
 from shared.bus import Bus, BusConfig
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 
-from services.recorder.buslog import read_bus_log
+from shared.buslog import read_bus_log
+from shared.config import read_toml
 from shared import codec
 from shared.errors import DecodeError
 from shared.keys import Keys
 from shared.tracks import PoseTrack
 
+VISIBILITY = re.compile(r"camera–marker distance|field of view|marker angle|line of sight")
 SCORED = {"karel_pose": "truth_karel", "karel_pose_odom": "truth_karel", "karel_pose_geometric": "truth_karel",
           "humanoid_pose": "truth_humanoid", "humanoid_pose_geometric": "truth_humanoid"}
 
@@ -23,19 +26,22 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
     keys = Keys(namespace)
     truth = {"truth_karel": PoseTrack(horizon=10**7), "truth_humanoid": PoseTrack(horizon=10**7)}
     estimates: dict[str, list[tuple[int, np.ndarray]]] = {}
+    statuses = []
     counts: dict[str, int] = {}
     bad = 0
     for key, payload, _, _ in read_bus_log(run_dir / "bus.mcap"):
         name = keys.name_of(key) or key
         counts[name] = counts.get(name, 0) + 1
-        if name not in truth and name not in SCORED:
+        if name not in truth and name not in SCORED and name != "executor_status":
             continue
         try:
             msg = codec.decode(payload)
         except DecodeError:
             bad += 1
             continue
-        if name in truth:
+        if name == "executor_status":
+            statuses.append(msg)
+        elif name in truth:
             truth[name].add(msg.stamp_ns, msg["pose"])
         else:
             estimates.setdefault(name, []).append((msg.stamp_ns, msg["pose"]))
@@ -55,7 +61,62 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
             e = np.array(errs)
             out[f"{name}_error_m"] = {"rmse": float(np.sqrt(np.mean(e ** 2))), "max": float(e.max()),
                                       "final": float(e[-1]), "samples": len(e)}
+    config = read_toml(run_dir / "config.toml") if (run_dir / "config.toml").exists() else {}
+    scenario = config.get("run", {}).get("scenario", "")
+    if scenario:
+        out["scenario"] = score_scenario(scenario, truth, statuses)
+    launcher = run_dir / "launcher.json"
+    if launcher.exists():
+        out["restarts"] = {n: v["restarts"] for n, v in json.loads(launcher.read_text())["services"].items()}
     (run_dir / "summary.json").write_text(json.dumps(out, indent=2))
+    return out
+
+
+def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list) -> dict:
+    """Time to goal, re-plans, final errors, and how often the visibility constraints held on truth."""
+    from services.planner.check import configuration_problems  # the planner's independent checker
+    from services.planner.scenario import Pose, load_scenario
+
+    sc = load_scenario(path)
+    out: dict = {"name": sc.name}
+    running = [s for s in statuses if s.body["state"] == "running"]
+    ended = [s for s in statuses if s.body["state"] in ("done", "failed")]
+    last = statuses[-1] if statuses else None
+    if last is not None:
+        f = last.body["fields"] if isinstance(last.body["fields"], dict) else {}
+        out.update(state=last.body["state"], reason=f.get("reason", ""), replans=f.get("replans", 0))
+    t0 = running[0].stamp_ns if running else None
+    t1 = ended[0].stamp_ns if ended else None
+    if t0 is not None and t1 is not None:
+        out["time_to_goal_s"] = (t1 - t0) * 1e-9
+    hum, kar = truth["truth_humanoid"], truth["truth_karel"]
+    if hum.poses:
+        g = sc.humanoid_goal
+        final = hum.poses[-1]
+        out["final_position_error_m"] = math.hypot(final[0] - g.x_m, final[1] - g.y_m)
+        out["final_heading_error_deg"] = abs(math.degrees(math.atan2(math.sin(final[2] - math.radians(g.theta_deg)),
+                                                                     math.cos(final[2] - math.radians(g.theta_deg)))))
+    checked = held = 0
+    broken: dict[str, int] = {}
+    for i in range(0, len(hum.stamps), 10):
+        stamp = hum.stamps[i]
+        if t0 is not None and stamp < t0 or t1 is not None and stamp > t1:
+            continue
+        k = kar.at(stamp)
+        if k is None:
+            continue
+        h = hum.poses[i]
+        problems = [p for p in configuration_problems(sc.world, sc.params, Pose.from_rad(*h), Pose.from_rad(*k))
+                    if VISIBILITY.search(p)]
+        checked += 1
+        held += not problems
+        for p in problems:
+            kind = VISIBILITY.search(p).group(0)
+            broken[kind] = broken.get(kind, 0) + 1
+    if checked:
+        out["visibility_held_fraction"] = held / checked
+        out["visibility_broken"] = broken
+        out["visibility_samples"] = checked
     return out
 
 
@@ -69,6 +130,18 @@ def format_summary(s: dict, run_dir: Path) -> str:
         if f"{name}_error_m" in s:
             e = s[f"{name}_error_m"]
             lines.append(f"  {name:24s} position error: rmse {e['rmse']:.3f} m, max {e['max']:.3f} m, final {e['final']:.3f} m")
+    sc = s.get("scenario")
+    if sc:
+        lines.append(f"  {sc['name']}: {sc.get('state', '?')}" + (f" ({sc['reason']})" if sc.get("reason") else "")
+                     + (f" in {sc['time_to_goal_s']:.0f} s" if "time_to_goal_s" in sc else "")
+                     + f", {sc.get('replans', 0)} re-plans")
+        if "final_position_error_m" in sc:
+            lines.append(f"  humanoid final error: {sc['final_position_error_m']:.3f} m, {sc['final_heading_error_deg']:.1f}°")
+        if "visibility_held_fraction" in sc:
+            lines.append(f"  visibility constraints held on the true poses {100 * sc['visibility_held_fraction']:.1f}% "
+                         f"of the run {sc['visibility_broken'] or ''}")
+    if s.get("restarts"):
+        lines.append(f"  restarts: {sum(s['restarts'].values())}")
     lines.append(f"  open the recording:  .venv/bin/rerun {run_dir / 'run.rrd'}")
     return "\n".join(lines)
 

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import rerun as rr
 
-from services.recorder.buslog import BusLogWriter
+from shared.buslog import BusLogWriter
+from services.recorder.blueprint import default_blueprint
 from services.recorder.config import RecorderConfig
 from services.recorder.core import RerunLogger
 from shared import codec
@@ -24,7 +25,7 @@ def main() -> None:
     out = svc.run_dir or Path(run_cfg.recordings_dir) / "adhoc"
     out.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("tandem", recording_id=run_cfg.run_id or None)
-    rec.save(out / cfg.rrd_name)
+    rec.save(out / cfg.rrd_name, default_blueprint=default_blueprint())
     buslog = BusLogWriter(out / cfg.bus_log_name)
     try:
         with svc.bus() as bus:

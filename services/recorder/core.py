@@ -106,6 +106,9 @@ class RerunLogger:
             path.append(pose[:2].copy())
             if len(path) % 10 == 0:
                 self.rec.log(f"{entity}/path", rr.LineStrips2D([flip(np.array(path))], colors=[colour], radii=0.008))
+        if name == "karel_pose":
+            self.rec.log("map/karel/camera_cone", rr.LineStrips2D([flip(self._cone(pose))], colors=[(90, 160, 255)],
+                                                                 radii=0.005))
         if "cov" in msg.body:
             self.rec.log(f"{entity}/cov", rr.LineStrips2D([flip(ellipse(pose[:2], msg["cov"][:2, :2]))],
                                                           colors=[colour], radii=0.005))
@@ -116,6 +119,16 @@ class RerunLogger:
                 self.rec.log(f"errors/{what}/position_m", rr.Scalars(float(np.hypot(*(pose[:2] - truth[:2])))))
                 dth = math.atan2(math.sin(pose[2] - truth[2]), math.cos(pose[2] - truth[2]))
                 self.rec.log(f"errors/{what}/heading_deg", rr.Scalars(math.degrees(abs(dth))))
+
+    def _cone(self, pose, fov_deg: float = 45.0, near_m: float = 0.2, far_m: float = 0.6) -> np.ndarray:
+        """The planner's visibility region: ±fov from the camera, between near and far (THESIS.md §7)."""
+        x, y, th = pose
+        off = self.models.camera.offset_m
+        cx, cy = x + off * math.cos(th), y + off * math.sin(th)
+        angles = np.radians(np.linspace(-fov_deg, fov_deg, 13)) + th
+        far = np.stack([cx + far_m * np.cos(angles), cy + far_m * np.sin(angles)], axis=1)
+        near = np.stack([cx + near_m * np.cos(angles[::-1]), cy + near_m * np.sin(angles[::-1])], axis=1)
+        return np.vstack([far, near, far[:1]])
 
     # --- sensors ----------------------------------------------------------
     def _on_ticks(self, msg: Message) -> None:

@@ -1,0 +1,35 @@
+"""A whole mission as real processes: plan, walk, follow, localize, record; then its replay."""
+
+import json
+
+from shared.compare import compare
+from shared.replay import replay
+from shared.summary import summarize
+from tests.integration.harness import ROOT, launched
+
+
+def test_short_scenario_end_to_end_then_replay_gives_the_same_estimates(tmp_path):
+    scenario = str(ROOT / "tests/data/short.toml")
+    with launched(tmp_path, extra_args=["--scenario", scenario, "--duration", "240"]) as run:
+        rc = run.proc.wait(300)          # the launcher stops by itself when the mission ends
+        assert rc == 0, run.output()
+        out = run.output()
+    run_dir = run.run_dir()
+    assert "[progress]" in out and "the mission ended" in out, out[-3000:]
+    services = json.loads((run_dir / "launcher.json").read_text())["services"]
+    assert {"planner", "executor", "camera", "vision", "humanoid_kf", "ir"} <= set(services)
+    assert "mission" not in services                      # launch.when = "no-scenario"
+    assert all(s["restarts"] == 0 for s in services.values()), services
+
+    s = summarize(run_dir)
+    sc = s["scenario"]
+    assert sc["state"] == "done", sc
+    assert sc["final_position_error_m"] <= 0.10 and sc["final_heading_error_deg"] <= 15.0, sc
+    assert sc["visibility_held_fraction"] >= 0.95, sc
+    assert s["humanoid_pose_error_m"]["rmse"] < 0.03 and s["karel_pose_error_m"]["rmse"] < 0.03, s
+
+    replayed = replay(run_dir, recordings=str(tmp_path / "replays"))
+    for name in ("karel_pose", "humanoid_pose"):
+        c = compare(run_dir, replayed, name)
+        assert c["common"] > 0.9 * (c["common"] + c["only_a"]), c
+        assert c["identical"] == c["common"], (name, c)
