@@ -12,6 +12,7 @@ Failure:   a malformed request gets an error reply; planning never exceeds the
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -32,7 +33,8 @@ def main() -> None:
     if not path:
         raise ConfigError(f"{svc.deployment.path}: services.planner.scenario: no scenario (set it or [run] scenario)")
     scenario = load_scenario(path)
-    problem = Problem.of(scenario)
+    params = dataclasses.replace(scenario.params, clearance_m=scenario.params.clearance_m + cfg.safety_margin_m)
+    problem = Problem(scenario.world, params)
     with svc.bus() as bus:
         k = bus.keys
         estimates = {"humanoid": bus.subscribe(k.humanoid_pose, "pose2d", latest=True),

@@ -21,6 +21,7 @@ from services.planner.scenario import Pose
 from shared.maps import WorldMap
 
 TOL = 1e-6          # metres, degrees and cost units alike
+SIGHT_EPS = 1e-9    # a sight line this close to an obstacle touches it, and is blocked
 
 
 def check_plan(world: WorldMap, params: PlannerParams, plan: PlanResult, humanoid_start: Pose,
@@ -60,7 +61,8 @@ def configuration_problems(world: WorldMap, params: PlannerParams, hum: Pose, ka
     """Every THESIS.md §7 constraint the configuration breaks."""
     p = params
     out = []
-    for name, pose, r in (("humanoid", hum, p.humanoid_radius_m), ("karel", kar, p.karel_radius_m)):
+    for name, pose, r in (("humanoid", hum, p.humanoid_radius_m + p.clearance_m),
+                          ("karel", kar, p.karel_radius_m + p.clearance_m)):
         if (pose.x_m - r < world.x_min_m - TOL or pose.x_m + r > world.x_max_m + TOL
                 or pose.y_m - r < world.y_min_m - TOL or pose.y_m + r > world.y_max_m + TOL):
             out.append(f"{name} crosses the map border")
@@ -90,8 +92,8 @@ def configuration_problems(world: WorldMap, params: PlannerParams, hum: Pose, ka
         view = _wrap_deg(to_camera - (hum.theta_deg + 180.0))
         if abs(view) > p.view_angle_max_deg + TOL:
             out.append(f"view angle {view:.2f}° beyond ±{p.view_angle_max_deg}°")
-    for o in world.obstacles:
-        if _segment_enters_box(cam_x, cam_y, hum.x_m, hum.y_m, o):
+    for o in world.obstacles:   # touching an edge blocks the view, as in the planner (pairs.LineOfSight)
+        if _segment_enters_box(cam_x, cam_y, hum.x_m, hum.y_m, o, shrink=-SIGHT_EPS):
             out.append(f"line of sight crosses obstacle {o.name}")
     return out
 
@@ -124,7 +126,7 @@ def transition_problems(world: WorldMap, params: PlannerParams, action: str, hum
     before, after, still0, still1 = (hum0, hum1, kar0, kar1) if robot == "humanoid" else (kar0, kar1, hum0, hum1)
     k_forward, k_backward, k_turn, length = ((p.K1, p.K2, p.K3, p.L_hum_m) if robot == "humanoid"
                                              else (p.K4, p.K5, p.K6, p.L_rob_m))
-    radius = p.humanoid_radius_m if robot == "humanoid" else p.karel_radius_m
+    radius = (p.humanoid_radius_m if robot == "humanoid" else p.karel_radius_m) + p.clearance_m
     out = []
     if not _same(still0, still1):
         out.append("the other robot moved too")

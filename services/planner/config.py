@@ -16,10 +16,11 @@ class PlannerServiceConfig:
     heuristic: Literal["team", "euclidean"] = "team"
     max_seconds: float = 5.0                # time budget of one plan request
     republish_s: float = 1.0                # the current plan is re-published this often
+    safety_margin_m: float = 0.03           # clearance kept from obstacles: real robots never graze one
 
     def validate(self) -> None:
-        if not (self.max_seconds > 0 and self.republish_s > 0):
-            raise ValueError("max_seconds and republish_s must be positive")
+        if not (self.max_seconds > 0 and self.republish_s > 0 and self.safety_margin_m >= 0):
+            raise ValueError("max_seconds and republish_s must be positive, safety_margin_m >= 0")
 
 
 CONFIG = PlannerServiceConfig

@@ -25,6 +25,7 @@ class PlannerParams:
     # bodies [reconstructed]
     humanoid_radius_m: float = 0.12
     karel_radius_m: float = 0.15
+    clearance_m: float = 0.0                # kept from obstacles and the border on top of the radii
     camera_offset_m: float = 0.08           # D_C, camera ahead of Karel's centre
     # step costs (thesis 3.8): lengths of the robots for the turn costs, weights K1..K6
     L_hum_m: float = 0.4

@@ -41,9 +41,9 @@ class TeamGraph:
     def __init__(self, world: WorldMap, params: PlannerParams):
         self.lattice = lat = Lattice(world, params)
         self.params = params
-        self.humanoid = Robot("humanoid", SoloSpace(lat, params.humanoid_radius_m),
+        self.humanoid = Robot("humanoid", SoloSpace(lat, params.humanoid_radius_m + params.clearance_m),
                               StepCosts.of(lat, params.K1, params.K2, params.K3, params.L_hum_m))
-        self.karel = Robot("karel", SoloSpace(lat, params.karel_radius_m),
+        self.karel = Robot("karel", SoloSpace(lat, params.karel_radius_m + params.clearance_m),
                            StepCosts.of(lat, params.K4, params.K5, params.K6, params.L_rob_m))
         self.pairs = PairTable(lat, params)
         self.sight = LineOfSight(lat, params)
