@@ -3,13 +3,14 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-DEMO_S ?= 40
+SCENARIO ?= deploy/scenarios/scenario1.toml
+DEMO_MAX_S ?= 900
 
-.PHONY: demo test bench install clean-venv
+.PHONY: demo test bench experiments install clean-venv
 
 $(STAMP): pyproject.toml
-	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) (apt-get install python3.11 python3.11-venv)"; exit 1; }
-	@$(PY) -c "import venv, ensurepip" 2>/dev/null || { echo "installing python3-venv"; apt-get install -y python3.11-venv >/dev/null; }
+	@command -v $(PY) >/dev/null 2>&1 || { echo "installing $(PY) (Debian)"; apt-get update -qq && apt-get install -y -qq python3.11 python3.11-venv; }
+	@$(PY) -c "import venv, ensurepip" 2>/dev/null || { echo "installing python3.11-venv (Debian)"; apt-get install -y -qq python3.11-venv; }
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e ".[dev]"
@@ -17,14 +18,22 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# scenario 1 end to end: every service its own process; stops when the humanoid is at the goal
 demo: $(STAMP)
-	$(BIN)/tandem launch deploy/sim.toml --duration $(DEMO_S) --summary
+	$(BIN)/tandem launch deploy/sim.toml --scenario $(SCENARIO) --duration $(DEMO_MAX_S) --summary
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# the thesis's experiments and plans, written to docs/results (figures and tables in the README)
+experiments: $(STAMP)
+	$(BIN)/tandem experiment localization --out docs/results/localization
+	$(BIN)/tandem experiment humanoid --out docs/results/humanoid
+	$(BIN)/tandem plan deploy/scenarios/scenario1.toml --plot docs/results/plan-scenario1.png
+	$(BIN)/tandem plan deploy/scenarios/scenario2.toml --plot docs/results/plan-scenario2.png
 
 clean-venv:
 	rm -rf $(VENV)

@@ -33,8 +33,11 @@ def main() -> None:
     if not path:
         raise ConfigError(f"{svc.deployment.path}: services.planner.scenario: no scenario (set it or [run] scenario)")
     scenario = load_scenario(path)
-    params = dataclasses.replace(scenario.params, clearance_m=scenario.params.clearance_m + cfg.safety_margin_m)
-    problem = Problem(scenario.world, params)
+    # plan with a safety margin from obstacles; a team already inside the margin plans without it
+    margin = dataclasses.replace(scenario.params, clearance_m=scenario.params.clearance_m + cfg.safety_margin_m)
+    problems = [Problem(scenario.world, margin)]
+    if cfg.safety_margin_m > 0:
+        problems.append(Problem(scenario.world, scenario.params))
     with svc.bus() as bus:
         k = bus.keys
         estimates = {"humanoid": bus.subscribe(k.humanoid_pose, "pose2d", latest=True),
@@ -57,7 +60,7 @@ def main() -> None:
                     svc.count("bad_requests")
                     reply(None, f"bad plan request: {request if isinstance(request, DecodeError) else request.schema}")
                 else:
-                    result = answer(request.body, latest, problem, cfg)
+                    result = answer(request.body, latest, problems, cfg)
                     reply("plan", {"plan": result})
                     svc.count("plans")
                     if result["status"] == "ok":
@@ -68,8 +71,11 @@ def main() -> None:
             status.maybe_publish()
 
 
-def answer(body: dict, latest: dict[str, Pose], problem: Problem, cfg: PlannerServiceConfig) -> dict:
-    """The plan JSON for one request; never raises for a bad request."""
+def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
+    """The plan JSON for one request, from the first problem whose rules the start satisfies.
+
+    Never raises for a bad request: an invalid start gets status "invalid request".
+    """
     starts = {}
     for robot in ("humanoid", "karel"):
         given = body.get(f"{robot}_start")
@@ -81,12 +87,15 @@ def answer(body: dict, latest: dict[str, Pose], problem: Problem, cfg: PlannerSe
             return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
     gx, gy, gth = body["humanoid_goal"]
     goal = Pose(gx, gy, math.degrees(gth))
-    try:
-        result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
-                      max_seconds=cfg.max_seconds)
-    except InvalidRequest as exc:
-        log.warning("%s", exc)
-        return {"status": "invalid request", "reason": str(exc)}
+    for i, problem in enumerate(problems):
+        try:
+            result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
+                          max_seconds=cfg.max_seconds)
+            break
+        except InvalidRequest as exc:
+            log.warning("%s%s", exc, "; trying without the safety margin" if i + 1 < len(problems) else "")
+            if i + 1 == len(problems):
+                return {"status": "invalid request", "reason": str(exc)}
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
     return result.to_json()
 

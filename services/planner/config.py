@@ -16,7 +16,7 @@ class PlannerServiceConfig:
     heuristic: Literal["team", "euclidean"] = "team"
     max_seconds: float = 5.0                # time budget of one plan request
     republish_s: float = 1.0                # the current plan is re-published this often
-    safety_margin_m: float = 0.03           # clearance kept from obstacles: real robots never graze one
+    safety_margin_m: float = 0.05           # clearance kept from obstacles: real robots never graze one
 
     def validate(self) -> None:
         if not (self.max_seconds > 0 and self.republish_s > 0 and self.safety_margin_m >= 0):
