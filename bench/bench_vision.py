@@ -22,6 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from services.camera.config import CameraConfig  # noqa: E402
 from services.camera.render import render  # noqa: E402
 from services.vision.draw import draw_detections  # noqa: E402
 from services.vision.features import relative_from_poses, viewing_angle  # noqa: E402
@@ -58,7 +59,8 @@ def write_sample(path: str) -> None:
     models = Models()
     karel = (3.05, 1.35, math.radians(62))
     hp = compose(karel, (models.camera.offset_m + 0.42, -0.06, math.radians(15)))
-    img = render(karel, hp, OBSTACLES, models, rng=1)
+    sim = CameraConfig()
+    img = render(karel, hp, OBSTACLES, models, rng=1, noise_std=sim.noise_std, blur_px=sim.blur_px)
     found = process_frame(img, models)
     cv2.imwrite(path, draw_detections(img, found.lines, found.marker))
     print(f"wrote {path}: {len(found.lines)} lines, marker {'found' if found.marker else 'not found'}")
@@ -75,12 +77,14 @@ def main() -> int:
         write_sample(args.sample)
     models = Models()
     cam = models.camera
+    sim = CameraConfig()          # the sim camera's noise and lens blur (deploy/sim.toml uses the same)
     rng = np.random.default_rng(args.seed)
     times: dict[str, list[float]] = {"render": [], "marker": [], "lines": [], "lines (humanoid masked)": []}
     detected = oblique = 0
     for karel, hp in poses(args.frames, rng):
         oblique += viewing_angle(*relative_from_poses(karel, hp, cam)) > math.radians(60)
-        img, t = timed(render, karel, hp, OBSTACLES, models, rng=rng, supersample=args.supersample)
+        img, t = timed(render, karel, hp, OBSTACLES, models, rng=rng, supersample=args.supersample,
+                       noise_std=sim.noise_std, blur_px=sim.blur_px)
         times["render"].append(t)
         det, t = timed(detect_marker, img, cam, models.marker)
         times["marker"].append(t)

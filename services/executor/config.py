@@ -8,7 +8,7 @@ See docs/executor.md for what each group does. Example::
     [services.executor]
     rate_hz = 20.0
     min_gap_s = 0.25
-    drift_pos_m = 0.08
+    drift_pos_m = 0.05
     marker_timeout_s = 2.0
 """
 
@@ -42,13 +42,13 @@ class ExecutorConfig:
     karel_heading_tol_deg: float = 2.0    # turn done within this of its end heading
     karel_settle_s: float = 0.2           # wheels at zero this long before the end-of-segment check
     # drift and re-planning
-    drift_pos_m: float = 0.08             # either robot this far from the plan -> replan
+    drift_pos_m: float = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: float = 15.0       # either robot's heading this far off -> replan
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
     marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
     max_replans: int = 20                 # more re-plans than this -> failed
     # goal (the final humanoid pose of the plan)
-    goal_pos_m: float = 0.08
+    goal_pos_m: float = 0.06
     goal_heading_deg: float = 15.0
 
     def validate(self) -> None:

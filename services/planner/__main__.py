@@ -17,6 +17,7 @@ import logging
 import math
 import time
 
+from services.planner.params import PlannerParams
 from services.planner.planner import InvalidRequest, Problem, plan
 from services.planner.scenario import Pose, load_scenario
 from services.planner.config import PlannerServiceConfig
@@ -33,11 +34,7 @@ def main() -> None:
     if not path:
         raise ConfigError(f"{svc.deployment.path}: services.planner.scenario: no scenario (set it or [run] scenario)")
     scenario = load_scenario(path)
-    # plan with a safety margin from obstacles; a team already inside the margin plans without it
-    margin = dataclasses.replace(scenario.params, clearance_m=scenario.params.clearance_m + cfg.safety_margin_m)
-    problems = [Problem(scenario.world, margin)]
-    if cfg.safety_margin_m > 0:
-        problems.append(Problem(scenario.world, scenario.params))
+    problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
     with svc.bus() as bus:
         k = bus.keys
         estimates = {"humanoid": bus.subscribe(k.humanoid_pose, "pose2d", latest=True),
@@ -71,6 +68,23 @@ def main() -> None:
             status.maybe_publish()
 
 
+def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParams]:
+    """The rules a request is planned under, strictest first.
+
+    1. the scenario's constraints with a safety margin from obstacles;
+    2. without the margin, for a team that drifted inside it;
+    3. recovery: the visibility limits widened by ``recovery_*`` (still inside
+       the camera's real field of view), for a team that drifted just outside
+       them: its plan leads back inside, and the next re-plan is strict again.
+    """
+    strict = dataclasses.replace(params, clearance_m=params.clearance_m + cfg.safety_margin_m)
+    recovery = dataclasses.replace(params, cam_fov_max_deg=params.cam_fov_max_deg + cfg.recovery_angle_deg,
+                                   marker_angle_max_deg=params.marker_angle_max_deg + cfg.recovery_angle_deg,
+                                   d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),
+                                   d_max_m=params.d_max_m + cfg.recovery_distance_m)
+    return [strict, params, recovery]
+
+
 def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
     """The plan JSON for one request, from the first problem whose rules the start satisfies.
 
@@ -93,7 +107,7 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
                           max_seconds=cfg.max_seconds)
             break
         except InvalidRequest as exc:
-            log.warning("%s%s", exc, "; trying without the safety margin" if i + 1 < len(problems) else "")
+            log.warning("%s%s", exc, "; trying looser rules" if i + 1 < len(problems) else "")
             if i + 1 == len(problems):
                 return {"status": "invalid request", "reason": str(exc)}
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
