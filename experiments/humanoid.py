@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import metrics
+from experiments.recording import recording
+from experiments.rig import Rig, Tick, stamp_s
 from services.camera.config import CameraConfig
-from experiments.rig import Frame, Rig, Tick, stamp_s
 from services.humanoid_kf.config import HumanoidKFConfig, HumanoidServiceConfig
 from services.humanoid_kf.geometric import GeometricHumanoid
 from services.humanoid_kf.kf import HumanoidKF
@@ -215,30 +215,16 @@ def setup_from_deploy(path: str | Path, seed: int | None = None) -> tuple[Setup,
 
 def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | None = None) -> dict:
     """Both runs, figures, tables and recordings into ``out``; returns the metrics."""
-    import rerun as rr
-
     from experiments import report
-    from services.recorder.blueprint import default_blueprint
-    from services.recorder.core import RerunLogger
-    from shared.codec import Message
-    from shared.keys import KEYS, Keys
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     setup, models = setup_from_deploy(deploy, seed)
-    keys = Keys()
     results = {}
     for run_name in PROGRAMMES:
-        rec = rr.RecordingStream("tandem", recording_id=f"humanoid-{run_name}-{setup.seed}")
-        rec.save(out / f"humanoid-{run_name}.rrd", default_blueprint=default_blueprint())
-        logger = RerunLogger(rec, keys, models, floor_area(models))
-
-        def log_to(name: str, stamp_ns: int, body: dict) -> None:
-            logger.handle(getattr(keys, name), Message(KEYS[name][1], stamp_ns, "world", 0, body))
-
-        trace = simulate(setup, models, run_name, log_to)
-        rec.flush()
-        rec.disconnect()
+        with recording(out / f"humanoid-{run_name}.rrd", f"humanoid-{run_name}-{setup.seed}", models,
+                       floor_area(models)) as log_to:
+            trace = simulate(setup, models, run_name, log_to)
         results[run_name] = evaluate(trace)
         a = trace.arrays()
         lo = np.minimum(a["truth"][:, :2].min(axis=0), a["kf"][:, :2].min(axis=0)) - 0.3

@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from experiments import metrics
-from services.camera.config import CameraConfig
+from experiments.recording import recording
 from experiments.rig import Frame, Rig, Tick, stamp_s
 from experiments.routes import WaypointDriver
+from services.camera.config import CameraConfig
 from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
 from services.karel_ekf.config import KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
@@ -171,32 +172,18 @@ def setup_from_deploy(path: str | Path, seed: int | None = None) -> tuple[Setup,
 def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | None = None,
         max_duration_s: float | None = None) -> dict:
     """Both runs, figures, tables and recordings into ``out``; returns the metrics."""
-    import rerun as rr
-
     from experiments import report
-    from services.recorder.blueprint import default_blueprint
-    from services.recorder.core import RerunLogger
-    from shared.codec import Message
-    from shared.keys import KEYS, Keys
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     setup, models = setup_from_deploy(deploy, seed)
     if max_duration_s is not None:
         setup = replace(setup, max_duration_s=max_duration_s)
-    keys = Keys()
     results, arrays = {}, {}
     for run_name, disturbed in (("normal", False), ("disturbed", True)):
-        rec = rr.RecordingStream("tandem", recording_id=f"localization-{run_name}-{setup.seed}")
-        rec.save(out / f"localization-{run_name}.rrd", default_blueprint=default_blueprint())
-        logger = RerunLogger(rec, keys, models, floor_area(models))
-
-        def log_to(name: str, stamp_ns: int, body: dict) -> None:
-            logger.handle(getattr(keys, name), Message(KEYS[name][1], stamp_ns, "world", 0, body))
-
-        trace = simulate(setup, models, disturbed, log_to)
-        rec.flush()
-        rec.disconnect()
+        with recording(out / f"localization-{run_name}.rrd", f"localization-{run_name}-{setup.seed}", models,
+                       floor_area(models)) as log_to:
+            trace = simulate(setup, models, disturbed, log_to)
         results[run_name] = evaluate(trace)
         arrays[run_name] = trace.arrays()
 

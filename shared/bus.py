@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import collections
 import json
-import queue
 import logging
+import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal
+from typing import Any, Literal
 
 import zenoh
 
@@ -185,7 +186,7 @@ class Bus:
         self._subs: list[tuple[zenoh.Subscriber, Inbox]] = []
         self._queryables: list = []
 
-    def __enter__(self) -> "Bus":
+    def __enter__(self) -> Bus:
         self.session = zenoh.open(self.config.zenoh_config())
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
         return self
@@ -222,7 +223,7 @@ class Bus:
         self._subs.append((sub, inbox))
         return inbox
 
-    def queryable(self, key: str, depth: int = 16) -> "QueryInbox":
+    def queryable(self, key: str, depth: int = 16) -> QueryInbox:
         """Declare a queryable; its queries wait in the returned inbox for the service loop."""
         assert self.session is not None, "open the bus first"
         inbox = QueryInbox(depth)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.buslog import read_bus_log
 from shared import codec
+from shared.buslog import read_bus_log
 from shared.errors import DecodeError
 from shared.keys import Keys
 

@@ -24,7 +24,6 @@ import dataclasses
 import importlib
 import json
 import logging
-import os
 import secrets
 import signal
 import socket
@@ -36,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from shared.bus import Bus
-from shared.config import dump_toml, from_dict, read_toml
+from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.runtime import Deployment, LaunchPolicy
 

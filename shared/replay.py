@@ -19,8 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from shared.buslog import read_bus_log
 from shared.bus import Bus, BusConfig
+from shared.buslog import read_bus_log
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.keys import Keys

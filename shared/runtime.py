@@ -12,8 +12,8 @@ code 2 with a one-line message instead of a traceback.
 from __future__ import annotations
 
 import argparse
-import functools
 import dataclasses
+import functools
 import hashlib
 import logging
 import signal
@@ -69,7 +69,7 @@ class Deployment:
     services: dict[str, dict[str, Any]]
 
     @classmethod
-    def load(cls, path: str | Path) -> "Deployment":
+    def load(cls, path: str | Path) -> Deployment:
         path = Path(path)
         data = read_toml(path)
         unknown = sorted(set(data) - {"run", "bus", "model", "services"})
@@ -134,6 +134,14 @@ class Service:
         """The run's scenario file (``[run] scenario``), read and checked, or None."""
         path = self.deployment.run.scenario
         return load_setting(path) if path else None
+
+    def scenario_path(self, own: str = "") -> str:
+        """The service's own ``scenario`` key, else the run's; a ConfigError when there is none."""
+        path = own or self.deployment.run.scenario
+        if not path:
+            raise ConfigError(f"{self.deployment.path}: services.{self.name}.scenario: no scenario "
+                              f"(set it, or [run] scenario, or launch with --scenario)")
+        return path
 
     def arena(self, map_file: str = "") -> Arena:
         """Where the robots are: the scenario's map, else ``map_file``, else the floor grid's area."""

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from shared import codec
 from shared.buslog import read_bus_log
 from shared.config import read_toml
-from shared import codec
 from shared.errors import DecodeError
 from shared.keys import Keys
 from shared.tracks import PoseTrack

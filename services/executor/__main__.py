@@ -22,7 +22,6 @@ import numpy as np
 from services.executor.config import ExecutorServiceConfig
 from services.executor.core import Executor
 from shared.bus import RequestError
-from shared.errors import ConfigError
 from shared.runtime import Service, run
 from shared.scenario import load_setting
 
@@ -32,9 +31,7 @@ log = logging.getLogger("executor")
 def main() -> None:
     svc = Service("executor", ExecutorServiceConfig)
     cfg: ExecutorServiceConfig = svc.config
-    path = cfg.scenario or svc.deployment.run.scenario
-    if not path:
-        raise ConfigError(f"{svc.deployment.path}: services.executor.scenario: no scenario (set it or [run] scenario)")
+    path = svc.scenario_path(cfg.scenario)
     g = load_setting(path).humanoid_goal
     goal = np.array([g.x_m, g.y_m, math.radians(g.theta_deg)])
     ex = Executor(cfg.control, svc.models)

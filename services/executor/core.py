@@ -23,8 +23,15 @@ from typing import Any
 
 from services.executor.config import ExecutorConfig
 from services.executor.motion import HumanoidMotion, KarelLeg, Line, clamp
-from services.executor.segments import (Pose, Segment, build_segments, infer_start, pose_from_plan, pose_to_plan,
-                                        read_steps)
+from services.executor.segments import (
+    Pose,
+    Segment,
+    build_segments,
+    infer_start,
+    pose_from_plan,
+    pose_to_plan,
+    read_steps,
+)
 from services.ir.codes import IrCommand
 from shared.geometry import wrap_scalar
 from shared.models import Models

@@ -55,9 +55,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.geometry import wrap_scalar
 from shared.history import Event, History
 from shared.stats import chi2_ppf
-from shared.geometry import wrap_scalar
 
 from .config import HumanoidKFConfig
 from .geometric import as_features, inversion_covariance, invert, measurement_noise, valid_features

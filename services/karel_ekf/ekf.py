@@ -46,13 +46,13 @@ from typing import NamedTuple
 import numpy as np
 
 from shared.geometry import wrap_scalar
+from shared.history import Event, History
 from shared.models import FloorGrid, KarelModel
+from shared.stats import chi2_ppf
 
 from .config import KarelEKFConfig
-from shared.history import Event, History
 from .lines import LineMap, normalize_line
 from .odometry import ArcOdometry
-from shared.stats import chi2_ppf
 
 log = logging.getLogger(__name__)
 

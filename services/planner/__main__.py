@@ -17,11 +17,11 @@ import logging
 import math
 import time
 
+from services.planner.config import PlannerServiceConfig
 from services.planner.params import PlannerParams
 from services.planner.planner import InvalidRequest, Problem, plan
 from services.planner.scenario import Pose, load_scenario
-from services.planner.config import PlannerServiceConfig
-from shared.errors import ConfigError, DecodeError
+from shared.errors import DecodeError
 from shared.runtime import Service, StatusPublisher, run
 
 log = logging.getLogger("planner")
@@ -30,9 +30,7 @@ log = logging.getLogger("planner")
 def main() -> None:
     svc = Service("planner", PlannerServiceConfig)
     cfg: PlannerServiceConfig = svc.config
-    path = cfg.scenario or svc.deployment.run.scenario
-    if not path:
-        raise ConfigError(f"{svc.deployment.path}: services.planner.scenario: no scenario (set it or [run] scenario)")
+    path = svc.scenario_path(cfg.scenario)
     scenario = load_scenario(path)
     problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
     with svc.bus() as bus:
@@ -71,13 +69,20 @@ def main() -> None:
 def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParams]:
     """The rules a request is planned under, strictest first.
 
-    1. the scenario's constraints with a safety margin from obstacles;
-    2. without the margin, for a team that drifted inside it;
+    1. with margins: a clearance from obstacles, and the visibility limits
+       tightened, so that the imprecise execution of a plan (the humanoid walks
+       along its heading, stops late) still keeps the thesis's limits on the
+       real robots;
+    2. the scenario's own rules, for a team that drifted inside the margins;
     3. recovery: the visibility limits widened by ``recovery_*`` (still inside
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
     """
-    strict = dataclasses.replace(params, clearance_m=params.clearance_m + cfg.safety_margin_m)
+    strict = dataclasses.replace(params, clearance_m=params.clearance_m + cfg.safety_margin_m,
+                                 cam_fov_max_deg=params.cam_fov_max_deg - cfg.view_margin_deg,
+                                 marker_angle_max_deg=params.marker_angle_max_deg - cfg.view_margin_deg,
+                                 d_min_m=params.d_min_m + cfg.distance_margin_m,
+                                 d_max_m=params.d_max_m - cfg.distance_margin_m)
     recovery = dataclasses.replace(params, cam_fov_max_deg=params.cam_fov_max_deg + cfg.recovery_angle_deg,
                                    marker_angle_max_deg=params.marker_angle_max_deg + cfg.recovery_angle_deg,
                                    d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),

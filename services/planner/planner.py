@@ -26,8 +26,8 @@ from services.planner.scenario import Pose, Scenario
 from services.planner.search import astar
 from services.planner.shapes import segment_meets_rect
 from services.planner.team import TeamGraph
-from shared.maps import WorldMap
 from shared.errors import TandemError
+from shared.maps import WorldMap
 
 log = logging.getLogger(__name__)
 

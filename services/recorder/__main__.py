@@ -7,11 +7,11 @@ from pathlib import Path
 
 import rerun as rr
 
-from shared.buslog import BusLogWriter
 from services.recorder.blueprint import default_blueprint
 from services.recorder.config import RecorderConfig
 from services.recorder.core import RerunLogger
 from shared import codec
+from shared.buslog import BusLogWriter
 from shared.errors import DecodeError
 from shared.runtime import Service, StatusPublisher, run
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 
-
 @dataclass(frozen=True)
 class Disturbance:
     """A zone where Karel's wheels slip much more (THESIS.md §5 robustness test)."""

@@ -17,6 +17,7 @@ the border, or into the other robot is refused; the robot stays where it is.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from services.ir.codes import IrCommand, command_velocity, parse_command

@@ -10,11 +10,11 @@ from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
 from services.karel_ekf.lines import LineMap, normalize_line
 from services.karel_ekf.odometry import ArcOdometry
-from shared.stats import chi2_ppf
 from shared.config import from_dict
 from shared.errors import ConfigError
 from shared.geometry import wrap_scalar
 from shared.models import FloorGrid, KarelModel
+from shared.stats import chi2_ppf
 
 KAREL = KarelModel()
 GRID = FloorGrid()
