@@ -5,7 +5,9 @@ Keys in:  ``humanoid/vision/marker`` (features of every frame, found or not),
           input), ``karel/pose`` (Karel's EKF pose and covariance).
 Keys out: ``humanoid/pose`` (world, with covariance), ``humanoid/pose/relative``
           ((d, e, ψ) in Karel's camera frame, with covariance), both per frame
-          and stamped with the image time; ``humanoid/pose/geometric`` (the
+          and stamped with the image time (a frame without the marker publishes
+          the prediction to its stamp: every estimate is a function of the
+          streams, never of the wall clock); ``humanoid/pose/geometric`` (the
           inversion baseline); ``humanoid/kf/status`` ("tracking" or "marker
           lost", with ``lost_for_s``) at 1 Hz and on every change.
 Failure:  a frame without Karel's pose near its stamp is skipped and counted;
@@ -46,7 +48,7 @@ def main() -> None:
         pub_geo = bus.publisher(k.humanoid_pose_geometric, "pose2d", "world")
         pub_status = bus.publisher(k.humanoid_kf_status, "status", "humanoid")
         health = StatusPublisher(svc, bus)
-        status_due, lost_due = svc.every(1.0), svc.every(1.0 / cfg.publish_lost_hz)
+        status_due = svc.every(1.0)
         last_state = None
 
         def publish(stamp: int, karel_pose) -> None:
@@ -91,9 +93,6 @@ def main() -> None:
             if state != last_state or status_due():
                 pub_status.put({"state": state, "fields": st}, now)
                 last_state = state
-            if state == "marker lost" and kf.initialized and not events and lost_due() and karel.stamps:
-                kf.predict(now, *kf.command)
-                publish(now, karel.poses[-1])
             health.maybe_publish()
 
 

@@ -63,8 +63,11 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
             for s in subs:
                 s.undeclare()
 
-        pids = list(children_of(run.proc.pid))
-        assert len(pids) == 5
+        children = children_of(run.proc.pid)
+        pids = list(children)
+        running = {cmd.split("-m services.")[1].split()[0] for cmd in children.values()}
+        assert running == {"world", "wheels", "karel_ekf", "mission", "recorder", "camera", "vision", "ir",
+                           "humanoid_kf"}, running        # planner and executor run only with a scenario
         assert run.stop() == 0, run.output()
         assert not any(pid_alive(p) for p in pids), "a service outlived the launcher"
         out = run.output()
