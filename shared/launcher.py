@@ -5,10 +5,13 @@ folder, discovery hub endpoint, duration, scenario), writes it to
 ``recordings/<run-id>/config.toml``, starts ``python -m services.<name>
 --deploy <that file>`` for every enabled service, prefixes their output with
 ``[name]``, restarts a service that exits according to its
-``[services.<name>.launch]`` policy, and on Ctrl-C, SIGTERM or the end of
+``[services.<name>.launch]`` policy. Services start by ``stage`` (the recorder
+first, then the consumers, then the drivers and the simulator), each stage
+alive before the next starts, so that every message a producer sends is
+received by its consumers and recorded; and on Ctrl-C, SIGTERM or the end of
 ``--duration`` (or, in a scenario run, when the executor reports the mission
 done or failed) stops the producers first and the recorder last, kills what
-does not stop within the grace period, and exits 0. A scenario run prints a
+does not stop within the grace period, and exits 0 (stages stop in reverse). A scenario run prints a
 progress line every few seconds. Children get
 ``PR_SET_PDEATHSIG`` so even a SIGKILLed launcher leaves no orphan.
 
@@ -40,7 +43,6 @@ from shared.errors import ConfigError
 from shared.runtime import Deployment, LaunchPolicy
 
 log = logging.getLogger("launcher")
-LAST_STOPPED = ("recorder",)       # stopped after everything else, so it records the end
 PR_SET_PDEATHSIG = 1
 
 
@@ -152,15 +154,15 @@ class Launcher:
         log.info("run %s -> %s (hub %s)", self.run_id, self.run_dir, dep.run.hub)
         with Bus(hub_cfg, "launcher") as hub:
             enabled = [n for n, p in self.policies.items() if p.enabled and self._wanted(p)]
-            first = [n for n in enabled if n in LAST_STOPPED]       # the recorder starts first...
-            for group in (first, [n for n in enabled if n not in LAST_STOPPED]):
+            for group in self._stages(enabled):       # each stage is alive before the next starts
+
                 for name in group:
                     policy = self.policies[name]
                     module = policy.module or f"services.{name}"
                     child = Child(name, policy, [sys.executable, "-m", module, "--deploy", str(resolved_path)])
                     self.children[name] = child
                     child.start(self._out_lock)
-                self._wait_alive(hub, group, timeout_s=20.0)       # ...and records from the first message
+                self._wait_alive(hub, group, timeout_s=20.0)
             t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
             mission = hub.subscribe(hub.keys.executor_status, "status", latest=True) if self.scenario else None
             progress_due, finished_at = time.monotonic(), None
@@ -204,7 +206,10 @@ class Launcher:
         while names and time.monotonic() < deadline and not self._stop.is_set():
             replies = hub.session.liveliness().get(hub.keys.alive_all, timeout=0.5)
             alive = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
-            if set(names) <= alive or any(not self.children[n].alive() for n in names):
+            if set(names) <= alive:
+                time.sleep(0.5)        # tokens come with the session: let the subscriptions follow
+                return
+            if any(not self.children[n].alive() for n in names):
                 return
             time.sleep(0.05)
         if names and not self._stop.is_set():
@@ -243,11 +248,13 @@ class Launcher:
                 assert c.proc is not None
                 c.proc.wait()
 
+    def _stages(self, names: list[str]) -> list[list[str]]:
+        stages = sorted({self.policies[n].stage for n in names})
+        return [[n for n in names if self.policies[n].stage == st] for st in stages]
+
     def _shutdown(self) -> None:
-        first = [c for n, c in self.children.items() if n not in LAST_STOPPED]
-        last = [c for n, c in self.children.items() if n in LAST_STOPPED]
-        self._stop_group(first)
-        self._stop_group(last)
+        for group in reversed(self._stages(list(self.children))):   # producers first, the recorder last
+            self._stop_group([self.children[n] for n in group])
         for c in self.children.values():
             if c.proc is not None and not c.gave_up:
                 c.exits.append(c.proc.returncode)

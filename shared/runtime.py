@@ -45,6 +45,7 @@ class LaunchPolicy:
     restart_delay_s: float = 0.5
     module: str = ""                 # default: services.<name>
     when: Literal["always", "scenario", "no-scenario"] = "always"   # run only with / without a scenario
+    stage: int = 1                   # start order: 0 recorder, 1 consumers, 2 producers; stop in reverse
 
 
 @dataclass(frozen=True)
