@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+import zenoh
+
 from shared import codec
 from shared.bus import Bus
 from shared.errors import DecodeError, TandemError
@@ -87,11 +89,16 @@ def _pretty(out: dict) -> str:
 def cmd_list(args: argparse.Namespace) -> int:
     dep = Deployment.load(args.deploy)
     keys = Keys(dep.bus.namespace)
+    seen: set[str] = set()
     with _bus_for(args) as bus:
         assert bus.session is not None
-        replies = bus.session.liveliness().get(keys.alive_all, timeout=args.timeout)
-        names = sorted(str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None)
-    names = [n for n in names if not n.startswith("cli-")]
+        # a history subscriber collects the tokens as the mesh connects us to each peer
+        sub = bus.session.liveliness().declare_subscriber(
+            keys.alive_all, history=True, handler=lambda s: seen.add(str(s.key_expr).rsplit("/", 1)[-1])
+            if s.kind == zenoh.SampleKind.PUT else None)
+        time.sleep(args.timeout)
+        sub.undeclare()
+    names = sorted(n for n in seen if not n.startswith("cli-"))
     for n in names:
         print(n)
     if not names:
@@ -172,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_echo)
 
     sp = sub.add_parser("list", help="show the live services")
-    sp.add_argument("--timeout", type=float, default=1.0)
+    sp.add_argument("--timeout", type=float, default=2.0, help="seconds to listen for services")
     bus_args(sp)
     sp.set_defaults(func=cmd_list)
 

@@ -48,7 +48,7 @@ class ExecutorConfig:
     marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
     max_replans: int = 20                 # more re-plans than this -> failed
     # goal (the final humanoid pose of the plan)
-    goal_pos_m: float = 0.06
+    goal_pos_m: float = 0.05
     goal_heading_deg: float = 15.0
 
     def validate(self) -> None:

@@ -69,10 +69,10 @@ def main() -> None:
 def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParams]:
     """The rules a request is planned under, strictest first.
 
-    1. with margins: a clearance from obstacles, and the visibility limits
-       tightened, so that the imprecise execution of a plan (the humanoid walks
-       along its heading, stops late) still keeps the thesis's limits on the
-       real robots;
+    1. with margins: a clearance from obstacles, the visibility limits
+       tightened and the goal tolerance narrowed, so that the imprecise
+       execution of a plan (the humanoid walks along its heading, stops late)
+       still keeps the thesis's limits on the real robots;
     2. the scenario's own rules, for a team that drifted inside the margins;
     3. recovery: the visibility limits widened by ``recovery_*`` (still inside
        the camera's real field of view), for a team that drifted just outside
@@ -82,7 +82,8 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
                                  cam_fov_max_deg=params.cam_fov_max_deg - cfg.view_margin_deg,
                                  marker_angle_max_deg=params.marker_angle_max_deg - cfg.view_margin_deg,
                                  d_min_m=params.d_min_m + cfg.distance_margin_m,
-                                 d_max_m=params.d_max_m - cfg.distance_margin_m)
+                                 d_max_m=params.d_max_m - cfg.distance_margin_m,
+                                 goal_tolerance_m=min(params.goal_tolerance_m, cfg.goal_tolerance_m))
     recovery = dataclasses.replace(params, cam_fov_max_deg=params.cam_fov_max_deg + cfg.recovery_angle_deg,
                                    marker_angle_max_deg=params.marker_angle_max_deg + cfg.recovery_angle_deg,
                                    d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),

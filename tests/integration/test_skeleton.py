@@ -1,5 +1,8 @@
 """The walking skeleton as real processes on a real Zenoh session on loopback."""
 
+import json
+import subprocess
+import sys
 import threading
 import time
 
@@ -8,7 +11,7 @@ from rerun.chunk import RrdReader
 
 from shared import codec
 from shared.keys import Keys
-from tests.integration.harness import children_of, client_session, launched, pid_alive, pid_of, wait_for
+from tests.integration.harness import ROOT, children_of, client_session, launched, pid_alive, pid_of, wait_for
 
 K = Keys()
 
@@ -63,6 +66,16 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
             for s in subs:
                 s.undeclare()
 
+        # introspection, as a user would run it
+        cli = [sys.executable, "-m", "shared.cli"]
+        listed = subprocess.run([*cli, "list", "--deploy", str(run.deploy)], capture_output=True, text=True,
+                                timeout=30, cwd=ROOT)
+        assert {"world", "wheels", "karel_ekf", "recorder", "mission"} <= set(listed.stdout.split()), listed
+        echoed = subprocess.run([*cli, "echo", "ticks", "--count", "2", "--json", "--deploy", str(run.deploy)],
+                                capture_output=True, text=True, timeout=30, cwd=ROOT)
+        lines = [json.loads(line) for line in echoed.stdout.splitlines()]
+        assert len(lines) == 2 and all(m["schema"] == "karel.ticks" and "right" in m["body"] for m in lines), echoed
+
         children = children_of(run.proc.pid)
         pids = list(children)
         running = {cmd.split("-m services.")[1].split()[0] for cmd in children.values()}
@@ -75,7 +88,6 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
 
         run_dir = run.run_dir()
         assert (run_dir / "config.toml").exists()
-        import json
         summary = json.loads((run_dir / "launcher.json").read_text())
         assert summary["services"]["wheels"]["restarts"] == 1
         assert summary["services"]["world"]["restarts"] == 0
