@@ -11,8 +11,8 @@ class CameraConfig:
     backend: Literal["sim", "hardware"] = "sim"
     rate_hz: float = 15.0
     # sim backend
-    noise_std: float = 6.0           # grey levels (a webcam's sensor noise)
-    blur_px: float = 1.0             # Gaussian lens blur, sigma in pixels
+    noise_std: float = 4.0           # grey levels (a webcam's sensor noise)
+    blur_px: float = 0.8             # Gaussian lens blur, sigma in pixels
     supersample: int = 3             # anti-aliasing factor of the renderer
     map_file: str = ""               # obstacles to render ("" = none)
     # hardware backend: anything cv2.VideoCapture opens
