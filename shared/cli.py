@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
@@ -38,10 +39,14 @@ def cmd_launch(args: argparse.Namespace) -> int:
                         port=args.port)
     rc = launcher.run()
     if args.summary:
-        from shared.summary import print_summary
-
         print_summary(launcher.run_dir)
     return rc
+
+
+def print_summary(run_dir) -> None:
+    from shared.summary import format_summary, summarize
+
+    print(format_summary(summarize(run_dir), Path(run_dir)))
 
 
 def _until_signal(seconds: float | None) -> threading.Event:
@@ -139,8 +144,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     out = replay(args.run_dir, speed=args.speed, recordings=args.recordings)
     if args.summary:
-        from shared.summary import print_summary
-
         print_summary(out)
     else:
         print(f"replay recorded in {out}")

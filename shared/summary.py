@@ -144,9 +144,3 @@ def format_summary(s: dict, run_dir: Path) -> str:
         lines.append(f"  restarts: {sum(s['restarts'].values())}")
     lines.append(f"  open the recording:  .venv/bin/rerun {run_dir / 'run.rrd'}")
     return "\n".join(lines)
-
-
-def print_summary(run_dir: str | Path) -> None:
-    run_dir = Path(run_dir)
-    s = summarize(run_dir)
-    print(format_summary(s, run_dir))  # the CLI's own output

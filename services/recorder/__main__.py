@@ -30,7 +30,7 @@ def main() -> None:
     try:
         with svc.bus() as bus:
             logger = RerunLogger(rec, bus.keys, svc.models, svc.arena(cfg.map_file), cfg.jpeg_quality,
-                                 cfg.image_every)
+                                 cfg.image_every, cfg.pose_hz)
             inbox = bus.subscribe(bus.keys.everything, raw=True, depth=cfg.depth)
             status = StatusPublisher(svc, bus, lambda: {"bus_log_messages": buslog.count, "rerun_logged": logger.logged})
             while True:

@@ -53,9 +53,11 @@ class RerunLogger:
     """Turn decoded bus messages into Rerun log calls on one recording."""
 
     def __init__(self, rec: rr.RecordingStream, keys: Keys, models: Models, arena: Arena, jpeg_quality: int = 60,
-                 image_every: int = 3):
+                 image_every: int = 3, pose_hz: float = 10.0):
         self.rec, self.keys, self.models, self.jpeg_quality = rec, keys, models, jpeg_quality
         self.image_every, self._images = image_every, 0
+        self.pose_period_ns = int(1e9 / pose_hz)       # poses are drawn at most this often (the bus log has all)
+        self._drawn: dict[str, int] = {}
         self.truth = {"truth_karel": PoseTrack(), "truth_humanoid": PoseTrack()}
         self.paths: dict[str, deque] = {}
         self.logged = 0
@@ -98,6 +100,9 @@ class RerunLogger:
         pose = msg["pose"]
         if name in self.truth:
             self.truth[name].add(msg.stamp_ns, pose)
+        if msg.stamp_ns - self._drawn.get(entity, -self.pose_period_ns) < self.pose_period_ns:
+            return
+        self._drawn[entity] = msg.stamp_ns
         heading = 0.15 * np.array([math.cos(pose[2]), math.sin(pose[2])])
         self.rec.log(entity, rr.Points2D(flip(pose[:2]), colors=[colour], radii=0.04))
         self.rec.log(f"{entity}/heading", rr.Arrows2D(vectors=flip(heading), origins=flip(pose[:2]), colors=[colour]))
