@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from services.camera.render import world_to_camera
@@ -73,6 +73,9 @@ def test_model_is_exact_for_the_level_camera(karel, rel):
 def test_model_is_exact_for_any_marker_height_and_back_offset(karel, rel, height, back):
     marker = replace(MARKER, centre_height_m=height, back_offset_m=back)
     hp = place(karel, *rel)
+    # the planner's ranges allow a face seen nearly edge-on (bearing and heading both near 45°):
+    # the model then rightly refuses; this test is about the faces the camera can see
+    assume(viewing_angle(*relative_from_poses(karel, hp, CAM)) < math.radians(75))
     model = as_array(features_from_poses(karel, hp, CAM, marker))
     assert np.allclose(model, measured(karel, hp, CAM, marker), atol=1e-9, rtol=1e-9)
 
