@@ -155,7 +155,6 @@ class Launcher:
         with Bus(hub_cfg, "launcher") as hub:
             enabled = [n for n, p in self.policies.items() if p.enabled and self._wanted(p)]
             for group in self._stages(enabled):       # each stage is alive before the next starts
-
                 for name in group:
                     policy = self.policies[name]
                     module = policy.module or f"services.{name}"
@@ -172,11 +171,12 @@ class Launcher:
                     break
                 self._supervise()
                 status = mission.latest() if mission is not None else None
-                if status is not None:
-                    if time.monotonic() >= progress_due or status["state"] in ("done", "failed"):
+                if status is not None and finished_at is None:
+                    ended = status["state"] in ("done", "failed")
+                    if ended or time.monotonic() >= progress_due:
                         self._progress(status)
                         progress_due = time.monotonic() + self.progress_s
-                    if status["state"] in ("done", "failed") and finished_at is None:
+                    if ended:
                         finished_at = time.monotonic()
                 if finished_at is not None and time.monotonic() - finished_at > 2.0:
                     log.info("the mission ended: stopping")

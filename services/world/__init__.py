@@ -5,7 +5,9 @@ Keys in:  ``sim/actuator/karel`` (wheel speeds the sim wheels apply),
 Keys out: ``sim/truth/karel`` (true pose + cumulative true wheel angles),
           ``sim/truth/humanoid`` (true pose), both at ``rate_hz`` (100 Hz),
           stamped with the simulated instant (wall clock).
-Failure:  an actuator command older than ``actuator_timeout_ms`` stops that
-          robot; a move that would put a footprint into an obstacle, the
-          border or the other robot is refused (the robot stays put, counted).
+Failure:  wheel speeds older than ``actuator_timeout_ms`` stop Karel; the
+          humanoid, like the real toy, keeps its last gait until the next IR
+          code; a move that would put a footprint into an obstacle, the border
+          or the other robot is refused (the robot stays put, counted).
+With a scenario, the robots start where the scenario says, on its map.
 """
