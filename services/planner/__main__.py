@@ -73,22 +73,25 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
        tightened and the goal tolerance narrowed, so that the imprecise
        execution of a plan (the humanoid walks along its heading, stops late)
        still keeps the thesis's limits on the real robots;
-    2. the scenario's own rules, for a team that drifted inside the margins;
-    3. recovery: the visibility limits widened by ``recovery_*`` (still inside
+    2. with half those margins, for a team that drifted into them;
+    3. the scenario's own rules;
+    4. recovery: the visibility limits widened by ``recovery_*`` (still inside
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
     """
-    strict = dataclasses.replace(params, clearance_m=params.clearance_m + cfg.safety_margin_m,
-                                 cam_fov_max_deg=params.cam_fov_max_deg - cfg.view_margin_deg,
-                                 marker_angle_max_deg=params.marker_angle_max_deg - cfg.view_margin_deg,
-                                 d_min_m=params.d_min_m + cfg.distance_margin_m,
-                                 d_max_m=params.d_max_m - cfg.distance_margin_m,
-                                 goal_tolerance_m=min(params.goal_tolerance_m, cfg.goal_tolerance_m))
+    def margins(k: float) -> PlannerParams:
+        return dataclasses.replace(params, clearance_m=params.clearance_m + k * cfg.safety_margin_m,
+                                   cam_fov_max_deg=params.cam_fov_max_deg - k * cfg.view_margin_deg,
+                                   marker_angle_max_deg=params.marker_angle_max_deg - k * cfg.view_margin_deg,
+                                   d_min_m=params.d_min_m + k * cfg.distance_margin_m,
+                                   d_max_m=params.d_max_m - k * cfg.distance_margin_m,
+                                   goal_tolerance_m=min(params.goal_tolerance_m, cfg.goal_tolerance_m))
+
     recovery = dataclasses.replace(params, cam_fov_max_deg=params.cam_fov_max_deg + cfg.recovery_angle_deg,
                                    marker_angle_max_deg=params.marker_angle_max_deg + cfg.recovery_angle_deg,
                                    d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),
                                    d_max_m=params.d_max_m + cfg.recovery_distance_m)
-    return [strict, params, recovery]
+    return [margins(1.0), margins(0.5), params, recovery]
 
 
 def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
