@@ -16,7 +16,7 @@ class PlannerServiceConfig:
     heuristic: Literal["team", "euclidean"] = "team"
     max_seconds: float = 5.0                # time budget of one plan request
     republish_s: float = 1.0                # the current plan is re-published this often
-    safety_margin_m: float = 0.05           # clearance kept from obstacles: real robots never graze one
+    safety_margin_m: float = 0.08           # clearance kept from obstacles (> the executor's 5 cm drift tolerance)
     view_margin_deg: float = 5.0            # field of view and marker angle planned this much inside the limits
     distance_margin_m: float = 0.02         # the distance band planned this much inside on both sides
     goal_tolerance_m: float = 0.03          # plans end this close to the goal (the executor adds its own)
