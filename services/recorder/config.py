@@ -10,8 +10,8 @@ class RecorderConfig:
     rate_hz: float = 50.0            # how often the inbox is drained
     rrd_name: str = "run.rrd"
     bus_log_name: str = "bus.mcap"
-    jpeg_quality: int = 60
-    image_every: int = 3             # log every n-th camera frame to Rerun (the bus log keeps all)
+    jpeg_quality: int = 50
+    image_every: int = 10            # log every n-th camera frame to Rerun, with its detections (the bus log keeps all)
     pose_hz: float = 10.0            # poses drawn at most this often per entity (the bus log keeps all)
     map_file: str = ""               # arena drawn in the map view ("" = floor area)
     depth: int = 20000               # inbox bound; overflow is counted

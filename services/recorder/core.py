@@ -56,6 +56,7 @@ class RerunLogger:
                  image_every: int = 3, pose_hz: float = 10.0):
         self.rec, self.keys, self.models, self.jpeg_quality = rec, keys, models, jpeg_quality
         self.image_every, self._images = image_every, 0
+        self._shown: deque[int] = deque(maxlen=64)     # stamps of the frames drawn: their overlays go with them
         self.pose_period_ns = int(1e9 / pose_hz)       # poses are drawn at most this often (the bus log has all)
         self._drawn: dict[str, int] = {}
         self.truth = {"truth_karel": PoseTrack(), "truth_humanoid": PoseTrack()}
@@ -144,6 +145,7 @@ class RerunLogger:
         self._images += 1
         if (self._images - 1) % self.image_every:
             return
+        self._shown.append(msg.stamp_ns)
         enc = msg["encoding"]
         if enc in ("jpeg", "png"):
             data, media = msg["data"], f"image/{enc}"
@@ -157,15 +159,19 @@ class RerunLogger:
         self.rec.log("camera/image", rr.EncodedImage(contents=data, media_type=media))
 
     def _on_lines(self, msg: Message) -> None:
+        if msg.stamp_ns not in self._shown:
+            return
         segs = msg["segments"]
         self.rec.log("camera/lines", rr.LineStrips2D([s.reshape(2, 2) for s in segs], colors=[(0, 200, 255)], radii=1.5))
 
     def _on_marker(self, msg: Message) -> None:
+        for name, value in zip(("h_I", "u_I", "l1", "l2"), msg["features"]):
+            self.rec.log(f"vision/marker/{name}_px", rr.Scalars(float(value)))
+        if msg.stamp_ns not in self._shown:
+            return
         if msg["found"]:
             self.rec.log("camera/marker", rr.Points2D(msg["points"], colors=[(255, 40, 40)], radii=3.0,
                                                       labels=["top", "bottom", "left", "right", "centre"][: len(msg["points"])]))
-            for name, value in zip(("h_I", "u_I", "l1", "l2"), msg["features"]):
-                self.rec.log(f"vision/marker/{name}_px", rr.Scalars(float(value)))
         else:
             self.rec.log("camera/marker", rr.Clear(recursive=False))
 
