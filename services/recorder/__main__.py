@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import logging
 from pathlib import Path
 
@@ -24,7 +25,10 @@ def main() -> None:
     run_cfg = svc.deployment.run
     out = svc.run_dir or Path(run_cfg.recordings_dir) / "adhoc"
     out.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("tandem", recording_id=run_cfg.run_id or None)
+    # big chunks: a live stream batched every 200 ms (the default) makes a file several times larger
+    batching = rr.ChunkBatcherConfig(flush_tick=datetime.timedelta(seconds=cfg.flush_s),
+                                     flush_num_bytes=16 * 1024 * 1024, flush_num_rows=1_000_000)
+    rec = rr.RecordingStream("tandem", recording_id=run_cfg.run_id or None, batcher_config=batching)
     rec.save(out / cfg.rrd_name, default_blueprint=default_blueprint())
     buslog = BusLogWriter(out / cfg.bus_log_name)
     try:
