@@ -17,6 +17,7 @@ roll back to. An event stamped before the base stamp is too old (stale).
 from __future__ import annotations
 
 from bisect import bisect_right
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,6 +67,27 @@ class History:
 
     def append(self, event: Event) -> None:
         self.events.append(event)
+
+    def insert_late(self, event: Event, apply: Callable[[Event, bool], Any], snapshot: Callable[[], Any],
+                    restore: Callable[[Any], None]) -> tuple[Any, int]:
+        """Apply an event older than the newest one at its stamp.
+
+        Roll the state back to just before it (``restore``), ``apply(event,
+        True)``, then re-apply every later event (``apply(old, False)``),
+        recording the state after each. Returns (the event's result, how many
+        events were re-applied).
+        """
+        idx = self.insertion_index(event.stamp_ns)
+        restore(self.snapshot_before(idx))
+        later = self.split(idx)
+        result = apply(event, True)
+        event.snapshot = snapshot()
+        self.append(event)
+        for old in later:
+            apply(old, False)
+            old.snapshot = snapshot()
+            self.append(old)
+        return result, len(later)
 
     def prune(self) -> None:
         """Drop events older than newest − span; the base moves forward."""

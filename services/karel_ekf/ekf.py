@@ -187,17 +187,8 @@ class KarelEKF:
             ev.snapshot = self._snapshot()
             hist.append(ev)
         else:
-            idx = hist.insertion_index(ev.stamp_ns)
-            self._restore(hist.snapshot_before(idx))
-            later = hist.split(idx)
-            res = self._apply(ev, live=True)
-            ev.snapshot = self._snapshot()
-            hist.append(ev)
-            for old in later:
-                self._apply(old, live=False)
-                old.snapshot = self._snapshot()
-                hist.append(old)
-            replayed = len(later)
+            res, replayed = hist.insert_late(ev, lambda e, live: self._apply(e, live=live), self._snapshot,
+                                             self._restore)
             self.counters["out_of_order"] += 1
             self.counters["replayed_events"] += replayed
         hist.prune()
