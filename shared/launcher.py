@@ -75,6 +75,9 @@ def validate_services(dep: Deployment) -> dict[str, LaunchPolicy]:
             raise ConfigError(f"{dep.path}: services.{name}: no service package {module!r}") from None
         dep.service_config(name, config_module.CONFIG)
         policies[name] = policy
+    if dep.world or any(dep.services[n].get("backend") == "sim" for n in dep.services) or "world" in dep.services:
+        # what the simulated world is: checked here so that a bad key stops the launch
+        importlib.import_module("services.world.truth").load_truth(dep.world, dep.path)
     return policies
 
 

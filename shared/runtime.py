@@ -68,14 +68,18 @@ class Deployment:
     bus: BusConfig
     model: Models
     services: dict[str, dict[str, Any]]
+    world: dict[str, Any] = field(default_factory=dict)   # what the simulated world is (services/world/truth.py)
 
     @classmethod
     def load(cls, path: str | Path) -> Deployment:
         path = Path(path)
         data = read_toml(path)
-        unknown = sorted(set(data) - {"run", "bus", "model", "services"})
+        unknown = sorted(set(data) - {"run", "bus", "model", "services", "world"})
         if unknown:
-            raise ConfigError(f"{path}: unknown section [{unknown[0]}] (known: run, bus, model, services)")
+            raise ConfigError(f"{path}: unknown section [{unknown[0]}] (known: run, bus, model, services, world)")
+        world = data.get("world", {})
+        if not isinstance(world, dict):
+            raise ConfigError(f"{path}: [world] must be a table")
         services = data.get("services", {})
         if not isinstance(services, dict) or not all(isinstance(v, dict) for v in services.values()):
             raise ConfigError(f"{path}: [services.<name>] must be tables")
@@ -85,6 +89,7 @@ class Deployment:
             bus=from_dict(BusConfig, data.get("bus", {}), f"{path}: bus"),
             model=from_dict(Models, data.get("model", {}), f"{path}: model"),
             services=services,
+            world=world,
         )
 
     def launch_policy(self, name: str) -> LaunchPolicy:
