@@ -36,6 +36,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     from shared.launcher import Launcher
 
     launcher = Launcher(args.deploy, duration_s=args.duration, scenario=args.scenario, run_id=args.run_id,
+                        profile=args.profile,
                         port=args.port)
     rc = launcher.run()
     if args.summary:
@@ -171,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--run-id", default=None)
     sp.add_argument("--port", type=int, default=None, help="loopback port of the discovery hub")
     sp.add_argument("--summary", action="store_true", help="print the run summary at the end")
+    sp.add_argument("--profile", default=None,
+                    help="the simulated world's profile (ideal, realistic, or a profile file); default: [world] profile")
     sp.set_defaults(func=cmd_launch)
 
     sp = sub.add_parser("echo", help="print decoded messages of a key expression live")

@@ -75,10 +75,15 @@ def validate_services(dep: Deployment) -> dict[str, LaunchPolicy]:
             raise ConfigError(f"{dep.path}: services.{name}: no service package {module!r}") from None
         dep.service_config(name, config_module.CONFIG)
         policies[name] = policy
-    if dep.world or any(dep.services[n].get("backend") == "sim" for n in dep.services) or "world" in dep.services:
+    if dep.world or simulated(dep):
         # what the simulated world is: checked here so that a bad key stops the launch
         importlib.import_module("services.world.truth").load_truth(dep.world, dep.path)
     return policies
+
+
+def simulated(dep: Deployment) -> bool:
+    """Does the deployment run the simulator or a simulated driver?"""
+    return "world" in dep.services or any(s.get("backend") == "sim" for s in dep.services.values())
 
 
 @dataclass
@@ -119,9 +124,12 @@ class Child:
 class Launcher:
     def __init__(self, deploy: str | Path, duration_s: float | None = None, scenario: str | None = None,
                  run_id: str | None = None, port: int | None = None, grace_s: float = 5.0,
-                 progress_s: float = 5.0):
+                 progress_s: float = 5.0, profile: str | None = None):
         self.source = Path(deploy)
+        self.profile = profile
         self.dep = Deployment.load(self.source)
+        if profile is not None:
+            self.dep = dataclasses.replace(self.dep, world={**self.dep.world, "profile": profile})
         self.policies = validate_services(self.dep)
         run = self.dep.run
         self.duration_s = run.duration_s if duration_s is None else duration_s
@@ -134,8 +142,17 @@ class Launcher:
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
 
+    def _simulated(self) -> bool:
+        return simulated(self.dep)
+
     def resolved(self) -> dict:
         data = read_toml(self.source)
+        if self.profile is not None:
+            data.setdefault("world", {})["profile"] = self.profile
+        if "world" in data or self._simulated():
+            # what the simulated world is, with its profile inlined (the run folder needs no profile file)
+            truth = importlib.import_module("services.world.truth")
+            data["world"] = truth.resolved_section(data.get("world", {}), self.source)
         run = data.setdefault("run", {})
         run.update(run_id=self.run_id, run_dir=str(self.run_dir), hub=f"tcp/127.0.0.1:{self.port}",
                    duration_s=float(self.duration_s), scenario=self.scenario or "")

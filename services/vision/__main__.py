@@ -16,7 +16,7 @@ import logging
 
 import numpy as np
 
-from services.camera.backends import decode_image
+from shared.images import decode_image
 from services.vision.config import VisionConfig
 from services.vision.pipeline import process_frame
 from services.vision.subpixel import as_gray

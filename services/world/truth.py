@@ -197,18 +197,28 @@ def _merge(base: dict, over: dict) -> dict:
 def load_truth(section: dict[str, Any], deploy_path: str | Path = "deploy") -> WorldTruth:
     """``[world]`` of a deploy file → :class:`WorldTruth`; errors name the file and the key.
 
-    An empty section is the ``ideal`` profile.
+    A section without ``profile`` is the ``ideal`` profile; ``profile = ""``
+    starts from the dataclass defaults (a run folder's resolved config).
     """
     section = dict(section)
     name = section.pop("profile", "ideal")
     if not isinstance(name, str):
         raise ConfigError(f"{deploy_path}: world.profile: expected str, got {type(name).__name__}")
-    path = profile_path(name, deploy_path)
-    if not path.exists():
-        raise ConfigError(f"{deploy_path}: world.profile: no profile {name!r} ({path} does not exist)")
-    base = read_toml(path)
-    from_dict(WorldTruth, base, f"{path}:")          # the profile itself must be valid
+    base: dict[str, Any] = {}
+    if name:                                          # "" : no profile, every key given here
+        path = profile_path(name, deploy_path)
+        if not path.exists():
+            raise ConfigError(f"{deploy_path}: world.profile: no profile {name!r} ({path} does not exist)")
+        base = read_toml(path)
+        from_dict(WorldTruth, base, f"{path}:")      # the profile itself must be valid
     return from_dict(WorldTruth, _merge(base, section), f"{deploy_path}: world")
+
+
+def resolved_section(section: dict[str, Any], deploy_path: str | Path = "deploy") -> dict[str, Any]:
+    """``[world]`` with its profile inlined: every key, so a run folder's config.toml needs no profile file."""
+    from shared.config import to_dict
+
+    return {"profile": "", **to_dict(load_truth(section, deploy_path))}
 
 
 @dataclass(frozen=True)
