@@ -63,11 +63,12 @@ def table(rows: list[dict]) -> str:
     out = ["| scenario | seed | goal reached | time to goal (s) | final error (m / °) | visibility held | re-plans |"
            " restarts |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        vis = r["visibility_held_fraction"]
+        vis = "–" if vis is None else f"{100 * vis:.1f} %"
         out.append(f"| {r['scenario']} | {r['seed']} | {'yes' if r['goal_reached'] else 'no: ' + (r['reason'] or str(r['state']))}"
                    f" | {f(r['time_to_goal_s'], '.0f')} | {f(r['final_position_error_m'], '.3f')} / "
                    f"{f(r['final_heading_error_deg'], '.1f')} | "
-                   f"{'–' if r['visibility_held_fraction'] is None else f'{100 * r['visibility_held_fraction']:.1f} %'}"
-                   f" | {r['replans']} | {r['restarts']} |")
+                   f"{vis} | {r['replans']} | {r['restarts']} |")
     for name in sorted({r["scenario"] for r in rows}):
         mine = [r for r in rows if r["scenario"] == name]
         ok = [r for r in mine if r["goal_reached"] and (r["visibility_held_fraction"] or 0) >= 0.95]
