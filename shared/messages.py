@@ -49,6 +49,8 @@ SCHEMAS: dict[str, dict[str, str]] = {
     "sim.truth": {
         "pose": "array[3]",
         "wheel_angles?": "array[2]",  # right, left cumulative rad (Karel only)
+        "sway_m?": "float",           # humanoid only: upper body's sideways offset from the gait centre, + = its left
+        "roll_rad?": "float",         # humanoid only: the marker's roll
     },
     "plan": {
         "plan": "any",               # the planner's JSON plan (status, cost, steps...)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from services.wheels.backends import open_backend
 from services.wheels.config import WheelsConfig
+from services.world.truth import load_truth
 from shared.errors import ConfigError, TandemError
 from shared.runtime import Service, StatusPublisher, run
 
@@ -14,11 +15,15 @@ def main() -> None:
     timeout_ns = int(cfg.cmd_timeout_ms * 1e6)
     with svc.bus() as bus:
         try:
-            backend = open_backend(cfg.backend, bus, svc.models.karel, cfg)
+            truth = None
+            if cfg.backend == "sim":        # the simulated encoders are the world's true ones
+                truth = load_truth(svc.deployment.world, svc.deployment.path).karel
+            backend = open_backend(cfg.backend, bus, svc.models.karel, cfg, truth)
         except TandemError as exc:  # a missing or silent motor board
             raise ConfigError(str(exc)) from None
         cmds = bus.subscribe(bus.keys.wheel_cmd, "karel.wheel_cmd")
         ticks = bus.publisher(bus.keys.ticks, "karel.ticks", "karel")
+        ticks_per_rev = getattr(backend, "ticks_per_rev", svc.models.karel.ticks_per_rev)
         status = StatusPublisher(svc, bus)
         last_cmd_ns, stopped = 0, True
         try:
@@ -32,7 +37,7 @@ def main() -> None:
                     svc.count("watchdog_stops")
                 for stamp, right, left in backend.poll(now):
                     ticks.put({"right": right, "left": left,
-                               "ticks_per_rev": svc.models.karel.ticks_per_rev}, stamp)
+                               "ticks_per_rev": ticks_per_rev}, stamp)
                 status.maybe_publish()
         finally:
             backend.close()

@@ -1,7 +1,9 @@
 """Wheel driver backends. Each offers ``set_speeds``, ``poll`` and ``close``.
 
 ``poll(now_ns)`` returns the encoder readings since the last call as
-``(stamp_ns, right_count, left_count)`` with cumulative counts.
+``(stamp_ns, right_count, left_count)`` with cumulative counts. A backend may
+say its own encoders' resolution in ``ticks_per_rev`` (the sim's true one);
+otherwise the model's is reported.
 """
 
 from __future__ import annotations
@@ -13,10 +15,14 @@ from shared.models import KarelModel
 
 
 class SimWheels:
-    """Encoders from the simulator's true wheel rotation, quantized to counts."""
+    """Encoders from the simulator's true wheel rotation, quantized with the true resolution.
 
-    def __init__(self, bus: Bus, model: KarelModel):
-        self.model = model
+    ``truth`` is the ``[world]`` profile's :class:`~services.world.truth.KarelTruth`;
+    its ``ticks_per_rev`` (not the model's) quantizes the counts and is reported.
+    """
+
+    def __init__(self, bus: Bus, truth):
+        self.ticks_per_rev = int(truth.ticks_per_rev)
         self._truth = bus.subscribe(bus.keys.truth_karel, "sim.truth", latest=True)
         self._drive = bus.publisher(bus.keys.sim_karel_drive, "karel.wheel_cmd", "karel")
         self._speeds = (0.0, 0.0)
@@ -31,7 +37,7 @@ class SimWheels:
         if msg is None or "wheel_angles" not in msg.body or msg.stamp_ns <= self._last_stamp:
             return []
         self._last_stamp = msg.stamp_ns
-        per_tick = self.model.rad_per_tick
+        per_tick = 2.0 * math.pi / self.ticks_per_rev
         right, left = (math.floor(a / per_tick) for a in msg["wheel_angles"])
         return [(msg.stamp_ns, right, left)]
 
@@ -39,9 +45,12 @@ class SimWheels:
         self._speeds = (0.0, 0.0)
 
 
-def open_backend(backend: str, bus: Bus, model: KarelModel, cfg) -> object:
+def open_backend(backend: str, bus: Bus, model: KarelModel, cfg, truth=None) -> object:
+    """``truth``: the world's KarelTruth, needed by the ``sim`` backend."""
     if backend == "sim":
-        return SimWheels(bus, model)
+        if truth is None:
+            raise ValueError("the sim wheels need the world's KarelTruth")
+        return SimWheels(bus, truth)
     from services.wheels.hardware import SerialWheels
 
     return SerialWheels(cfg.hardware.port, model, **cfg.hardware.driver_kwargs())

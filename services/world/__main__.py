@@ -8,6 +8,7 @@ import time
 
 from services.world.config import WorldConfig
 from services.world.core import World
+from services.world.truth import realize_deployment
 from shared.runtime import Service, StatusPublisher, run
 
 log = logging.getLogger("world")
@@ -21,7 +22,7 @@ def main() -> None:
         cfg = dataclasses.replace(cfg, karel_start=(sc.karel_start.x_m, sc.karel_start.y_m, sc.karel_start.theta_deg),
                                   humanoid_start=(sc.humanoid_start.x_m, sc.humanoid_start.y_m,
                                                   sc.humanoid_start.theta_deg))
-    world = World(cfg, svc.models, svc.arena(cfg.map_file), svc.seed)
+    world = World(cfg, realize_deployment(svc.deployment), svc.arena(cfg.map_file), svc.seed)
     timeout_ns = int(cfg.actuator_timeout_ms * 1e6)
     with svc.bus() as bus:
         k = bus.keys
@@ -29,7 +30,8 @@ def main() -> None:
         drive_humanoid = bus.subscribe(k.sim_humanoid_drive, "humanoid.ir_cmd")
         pub_karel = bus.publisher(k.truth_karel, "sim.truth", "world")
         pub_humanoid = bus.publisher(k.truth_humanoid, "sim.truth", "world")
-        status = StatusPublisher(svc, bus, lambda: {"blocked_" + r: n for r, n in world.blocked.items()})
+        status = StatusPublisher(svc, bus, lambda: {**{"blocked_" + r: n for r, n in world.blocked.items()},
+                                                    "ir_lost": world.ir_lost, "ir_received": world.ir_received})
         last_karel_cmd = time.time_ns()
         last = None
         for now in svc.loop(cfg.rate_hz):
@@ -48,7 +50,8 @@ def main() -> None:
                 world.step((now - last) * 1e-9)
             last = now
             pub_karel.put({"pose": world.karel, "wheel_angles": world.wheel_angles}, now)
-            pub_humanoid.put({"pose": world.humanoid}, now)
+            pub_humanoid.put({"pose": world.humanoid, "sway_m": float(world.sway_m),
+                              "roll_rad": float(world.roll_rad)}, now)
             status.maybe_publish()
 
 

@@ -15,6 +15,7 @@ from services.executor.config import ExecutorConfig
 from services.executor.core import Executor
 from services.world.config import WorldConfig
 from services.world.core import World
+from services.world.truth import load_truth, realize
 from shared.arena import floor_area
 from shared.models import Models
 
@@ -55,10 +56,11 @@ def make_plan(h0, k0, moves, step_m=0.02, step_deg=30.0):
 class Sim:
     """World at 100 Hz, executor at 20 Hz; records every executor cycle."""
 
-    def __init__(self, h0=H0, k0=K0, seed=1, cfg=None, est_noise=(0.003, 0.5), **world):
+    def __init__(self, h0=H0, k0=K0, seed=1, cfg=None, est_noise=(0.003, 0.5), karel=None):
         self.models = Models()
-        self.world = World(WorldConfig(karel_start=tuple(k0), humanoid_start=tuple(h0), **world),
-                           self.models, floor_area(self.models), seed)
+        world = {"karel": karel} if karel else {}          # overrides of the ideal profile's [karel]
+        self.world = World(WorldConfig(karel_start=tuple(k0), humanoid_start=tuple(h0)),
+                           realize(load_truth(world), seed), floor_area(self.models), seed)
         self.ex = Executor(cfg or ExecutorConfig(), self.models)
         self.rng = np.random.default_rng(seed + 1000)
         self.noise = np.array([est_noise[0], est_noise[0], math.radians(est_noise[1])])
@@ -95,12 +97,12 @@ def goal_error(sim, goal):
 def test_plan_is_executed_to_the_goal(seed, gain):
     """Humanoid within 0.10 m / 15° of the goal; gait gains forced to ±10% in two cases."""
     plan = make_plan(H0, K0, MOVES)
-    sim = Sim(seed=seed, walk_speed_std_frac=0.05, turn_rate_std_frac=0.05)
+    sim = Sim(seed=seed)
     sim.ex.load(plan)
 
     def force_gain(s):
         if gain is not None:
-            s.world._gain = (gain, gain)
+            s.world.command_gain = (gain, gain)
 
     sim.run(hook=force_gain)
     goal = plan["steps"][-1]["humanoid"]
@@ -252,8 +254,8 @@ def test_marker_dropout_shorter_than_timeout_is_tolerated():
 def test_karel_controller_tracks_its_legs_despite_wheel_errors():
     moves = [("karel_forward", 10), ("karel_turn_left", 2), ("karel_forward", 8), ("karel_turn_right", 3),
              ("karel_backward", 6), ("karel_turn_left", 1)]
-    sim = Sim(h0=(3.0, 3.0, 0.0), k0=(2.0, 2.0, 0.0), seed=12, wheel_radius_error_right=0.03,
-              wheel_radius_error_left=-0.03, slip_std=0.05)
+    sim = Sim(h0=(3.0, 3.0, 0.0), k0=(2.0, 2.0, 0.0), seed=12,
+              karel={"wheel_radius_right_frac": 0.03, "wheel_radius_left_frac": -0.03, "slip_per_step_frac": 0.05})
     plan = make_plan((3.0, 3.0, 0.0), (2.0, 2.0, 0.0), moves)
     sim.ex.load(plan)
     sim.run(marker=lambda t: True)
