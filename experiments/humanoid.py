@@ -152,7 +152,7 @@ def simulate(setup: Setup, models: Models, run_name: str, log_to=None) -> Trace:
             kf.update(ev.stamp_ns, found.marker.features, karel, karel_cov)
             geo.update(ev.stamp_ns, found.marker.features, karel, karel_cov)
         else:
-            kf.predict(ev.stamp_ns, *kf.command)
+            kf.predict(ev.stamp_ns, *kf.command, karel, karel_cov)   # the frame follows Karel's motion
         if log_to:
             log_to("image", ev.stamp_ns, {"encoding": "mono8", "width": ev.image.shape[1],
                                           "height": ev.image.shape[0], "data": ev.image.tobytes()})
@@ -170,7 +170,7 @@ def simulate(setup: Setup, models: Models, run_name: str, log_to=None) -> Trace:
         trace.truth.append(ev.humanoid)
         trace.truth_rel.append(relative_pose(ev.humanoid, ev.karel, models.camera.offset_m))
         trace.kf.append(kf.mu)
-        trace.kf_rel.append(relative_pose(kf.mu, karel, models.camera.offset_m))
+        trace.kf_rel.append(kf.relative()[0])
         trace.geo.append(geo.mu)
         trace.geo_rel.append(relative_pose(geo.mu, karel, models.camera.offset_m))
         trace.karel_err.append(math.hypot(*(karel[:2] - ev.karel[:2])))
@@ -200,6 +200,7 @@ def evaluate(trace: Trace) -> dict:
                      "absolute_position_max_m": float(abs_err.max())}
     out["kf_over_geometric"] = out["kf"]["relative_position_rmse_m"] / out["geometric"]["relative_position_rmse_m"]
     out["kf_counters"] = {k: v for k, v in trace.kf_status.items() if isinstance(v, (int, bool))}
+    out["kf_gains"] = {k: trace.kf_status[k] for k in ("gain_v", "gain_w") if k in trace.kf_status}
     return out
 
 

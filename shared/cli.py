@@ -203,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("plan", help="plan a scenario (tandem plan --help)", add_help=False)
     sub.add_parser("experiment", help="run a thesis experiment (tandem experiment --help)", add_help=False)
+    sub.add_parser("calibrate", help="calibrate the camera's lens and mount (tandem calibrate --help)", add_help=False)
     return p
 
 
@@ -215,6 +216,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments.cli import main as experiment_main
 
         return experiment_main(argv[1:])
+    if argv[:1] == ["calibrate"]:
+        from calibration.cli import main as calibrate_main
+
+        return calibrate_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

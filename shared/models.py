@@ -5,8 +5,10 @@ One place for the numbers that must agree across processes: the camera
 the humanoid's gait (§6). Every deploy file carries them under ``[model.*]``.
 
 Frames. Karel's frame K: x forward along the heading, y to the left, z up,
-origin at Karel's centre on the floor. The camera sits at (offset_m, 0,
-height_m) in K, optical axis along +x of K tilted down by ``pitch_deg``.
+origin at Karel's centre on the floor. The camera sits at (offset_m,
+lateral_m, height_m) in K, optical axis along +x of K tilted down by
+``pitch_deg`` (and yawed / rolled by ``yaw_deg`` / ``roll_deg``, see
+:class:`CameraModel`).
 Camera frame C (OpenCV): x right, y down, z forward. Pixels (u, v) with u to
 the right and v down; ``u - cu_px`` is the "u measured from the principal
 point" of THESIS.md §6.
@@ -16,12 +18,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 
 @dataclass(frozen=True)
 class CameraModel:
+    """The *assumed* (calibrated) camera: pinhole K, OpenCV lens distortion, 6-DOF mount on Karel.
+
+    Mount (same convention as the simulator's ``services/camera/lens.py``):
+    the camera is yawed about K's z (``yaw_deg``, left positive), pitched down
+    about its own x (``pitch_deg``, down positive), then rolled about its
+    optical axis (``roll_deg``, right-handed about +z_C)::
+
+        R_ck = Rz(roll) · Rx(pitch) · R0 · Rz_K(yaw)ᵀ,   p_C = R_ck (p_K − t_K)
+        t_K = (offset_m, lateral_m, height_m)
+
+    R0 maps K to a level camera looking along +x_K. Lens: OpenCV's
+    (k1, k2, p1, p2, k3) on normalized coordinates; the projection methods
+    here are the *ideal* pinhole (K only): vision undistorts the image first
+    (``services/vision/pipeline.py``), after which every pixel obeys them.
+    With the new keys at 0 every number equals the level/pitched model of
+    before (tests/unit/test_vision_distortion.py).
+    """
     width_px: int = 640
     height_px: int = 480
     focal_px: float = 200.0
@@ -30,57 +50,84 @@ class CameraModel:
     height_m: float = 0.30
     offset_m: float = 0.08
     pitch_deg: float = 0.0
+    lateral_m: float = 0.0          # camera centre to the left of Karel's axis (m)
+    roll_deg: float = 0.0           # about the optical axis (deg)
+    yaw_deg: float = 0.0            # about K's z, left positive (deg)
+    k1: float = 0.0                 # OpenCV distortion coefficients (dimensionless)
+    k2: float = 0.0
+    p1: float = 0.0
+    p2: float = 0.0
+    k3: float = 0.0
 
     def validate(self) -> None:
         if self.width_px <= 0 or self.height_px <= 0 or self.focal_px <= 0:
             raise ValueError("image size and focal length must be positive")
         if self.height_m <= 0:
             raise ValueError("height_m must be positive")
+        if max(abs(self.roll_deg), abs(self.yaw_deg)) > 45.0 or abs(self.pitch_deg) >= 60.0:
+            raise ValueError("roll_deg and yaw_deg must be within ±45°, pitch_deg within ±60°")
 
     @property
     def pitch_rad(self) -> float:
         return math.radians(self.pitch_deg)
 
     @property
+    def distortion(self) -> np.ndarray:
+        """OpenCV's (k1, k2, p1, p2, k3)."""
+        return np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
+
+    @property
+    def has_distortion(self) -> bool:
+        return any(c != 0.0 for c in (self.k1, self.k2, self.p1, self.p2, self.k3))
+
+    @property
     def K(self) -> np.ndarray:
         return np.array([[self.focal_px, 0, self.cu_px], [0, self.focal_px, self.cv_px], [0, 0, 1.0]])
 
-    @property
+    @cached_property
     def R_ck(self) -> np.ndarray:
-        """Rotation taking Karel-frame vectors into the camera frame."""
+        """Rotation taking Karel-frame vectors into the camera frame: Rz(roll)·Rx(pitch)·R0·Rz_K(yaw)ᵀ."""
         p = self.pitch_rad
         c, s = math.cos(p), math.sin(p)
-        # rows: camera x (right), y (down), z (forward) expressed in K
-        return np.array([[0.0, -1.0, 0.0], [-s, 0.0, -c], [c, 0.0, -s]])
+        # Rx(pitch)·R0; rows: camera x (right), y (down), z (forward) expressed in K
+        R = np.array([[0.0, -1.0, 0.0], [-s, 0.0, -c], [c, 0.0, -s]])
+        if self.roll_deg != 0.0:
+            r = math.radians(self.roll_deg)
+            R = np.array([[math.cos(r), -math.sin(r), 0.0], [math.sin(r), math.cos(r), 0.0], [0.0, 0.0, 1.0]]) @ R
+        if self.yaw_deg != 0.0:
+            y = math.radians(self.yaw_deg)
+            R = R @ np.array([[math.cos(y), -math.sin(y), 0.0], [math.sin(y), math.cos(y), 0.0], [0.0, 0.0, 1.0]]).T
+        R.setflags(write=False)
+        return R
 
     @property
     def t_k(self) -> np.ndarray:
         """Camera centre in Karel's frame."""
-        return np.array([self.offset_m, 0.0, self.height_m])
+        return np.array([self.offset_m, self.lateral_m, self.height_m])
 
     def karel_to_camera(self, pts_k: np.ndarray) -> np.ndarray:
         """(N,3) points in K -> (N,3) points in C."""
         return (np.asarray(pts_k, float) - self.t_k) @ self.R_ck.T
 
     def camera_to_pixels(self, pts_c: np.ndarray) -> np.ndarray:
-        """(N,3) camera points (z > 0) -> (N,2) pixels."""
+        """(N,3) camera points (z > 0) -> (N,2) ideal (undistorted) pixels."""
         pts_c = np.asarray(pts_c, float)
         z = pts_c[:, 2]
         return np.stack([self.cu_px + self.focal_px * pts_c[:, 0] / z,
                          self.cv_px + self.focal_px * pts_c[:, 1] / z], axis=1)
 
     def project(self, pts_k: np.ndarray) -> np.ndarray:
-        """(N,3) points in K -> (N,2) pixels (caller ensures they are in front)."""
+        """(N,3) points in K -> (N,2) ideal pixels (caller ensures they are in front)."""
         return self.camera_to_pixels(self.karel_to_camera(pts_k))
 
     def floor_homography(self) -> np.ndarray:
-        """3x3 H with [u, v, 1]^T ~ H [x_k, y_k, 1]^T for floor points (z = 0)."""
+        """3x3 H with [u, v, 1]^T ~ H [x_k, y_k, 1]^T for floor points (z = 0), ideal pixels."""
         R = self.R_ck
         t = -R @ self.t_k
         return self.K @ np.column_stack([R[:, 0], R[:, 1], t])
 
     def pixels_to_floor(self, uv: np.ndarray) -> np.ndarray:
-        """(N,2) pixels -> (N,2) floor points (x_k, y_k); NaN above the horizon."""
+        """(N,2) ideal pixels -> (N,2) floor points (x_k, y_k); NaN above the horizon."""
         uv = np.asarray(uv, float).reshape(-1, 2)
         rays_c = np.column_stack([(uv[:, 0] - self.cu_px) / self.focal_px,
                                   (uv[:, 1] - self.cv_px) / self.focal_px,
@@ -91,10 +138,27 @@ class CameraModel:
         out[~(rays_k[:, 2] < -1e-9)] = np.nan
         return out
 
+    def horizon_v_at(self, u) -> np.ndarray | float:
+        """Image row of the horizon at column(s) u: floor directions n·ray = 0, n = R_ck·e_z.
+
+        With roll the horizon is a tilted line; yaw does not move it.
+        """
+        n = self.R_ck[:, 2]
+        if self.roll_deg == 0.0:
+            return np.zeros_like(np.asarray(u, float)) + self.horizon_v_px
+        return self.cv_px - (n[2] * self.focal_px + n[0] * (np.asarray(u, float) - self.cu_px)) / n[1]
+
     @property
     def horizon_v_px(self) -> float:
-        """Image row of the horizon (floor is below it)."""
-        return self.cv_px - self.focal_px * math.tan(self.pitch_rad)
+        """Image row of the horizon at the principal point's column (floor is below it)."""
+        if self.roll_deg == 0.0:
+            return self.cv_px - self.focal_px * math.tan(self.pitch_rad)
+        return float(self.horizon_v_at(self.cu_px))
+
+    @property
+    def horizon_v_max_px(self) -> float:
+        """Lowest image row (largest v) the horizon reaches inside the image: floor only below it."""
+        return float(np.max(self.horizon_v_at(np.array([0.0, self.width_px - 1.0]))))
 
 
 @dataclass(frozen=True)

@@ -7,17 +7,38 @@ Camera, marker and gait numbers are the shared :mod:`shared.models`
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 
 @dataclass(frozen=True)
 class HumanoidKFConfig:
-    # motion noise (THESIS.md §6): v̂ = v + τ1, ŵ = w + τ2
-    tau_v_mps: float = 0.03
-    tau_w_radps: float = 0.2
+    # humanoid motion noise (THESIS.md §6): v̂ = g_v·v + τ1, ŵ = g_w·w + τ2. The gains g_v, g_w
+    # (state) take the humanoid's own speed and turn rate; τ is what is left: the gait's jitter
+    # about its mean, ~10 % of the nominal 0.08 m/s and 0.5 rad/s, plus a few °/m of heading drift
+    tau_v_mps: float = 0.01
+    tau_w_radps: float = 0.05
+    # commanded to stand (v = w = 0) the feet stay put: only balance shuffling, 1/5 of the walking jitter
+    tau_v_stand_mps: float = 0.002
+    tau_w_stand_radps: float = 0.01
     # M = diag(τ1², τ2²)·T_c/Δt: the thesis's M for steps of T_c; makes Σ's growth
     # independent of how often predict is called (white velocity noise of density τ²·T_c)
     tau_corr_s: float = 0.5
     max_step_s: float = 0.1            # long predictions are integrated in steps no longer than this
+    # gait gains (dimensionless, 1 = the nominal [model.humanoid] gait): prior N(1, σ²) and a
+    # random walk (σ after 1 s; a real Robosapien is ±15 % off in speed, ±20 % in turn rate)
+    gain_v_init_std: float = 0.2
+    gain_w_init_std: float = 0.2
+    gain_v_rw_per_sqrt_s: float = 0.005
+    gain_w_rw_per_sqrt_s: float = 0.005
+    gain_min: float = 0.3              # the gains are clipped to [gain_min, gain_max]
+    gain_max: float = 2.0
+    # Karel's motion between two inputs, ΔK = K_prev⁻¹ ⊕ K_now from the karel/pose stream:
+    # independent noise in ΔK's frame with variance proportional to the increment
+    # (σ_xy² = k_xy²·|Δs|, σ_θ² = k_θθ²·|Δθ| + k_θs²·|Δs|): about twice Karel's wheel model at its
+    # defaults (its odometry error plus the EKF's corrections, which in steady state are as large)
+    karel_step_xy_std_m_per_sqrt_m: float = 0.005
+    karel_step_th_std_rad_per_sqrt_rad: float = 0.02
+    karel_step_th_std_rad_per_sqrt_m: float = 0.01
     # measurement noise R: "pixel" propagates pixel_std_px on the five marker points,
     # "direct" uses the three standard deviations of z below
     noise_mode: str = "pixel"
@@ -25,7 +46,8 @@ class HumanoidKFConfig:
     z_std_h_px: float = 1.5
     z_std_u_ratio: float = 0.03
     z_std_l_ratio: float = 0.03
-    use_karel_covariance: bool = True  # R_eff = R + J_R Σ_R J_Rᵀ (beyond the thesis)
+    # the world pose's covariance adds Karel's: Σ_H = J_K Σ_K J_Kᵀ + J_q Σ_q J_qᵀ (beyond the thesis)
+    use_karel_covariance: bool = True
     gate_prob: float = 0.99            # chi-square gate, 3 dof
     min_depth_m: float = 0.05          # reject when the prediction puts the marker this close or behind
     # initialization from geometric inversion: prior N(0, σ²) on ψ (the planner keeps |ψ| ≤ 45°)
@@ -38,8 +60,18 @@ class HumanoidKFConfig:
     history_s: float = 1.0
 
     def validate(self) -> None:
-        if not (self.tau_v_mps > 0 and self.tau_w_radps > 0 and self.tau_corr_s > 0):
-            raise ValueError("tau_v_mps, tau_w_radps and tau_corr_s must be > 0")
+        if not (self.tau_v_mps > 0 and self.tau_w_radps > 0 and self.tau_corr_s > 0
+                and self.tau_v_stand_mps > 0 and self.tau_w_stand_radps > 0):
+            raise ValueError("tau_v_mps, tau_w_radps, tau_*_stand and tau_corr_s must be > 0")
+        if not (self.gain_v_init_std > 0 and self.gain_w_init_std > 0):
+            raise ValueError("gain_v_init_std and gain_w_init_std must be > 0")
+        if not (self.gain_v_rw_per_sqrt_s >= 0 and self.gain_w_rw_per_sqrt_s >= 0):
+            raise ValueError("gain random walks must be >= 0")
+        if not 0.0 < self.gain_min < 1.0 < self.gain_max:
+            raise ValueError("need 0 < gain_min < 1 < gain_max")
+        if not (self.karel_step_xy_std_m_per_sqrt_m >= 0 and self.karel_step_th_std_rad_per_sqrt_rad >= 0
+                and self.karel_step_th_std_rad_per_sqrt_m >= 0):
+            raise ValueError("karel_step_* noise must be >= 0")
         if not self.max_step_s > 0:
             raise ValueError("max_step_s must be > 0")
         if self.noise_mode not in ("pixel", "direct"):
@@ -68,6 +100,9 @@ class HumanoidServiceConfig:
     karel_max_age_ms: float = 100.0       # Karel's pose may be at most this older than a frame
     max_wait_ms: float = 300.0            # a frame waits at most this long for Karel's pose at its stamp
     geometric_baseline: bool = True
+    # Karel's motion between inputs: its wheel odometry (karel/pose/odometry: smooth, what Karel
+    # really did) or its EKF pose (jumps at every floor-line correction, which are not motion)
+    karel_motion: Literal["odometry", "ekf"] = "odometry"
     filter: HumanoidKFConfig = field(default_factory=HumanoidKFConfig)
 
     def validate(self) -> None:

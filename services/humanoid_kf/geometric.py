@@ -7,7 +7,9 @@ From one detection (h_I, u_I, l1, l2), l_I = l1 + l2, a = Dh/2:
 
 then (d, e, ψ) of the humanoid's centre (marker offset b: d = d_m + b cos ψ,
 e = e_m − b sin ψ) and its world pose by composing with Karel's pose
-(:func:`~services.humanoid_kf.model.world_pose`).
+(:func:`~services.humanoid_kf.model.world_pose`). The inversion, its covariance
+and the feature noise live with the measurement model (:mod:`.model`); this
+module is the frame-by-frame baseline built on them.
 
 Covariance (first order): Σ_rel = (Jᵀ R_z⁻¹ J + P⁻¹)⁻¹ with J = ∂z/∂(d, e, ψ)
 and an optional prior information P⁻¹ = diag(0, 0, 1/σ_ψ²) on ψ (without it
@@ -17,51 +19,18 @@ radian); the world covariance adds Karel's through the composition Jacobians.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .config import HumanoidKFConfig
-from .model import MarkerMeasurement, world_with_cov
-
-
-def invert(feat, mm: MarkerMeasurement) -> np.ndarray:
-    """(d, e, ψ) of the humanoid's centre from features (h_I, u_I, l1, l2)."""
-    h, u, l1, l2 = feat
-    dm = mm.f * mm.Dv / h
-    em = mm.Dv * u / h
-    s = (2.0 * l1 / (l1 + l2) - 1.0) * dm / mm.a
-    psi = math.asin(min(1.0, max(-1.0, s)))
-    return mm.from_centre(dm, em, psi)
-
-
-def measurement_noise(feat, mm: MarkerMeasurement, config: HumanoidKFConfig) -> np.ndarray:
-    """R_z for one detection, by the configured ``noise_mode``."""
-    if config.noise_mode == "direct":
-        return np.diag([config.z_std_h_px ** 2, config.z_std_u_ratio ** 2, config.z_std_l_ratio ** 2])
-    return mm.feature_noise(feat, config.pixel_std_px)
-
-
-def inversion_covariance(rel, R_z, mm: MarkerMeasurement, psi_prior_std: float | None = None) -> np.ndarray:
-    """Σ_rel of the inversion; with a ψ prior of std ``psi_prior_std`` (rad) if given."""
-    J = mm.jac_rel(rel)
-    info = J.T @ np.linalg.solve(R_z, J)
-    # without a prior, a negligible 1e-9 rad⁻² keeps the matrix invertible when cos ψ = 0
-    info[2, 2] += 1e-9 if psi_prior_std is None else 1.0 / psi_prior_std ** 2
-    S = np.linalg.inv(info)
-    return 0.5 * (S + S.T)
-
-
-def as_features(features) -> np.ndarray:
-    """(h_I, u_I, l1, l2) as a float array, from a sequence or an object with those attributes
-    (e.g. ``services.vision.features.MarkerFeatures``)."""
-    if hasattr(features, "h_I"):
-        features = (features.h_I, features.u_I, features.l1, features.l2)
-    return np.asarray(features, dtype=float).reshape(-1)
-
-
-def valid_features(feat) -> bool:
-    return len(feat) == 4 and all(math.isfinite(v) for v in feat) and feat[0] > 0 and feat[2] > 0 and feat[3] > 0
+from .model import (  # noqa: F401  (re-exported: the inversion lives with the measurement model)
+    MarkerMeasurement,
+    as_features,
+    inversion_covariance,
+    invert,
+    measurement_noise,
+    valid_features,
+    world_with_cov,
+)
 
 
 class GeometricHumanoid:

@@ -1,50 +1,65 @@
 """The humanoid's Kalman filter (THESIS.md §6), fed directly by marker features.
 
-State μ = (x_H m, y_H m, θ_H rad): the humanoid's centre and heading in the
-world frame W (θ CCW from +x, wrapped); Σ its 3×3 covariance. Stamps in
-integer nanoseconds; the filter has no clock.
+State x = (x_r m, y_r m, θ_r rad, g_v, g_w), covariance P (5×5):
+q = (x_r, y_r, θ_r) is the humanoid's centre and heading in Karel's body frame K
+(x forward, y left, origin Karel's centre; q = K⁻¹ ⊕ H), K being Karel's pose
+of the last input that carried one (``karel_pose``); g_v, g_w are the
+humanoid's speed and turn gains (1 = the nominal gait). Stamps in integer
+nanoseconds; the filter has no clock.
 
-Prediction — unicycle driven by the commanded velocities (v m/s, w rad/s):
-    x' = x + v·cos θ·Δt,  y' = y + v·sin θ·Δt,  θ' = θ + w·Δt
-    G = [[1, 0, −v sin θ Δt], [0, 1, v cos θ Δt], [0, 0, 1]],  V = [[cos θ Δt, 0], [sin θ Δt, 0], [0, Δt]]
-    Σ' = G Σ Gᵀ + V M Vᵀ,  M = diag(τ_v², τ_w²)·T_c/Δt   (``tau_corr_s`` = T_c, see config)
+Filtering relative to Karel is what keeps it consistent: the marker measures
+q alone, so no Karel error enters the update, and Karel's (slowly varying)
+error is added once, at the output — never averaged away by many detections.
+
+Prediction, humanoid step (commanded v m/s, w rad/s over Δt; c, s = cos θ_r, sin θ_r):
+    x_r' = x_r + g_v v c Δt,  y_r' = y_r + g_v v s Δt,  θ_r' = θ_r + g_w w Δt,  g' = g
+    F = I₅ + [∂ above]: F[0,2] = −g_v v s Δt, F[1,2] = g_v v c Δt, F[0,3] = v c Δt, F[1,3] = v s Δt, F[2,4] = w Δt
+    V = ∂x'/∂(v̂, ŵ) = [[c Δt, 0], [s Δt, 0], [0, Δt], [0, 0], [0, 0]]
+    P' = F P Fᵀ + V M Vᵀ + diag(0, 0, 0, σ_gv², σ_gw²)·Δt,   M = diag(τ_v², τ_w²)·T_c/Δt
+    (τ = ``tau_*_stand`` instead while the command is (0, 0): a standing humanoid's feet stay put)
 Commands are a zero-order hold: ``predict(t, v, w)`` first integrates from the
 state's stamp to t with the command in force, then makes (v, w) the command
-from t on (call it when a command changes and on a timer). Steps longer than
-``max_step_s`` are split.
+from t on. Steps longer than ``max_step_s`` are split.
 
-Update — z = (h_I, u_I/h_I, l1/l_I) from features (h_I, u_I, l1, l2) and
-Karel's pose R with covariance Σ_R (:mod:`.model`):
-    ν = z − ẑ(μ, R),  R_eff = R_z + J_R Σ_R J_Rᵀ,  S = H Σ Hᵀ + R_eff,  d² = νᵀ S⁻¹ ν
-    accepted if d² ≤ χ²₃(gate_prob); then the Joseph-form update, Σ symmetrized.
-R_z is the pixel noise propagated to z at the measured features (``noise_mode =
-"pixel"``) or fixed standard deviations (``"direct"``). J_R Σ_R J_Rᵀ treats
-Karel's error as independent between detections; Karel's EKF error is in fact
-slowly varying, so this is a conservative first-order account of it.
+Prediction, Karel step: an input carrying Karel's pose K_now moves the frame:
+ΔK = K⁻¹ ⊕ K_now = (a, b, φ), then q' = ΔK⁻¹ ⊕ q, i.e.
+    (x_r', y_r') = R(−φ)·((x_r, y_r) − (a, b)),   θ_r' = θ_r − φ
+    F_K = blockdiag([[cos φ, sin φ, 0], [−sin φ, cos φ, 0], [0, 0, 1]], I₂)
+    W = ∂x'/∂ΔK = [[−cos φ, −sin φ, y_r'], [sin φ, −cos φ, −x_r'], [0, 0, −1], 0, 0]
+    P' = F_K P F_Kᵀ + W Q_K Wᵀ,  Q_K = diag(k_xy²|Δs|, k_xy²|Δs|, k_θθ²|φ| + k_θs²|Δs|),  |Δs| = ‖(a, b)‖
+(exact whatever the order of the two steps: H' = H ⊕ u and K' = K ⊕ ΔK give
+K'⁻¹ ⊕ H' = ΔK⁻¹ ⊕ q ⊕ u). Then K ← K_now.
+
+Update — z = (h_I, u_I/h_I, l1/l_I) from features (h_I, u_I, l1, l2) (:mod:`.model`):
+    ν = z − ẑ(q),  H = [∂z/∂q, 0₃ₓ₂],  S = H P Hᵀ + R_z,  d² = νᵀ S⁻¹ ν
+    accepted if d² ≤ χ²₃(gate_prob); then the Joseph-form update, P symmetrized, gains
+    clipped to [gain_min, gain_max]. R_z is the feature noise only (:func:`.model.measurement_noise`).
+
+Output — world pose and covariance, with Karel's pose K and covariance Σ_K:
+    H = K ⊕ q,  Σ_H = J_K Σ_K J_Kᵀ + J_q P_qq J_qᵀ   (:func:`.model.world_from_body`)
+and the relative pose (d, e, ψ) = (x_r − D_C, −y_r, θ_r) with T P_qq T, T = diag(1, −1, 1).
 
 Initialization: the first valid detection of an uninitialized filter is
-inverted geometrically (:mod:`.geometric`); Σ₀ from the first-order inversion
-covariance with a prior N(0, σ_ψ²) on ψ (and ψ shrunk accordingly), plus
-Karel's covariance through the composition Jacobians. The state's stamp is
-then max(detection stamp, last command stamp).
+inverted geometrically with a prior N(0, σ_ψ²) on ψ (:func:`.model.initial_relative`);
+gains N(1, σ_g²) (a re-initialization keeps the gains learnt so far). The
+state's stamp is then max(detection stamp, last command stamp).
 
 Marker lost / re-acquisition: ``lost_for_s`` is the time from the last
 accepted detection to the newest stamp seen; ``marker_lost`` is true once it
 exceeds ``lost_timeout_s``, and stays true (latched) until
-``reacquire_after_n`` detections in a row are accepted — after a long loss the
-covariance is wide, so a stray first detection can pass the gate while the
-estimate is still off. While lost, if ``reacquire_after_n`` detections in a row
-are rejected by the gate and their geometric inversions all lie within
-``reacquire_spread_m`` of their mean position, the filter re-initializes from
-the newest of them (counted ``reinitialized``; this ends the loss).
+``reacquire_after_n`` detections in a row are accepted. While lost, if
+``reacquire_after_n`` detections in a row are rejected by the gate and their
+geometric inversions (in the world, through each detection's Karel pose) all
+lie within ``reacquire_spread_m`` of their mean position, the filter
+re-initializes from the newest of them (counted ``reinitialized``).
 
-Out-of-order detections (vision latency): as in Karel's EKF, inputs of the
-last ``history_s`` are kept with the posterior after each; a detection older
-than the state is applied at its stamp (rollback, predict to its stamp with
-the command then in force, update, replay later inputs). Older than the buffer:
-dropped (``dropped_stale``). A late command within the buffer is inserted in
-time, older ones take effect now (``late_command``). Counters count first
-applications; re-acquisition only happens on in-order detections.
+Out-of-order inputs (vision latency): inputs of the last ``history_s`` are kept
+with the posterior after each (:class:`shared.history.History`); a detection
+older than the state is applied at its stamp (rollback, predict to its stamp,
+Karel step to its Karel pose, update, replay later inputs). Older than the
+buffer: dropped (``dropped_stale``). A late command within the buffer is
+inserted in time, older ones take effect now (``late_command``). Counters count
+first applications; re-acquisition only happens on in-order detections.
 """
 
 from __future__ import annotations
@@ -55,16 +70,28 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.geometry import relative as pose_between
 from shared.geometry import wrap_scalar
 from shared.history import Event, History
 from shared.stats import chi2_ppf
 
 from .config import HumanoidKFConfig
-from .geometric import as_features, inversion_covariance, invert, measurement_noise, valid_features
-from .model import MarkerMeasurement, relative_with_cov, world_pose, world_with_cov
+from .model import (
+    T_BODY,
+    MarkerMeasurement,
+    as_features,
+    body_from_rel,
+    initial_relative,
+    invert,
+    measurement_noise,
+    rel_from_body,
+    valid_features,
+    world_from_body,
+    world_pose,
+)
 
 log = logging.getLogger(__name__)
-_I3 = np.eye(3)
+_I5 = np.eye(5)
 
 
 class UpdateResult(NamedTuple):
@@ -74,14 +101,40 @@ class UpdateResult(NamedTuple):
     replayed: int     # later inputs re-applied after a rollback
 
 
-def unicycle(mu, v: float, w: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(μ', G, V) of one unicycle step."""
-    x, y, th = mu
+def humanoid_step(x, v: float, w: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x', F, V) of one unicycle step of the humanoid with gains, in Karel's frame."""
+    xr, yr, th, gv, gw = x
     c, s = math.cos(th), math.sin(th)
-    mu2 = np.array([x + v * c * dt, y + v * s * dt, wrap_scalar(th + w * dt)])
-    G = np.array([[1.0, 0.0, -v * s * dt], [0.0, 1.0, v * c * dt], [0.0, 0.0, 1.0]])
-    V = np.array([[c * dt, 0.0], [s * dt, 0.0], [0.0, dt]])
-    return mu2, G, V
+    x2 = np.array([xr + gv * v * c * dt, yr + gv * v * s * dt, wrap_scalar(th + gw * w * dt), gv, gw])
+    F = _I5.copy()
+    F[0, 2], F[1, 2] = -gv * v * s * dt, gv * v * c * dt
+    F[0, 3], F[1, 3], F[2, 4] = v * c * dt, v * s * dt, w * dt
+    V = np.array([[c * dt, 0.0], [s * dt, 0.0], [0.0, dt], [0.0, 0.0], [0.0, 0.0]])
+    return x2, F, V
+
+
+def karel_step(x, dK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x', F_K, W) of moving the frame by Karel's increment ΔK = (a, b, φ): q' = ΔK⁻¹ ⊕ q."""
+    a, b, phi = dK
+    c, s = math.cos(phi), math.sin(phi)
+    dx, dy = x[0] - a, x[1] - b
+    xr, yr = c * dx + s * dy, -s * dx + c * dy
+    x2 = np.array([xr, yr, wrap_scalar(x[2] - phi), x[3], x[4]])
+    F = _I5.copy()
+    F[0, 0], F[0, 1], F[1, 0], F[1, 1] = c, s, -s, c
+    W = np.zeros((5, 3))
+    W[0] = (-c, -s, yr)
+    W[1] = (s, -c, -xr)
+    W[2, 2] = -1.0
+    return x2, F, W
+
+
+def karel_step_noise(dK, config: HumanoidKFConfig) -> np.ndarray:
+    """Q_K (3×3) of Karel's increment (a m, b m, φ rad), variance proportional to its size."""
+    ds, dphi = math.hypot(dK[0], dK[1]), abs(dK[2])
+    vxy = config.karel_step_xy_std_m_per_sqrt_m ** 2 * ds
+    vth = config.karel_step_th_std_rad_per_sqrt_rad ** 2 * dphi + config.karel_step_th_std_rad_per_sqrt_m ** 2 * ds
+    return np.diag([vxy, vxy, vth])
 
 
 class HumanoidKF:
@@ -92,9 +145,13 @@ class HumanoidKF:
         self.mm = MarkerMeasurement(camera, marker)
         self.gate_d2 = chi2_ppf(c.gate_prob, 3)
         self.M_rate = np.diag([c.tau_v_mps ** 2, c.tau_w_radps ** 2]) * c.tau_corr_s
+        self.M_stand_rate = np.diag([c.tau_v_stand_mps ** 2, c.tau_w_stand_radps ** 2]) * c.tau_corr_s
+        self.Q_gain_rate = np.diag([0.0, 0.0, 0.0, c.gain_v_rw_per_sqrt_s ** 2, c.gain_w_rw_per_sqrt_s ** 2])
         self._hist = History(int(round(c.history_s * 1e9)))
-        self._mu: np.ndarray | None = None
-        self._Sigma: np.ndarray | None = None
+        self._x: np.ndarray | None = None
+        self._P: np.ndarray | None = None
+        self._K: np.ndarray | None = None     # Karel's pose the state is relative to
+        self._K_cov: np.ndarray | None = None
         self._t: int | None = None            # stamp of the state (or of the last command, before init)
         self._cmd = (0.0, 0.0)
         self._newest: int | None = None
@@ -109,15 +166,57 @@ class HumanoidKF:
     # ----------------------------------------------------------------- state
     @property
     def initialized(self) -> bool:
-        return self._mu is not None
+        return self._x is not None
+
+    def _need(self) -> None:
+        if self._x is None:
+            raise RuntimeError("the humanoid filter is not initialized")
+
+    @property
+    def x(self) -> np.ndarray | None:
+        """The full state (x_r, y_r, θ_r, g_v, g_w)."""
+        return None if self._x is None else self._x.copy()
+
+    @property
+    def P(self) -> np.ndarray | None:
+        return None if self._P is None else self._P.copy()
+
+    @property
+    def q(self) -> np.ndarray | None:
+        """The humanoid's pose (x_r, y_r, θ_r) in Karel's body frame."""
+        return None if self._x is None else self._x[:3].copy()
+
+    @property
+    def Sigma_q(self) -> np.ndarray | None:
+        return None if self._P is None else self._P[:3, :3].copy()
+
+    @property
+    def gains(self) -> np.ndarray | None:
+        """(g_v, g_w): the humanoid's speed and turn rate over the nominal gait's."""
+        return None if self._x is None else self._x[3:].copy()
+
+    @property
+    def karel_pose(self) -> np.ndarray | None:
+        """Karel's pose the state is relative to (the last one given)."""
+        return None if self._K is None else self._K.copy()
+
+    def world(self, karel_pose=None, karel_cov=None) -> tuple[np.ndarray, np.ndarray]:
+        """World pose K ⊕ q and Σ_H = J_K Σ_K J_Kᵀ + J_q P_qq J_qᵀ; by default with the last Karel
+        pose and covariance given (Σ_K left out if ``use_karel_covariance`` is off)."""
+        self._need()
+        if karel_pose is None:
+            karel_pose, karel_cov = self._K, self._K_cov
+        cov = karel_cov if self.config.use_karel_covariance else None
+        return world_from_body(self._x[:3], self._P[:3, :3], np.asarray(karel_pose, float), cov)
 
     @property
     def mu(self) -> np.ndarray | None:
-        return None if self._mu is None else self._mu.copy()
+        """World pose (x_H, y_H, θ_H) through the last Karel pose given."""
+        return None if self._x is None else self.world()[0]
 
     @property
     def Sigma(self) -> np.ndarray | None:
-        return None if self._Sigma is None else self._Sigma.copy()
+        return None if self._x is None else self.world()[1]
 
     @property
     def command(self) -> tuple[float, float]:
@@ -128,14 +227,25 @@ class HumanoidKF:
     def stamp_ns(self) -> int | None:
         return self._t
 
-    def relative(self, karel_pose) -> tuple[np.ndarray, np.ndarray]:
-        """(d, e, ψ) and its covariance A_H Σ A_Hᵀ (Σ already holds Karel's share)."""
-        if self._mu is None:
-            raise RuntimeError("the humanoid filter is not initialized")
-        return relative_with_cov(self._mu, self._Sigma, karel_pose, None, self.mm.D_C)
+    def relative(self, karel_pose=None) -> tuple[np.ndarray, np.ndarray]:
+        """(d, e, ψ) in Karel's camera frame and its covariance T P_qq Tᵀ (no Karel term: the
+        relative estimate does not depend on Karel's world pose; the argument is ignored)."""
+        self._need()
+        S = T_BODY @ self._P[:3, :3] @ T_BODY
+        return rel_from_body(self._x[:3], self.mm.D_C), 0.5 * (S + S.T)
 
-    def reset(self, stamp_ns: int, mu, Sigma) -> None:
-        self._mu, self._Sigma = np.array(mu, dtype=float), np.array(Sigma, dtype=float)
+    def reset(self, stamp_ns: int, q, Sigma_q, karel_pose=(0.0, 0.0, 0.0), karel_cov=None,
+              gains=(1.0, 1.0), gains_cov=None) -> None:
+        """Set the state: q (3) and Σ_q in the frame of ``karel_pose``; gains and their covariance."""
+        c = self.config
+        x = np.concatenate([np.asarray(q, dtype=float), np.asarray(gains, dtype=float)])
+        P = np.zeros((5, 5))
+        P[:3, :3] = Sigma_q
+        P[3:, 3:] = (np.diag([c.gain_v_init_std ** 2, c.gain_w_init_std ** 2]) if gains_cov is None
+                     else gains_cov)
+        self._x, self._P = x, P
+        self._K = np.array(karel_pose, dtype=float)
+        self._K_cov = None if karel_cov is None else np.array(karel_cov, dtype=float)
         self._t = int(stamp_ns)
         self._newest = self._t if self._newest is None else max(self._newest, self._t)
         self._last_accept = self._t
@@ -155,12 +265,21 @@ class HumanoidKF:
                   marker_lost=(not self.initialized) or self._lost_episode
                   or lost_for > self.config.lost_timeout_s,
                   stamp_ns=self._t)
+        if self.initialized:
+            st.update(gain_v=float(self._x[3]), gain_w=float(self._x[4]))
         return st
 
     # ---------------------------------------------------------------- inputs
-    def predict(self, stamp_ns: int, v: float, w: float) -> None:
-        """Integrate to ``stamp_ns`` with the command in force, then switch to (v m/s, w rad/s)."""
+    def predict(self, stamp_ns: int, v: float, w: float, karel_pose=None, karel_cov=None) -> None:
+        """Integrate to ``stamp_ns`` with the command in force, then switch to (v m/s, w rad/s).
+
+        With ``karel_pose`` (Karel's pose at ``stamp_ns``, covariance ``karel_cov``) the frame
+        also follows Karel's motion since the last pose given."""
         if not (math.isfinite(v) and math.isfinite(w)):
+            self.counters["rejected_invalid"] += 1
+            return
+        karel, cov = self._karel_args(karel_pose, karel_cov)
+        if karel_pose is not None and karel is None:
             self.counters["rejected_invalid"] += 1
             return
         stamp_ns = int(stamp_ns)
@@ -169,17 +288,16 @@ class HumanoidKF:
             self._t = stamp_ns if self._t is None else max(self._t, stamp_ns)
             self._cmd = (float(v), float(w))
             return
-        self._process(Event(stamp_ns, "cmd", (float(v), float(w))))
+        self._process(Event(stamp_ns, "cmd", (float(v), float(w), karel, cov)))
 
     def update(self, stamp_ns: int, features, karel_pose, karel_cov=None) -> UpdateResult:
         """Correct with one detection: features (h_I px, u_I px, l1 px, l2 px) — a sequence or an
         object with those attributes — seen at ``stamp_ns`` from Karel's pose (x, y, θ) with
-        covariance ``karel_cov`` (3×3; None: Karel's pose taken as exact)."""
+        covariance ``karel_cov`` (3×3; None: Karel's pose taken as exact at the output)."""
         stamp_ns = int(stamp_ns)
         feat = as_features(features)
-        karel = np.asarray(karel_pose, dtype=float)
-        cov = None if karel_cov is None else np.asarray(karel_cov, dtype=float)
-        if not valid_features(feat) or not np.all(np.isfinite(karel)):
+        karel, cov = self._karel_args(karel_pose, karel_cov)
+        if not valid_features(feat) or karel is None:
             self.counters["rejected_invalid"] += 1
             return UpdateResult(False, "invalid", math.nan, 0)
         self._newest = stamp_ns if self._newest is None else max(self._newest, stamp_ns)
@@ -190,21 +308,29 @@ class HumanoidKF:
         return self._process(Event(stamp_ns, "meas", (feat, karel, cov)))
 
     # -------------------------------------------------------------- internals
+    @staticmethod
+    def _karel_args(karel_pose, karel_cov):
+        if karel_pose is None:
+            return None, None
+        karel = np.array(karel_pose, dtype=float).reshape(-1)
+        if karel.shape != (3,) or not np.all(np.isfinite(karel)):
+            return None, None
+        return karel, None if karel_cov is None else np.array(karel_cov, dtype=float)
+
     def _snapshot(self):
-        return self._mu.copy(), self._Sigma.copy(), self._cmd, self._t
+        return self._x.copy(), self._P.copy(), self._cmd, self._t, self._K, self._K_cov
 
     def _restore(self, snap) -> None:
-        self._mu, self._Sigma, self._cmd, self._t = snap[0].copy(), snap[1].copy(), snap[2], snap[3]
+        self._x, self._P = snap[0].copy(), snap[1].copy()
+        self._cmd, self._t, self._K, self._K_cov = snap[2], snap[3], snap[4], snap[5]
 
     def _initialize(self, stamp_ns: int, feat, karel, karel_cov) -> None:
-        mm, c = self.mm, self.config
-        rel = invert(feat, mm)
-        R_z = measurement_noise(feat, mm, c)
-        psi_std = math.radians(c.init_psi_prior_std_deg)
-        S_rel = inversion_covariance(rel, R_z, mm, psi_std)
-        rel = rel - S_rel[:, 2] * (rel[2] / psi_std ** 2)     # MAP with the N(0, σ_ψ²) prior on ψ
-        mu, Sigma = world_with_cov(rel, S_rel, karel, karel_cov if c.use_karel_covariance else None, mm.D_C)
-        self.reset(stamp_ns, mu, Sigma)
+        rel, S_rel = initial_relative(feat, self.mm, self.config)
+        q, S_q = body_from_rel(rel, self.mm.D_C), T_BODY @ S_rel @ T_BODY
+        if self._x is None:
+            self.reset(stamp_ns, q, S_q, karel, karel_cov)
+        else:                                  # re-initialization keeps the gains learnt so far
+            self.reset(stamp_ns, q, S_q, karel, karel_cov, self._x[3:].copy(), self._P[3:, 3:].copy())
 
     def _propagate_to(self, stamp_ns: int) -> None:
         v, w = self._cmd
@@ -212,11 +338,23 @@ class HumanoidKF:
         n = max(1, math.ceil(remaining / self.config.max_step_s - 1e-9))
         dt = remaining / n
         if dt > 0:
+            M = (self.M_rate if (v != 0.0 or w != 0.0) else self.M_stand_rate) / dt
             for _ in range(n):
-                self._mu, G, V = unicycle(self._mu, v, w, dt)
-                P = G @ self._Sigma @ G.T + V @ (self.M_rate / dt) @ V.T
-                self._Sigma = 0.5 * (P + P.T)
+                self._x, F, V = humanoid_step(self._x, v, w, dt)
+                P = F @ self._P @ F.T + V @ M @ V.T + self.Q_gain_rate * dt
+                self._P = 0.5 * (P + P.T)
         self._t = max(self._t, stamp_ns)
+
+    def _follow_karel(self, karel, karel_cov) -> None:
+        """The Karel step: move the state's frame to Karel's pose ``karel``."""
+        if karel is None:
+            return
+        dK = pose_between(self._K, karel)
+        if dK[0] != 0.0 or dK[1] != 0.0 or dK[2] != 0.0:
+            self._x, F, W = karel_step(self._x, dK)
+            P = F @ self._P @ F.T + W @ karel_step_noise(dK, self.config) @ W.T
+            self._P = 0.5 * (P + P.T)
+        self._K, self._K_cov = karel, karel_cov
 
     def _process(self, ev: Event) -> UpdateResult:
         hist = self._hist
@@ -247,14 +385,17 @@ class HumanoidKF:
     def _apply(self, ev: Event, live: bool, head: bool) -> UpdateResult:
         self._propagate_to(ev.stamp_ns)
         if ev.kind == "cmd":
-            self._cmd = ev.payload
+            v, w, karel, cov = ev.payload
+            self._follow_karel(karel, cov)
+            self._cmd = (v, w)
             if live:
                 self.counters["predictions"] += 1
             return UpdateResult(True, "command", math.nan, 0)
         feat, karel, cov = ev.payload
+        self._follow_karel(karel, cov)
         if live and (ev.stamp_ns - self._last_accept) * 1e-9 > self.config.lost_timeout_s:
             self._lost_episode = True
-        res = self._correct(feat, karel, cov)
+        res = self._correct(feat)
         if not live:
             return res
         self.counters["updates"] += 1
@@ -272,28 +413,29 @@ class HumanoidKF:
             return self._maybe_reacquire(ev, feat, karel, cov, res)
         return res
 
-    def _correct(self, feat, karel, karel_cov) -> UpdateResult:
+    def _correct(self, feat) -> UpdateResult:
         c = self.config
-        depth = (self._mu[0] - karel[0]) * math.cos(karel[2]) + (self._mu[1] - karel[1]) * math.sin(karel[2])
-        if depth - self.mm.D_C - abs(self.mm.b) < c.min_depth_m:     # d_m ≥ d − |b|
+        if self._x[0] - self.mm.D_C - abs(self.mm.b) < c.min_depth_m:     # d_m ≥ d − |b|
             return UpdateResult(False, "depth", math.nan, 0)
         z = self.mm.z_from_features(feat)
-        z_hat, H, J_R = self.mm.predict(self._mu, karel)
+        z_hat, H_q = self.mm.predict_body(self._x[:3])
+        H = np.zeros((3, 5))
+        H[:, :3] = H_q
         R = measurement_noise(feat, self.mm, c)
-        if c.use_karel_covariance and karel_cov is not None:
-            R = R + J_R @ karel_cov @ J_R.T
-        Sigma = self._Sigma
-        S = H @ Sigma @ H.T + R
+        P = self._P
+        S = H @ P @ H.T + R
         nu = z - z_hat
         d2 = float(nu @ np.linalg.solve(S, nu))
         if not d2 <= self.gate_d2:
             return UpdateResult(False, "gate", d2, 0)
-        K = Sigma @ H.T @ np.linalg.inv(S)
-        mu = self._mu + K @ nu
-        mu[2] = wrap_scalar(mu[2])
-        A = _I3 - K @ H
-        P = A @ Sigma @ A.T + K @ R @ K.T
-        self._mu, self._Sigma = mu, 0.5 * (P + P.T)
+        K = P @ H.T @ np.linalg.inv(S)
+        x = self._x + K @ nu
+        x[2] = wrap_scalar(x[2])
+        x[3] = min(c.gain_max, max(c.gain_min, x[3]))
+        x[4] = min(c.gain_max, max(c.gain_min, x[4]))
+        A = _I5 - K @ H
+        P = A @ P @ A.T + K @ R @ K.T
+        self._x, self._P = x, 0.5 * (P + P.T)
         return UpdateResult(True, "accepted", d2, 0)
 
     def _maybe_reacquire(self, ev: Event, feat, karel, cov, res: UpdateResult) -> UpdateResult:

@@ -27,6 +27,19 @@ Measurement noise. ``feature_noise`` propagates pixel noise σ_px on the five
 image points (top, bottom: v; centre, left, right vertices: u — each an
 independent N(0, σ_px²)) to z to first order: h_I = v_b − v_t, u_I = u_c,
 l1 = u_c − u_l, l2 = u_r − u_c, then R_z = J σ_px² Jᵀ with J = ∂z/∂points.
+:func:`measurement_noise` picks it or fixed standard deviations (``noise_mode``).
+
+The filter's state is the humanoid's pose in Karel's body frame K (x forward,
+y left, origin Karel's centre): q = (x_r, y_r, θ_r) = K⁻¹ ⊕ H, so that
+
+    d = x_r − D_C,   e = −y_r,   ψ = θ_r          (rel = T·q − (D_C, 0, 0), T = diag(1, −1, 1))
+
+and ∂z/∂q = (D·C)·T. World pose H = K ⊕ q (:func:`world_from_body`).
+
+Initialization (:func:`initial_relative`): the geometric inversion of one
+detection (d_m = f·Dv/h_I, e_m = Dv·u_I/h_I, sin ψ = clip((2 l1/l_I − 1)·d_m/a)),
+with Σ_rel = (Jᵀ R_z⁻¹ J + diag(0, 0, σ_ψ⁻²))⁻¹ (J = ∂z/∂(d, e, ψ)) and ψ shrunk
+to the MAP value under the prior N(0, σ_ψ²).
 """
 
 from __future__ import annotations
@@ -35,8 +48,32 @@ import math
 
 import numpy as np
 
-from shared.geometry import wrap_scalar
+from shared.geometry import compose, compose_jacobians, wrap_scalar
 from shared.models import CameraModel, MarkerModel
+
+from .config import HumanoidKFConfig
+
+T_BODY = np.diag([1.0, -1.0, 1.0])      # ∂(d, e, ψ)/∂(x_r, y_r, θ_r)
+
+
+# ------------------------------------------------- body frame <-> (d, e, ψ)
+def rel_from_body(q, D_C: float) -> np.ndarray:
+    """(d, e, ψ) from the pose q = (x_r, y_r, θ_r) in Karel's body frame."""
+    return np.array([q[0] - D_C, -q[1], q[2]])
+
+
+def body_from_rel(rel, D_C: float) -> np.ndarray:
+    """q = (x_r, y_r, θ_r) in Karel's body frame from (d, e, ψ)."""
+    return np.array([rel[0] + D_C, -rel[1], rel[2]])
+
+
+def world_from_body(q, Sigma_q, karel, Sigma_K) -> tuple[np.ndarray, np.ndarray]:
+    """H = K ⊕ q and Σ_H = J_K Σ_K J_Kᵀ + J_q Σ_q J_qᵀ (q and K independent; ``Sigma_K`` None: K exact)."""
+    J_K, J_q = compose_jacobians(karel, q)
+    S = J_q @ np.asarray(Sigma_q) @ J_q.T
+    if Sigma_K is not None:
+        S = S + J_K @ np.asarray(Sigma_K) @ J_K.T
+    return compose(karel, q), 0.5 * (S + S.T)
 
 
 # ------------------------------------------------------------ relative pose
@@ -139,6 +176,11 @@ class MarkerMeasurement:
         C = np.array([[1.0, 0.0, self.b * sp], [0.0, 1.0, self.b * cp], [0.0, 0.0, 1.0]])
         return D @ C
 
+    def predict_body(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """(ẑ, ∂z/∂q) at the pose q = (x_r, y_r, θ_r) in Karel's body frame."""
+        rel = rel_from_body(q, self.D_C)
+        return self.z_rel(rel), self.jac_rel(rel) @ T_BODY
+
     def predict(self, human, karel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ẑ, H = ∂z/∂H, J_R = ∂z/∂R) at the humanoid's and Karel's world poses."""
         rel = relative_pose(human, karel, self.D_C)
@@ -184,3 +226,54 @@ class MarkerMeasurement:
                       [u / h ** 2, -u / h ** 2, 1.0 / h, 0.0, 0.0],
                       [0.0, 0.0, (l2 + l1) / L ** 2, -l2 / L ** 2, -l1 / L ** 2]])
         return pixel_std_px ** 2 * (J @ J.T)
+
+
+# ----------------------------------------------- noise and initialization
+def as_features(features) -> np.ndarray:
+    """(h_I, u_I, l1, l2) as a float array, from a sequence or an object with those attributes
+    (e.g. ``services.vision.features.MarkerFeatures``)."""
+    if hasattr(features, "h_I"):
+        features = (features.h_I, features.u_I, features.l1, features.l2)
+    return np.asarray(features, dtype=float).reshape(-1)
+
+
+def valid_features(feat) -> bool:
+    return len(feat) == 4 and all(math.isfinite(v) for v in feat) and feat[0] > 0 and feat[2] > 0 and feat[3] > 0
+
+
+def measurement_noise(feat, mm: MarkerMeasurement, config: HumanoidKFConfig) -> np.ndarray:
+    """R_z for one detection, by the configured ``noise_mode`` (feature noise only)."""
+    if config.noise_mode == "direct":
+        return np.diag([config.z_std_h_px ** 2, config.z_std_u_ratio ** 2, config.z_std_l_ratio ** 2])
+    return mm.feature_noise(feat, config.pixel_std_px)
+
+
+def invert(feat, mm: MarkerMeasurement) -> np.ndarray:
+    """(d, e, ψ) of the humanoid's centre from features (h_I, u_I, l1, l2)."""
+    h, u, l1, l2 = feat
+    dm = mm.f * mm.Dv / h
+    em = mm.Dv * u / h
+    s = (2.0 * l1 / (l1 + l2) - 1.0) * dm / mm.a
+    psi = math.asin(min(1.0, max(-1.0, s)))
+    return mm.from_centre(dm, em, psi)
+
+
+def inversion_covariance(rel, R_z, mm: MarkerMeasurement, psi_prior_std: float | None = None) -> np.ndarray:
+    """Σ_rel of the inversion; with a ψ prior of std ``psi_prior_std`` (rad) if given."""
+    J = mm.jac_rel(rel)
+    info = J.T @ np.linalg.solve(R_z, J)
+    # without a prior, a negligible 1e-9 rad⁻² keeps the matrix invertible when cos ψ = 0
+    info[2, 2] += 1e-9 if psi_prior_std is None else 1.0 / psi_prior_std ** 2
+    S = np.linalg.inv(info)
+    return 0.5 * (S + S.T)
+
+
+def initial_relative(feat, mm: MarkerMeasurement, config: HumanoidKFConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(d, e, ψ) and Σ_rel of one detection for initializing the filter: the inversion with the
+    prior N(0, σ_ψ²) on ψ (``init_psi_prior_std_deg``), ψ at its MAP value."""
+    rel = invert(feat, mm)
+    psi_std = math.radians(config.init_psi_prior_std_deg)
+    S_rel = inversion_covariance(rel, measurement_noise(feat, mm, config), mm, psi_std)
+    rel = rel - S_rel[:, 2] * (rel[2] / psi_std ** 2)
+    rel[2] = wrap_scalar(rel[2])
+    return rel, S_rel

@@ -1,6 +1,8 @@
 """Wiring of Karel's localization; see docs/estimators.md for the equations.
 
-Keys in:  ``karel/wheels/ticks`` (karel.ticks), ``karel/vision/lines`` (karel.lines).
+Keys in:  ``karel/wheels/ticks`` (karel.ticks), ``karel/vision/lines`` (karel.lines: the
+          lines and their covariances "covs", passed as R; the filter adds its
+          calibration floor).
 Keys out: ``karel/pose`` (EKF), ``karel/pose/odometry`` and
           ``karel/pose/geometric`` (the baselines of THESIS.md §5, same
           streams), one per wheel sample (50 Hz), stamped with the sample's
@@ -39,7 +41,7 @@ def main() -> None:
         k0 = svc.scenario.karel_start
         cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, initial_x_m=k0.x_m, initial_y_m=k0.y_m,
                                                                   initial_theta_deg=k0.theta_deg))
-    filters = {"karel_pose": KarelEKF(cfg.filter, svc.models.floor, model)}
+    filters = {"karel_pose": KarelEKF(cfg.filter, svc.models.floor, model, camera=svc.models.camera)}
     if cfg.baselines:
         filters["karel_pose_odom"] = OdometryOnly(cfg.filter, svc.models.floor, model)
         filters["karel_pose_geometric"] = GeometricCorrection(cfg.filter, svc.models.floor, model)
@@ -62,8 +64,11 @@ def main() -> None:
                 seq.push("lines", m.stamp_ns, m, now)
             for stamp, kind, msg in seq.pop_ready(now):
                 if kind == "lines":
+                    covs = msg.get("covs")
+                    if covs is not None and len(covs) != len(msg["lines"]):
+                        covs = None        # R = the configured default when the covariances do not match
                     for f in filters.values():
-                        f.update_lines(stamp, msg["lines"])
+                        f.update_lines(stamp, msg["lines"], R=covs)
                     continue
                 counts = (msg["right"], msg["left"])
                 if last_counts is None:

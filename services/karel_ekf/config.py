@@ -18,10 +18,18 @@ class KarelEKFConfig:
     alpha_right: float = 0.05
     alpha_left: float = 0.05
     wheel_std_floor_rad: float = 1e-6       # σ₀ added to both wheels (keeps Σ PD at rest)
-    # floor-line measurement noise R (THESIS.md §4.1), used when the caller gives none
+    # floor-line measurement noise R (THESIS.md §4.1), the whole R when the caller gives none
     line_rho_std_m: float = 0.03
     line_alpha_std_deg: float = 2.0
+    # with a measured covariance (vision's "covs"), R = cov + floor (docs/estimators.md §2):
+    line_min_rho_std_m: float = 0.002       # σ_ρ0: least noise of any detected line (m)
+    line_min_alpha_std_deg: float = 0.1     # σ_α0: least noise of any detected line (deg)
+    calib_pitch_std_deg: float = 1.0        # σ of the camera's pitch calibration error (deg)
+    calib_height_std_m: float = 0.01        # σ of the camera's height calibration error (m)
+    stamp_std_ms: float = 10.0              # σ of a frame's stamp error (ms), times Karel's motion
     gate_prob: float = 0.99                 # chi-square gate (2 dof) on the association
+    # a match is accepted only if the second-nearest grid line is outside χ²₂(ambiguity_prob)
+    ambiguity_prob: float = 0.9999
     # out-of-order handling: how far back a line may be applied
     history_s: float = 2.0
     # initial state μ₀, Σ₀ = diag(σ_xy², σ_xy², σ_θ²)
@@ -41,6 +49,11 @@ class KarelEKFConfig:
             raise ValueError("line_rho_std_m and line_alpha_std_deg must be > 0")
         if not 0.0 < self.gate_prob < 1.0:
             raise ValueError("gate_prob must be in (0, 1)")
+        if not self.gate_prob <= self.ambiguity_prob < 1.0:
+            raise ValueError("ambiguity_prob must be in [gate_prob, 1)")
+        if min(self.line_min_rho_std_m, self.line_min_alpha_std_deg, self.calib_pitch_std_deg,
+               self.calib_height_std_m, self.stamp_std_ms) < 0:
+            raise ValueError("line_min_*, calib_* and stamp_std_ms must be >= 0")
         if not 0.0 <= self.history_s <= 60.0:
             raise ValueError("history_s must be in [0, 60]")
         if not (self.initial_std_xy_m > 0 and self.initial_std_theta_deg > 0):

@@ -24,14 +24,27 @@ posterior after it (:class:`~shared.history.History`):
   before their stamp — the filter rolls back to it, applies the update and
   re-applies every later input (odometry and other line updates, with fresh
   association). The result equals an in-order run on the same stamps;
-- lines stamped between two wheel samples are applied at the earlier sample's
-  state, whether they arrive in order or late (no interpolation: the position
-  error is at most one sample's motion, ~6 mm at 0.3 m/s and 50 Hz, well below
-  σ_ρ, and it keeps in-order and out-of-order runs identical);
+- lines stamped between two wheel samples t_k < t < t_k+1 are applied at the
+  pose at t: once wheel samples flow (one was applied since the last reset),
+  they wait (``pending``, part of the state) until the sample
+  stamped t_k+1 arrives, whose increments u are split at f = (t − t_k)/(t_k+1 − t_k):
+  the part f·u (noise f·M(u)), the line update, then (1 − f)·u (noise
+  (1 − f)·M(u)). In order or late, the same events meet the same state, so
+  the answer is the same bit for bit; a line stamped at a sample's stamp is
+  applied at that sample's state;
 - lines older than the buffer are dropped and counted (``dropped_stale``);
 - a wheel sample older than the buffer is applied at the current state (the
   motion really happened; counted ``late_odometry``), a late one within the
   buffer is inserted in time and the later inputs replayed.
+
+Measurement noise. With R given per line (vision's covariance of the fit),
+the filter adds the floor of :func:`~.lines.calibration_noise` (the camera's
+pitch and height calibration errors, which grow with the line's range, a
+least σ_ρ0 / σ_α0, and the stamp error times Karel's motion); with R None the
+configured diag(σ_ρ², σ_α²) is the whole R. Association rejects a detection
+whose nearest grid line is gated out (``rejected_gate``) or whose
+second-nearest lies inside χ²₂(``ambiguity_prob``) (``rejected_ambiguous``):
+a biased far line is never pulled onto the neighbouring grid line.
 
 Counters count first applications; replays re-run association silently.
 Non-finite inputs are dropped and counted (``rejected_invalid``).
@@ -41,17 +54,18 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from shared.geometry import wrap_scalar
 from shared.history import Event, History
-from shared.models import FloorGrid, KarelModel
+from shared.models import CameraModel, FloorGrid, KarelModel
 from shared.stats import chi2_ppf
 
 from .config import KarelEKFConfig
-from .lines import LineMap, normalize_line
+from .lines import LineMap, calibration_noise, normalize_line
 from .odometry import ArcOdometry
 
 log = logging.getLogger(__name__)
@@ -61,9 +75,20 @@ _I3 = np.eye(3)
 
 class LineUpdateResult(NamedTuple):
     accepted: int   # detections used to correct the pose
-    rejected: int   # outside the gate or duplicate matches
+    rejected: int   # outside the gate, ambiguous or duplicate matches
     dropped: int    # too old for the history buffer, or invalid
     replayed: int   # later inputs re-applied after a rollback
+    pending: int = 0  # stamped after the newest wheel sample: applied when the sample spanning it arrives
+
+
+@dataclass(eq=False)
+class _Lines:
+    """One line message: detections (N, 2), their R (N, 2, 2), whether R was measured (add the floor)."""
+    z: np.ndarray
+    R: np.ndarray
+    measured: bool
+    counted: bool = False                       # its first application has been counted
+    result: LineUpdateResult | None = None      # outcome of its latest application
 
 
 def as_line_array(lines) -> np.ndarray:
@@ -94,21 +119,27 @@ class KarelEKF:
     list of world lines (β rad, c m); ``karel``: wheel geometry (default model).
     """
 
-    def __init__(self, config: KarelEKFConfig | None = None, grid=None, karel: KarelModel | None = None):
+    def __init__(self, config: KarelEKFConfig | None = None, grid=None, karel: KarelModel | None = None,
+                 camera: CameraModel | None = None):
         self.config = config or KarelEKFConfig()
         self.config.validate()
         karel = karel or KarelModel()
+        self.camera = camera or CameraModel()
         c = self.config
         self.odo = ArcOdometry.from_model(karel, c.alpha_right, c.alpha_left, c.wheel_std_floor_rad)
         self.map = LineMap(grid if grid is not None else FloorGrid())
         self.R_default = c.line_R
         self.gate_d2 = chi2_ppf(c.gate_prob, 2)
+        self.ambiguity_d2 = chi2_ppf(c.ambiguity_prob, 2)
         self._mu = c.initial_mu.copy()
         self._Sigma = c.initial_Sigma.copy()
+        self._t_ns: int | None = None          # stamp of the kinematic state (last wheel sample or reset)
+        self._rate: tuple[float, float] | None = None   # (v m/s, ω rad/s) of the last wheel sample; None: none yet
+        self._pending: tuple[tuple[int, _Lines], ...] = ()
         self._hist = History(int(round(c.history_s * 1e9)))
-        self.counters = dict(predictions=0, updates=0, accepted=0, rejected_gate=0, rejected_duplicate=0,
-                             dropped_stale=0, late_odometry=0, out_of_order=0, replayed_events=0,
-                             rejected_invalid=0)
+        self.counters = dict(predictions=0, updates=0, accepted=0, rejected_gate=0, rejected_ambiguous=0,
+                             rejected_duplicate=0, dropped_stale=0, late_odometry=0, out_of_order=0,
+                             replayed_events=0, rejected_invalid=0)
 
     # ----------------------------------------------------------------- state
     @property
@@ -128,11 +159,13 @@ class KarelEKF:
         self._mu = np.array(mu, dtype=float)
         self._mu[2] = wrap_scalar(self._mu[2])
         self._Sigma = np.array(Sigma, dtype=float)
+        self._t_ns, self._rate, self._pending = int(stamp_ns), None, ()
         self._hist.reset(int(stamp_ns), self._snapshot())
 
     def status(self) -> dict:
         st = dict(self.counters)
-        st.update(stamp_ns=self.stamp_ns, trace_xy_m2=float(self._Sigma[0, 0] + self._Sigma[1, 1]),
+        st.update(stamp_ns=self.stamp_ns, pending_lines=sum(len(p[1].z) for p in self._pending),
+                  trace_xy_m2=float(self._Sigma[0, 0] + self._Sigma[1, 1]),
                   std_theta_deg=math.degrees(math.sqrt(max(self._Sigma[2, 2], 0.0))))
         return st
 
@@ -148,26 +181,41 @@ class KarelEKF:
     def update_lines(self, stamp_ns: int, lines, R=None) -> LineUpdateResult:
         """Correct with detected lines [(ρ m, α rad)] in Karel's frame, seen at ``stamp_ns``.
 
-        ``R``: None (config default), one 2×2 for all, or one 2×2 per line (m², rad²).
+        ``R``: None (config default, the whole R), or the measured covariance —
+        one 2×2 for all or one 2×2 per line (m², rad²) — to which the
+        calibration floor is added. A message stamped after the newest wheel
+        sample waits for the sample spanning its stamp (``pending`` in the result).
         """
         z = as_line_array(lines)
-        if not np.all(np.isfinite(z)):
+        if not np.all(np.isfinite(z)) or (R is not None and not np.all(np.isfinite(np.asarray(R, float)))):
             self.counters["rejected_invalid"] += len(z)
             log.warning("dropping %d line detections with non-finite values", len(z))
             return LineUpdateResult(0, 0, len(z), 0)
-        Rs = as_noise_array(R, len(z), self.R_default)
-        return self._process(Event(int(stamp_ns), "lines", (z, Rs)))
+        payload = _Lines(z, as_noise_array(R, len(z), self.R_default), R is not None)
+        res = self._process(Event(int(stamp_ns), "lines", payload))
+        if payload.result is not None and res.dropped == 0:   # applied (maybe during the replay)
+            return payload.result._replace(replayed=res.replayed)
+        return res
+
+    def calibration_floor(self, z) -> np.ndarray:
+        """R_floor (2×2) of detection z = (ρ, α) at the current motion (docs/estimators.md §2)."""
+        c, cam = self.config, self.camera
+        return calibration_noise(z, cam.offset_m, cam.lateral_m, cam.height_m, math.radians(c.calib_pitch_std_deg),
+                                 c.calib_height_std_m, c.line_min_rho_std_m, math.radians(c.line_min_alpha_std_deg),
+                                 *(self._rate or (0.0, 0.0)), c.stamp_std_ms * 1e-3)
 
     # -------------------------------------------------------------- internals
     def _snapshot(self):
-        return self._mu.copy(), self._Sigma.copy()
+        return self._mu.copy(), self._Sigma.copy(), self._t_ns, self._rate, self._pending
 
     def _restore(self, snap) -> None:
         self._mu, self._Sigma = snap[0].copy(), snap[1].copy()
+        self._t_ns, self._rate, self._pending = snap[2], snap[3], snap[4]
 
     def _process(self, ev: Event) -> LineUpdateResult:
         hist = self._hist
         if hist.base_stamp_ns is None:
+            self._t_ns = ev.stamp_ns
             hist.reset(ev.stamp_ns, self._snapshot())
         replayed = 0
         if ev.stamp_ns >= hist.newest_stamp_ns:
@@ -176,7 +224,7 @@ class KarelEKF:
             hist.append(ev)
         elif hist.is_stale(ev.stamp_ns):
             if ev.kind == "lines":
-                n = len(ev.payload[0])
+                n = len(ev.payload.z)
                 self.counters["dropped_stale"] += n
                 log.info("dropping %d lines %.3f s older than the state", n,
                          (hist.newest_stamp_ns - ev.stamp_ns) * 1e-9)
@@ -196,28 +244,66 @@ class KarelEKF:
 
     def _apply(self, ev: Event, live: bool) -> LineUpdateResult:
         if ev.kind == "odom":
-            dr, dl, scale = ev.payload
-            self._mu, self._Sigma = self.odo.propagate(self._mu, self._Sigma, dr, dl, scale)
+            self._apply_odometry(ev.stamp_ns, *ev.payload)
             if live:
                 self.counters["predictions"] += 1
             return LineUpdateResult(0, 0, 0, 0)
-        z, Rs = ev.payload
-        acc, gated, dup = self._correct(z, Rs)
-        if live:
+        lines: _Lines = ev.payload
+        if self._rate is not None and ev.stamp_ns > self._t_ns:     # ahead of running wheels: wait for them
+            self._pending = self._pending + ((ev.stamp_ns, lines),)
+            return LineUpdateResult(0, 0, 0, 0, len(lines.z))
+        return self._apply_lines(lines)
+
+    def _apply_odometry(self, stamp_ns: int, dr: float, dl: float, scale: float) -> None:
+        """One wheel sample over (t_state, stamp]; pending lines inside it at the interpolated pose."""
+        t0 = self._t_ns if self._t_ns is not None else stamp_ns
+        span = stamp_ns - t0
+        if span > 0:
+            dL, dth = self.odo.body(dr, dl)
+            self._rate = (dL / (span * 1e-9), dth / (span * 1e-9))
+        elif self._rate is None:
+            self._rate = (0.0, 0.0)
+        done, waiting = 0.0, []
+        for t_line, lines in self._pending:
+            if t_line > stamp_ns:
+                waiting.append((t_line, lines))
+                continue
+            f = (t_line - t0) / span if span > 0 else 1.0
+            if f > done:
+                self._mu, self._Sigma = self.odo.propagate(self._mu, self._Sigma, dr, dl, scale, f - done)
+                done = f
+            self._t_ns = t_line
+            self._apply_lines(lines)
+        if done < 1.0:
+            self._mu, self._Sigma = self.odo.propagate(self._mu, self._Sigma, dr, dl, scale, 1.0 - done)
+        self._t_ns = max(stamp_ns, t0)
+        self._pending = tuple(waiting)
+
+    def _apply_lines(self, lines: _Lines) -> LineUpdateResult:
+        acc, gated, ambiguous, dup = self._correct(lines)
+        if not lines.counted:
+            lines.counted = True
             self.counters["updates"] += 1
             self.counters["accepted"] += acc
             self.counters["rejected_gate"] += gated
+            self.counters["rejected_ambiguous"] += ambiguous
             self.counters["rejected_duplicate"] += dup
-        return LineUpdateResult(acc, gated + dup, 0, 0)
+        lines.result = LineUpdateResult(acc, gated + ambiguous + dup, 0, 0)
+        return lines.result
 
-    def _correct(self, z: np.ndarray, Rs: np.ndarray) -> tuple[int, int, int]:
-        """Sequential EKF updates, one per detection; returns (accepted, gated, duplicate)."""
-        acc = gated = dup = 0
+    def _correct(self, lines: _Lines) -> tuple[int, int, int, int]:
+        """Sequential EKF updates, one per detection; returns (accepted, gated, ambiguous, duplicate)."""
+        acc = gated = ambiguous = dup = 0
         used: set[int] = set()
-        for zi, R in zip(z, Rs, strict=True):
+        for zi, R in zip(lines.z, lines.R, strict=True):
+            if lines.measured:
+                R = R + self.calibration_floor(zi)
             a = self.map.associate(zi, self._mu, self._Sigma, R)
             if a.d2 > self.gate_d2:
                 gated += 1
+                continue
+            if a.d2_second <= self.ambiguity_d2:
+                ambiguous += 1
                 continue
             if a.index in used:
                 dup += 1
@@ -225,7 +311,7 @@ class KarelEKF:
             used.add(a.index)
             self._kalman_update(a.nu, a.H, a.S, R)
             acc += 1
-        return acc, gated, dup
+        return acc, gated, ambiguous, dup
 
     def _kalman_update(self, nu: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray) -> None:
         Sigma = self._Sigma

@@ -18,7 +18,25 @@ when Karel stands on a line (ρ ≈ 0) it keeps the innovation small and
 continuous where independent normalization would jump by (2ρ, π).
 
 Innovation ν = (ρ_z − ρ̂, wrap(α_z − α̂)); S = H Σ Hᵀ + R; d² = νᵀ S⁻¹ ν.
-Association: the grid line with the smallest d², accepted if d² ≤ χ²₂(gate_prob).
+Association: the grid line with the smallest d², accepted if d² ≤ χ²₂(gate_prob)
+and the second-smallest d² (the neighbouring grid line) exceeds
+χ²₂(ambiguity_prob): a detection that two grid lines could explain is not used.
+
+Calibration floor (:func:`calibration_noise`). A line z = (ρ, α) of K lies at
+the signed distance r = ρ − D·cos α − l·sin α from the camera's foot point
+(D, l) = (offset_m, lateral_m). Back-projecting through a camera at height h
+whose pitch is off by δθ moves a floor point p (from the foot point, x
+forward) by δp = −δθ·(h·e_x + (x/h)·p) (from x = h·cot(depression)), and a
+height error δh scales the floor about the foot point by δh/h. For the line:
+
+    J_θ = ∂(ρ, α)/∂θ = (−cos α·(h² + r²)/h + J_θα·(l·cos α − D·sin α),  J_θα),
+          J_θα = −sin α·r/h        (the rotation about the foot point moves ρ, taken from Karel's centre)
+    J_h = ∂(ρ, α)/∂h = (r/h, 0)
+    J_t = ∂(ρ, α)/∂t = (−v·cos α, −ω)          (Karel moving at v, ω; stamp error)
+
+    R_floor = diag(σ_ρ0², σ_α0²) + σ_θ² J_θ J_θᵀ + σ_h² J_h J_hᵀ + σ_t² J_t J_tᵀ
+
+so σ_ρ grows as (h² + r²)/h·σ_θ (≈ r²) and σ_α as r/h·σ_θ (≈ r) with range.
 """
 
 from __future__ import annotations
@@ -61,14 +79,37 @@ def innovation(z, pose, beta: float, c: float) -> tuple[np.ndarray, np.ndarray]:
     return nu, H
 
 
+def calibration_noise(z, camera_offset_m: float, camera_lateral_m: float, camera_height_m: float,
+                      pitch_std_rad: float, height_std_m: float, min_rho_std_m: float = 0.0,
+                      min_alpha_std_rad: float = 0.0, v_mps: float = 0.0, w_radps: float = 0.0,
+                      stamp_std_s: float = 0.0) -> np.ndarray:
+    """R_floor (2×2, m², m·rad, rad²) of a detection z = (ρ, α) from the calibration and stamp errors.
+
+    See the module docstring: J_θ, J_h, J_t of (ρ, α) with respect to the
+    camera's pitch, its height and the frame's stamp.
+    """
+    rho, alpha = float(z[0]), float(z[1])
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    h = camera_height_m
+    r = rho - camera_offset_m * ca - camera_lateral_m * sa
+    j_alpha = -sa * r / h
+    # ρ is measured from Karel's centre: the line's rotation about the foot point moves it by Δα·τ·(D, l)
+    j_th = np.array([-ca * (h * h + r * r) / h + j_alpha * (-camera_offset_m * sa + camera_lateral_m * ca), j_alpha])
+    j_h = np.array([r / h, 0.0])
+    j_t = np.array([-v_mps * ca, -w_radps])
+    return (np.diag([min_rho_std_m ** 2, min_alpha_std_rad ** 2]) + pitch_std_rad ** 2 * np.outer(j_th, j_th)
+            + height_std_m ** 2 * np.outer(j_h, j_h) + stamp_std_s ** 2 * np.outer(j_t, j_t))
+
+
 @dataclass(frozen=True)
 class Association:
-    """Best grid line for one detection: index into the map, d², ν, H, S."""
+    """Best grid line for one detection: index into the map, d², ν, H, S; and the runner-up's d²."""
     index: int
     d2: float
     nu: np.ndarray
     H: np.ndarray
     S: np.ndarray
+    d2_second: float = math.inf
 
 
 class LineMap:
@@ -106,7 +147,7 @@ class LineMap:
         return nu, s, H
 
     def associate(self, z, pose, Sigma, R) -> Association:
-        """The map line nearest to detection z = (ρ ≥ 0, α) in Mahalanobis distance."""
+        """The map line nearest to detection z = (ρ ≥ 0, α) in Mahalanobis distance (and the runner-up's d²)."""
         nu, s, H = self.innovations(z, pose)
         a, b = H[:, 0, 0], H[:, 0, 1]
         # S = H Σ Hᵀ + R in closed form (H's rows: (a, b, 0) and (0, 0, −1))
@@ -117,7 +158,8 @@ class LineMap:
         d2 = (s22 * nu[:, 0] ** 2 - 2 * s12 * nu[:, 0] * nu[:, 1] + s11 * nu[:, 1] ** 2) / det
         i = int(np.argmin(d2))
         S = np.array([[s11[i], s12[i]], [s12[i], s22]])
-        return Association(i, float(d2[i]), nu[i].copy(), H[i].copy(), S)
+        second = float(np.partition(d2, 1)[1]) if len(d2) > 1 else math.inf
+        return Association(i, float(d2[i]), nu[i].copy(), H[i].copy(), S, second)
 
     def nearest_plain(self, z, pose, max_angle_rad: float) -> int | None:
         """Geometric baseline: among lines within ``max_angle_rad`` of z's α, the

@@ -122,9 +122,16 @@ class ArcOdometry:
                         scale * ((self.alpha_l * dtheta_l) ** 2 + f2)])
 
     def propagate(self, mu, Sigma, dtheta_r: float, dtheta_l: float,
-                  scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """(μ̄, Σ̄) = (g(μ, u), G Σ Gᵀ + V M Vᵀ), Σ̄ symmetrized."""
-        G, V = self.jacobians(mu, dtheta_r, dtheta_l)
-        M = self.noise(dtheta_r, dtheta_l, scale)
+                  scale: float = 1.0, fraction: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """(μ̄, Σ̄) = (g(μ, u), G Σ Gᵀ + V M Vᵀ), Σ̄ symmetrized.
+
+        ``fraction`` f ∈ (0, 1]: apply the part f·u of a sample's increments
+        u = (Δθ_d, Δθ_e), with noise f·M(u) (the sample's error spread evenly
+        over its interval, so the parts' variances add up to the whole's).
+        The arc parts compose to the whole arc; f = 1 is the plain step.
+        """
+        dr, dl = dtheta_r * fraction, dtheta_l * fraction
+        G, V = self.jacobians(mu, dr, dl)
+        M = self.noise(dtheta_r, dtheta_l, scale) * fraction
         S = G @ Sigma @ G.T + V @ M @ V.T
-        return self.g(mu, dtheta_r, dtheta_l), 0.5 * (S + S.T)
+        return self.g(mu, dr, dl), 0.5 * (S + S.T)

@@ -16,10 +16,10 @@ import logging
 
 import numpy as np
 
-from shared.images import decode_image
 from services.vision.config import VisionConfig
 from services.vision.pipeline import process_frame
 from services.vision.subpixel import as_gray
+from shared.images import decode_image
 from shared.runtime import Service, StatusPublisher, run
 
 log = logging.getLogger("vision")

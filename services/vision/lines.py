@@ -101,9 +101,22 @@ def same_line(a: tuple[float, float], b: tuple[float, float], rho_tol: float, al
 
 
 def _floor_row(camera: CameraModel, dist_m: float) -> float:
-    """Image row of the floor point ``dist_m`` straight ahead of the camera."""
-    p = np.array([[camera.offset_m + dist_m, 0.0, 0.0]])
-    return float(camera.project(p)[0, 1])
+    """Image row of the floor point ``dist_m`` straight ahead of the camera.
+
+    With roll or yaw, the smallest row over the floor points at ``dist_m``
+    from the camera that fall inside the image (the search region's top).
+    """
+    if camera.roll_deg == 0.0 and camera.yaw_deg == 0.0:
+        p = np.array([[camera.offset_m + dist_m, camera.lateral_m, 0.0]])
+        return float(camera.project(p)[0, 1])
+    phi = np.radians(np.arange(-80.0, 80.5, 1.0)) + math.radians(camera.yaw_deg)
+    p = np.column_stack([camera.offset_m + dist_m * np.cos(phi), camera.lateral_m + dist_m * np.sin(phi),
+                         np.zeros(len(phi))])
+    pc = camera.karel_to_camera(p)
+    front = pc[:, 2] > 1e-6
+    uv = camera.camera_to_pixels(pc[front])
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] <= camera.width_px - 1)
+    return float(uv[inside, 1].min()) if inside.any() else float(camera.height_px)
 
 
 def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: float) -> np.ndarray:
@@ -264,7 +277,7 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
     """
     gray = as_gray(image)
     h, _ = gray.shape
-    v0 = int(math.ceil(max(camera.horizon_v_px + 2.0, _floor_row(camera, max_range_m))))
+    v0 = int(math.ceil(max(camera.horizon_v_max_px + 2.0, _floor_row(camera, max_range_m))))
     if v0 >= h - 10:
         return []
     # the black-hat kernel must span the thickest line, found at the bottom row

@@ -3,18 +3,28 @@
 The marker is found first; the image box of the humanoid behind it is then
 masked out of the floor-line search (the line detector rejects the rhombus
 and the body on its own, the mask only saves time and removes any doubt).
+
+Lens. Both detectors assume an ideal pinhole (``CameraModel``'s K). When the
+calibration has distortion coefficients (k1, k2, p1, p2, k3 ≠ 0), the frame is
+first resampled into that ideal pinhole with the same K (OpenCV's
+``initUndistortRectifyMap``, built once per camera and cached; ``remap``
+bilinear, fixed-point maps): each output pixel u takes the grey value at
+distort(u). Lines are then straight and the §6 features are those of the
+pinhole model. Without coefficients the frame is used as it is.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
+import cv2
 import numpy as np
 
 from services.vision.lines import FloorLine, detect_floor_lines
 from services.vision.marker import MarkerDetection, detect_marker, exclusion_box
 from services.vision.subpixel import as_gray
-from shared.models import Models
+from shared.models import CameraModel, Models
 
 
 @dataclass(frozen=True)
@@ -26,10 +36,33 @@ class FrameResult:
 
 
 def process_frame(image: np.ndarray, models: Models, *, max_range_m: float = 2.0) -> FrameResult:
-    """Detect the marker and the floor lines in a grey or BGR frame (pure; see the two detectors)."""
-    gray = as_gray(image)
+    """Detect the marker and the floor lines in a grey or BGR frame (pure; see the two detectors).
+
+    The frame is undistorted first when the camera has distortion coefficients;
+    every pixel in the result (line segments, marker points) is an ideal
+    (undistorted) pixel of ``models.camera``.
+    """
+    gray = undistort(as_gray(image), models.camera)
     marker = detect_marker(gray, models.camera, models.marker)
     exclude = [] if marker is None else [exclusion_box(marker, models.camera, models.marker, models.humanoid)]
     lines = detect_floor_lines(gray, models.camera, line_width_m=models.floor.line_width_m,
                                max_range_m=max_range_m, exclude=exclude)
     return FrameResult(lines=lines, marker=marker, exclude=exclude)
+
+
+@lru_cache(maxsize=4)
+def _undistort_maps(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed-point remap tables from the ideal pinhole (same K) to the distorted frame."""
+    K = camera.K
+    return cv2.initUndistortRectifyMap(K, camera.distortion, None, K, (camera.width_px, camera.height_px),
+                                       cv2.CV_16SC2)
+
+
+def undistort(gray: np.ndarray, camera: CameraModel) -> np.ndarray:
+    """The frame as the ideal pinhole K of ``camera`` would see it; unchanged without distortion."""
+    if not camera.has_distortion:
+        return gray
+    if gray.shape != (camera.height_px, camera.width_px):
+        raise ValueError(f"frame {gray.shape[::-1]} does not match the camera's {camera.width_px}x{camera.height_px}")
+    m1, m2 = _undistort_maps(camera)
+    return cv2.remap(gray, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

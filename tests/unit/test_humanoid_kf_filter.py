@@ -28,13 +28,14 @@ def command_at(t, schedule):
 
 
 def simulate(seed, duration_s=28.0, pixel_std=1.0, cam_rate_hz=15.0, karel_std=None, drop=None,
-             cmd_override=None, schedule=SCHEDULE):
+             cmd_override=None, schedule=SCHEDULE, true_gains=None, jitter=0.1):
     """Yields ("cmd", stamp, v, w) and ("feat", stamp, features, karel_pose, karel_cov, truth).
 
     The true gait differs from the command: a gain error drawn per command plus per-step jitter.
     Karel keeps ~0.45 m behind with a slow sway. ``karel_std`` = (σ_xy, σ_θ): Karel's pose is given
     with that white error and covariance. ``drop`` = (t0, t1): no detections in that window.
-    ``cmd_override(t, cmd)`` may change what the filter is told.
+    ``cmd_override(t, cmd)`` may change what the filter is told. ``true_gains`` = (g_v, g_w):
+    the humanoid's fixed gains instead of a draw per command; ``jitter``: relative per-step noise.
     """
     rng = np.random.default_rng(seed)
     human = np.array([1.0, 1.0, 0.3])
@@ -58,9 +59,9 @@ def simulate(seed, duration_s=28.0, pixel_std=1.0, cam_rate_hz=15.0, karel_std=N
                 cov = np.diag([karel_std[0] ** 2, karel_std[0] ** 2, karel_std[1] ** 2])
                 given = karel + rng.multivariate_normal(np.zeros(3), cov)
             yield ("feat", stamp, MM.features_from_points(noisy), given, cov, human.copy())
-        g = gains.setdefault(cmd[0], (1 + rng.normal(0, 0.05), 1 + rng.normal(0, 0.05)))
-        v = cmd[1] * g[0] * (1 + rng.normal(0, 0.1))
-        w = cmd[2] * g[1] * (1 + rng.normal(0, 0.1))
+        g = true_gains or gains.setdefault(cmd[0], (1 + rng.normal(0, 0.05), 1 + rng.normal(0, 0.05)))
+        v = cmd[1] * g[0] * (1 + rng.normal(0, jitter))
+        w = cmd[2] * g[1] * (1 + rng.normal(0, jitter))
         dt = SIM_DT_NS * 1e-9
         human = np.array([human[0] + v * math.cos(human[2]) * dt, human[1] + v * math.sin(human[2]) * dt,
                           wrap_scalar(human[2] + w * dt)])
@@ -101,17 +102,6 @@ def test_kf_tracks_walk_better_than_geometric_inversion():
     assert accepted.mean() > 0.97 and kf.counters["initialized"] == 1
     assert 0.8 < nees.mean() < 4.0          # not over-confident
     assert kf.status()["marker_lost"] is False
-
-
-def test_karel_covariance_propagated_into_measurement_noise():
-    """Karel's pose given with 2 cm / 2° error: R_eff = R + J_R Σ_R J_Rᵀ keeps the filter consistent;
-    the thesis's R alone rejects most detections and is badly over-confident."""
-    with_cov = run(seed=1, karel_std=(0.02, math.radians(2.0)))
-    without = run(seed=1, cfg=dataclasses.replace(CFG, use_karel_covariance=False), karel_std=(0.02, math.radians(2.0)))
-    assert with_cov[4].mean() > 0.95 and without[4].mean() < 0.6
-    assert with_cov[3].mean() < 4.0 and without[3].mean() > 20.0
-    assert rms_pos(with_cov[1]) < 0.5 * rms_pos(without[1])
-    assert rms_pos(with_cov[1]) < 0.5 * rms_pos(with_cov[2])     # and still beats inversion
 
 
 def test_marker_lost_status_grows_and_reacquires():
@@ -193,8 +183,9 @@ def test_out_of_order_detection_applied_at_its_stamp():
     last = max(ev[1] for ev in events)
     a.predict(last, 0.0, 0.0)
     b.predict(last, 0.0, 0.0)
-    np.testing.assert_allclose(b.mu, a.mu, atol=1e-12)
-    np.testing.assert_allclose(b.Sigma, a.Sigma, atol=1e-15)
+    np.testing.assert_array_equal(b.x, a.x)                # bit for bit
+    np.testing.assert_array_equal(b.P, a.P)
+    np.testing.assert_array_equal(b.Sigma, a.Sigma)
     stale = b.update(last - 2_000_000_000, events[first_feat][2], events[first_feat][3])
     assert stale.reason == "stale" and b.counters["dropped_stale"] == 1
 
@@ -202,7 +193,7 @@ def test_out_of_order_detection_applied_at_its_stamp():
 def test_prediction_independent_of_call_rate():
     a, b = HumanoidKF(CFG, CAM, MARKER), HumanoidKF(CFG, CAM, MARKER)
     for kf in (a, b):
-        kf.reset(0, [1.0, 1.0, 0.2], np.diag([1e-4, 1e-4, 1e-3]))
+        kf.reset(0, [1.0, 1.0, 0.2], np.diag([1e-4, 1e-4, 1e-3]))     # Karel at the origin: q = world
         kf.predict(0, V_WALK, 0.0)
     a.predict(2_000_000_000, 0.0, 0.0)                          # one call: split into max_step_s steps
     for k in range(1, 201):
@@ -212,6 +203,7 @@ def test_prediction_independent_of_call_rate():
     c = HumanoidKF(dataclasses.replace(CFG, max_step_s=0.01), CAM, MARKER)
     c.reset(0, [1.0, 1.0, 0.2], np.diag([1e-4, 1e-4, 1e-3]))
     c.predict(0, V_WALK, 0.0)
+    assert c.karel_pose.tolist() == [0.0, 0.0, 0.0]
     c.predict(2_000_000_000, 0.0, 0.0)
     np.testing.assert_allclose(c.Sigma, b.Sigma, rtol=1e-9)
     assert a.Sigma[0, 0] > 1e-4 + 0.9 * CFG.tau_v_mps ** 2 * CFG.tau_corr_s * 2.0
