@@ -7,6 +7,12 @@ Karel at random places on the 10 m × 7 m grid with the humanoid ahead inside
 the planner's constraints (distance 0.2–0.6 m, bearing and relative heading
 within ±45°) and the three planner-map obstacles. Prints the median and p95
 time of each stage; targets: marker ≤ 5 ms, lines ≤ 10 ms (median).
+"render" is one ideal frame (the ideal profile: one instant, pinhole);
+"render (realistic)" is a frame of the realistic profile's true camera
+(deploy/profiles/realistic.toml: distortion, exposure and rolling shutter
+over ``exposure_samples`` renders while Karel drives at 0.2 m/s and turns at
+0.5 rad/s, shadows, texture, worn tape, vignetting, gain, noise);
+target ≤ 30 ms.
 """
 
 from __future__ import annotations
@@ -23,17 +29,19 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.camera.config import CameraConfig  # noqa: E402
+from services.camera.exposure import Exposure, ScenePoses  # noqa: E402
 from services.camera.render import render  # noqa: E402
 from services.vision.draw import draw_detections  # noqa: E402
 from services.vision.features import relative_from_poses, viewing_angle  # noqa: E402
 from services.vision.lines import detect_floor_lines  # noqa: E402
 from services.vision.marker import detect_marker, exclusion_box  # noqa: E402
 from services.vision.pipeline import process_frame  # noqa: E402
+from services.world.truth import load_truth, realize  # noqa: E402
 from shared.geometry import compose  # noqa: E402
 from shared.models import Models  # noqa: E402
 
 OBSTACLES = [(2.0, 2.6, 0.0, 3.5), (3.8, 7.5, 2.4, 3.0), (1.0, 5.0, 4.8, 5.4)]
-TARGETS_MS = {"marker": 5.0, "lines": 10.0}
+TARGETS_MS = {"marker": 5.0, "lines": 10.0, "render (realistic)": 30.0}
 
 
 def poses(n: int, rng: np.random.Generator):
@@ -59,8 +67,8 @@ def write_sample(path: str) -> None:
     models = Models()
     karel = (3.05, 1.35, math.radians(62))
     hp = compose(karel, (models.camera.offset_m + 0.42, -0.06, math.radians(15)))
-    sim = CameraConfig()
-    img = render(karel, hp, OBSTACLES, models, rng=1, noise_std=sim.noise_std, blur_px=sim.blur_px)
+    ideal = realize(load_truth({}), 1).truth.camera       # the ideal profile's noise and lens blur
+    img = render(karel, hp, OBSTACLES, models, rng=1, noise_std=ideal.noise_std, blur_px=ideal.blur_px)
     found = process_frame(img, models)
     cv2.imwrite(path, draw_detections(img, found.lines, found.marker))
     print(f"wrote {path}: {len(found.lines)} lines, marker {'found' if found.marker else 'not found'}")
@@ -77,15 +85,27 @@ def main() -> int:
         write_sample(args.sample)
     models = Models()
     cam = models.camera
-    sim = CameraConfig()          # the sim camera's noise and lens blur (deploy/sim.toml uses the same)
+    sim = realize(load_truth({}), args.seed).truth.camera    # the ideal profile's noise and lens blur
+    real = realize(load_truth({"profile": "realistic"}), args.seed)
+    cfg = CameraConfig()
+    exposure = Exposure(models, real.camera, real.truth.camera, args.seed, OBSTACLES, cfg.exposure_samples,
+                        cfg.exposure_supersample)
     rng = np.random.default_rng(args.seed)
-    times: dict[str, list[float]] = {"render": [], "marker": [], "lines": [], "lines (humanoid masked)": []}
+    times: dict[str, list[float]] = {"render": [], "render (realistic)": [], "marker": [], "lines": [],
+                                     "lines (humanoid masked)": []}
     detected = oblique = 0
     for karel, hp in poses(args.frames, rng):
         oblique += viewing_angle(*relative_from_poses(karel, hp, cam)) > math.radians(60)
         img, t = timed(render, karel, hp, OBSTACLES, models, rng=rng, supersample=args.supersample,
                        noise_std=sim.noise_std, blur_px=sim.blur_px)
         times["render"].append(t)
+
+        def moving(t_ns: int, karel=karel, hp=hp) -> ScenePoses:     # 0.2 m/s, 0.5 rad/s about the frame
+            dt = t_ns * 1e-9
+            return ScenePoses((karel[0] + 0.2 * dt * math.cos(karel[2]), karel[1] + 0.2 * dt * math.sin(karel[2]),
+                               karel[2] + 0.5 * dt), hp, 0.01, 0.05)
+        _, t = timed(exposure.frame, moving, -int(50e6), rng)
+        times["render (realistic)"].append(t)
         det, t = timed(detect_marker, img, cam, models.marker)
         times["marker"].append(t)
         detected += det is not None
@@ -100,7 +120,7 @@ def main() -> int:
     ok = True
     for name, ts in times.items():
         med, p95 = float(np.median(ts)), float(np.percentile(ts, 95))
-        target = TARGETS_MS.get(name.split()[0] if name != "render" else "render")
+        target = TARGETS_MS.get(name if name in TARGETS_MS else name.split()[0])
         ok &= target is None or med <= target
         print(f"{name:26s} {med:10.2f} {p95:8.2f}  {'' if target is None else f'<= {target:.0f} ms'}")
     return 0 if ok else 1

@@ -12,12 +12,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", required=True, help="folder for figures, tables and recordings")
     p.add_argument("--deploy", default="deploy/sim.toml", help="models, noise and filter tuning")
     p.add_argument("--seed", type=int, default=None, help="default: the deploy file's [run] seed")
+    p.add_argument("--profile", default=None,
+                   help="the simulated world: ideal, realistic or a profile file (default: the deploy file's [world])")
     args = p.parse_args(argv)
     if args.name == "localization":
         from experiments.localization import run
     else:
         from experiments.humanoid import run
-    results = run(args.out, args.deploy, args.seed)
+    results = run(args.out, args.deploy, args.seed, profile=args.profile)
     print(json.dumps(results, indent=2))
     print(f"figures, tables and recordings in {args.out}")
     return 0

@@ -27,6 +27,7 @@ from services.karel_ekf.config import KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
 from services.vision.pipeline import process_frame
 from services.world.config import Disturbance, WorldConfig
+from services.world.truth import Realized, load_truth, realize
 from shared.arena import floor_area
 from shared.models import Models
 
@@ -46,6 +47,8 @@ class Setup:
     world: WorldConfig = field(default_factory=lambda: WorldConfig(karel_start=(1.5, 1.5, 0.0),
                                                                    humanoid_start=(9.5, 6.5, 0.0)))
     ekf: KarelEKFConfig = field(default_factory=lambda: KarelEKFConfig(initial_x_m=1.5, initial_y_m=1.5))
+    profile: str = "ideal"
+    realized: Realized | None = None             # the world's truth for this seed (None: ideal)
 
 
 @dataclass
@@ -70,8 +73,8 @@ def simulate(setup: Setup, models: Models, disturbed: bool, log_to=None) -> Trac
     zone = Disturbance(centre_m=setup.zone_centre_m, radius_m=setup.zone_radius_m if disturbed else 0.0,
                        slip_variance_factor=setup.zone_variance_factor)
     rig = Rig(models, replace(setup.world, disturbance=zone), floor_area(models), setup.seed, setup.camera,
-              render_humanoid=False)
-    filters = {"ekf": KarelEKF(setup.ekf, models.floor, models.karel),
+              render_humanoid=False, realized=setup.realized)
+    filters = {"ekf": KarelEKF(setup.ekf, models.floor, models.karel, camera=models.camera),
                "odometry": OdometryOnly(setup.ekf, models.floor, models.karel),
                "geometric": GeometricCorrection(setup.ekf, models.floor, models.karel)}
     driver = WaypointDriver(ROUTE, setup.speed_mps)
@@ -107,11 +110,12 @@ def simulate(setup: Setup, models: Models, disturbed: bool, log_to=None) -> Trac
         elif isinstance(ev, Frame):
             found = process_frame(ev.image, models)
             z = [ln.rho_alpha for ln in found.lines]
+            covs = np.array([ln.cov for ln in found.lines]).reshape(-1, 2, 2)   # vision's, as on the bus
             trace.frames += 1
             trace.lines += len(z)
             if z:
                 for f in filters.values():
-                    f.update_lines(ev.stamp_ns, z)
+                    f.update_lines(ev.stamp_ns, z, covs)
             if log_to:
                 log_to("image", ev.stamp_ns, {"encoding": "mono8", "width": ev.image.shape[1],
                                               "height": ev.image.shape[0], "data": ev.image.tobytes()})
@@ -155,33 +159,49 @@ def evaluate(trace: Trace) -> dict:
     return out
 
 
-def setup_from_deploy(path: str | Path, seed: int | None = None) -> tuple[Setup, Models]:
-    """The experiment on a deployment's models, world noise and filter tuning."""
+def setup_from_deploy(path: str | Path, seed: int | None = None, profile: str | None = None) -> tuple[Setup, Models]:
+    """The experiment on a deployment's models and filter tuning, in the world of its [world] profile."""
     from services.karel_ekf.config import EstimatorConfig
     from shared.runtime import Deployment
 
     dep = Deployment.load(path)
+    seed = dep.run.seed if seed is None else seed
+    section = {**dep.world, **({"profile": profile} if profile else {})}
+    truth = load_truth(section, dep.path)
     world = replace(dep.service_config("world", WorldConfig), karel_start=(1.5, 1.5, 0.0),
                     humanoid_start=(9.5, 6.5, 0.0))
     ekf = replace(dep.service_config("karel_ekf", EstimatorConfig).filter, initial_x_m=1.5, initial_y_m=1.5,
                   initial_theta_deg=0.0)
-    return Setup(seed=dep.run.seed if seed is None else seed, world=world, ekf=ekf,
-                 camera=dep.service_config("camera", CameraConfig)), dep.model
+    return Setup(seed=seed, world=world, ekf=ekf, camera=dep.service_config("camera", CameraConfig),
+                 profile=section.get("profile", "ideal"),
+                 realized=realize(truth, seed, dep.model.camera.width_px, dep.model.camera.height_px)), dep.model
+
+
+def figures(results: dict) -> dict[str, float]:
+    """The headline figures under stable names (``ekf.position_rmse_m``, ...), from the normal run."""
+    r = results["normal"]
+    out = {f"{m}.{k}": r[m][k] for m in METHODS for k in ("position_rmse_m", "position_max_m", "heading_rmse_deg")}
+    out["ekf.nees_mean"] = r["ekf"]["nees_mean"]
+    out["ekf.nees_bound_low"], out["ekf.nees_bound_high"] = r["ekf"]["nees_bounds_95"]
+    out["ekf.over_odometry"] = r["ekf"]["position_rmse_m"] / r["odometry"]["position_rmse_m"]
+    out["disturbed.ekf.position_rmse_m"] = results["disturbed"]["ekf"]["position_rmse_m"]
+    out["disturbed.ekf.position_max_m"] = results["disturbed"]["ekf"]["position_max_m"]
+    return out
 
 
 def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | None = None,
-        max_duration_s: float | None = None) -> dict:
+        max_duration_s: float | None = None, profile: str | None = None) -> dict:
     """Both runs, figures, tables and recordings into ``out``; returns the metrics."""
     from experiments import report
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    setup, models = setup_from_deploy(deploy, seed)
+    setup, models = setup_from_deploy(deploy, seed, profile)
     if max_duration_s is not None:
         setup = replace(setup, max_duration_s=max_duration_s)
     results, arrays = {}, {}
     for run_name, disturbed in (("normal", False), ("disturbed", True)):
-        with recording(out / f"localization-{run_name}.rrd", f"localization-{run_name}-{setup.seed}", models,
+        with recording(out / f"localization-{run_name}.rrd", f"localization-{run_name}-{setup.profile}-{setup.seed}", models,
                        floor_area(models)) as log_to:
             trace = simulate(setup, models, disturbed, log_to)
         results[run_name] = evaluate(trace)
@@ -205,11 +225,12 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
              res[m]["heading_rmse_deg"], res[m].get("recovery_to_0.10m_s")]
             for r, res in results.items() for m in METHODS]
     ekf = results["normal"]["ekf"]
-    notes = [f"Seed {setup.seed}; {results['normal']['distance_m']:.1f} m driven in {results['normal']['duration_s']:.0f} s; "
+    notes = [f"Profile {setup.profile}, seed {setup.seed}; {results['normal']['distance_m']:.1f} m driven in {results['normal']['duration_s']:.0f} s; "
              f"{results['normal']['frames']} camera frames, {results['normal']['lines_detected']} floor lines detected.",
              f"EKF average NEES {ekf['nees_mean']:.2f} (95% bounds {ekf['nees_bounds_95'][0]:.2f}–"
              f"{ekf['nees_bounds_95'][1]:.2f} for {ekf['nees_independent_samples']} independent samples, one per second).",
              f"Disturbed run: wheel slip variance x{setup.zone_variance_factor:g} within {setup.zone_radius_m} m of "
              f"{setup.zone_centre_m}, {results['disturbed'].get('zone_time_s', 0):.1f} s inside the zone."]
-    report.write_tables(out, "localization-metrics", header, rows, {"seed": setup.seed, **results}, notes)
+    results = {"profile": setup.profile, "seed": setup.seed, "figures": figures(results), **results}
+    report.write_tables(out, "localization-metrics", header, rows, results, notes)
     return results

@@ -14,16 +14,16 @@ actuators (``world.set_wheel_speeds``, ``world.set_command``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from services.camera.config import CameraConfig
-from services.camera.render import render
+from services.camera.exposure import Exposure, TruthHistory
 from services.world.config import WorldConfig
 from services.world.core import World
+from services.world.truth import Realized, load_truth, realize
 from shared.arena import Arena
 from shared.models import Models
 
@@ -48,9 +48,9 @@ class Frame:
 class Rig:
     def __init__(self, models: Models, world_cfg: WorldConfig, arena: Arena, seed: int,
                  camera: CameraConfig | None = None, physics_hz: float = 100.0, tick_hz: float = 50.0,
-                 render_humanoid: bool = True):
+                 render_humanoid: bool = True, realized: Realized | None = None):
         self.models, self.arena = models, arena
-        self.world = World(world_cfg, models, arena, seed)
+        self.world = World(world_cfg, realized or realize(load_truth({}), seed), arena, seed)   # default: ideal
         self.rng = np.random.default_rng(seed + 1)
         self.camera = camera or CameraConfig()
         self.physics_hz, self.tick_hz, self.camera_hz = physics_hz, tick_hz, self.camera.rate_hz
@@ -58,16 +58,36 @@ class Rig:
         self.obstacles = [(o.x0, o.x1, o.y0, o.y1, arena.obstacle_height_m) for o in arena.obstacles]
 
     def counts(self) -> tuple[int, int]:
-        per_tick = self.models.karel.rad_per_tick
-        return math.floor(self.world.wheel_angles[0] / per_tick), math.floor(self.world.wheel_angles[1] / per_tick)
+        """Encoder counts at the true resolution, as the sim wheel driver reports them."""
+        return self.world.encoder_counts()
 
     def frame(self, stamp_ns: int) -> Frame:
-        w = self.world
-        hum = w.humanoid.copy() if self.render_humanoid else None
-        c = self.camera
-        img = render(w.karel, hum, self.obstacles, self.models, rng=self.rng, noise_std=c.noise_std,
-                     blur_px=c.blur_px, supersample=c.supersample)
-        return Frame(stamp_ns, img, w.karel.copy(), w.humanoid.copy())
+        """The frame that arrives at ``stamp_ns``, through the run's true camera (world.realized).
+
+        The scene is the one at exposure time (true latency, exposure, readout:
+        services/camera/exposure.py), from a history of the true poses sampled
+        at the frame instants; the frame is stamped as the drivers stamp it
+        (arrival − ``latency_offset_ms``); ``karel``/``humanoid`` are the true
+        poses at the middle of its exposure. No frame is dropped here.
+        """
+        w, c = self.world, self.camera
+        realized = w.realized
+        truth = realized.truth.camera
+        if getattr(self, "_exposure", None) is None:
+            instant = truth.exposure_ms <= 0 and truth.readout_ms <= 0
+            self._exposure = Exposure(self.models, realized.camera, truth, realized.seed, self.obstacles,
+                                      c.exposure_samples, c.supersample if instant else c.exposure_supersample)
+            self._history = TruthHistory(3.0)
+        self._history.add_karel(stamp_ns, w.karel)
+        if self.render_humanoid:
+            self._history.add_humanoid(stamp_ns, w.humanoid, getattr(w, "sway_m", 0.0), getattr(w, "roll_rad", 0.0))
+        jitter = self.rng.normal(0.0, truth.latency_jitter_ms) if truth.latency_jitter_ms > 0 else 0.0
+        t0 = stamp_ns - int(round(max(0.0, realized.camera_latency_ms + jitter) * 1e6))
+        img = self._exposure.frame(self._history.at, t0, self.rng)
+        instants = self._exposure.instants_ns(t0)
+        shown = self._history.at(instants[len(instants) // 2])
+        humanoid = np.array(shown.humanoid) if shown.humanoid is not None else w.humanoid.copy()
+        return Frame(stamp_ns - int(round(c.latency_offset_ms * 1e6)), img, np.array(shown.karel), humanoid)
 
     def run(self, duration_s: float, control: Callable[[float, World], None]) -> Iterator[Tick | Frame]:
         n = int(round(duration_s * self.physics_hz))

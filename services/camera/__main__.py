@@ -1,8 +1,11 @@
 """Wiring of the camera driver.
 
 Keys out: ``karel/camera/image`` (karel.image) at ``rate_hz`` (15 Hz).
-Backends: ``sim`` (renders ``sim/truth/*``; stamped with the truth time it
-          shows), ``hardware`` (OpenCV device, file or URL; stamped at capture).
+Backends: ``sim`` (renders ``sim/truth/*`` through the run's true camera,
+          ``[world.camera]``: the scene as it was at exposure time, with the
+          true latency, drops, blur, rolling shutter, gain, vignetting, shadows
+          and noise), ``hardware`` (OpenCV device, file or URL). Both stamp a
+          frame at host receive time − ``latency_offset_ms``.
 Failure:  a source that cannot open at start is a clear error (exit 2); a
           source lost while running is reopened every ``reconnect_s``.
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 from services.camera.backends import CameraError, CvCamera, SimCamera, image_body
 from services.camera.config import CameraConfig
+from services.world.truth import realize_deployment
 from shared.errors import ConfigError
 from shared.runtime import Service, StatusPublisher, run
 
@@ -20,14 +24,16 @@ def main() -> None:
     cfg: CameraConfig = svc.config
     with svc.bus() as bus:
         if cfg.backend == "sim":
-            cam = SimCamera(bus, svc.models, svc.arena(cfg.map_file), cfg, svc.seed)
+            cam = SimCamera(bus, svc.models, svc.arena(cfg.map_file), cfg, svc.seed,
+                            realize_deployment(svc.deployment))
         else:
             try:
                 cam = CvCamera(cfg, svc.models)
             except CameraError as exc:
                 raise ConfigError(str(exc)) from None
         pub = bus.publisher(bus.keys.image, "karel.image", "camera")
-        status = StatusPublisher(svc, bus, lambda: {"reconnects": getattr(cam, "reconnects", 0)})
+        status = StatusPublisher(svc, bus, lambda: {"reconnects": getattr(cam, "reconnects", 0),
+                                                    "dropped": getattr(cam, "dropped", 0)})
         last_stamp = -1
         try:
             for now in svc.loop(cfg.rate_hz):

@@ -1,11 +1,15 @@
 """Camera backends. Each offers ``grab(now_ns) -> (stamp_ns, image) | None`` and ``close()``.
 
-* :class:`SimCamera` renders the world's truth through the camera model; the
-  frame is stamped with the truth instant it shows.
+* :class:`SimCamera` renders the world's truth through the run's *true*
+  camera (``services.world.truth``: mount, lens, latency, exposure, image
+  formation), as it was when the frame was exposed.
 * :class:`CvCamera` reads any source OpenCV opens (a V4L2 index, a file, a
   stream URL) at the configured size, reopens a lost source after
   ``reconnect_s`` and raises :class:`CameraError` naming the source when it
   cannot open at all.
+
+Both stamp a frame the same way: host receive time − ``latency_offset_ms``
+(the driver's assumed exposure-to-delivery latency; 0 by default).
 """
 
 from __future__ import annotations
@@ -17,7 +21,9 @@ import cv2
 import numpy as np
 
 from services.camera.config import CameraConfig
-from services.camera.render import render
+from services.camera.exposure import Exposure, TruthHistory
+from services.camera.lens import TrueCamera
+from services.world.truth import CameraTruth, Realized
 from shared.arena import Arena
 from shared.bus import Bus
 from shared.errors import TandemError
@@ -31,25 +37,68 @@ class CameraError(TandemError):
 
 
 class SimCamera:
-    def __init__(self, bus: Bus, models: Models, arena: Arena, cfg: CameraConfig, seed: int):
+    """The simulated webcam: the world's truth through the run's true camera, stamped like hardware.
+
+    Every truth message is kept (:class:`~services.camera.exposure.TruthHistory`),
+    so a frame shows the scene as it was when it was exposed. The frame
+    arrives at the newest truth instant t (the simulated world's clock; with
+    the world at 100 Hz it trails the host clock by at most a step); its first
+    row started exposing at t − L, L = the run's latency
+    (``realized.camera_latency_ms``) + N(0, ``latency_jitter_ms``), ≥ 0. A
+    fraction ``drop_fraction`` of frames is lost. The frame is stamped as
+    :class:`CvCamera` stamps: arrival − ``cfg.latency_offset_ms`` (the
+    driver's assumed latency). The ideal profile (no latency, no exposure, no
+    drops, offset 0) stamps each frame with the truth instant it shows.
+    """
+
+    def __init__(self, bus: Bus | None, models: Models, arena: Arena, cfg: CameraConfig, seed: int,
+                 realized: Realized | None = None):
         self.models, self.cfg = models, cfg
+        self.realized = realized
         self.obstacles = [(o.x0, o.x1, o.y0, o.y1, arena.obstacle_height_m) for o in arena.obstacles]
         self.rng = np.random.default_rng(seed)
-        self._karel = bus.subscribe(bus.keys.truth_karel, "sim.truth", latest=True)
-        self._humanoid = bus.subscribe(bus.keys.truth_humanoid, "sim.truth", latest=True)
-        self._last_humanoid = None
+        camera = realized.camera if realized is not None else TrueCamera.like(models.camera)
+        self.truth: CameraTruth = realized.truth.camera if realized is not None else CameraTruth()
+        self.latency_ms = realized.camera_latency_ms if realized is not None else 0.0
+        self.exposure = Exposure(models, camera, self.truth, realized.seed if realized is not None else seed,
+                                 self.obstacles, samples=cfg.exposure_samples,
+                                 supersample=cfg.supersample if self._instant() else cfg.exposure_supersample)
+        t = self.truth
+        keep_s = 1.0 + (self.latency_ms + 5 * t.latency_jitter_ms + t.exposure_ms + t.readout_ms) * 1e-3
+        self.history = TruthHistory(keep_s)
+        self.dropped = 0
+        self._karel = self._humanoid = None
+        if bus is not None:
+            self._karel = bus.subscribe(bus.keys.truth_karel, "sim.truth")
+            self._humanoid = bus.subscribe(bus.keys.truth_humanoid, "sim.truth")
+
+    def _instant(self) -> bool:
+        return self.truth.exposure_ms <= 0 and self.truth.readout_ms <= 0
+
+    def take(self, karel=(), humanoid=()) -> None:
+        """Add truth messages (anything with ``stamp_ns`` and ``["pose"]``; the humanoid's may carry
+        ``sway_m`` and ``roll_rad``) to the history."""
+        for m in karel:
+            self.history.add_karel(m.stamp_ns, m["pose"])
+        for m in humanoid:
+            self.history.add_humanoid(m.stamp_ns, m["pose"], m.get("sway_m", 0.0) or 0.0,
+                                      m.get("roll_rad", 0.0) or 0.0)
 
     def grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
-        karel = self._karel.latest()
-        humanoid = self._humanoid.latest()
-        if humanoid is not None:
-            self._last_humanoid = humanoid
-        if karel is None:
+        if self._karel is not None:
+            self.take(self._karel.messages(), self._humanoid.messages())
+        arrival = self.history.newest_ns()
+        if arrival is None:
             return None
-        hpose = self._last_humanoid["pose"] if self._last_humanoid is not None else None
-        img = render(karel["pose"], hpose, self.obstacles, self.models, rng=self.rng,
-                     noise_std=self.cfg.noise_std, blur_px=self.cfg.blur_px, supersample=self.cfg.supersample)
-        return karel.stamp_ns, img
+        arrival = min(arrival, now_ns)
+        t = self.truth
+        if t.drop_fraction > 0 and self.rng.random() < t.drop_fraction:
+            self.dropped += 1
+            return None
+        latency = self.latency_ms + (self.rng.normal(0.0, t.latency_jitter_ms) if t.latency_jitter_ms > 0 else 0.0)
+        t0 = arrival - int(round(max(0.0, latency) * 1e6))
+        img = self.exposure.frame(self.history.at, t0, self.rng)
+        return arrival - int(round(self.cfg.latency_offset_ms * 1e6)), img
 
     def close(self) -> None:
         pass
@@ -89,7 +138,7 @@ class CvCamera:
             self.reconnects += 1
             log.info("camera source %r reopened (%d reconnects)", self.cfg.source, self.reconnects)
         ok, frame = self.cap.read()
-        stamp = time.time_ns()
+        stamp = time.time_ns() - int(round(self.cfg.latency_offset_ms * 1e6))
         if not ok or frame is None:
             log.warning("camera source %r lost; reopening in %.1f s", self.cfg.source, self.cfg.reconnect_s)
             self.cap.release()

@@ -133,20 +133,33 @@ class TrueCamera:
     def ideal_pixels_of(self, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
         """Distorted pixels → the pixels an ideal (undistorted) pinhole with the same K would show.
 
-        Fixed-point inversion of the distortion (as OpenCV's undistortPoints).
+        Newton's method on OpenCV's distortion model, started at the distorted
+        point. (The fixed-point iteration of OpenCV's undistortPoints does not
+        converge in the corners of a wide lens, e.g. k1 = −0.3, k2 = 0.08 at
+        r ≈ 2; Newton converges wherever the model is monotonic.)
         """
         uv = np.asarray(uv, float).reshape(-1, 2)
         fy = self.fy or self.fx
         xd, yd = (uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / fy
         if not self.has_distortion:
             return uv.copy()
+        k1, k2, k3, p1, p2 = self.k1, self.k2, self.k3, self.p1, self.p2
         x, y = xd.copy(), yd.copy()
-        for _ in range(iterations):
+        for _ in range(max(iterations, 30)):
             r2 = x * x + y * y
-            radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
-            dx = 2 * self.p1 * x * y + self.p2 * (r2 + 2 * x * x)
-            dy = self.p1 * (r2 + 2 * y * y) + 2 * self.p2 * x * y
-            x, y = (xd - dx) / radial, (yd - dy) / radial
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dr = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+            fx_ = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd
+            fy_ = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd
+            a = radial + 2 * x * x * dr + 2 * p1 * y + 6 * p2 * x
+            b = 2 * x * y * dr + 2 * p1 * x + 2 * p2 * y
+            d = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
+            det = a * d - b * b
+            det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+            step_x, step_y = (d * fx_ - b * fy_) / det, (a * fy_ - b * fx_) / det
+            x, y = x - step_x, y - step_y
+            if float(np.max(np.abs(step_x) + np.abs(step_y))) < 1e-12:
+                break
         return np.stack([self.cx + self.fx * x, self.cy + fy * y], axis=1)
 
     def distortion_rms_px(self, other: TrueCamera, n: int = 17) -> float:

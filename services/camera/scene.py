@@ -18,6 +18,13 @@ normal along −heading, so it faces a camera that follows the humanoid. Its
 centre is at ``centre_height_m``; the vertical diagonal ``diag_v_m`` and the
 horizontal diagonal ``diag_h_m``. "Left" and "right" are the humanoid's own
 left and right, which are the image's left and right seen from behind.
+
+Gait. A walking Robosapien sways: ``sway_m`` moves the whole body sideways
+(+ = to the humanoid's left) and ``roll_rad`` rolls the marker about its
+normal, right-handed about the humanoid's forward axis (+ tips the marker's
+top toward the humanoid's right, i.e. clockwise in a following camera's
+image). Both are 0 by default (the world publishes them as ``sway_m`` and
+``roll_rad`` in the humanoid's truth message).
 """
 
 from __future__ import annotations
@@ -70,6 +77,22 @@ def heading(theta: float) -> np.ndarray:
     return np.array([math.cos(theta), math.sin(theta)])
 
 
+def swayed(humanoid_pose: Sequence[float], sway_m: float = 0.0) -> tuple[float, float, float]:
+    """The humanoid's pose moved ``sway_m`` (m) to its own left."""
+    x, y, th = (float(v) for v in humanoid_pose)
+    return (x - sway_m * math.sin(th), y + sway_m * math.cos(th), th)
+
+
+def _marker_axes(th: float, roll_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """(right, up) unit vectors of the marker plane, rolled by ``roll_rad`` about the forward axis."""
+    right = np.array([math.sin(th), -math.cos(th), 0.0])  # the humanoid's right hand
+    up = np.array([0.0, 0.0, 1.0])
+    if roll_rad:
+        c, s = math.cos(roll_rad), math.sin(roll_rad)
+        right, up = c * right - s * up, c * up + s * right
+    return right, up
+
+
 def marker_centre_world(humanoid_pose: Sequence[float], marker: MarkerModel) -> np.ndarray:
     """(3,) world position of the rhombus centre."""
     x, y, th = humanoid_pose
@@ -77,34 +100,32 @@ def marker_centre_world(humanoid_pose: Sequence[float], marker: MarkerModel) -> 
     return np.array([c[0], c[1], marker.centre_height_m])
 
 
-def marker_points_world(humanoid_pose: Sequence[float], marker: MarkerModel) -> np.ndarray:
-    """(5, 3) world points of the rhombus: top, bottom, left, right, centre."""
-    th = humanoid_pose[2]
+def marker_points_world(humanoid_pose: Sequence[float], marker: MarkerModel, roll_rad: float = 0.0) -> np.ndarray:
+    """(5, 3) world points of the rhombus: top, bottom, left, right, centre (rolled by ``roll_rad``)."""
     c = marker_centre_world(humanoid_pose, marker)
-    right = np.array([math.sin(th), -math.cos(th), 0.0])  # the humanoid's right hand
-    up = np.array([0.0, 0.0, 1.0])
+    right, up = _marker_axes(humanoid_pose[2], roll_rad)
     hv, hh = marker.diag_v_m / 2.0, marker.diag_h_m / 2.0
     return np.array([c + hv * up, c - hv * up, c - hh * right, c + hh * right, c])
 
 
-def marker_patch_world(humanoid_pose: Sequence[float], marker: MarkerModel) -> np.ndarray:
-    """(4, 3) world corners of the light patch around the rhombus."""
-    th = humanoid_pose[2]
+def marker_patch_world(humanoid_pose: Sequence[float], marker: MarkerModel, roll_rad: float = 0.0) -> np.ndarray:
+    """(4, 3) world corners of the light patch around the rhombus (rolled by ``roll_rad``)."""
     c = marker_centre_world(humanoid_pose, marker)
-    right = np.array([math.sin(th), -math.cos(th), 0.0])
-    up = np.array([0.0, 0.0, 1.0])
+    right, up = _marker_axes(humanoid_pose[2], roll_rad)
     w, h = marker.patch_width_m / 2.0, marker.patch_height_m / 2.0
     return np.array([c - w * right - h * up, c + w * right - h * up,
                      c + w * right + h * up, c - w * right + h * up])
 
 
 def humanoid_prism(humanoid_pose: Sequence[float], humanoid: HumanoidModel,
-                   marker: MarkerModel) -> Prism:
+                   marker: MarkerModel, roll_rad: float = 0.0) -> Prism:
     """The humanoid's body: a box whose back face is the marker plane.
 
     The box spans ``body_depth_m`` forward from the marker plane and
     ``body_width_m`` across, so the marker is painted on its back face and the
     §6 geometry (marker plane through the humanoid's centre) holds exactly.
+    ``roll_rad`` rolls the patch and the rhombus within that face (pass a
+    :func:`swayed` pose for the sway).
     """
     x, y, th = humanoid_pose
     fwd, left = heading(th), heading(th + math.pi / 2)
@@ -114,9 +135,9 @@ def humanoid_prism(humanoid_pose: Sequence[float], humanoid: HumanoidModel,
     # CCW seen from above: back-right, front-right, front-left, back-left
     fp = np.array([back - w * left, back + dpt * fwd - w * left,
                    back + dpt * fwd + w * left, back + w * left])
-    rh = marker_points_world(humanoid_pose, marker)[:4]
+    rh = marker_points_world(humanoid_pose, marker, roll_rad)[:4]
     rhombus = rh[[0, 3, 1, 2]]  # top, right, bottom, left: a closed outline
-    decals = ((marker_patch_world(humanoid_pose, marker), SHADES["patch"]),
+    decals = ((marker_patch_world(humanoid_pose, marker, roll_rad), SHADES["patch"]),
               (rhombus, SHADES["rhombus"]))
     # face 3 runs from back-left (vertex 3) to back-right (vertex 0): the back face
     return Prism(footprint=fp, height=humanoid.body_height_m, shade=SHADES["body"],

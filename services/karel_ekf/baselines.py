@@ -45,7 +45,7 @@ class OdometryOnly:
         self.config.validate()
         c = self.config
         self.odo = ArcOdometry.from_model(karel or KarelModel(), c.alpha_right, c.alpha_left,
-                                          c.wheel_std_floor_rad)
+                                          c.wheel_std_floor_rad, c.wheel_var_per_rad)
         self._mu = c.initial_mu.copy()
         self._Sigma = c.initial_Sigma.copy()
         self.stamp_ns: int | None = None

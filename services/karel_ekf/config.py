@@ -18,6 +18,7 @@ class KarelEKFConfig:
     alpha_right: float = 0.05
     alpha_left: float = 0.05
     wheel_std_floor_rad: float = 1e-6       # σ₀ added to both wheels (keeps Σ PD at rest)
+    wheel_var_per_rad: float = 0.0          # κ²: slip variance per rad of wheel rotation (rad²/rad), ours
     # floor-line measurement noise R (THESIS.md §4.1), the whole R when the caller gives none
     line_rho_std_m: float = 0.03
     line_alpha_std_deg: float = 2.0
@@ -43,8 +44,9 @@ class KarelEKFConfig:
     geometric_angle_gate_deg: float = 30.0
 
     def validate(self) -> None:
-        if not (self.alpha_right >= 0 and self.alpha_left >= 0 and self.wheel_std_floor_rad >= 0):
-            raise ValueError("alpha_right, alpha_left and wheel_std_floor_rad must be >= 0")
+        if not (self.alpha_right >= 0 and self.alpha_left >= 0 and self.wheel_std_floor_rad >= 0
+                and self.wheel_var_per_rad >= 0):
+            raise ValueError("alpha_right, alpha_left, wheel_std_floor_rad and wheel_var_per_rad must be >= 0")
         if not (self.line_rho_std_m > 0 and self.line_alpha_std_deg > 0):
             raise ValueError("line_rho_std_m and line_alpha_std_deg must be > 0")
         if not 0.0 < self.gate_prob < 1.0:

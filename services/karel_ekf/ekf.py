@@ -126,7 +126,8 @@ class KarelEKF:
         karel = karel or KarelModel()
         self.camera = camera or CameraModel()
         c = self.config
-        self.odo = ArcOdometry.from_model(karel, c.alpha_right, c.alpha_left, c.wheel_std_floor_rad)
+        self.odo = ArcOdometry.from_model(karel, c.alpha_right, c.alpha_left, c.wheel_std_floor_rad,
+                                          c.wheel_var_per_rad)
         self.map = LineMap(grid if grid is not None else FloorGrid())
         self.R_default = c.line_R
         self.gate_d2 = chi2_ppf(c.gate_prob, 2)

@@ -26,7 +26,12 @@ At Δθ = 0 (k = 1, k' = 0) G and V reduce to the thesis's G*, V*.
 Noise (2.11, 2.22): the true increments are the measured ones plus zero-mean
 Gaussian noise of std proportional to the increment, plus an optional floor σ₀:
 
-    M = diag((α_d·|Δθ_d|)² + σ₀², (α_e·|Δθ_e|)² + σ₀²)
+    M = diag((α_d·|Δθ_d|)² + κ²·|Δθ_d| + σ₀², (α_e·|Δθ_e|)² + κ²·|Δθ_e| + σ₀²)
+
+The thesis's term grows with the square of each increment, so summed over a
+distance it shrinks with a faster wheel sample rate; the term κ²·|Δθ| (ours,
+``wheel_var_per_rad``, default 0) is a random walk whose variance grows with
+the distance turned, whatever the sample rate: slip on a real floor.
 
 The floor (``wheel_std_floor_rad``) keeps V M Vᵀ from vanishing when Karel
 stands still, so Σ̄ stays positive definite even after many updates have
@@ -83,17 +88,19 @@ class ArcOdometry:
     """
 
     def __init__(self, r_r: float, r_l: float, b: float,
-                 alpha_r: float = 0.0, alpha_l: float = 0.0, floor_rad: float = 0.0):
+                 alpha_r: float = 0.0, alpha_l: float = 0.0, floor_rad: float = 0.0, var_per_rad: float = 0.0):
         self.r_r, self.r_l, self.b = float(r_r), float(r_l), float(b)
         self.alpha_r, self.alpha_l, self.floor_rad = float(alpha_r), float(alpha_l), float(floor_rad)
+        self.var_per_rad = float(var_per_rad)
         # ∂(ΔL, Δθ)/∂(Δθ_d, Δθ_e)
         self.W = np.array([[0.5 * r_r, 0.5 * r_l], [r_r / b, -r_l / b]])
 
     @classmethod
-    def from_model(cls, karel, alpha_r: float = 0.0, alpha_l: float = 0.0, floor_rad: float = 0.0):
+    def from_model(cls, karel, alpha_r: float = 0.0, alpha_l: float = 0.0, floor_rad: float = 0.0,
+                   var_per_rad: float = 0.0):
         """From a :class:`shared.models.KarelModel`."""
         return cls(karel.wheel_radius_right_m, karel.wheel_radius_left_m, karel.wheel_separation_m,
-                   alpha_r, alpha_l, floor_rad)
+                   alpha_r, alpha_l, floor_rad, var_per_rad)
 
     def body(self, dtheta_r: float, dtheta_l: float) -> tuple[float, float]:
         return body_increments(dtheta_r, dtheta_l, self.r_r, self.r_l, self.b)
@@ -117,9 +124,9 @@ class ArcOdometry:
 
     def noise(self, dtheta_r: float, dtheta_l: float, scale: float = 1.0) -> np.ndarray:
         """M (2×2, rad²); ``scale`` multiplies the variances (disturbance injection)."""
-        f2 = self.floor_rad ** 2
-        return np.diag([scale * ((self.alpha_r * dtheta_r) ** 2 + f2),
-                        scale * ((self.alpha_l * dtheta_l) ** 2 + f2)])
+        f2, k2 = self.floor_rad ** 2, self.var_per_rad
+        return np.diag([scale * ((self.alpha_r * dtheta_r) ** 2 + k2 * abs(dtheta_r) + f2),
+                        scale * ((self.alpha_l * dtheta_l) ** 2 + k2 * abs(dtheta_l) + f2)])
 
     def propagate(self, mu, Sigma, dtheta_r: float, dtheta_l: float,
                   scale: float = 1.0, fraction: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
