@@ -212,7 +212,7 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
         series = {"truth": a["truth"][:, :2], "ekf": a["ekf"][:, :2], "geometric": a["geometric"][:, :2],
                   "odometry": a["odometry"][:, :2]}
         report.paths_figure(out / f"localization-{run_name}-map.png",
-                            f"Karel's localization, {run_name} run (seed {setup.seed})", series, floor=models.floor,
+                            f"Karel's localization, {run_name} run ({setup.profile}, seed {setup.seed})", series, floor=models.floor,
                             zone=zone if run_name == "disturbed" else None,
                             styles={"truth": "-", "ekf": "--", "geometric": ":", "odometry": "-."})
         errs = {m: metrics.errors(a[m], a["truth"])[0] for m in METHODS}

@@ -56,6 +56,20 @@ class Rig:
         self.physics_hz, self.tick_hz, self.camera_hz = physics_hz, tick_hz, self.camera.rate_hz
         self.render_humanoid = render_humanoid
         self.obstacles = [(o.x0, o.x1, o.y0, o.y1, arena.obstacle_height_m) for o in arena.obstacles]
+        realized, c = self.world.realized, self.camera
+        truth = realized.truth.camera
+        instant = truth.exposure_ms <= 0 and truth.readout_ms <= 0
+        self._exposure = Exposure(models, realized.camera, truth, realized.seed, self.obstacles,
+                                  c.exposure_samples, c.supersample if instant else c.exposure_supersample)
+        self._history = TruthHistory(3.0)
+        self.dropped = 0
+
+    def _record(self, stamp_ns: int) -> None:
+        """The true poses at ``stamp_ns`` into the camera's history (what the sim camera hears from the world)."""
+        w = self.world
+        self._history.add_karel(stamp_ns, w.karel)
+        if self.render_humanoid:
+            self._history.add_humanoid(stamp_ns, w.humanoid, w.sway_m, w.roll_rad)
 
     def counts(self) -> tuple[int, int]:
         """Encoder counts at the true resolution, as the sim wheel driver reports them."""
@@ -66,21 +80,15 @@ class Rig:
 
         The scene is the one at exposure time (true latency, exposure, readout:
         services/camera/exposure.py), from a history of the true poses sampled
-        at the frame instants; the frame is stamped as the drivers stamp it
+        at every wheel tick; the frame is stamped as the drivers stamp it
         (arrival − ``latency_offset_ms``); ``karel``/``humanoid`` are the true
-        poses at the middle of its exposure. No frame is dropped here.
+        poses at the middle of its exposure. ``run`` drops frames at the true
+        camera's ``drop_fraction``.
         """
         w, c = self.world, self.camera
         realized = w.realized
         truth = realized.truth.camera
-        if getattr(self, "_exposure", None) is None:
-            instant = truth.exposure_ms <= 0 and truth.readout_ms <= 0
-            self._exposure = Exposure(self.models, realized.camera, truth, realized.seed, self.obstacles,
-                                      c.exposure_samples, c.supersample if instant else c.exposure_supersample)
-            self._history = TruthHistory(3.0)
-        self._history.add_karel(stamp_ns, w.karel)
-        if self.render_humanoid:
-            self._history.add_humanoid(stamp_ns, w.humanoid, getattr(w, "sway_m", 0.0), getattr(w, "roll_rad", 0.0))
+        self._record(stamp_ns)
         jitter = self.rng.normal(0.0, truth.latency_jitter_ms) if truth.latency_jitter_ms > 0 else 0.0
         t0 = stamp_ns - int(round(max(0.0, realized.camera_latency_ms + jitter) * 1e6))
         img = self._exposure.frame(self._history.at, t0, self.rng)
@@ -101,9 +109,13 @@ class Rig:
             t = i * dt
             stamp = T0_NS + int(round(t * 1e9))
             if i % tick_every == 0:
+                self._record(stamp)
                 yield Tick(stamp, *self.counts())
             if t + 1e-9 >= next_frame:
                 next_frame += 1.0 / self.camera_hz
+                if self.rng.random() < self.world.realized.truth.camera.drop_fraction:
+                    self.dropped += 1          # lost between sensor and host, as the sim camera drops them
+                    continue
                 yield self.frame(stamp)
 
 
