@@ -6,7 +6,7 @@ same trajectory); the encoder ticks and the camera frames feed, in the same
 order as on the bus, the EKF, odometry only and geometric correction. The
 floor lines come from the rendering camera through the real vision code.
 Run "disturbed" repeats it with the wheel slip variance ten times larger within
-``zone_radius_m`` of (6.5, 4.5) (THESIS.md §5's robustness test).
+``zone_radius_m`` of (6.5, 4.5) (docs/thesis.md §5's robustness test).
 """
 
 from __future__ import annotations

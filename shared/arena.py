@@ -42,7 +42,7 @@ class Arena:
 
 
 def floor_area(models: Models) -> Arena:
-    """The floor grid's area with no obstacles (the localization map, THESIS.md §4.1)."""
+    """The floor grid's area with no obstacles (the localization map, docs/thesis.md §4.1)."""
     f = models.floor
     return Arena(Rect(f.x_min_m, f.x_max_m, f.y_min_m, f.y_max_m, "border"))
 

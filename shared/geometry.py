@@ -1,7 +1,7 @@
 """Planar geometry: angle wrapping and SE(2) poses.
 
 A pose is ``(x, y, theta)`` in metres and radians, ``theta`` counter-clockwise
-from +x (THESIS.md §2). Functions accept anything array-like of length 3 and
+from +x (docs/thesis.md §2). Functions accept anything array-like of length 3 and
 return ``numpy`` arrays of float64.
 """
 

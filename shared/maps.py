@@ -3,7 +3,7 @@
 A map file (``deploy/maps/*.toml``) is a TOML table with the border
 ``x_min_m, x_max_m, y_min_m, y_max_m`` and an array ``[[obstacles]]`` of named
 rectangles with the same four keys, all in metres in the world frame W
-(THESIS.md §2). Obstacles are closed rectangles inside the border.
+(docs/thesis.md §2). Obstacles are closed rectangles inside the border.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Physical models shared by simulation, drivers, estimators and planner.
 
 One place for the numbers that must agree across processes: the camera
-(THESIS.md §2), the marker (§6), the floor grid (§4.1), Karel's wheels (§3) and
+(docs/thesis.md §2), the marker (§6), the floor grid (§4.1), Karel's wheels (§3) and
 the humanoid's gait (§6). Every deploy file carries them under ``[model.*]``.
 
 Frames. Karel's frame K: x forward along the heading, y to the left, z up,
@@ -11,7 +11,7 @@ lateral_m, height_m) in K, optical axis along +x of K tilted down by
 :class:`CameraModel`).
 Camera frame C (OpenCV): x right, y down, z forward. Pixels (u, v) with u to
 the right and v down; ``u - cu_px`` is the "u measured from the principal
-point" of THESIS.md §6.
+point" of docs/thesis.md §6.
 """
 
 from __future__ import annotations
@@ -163,7 +163,7 @@ class CameraModel:
 
 @dataclass(frozen=True)
 class MarkerModel:
-    """Rhombus on the humanoid's back (THESIS.md §6)."""
+    """Rhombus on the humanoid's back (docs/thesis.md §6)."""
     diag_v_m: float = 0.12
     diag_h_m: float = 0.08
     centre_height_m: float = 0.30
@@ -206,7 +206,7 @@ class FloorGrid:
 
 @dataclass(frozen=True)
 class KarelModel:
-    """Differential drive (THESIS.md §3)."""
+    """Differential drive (docs/thesis.md §3)."""
     wheel_radius_right_m: float = 0.05
     wheel_radius_left_m: float = 0.05
     wheel_separation_m: float = 0.30
@@ -225,14 +225,14 @@ class KarelModel:
         return 2.0 * math.pi / self.ticks_per_rev
 
     def wheel_speeds(self, v_mps: float, w_radps: float) -> tuple[float, float]:
-        """Right and left wheel speeds (rad/s) for body speeds (v, w): THESIS.md §3 inverted."""
+        """Right and left wheel speeds (rad/s) for body speeds (v, w): docs/thesis.md §3 inverted."""
         half = w_radps * self.wheel_separation_m / 2
         return (v_mps + half) / self.wheel_radius_right_m, (v_mps - half) / self.wheel_radius_left_m
 
 
 @dataclass(frozen=True)
 class HumanoidModel:
-    """Robosapien gait (THESIS.md §6) and body for rendering and collisions."""
+    """Robosapien gait (docs/thesis.md §6) and body for rendering and collisions."""
     walk_speed_mps: float = 0.08
     turn_rate_radps: float = 0.5
     footprint_radius_m: float = 0.12

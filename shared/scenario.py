@@ -1,4 +1,4 @@
-"""Scenario files (THESIS.md §7 table): a map, start and goal poses, planner overrides.
+"""Scenario files (docs/thesis.md §7 table): a map, start and goal poses, planner overrides.
 
 Shared by the planner (which also reads ``[planner]``), the executor (the goal),
 the simulator (the map and the starts), the estimators (the starts) and the
@@ -14,7 +14,7 @@ A scenario file (``deploy/scenarios/*.toml``)::
     [planner]                          # optional: overrides of PlannerParams (K1..K6, steps, ...)
     K2 = 3.0
 
-Poses are in the world frame W (THESIS.md §2): metres, degrees counter-clockwise
+Poses are in the world frame W (docs/thesis.md §2): metres, degrees counter-clockwise
 from +x.
 """
 

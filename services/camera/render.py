@@ -9,7 +9,7 @@ dark rhombus on its back. Output: (height_px, width_px) uint8 grey. Only the
 scene's sizes come from :class:`~shared.models.Models`; nothing is projected
 through the assumed :class:`~shared.models.CameraModel`.
 
-Frames. Poses are world (x, y, θ) in metres / radians (THESIS.md §2). World
+Frames. Poses are world (x, y, θ) in metres / radians (docs/thesis.md §2). World
 points go to the camera frame C (x right, y down, z forward) with
 ``TrueCamera.world_to_camera`` and to ideal pinhole pixels with its K (pixel
 centres at integer coordinates). The background is the floor where a pixel's

@@ -1,6 +1,6 @@
 """The simulated camera's 3-D scene, in the world frame W (metres, radians).
 
-W: x, y on the floor (THESIS.md §2), z up, floor at z = 0. The scene holds
+W: x, y on the floor (docs/thesis.md §2), z up, floor at z = 0. The scene holds
 
 - the floor-line grid of :class:`~shared.models.FloorGrid` as thin floor strips,
 - the humanoid as a vertical box (:class:`~shared.models.HumanoidModel` sizes)
@@ -12,7 +12,7 @@ Everything here is geometry only; :mod:`services.camera.render` clips,
 projects and rasterizes it. The same functions give the ground truth used by
 the vision tests (e.g. :func:`marker_points_world`).
 
-Marker geometry (THESIS.md §6): the rhombus lies in a vertical plane through
+Marker geometry (docs/thesis.md §6): the rhombus lies in a vertical plane through
 the humanoid's centre (moved ``back_offset_m`` backwards, 0 by default), its
 normal along −heading, so it faces a camera that follows the humanoid. Its
 centre is at ``centre_height_m``; the vertical diagonal ``diag_v_m`` and the

@@ -1,13 +1,13 @@
 """Plan steps merged into segments: runs of one robot doing one move.
 
 A plan (the planner's JSON, docs/executor.md) is a list of steps; each names an
-action (one robot, one move of one lattice step, THESIS.md §7) and gives both
+action (one robot, one move of one lattice step, docs/thesis.md §7) and gives both
 robots' poses *after* the step as ``[x m, y m, theta deg]``. Consecutive steps
 of the same robot and move form one :class:`Segment`, executed as one
 continuous motion: the humanoid keeps one IR command, Karel drives one
 straight line or one turn in place.
 
-Internally poses are ``(x m, y m, theta rad)`` tuples (THESIS.md §2); the plan's
+Internally poses are ``(x m, y m, theta rad)`` tuples (docs/thesis.md §2); the plan's
 degrees are converted once here.
 """
 

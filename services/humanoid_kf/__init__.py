@@ -1,4 +1,4 @@
-"""The humanoid's localization cores (THESIS.md §6): pure numpy, no bus, no clock.
+"""The humanoid's localization cores (docs/thesis.md §6): pure numpy, no bus, no clock.
 
 - :mod:`.model`     — the marker measurement model z = (h_I, u_I/h_I, l1/l_I), Jacobians H and J_R,
                       relative pose (d, e, ψ) ↔ world pose with covariance propagation.

@@ -12,7 +12,7 @@ from typing import Literal
 
 @dataclass(frozen=True)
 class HumanoidKFConfig:
-    # humanoid motion noise (THESIS.md §6): v̂ = g_v·v + τ1, ŵ = g_w·w + τ2. The gains g_v, g_w
+    # humanoid motion noise (docs/thesis.md §6): v̂ = g_v·v + τ1, ŵ = g_w·w + τ2. The gains g_v, g_w
     # (state) take the humanoid's own speed and turn rate; τ is what is left: the gait's jitter
     # about its mean, ~10 % of the nominal 0.08 m/s and 0.5 rad/s, plus a few °/m of heading drift
     tau_v_mps: float = 0.01

@@ -1,4 +1,4 @@
-"""Geometric inversion of the marker features (THESIS.md §6 baseline).
+"""Geometric inversion of the marker features (docs/thesis.md §6 baseline).
 
 From one detection (h_I, u_I, l1, l2), l_I = l1 + l2, a = Dh/2:
 

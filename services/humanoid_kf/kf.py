@@ -1,4 +1,4 @@
-"""The humanoid's Kalman filter (THESIS.md §6), fed directly by marker features.
+"""The humanoid's Kalman filter (docs/thesis.md §6), fed directly by marker features.
 
 State x = (x_r m, y_r m, θ_r rad, g_v, g_w), covariance P (5×5):
 q = (x_r, y_r, θ_r) is the humanoid's centre and heading in Karel's body frame K

@@ -1,4 +1,4 @@
-"""Marker measurement model (THESIS.md §6) and relative/world pose conversions.
+"""Marker measurement model (docs/thesis.md §6) and relative/world pose conversions.
 
 Poses: humanoid H = (x_H, y_H, θ_H) and Karel R = (x_R, y_R, θ_R) in the world
 frame W (m, rad). Relative pose rel = (d, e, ψ) of the humanoid's centre seen

@@ -1,8 +1,8 @@
 """The Robosapien (V1) IR code table and the commanded-velocity model.
 
-This module is THE one place that spells the humanoid's IR codes (THESIS.md
+This module is THE one place that spells the humanoid's IR codes (docs/thesis.md
 §8) and maps each command to the velocities the humanoid's motion model uses
-(THESIS.md §6). Everything else (the commander, the simulator, the executor,
+(docs/thesis.md §6). Everything else (the commander, the simulator, the executor,
 the humanoid filter) uses the :class:`IrCommand` names, never raw codes.
 
 Codes (8 bits, published by hobbyists, "movement, no shift" page of the
@@ -17,9 +17,9 @@ remote)::
 Robosapien keeps doing a walk or a turn until it receives another code, so a
 code is sent once per change, never repeated (see ``commander.py``).
 
-Commanded velocities [reconstructed, THESIS.md §6]: a unicycle with forward
+Commanded velocities [reconstructed, docs/thesis.md §6]: a unicycle with forward
 speed ``v`` (m/s, along the humanoid's heading) and yaw rate ``w`` (rad/s,
-counter-clockwise positive, world frame of THESIS.md §2)::
+counter-clockwise positive, world frame of docs/thesis.md §2)::
 
     forward     v = +v_walk   w = 0
     backward    v = -v_walk   w = 0
@@ -99,7 +99,7 @@ def command_for_code(code: int) -> IrCommand:
 
 
 def command_velocity(name: str | IrCommand, v_walk: float, w_turn: float) -> tuple[float, float]:
-    """Commanded ``(v m/s, w rad/s)`` of a command, THESIS.md §6.
+    """Commanded ``(v m/s, w rad/s)`` of a command, docs/thesis.md §6.
 
     ``v_walk`` (m/s) and ``w_turn`` (rad/s) are the gait's magnitudes, e.g.
     ``HumanoidModel.walk_speed_mps`` and ``HumanoidModel.turn_rate_radps``.

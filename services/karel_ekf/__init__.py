@@ -1,4 +1,4 @@
-"""Karel's localization cores (THESIS.md §3–§5): pure numpy, no bus, no clock.
+"""Karel's localization cores (docs/thesis.md §3–§5): pure numpy, no bus, no clock.
 
 - :mod:`.odometry` — exact arc model of the wheel odometry, its Jacobians G, V and noise M.
 - :mod:`.lines`    — floor-line measurement model (ρ, α) with Jacobian, Mahalanobis association.

@@ -4,7 +4,7 @@ Keys in:  ``karel/wheels/ticks`` (karel.ticks), ``karel/vision/lines`` (karel.li
           lines and their covariances "covs", passed as R; the filter adds its
           calibration floor).
 Keys out: ``karel/pose`` (EKF), ``karel/pose/odometry`` and
-          ``karel/pose/geometric`` (the baselines of THESIS.md §5, same
+          ``karel/pose/geometric`` (the baselines of docs/thesis.md §5, same
           streams), one per wheel sample (50 Hz), stamped with the sample's
           time; ``karel/ekf/status`` (counters) at 1 Hz.
 Order:    ticks and lines are processed in stamp order: a tick waits until the

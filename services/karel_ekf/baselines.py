@@ -1,4 +1,4 @@
-"""The two comparison systems of THESIS.md §5, with the EKF's interface.
+"""The two comparison systems of docs/thesis.md §5, with the EKF's interface.
 
 Both take the same inputs as :class:`~services.karel_ekf.ekf.KarelEKF` —
 ``predict(stamp_ns, dtheta_r, dtheta_l, noise_scale=1.0)`` and

@@ -14,12 +14,12 @@ import numpy as np
 
 @dataclass(frozen=True)
 class KarelEKFConfig:
-    # odometry noise M (THESIS.md §3): std of a wheel increment per unit increment
+    # odometry noise M (docs/thesis.md §3): std of a wheel increment per unit increment
     alpha_right: float = 0.05
     alpha_left: float = 0.05
     wheel_std_floor_rad: float = 1e-6       # σ₀ added to both wheels (keeps Σ PD at rest)
     wheel_var_per_rad: float = 0.0          # κ²: slip variance per rad of wheel rotation (rad²/rad), ours
-    # floor-line measurement noise R (THESIS.md §4.1), the whole R when the caller gives none
+    # floor-line measurement noise R (docs/thesis.md §4.1), the whole R when the caller gives none
     line_rho_std_m: float = 0.03
     line_alpha_std_deg: float = 2.0
     # with a measured covariance (vision's "covs"), R = cov + floor (docs/estimators.md §2):
@@ -39,7 +39,7 @@ class KarelEKFConfig:
     initial_theta_deg: float = 0.0
     initial_std_xy_m: float = 0.05
     initial_std_theta_deg: float = 5.0
-    # geometric baseline (THESIS.md §5): a detection matches a grid line only
+    # geometric baseline (docs/thesis.md §5): a detection matches a grid line only
     # if their angles differ by at most this much
     geometric_angle_gate_deg: float = 30.0
 

@@ -1,4 +1,4 @@
-"""Karel's EKF (THESIS.md §4): wheel-odometry prediction, floor-line updates.
+"""Karel's EKF (docs/thesis.md §4): wheel-odometry prediction, floor-line updates.
 
 State μ = (x m, y m, θ rad) of Karel's centre in the world frame W (θ CCW from
 +x, wrapped to [−π, π)), covariance Σ (3×3, m², m·rad, rad²). Stamps are

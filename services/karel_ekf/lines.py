@@ -1,4 +1,4 @@
-"""Floor-line measurement model (THESIS.md §4.1) and data association.
+"""Floor-line measurement model (docs/thesis.md §4.1) and data association.
 
 A world line n·p = c, n = (cos β, sin β), seen from Karel's pose μ = (x, y, θ)
 is, in Karel's frame K (x forward, y left, metres), the line

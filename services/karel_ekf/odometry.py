@@ -1,4 +1,4 @@
-"""Karel's wheel odometry (THESIS.md §3): exact arc model, Jacobians, noise.
+"""Karel's wheel odometry (docs/thesis.md §3): exact arc model, Jacobians, noise.
 
 State μ = (x, y, θ): Karel's centre in the world frame W (metres) and heading
 (radians, counter-clockwise from +x). Inputs per sample: the wheel increments

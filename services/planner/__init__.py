@@ -1,4 +1,4 @@
-"""planner: cooperative path planning for the humanoid–Karel team (THESIS.md §7).
+"""planner: cooperative path planning for the humanoid–Karel team (docs/thesis.md §7).
 
 A* over the team configuration (x_H, y_H, θ_H, x_R, y_R, θ_R) on a lattice,
 with an exact separable heuristic; see docs/planner.md. The core is pure

@@ -1,6 +1,6 @@
-"""The 8 team actions (THESIS.md §7): one robot moves, the other stands still.
+"""The 8 team actions (docs/thesis.md §7): one robot moves, the other stands still.
 
-Names use the IR remote's words (THESIS.md §1); right is clockwise (−Δθ).
+Names use the IR remote's words (docs/thesis.md §1); right is clockwise (−Δθ).
 An action's index is also its bit in PairTable.moves.
 """
 

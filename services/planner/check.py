@@ -2,7 +2,7 @@
 
 Written apart from the planner: it uses none of the planner's lattice, masks,
 tables or geometry, only the input types (map, parameters, plan) and the
-rules of THESIS.md §7 and docs/planner.md, re-derived here from the poses in
+rules of docs/thesis.md §7 and docs/planner.md, re-derived here from the poses in
 metres and degrees. ``check_plan`` returns every violation found, as text;
 an empty list means the plan is valid.
 
@@ -58,7 +58,7 @@ def check_plan(world: WorldMap, params: PlannerParams, plan: PlanResult, humanoi
 
 
 def configuration_problems(world: WorldMap, params: PlannerParams, hum: Pose, kar: Pose) -> list[str]:
-    """Every THESIS.md §7 constraint the configuration breaks."""
+    """Every docs/thesis.md §7 constraint the configuration breaks."""
     p = params
     out = []
     for name, pose, r in (("humanoid", hum, p.humanoid_radius_m + p.clearance_m),
@@ -74,7 +74,7 @@ def configuration_problems(world: WorldMap, params: PlannerParams, hum: Pose, ka
         out.append(f"the robots overlap (centres {centres:.4f} m apart)")
     th_r = math.radians(kar.theta_deg)
     cam_x, cam_y = kar.x_m + p.camera_offset_m * math.cos(th_r), kar.y_m + p.camera_offset_m * math.sin(th_r)
-    # THESIS.md §2, with the camera point written out: d along Karel's heading, e to its right
+    # docs/thesis.md §2, with the camera point written out: d along Karel's heading, e to its right
     d = (hum.x_m - cam_x) * math.cos(th_r) + (hum.y_m - cam_y) * math.sin(th_r)
     e = (hum.x_m - cam_x) * math.sin(th_r) - (hum.y_m - cam_y) * math.cos(th_r)
     distance = math.hypot(hum.x_m - cam_x, hum.y_m - cam_y)

@@ -13,7 +13,7 @@ from shared.errors import ConfigError
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tandem plan", description="Plan the humanoid–Karel team for a scenario "
-                                                               "(THESIS.md §7).")
+                                                               "(docs/thesis.md §7).")
     p.add_argument("scenario", help="scenario file, e.g. deploy/scenarios/scenario1.toml")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="draw the map and both paths")

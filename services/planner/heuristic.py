@@ -8,7 +8,7 @@ independent problems, and
 
 is admissible and consistent when h_H is the humanoid's exact cost-to-go, alone
 on the map, to the goal set, and h_R is Karel's exact cost-to-go, alone, to the
-Karel states that fit some goal state of the humanoid (THESIS.md §7 constraints
+Karel states that fit some goal state of the humanoid (docs/thesis.md §7 constraints
 against the goal). Every team step is a step of one robot's solo problem with
 the same cost, so h drops by at most the step cost.
 

@@ -1,8 +1,8 @@
-"""The discretization shared by both robots (THESIS.md §7): positions on a square
+"""The discretization shared by both robots (docs/thesis.md §7): positions on a square
 lattice, headings in steps of Δθ, and each robot's straight step per heading.
 
 Positions are ``x_i = x_min + i·step_m``, ``y_j = y_min + j·step_m``; headings
-``θ_t = t·Δθ`` (counter-clockwise from +x, THESIS.md §2). A robot's lattice
+``θ_t = t·Δθ`` (counter-clockwise from +x, docs/thesis.md §2). A robot's lattice
 state is the integer ``(i·ny + j)·nt + t``.
 
 A forward step at heading θ_t moves by the lattice vector ``v_t = (a, b)``

@@ -1,4 +1,4 @@
-"""The team constraints between the two robots (THESIS.md §2 and §7, thesis 3.2).
+"""The team constraints between the two robots (docs/thesis.md §2 and §7, thesis 3.2).
 
 With Δx, Δy the humanoid's centre minus Karel's centre (metres, frame W), the
 humanoid relative to Karel's camera is

@@ -1,7 +1,7 @@
-"""Planner parameters (THESIS.md §7, thesis section 4.3.1), units in the names.
+"""Planner parameters (docs/thesis.md §7, thesis section 4.3.1), units in the names.
 
 Defaults are the thesis's values; the [reconstructed] ones (footprint radii,
-camera offset, goal tolerance) are those of THESIS.md §7. Angles are degrees
+camera offset, goal tolerance) are those of docs/thesis.md §7. Angles are degrees
 here, as in the thesis and the deploy files; the planner converts them once.
 """
 

@@ -1,4 +1,4 @@
-"""plan(): the planner's entry point, from poses to a PlanResult (THESIS.md §7).
+"""plan(): the planner's entry point, from poses to a PlanResult (docs/thesis.md §7).
 
 Pure: no bus, no clock except the time budget. ``Problem`` holds what depends
 only on the map and the parameters (the team graph) and, per goal, the goal

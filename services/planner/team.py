@@ -1,4 +1,4 @@
-"""The team's configuration graph (THESIS.md §7).
+"""The team's configuration graph (docs/thesis.md §7).
 
 A node is a configuration q = (x_H, y_H, θ_H, x_R, y_R, θ_R) on the lattice,
 encoded as ``s = h·N + k`` with h and k the humanoid's and Karel's lattice

@@ -127,7 +127,7 @@ class RerunLogger:
                 self.rec.log(f"errors/{what}/heading_deg", rr.Scalars(math.degrees(abs(dth))))
 
     def _cone(self, pose, fov_deg: float = 45.0, near_m: float = 0.2, far_m: float = 0.6) -> np.ndarray:
-        """The planner's visibility region: ±fov from the camera, between near and far (THESIS.md §7)."""
+        """The planner's visibility region: ±fov from the camera, between near and far (docs/thesis.md §7)."""
         x, y, th = pose
         off = self.models.camera.offset_m
         cx, cy = x + off * math.cos(th), y + off * math.sin(th)

@@ -1,4 +1,4 @@
-"""The marker's image features as a function of the humanoid's relative pose (THESIS.md §2, §6).
+"""The marker's image features as a function of the humanoid's relative pose (docs/thesis.md §2, §6).
 
 Relative pose (§2), planar, of the humanoid seen from Karel's camera:
 
@@ -61,7 +61,7 @@ class MarkerFeatures:
 
 def relative_from_poses(karel_pose: Sequence[float], humanoid_pose: Sequence[float],
                         camera: CameraModel) -> tuple[float, float, float]:
-    """(d, e, ψ) of the humanoid's centre from world poses (x, y, θ), THESIS.md §2."""
+    """(d, e, ψ) of the humanoid's centre from world poses (x, y, θ), docs/thesis.md §2."""
     xr, yr, tr = (float(v) for v in karel_pose)
     xh, yh, th = (float(v) for v in humanoid_pose)
     c, s = math.cos(tr), math.sin(tr)

@@ -1,4 +1,4 @@
-"""Detect the floor's grid lines and measure them in Karel's frame (THESIS.md §4.1).
+"""Detect the floor's grid lines and measure them in Karel's frame (docs/thesis.md §4.1).
 
 Output lines are in Karel's frame K (x forward, y left, metres, origin at
 Karel's centre on the floor) in normal form x·cos α + y·sin α = ρ with ρ ≥ 0,
@@ -80,7 +80,7 @@ def normalize_line(rho: float, alpha: float) -> tuple[float, float]:
 
 
 def world_line_in_karel(beta: float, c: float, karel_pose: Sequence[float]) -> tuple[float, float]:
-    """THESIS.md §4.1: world line n·p = c, n = (cos β, sin β), seen from Karel at (x, y, θ)."""
+    """docs/thesis.md §4.1: world line n·p = c, n = (cos β, sin β), seen from Karel at (x, y, θ)."""
     x, y, th = karel_pose
     return normalize_line(c - x * math.cos(beta) - y * math.sin(beta), beta - th)
 

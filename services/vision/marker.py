@@ -1,4 +1,4 @@
-"""Detect the rhombus marker and measure its §6 features (THESIS.md §6).
+"""Detect the rhombus marker and measure its §6 features (docs/thesis.md §6).
 
 Pipeline (pure function of one grey or BGR frame):
 

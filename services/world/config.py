@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True)
 class Disturbance:
-    """A zone where Karel's wheels slip much more (THESIS.md §5 robustness test).
+    """A zone where Karel's wheels slip much more (docs/thesis.md §5 robustness test).
 
     Inside the disc, the variance of both of the truth's slip terms
     (``slip_per_step_frac``, ``slip_frac_of_distance``) is multiplied by

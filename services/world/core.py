@@ -9,7 +9,7 @@ code), so that a model error in them shows up as an estimate error.
 Units: metres, radians, seconds; angles counter-clockwise positive; wheel
 order (right, left).
 
-Karel (THESIS.md §3), advanced in sub-steps of at most ``SUBSTEP_S`` (1 ms):
+Karel (docs/thesis.md §3), advanced in sub-steps of at most ``SUBSTEP_S`` (1 ms):
 
 * Motor: the set point (clipped to ``max_wheel_speed_radps``) drives each
   wheel's actual speed through a first-order lag of time constant
@@ -26,7 +26,7 @@ Karel (THESIS.md §3), advanced in sub-steps of at most ``SUBSTEP_S`` (1 ms):
 * Body: Euler-midpoint integration of ``v = (d_r + d_l)/2``,
   ``dθ = (d_r - d_l)/separation_m`` per sub-step.
 
-Humanoid (THESIS.md §6), in sub-steps while a command is in transmission,
+Humanoid (docs/thesis.md §6), in sub-steps while a command is in transmission,
 starting or fading (a steady gait is one midpoint step per ``step`` call):
 
 * IR: every ``set_command`` is one code Karel transmits. It is lost with

@@ -17,7 +17,10 @@ def test_floor_command_writes_a_snippet(tmp_path, capsys):
     path = tmp_path / "floor.png"
     cv2.imwrite(str(path), img)
     out = tmp_path / "camera.toml"
-    rc = main(["calibrate", "floor", str(path), "--pose", "0.45,0.5,45", "--deploy", "deploy/sim.toml",
+    deploy = tmp_path / "deploy.toml"          # the frames' lens: no distortion
+    deploy.write_text("\n".join(line for line in open("deploy/sim.toml").read().splitlines()
+                                if not line.startswith(("k1 =", "k2 ="))))
+    rc = main(["calibrate", "floor", str(path), "--pose", "0.45,0.5,45", "--deploy", str(deploy),
                "--out", str(out)])
     assert rc == 0
     text = out.read_text()

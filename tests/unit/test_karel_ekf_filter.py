@@ -38,7 +38,7 @@ def visible_lines(pose, lm, x_range=(0.3, 2.0), y_half=1.0):
 def simulate(seed, duration_s=30.0, line_every=5, disturb=None):
     """Truth on a wobbly circle; yields (stamp, measured dθ_r, dθ_l, lines or None, truth, noise scale).
 
-    ``disturb = (t0, t1)``: wheel noise variance ×10 in that window (THESIS.md §5 robustness test).
+    ``disturb = (t0, t1)``: wheel noise variance ×10 in that window (docs/thesis.md §5 robustness test).
     """
     rng = np.random.default_rng(seed)
     odo = ArcOdometry.from_model(KAREL)

@@ -1,4 +1,4 @@
-"""Karel's odometry and floor-line models against finite differences (THESIS.md §3, §4.1)."""
+"""Karel's odometry and floor-line models against finite differences (docs/thesis.md §3, §4.1)."""
 
 import math
 

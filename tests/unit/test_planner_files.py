@@ -1,4 +1,4 @@
-"""Map and scenario files: the thesis data, and clear errors for bad files (THESIS.md §7)."""
+"""Map and scenario files: the thesis data, and clear errors for bad files (docs/thesis.md §7)."""
 
 from __future__ import annotations
 

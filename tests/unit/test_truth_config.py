@@ -15,7 +15,7 @@ from shared.runtime import Deployment
 def test_both_profiles_load_and_differ():
     ideal = load_truth({"profile": "ideal"}, "d.toml")
     real = load_truth({"profile": "realistic"}, "d.toml")
-    assert ideal.camera.k1 == 0 and ideal.camera.latency_ms == 0
+    assert ideal.camera.distortion_residual_px == 0 and ideal.camera.latency_ms == 0
     assert real.camera.k1 < -0.2 and 50 <= real.camera.latency_ms <= 150
     assert real.karel.motor_lag_s > 0 and real.humanoid.ir_loss_frac > 0
     assert load_truth({}, "d.toml") == ideal             # no profile: ideal
@@ -99,4 +99,5 @@ def test_ideal_profile_matches_the_assumed_models():
     cam = realize(load_truth({"profile": "ideal"}), 7).camera
     assert (cam.fx, cam.height_m, cam.forward_m, cam.pitch_deg) == (
         model["focal_px"], model["height_m"], model["offset_m"], model["pitch_deg"])
-    assert not cam.has_distortion and WorldTruth().camera.latency_ms == 0
+    assert (cam.k1, cam.k2, cam.p1, cam.p2, cam.k3) == (model.get("k1", 0), model.get("k2", 0), 0, 0, 0)
+    assert WorldTruth().camera.latency_ms == 0
