@@ -28,10 +28,15 @@ test: $(STAMP)
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
-# the thesis's experiments and plans, written to docs/results (figures and tables in the README)
+# the thesis's experiments on both worlds, on a seed not used for tuning (tuning: seeds 1-2), written to
+# docs/results (figures and tables in the README); then the plans
+REPORT_SEED ?= 11
 experiments: $(STAMP)
-	$(BIN)/tandem experiment localization --out docs/results/localization
-	$(BIN)/tandem experiment humanoid --out docs/results/humanoid
+	for p in ideal realistic; do \
+	  $(BIN)/tandem experiment localization --profile $$p --seed $(REPORT_SEED) --out docs/results/$$p/localization || exit 1; \
+	  $(BIN)/tandem experiment humanoid --profile $$p --seed $(REPORT_SEED) --out docs/results/$$p/humanoid || exit 1; \
+	done
+	$(BIN)/tandem experiment table --out docs/results/summary.md
 	$(BIN)/tandem plan deploy/scenarios/scenario1.toml --plot docs/results/plan-scenario1.png
 	$(BIN)/tandem plan deploy/scenarios/scenario2.toml --plot docs/results/plan-scenario2.png
 

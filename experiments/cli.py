@@ -7,7 +7,12 @@ import json
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="tandem experiment", description=__doc__)
+    if argv[:1] == ["table"]:                 # both profiles' figures side by side
+        from experiments.table import main as table_main
+
+        return table_main(argv[1:])
+    p = argparse.ArgumentParser(prog="tandem experiment", description=__doc__,
+                                epilog="tandem experiment table [--out FILE]: both profiles' figures side by side")
     p.add_argument("name", choices=["localization", "humanoid"])
     p.add_argument("--out", required=True, help="folder for figures, tables and recordings")
     p.add_argument("--deploy", default="deploy/sim.toml", help="models, noise and filter tuning")

@@ -27,11 +27,11 @@ from services.humanoid_kf.geometric import GeometricHumanoid
 from services.humanoid_kf.kf import HumanoidKF
 from services.humanoid_kf.model import relative_pose
 from services.ir.codes import command_velocity
-from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
 from services.karel_ekf.baselines import OdometryOnly
+from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
-from services.vision.pipeline import process_frame
 from services.vision.features import viewing_angle
+from services.vision.pipeline import process_frame
 from services.world.config import WorldConfig
 from services.world.truth import Realized, load_truth, realize
 from shared.arena import floor_area

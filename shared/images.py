@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+
 def image_body(img: np.ndarray, encoding: str) -> dict:
     """The karel.image body of a frame: raw pixels, or JPEG bytes."""
     if encoding == "jpeg":

@@ -12,10 +12,11 @@ Failure:  a source that cannot open at start is a clear error (exit 2); a
 
 from __future__ import annotations
 
-from services.camera.backends import CameraError, CvCamera, SimCamera, image_body
+from services.camera.backends import CameraError, CvCamera, SimCamera
 from services.camera.config import CameraConfig
 from services.world.truth import realize_deployment
 from shared.errors import ConfigError
+from shared.images import image_body
 from shared.runtime import Service, StatusPublisher, run
 
 

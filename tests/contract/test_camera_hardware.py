@@ -6,9 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from services.camera.backends import CameraError, CvCamera, decode_image, image_body
+from services.camera.backends import CameraError, CvCamera
 from services.camera.config import CameraConfig
 from services.camera.render import render
+from shared.images import decode_image, image_body
 from shared.models import Models
 
 
