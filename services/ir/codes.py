@@ -15,7 +15,9 @@ remote)::
     stop        0x8E  stop
 
 Robosapien keeps doing a walk or a turn until it receives another code, so a
-code is sent once per change, never repeated (see ``commander.py``).
+code is sent once per change, and again only as a refresh (``refresh_ms``:
+IR is never acknowledged, and a lost code must not stand for good; see
+``commander.py``).
 
 Commanded velocities [reconstructed, docs/thesis.md §6]: a unicycle with forward
 speed ``v`` (m/s, along the humanoid's heading) and yaw rate ``w`` (rad/s,

@@ -14,7 +14,11 @@ Rules (docs/protocols.md §1.5):
 - ``tick(now)`` (call it often, e.g. at 50 Hz) sends the desired command's
   code when it differs from the last code sent and at least ``min_gap_s`` has
   passed since the previous code went out. Robosapien keeps walking or
-  turning until the next code, so an unchanged command is never re-sent.
+  turning until the next code, so an unchanged command is re-sent only to
+  refresh it: IR is never acknowledged by the toy, and a lost code would
+  otherwise leave it in its previous gait for good. With ``refresh_s`` > 0
+  the current code goes out again ``refresh_s`` after it was last sent (the
+  toy treats a repeated walk/turn/stop code as the same command).
   Commands replaced before they could be sent count as ``dropped`` (only the
   latest matters).
 - Staleness: when no ``command()`` came within ``stale_s``, the desired
@@ -56,7 +60,7 @@ class Transmitter(Protocol):
 class CommanderStats:
     """Counters of one :class:`IrCommander` (monotonic, never reset)."""
 
-    sent: int = 0         # codes the transmitter confirmed
+    sent: int = 0         # codes the transmitter confirmed (refreshes included)
     errors: int = 0       # sends that failed
     stale_stops: int = 0  # times staleness turned a command into stop
     dropped: int = 0      # commands superseded before they could be sent
@@ -74,6 +78,7 @@ class IrCommander:
         clock: Callable[[], float] = time.monotonic,
         *,
         stop_at_start: bool = True,
+        refresh_s: float = 0.0,
     ):
         if min_gap_s < 0:
             raise ValueError(f"min_gap_s must be >= 0, got {min_gap_s}")
@@ -82,6 +87,9 @@ class IrCommander:
         self._tx = transmitter
         self.min_gap_s = float(min_gap_s)
         self.stale_s = float(stale_s)
+        if refresh_s < 0:
+            raise ValueError(f"refresh_s must be >= 0, got {refresh_s}")
+        self.refresh_s = float(refresh_s)
         self._clock = clock
         self.stats = CommanderStats()
         self._lock = threading.Lock()
@@ -121,7 +129,9 @@ class IrCommander:
             now = self._clock() if now is None else now
             self._check_stale(now)
             cmd = self._desired
-            if cmd is None or cmd == self._last_sent:
+            refresh = (self.refresh_s > 0 and self._last_attempt is not None
+                       and now - self._last_attempt >= self.refresh_s)
+            if cmd is None or (cmd == self._last_sent and not refresh):
                 return None
             if self._last_attempt is not None and now - self._last_attempt < self.min_gap_s:
                 return None

@@ -27,6 +27,7 @@ class IrConfig:
     stale_ms: float = 500.0            # no command for this long -> stop
     rate_hz: float = 50.0              # how often the service ticks the commander
     stop_at_start: bool = True         # send stop on the first tick
+    refresh_ms: float = 1000.0         # re-send the current code this often (IR is unacknowledged); 0: never
     # hardware backend: the serial IR transmitter (docs/protocols.md §1)
     port: str = "/dev/ttyACM0"         # device path or pyserial URL (socket://, rfc2217://)
     baud: int = 115200
@@ -42,6 +43,8 @@ class IrConfig:
         if self.min_gap_ms >= self.stale_ms:
             raise ValueError(f"min_gap_ms ({self.min_gap_ms}) must be below stale_ms ({self.stale_ms}), "
                              "or a stale stop could wait longer than the staleness itself")
+        if self.refresh_ms < 0 or 0 < self.refresh_ms < self.min_gap_ms:
+            raise ValueError(f"refresh_ms must be 0 (never) or at least min_gap_ms, got {self.refresh_ms}")
         if not 0 < self.rate_hz <= 1000:
             raise ValueError(f"rate_hz must be in (0, 1000], got {self.rate_hz}")
         if 1000.0 / self.rate_hz > self.stale_ms / 2:
@@ -78,7 +81,8 @@ class IrConfig:
 
     def commander_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``IrCommander(transmitter, **kwargs)``."""
-        return {"min_gap_s": self.min_gap_s, "stale_s": self.stale_s, "stop_at_start": self.stop_at_start}
+        return {"min_gap_s": self.min_gap_s, "stale_s": self.stale_s, "stop_at_start": self.stop_at_start,
+                "refresh_s": self.refresh_ms / 1000.0}
 
 
 CONFIG = IrConfig

@@ -275,6 +275,26 @@ def test_commander_rules_with_a_fake_clock():
     assert c.shutdown() and tx.codes[-1] == 0x8E
 
 
+def test_commander_refreshes_the_current_code_because_ir_is_never_acknowledged():
+    tx = FakeTx()
+    c = IrCommander(tx, min_gap_s=0.2, stale_s=0.5, clock=lambda: 0.0, refresh_s=1.0)
+    assert c.tick(0.0) is IrCommand.STOP
+    c.command("forward", now=0.25)
+    assert c.tick(0.25) is IrCommand.FORWARD
+    sent = []
+    for k in range(1, 25):                             # 3 s of the same command, ticked at 8 Hz
+        t = 0.25 + 0.125 * k
+        c.command("forward", now=t)
+        if c.tick(t):
+            sent.append(t)
+    assert sent == [1.25, 2.25, 3.25]
+    assert tx.codes == [0x8E] + [0x86] * 4
+    c.command("stop", now=3.4)                         # a change still goes out at once
+    assert c.tick(3.5) is IrCommand.STOP
+    with pytest.raises(ValueError):
+        IrCommander(tx, refresh_s=-1.0)
+
+
 def test_commander_survives_a_transmitter_that_raises():
     class Boom:
         def send(self, code):
@@ -290,9 +310,9 @@ def test_ir_config_validates():
     cfg = from_dict(IrConfig, {"backend": "hardware", "port": "socket://127.0.0.1:9", "min_gap_ms": 150},
                     "deploy/x.toml: services.ir")
     assert cfg.min_gap_s == 0.15 and cfg.transmitter_kwargs()["min_gap_s"] == 0.15
-    assert cfg.commander_kwargs() == {"min_gap_s": 0.15, "stale_s": 0.5, "stop_at_start": True}
+    assert cfg.commander_kwargs() == {"min_gap_s": 0.15, "stale_s": 0.5, "stop_at_start": True, "refresh_s": 1.0}
     for bad in ({"min_gap_ms": -1}, {"stale_ms": 0}, {"min_gap_ms": 600}, {"baud": 1234},
                 {"backend": "hardware", "port": " "}, {"rate_hz": 2}, {"backend": "usb"},
-                {"retries": 9}, {"gap_ms": 1}):
+                {"retries": 9}, {"gap_ms": 1}, {"refresh_ms": 50.0}, {"refresh_ms": -1.0}):
         with pytest.raises(ConfigError, match="services.ir"):
             from_dict(IrConfig, bad, "deploy/x.toml: services.ir")
