@@ -60,6 +60,7 @@ class Setup:
     kf: HumanoidKFConfig = field(default_factory=HumanoidKFConfig)
     profile: str = "ideal"
     realized: Realized | None = None             # the world's truth for this seed (None: ideal)
+    ir_refresh_s: float = 1.0                    # the IR driver re-sends the current code this often
 
 
 class Programme:
@@ -124,14 +125,15 @@ def simulate(setup: Setup, models: Models, run_name: str, log_to=None) -> Trace:
     kf = HumanoidKF(setup.kf, models.camera, models.marker)
     geo = GeometricHumanoid(setup.kf, models.camera, models.marker)
     h = models.humanoid
-    sent = {"cmd": None}
+    sent = {"cmd": None, "at": 0.0}
     pending: list[tuple[int, str]] = []
 
     def control(t: float, world) -> None:
         cmd = programme.at(t)
-        if cmd != sent["cmd"]:
+        refresh = setup.ir_refresh_s > 0 and t - sent["at"] >= setup.ir_refresh_s - 1e-9
+        if cmd != sent["cmd"] or refresh:        # as the IR driver: on change, and refreshed
             world.set_command(cmd)
-            sent["cmd"] = cmd
+            sent["cmd"], sent["at"] = cmd, t
             pending.append((rig_stamp(t), cmd))
         if run_name == "follow":
             v, w = follow_command(world.karel, world.humanoid, setup.follow_distance_m, models.camera.offset_m)
@@ -256,7 +258,10 @@ def setup_from_deploy(path: str | Path, seed: int | None = None, profile: str | 
     seed = dep.run.seed if seed is None else seed
     section = {**dep.world, **({"profile": profile} if profile else {})}
     realized = realize(load_truth(section, dep.path), seed, dep.model.camera.width_px, dep.model.camera.height_px)
+    from services.ir.config import IrConfig
+
     return Setup(seed=seed, world=dep.service_config("world", WorldConfig),
+                 ir_refresh_s=dep.service_config("ir", IrConfig).refresh_ms / 1000.0,
                  profile=section.get("profile", "ideal"), realized=realized,
                  camera=dep.service_config("camera", CameraConfig),
                  ekf=dep.service_config("karel_ekf", EstimatorConfig).filter,

@@ -24,6 +24,13 @@ class HumanoidKFConfig:
     # independent of how often predict is called (white velocity noise of density τ²·T_c)
     tau_corr_s: float = 0.5
     max_step_s: float = 0.1            # long predictions are integrated in steps no longer than this
+    # command onset: a toy biped does not obey a code at once. After a command change at t the motion
+    # in force goes on until t + stop_delay_s (its fade, as a step), the new one starts at
+    # t + start_delay_s; each switch instant is uncertain by onset_std_s (N(0, σ²)), which adds
+    # σ²·b bᵀ to P at the switch, b = ∂x/∂(switch time). 0 (the default): instant obedience
+    start_delay_s: float = 0.0
+    stop_delay_s: float = 0.0
+    onset_std_s: float = 0.0
     # gait gains (dimensionless, 1 = the nominal [model.humanoid] gait): prior N(1, σ²) and a
     # random walk (σ after 1 s; a real Robosapien is ±15 % off in speed, ±20 % in turn rate)
     gain_v_init_std: float = 0.2
@@ -74,6 +81,8 @@ class HumanoidKFConfig:
             raise ValueError("karel_step_* noise must be >= 0")
         if not self.max_step_s > 0:
             raise ValueError("max_step_s must be > 0")
+        if not (0.0 <= self.stop_delay_s <= self.start_delay_s <= 5.0 and self.onset_std_s >= 0.0):
+            raise ValueError("need 0 <= stop_delay_s <= start_delay_s <= 5 and onset_std_s >= 0")
         if self.noise_mode not in ("pixel", "direct"):
             raise ValueError("noise_mode must be 'pixel' or 'direct'")
         if not (self.pixel_std_px > 0 and self.z_std_h_px > 0 and self.z_std_u_ratio > 0

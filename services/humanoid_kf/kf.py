@@ -16,10 +16,18 @@ Prediction, humanoid step (commanded v m/s, w rad/s over Δt; c, s = cos θ_r, s
     F = I₅ + [∂ above]: F[0,2] = −g_v v s Δt, F[1,2] = g_v v c Δt, F[0,3] = v c Δt, F[1,3] = v s Δt, F[2,4] = w Δt
     V = ∂x'/∂(v̂, ŵ) = [[c Δt, 0], [s Δt, 0], [0, Δt], [0, 0], [0, 0]]
     P' = F P Fᵀ + V M Vᵀ + diag(0, 0, 0, σ_gv², σ_gw²)·Δt,   M = diag(τ_v², τ_w²)·T_c/Δt
-    (τ = ``tau_*_stand`` instead while the command is (0, 0): a standing humanoid's feet stay put)
+    (τ = ``tau_*_stand`` instead while the motion is (0, 0): a standing humanoid's feet stay put;
+    (v, w) is the motion in force, i.e. the command after its onset, see below)
 Commands are a zero-order hold: ``predict(t, v, w)`` first integrates from the
-state's stamp to t with the command in force, then makes (v, w) the command
-from t on. Steps longer than ``max_step_s`` are split.
+state's stamp to t with the motion in force, then commands (v, w) from t on.
+Steps longer than ``max_step_s`` are split.
+
+Command onset (a toy obeys late): a command change at t keeps the motion in force
+(v₀, w₀) until t_off = t + ``stop_delay_s``, stands until t_on = t + ``start_delay_s``
+and moves with (v, w) from t_on (a newer change before that replaces the schedule).
+Each switch instant t_s is uncertain, t_s + ε with ε ~ N(0, σ_δ²) (``onset_std_s``):
+the switch moves x by (f_old − f_new)·ε, f = ẋ = (g_v v c, g_v v s, g_w w, 0, 0), so
+    P ← P + σ_δ² b bᵀ,   b = f(v_old, w_old) − f(v_new, w_new)   at the switch.
 
 Prediction, Karel step: an input carrying Karel's pose K_now moves the frame:
 ΔK = K⁻¹ ⊕ K_now = (a, b, φ), then q' = ΔK⁻¹ ⊕ q, i.e.
@@ -129,6 +137,13 @@ def karel_step(x, dK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return x2, F, W
 
 
+def onset_jacobian(x, old, new) -> np.ndarray:
+    """b = ∂x/∂(switch time) of a switch of the motion from ``old`` to ``new`` (v, w): f(old) − f(new)."""
+    c, s = math.cos(x[2]), math.sin(x[2])
+    dv, dw = old[0] - new[0], old[1] - new[1]
+    return np.array([x[3] * dv * c, x[3] * dv * s, x[4] * dw, 0.0, 0.0])
+
+
 def karel_step_noise(dK, config: HumanoidKFConfig) -> np.ndarray:
     """Q_K (3×3) of Karel's increment (a m, b m, φ rad), variance proportional to its size."""
     ds, dphi = math.hypot(dK[0], dK[1]), abs(dK[2])
@@ -153,7 +168,9 @@ class HumanoidKF:
         self._K: np.ndarray | None = None     # Karel's pose the state is relative to
         self._K_cov: np.ndarray | None = None
         self._t: int | None = None            # stamp of the state (or of the last command, before init)
-        self._cmd = (0.0, 0.0)
+        self._cmd = (0.0, 0.0)                # the last command given
+        self._eff = (0.0, 0.0)                # the motion in force at the state's stamp (after onset)
+        self._sched: tuple = ()               # the command's onset: ((t_ns, v, w), ...) to come
         self._newest: int | None = None
         self._last_accept: int | None = None
         self._rejected_run: list[np.ndarray] = []
@@ -220,8 +237,13 @@ class HumanoidKF:
 
     @property
     def command(self) -> tuple[float, float]:
-        """The (v m/s, w rad/s) in force from the state's stamp on."""
+        """The last (v m/s, w rad/s) commanded (what the humanoid does once its onset is over)."""
         return self._cmd
+
+    @property
+    def motion(self) -> tuple[float, float]:
+        """The (v m/s, w rad/s) the filter takes the humanoid to be doing at the state's stamp."""
+        return self._eff
 
     @property
     def stamp_ns(self) -> int | None:
@@ -247,6 +269,8 @@ class HumanoidKF:
         self._K = np.array(karel_pose, dtype=float)
         self._K_cov = None if karel_cov is None else np.array(karel_cov, dtype=float)
         self._t = int(stamp_ns)
+        while self._sched and self._sched[0][0] <= self._t:      # onsets before the new state: done
+            self._eff, self._sched = self._sched[0][1:], self._sched[1:]
         self._newest = self._t if self._newest is None else max(self._newest, self._t)
         self._last_accept = self._t
         self._rejected_run.clear()
@@ -286,7 +310,7 @@ class HumanoidKF:
         self._newest = stamp_ns if self._newest is None else max(self._newest, stamp_ns)
         if not self.initialized:
             self._t = stamp_ns if self._t is None else max(self._t, stamp_ns)
-            self._cmd = (float(v), float(w))
+            self._command(stamp_ns, float(v), float(w))
             return
         self._process(Event(stamp_ns, "cmd", (float(v), float(w), karel, cov)))
 
@@ -318,11 +342,11 @@ class HumanoidKF:
         return karel, None if karel_cov is None else np.array(karel_cov, dtype=float)
 
     def _snapshot(self):
-        return self._x.copy(), self._P.copy(), self._cmd, self._t, self._K, self._K_cov
+        return self._x.copy(), self._P.copy(), self._cmd, self._t, self._K, self._K_cov, self._eff, self._sched
 
     def _restore(self, snap) -> None:
         self._x, self._P = snap[0].copy(), snap[1].copy()
-        self._cmd, self._t, self._K, self._K_cov = snap[2], snap[3], snap[4], snap[5]
+        self._cmd, self._t, self._K, self._K_cov, self._eff, self._sched = snap[2:]
 
     def _initialize(self, stamp_ns: int, feat, karel, karel_cov) -> None:
         rel, S_rel = initial_relative(feat, self.mm, self.config)
@@ -332,8 +356,33 @@ class HumanoidKF:
         else:                                  # re-initialization keeps the gains learnt so far
             self.reset(stamp_ns, q, S_q, karel, karel_cov, self._x[3:].copy(), self._P[3:, 3:].copy())
 
+    def _command(self, stamp_ns: int, v: float, w: float) -> None:
+        """A command change at ``stamp_ns``: the motion in force until t_off, standing, (v, w) from t_on."""
+        if (v, w) == self._cmd:
+            return                                  # a repeat changes nothing
+        c = self.config
+        t_off = stamp_ns + int(round(c.stop_delay_s * 1e9))
+        t_on = stamp_ns + int(round(c.start_delay_s * 1e9))
+        self._cmd = (v, w)
+        self._sched = ((t_on, v, w),) if t_on == t_off else ((t_off, 0.0, 0.0), (t_on, v, w))
+
+    def _switch(self, new) -> None:
+        """The motion switches to ``new`` now, at an instant uncertain by σ_δ: P += σ_δ² b bᵀ."""
+        if new != self._eff and self.config.onset_std_s > 0:
+            b = onset_jacobian(self._x, self._eff, new)
+            self._P = self._P + self.config.onset_std_s ** 2 * np.outer(b, b)
+        self._eff = new
+
     def _propagate_to(self, stamp_ns: int) -> None:
-        v, w = self._cmd
+        """Integrate to ``stamp_ns``, switching the motion at the onsets due on the way."""
+        while self._sched and self._sched[0][0] <= stamp_ns:
+            self._integrate_to(self._sched[0][0])
+            self._switch(self._sched[0][1:])
+            self._sched = self._sched[1:]
+        self._integrate_to(stamp_ns)
+
+    def _integrate_to(self, stamp_ns: int) -> None:
+        v, w = self._eff
         remaining = (stamp_ns - self._t) * 1e-9
         n = max(1, math.ceil(remaining / self.config.max_step_s - 1e-9))
         dt = remaining / n
@@ -387,7 +436,8 @@ class HumanoidKF:
         if ev.kind == "cmd":
             v, w, karel, cov = ev.payload
             self._follow_karel(karel, cov)
-            self._cmd = (v, w)
+            self._command(ev.stamp_ns, v, w)
+            self._propagate_to(ev.stamp_ns)     # an onset without delay switches now
             if live:
                 self.counters["predictions"] += 1
             return UpdateResult(True, "command", math.nan, 0)

@@ -216,3 +216,66 @@ def test_status_before_any_detection():
     st = kf.status()
     assert st["initialized"] is False and st["marker_lost"] is True and st["lost_for_s"] == math.inf
     assert kf.mu is None
+
+
+def delayed(schedule, start_s, stop_s):
+    """The schedule a late toy walks: each command's predecessor goes on ``stop_s``, then it stands,
+    and the command starts ``start_s`` after it was given."""
+    out = []
+    for t, v, w in schedule:
+        out += [(t + stop_s, 0.0, 0.0), (t + start_s, v, w)] if t > 0 else [(0.0, 0.0, 0.0), (start_s, v, w)]
+    return out
+
+
+def test_delayed_onset_modelled_keeps_heading_and_consistency():
+    """The toy starts each command 0.33 s late (its predecessor goes on 0.175 s): told at once,
+    the filter without an onset model leads every turn; with it (and σ_δ) it stays consistent."""
+    truth = delayed(SCHEDULE, 0.33, 0.175)
+
+    def told(t, cmd):
+        return command_at(t, SCHEDULE)
+
+    onset = dataclasses.replace(CFG, start_delay_s=0.33, stop_delay_s=0.175, onset_std_s=0.05)
+    results = {}
+    for name, cfg in (("instant", CFG), ("onset", onset)):
+        nees_all, th_all = [], []
+        for seed in (0, 1):
+            kf, e_kf, e_geo, nees, accepted = run(seed, cfg=cfg, schedule=truth, cmd_override=told)
+            nees_all.append(nees.mean())
+            th_all.append(math.degrees(rms_th(e_kf)))
+            if name == "onset":
+                assert accepted.mean() > 0.97 and kf.counters["reinitialized"] == 0
+                assert rms_pos(e_kf) < 0.6 * rms_pos(e_geo) and rms_pos(e_kf) < 0.01
+        results[name] = (max(nees_all), max(th_all))
+    assert results["onset"][0] < 4.0, results                     # consistent with the late toy
+    assert results["onset"][1] < 0.7 * results["instant"][1], results
+    assert results["instant"][0] > 1.5 * results["onset"][0], results
+
+
+def test_onset_schedule_and_its_noise():
+    """A command change switches the motion at t + stop_delay (to standing) and t + start_delay, and
+    each switch adds σ_δ² b bᵀ; a newer command replaces a pending onset; default: instant."""
+    cfg = dataclasses.replace(CFG, start_delay_s=0.3, stop_delay_s=0.1, onset_std_s=0.1)
+    kf = HumanoidKF(cfg, CAM, MARKER)
+    kf.reset(0, (0.5, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-3]))
+    kf.predict(0, V_WALK, 0.0)
+    assert kf.command == (V_WALK, 0.0) and kf.motion == (0.0, 0.0)
+    kf.predict(int(0.29e9), V_WALK, 0.0)
+    assert kf.motion == (0.0, 0.0) and kf.x[0] == pytest.approx(0.5)
+    P0 = kf.P
+    kf.predict(int(0.31e9), V_WALK, 0.0)
+    assert kf.motion == (V_WALK, 0.0)
+    assert kf.x[0] == pytest.approx(0.5 + V_WALK * 0.01)
+    assert kf.P[0, 0] - P0[0, 0] == pytest.approx(0.1 ** 2 * V_WALK ** 2, rel=0.05)
+    kf.predict(int(1.0e9), 0.0, W_TURN)           # walk goes on until 1.1 s, stands, turns from 1.3 s
+    kf.predict(int(1.05e9), 0.0, -W_TURN)         # ... replaced: still walking until 1.15 s
+    kf.predict(int(1.12e9), 0.0, -W_TURN)
+    assert kf.motion == (V_WALK, 0.0)
+    kf.predict(int(1.2e9), 0.0, -W_TURN)
+    assert kf.motion == (0.0, 0.0)
+    kf.predict(int(1.4e9), 0.0, -W_TURN)
+    assert kf.motion == (0.0, -W_TURN) and kf.x[2] == pytest.approx(-W_TURN * 0.05)
+    instant = HumanoidKF(CFG, CAM, MARKER)
+    instant.reset(0, (0.5, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-3]))
+    instant.predict(0, V_WALK, 0.0)
+    assert instant.motion == (V_WALK, 0.0)
