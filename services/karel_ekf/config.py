@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -28,6 +29,12 @@ class KarelEKFConfig:
     calib_pitch_std_deg: float = 1.0        # σ of the camera's pitch calibration error (deg)
     calib_height_std_m: float = 0.01        # σ of the camera's height calibration error (m)
     stamp_std_ms: float = 10.0              # σ of a frame's stamp error (ms), times Karel's motion
+    # how those three errors (constant over a run) enter (docs/estimators.md §3): "consider" — states
+    # b = (δpitch, δheight, δt) held at their prior, their correlation with the pose propagated
+    # (Schmidt–Kalman); "estimate" — the same states estimated; "off" — white noise added to each R
+    calibration_states: Literal["consider", "estimate", "off"] = "consider"
+    # "estimate": random walk of b, as a fraction of the prior σ per √s (a mount that settles slowly)
+    calib_random_walk_frac_per_sqrt_s: float = 1e-3
     gate_prob: float = 0.99                 # chi-square gate (2 dof) on the association
     # a match is accepted only if the second-nearest grid line is outside χ²₂(ambiguity_prob)
     ambiguity_prob: float = 0.9999
@@ -56,6 +63,10 @@ class KarelEKFConfig:
         if min(self.line_min_rho_std_m, self.line_min_alpha_std_deg, self.calib_pitch_std_deg,
                self.calib_height_std_m, self.stamp_std_ms) < 0:
             raise ValueError("line_min_*, calib_* and stamp_std_ms must be >= 0")
+        if self.calibration_states not in ("consider", "estimate", "off"):
+            raise ValueError('calibration_states must be "consider", "estimate" or "off"')
+        if not self.calib_random_walk_frac_per_sqrt_s >= 0:
+            raise ValueError("calib_random_walk_frac_per_sqrt_s must be >= 0")
         if not 0.0 <= self.history_s <= 60.0:
             raise ValueError("history_s must be in [0, 60]")
         if not (self.initial_std_xy_m > 0 and self.initial_std_theta_deg > 0):
@@ -70,6 +81,11 @@ class KarelEKFConfig:
     def line_R(self) -> np.ndarray:
         """Default R = diag(σ_ρ², σ_α²) in (m², rad²)."""
         return np.diag([self.line_rho_std_m ** 2, math.radians(self.line_alpha_std_deg) ** 2])
+
+    @property
+    def calibration_prior_std(self) -> np.ndarray:
+        """σ of b = (δpitch rad, δheight m, δt s): the calibration tolerances."""
+        return np.array([math.radians(self.calib_pitch_std_deg), self.calib_height_std_m, self.stamp_std_ms * 1e-3])
 
     @property
     def initial_mu(self) -> np.ndarray:

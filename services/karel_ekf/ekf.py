@@ -1,7 +1,8 @@
 """Karel's EKF (docs/thesis.md §4): wheel-odometry prediction, floor-line updates.
 
 State μ = (x m, y m, θ rad) of Karel's centre in the world frame W (θ CCW from
-+x, wrapped to [−π, π)), covariance Σ (3×3, m², m·rad, rad²). Stamps are
++x, wrapped to [−π, π)), covariance Σ (3×3, m², m·rad, rad²); with
+calibration states, b (3) after it and P (6×6) over (μ, b). Stamps are
 integer nanoseconds from the messages; the filter has no clock.
 
 Prediction (per wheel sample, :mod:`.odometry`):
@@ -37,11 +38,27 @@ posterior after it (:class:`~shared.history.History`):
   motion really happened; counted ``late_odometry``), a late one within the
   buffer is inserted in time and the later inputs replayed.
 
-Measurement noise. With R given per line (vision's covariance of the fit),
-the filter adds the floor of :func:`~.lines.calibration_noise` (the camera's
-pitch and height calibration errors, which grow with the line's range, a
-least σ_ρ0 / σ_α0, and the stamp error times Karel's motion); with R None the
-configured diag(σ_ρ², σ_α²) is the whole R. Association rejects a detection
+Measurement noise and the calibration states. With R given per line
+(vision's covariance of the fit, ``measured``) the camera's calibration enters
+by ``calibration_states`` (docs/estimators.md §2–3):
+
+- "consider" / "estimate": the state is augmented with the calibration errors
+  b = (δpitch rad, δheight m, δt s) (assumed − true pitch, assumed − true
+  height, true capture time − stamp), constant over a run, prior N(0,
+  diag(σ_θ², σ_h², σ_t²)) from ``calib_pitch_std_deg``, ``calib_height_std_m``,
+  ``stamp_std_ms``. A line is z = h(pose) + C b + v, C = [J_θ J_h J_t]
+  (:func:`~.lines.calibration_jacobians`), R = R_vision + diag(σ_ρ0², σ_α0²);
+  H_f = [H C], S = H_f P H_fᵀ + R (association, gate and ambiguity test).
+  The prediction carries Σ_pb ← G Σ_pb. "consider" (Schmidt–Kalman) zeroes
+  the gain's rows of b: b stays 0 with its prior covariance, the pose's
+  covariance stays honest; "estimate" corrects b too (with a random walk of
+  ``calib_random_walk_frac_per_sqrt_s`` of its prior σ per √s);
+- "off": the three errors as white noise, the floor of
+  :func:`~.lines.calibration_noise` added to each R.
+
+``mu``/``Sigma`` are the pose's part; ``calibration`` gives (b, Σ_bb). With
+R None the configured diag(σ_ρ², σ_α²) is the whole R (no calibration term).
+Association rejects a detection
 whose nearest grid line is gated out (``rejected_gate``) or whose
 second-nearest lies inside χ²₂(``ambiguity_prob``) (``rejected_ambiguous``):
 a biased far line is never pulled onto the neighbouring grid line.
@@ -65,13 +82,10 @@ from shared.models import CameraModel, FloorGrid, KarelModel
 from shared.stats import chi2_ppf
 
 from .config import KarelEKFConfig
-from .lines import LineMap, calibration_noise, normalize_line
+from .lines import LineMap, calibration_jacobians, calibration_noise, normalize_line
 from .odometry import ArcOdometry
 
 log = logging.getLogger(__name__)
-
-_I3 = np.eye(3)
-
 
 class LineUpdateResult(NamedTuple):
     accepted: int   # detections used to correct the pose
@@ -132,8 +146,14 @@ class KarelEKF:
         self.R_default = c.line_R
         self.gate_d2 = chi2_ppf(c.gate_prob, 2)
         self.ambiguity_d2 = chi2_ppf(c.ambiguity_prob, 2)
+        self.mode = c.calibration_states
+        self._nb = 0 if self.mode == "off" else 3           # calibration states b after the pose
+        prior = c.calibration_prior_std
+        self._Pbb0 = np.diag(prior ** 2)
+        self._q_b = (c.calib_random_walk_frac_per_sqrt_s * prior) ** 2 if self.mode == "estimate" else None
         self._mu = c.initial_mu.copy()
-        self._Sigma = c.initial_Sigma.copy()
+        self._b = np.zeros(self._nb)
+        self._P = self._full(c.initial_Sigma.copy())
         self._t_ns: int | None = None          # stamp of the kinematic state (last wheel sample or reset)
         self._rate: tuple[float, float] | None = None   # (v m/s, ω rad/s) of the last wheel sample; None: none yet
         self._pending: tuple[tuple[int, _Lines], ...] = ()
@@ -149,7 +169,17 @@ class KarelEKF:
 
     @property
     def Sigma(self) -> np.ndarray:
-        return self._Sigma.copy()
+        """Covariance of the pose (3×3; the calibration states' part excluded)."""
+        return self._P[:3, :3].copy()
+
+    @property
+    def calibration(self) -> tuple[np.ndarray, np.ndarray]:
+        """(b, Σ_bb): the calibration errors (δpitch rad, δheight m, δt s) and their covariance.
+
+        b = (assumed − true pitch, assumed − true height, true capture time − stamp);
+        zeros and the prior in "consider" mode (not estimated), empty with "off".
+        """
+        return self._b.copy(), self._P[3:, 3:].copy()
 
     @property
     def stamp_ns(self) -> int | None:
@@ -159,15 +189,23 @@ class KarelEKF:
         """Set the state at ``stamp_ns`` and forget the history."""
         self._mu = np.array(mu, dtype=float)
         self._mu[2] = wrap_scalar(self._mu[2])
-        self._Sigma = np.array(Sigma, dtype=float)
+        # the calibration states keep what was learnt; the new pose is uncorrelated with them
+        Pbb = self._P[3:, 3:].copy()
+        self._P = self._full(np.array(Sigma, dtype=float))
+        self._P[3:, 3:] = Pbb
         self._t_ns, self._rate, self._pending = int(stamp_ns), None, ()
         self._hist.reset(int(stamp_ns), self._snapshot())
 
     def status(self) -> dict:
         st = dict(self.counters)
         st.update(stamp_ns=self.stamp_ns, pending_lines=sum(len(p[1].z) for p in self._pending),
-                  trace_xy_m2=float(self._Sigma[0, 0] + self._Sigma[1, 1]),
-                  std_theta_deg=math.degrees(math.sqrt(max(self._Sigma[2, 2], 0.0))))
+                  trace_xy_m2=float(self._P[0, 0] + self._P[1, 1]),
+                  std_theta_deg=math.degrees(math.sqrt(max(self._P[2, 2], 0.0))))
+        if self._nb:
+            sd = np.sqrt(np.maximum(np.diag(self._P)[3:], 0.0))
+            st.update(calib_pitch_deg=math.degrees(self._b[0]), calib_pitch_std_deg=math.degrees(sd[0]),
+                      calib_height_m=float(self._b[1]), calib_height_std_m=float(sd[1]),
+                      calib_dt_ms=float(self._b[2] * 1e3), calib_dt_std_ms=float(sd[2] * 1e3))
         return st
 
     # ---------------------------------------------------------------- inputs
@@ -199,19 +237,54 @@ class KarelEKF:
         return res
 
     def calibration_floor(self, z) -> np.ndarray:
-        """R_floor (2×2) of detection z = (ρ, α) at the current motion (docs/estimators.md §2)."""
+        """R_floor (2×2) of detection z = (ρ, α) at the current motion, the calibration errors taken
+        as white noise (docs/estimators.md §2; the R of ``calibration_states = "off"``)."""
         c, cam = self.config, self.camera
         return calibration_noise(z, cam.offset_m, cam.lateral_m, cam.height_m, math.radians(c.calib_pitch_std_deg),
                                  c.calib_height_std_m, c.line_min_rho_std_m, math.radians(c.line_min_alpha_std_deg),
                                  *(self._rate or (0.0, 0.0)), c.stamp_std_ms * 1e-3)
 
     # -------------------------------------------------------------- internals
+    def calibration_columns(self, z) -> np.ndarray:
+        """C (2×3) = [J_θ J_h J_t] of detection z at the current motion: z ≈ h(pose) + C b."""
+        cam = self.camera
+        return calibration_jacobians(z, cam.offset_m, cam.lateral_m, cam.height_m, *(self._rate or (0.0, 0.0)))
+
+    def _full(self, Sigma: np.ndarray) -> np.ndarray:
+        """The (3 + n_b)² covariance with pose block ``Sigma``, the calibration prior and no correlation."""
+        if not self._nb:
+            return Sigma
+        P = np.zeros((3 + self._nb, 3 + self._nb))
+        P[:3, :3] = Sigma
+        P[3:, 3:] = self._Pbb0
+        return P
+
     def _snapshot(self):
-        return self._mu.copy(), self._Sigma.copy(), self._t_ns, self._rate, self._pending
+        return self._mu.copy(), self._P.copy(), self._t_ns, self._rate, self._pending, self._b.copy()
 
     def _restore(self, snap) -> None:
-        self._mu, self._Sigma = snap[0].copy(), snap[1].copy()
+        self._mu, self._P = snap[0].copy(), snap[1].copy()
         self._t_ns, self._rate, self._pending = snap[2], snap[3], snap[4]
+        self._b = snap[5].copy()
+
+    def _propagate(self, dr: float, dl: float, scale: float, fraction: float, span_ns: int) -> None:
+        """The part ``fraction`` of a wheel sample over ``span_ns``: pose as :meth:`ArcOdometry.propagate`,
+        cross-covariance Σ_pb ← G Σ_pb, Σ_bb + random walk ("estimate")."""
+        if not self._nb:
+            self._mu, self._P = self.odo.propagate(self._mu, self._P, dr, dl, scale, fraction)
+            return
+        odo, P = self.odo, self._P
+        G, V = odo.jacobians(self._mu, dr * fraction, dl * fraction)
+        M = odo.noise(dr, dl, scale) * fraction
+        Spp = G @ P[:3, :3] @ G.T + V @ M @ V.T
+        out = np.empty_like(P)
+        out[:3, :3] = 0.5 * (Spp + Spp.T)
+        out[:3, 3:] = G @ P[:3, 3:]
+        out[3:, :3] = out[:3, 3:].T
+        out[3:, 3:] = P[3:, 3:]
+        if self._q_b is not None and span_ns > 0:
+            out[3:, 3:] += np.diag(self._q_b * (span_ns * 1e-9 * fraction))
+        self._mu, self._P = odo.g(self._mu, dr * fraction, dl * fraction), out
 
     def _process(self, ev: Event) -> LineUpdateResult:
         hist = self._hist
@@ -271,12 +344,12 @@ class KarelEKF:
                 continue
             f = (t_line - t0) / span if span > 0 else 1.0
             if f > done:
-                self._mu, self._Sigma = self.odo.propagate(self._mu, self._Sigma, dr, dl, scale, f - done)
+                self._propagate(dr, dl, scale, f - done, span)
                 done = f
             self._t_ns = t_line
             self._apply_lines(lines)
         if done < 1.0:
-            self._mu, self._Sigma = self.odo.propagate(self._mu, self._Sigma, dr, dl, scale, 1.0 - done)
+            self._propagate(dr, dl, scale, 1.0 - done, span)
         self._t_ns = max(stamp_ns, t0)
         self._pending = tuple(waiting)
 
@@ -296,10 +369,22 @@ class KarelEKF:
         """Sequential EKF updates, one per detection; returns (accepted, gated, ambiguous, duplicate)."""
         acc = gated = ambiguous = dup = 0
         used: set[int] = set()
+        nb = self._nb
         for zi, R in zip(lines.z, lines.R, strict=True):
-            if lines.measured:
-                R = R + self.calibration_floor(zi)
-            a = self.map.associate(zi, self._mu, self._Sigma, R)
+            C = None
+            if lines.measured and nb:        # the calibration errors as states: z ≈ h(pose) + C b
+                c = self.config
+                R = R + np.diag([c.line_min_rho_std_m ** 2, math.radians(c.line_min_alpha_std_deg) ** 2])
+                C = self.calibration_columns(zi)
+                if self.mode == "estimate":      # C at the line corrected by b̂ (≈ the predicted line)
+                    C = self.calibration_columns(zi - C @ self._b)
+                P = self._P
+                X = P[:3, 3:] @ C.T                       # Σ_pb Cᵀ
+                a = self.map.associate(zi - C @ self._b, self._mu, P[:3, :3], R + C @ P[3:, 3:] @ C.T, X)
+            else:
+                if lines.measured:
+                    R = R + self.calibration_floor(zi)
+                a = self.map.associate(zi, self._mu, self._P[:3, :3], R)
             if a.d2 > self.gate_d2:
                 gated += 1
                 continue
@@ -310,15 +395,32 @@ class KarelEKF:
                 dup += 1
                 continue
             used.add(a.index)
-            self._kalman_update(a.nu, a.H, a.S, R)
+            self._kalman_update(a.nu, a.H, a.S, R, C)
             acc += 1
         return acc, gated, ambiguous, dup
 
-    def _kalman_update(self, nu: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray) -> None:
-        Sigma = self._Sigma
-        K = Sigma @ H.T @ np.linalg.inv(S)
-        mu = self._mu + K @ nu
+    def _kalman_update(self, nu: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray,
+                       C: np.ndarray | None = None) -> None:
+        """Update with ν, pose Jacobian H, full S and white R; C: the calibration columns (None: not involved).
+
+        K = P H_fᵀ S⁻¹ with H_f = [H C]; "consider" zeroes the calibration rows of K
+        (Schmidt–Kalman). Joseph form, valid for that gain too.
+        """
+        P, n = self._P, len(self._P)
+        Hf = H
+        if n > 3:
+            Hf = np.zeros((2, n))
+            Hf[:, :3] = H
+            if C is not None:
+                Hf[:, 3:] = C
+        K = P @ Hf.T @ np.linalg.inv(S)
+        if n > 3:
+            if self.mode == "consider":
+                K[3:] = 0.0
+            else:
+                self._b = self._b + K[3:] @ nu
+        mu = self._mu + K[:3] @ nu
         mu[2] = wrap_scalar(mu[2])
-        A = _I3 - K @ H
-        P = A @ Sigma @ A.T + K @ R @ K.T
-        self._mu, self._Sigma = mu, 0.5 * (P + P.T)
+        A = np.eye(n) - K @ Hf
+        Pn = A @ P @ A.T + K @ R @ K.T
+        self._mu, self._P = mu, 0.5 * (Pn + Pn.T)

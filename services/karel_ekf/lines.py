@@ -37,6 +37,10 @@ height error δh scales the floor about the foot point by δh/h. For the line:
     R_floor = diag(σ_ρ0², σ_α0²) + σ_θ² J_θ J_θᵀ + σ_h² J_h J_hᵀ + σ_t² J_t J_tᵀ
 
 so σ_ρ grows as (h² + r²)/h·σ_θ (≈ r²) and σ_α as r/h·σ_θ (≈ r) with range.
+The errors are constant over a run: by default the EKF carries them as states
+b = (assumed − true pitch, assumed − true height, true capture time − stamp),
+z ≈ h(pose) + C b with C = [J_θ J_h J_t] (:func:`calibration_jacobians`), and
+R_floor (white noise, ``calibration_states = "off"``) is only the old way.
 """
 
 from __future__ import annotations
@@ -79,14 +83,14 @@ def innovation(z, pose, beta: float, c: float) -> tuple[np.ndarray, np.ndarray]:
     return nu, H
 
 
-def calibration_noise(z, camera_offset_m: float, camera_lateral_m: float, camera_height_m: float,
-                      pitch_std_rad: float, height_std_m: float, min_rho_std_m: float = 0.0,
-                      min_alpha_std_rad: float = 0.0, v_mps: float = 0.0, w_radps: float = 0.0,
-                      stamp_std_s: float = 0.0) -> np.ndarray:
-    """R_floor (2×2, m², m·rad, rad²) of a detection z = (ρ, α) from the calibration and stamp errors.
+def calibration_jacobians(z, camera_offset_m: float, camera_lateral_m: float, camera_height_m: float,
+                          v_mps: float = 0.0, w_radps: float = 0.0) -> np.ndarray:
+    """C = [J_θ J_h J_t] (2×3): ∂(ρ, α) of detection z = (ρ, α) per unit calibration error.
 
-    See the module docstring: J_θ, J_h, J_t of (ρ, α) with respect to the
-    camera's pitch, its height and the frame's stamp.
+    Columns: the camera's pitch (per rad), its height (per m), the frame's
+    stamp (per s), in the representation of z. With the calibration errors
+    b = (assumed − true pitch, assumed − true height, true capture time − stamp)
+    the detection is z ≈ h(pose) + C·b (docs/estimators.md §2).
     """
     rho, alpha = float(z[0]), float(z[1])
     ca, sa = math.cos(alpha), math.sin(alpha)
@@ -94,9 +98,22 @@ def calibration_noise(z, camera_offset_m: float, camera_lateral_m: float, camera
     r = rho - camera_offset_m * ca - camera_lateral_m * sa
     j_alpha = -sa * r / h
     # ρ is measured from Karel's centre: the line's rotation about the foot point moves it by Δα·τ·(D, l)
-    j_th = np.array([-ca * (h * h + r * r) / h + j_alpha * (-camera_offset_m * sa + camera_lateral_m * ca), j_alpha])
-    j_h = np.array([r / h, 0.0])
-    j_t = np.array([-v_mps * ca, -w_radps])
+    j_th0 = -ca * (h * h + r * r) / h + j_alpha * (-camera_offset_m * sa + camera_lateral_m * ca)
+    return np.array([[j_th0, r / h, -v_mps * ca], [j_alpha, 0.0, -w_radps]])
+
+
+def calibration_noise(z, camera_offset_m: float, camera_lateral_m: float, camera_height_m: float,
+                      pitch_std_rad: float, height_std_m: float, min_rho_std_m: float = 0.0,
+                      min_alpha_std_rad: float = 0.0, v_mps: float = 0.0, w_radps: float = 0.0,
+                      stamp_std_s: float = 0.0) -> np.ndarray:
+    """R_floor (2×2, m², m·rad, rad²) of a detection z = (ρ, α) from the calibration and stamp errors.
+
+    See the module docstring: J_θ, J_h, J_t of (ρ, α) with respect to the
+    camera's pitch, its height and the frame's stamp, taken as white noise
+    (``calibration_states = "off"``): diag(σ_ρ0², σ_α0²) + C diag(σ_θ², σ_h², σ_t²) Cᵀ.
+    """
+    C = calibration_jacobians(z, camera_offset_m, camera_lateral_m, camera_height_m, v_mps, w_radps)
+    j_th, j_h, j_t = C[:, 0], C[:, 1], C[:, 2]
     return (np.diag([min_rho_std_m ** 2, min_alpha_std_rad ** 2]) + pitch_std_rad ** 2 * np.outer(j_th, j_th)
             + height_std_m ** 2 * np.outer(j_h, j_h) + stamp_std_s ** 2 * np.outer(j_t, j_t))
 
@@ -146,14 +163,24 @@ class LineMap:
         H[:, 1, 2] = -1.0
         return nu, s, H
 
-    def associate(self, z, pose, Sigma, R) -> Association:
-        """The map line nearest to detection z = (ρ ≥ 0, α) in Mahalanobis distance (and the runner-up's d²)."""
+    def associate(self, z, pose, Sigma, R, cross=None) -> Association:
+        """The map line nearest to detection z = (ρ ≥ 0, α) in Mahalanobis distance (and the runner-up's d²).
+
+        ``cross``: X (3×2), the pose's cross-covariance with the rest of the
+        measurement (Σ_pb Cᵀ for the calibration states); S gains H X + Xᵀ Hᵀ.
+        ``R`` then holds everything independent of the map line (C Σ_bb Cᵀ + R).
+        """
         nu, s, H = self.innovations(z, pose)
         a, b = H[:, 0, 0], H[:, 0, 1]
         # S = H Σ Hᵀ + R in closed form (H's rows: (a, b, 0) and (0, 0, −1))
         s11 = a * a * Sigma[0, 0] + 2 * a * b * Sigma[0, 1] + b * b * Sigma[1, 1] + R[0, 0]
         s12 = -(a * Sigma[0, 2] + b * Sigma[1, 2]) + R[0, 1]
         s22 = Sigma[2, 2] + R[1, 1]
+        if cross is not None:               # + H X + Xᵀ Hᵀ
+            X = cross
+            s11 = s11 + 2.0 * (a * X[0, 0] + b * X[1, 0])
+            s12 = s12 + (a * X[0, 1] + b * X[1, 1]) - X[2, 0]
+            s22 = s22 - 2.0 * X[2, 1]
         det = s11 * s22 - s12 * s12
         d2 = (s22 * nu[:, 0] ** 2 - 2 * s12 * nu[:, 0] * nu[:, 1] + s11 * nu[:, 1] ** 2) / det
         i = int(np.argmin(d2))

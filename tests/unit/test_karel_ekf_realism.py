@@ -147,9 +147,11 @@ def drive(pitch_error_deg: float, frames: int = 30, seed: int = 4):
     source: dict[tuple[float, float], int] = {}
     orig = ekf.map.associate
 
-    def spy(z, pose, Sigma, R):
-        a = orig(z, pose, Sigma, R)
-        log.append((a.d2, a.d2_second, a.index, source[(float(z[0]), float(z[1]))]))
+    def spy(z, pose, Sigma, R, cross=None):
+        a = orig(z, pose, Sigma, R, cross)
+        # z is the detection less C b̂ (b̂ = 0 unless the calibration is estimated): its nearest source
+        key = min(source, key=lambda k: abs(k[0] - z[0]) + abs(wrap_scalar(k[1] - z[1])))
+        log.append((a.d2, a.d2_second, a.index, source[key]))
         return a
     ekf.map.associate = spy
     r, b = KAREL.wheel_radius_right_m, KAREL.wheel_separation_m
@@ -164,6 +166,7 @@ def drive(pitch_error_deg: float, frames: int = 30, seed: int = 4):
             found = process_frame(render(at_frame, None, None, world, rng=k), models)
             z = np.array([ln.rho_alpha for ln in found.lines]).reshape(-1, 2)
             covs = np.array([ln.cov for ln in found.lines]).reshape(-1, 2, 2)
+            source.clear()                                 # this frame's detections, associated at the next sample
             for zi in z:
                 zz = normalize_line(*zi)
                 truths = [world_line_in_karel(bt, c, at_frame) for bt, c in zip(lm.beta, lm.c, strict=True)]
