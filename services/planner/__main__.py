@@ -33,6 +33,10 @@ def main() -> None:
     path = svc.scenario_path(cfg.scenario)
     scenario = load_scenario(path)
     problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
+    t0 = time.monotonic()
+    for problem in problems:           # the graphs and the heuristics towards the scenario's goal, before
+        problem.heuristic(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan) needs them
+    log.info("heuristics of %d tiers ready in %.1f s", len(problems), time.monotonic() - t0)
     with svc.bus() as bus:
         k = bus.keys
         estimates = {"humanoid": bus.subscribe(k.humanoid_pose, "pose2d", latest=True),
@@ -78,6 +82,12 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     4. recovery: the visibility limits widened by ``recovery_*`` (still inside
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
+
+    A request goes to the first tier whose rules its start satisfies; a tier
+    whose search ends without a path (none exists under its rules, or its
+    share of ``max_seconds`` ran out) passes the request on to the next.
+    The heuristics of every tier towards the scenario's goal are built at
+    start, so that no request pays for them.
     """
     def margins(k: float) -> PlannerParams:
         return dataclasses.replace(params, clearance_m=params.clearance_m + k * cfg.safety_margin_m,
@@ -110,15 +120,23 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
             return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
     gx, gy, gth = body["humanoid_goal"]
     goal = Pose(gx, gy, math.degrees(gth))
+    deadline = time.monotonic() + cfg.max_seconds
     for i, problem in enumerate(problems):
+        last = i + 1 == len(problems)
+        # the time left is shared by the tiers still to try, so that a search that cannot end under
+        # strict rules (a start hemmed in by the margins) leaves time for the looser ones
+        budget = max(0.1, (deadline - time.monotonic()) / (len(problems) - i) * (1 if last else 2))
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
-                          max_seconds=cfg.max_seconds)
-            break
+                          max_seconds=min(budget, max(0.1, deadline - time.monotonic())))
         except InvalidRequest as exc:
-            log.warning("%s%s", exc, "; trying looser rules" if i + 1 < len(problems) else "")
-            if i + 1 == len(problems):
+            log.warning("%s%s", exc, "" if last else "; trying looser rules")
+            if last:
                 return {"status": "invalid request", "reason": str(exc)}
+            continue
+        if result.status == "ok" or last:
+            break
+        log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
     return result.to_json()
 
