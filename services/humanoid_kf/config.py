@@ -53,6 +53,16 @@ class HumanoidKFConfig:
     z_std_h_px: float = 1.5
     z_std_u_ratio: float = 0.03
     z_std_l_ratio: float = 0.03
+    # camera calibration error (a constant bias of every detection, never averaged away by the
+    # filter): added at the output, Σ_rel + J_c Σ_c J_cᵀ (and so to the world pose). Uniform
+    # tolerances as half-widths (σ = w/√3) of focal length (fraction), principal point c_u (px),
+    # mount yaw (deg) and lateral mount (m); the lens calibration's residual (px RMS per point).
+    # 0 (the default): the assumed camera is exact, as in the thesis
+    calib_focal_halfwidth_frac: float = 0.0
+    calib_principal_halfwidth_px: float = 0.0
+    calib_yaw_halfwidth_deg: float = 0.0
+    calib_lateral_halfwidth_m: float = 0.0
+    calib_distortion_residual_px: float = 0.0
     # the world pose's covariance adds Karel's: Σ_H = J_K Σ_K J_Kᵀ + J_q Σ_q J_qᵀ (beyond the thesis)
     use_karel_covariance: bool = True
     gate_prob: float = 0.99            # chi-square gate, 3 dof
@@ -88,6 +98,9 @@ class HumanoidKFConfig:
         if not (self.pixel_std_px > 0 and self.z_std_h_px > 0 and self.z_std_u_ratio > 0
                 and self.z_std_l_ratio > 0):
             raise ValueError("measurement standard deviations must be > 0")
+        if min(self.calib_focal_halfwidth_frac, self.calib_principal_halfwidth_px, self.calib_yaw_halfwidth_deg,
+               self.calib_lateral_halfwidth_m, self.calib_distortion_residual_px) < 0:
+            raise ValueError("calib_* tolerances must be >= 0")
         if not 0.0 < self.gate_prob < 1.0:
             raise ValueError("gate_prob must be in (0, 1)")
         if not self.min_depth_m > 0:

@@ -44,8 +44,11 @@ Update — z = (h_I, u_I/h_I, l1/l_I) from features (h_I, u_I, l1, l2) (:mod:`.m
     clipped to [gain_min, gain_max]. R_z is the feature noise only (:func:`.model.measurement_noise`).
 
 Output — world pose and covariance, with Karel's pose K and covariance Σ_K:
-    H = K ⊕ q,  Σ_H = J_K Σ_K J_Kᵀ + J_q P_qq J_qᵀ   (:func:`.model.world_from_body`)
-and the relative pose (d, e, ψ) = (x_r − D_C, −y_r, θ_r) with T P_qq T, T = diag(1, −1, 1).
+    H = K ⊕ q,  Σ_H = J_K Σ_K J_Kᵀ + J_q (P_qq + T Σ_cal T) J_qᵀ   (:func:`.model.world_from_body`)
+and the relative pose (d, e, ψ) = (x_r − D_C, −y_r, θ_r) with T P_qq T + Σ_cal, T = diag(1, −1, 1),
+Σ_cal = J_c Σ_c J_cᵀ the camera calibration's error (:meth:`.model.MarkerMeasurement.calibration_jacobian`):
+a constant bias of every detection, like Karel's error added once, at the output (P itself,
+``Sigma_q`` and the gate carry the feature noise only).
 
 Initialization: the first valid detection of an uninitialized filter is
 inverted geometrically with a prior N(0, σ_ψ²) on ψ (:func:`.model.initial_relative`);
@@ -89,6 +92,8 @@ from .model import (
     MarkerMeasurement,
     as_features,
     body_from_rel,
+    calibration_cov_rel,
+    calibration_covariance,
     initial_relative,
     invert,
     measurement_noise,
@@ -162,6 +167,8 @@ class HumanoidKF:
         self.M_rate = np.diag([c.tau_v_mps ** 2, c.tau_w_radps ** 2]) * c.tau_corr_s
         self.M_stand_rate = np.diag([c.tau_v_stand_mps ** 2, c.tau_w_stand_radps ** 2]) * c.tau_corr_s
         self.Q_gain_rate = np.diag([0.0, 0.0, 0.0, c.gain_v_rw_per_sqrt_s ** 2, c.gain_w_rw_per_sqrt_s ** 2])
+        self.Sigma_c = calibration_covariance(c)
+        self._calib = bool(np.any(self.Sigma_c > 0))
         self._hist = History(int(round(c.history_s * 1e9)))
         self._x: np.ndarray | None = None
         self._P: np.ndarray | None = None
@@ -224,7 +231,16 @@ class HumanoidKF:
         if karel_pose is None:
             karel_pose, karel_cov = self._K, self._K_cov
         cov = karel_cov if self.config.use_karel_covariance else None
-        return world_from_body(self._x[:3], self._P[:3, :3], np.asarray(karel_pose, float), cov)
+        S_q = self._P[:3, :3] + T_BODY @ self.calibration_cov() @ T_BODY
+        return world_from_body(self._x[:3], S_q, np.asarray(karel_pose, float), cov)
+
+    def calibration_cov(self) -> np.ndarray:
+        """J_c Σ_c J_cᵀ in (d, e, ψ) at the current estimate: the camera calibration's share of the
+        output covariance (zero with the calib_* tolerances at 0)."""
+        self._need()
+        if not self._calib:
+            return np.zeros((3, 3))
+        return calibration_cov_rel(rel_from_body(self._x[:3], self.mm.D_C), self.mm, self.Sigma_c)
 
     @property
     def mu(self) -> np.ndarray | None:
@@ -250,10 +266,11 @@ class HumanoidKF:
         return self._t
 
     def relative(self, karel_pose=None) -> tuple[np.ndarray, np.ndarray]:
-        """(d, e, ψ) in Karel's camera frame and its covariance T P_qq Tᵀ (no Karel term: the
-        relative estimate does not depend on Karel's world pose; the argument is ignored)."""
+        """(d, e, ψ) in Karel's camera frame and its covariance T P_qq Tᵀ + J_c Σ_c J_cᵀ (the camera
+        calibration's; no Karel term: the relative estimate does not depend on Karel's world pose;
+        the argument is ignored)."""
         self._need()
-        S = T_BODY @ self._P[:3, :3] @ T_BODY
+        S = T_BODY @ self._P[:3, :3] @ T_BODY + self.calibration_cov()
         return rel_from_body(self._x[:3], self.mm.D_C), 0.5 * (S + S.T)
 
     def reset(self, stamp_ns: int, q, Sigma_q, karel_pose=(0.0, 0.0, 0.0), karel_cov=None,

@@ -188,6 +188,31 @@ class MarkerMeasurement:
         Dz = self.jac_rel(rel)
         return self.z_rel(rel), Dz @ A_H, Dz @ A_R
 
+    def calibration_jacobian(self, rel) -> np.ndarray:
+        """J_c = ∂(d̂, ê, ψ̂)/∂c (3×6): how the camera's calibration error c moves the geometric
+        inversion of the features it produces, at the relative pose ``rel`` (first order).
+
+        c = (δf (fraction of f), δc_u (px), δyaw (rad, left +), δlateral (m, left +),
+        ε_u (px on u_I), ε_h (px on h_I)); at the marker centre (d_m, e_m, ψ), h_I = f·Dv/d_m:
+
+            δf:   (−d_m, 0, −tan ψ)     δc_u, ε_u: (0, d_m/f, 0)     δyaw: (−e_m, d_m, −1)
+            δlateral: (0, 1, 0)         ε_h: (−d_m/h_I, −e_m/h_I, −tan ψ/h_I)
+
+        then through ∂(d, e, ψ)/∂(d_m, e_m, ψ) = C⁻¹. Pitch, roll, height and c_v move no feature
+        to first order while the marker centre is at the camera's height (checked numerically).
+        """
+        dm, em, psi = self.centre(rel)
+        h = self.f * self.Dv / dm
+        tp = math.tan(max(-1.4, min(1.4, psi)))          # |ψ| ≤ 80°: the inversion's sin ψ is clipped
+        J = np.array([[-dm, 0.0, -em, 0.0, 0.0, -dm / h],
+                      [0.0, dm / self.f, dm, 1.0, dm / self.f, -em / h],
+                      [-tp, 0.0, -1.0, 0.0, 0.0, -tp / h]])
+        if self.b == 0.0:
+            return J
+        sp, cp = math.sin(psi), math.cos(psi)
+        C_inv = np.array([[1.0, 0.0, -self.b * sp], [0.0, 1.0, -self.b * cp], [0.0, 0.0, 1.0]])
+        return C_inv @ J
+
     # features
     def image_points(self, rel) -> dict[str, tuple[float, float]]:
         """The five marker points (u − c_u, v − c_v) in pixels: top, bottom, centre, left, right."""
@@ -246,6 +271,26 @@ def measurement_noise(feat, mm: MarkerMeasurement, config: HumanoidKFConfig) -> 
     if config.noise_mode == "direct":
         return np.diag([config.z_std_h_px ** 2, config.z_std_u_ratio ** 2, config.z_std_l_ratio ** 2])
     return mm.feature_noise(feat, config.pixel_std_px)
+
+
+def calibration_covariance(config: HumanoidKFConfig) -> np.ndarray:
+    """Σ_c (6×6, diagonal) of c = (δf, δc_u, δyaw, δlateral, ε_u, ε_h) (:meth:`MarkerMeasurement.calibration_jacobian`):
+    uniform tolerances of half-width w give σ = w/√3; the lens calibration's residual σ_res (RMS
+    px per point) enters u_I as σ_res and h_I (two points) as √2·σ_res."""
+    r3 = math.sqrt(3.0)
+    res = config.calib_distortion_residual_px
+    return np.diag([(config.calib_focal_halfwidth_frac / r3) ** 2,
+                    (config.calib_principal_halfwidth_px / r3) ** 2,
+                    (math.radians(config.calib_yaw_halfwidth_deg) / r3) ** 2,
+                    (config.calib_lateral_halfwidth_m / r3) ** 2,
+                    res ** 2, 2.0 * res ** 2])
+
+
+def calibration_cov_rel(rel, mm: MarkerMeasurement, Sigma_c) -> np.ndarray:
+    """J_c Σ_c J_cᵀ (3×3, in (d, e, ψ)): the relative pose's error from the camera's calibration."""
+    J = mm.calibration_jacobian(rel)
+    S = J @ np.asarray(Sigma_c) @ J.T
+    return 0.5 * (S + S.T)
 
 
 def invert(feat, mm: MarkerMeasurement) -> np.ndarray:
