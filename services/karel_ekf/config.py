@@ -29,6 +29,12 @@ class KarelEKFConfig:
     calib_pitch_std_deg: float = 1.0        # σ of the camera's pitch calibration error (deg)
     calib_height_std_m: float = 0.01        # σ of the camera's height calibration error (m)
     stamp_std_ms: float = 10.0              # σ of a frame's stamp error (ms), times Karel's motion
+    # further camera errors (docs/estimators.md §2), states only when their σ > 0 (0: not modelled)
+    calib_yaw_std_deg: float = 0.0          # σ of the mount's yaw error (deg)
+    calib_roll_std_deg: float = 0.0         # σ of the mount's roll error (deg)
+    calib_lateral_std_m: float = 0.0        # σ of the camera's lateral mount offset error (m)
+    calib_principal_std_px: float = 0.0     # σ of the principal point's error, each of cx and cy (px)
+    calib_focal_std_frac: float = 0.0       # σ of the focal length's error, fraction of focal_px
     # how those three errors (constant over a run) enter (docs/estimators.md §3): "consider" — states
     # b = (δpitch, δheight, δt) held at their prior, their correlation with the pose propagated
     # (Schmidt–Kalman); "estimate" — the same states estimated; "off" — white noise added to each R
@@ -61,7 +67,8 @@ class KarelEKFConfig:
         if not self.gate_prob <= self.ambiguity_prob < 1.0:
             raise ValueError("ambiguity_prob must be in [gate_prob, 1)")
         if min(self.line_min_rho_std_m, self.line_min_alpha_std_deg, self.calib_pitch_std_deg,
-               self.calib_height_std_m, self.stamp_std_ms) < 0:
+               self.calib_height_std_m, self.stamp_std_ms, self.calib_yaw_std_deg, self.calib_roll_std_deg,
+               self.calib_lateral_std_m, self.calib_principal_std_px, self.calib_focal_std_frac) < 0:
             raise ValueError("line_min_*, calib_* and stamp_std_ms must be >= 0")
         if self.calibration_states not in ("consider", "estimate", "off"):
             raise ValueError('calibration_states must be "consider", "estimate" or "off"')
@@ -86,6 +93,13 @@ class KarelEKFConfig:
     def calibration_prior_std(self) -> np.ndarray:
         """σ of b = (δpitch rad, δheight m, δt s): the calibration tolerances."""
         return np.array([math.radians(self.calib_pitch_std_deg), self.calib_height_std_m, self.stamp_std_ms * 1e-3])
+
+    def camera_error_std(self, focal_px: float) -> dict[str, float]:
+        """σ of the further camera errors with σ > 0, by name (``lines.CAMERA_ERRORS``), in rad, m, px."""
+        sd = dict(yaw=math.radians(self.calib_yaw_std_deg), roll=math.radians(self.calib_roll_std_deg),
+                  lateral=self.calib_lateral_std_m, cx=self.calib_principal_std_px, cy=self.calib_principal_std_px,
+                  focal=self.calib_focal_std_frac * focal_px)
+        return {k: v for k, v in sd.items() if v > 0.0}
 
     @property
     def initial_mu(self) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 State μ = (x m, y m, θ rad) of Karel's centre in the world frame W (θ CCW from
 +x, wrapped to [−π, π)), covariance Σ (3×3, m², m·rad, rad²); with
-calibration states, b (3) after it and P (6×6) over (μ, b). Stamps are
+calibration states, b (n_b) after it and P over (μ, b). Stamps are
 integer nanoseconds from the messages; the filter has no clock.
 
 Prediction (per wheel sample, :mod:`.odometry`):
@@ -46,8 +46,10 @@ by ``calibration_states`` (docs/estimators.md §2–3):
   b = (δpitch rad, δheight m, δt s) (assumed − true pitch, assumed − true
   height, true capture time − stamp), constant over a run, prior N(0,
   diag(σ_θ², σ_h², σ_t²)) from ``calib_pitch_std_deg``, ``calib_height_std_m``,
-  ``stamp_std_ms``. A line is z = h(pose) + C b + v, C = [J_θ J_h J_t]
-  (:func:`~.lines.calibration_jacobians`), R = R_vision + diag(σ_ρ0², σ_α0²);
+  ``stamp_std_ms``; then the further camera errors whose σ > 0 (yaw, roll,
+  lateral offset, principal point cx and cy, focal length: ``calib_*_std_*``,
+  ``calibration_names``). A line is z = h(pose) + C b + v, C = [J_θ J_h J_t …]
+  (:func:`~.lines.camera_jacobians`), R = R_vision + diag(σ_ρ0², σ_α0²);
   H_f = [H C], S = H_f P H_fᵀ + R (association, gate and ambiguity test).
   The prediction carries Σ_pb ← G Σ_pb. "consider" (Schmidt–Kalman) zeroes
   the gain's rows of b: b stays 0 with its prior covariance, the pose's
@@ -82,7 +84,7 @@ from shared.models import CameraModel, FloorGrid, KarelModel
 from shared.stats import chi2_ppf
 
 from .config import KarelEKFConfig
-from .lines import LineMap, calibration_jacobians, calibration_noise, normalize_line
+from .lines import CAMERA_ERRORS, CameraGeometry, LineMap, camera_jacobians, normalize_line
 from .odometry import ArcOdometry
 
 log = logging.getLogger(__name__)
@@ -147,8 +149,15 @@ class KarelEKF:
         self.gate_d2 = chi2_ppf(c.gate_prob, 2)
         self.ambiguity_d2 = chi2_ppf(c.ambiguity_prob, 2)
         self.mode = c.calibration_states
-        self._nb = 0 if self.mode == "off" else 3           # calibration states b after the pose
-        prior = c.calibration_prior_std
+        # calibration errors b: pitch, height, stamp, then the further camera errors whose σ > 0
+        self._geom = CameraGeometry.from_camera(self.camera)
+        extra = c.camera_error_std(self.camera.focal_px)
+        self._extra = tuple(k for k in CAMERA_ERRORS if k in extra)
+        self._geo_names = ("pitch", "height") + self._extra
+        self.calibration_names = ("pitch", "height", "stamp") + self._extra
+        prior = np.concatenate([c.calibration_prior_std, [extra[k] for k in self._extra]])
+        self._prior = prior
+        self._nb = 0 if self.mode == "off" else len(prior)   # calibration states b after the pose
         self._Pbb0 = np.diag(prior ** 2)
         self._q_b = (c.calib_random_walk_frac_per_sqrt_s * prior) ** 2 if self.mode == "estimate" else None
         self._mu = c.initial_mu.copy()
@@ -174,7 +183,8 @@ class KarelEKF:
 
     @property
     def calibration(self) -> tuple[np.ndarray, np.ndarray]:
-        """(b, Σ_bb): the calibration errors (δpitch rad, δheight m, δt s) and their covariance.
+        """(b, Σ_bb): the calibration errors (δpitch rad, δheight m, δt s, then the further ones of
+        ``calibration_names``: yaw, roll rad, lateral m, cx, cy, focal px) and their covariance.
 
         b = (assumed − true pitch, assumed − true height, true capture time − stamp);
         zeros and the prior in "consider" mode (not estimated), empty with "off".
@@ -206,6 +216,10 @@ class KarelEKF:
             st.update(calib_pitch_deg=math.degrees(self._b[0]), calib_pitch_std_deg=math.degrees(sd[0]),
                       calib_height_m=float(self._b[1]), calib_height_std_m=float(sd[1]),
                       calib_dt_ms=float(self._b[2] * 1e3), calib_dt_std_ms=float(sd[2] * 1e3))
+            for i, name in enumerate(self._extra, start=3):
+                unit, key = ((math.degrees, f"calib_{name}_deg") if name in ("yaw", "roll") else
+                             (float, f"calib_{name}_m") if name == "lateral" else (float, f"calib_{name}_px"))
+                st.update({key: unit(self._b[i]), key.replace("calib_", "calib_std_"): unit(sd[i])})
         return st
 
     # ---------------------------------------------------------------- inputs
@@ -239,16 +253,22 @@ class KarelEKF:
     def calibration_floor(self, z) -> np.ndarray:
         """R_floor (2×2) of detection z = (ρ, α) at the current motion, the calibration errors taken
         as white noise (docs/estimators.md §2; the R of ``calibration_states = "off"``)."""
-        c, cam = self.config, self.camera
-        return calibration_noise(z, cam.offset_m, cam.lateral_m, cam.height_m, math.radians(c.calib_pitch_std_deg),
-                                 c.calib_height_std_m, c.line_min_rho_std_m, math.radians(c.line_min_alpha_std_deg),
-                                 *(self._rate or (0.0, 0.0)), c.stamp_std_ms * 1e-3)
+        c = self.config
+        C = self.calibration_columns(z)
+        return (np.diag([c.line_min_rho_std_m ** 2, math.radians(c.line_min_alpha_std_deg) ** 2])
+                + (C * self._prior ** 2) @ C.T)
 
     # -------------------------------------------------------------- internals
     def calibration_columns(self, z) -> np.ndarray:
-        """C (2×3) = [J_θ J_h J_t] of detection z at the current motion: z ≈ h(pose) + C b."""
-        cam = self.camera
-        return calibration_jacobians(z, cam.offset_m, cam.lateral_m, cam.height_m, *(self._rate or (0.0, 0.0)))
+        """C (2×n_b) = [J_θ J_h J_t J_extra…] of detection z at the current motion: z ≈ h(pose) + C b
+        (columns in the order of ``calibration_names``; :func:`~.lines.camera_jacobians`)."""
+        v, w = self._rate or (0.0, 0.0)
+        G = camera_jacobians(z, self._geom, self._geo_names)
+        C = np.empty((2, G.shape[1] + 1))
+        C[:, :2] = G[:, :2]
+        C[:, 2] = (-v * math.cos(z[1]), -w)
+        C[:, 3:] = G[:, 2:]
+        return C
 
     def _full(self, Sigma: np.ndarray) -> np.ndarray:
         """The (3 + n_b)² covariance with pose block ``Sigma``, the calibration prior and no correlation."""

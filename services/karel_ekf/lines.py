@@ -102,6 +102,86 @@ def calibration_jacobians(z, camera_offset_m: float, camera_lateral_m: float, ca
     return np.array([[j_th0, r / h, -v_mps * ca], [j_alpha, 0.0, -w_radps]])
 
 
+# The camera's further calibration errors (docs/estimators.md §2), each b = assumed − true:
+# yaw, roll (rad), lateral mount offset (m), principal point cx, cy (px), focal length (px).
+CAMERA_ERRORS = ("yaw", "roll", "lateral", "cx", "cy", "focal")
+
+
+@dataclass(frozen=True)
+class CameraGeometry:
+    """What the line Jacobians need of the assumed camera, all in Karel's frame K.
+
+    ``pitch_axis``, ``roll_axis``: rotation axes (unit, K) of an increase of the pitch and the roll
+    (yaw's is e_z); ``optical``, ``cam_x``, ``cam_y``: the camera's z (forward), x (right), y (down) axes.
+    """
+    offset_m: float
+    lateral_m: float
+    height_m: float
+    focal_px: float
+    pitch_axis: tuple[float, float, float]
+    roll_axis: tuple[float, float, float]
+    optical: tuple[float, float, float]
+    cam_x: tuple[float, float, float]
+    cam_y: tuple[float, float, float]
+
+    @classmethod
+    def from_camera(cls, cam) -> CameraGeometry:
+        """From a :class:`shared.models.CameraModel` (R_ck = Rz(roll)·Rx(pitch)·R0·Rz_K(yaw)ᵀ).
+
+        Pitch turns the camera about its own x before the roll: in K about Rz(yaw)·e_y (down positive);
+        roll turns it about the optical axis, right-handed in C, i.e. about −z_C in K.
+        """
+        R = np.asarray(cam.R_ck, float)             # rows: camera x, y, z in K
+        psi = math.radians(getattr(cam, "yaw_deg", 0.0))
+        tup = lambda v: tuple(float(x) for x in v)  # noqa: E731
+        return cls(float(cam.offset_m), float(cam.lateral_m), float(cam.height_m), float(cam.focal_px),
+                   (-math.sin(psi), math.cos(psi), 0.0), tup(-R[2]), tup(R[2]), tup(R[0]), tup(R[1]))
+
+
+def camera_jacobians(z, geom: CameraGeometry, names=CAMERA_ERRORS) -> np.ndarray:
+    """∂(ρ, α)/∂b (2×k) of detection z for the named errors (``CAMERA_ERRORS``, and "pitch", "height").
+
+    Derivation (docs/estimators.md §2): a floor point p seen along d = p − c (c the camera centre,
+    height h) is back-projected by the assumed camera along d + δd; with a centre error δc and
+    δd = G d to first order it lands at p' = p + δc_xy + (G d)_xy + d_xy·(δc_z + (G d)_z)/h.
+    On the line n·p = ρ (t = e_z × n, p = ρ n + τ t) the normal shift n·δp is linear in τ:
+    δρ its value at τ = 0, δα = −its slope. With r = ρ − n·c_xy, τ_c = t·c_xy, m = n + (r/h) e_z:
+
+    - a rotation by ω = b·w (G d = ω × d; w the rotation axis of the parameter):
+      J_α = w_z − (r/h) w·n,  J_ρ = −(h² + r²)/h · w·t + τ_c J_α;
+    - a ray shear G d = k (a·d) u (principal point: k = −1/f, u = x_C or y_C; focal: k = 1/f, u = a;
+      a the optical axis): g = k m·u, J_α = −g a·t, J_ρ = g (r a·n − h a_z) + τ_c J_α;
+    - a centre shift: lateral J = (sin α, 0), height J = (r/h, 0).
+    """
+    rho, alpha = float(z[0]), float(z[1])
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    D, l, h, f = geom.offset_m, geom.lateral_m, geom.height_m, geom.focal_px
+    r = rho - D * ca - l * sa
+    tau_c = -D * sa + l * ca
+    n, t = (ca, sa, 0.0), (-sa, ca, 0.0)
+    m = (ca, sa, r / h)
+    dot = lambda u, v: u[0] * v[0] + u[1] * v[1] + u[2] * v[2]  # noqa: E731
+
+    def rotation(w):
+        ja = w[2] - r / h * dot(w, n)
+        return -(h * h + r * r) / h * dot(w, t) + tau_c * ja, ja
+
+    def shear(k, u):
+        a = geom.optical
+        g = k * dot(m, u)
+        ja = -g * dot(a, t)
+        return g * (r * dot(a, n) - h * a[2]) + tau_c * ja, ja
+
+    cols = {"pitch": lambda: rotation(geom.pitch_axis), "yaw": lambda: rotation((0.0, 0.0, 1.0)),
+            "roll": lambda: rotation(geom.roll_axis), "height": lambda: (r / h, 0.0),
+            "lateral": lambda: (sa, 0.0), "cx": lambda: shear(-1.0 / f, geom.cam_x),
+            "cy": lambda: shear(-1.0 / f, geom.cam_y), "focal": lambda: shear(1.0 / f, geom.optical)}
+    out = np.empty((2, len(names)))
+    for j, name in enumerate(names):
+        out[:, j] = cols[name]()
+    return out
+
+
 def calibration_noise(z, camera_offset_m: float, camera_lateral_m: float, camera_height_m: float,
                       pitch_std_rad: float, height_std_m: float, min_rho_std_m: float = 0.0,
                       min_alpha_std_rad: float = 0.0, v_mps: float = 0.0, w_radps: float = 0.0,

@@ -4,6 +4,7 @@ overconfident; "estimate" recovers a known pitch error from rendered frames; lat
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +14,14 @@ from services.camera.lens import TrueCamera
 from services.camera.render import render
 from services.karel_ekf.config import KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
-from services.karel_ekf.lines import LineMap, calibration_jacobians, calibration_noise, normalize_line
+from services.karel_ekf.lines import (
+    CameraGeometry,
+    LineMap,
+    calibration_jacobians,
+    calibration_noise,
+    camera_jacobians,
+    normalize_line,
+)
 from services.karel_ekf.odometry import ArcOdometry
 from services.vision.lines import line_from_floor_points
 from services.vision.pipeline import process_frame
@@ -165,10 +173,15 @@ def test_gate_uses_the_full_innovation_covariance_with_the_bias_terms():
     assert ekf.counters["accepted"] == 3
 
 
+EXTRA_PRIORS = dict(calib_yaw_std_deg=0.289, calib_roll_std_deg=0.289, calib_lateral_std_m=0.00577,
+                    calib_principal_std_px=2.89, calib_focal_std_frac=0.0115)
+
+
+@pytest.mark.parametrize("extra", [False, True], ids=["3-states", "9-states"])
 @pytest.mark.parametrize("mode", ["consider", "estimate"])
-def test_late_lines_bit_identical_to_in_order_with_calibration_states(mode):
+def test_late_lines_bit_identical_to_in_order_with_calibration_states(mode, extra):
     rng = np.random.default_rng(5)
-    cfg = KarelEKFConfig(alpha_right=ALPHA, alpha_left=ALPHA, calibration_states=mode)
+    cfg = KarelEKFConfig(alpha_right=ALPHA, alpha_left=ALPHA, calibration_states=mode, **(EXTRA_PRIORS if extra else {}))
     odo, lm = ArcOdometry.from_model(KAREL), LineMap(GRID)
     r, b = KAREL.wheel_radius_right_m, KAREL.wheel_separation_m
     truth = np.array([2.4, 1.6, 0.2])
@@ -246,3 +259,87 @@ def test_estimate_mode_recovers_a_known_pitch_error_from_rendered_frames():
     assert math.sqrt(Pbb[0, 0]) < 0.5 * sigma0                        # and knows it learnt it
     assert abs(b[0] - want) < 3 * math.sqrt(Pbb[0, 0]) + math.radians(0.05)
     assert errors.max() < 0.05, errors.max()
+
+
+# ------------------------------------------- every camera-error column against finite differences
+_FIELDS = {"pitch": ("pitch_deg", True), "yaw": ("yaw_deg", True), "roll": ("roll_deg", True),
+           "height": ("height_m", False), "lateral": ("lateral_m", False), "cx": ("cu_px", False),
+           "cy": ("cv_px", False), "focal": ("focal_px", False)}
+
+
+def _seen_line(assumed, true, p, t):
+    """The floor line through p along t, imaged by ``true`` and back-projected by ``assumed``."""
+    pts = np.array([[*(p - 0.3 * t), 0.0], [*(p + 0.3 * t), 0.0]])
+    fp = assumed.pixels_to_floor(true.project(pts))
+    return np.array(line_from_floor_points(fp[0], fp[1]))
+
+
+@pytest.mark.parametrize("cam", [CameraModel(),
+                                 CameraModel(pitch_deg=12.0, yaw_deg=3.0, roll_deg=2.0, lateral_m=0.03)],
+                         ids=["nominal", "pitched-yawed-rolled"])
+def test_camera_jacobians_match_central_differences_through_the_camera_model(cam):
+    """C's columns (b = assumed − true) against perturbing the true camera, projecting a floor line with it
+    and back-projecting with the assumed one: central differences, every column, several lines."""
+    geom = CameraGeometry.from_camera(cam)
+    names = tuple(_FIELDS)
+    foot = np.array([cam.offset_m, cam.lateral_m])
+    checked = 0
+    for a_deg in (0.0, 40.0, -70.0, 90.0, -90.0, 60.0):
+        for r in (0.6, 1.5):
+            a = math.radians(a_deg)
+            n, t = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+            p = foot + r * n
+            p = p + t * (t[0] * 0.8 - t @ (p - foot))          # the line's point 0.8 m ahead along t
+            z0 = normalize_line(float(n @ p), a)
+            C = camera_jacobians(z0, geom, names)
+            for j, name in enumerate(names):
+                field, angle = _FIELDS[name]
+                eps = 1e-3 if angle else (1e-4 if name in ("height", "lateral") else 0.05)
+
+                def seen(b, field=field, angle=angle, p=p, t=t):    # the true camera's value = assumed − b
+                    value = getattr(cam, field) - (math.degrees(b) if angle else b)
+                    return _seen_line(cam, dataclasses.replace(cam, **{field: value}), p, t)
+                zp, zm = seen(eps), seen(-eps)
+                fd = np.array([zp[0] - zm[0], wrap_scalar(zp[1] - zm[1])]) / (2 * eps)
+                assert np.all(np.isfinite(fd)), (name, a_deg, r)
+                np.testing.assert_allclose(C[:, j], fd, rtol=1e-3, atol=1e-6 * max(1.0, np.abs(fd).max()),
+                                           err_msg=f"{name} at α = {a_deg}°, r = {r} m")
+                checked += 1
+    assert checked == 6 * 2 * len(names)
+    # the former pitch/height columns are the general ones at a level, unyawed camera
+    if cam == CameraModel():
+        z = (1.3, 0.4)
+        np.testing.assert_allclose(camera_jacobians(z, geom, ("pitch", "height")),
+                                   calibration_jacobians(z, cam.offset_m, cam.lateral_m, cam.height_m)[:, :2],
+                                   rtol=1e-12)
+
+
+def test_principal_point_is_not_a_yaw_for_lines_across_the_heading():
+    """Why cx, cy are states of their own (docs/estimators.md §2): a cx error turns a line along the
+    heading like a yaw of cx/f but leaves a line across it (α = 0) unturned; yaw turns every line."""
+    geom = CameraGeometry.from_camera(CAM)
+    f = CAM.focal_px
+    along = camera_jacobians((0.5, math.pi / 2), geom, ("yaw", "cx", "cy", "pitch"))
+    across = camera_jacobians((1.2, 0.0), geom, ("yaw", "cx", "cy", "pitch"))
+    assert along[1, 1] * f == pytest.approx(along[1, 0], rel=1e-9)           # Δα = b_cx/f, as a yaw
+    assert across[1, 0] == 1.0 and abs(across[1, 1]) < 1e-12                 # yaw turns it, cx does not
+    # cy moves a line ahead like a pitch of −cy/f, without the pitch's h term: r²/h against (h² + r²)/h
+    assert across[0, 2] * f == pytest.approx((1.2 - CAM.offset_m) ** 2 / CAM.height_m, rel=1e-9)
+    assert across[0, 3] == pytest.approx(-((1.2 - CAM.offset_m) ** 2 + CAM.height_m ** 2) / CAM.height_m, rel=1e-9)
+
+
+def test_further_camera_states_are_added_only_with_a_prior_and_reported():
+    cfg = KarelEKFConfig(calib_yaw_std_deg=0.289, calib_roll_std_deg=0.289, calib_lateral_std_m=0.00577,
+                         calib_principal_std_px=2.89)
+    ekf = KarelEKF(cfg, GRID, KAREL, camera=CAM)
+    assert ekf.calibration_names == ("pitch", "height", "stamp", "yaw", "roll", "lateral", "cx", "cy")
+    b, Pbb = ekf.calibration
+    np.testing.assert_allclose(np.sqrt(np.diag(Pbb))[3:], [math.radians(0.289)] * 2 + [0.00577, 2.89, 2.89])
+    st = ekf.status()
+    assert st["calib_std_yaw_deg"] == pytest.approx(0.289) and st["calib_std_cx_px"] == pytest.approx(2.89)
+    assert KarelEKF(KarelEKFConfig(), GRID, KAREL).calibration_names == ("pitch", "height", "stamp")
+    # "off": the white floor holds every column
+    off = KarelEKF(dataclasses.replace(cfg, calibration_states="off"), GRID, KAREL, camera=CAM)
+    C = ekf.calibration_columns((1.1, 0.3))
+    np.testing.assert_allclose(off.calibration_floor((1.1, 0.3)),
+                               np.diag([0.002 ** 2, math.radians(0.1) ** 2]) + C @ Pbb @ C.T, rtol=1e-12)
