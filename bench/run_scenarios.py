@@ -36,14 +36,17 @@ def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: 
     data = read_toml(ROOT / deploy)
     data.setdefault("run", {})["seed"] = seed
     data["run"]["recordings_dir"] = str(ROOT / out)
-    with tempfile.NamedTemporaryFile("w", suffix=".toml", dir=ROOT / "deploy", delete=False) as fh:
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:     # no relative paths in it
         fh.write(dump_toml(data))
         path = fh.name
     t0 = time.monotonic()
+    log_path = ROOT / out / f"{run_id}.log"         # the launcher's and the services' output, beside the run
+    log_path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        subprocess.run([sys.executable, "-m", "shared.cli", "launch", path, "--scenario", scenario, "--profile", profile,
-                        "--duration", str(max_s), "--run-id", run_id, "--port", str(port)], cwd=ROOT, check=True,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        with log_path.open("w") as log:
+            subprocess.run([sys.executable, "-m", "shared.cli", "launch", path, "--scenario", scenario,
+                            "--profile", profile, "--duration", str(max_s), "--run-id", run_id, "--port", str(port)],
+                           cwd=ROOT, check=True, stdout=log, stderr=subprocess.STDOUT)
     finally:
         Path(path).unlink(missing_ok=True)
     s = summarize(ROOT / out / run_id)

@@ -30,6 +30,7 @@ from shared.errors import ConfigError
 from shared.geometry import wrap_scalar
 from shared.models import CameraModel, FloorGrid, KarelModel, Models
 from shared.stats import chi2_ppf
+from tests.unit.test_karel_ekf_filter import visible_lines as raw_visible_lines
 
 KAREL, GRID, CAM = KarelModel(), FloorGrid(), CameraModel()
 DT_NS = 20_000_000
@@ -37,17 +38,9 @@ VISION_R = np.diag([0.002 ** 2, math.radians(0.2) ** 2])     # the fit's own noi
 ALPHA = 0.02
 
 
-def visible_lines(pose, lm, x_range=(0.35, 1.8), y_half=0.8):
+def visible_lines(pose, lm):
     """(ρ ≥ 0, α) in K of the grid lines crossing the floor patch ahead."""
-    out = []
-    corners = [(x, y) for x in x_range for y in (-y_half, y_half)]
-    for beta, c in zip(lm.beta, lm.c, strict=True):
-        rho = c - pose[0] * math.cos(beta) - pose[1] * math.sin(beta)
-        alpha = beta - pose[2]
-        f = [x * math.cos(alpha) + y * math.sin(alpha) - rho for x, y in corners]
-        if min(f) < 0 < max(f):
-            out.append(normalize_line(rho, alpha))
-    return out
+    return [normalize_line(*z) for z in raw_visible_lines(pose, lm, x_range=(0.35, 1.8), y_half=0.8)]
 
 
 def biased_run(mode: str, b_true, seed: int, duration_s: float = 12.0, line_every: int = 2):

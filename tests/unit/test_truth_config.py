@@ -15,7 +15,8 @@ from shared.runtime import Deployment
 def test_both_profiles_load_and_differ():
     ideal = load_truth({"profile": "ideal"}, "d.toml")
     real = load_truth({"profile": "realistic"}, "d.toml")
-    assert ideal.camera.distortion_residual_px == 0 and ideal.camera.latency_ms == 0
+    assert ideal.camera.distortion_residual_px == 0 and ideal.camera.latency_jitter_ms == 0
+    assert ideal.camera.exposure_ms == 0 and ideal.camera.pitch_draw_deg == 0 and ideal.karel.motor_lag_s == 0
     assert real.camera.k1 < -0.2 and 50 <= real.camera.latency_ms <= 150
     assert real.karel.motor_lag_s > 0 and real.humanoid.ir_loss_frac > 0
     assert load_truth({}, "d.toml") == ideal             # no profile: ideal
