@@ -133,7 +133,7 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
         last = i + 1 == len(problems)
         # the time left is shared by the tiers still to try, so that a search that cannot end under
         # strict rules (a start hemmed in by the margins) leaves time for the looser ones
-        budget = max(0.1, (deadline - time.monotonic()) / (len(problems) - i) * (1 if last else 2))
+        budget = max(0.1, (deadline - time.monotonic()) / (len(problems) - i))
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
                           max_seconds=min(budget, max(0.1, deadline - time.monotonic())))
