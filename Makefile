@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SCENARIO ?= deploy/scenarios/scenario1.toml
+DEPLOY ?= deploy/sim.toml
 DEMO_MAX_S ?= 900
 
 .PHONY: demo test bench experiments install clean-venv
@@ -20,7 +21,7 @@ install: $(STAMP)
 
 # scenario 1 end to end: every service its own process; stops when the humanoid is at the goal
 demo: $(STAMP)
-	$(BIN)/tandem launch deploy/sim.toml --scenario $(SCENARIO) --duration $(DEMO_MAX_S) --summary
+	$(BIN)/tandem launch $(DEPLOY) --scenario $(SCENARIO) --duration $(DEMO_MAX_S) --summary
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -12,9 +12,9 @@ def test_short_scenario_end_to_end_then_replay_gives_the_same_estimates(tmp_path
     """On the ideal world: the pipeline's regression and the replay's identity (the realistic
     profile's end-to-end figures come from bench/run_scenarios.py over seeds)."""
     scenario = str(ROOT / "tests/data/short.toml")
-    # tests/data/sim-ideal.toml: the ideal world without frame latency, with the filters tuned for it
+    # deploy/sim-ideal.toml: the ideal world without frame latency, with the filters tuned for it
     with launched(tmp_path, extra_args=["--scenario", scenario, "--duration", "240"],
-                  source="tests/data/sim-ideal.toml") as run:
+                  source="deploy/sim-ideal.toml") as run:
         rc = run.proc.wait(300)          # the launcher stops by itself when the mission ends
         assert rc == 0, run.output()
         out = run.output()
