@@ -152,16 +152,20 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
 def out_of_collision(problem: Problem, robot: str, starts: dict[str, Pose], max_m: float) -> Pose | None:
     """The free pose nearest the robot's estimate, at most ``max_m`` away (1 cm steps); None if none.
 
-    A robot is never inside a wall, but its estimate may be (a few cm of
-    localization error at a start against the border): the estimate is moved
-    to the nearest position where its footprint is free under the problem's
-    rules, keeping its heading. An estimate already free is returned as it is.
+    A robot is never inside a wall or the other robot, but its estimate may be
+    (a few cm of localization error at a start against the border): the
+    estimate is moved to the nearest position where its footprint is free, by
+    one lattice step more than the problem's rules ask, keeping its heading.
+    An estimate already free is returned as it is.
     """
+    # free by one lattice step more than needed, so that the start's snap to the lattice stays free
+    params = dataclasses.replace(problem.params, clearance_m=problem.params.clearance_m + problem.params.step_m)
+
     def collides(pose: Pose) -> bool:
         other = starts["karel" if robot == "humanoid" else "humanoid"]
         h, k = (pose, other) if robot == "humanoid" else (other, pose)
-        return any(p.startswith(robot) and ("border" in p or "obstacle" in p)
-                   for p in configuration_problems(problem.world, problem.params, h, k))
+        return any((p.startswith(robot) and ("border" in p or "obstacle" in p)) or p.startswith("the robots overlap")
+                   for p in configuration_problems(problem.world, params, h, k))
 
     est = starts[robot]
     if not collides(est):
