@@ -33,7 +33,7 @@ from services.karel_ekf.ekf import KarelEKF
 from services.vision.features import viewing_angle
 from services.vision.pipeline import process_frame
 from services.world.config import WorldConfig
-from services.world.truth import Realized, load_truth, realize
+from services.world.truth import Realized, profile_name, realize_deployment
 from shared.arena import floor_area
 from shared.geometry import wrap_scalar
 from shared.models import Models
@@ -256,13 +256,11 @@ def setup_from_deploy(path: str | Path, seed: int | None = None, profile: str | 
 
     dep = Deployment.load(path)
     seed = dep.run.seed if seed is None else seed
-    section = {**dep.world, **({"profile": profile} if profile else {})}
-    realized = realize(load_truth(section, dep.path), seed, dep.model.camera.width_px, dep.model.camera.height_px)
     from services.ir.config import IrConfig
 
     return Setup(seed=seed, world=dep.service_config("world", WorldConfig),
                  ir_refresh_s=dep.service_config("ir", IrConfig).refresh_ms / 1000.0,
-                 profile=section.get("profile", "ideal"), realized=realized,
+                 profile=profile_name(dep, profile), realized=realize_deployment(dep, seed, profile),
                  camera=dep.service_config("camera", CameraConfig),
                  ekf=dep.service_config("karel_ekf", EstimatorConfig).filter,
                  kf=dep.service_config("humanoid_kf", HumanoidServiceConfig).filter), dep.model

@@ -27,7 +27,7 @@ from services.karel_ekf.config import KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
 from services.vision.pipeline import process_frame
 from services.world.config import Disturbance, WorldConfig
-from services.world.truth import Realized, load_truth, realize
+from services.world.truth import Realized, profile_name, realize_deployment
 from shared.arena import floor_area
 from shared.models import Models
 
@@ -166,15 +166,12 @@ def setup_from_deploy(path: str | Path, seed: int | None = None, profile: str | 
 
     dep = Deployment.load(path)
     seed = dep.run.seed if seed is None else seed
-    section = {**dep.world, **({"profile": profile} if profile else {})}
-    truth = load_truth(section, dep.path)
     world = replace(dep.service_config("world", WorldConfig), karel_start=(1.5, 1.5, 0.0),
                     humanoid_start=(9.5, 6.5, 0.0))
     ekf = replace(dep.service_config("karel_ekf", EstimatorConfig).filter, initial_x_m=1.5, initial_y_m=1.5,
                   initial_theta_deg=0.0)
     return Setup(seed=seed, world=world, ekf=ekf, camera=dep.service_config("camera", CameraConfig),
-                 profile=section.get("profile", "ideal"),
-                 realized=realize(truth, seed, dep.model.camera.width_px, dep.model.camera.height_px)), dep.model
+                 profile=profile_name(dep, profile), realized=realize_deployment(dep, seed, profile)), dep.model
 
 
 def figures(results: dict) -> dict[str, float]:

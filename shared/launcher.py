@@ -142,14 +142,11 @@ class Launcher:
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
 
-    def _simulated(self) -> bool:
-        return simulated(self.dep)
-
     def resolved(self) -> dict:
         data = read_toml(self.source)
         if self.profile is not None:
             data.setdefault("world", {})["profile"] = self.profile
-        if "world" in data or self._simulated():
+        if "world" in data or simulated(self.dep):
             # what the simulated world is, with its profile inlined (the run folder needs no profile file)
             truth = importlib.import_module("services.world.truth")
             data["world"] = truth.resolved_section(data.get("world", {}), self.source)

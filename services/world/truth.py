@@ -253,7 +253,7 @@ def truth_seed(run_seed: int, what: str = "world.truth") -> int:
 
 def realize(truth: WorldTruth, run_seed: int, width_px: int = 640, height_px: int = 480) -> Realized:
     """Draw the run's true camera mount, wheel sizes and gait gains from ``run_seed``."""
-    from services.camera.lens import TrueCamera      # the sim camera's own optics
+    from services.camera.lens import TrueCamera  # the sim camera's own optics
 
     rng = np.random.default_rng(truth_seed(run_seed))
 
@@ -285,7 +285,16 @@ def realize(truth: WorldTruth, run_seed: int, width_px: int = 640, height_px: in
                     seed=run_seed)
 
 
-def realize_deployment(dep) -> Realized:
-    """The run's realized truth from a loaded :class:`shared.runtime.Deployment`."""
-    truth = load_truth(dep.world, dep.path)
-    return realize(truth, dep.run.seed, dep.model.camera.width_px, dep.model.camera.height_px)
+def realize_deployment(dep, seed: int | None = None, profile: str | None = None) -> Realized:
+    """The run's realized truth from a loaded :class:`shared.runtime.Deployment`.
+
+    ``seed`` and ``profile`` replace the deployment's ``[run] seed`` and ``[world] profile``.
+    """
+    section = {**dep.world, **({"profile": profile} if profile else {})}
+    return realize(load_truth(section, dep.path), dep.run.seed if seed is None else seed,
+                   dep.model.camera.width_px, dep.model.camera.height_px)
+
+
+def profile_name(dep, profile: str | None = None) -> str:
+    """The profile a deployment runs in (``profile`` replacing its ``[world] profile``)."""
+    return profile or dep.world.get("profile", "ideal")

@@ -50,7 +50,7 @@ def test_calibration_jacobian_against_perturbed_camera(rel, back_offset):
     eps = 1e-5
     for j, (attr, scale) in enumerate([("focal_px", CAM.focal_px), ("cu_px", 1.0), ("yaw_deg", 180.0 / math.pi),
                                        ("lateral_m", 1.0)]):
-        def inv(sign):
+        def inv(sign, attr=attr, scale=scale):
             cam = replace(CAM, **{attr: getattr(CAM, attr) + sign * eps * scale})
             return invert(true_features(cam, rel, marker), mm)
         np.testing.assert_allclose((inv(1) - inv(-1)) / (2 * eps), J[:, j], atol=1e-6, err_msg=attr)
