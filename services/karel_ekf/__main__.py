@@ -7,10 +7,18 @@ Keys out: ``karel/pose`` (EKF), ``karel/pose/odometry`` and
           ``karel/pose/geometric`` (the baselines of docs/thesis.md §5, same
           streams), one per wheel sample (50 Hz), stamped with the sample's
           time; ``karel/ekf/status`` (counters) at 1 Hz.
-Order:    ticks and lines are processed in stamp order: a tick waits until the
-          frame at or after its stamp has been seen, at most ``max_wait_ms``
-          (the pose lags the wheels by about one camera period; a replay gives
-          the same estimates as the live run).
+Order:    ``ordering = "latency"`` (the default): a wheel sample is applied and
+          published at once (the pose lags the wheels by one sample, not by
+          the camera's latency); a frame's lines, which arrive the camera's
+          latency after their stamp, wait for the wheel sample at or after
+          that stamp (at most ``max_wait_ms``) and are applied at their stamp
+          by the filter's rollback (ekf.py): the filter's state after the same
+          inputs is an in-order run's, but the poses published before a late
+          frame arrived do not include it. ``ordering = "stamp"``: a wheel
+          sample also waits for the frame at or after its stamp, so every
+          published pose is a function of the streams alone (a replay
+          reproduces the run's poses bit for bit), at the price of a pose
+          that lags the wheels by the camera's latency plus the vision time.
 Failure:  a counter jump larger than ``max_step_rad`` (device reset, wrap
           misread) is dropped and counted; lines older than the history buffer
           are dropped and counted by the filter.
@@ -54,9 +62,9 @@ def main() -> None:
         status_due = svc.every(1.0)
         health = StatusPublisher(svc, bus, lambda: {"released_by_timeout": seq.released_by_timeout})
         last_counts: tuple[int, int] | None = None
-        # stamp order: a tick waits for the frame at or after it (or max_wait), so that
-        # a replay of the same streams gives the same estimates
-        seq = Sequencer(["ticks", "lines"], max_wait_ns=int(cfg.max_wait_ms * 1e6))
+        # lines wait for the tick at or after their stamp; with "stamp" ordering ticks wait for lines too
+        seq = Sequencer(["ticks", "lines"], gating=["ticks", "lines"] if cfg.ordering == "stamp" else ["ticks"],
+                        max_wait_ns=int(cfg.max_wait_ms * 1e6))
         for now in svc.loop(cfg.rate_hz):
             for m in ticks.messages():
                 seq.push("ticks", m.stamp_ns, m, now)

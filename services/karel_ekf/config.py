@@ -117,12 +117,17 @@ class EstimatorConfig:
     rate_hz: float = 100.0                  # how often the inboxes are drained
     baselines: bool = True                  # also run odometry-only and geometric correction
     max_step_rad: float = 2.0               # a larger encoder jump between samples is dropped
-    max_wait_ms: float = 300.0              # a tick waits at most this long for the camera's lines
+    max_wait_ms: float = 300.0              # an input waits at most this long for the other stream (see ordering)
+    # "latency": wheel samples are published at once, late lines applied by rollback; "stamp": wheel
+    # samples also wait for the frame after them (published poses reproducible, but camera-latency old)
+    ordering: Literal["latency", "stamp"] = "latency"
     filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
 
     def validate(self) -> None:
         if self.rate_hz <= 0 or self.max_step_rad <= 0 or self.max_wait_ms < 0:
             raise ValueError("rate_hz and max_step_rad must be positive, max_wait_ms >= 0")
+        if self.ordering not in ("latency", "stamp"):
+            raise ValueError(f"ordering must be 'latency' or 'stamp', got {self.ordering!r}")
         self.filter.validate()
 
 

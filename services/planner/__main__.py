@@ -17,7 +17,6 @@ import logging
 import math
 import time
 
-from services.planner.check import configuration_problems
 from services.planner.config import PlannerServiceConfig
 from services.planner.params import PlannerParams
 from services.planner.planner import InvalidRequest, Problem, plan
@@ -108,6 +107,10 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
 def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
     """The plan JSON for one request, from the first problem whose rules the start satisfies.
 
+    The starts are estimates: under each tier's rules a start that breaks one
+    moves to the nearest valid configuration at most ``start_snap_m`` away, a
+    heading rounded the other way if it is at most ``start_snap_deg`` off
+    (planner.nearest_valid), and the plan's ``start`` says where it went.
     Never raises for a bad request: an invalid start gets status "invalid request".
     """
     starts = {}
@@ -121,13 +124,6 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
             return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
     gx, gy, gth = body["humanoid_goal"]
     goal = Pose(gx, gy, math.degrees(gth))
-    for robot in ("humanoid", "karel"):
-        if body.get(f"{robot}_start") is None:        # an estimate, not a given pose
-            snapped = out_of_collision(problems[-1], robot, starts, cfg.start_snap_m)
-            if snapped is not None and snapped != starts[robot]:
-                log.info("%s's estimate %s is inside an obstacle or the border: planning from %s",
-                         robot, starts[robot], snapped)
-                starts[robot] = snapped
     deadline = time.monotonic() + cfg.max_seconds
     for i, problem in enumerate(problems):
         last = i + 1 == len(problems)
@@ -136,7 +132,8 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
         budget = max(0.1, (deadline - time.monotonic()) / (len(problems) - i))
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
-                          max_seconds=min(budget, max(0.1, deadline - time.monotonic())))
+                          max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
+                          start_slack_m=cfg.start_snap_m, start_slack_deg=cfg.start_snap_deg)
         except InvalidRequest as exc:
             log.warning("%s%s", exc, "" if last else "; trying looser rules")
             if last:
@@ -147,37 +144,6 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
         log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
     return result.to_json()
-
-
-def out_of_collision(problem: Problem, robot: str, starts: dict[str, Pose], max_m: float) -> Pose | None:
-    """The free pose nearest the robot's estimate, at most ``max_m`` away (1 cm steps); None if none.
-
-    A robot is never inside a wall or the other robot, but its estimate may be
-    (a few cm of localization error at a start against the border): the
-    estimate is moved to the nearest position where its footprint is free, by
-    one lattice step more than the problem's rules ask, keeping its heading.
-    An estimate already free is returned as it is.
-    """
-    # free by one lattice step more than needed, so that the start's snap to the lattice stays free
-    params = dataclasses.replace(problem.params, clearance_m=problem.params.clearance_m + problem.params.step_m)
-
-    def collides(pose: Pose) -> bool:
-        other = starts["karel" if robot == "humanoid" else "humanoid"]
-        h, k = (pose, other) if robot == "humanoid" else (other, pose)
-        return any((p.startswith(robot) and ("border" in p or "obstacle" in p)) or p.startswith("the robots overlap")
-                   for p in configuration_problems(problem.world, params, h, k))
-
-    est = starts[robot]
-    if not collides(est):
-        return est
-    n = int(max_m / 0.01)
-    offsets = sorted(((i * 0.01, j * 0.01) for i in range(-n, n + 1) for j in range(-n, n + 1)
-                      if math.hypot(i, j) <= n), key=lambda o: math.hypot(*o))
-    for dx, dy in offsets:
-        pose = Pose(est.x_m + dx, est.y_m + dy, est.theta_deg)
-        if not collides(pose):
-            return pose
-    return None
 
 
 if __name__ == "__main__":

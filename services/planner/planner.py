@@ -8,6 +8,7 @@ sets and heuristics, so that re-planning towards the same goal is cheap.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from array import array
 from dataclasses import dataclass
@@ -125,12 +126,17 @@ class Problem:
 
 def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goal: Pose,
          heuristic: Heuristic = "team", max_expansions: int | None = None,
-         max_seconds: float | None = None) -> PlanResult:
+         max_seconds: float | None = None, start_slack_m: float = 0.0, start_slack_deg: float = 0.0) -> PlanResult:
     """Plan the team from the start poses until the humanoid reaches ``humanoid_goal``.
 
     Poses are in the world frame W (metres, degrees). Start poses are snapped to
-    the nearest lattice pose. Raises InvalidRequest when a start pose is outside
-    the map or breaks a constraint; an infeasible or unreachable goal or an
+    the nearest lattice pose; when that configuration breaks a rule and
+    ``start_slack_m`` > 0 (start poses that are estimates, a few cm off), the
+    valid configuration nearest to it with each robot at most ``start_slack_m``
+    from its pose and its heading at most ``start_slack_deg`` off is the start
+    instead (:func:`nearest_valid`).
+    Raises InvalidRequest when a start pose is outside the map or no such start
+    exists; an infeasible or unreachable goal or an
     exhausted budget gives status "no path" with the reason. The budgets
     default to the parameters' max_expansions and max_seconds; the time
     budget counts the whole call (building the graph and the heuristics too).
@@ -147,7 +153,10 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
     h0, k0 = lat.snap(humanoid_start), lat.snap(karel_start)
     broken = graph.violations(h0, k0)
     if broken:
-        raise InvalidRequest("start invalid: " + "; ".join(broken))
+        near = nearest_valid(graph, humanoid_start, karel_start, start_slack_m, start_slack_deg)
+        if near is None:
+            raise InvalidRequest("start invalid: " + "; ".join(broken))
+        h0, k0 = near
     watch.lap("graph")
 
     outcome = None
@@ -184,6 +193,57 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
     return PlanResult("no path" if reason else "ok", reason, cost,
                       outcome.expansions if outcome else 0, watch.total(), lat.pose(h0), lat.pose(k0),
                       humanoid_goal, tuple(steps), heuristic, outcome.reopened if outcome else 0, watch.laps)
+
+
+def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,
+                  slack_deg: float = 0.0) -> tuple[int, int] | None:
+    """The valid configuration nearest to the two poses, each robot moved at most ``slack_m``, or None.
+
+    Each robot's heading is its nearest lattice heading, or, where no position
+    within the slack is valid with those, the other lattice heading beside its
+    pose's if that is at most ``slack_deg`` off (a heading between two lattice
+    headings is rounded the other way; the executor's alignment turns the
+    robot). Nearest: fewest headings rounded the other way, then the least sum
+    of the two squared displacements from the snapped positions (ties: the
+    humanoid moves less). An estimated start a few cm inside a wall, the other
+    robot or a visibility limit thus becomes a start the rules allow, no
+    farther off than the localization error it stands for.
+    """
+    lat = graph.lattice
+    r = int(math.floor(slack_m / lat.step_m + 1e-9))
+    offsets = sorted(((di, dj) for di in range(-r, r + 1) for dj in range(-r, r + 1) if di * di + dj * dj <= r * r),
+                     key=lambda o: o[0] * o[0] + o[1] * o[1])
+
+    def headings(pose: Pose) -> list[int]:
+        x = pose.theta_deg / lat.params.step_deg
+        near, other = round(x), (math.floor(x) if round(x) > x else math.ceil(x))
+        out = [near % lat.nt]
+        if other != near and abs(x - other) * lat.params.step_deg <= slack_deg + 1e-9:
+            out.append(other % lat.nt)
+        return out
+
+    def cells(pose: Pose, t: int, space) -> list[tuple[int, int]]:
+        i, j, _ = lat.decode(lat.snap(pose))
+        return [(di * di + dj * dj, lat.encode(i + di, j + dj, t)) for di, dj in offsets
+                if 0 <= i + di < lat.nx and 0 <= j + dj < lat.ny and space.free[i + di, j + dj]]
+
+    combos = sorted(((th, tk) for th in headings(humanoid) for tk in headings(karel)),
+                    key=lambda c: (c[0] != headings(humanoid)[0]) + (c[1] != headings(karel)[0]))
+    for th, tk in combos:
+        best = None
+        karel_cells = cells(karel, tk, graph.karel.space)
+        for dh, h2 in cells(humanoid, th, graph.humanoid.space):
+            if best is not None and dh >= best[0][0]:
+                break
+            for dk, k2 in karel_cells:             # nearest first: the first valid one is this h2's best
+                if best is not None and (dh + dk, dh) >= best[0]:
+                    break
+                if not graph.violations(h2, k2):
+                    best = ((dh + dk, dh), (h2, k2))
+                    break
+        if best is not None:
+            return best[1]
+    return None
 
 
 def plan_scenario(scenario: Scenario, problem: Problem | None = None, **options) -> PlanResult:

@@ -1,39 +1,62 @@
-"""The planner service moves an estimated start out of a wall: a robot is never inside one, its estimate may be."""
+"""The planner moves an estimated start that breaks a rule to the nearest valid one: a robot is never
+inside a wall or the other robot, its estimate may be."""
 
 from __future__ import annotations
 
 import math
 
-from services.planner.__main__ import out_of_collision
+import pytest
+
 from services.planner.check import configuration_problems
-from services.planner.planner import Problem
+from services.planner.planner import InvalidRequest, Problem, plan
 from services.planner.scenario import Pose, load_scenario
 
 SC = load_scenario("deploy/scenarios/scenario1.toml")
 PROBLEM = Problem(SC.world, SC.params)
 
 
-def test_an_estimate_across_the_border_moves_to_the_nearest_free_pose():
-    starts = {"humanoid": Pose(0.177, 0.433, 91.6), "karel": Pose(0.185, 0.127, 91.7)}   # seen in a run
-    assert any("karel crosses the map border" in p for p in
-               configuration_problems(SC.world, SC.params, starts["humanoid"], starts["karel"]))
-    snapped = out_of_collision(PROBLEM, "karel", starts, 0.10)
-    moved = math.hypot(snapped.x_m - 0.185, snapped.y_m - 0.127)
-    assert snapped.theta_deg == 91.7 and 0.04 <= moved <= 0.10    # out of the border and clear of the humanoid
-    assert not any(p.startswith("karel") or "overlap" in p for p in
-                   configuration_problems(SC.world, SC.params, starts["humanoid"], snapped))
+def _start(starts: dict[str, Pose], slack_m: float):
+    result = plan(PROBLEM, starts["humanoid"], starts["karel"], SC.humanoid_goal, max_seconds=10.0,
+                  start_slack_m=slack_m)
+    return result, result.humanoid_start, result.karel_start
 
 
-def test_estimates_of_two_robots_that_overlap_are_moved_apart():
-    starts = {"humanoid": Pose(0.2, 0.46, 90.0), "karel": Pose(0.2, 0.2, 90.0)}     # 0.26 m < 0.27 m of radii
-    assert any("overlap" in p for p in configuration_problems(SC.world, SC.params, starts["humanoid"], starts["karel"]))
-    snapped = out_of_collision(PROBLEM, "humanoid", starts, 0.10)
-    assert snapped is not None and math.hypot(snapped.x_m - 0.2, snapped.y_m - 0.46) <= 0.05
-    assert not any("overlap" in p for p in configuration_problems(SC.world, SC.params, snapped, starts["karel"]))
+@pytest.mark.parametrize("starts", [
+    {"humanoid": Pose(0.177, 0.433, 91.6), "karel": Pose(0.185, 0.127, 91.7)},   # Karel across the border
+    {"humanoid": Pose(0.2, 0.46, 90.0), "karel": Pose(0.2, 0.2, 90.0)},          # 0.26 m < 0.27 m of radii
+])
+def test_an_invalid_estimate_moves_to_the_nearest_valid_start_within_the_slack(starts):
+    assert configuration_problems(SC.world, SC.params, starts["humanoid"], starts["karel"])
+    with pytest.raises(InvalidRequest):
+        _start(starts, 0.0)
+    result, h, k = _start(starts, 0.04)
+    assert result.status == "ok"
+    assert configuration_problems(SC.world, SC.params, h, k) == []
+    moved = [math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) for a, b in ((h, starts["humanoid"]), (k, starts["karel"]))]
+    assert max(moved) <= 0.04 + 0.015                 # the slack, plus the snap to the 2 cm lattice
+    assert h.theta_deg == 90.0 and k.theta_deg == 90.0     # headings stay (snapped to 30°)
 
 
-def test_a_free_estimate_stays_and_one_deep_inside_a_wall_is_refused():
-    starts = {"humanoid": Pose(0.5, 0.8, 90.0), "karel": Pose(0.5, 0.45, 90.0)}
-    assert out_of_collision(PROBLEM, "karel", starts, 0.10) == starts["karel"]
+def test_a_valid_start_stays_and_one_far_off_is_refused():
+    good = {"humanoid": Pose(0.5, 0.8, 90.0), "karel": Pose(0.5, 0.44, 90.0)}
+    _, h, k = _start(good, 0.04)
+    assert (h.x_m, h.y_m, k.x_m, k.y_m) == pytest.approx((0.5, 0.8, 0.5, 0.44))
     inside = {"humanoid": Pose(0.2, 0.5, 90.0), "karel": Pose(2.3, 1.5, 90.0)}        # in the middle of O1
-    assert out_of_collision(PROBLEM, "karel", inside, 0.10) is None
+    with pytest.raises(InvalidRequest, match="karel collides"):
+        _start(inside, 0.04)
+
+
+def test_a_heading_between_two_lattice_headings_may_round_the_other_way_to_keep_the_marker_in_view():
+    # Karel at −30° watches the humanoid 0.43 m ahead; the humanoid's −78° rounds to −90° (ψ = −60°,
+    # beyond 45°); rounded the other way, 18° off, to −60° it gives ψ = −30°
+    ahead = math.radians(-30.0)
+    karel = Pose(1.0, 1.0, -30.0)
+    humanoid = Pose(1.0 + 0.44 * math.cos(ahead), 1.0 + 0.44 * math.sin(ahead), -78.0)
+    assert any("marker angle" in p for p in configuration_problems(
+        SC.world, SC.params, Pose(humanoid.x_m, humanoid.y_m, -90.0), karel))
+    with pytest.raises(InvalidRequest, match="marker angle"):
+        plan(PROBLEM, humanoid, karel, SC.humanoid_goal, max_seconds=5.0, start_slack_m=0.04, start_slack_deg=10.0)
+    result = plan(PROBLEM, humanoid, karel, SC.humanoid_goal, max_seconds=5.0, start_slack_m=0.04,
+                  start_slack_deg=20.0)
+    assert result.humanoid_start.theta_deg == -60.0 and result.karel_start.theta_deg == -30.0
+    assert configuration_problems(SC.world, SC.params, result.humanoid_start, result.karel_start) == []
