@@ -47,6 +47,7 @@ class ExecutorConfig:
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
     marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
     max_replans: int = 20                 # more re-plans than this -> failed
+    max_recoveries: int = 5               # start refused by the planner: Karel turns to see the humanoid, this often
     # goal (the final humanoid pose of the plan)
     goal_pos_m: float = 0.05
     goal_heading_deg: float = 15.0
@@ -85,8 +86,9 @@ class ExecutorConfig:
         if self.karel_max_correction_deg >= self.drift_heading_deg:
             raise ValueError("karel_max_correction_deg must be below drift_heading_deg, or steering back onto "
                              "a leg would itself count as drift")
-        if self.max_replans < 0:
-            raise ValueError(f"max_replans must be >= 0, got {self.max_replans}")
+        if self.max_replans < 0 or self.max_recoveries < 0:
+            raise ValueError(f"max_replans and max_recoveries must be >= 0, got {self.max_replans}, "
+                             f"{self.max_recoveries}")
 
     def replace(self, **changes) -> ExecutorConfig:
         """A validated copy with some fields changed."""

@@ -47,7 +47,7 @@ STOP = IrCommand.STOP
 @dataclass(frozen=True)
 class ReplanRequest:
     """Why and from where to plan again; poses are estimates with both robots stopped."""
-    reason: str          # "drift" | "marker_lost" | "goal_missed"
+    reason: str          # "drift" | "marker_lost" | "goal_missed" | "recovered"
     detail: str
     humanoid: Pose       # (x m, y m, theta rad)
     karel: Pose
@@ -78,6 +78,7 @@ class Executor:
         self._ir: IrCommand | None = None        # IR command being output
         self._ir_since: float | None = None      # when it last changed
         self.replans = 0
+        self.recoveries = 0
         self._clear()
         self.state = "idle"
 
@@ -99,11 +100,12 @@ class Executor:
         self._request_sent = False
         self._drift = (0.0, 0.0)
         self._seg_progress = 0.0
+        self._recovering = False
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
         self._clear()
-        self.replans = 0
+        self.replans = self.recoveries = 0
 
     def load(self, plan: dict[str, Any] | str, humanoid_start: Pose | None = None,
              karel_start: Pose | None = None) -> None:
@@ -138,12 +140,43 @@ class Executor:
         self.plan, self._steps = plan, list(steps)
         status = plan.get("status")
         if status is not None and str(status).lower() not in OK_PLAN_STATUSES:
+            if str(status).lower() == "invalid request" and self._start is not None and self._recover(*self._start):
+                return
             self._set_final("failed", "plan_failed", f"planner status {status!r}")
             return
         self.state = "running"
         log.info("executor: plan loaded (%d steps, was %s, %d re-plans so far)", len(steps), was, self.replans)
         if self._start is not None:
             self._build(*self._start)
+
+    def _recover(self, h: Pose, k: Pose) -> bool:
+        """Turn Karel in place to bring the humanoid back into view, then re-plan; False if that cannot help.
+
+        The planner refuses a start outside even its recovery rules (the team
+        drifted, typically the humanoid's heading after a turn the filter
+        misjudged). Karel alone can restore the view: turned to the circular
+        mean of the direction to the humanoid and the humanoid's heading, the
+        marker's bearing and angle ψ = θ_H − θ_R are both half their
+        difference. A one-step plan does that turn; at its end the executor
+        re-plans (reason "recovered"). At most ``max_recoveries`` per mission.
+        """
+        if self.recoveries >= self.cfg.max_recoveries:
+            return False
+        towards = math.atan2(h[1] - k[1], h[0] - k[0])
+        target = math.atan2(math.sin(towards) + math.sin(h[2]), math.cos(towards) + math.cos(h[2]))
+        turn = wrap_scalar(target - k[2])
+        if abs(turn) < math.radians(self.cfg.karel_heading_tol_deg):
+            return False
+        self.recoveries += 1
+        step = {"action": "karel_turn_left" if turn > 0 else "karel_turn_right",
+                "humanoid": pose_to_plan(h), "karel": pose_to_plan((k[0], k[1], target))}
+        self._steps, self._recovering = [step], True
+        self.plan = {"status": "ok", "steps": self._steps, "recovery": True}
+        self.state = "running"
+        log.warning("executor: the planner refused the start; recovery %d: Karel turns %.0f° to see the humanoid",
+                    self.recoveries, math.degrees(turn))
+        self._build(h, k)
+        return True
 
     def _build(self, h0: Pose, k0: Pose) -> None:
         self.segments = build_segments(self._steps, h0, k0)
@@ -282,6 +315,10 @@ class Executor:
     def _end_segment(self, now: float, h: Pose, k: Pose) -> None:
         seg = self.segments[self.index]
         self._seg_progress = 1.0
+        if self.index == len(self.segments) - 1 and self._recovering:
+            self._phase = ""
+            self._trigger(now, "recovered", "Karel turned to see the humanoid")
+            return
         if self.index == len(self.segments) - 1:
             goal = seg.end_humanoid
             d = math.hypot(h[0] - goal[0], h[1] - goal[1])

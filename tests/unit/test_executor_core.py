@@ -126,3 +126,20 @@ def test_load_resets_the_marker_timer_and_keeps_the_ir_gap():
     assert ex.update(t_stop + 0.1, H0, K0, False).ir == "stop"      # forward waits for the gap
     assert ex.update(t_stop + 0.25, H0, K0, False).ir == "forward"
     assert ex.state == "running"               # the marker timer restarted at the load
+
+
+def test_a_refused_start_turns_karel_to_see_the_humanoid_then_replans():
+    """ψ = θ_H − θ_R = 80°: the planner refuses the start; Karel turns to the mean of the direction to the
+    humanoid (0°) and its heading (80°), i.e. 40°, and asks for a plan again."""
+    cfg = ExecutorConfig(max_recoveries=1)
+    ex = Executor(cfg, Models())
+    h, k = (2.0, 1.5, math.radians(80.0)), (1.6, 1.5, 0.0)
+    ex.load({"status": "invalid request", "reason": "start invalid: marker angle"}, humanoid_start=h, karel_start=k)
+    assert ex.state == "running" and ex.recoveries == 1
+    cmd = ex.update(0.0, h, k, True)
+    assert cmd.wheels[0] > 0 > cmd.wheels[1]                      # turning left in place (right wheel forward)
+    log = feed(ex, 0.05, 1.0, h=h, k=(1.6, 1.5, math.radians(40.0)))
+    req = [c.replan for _, c in log if c.replan is not None]
+    assert len(req) == 1 and req[0].reason == "recovered"
+    ex.load({"status": "invalid request"}, humanoid_start=h, karel_start=k)    # the one recovery is spent
+    assert ex.state == "failed" and ex.reason == "plan_failed"
