@@ -18,7 +18,12 @@ Rules (docs/protocols.md §1.5):
   refresh it: IR is never acknowledged by the toy, and a lost code would
   otherwise leave it in its previous gait for good. With ``refresh_s`` > 0
   the current code goes out again ``refresh_s`` after it was last sent (the
-  toy treats a repeated walk/turn/stop code as the same command).
+  toy treats a repeated walk/turn/stop code as the same command). With
+  ``repeats`` > 0 a new code also goes out again that many times, each
+  ``min_gap_s`` after the previous one, unless a new command supersedes it
+  (which is then sent at once, the gap allowing): a code lost with
+  probability p stays lost with p^(1 + repeats), and a lost ``stop`` costs a
+  gap instead of a refresh period of walking on.
   Commands replaced before they could be sent count as ``dropped`` (only the
   latest matters).
 - Staleness: when no ``command()`` came within ``stale_s``, the desired
@@ -79,6 +84,7 @@ class IrCommander:
         *,
         stop_at_start: bool = True,
         refresh_s: float = 0.0,
+        repeats: int = 0,
     ):
         if min_gap_s < 0:
             raise ValueError(f"min_gap_s must be >= 0, got {min_gap_s}")
@@ -90,6 +96,10 @@ class IrCommander:
         if refresh_s < 0:
             raise ValueError(f"refresh_s must be >= 0, got {refresh_s}")
         self.refresh_s = float(refresh_s)
+        if repeats < 0:
+            raise ValueError(f"repeats must be >= 0, got {repeats}")
+        self.repeats = int(repeats)
+        self._repeats_left = 0
         self._clock = clock
         self.stats = CommanderStats()
         self._lock = threading.Lock()
@@ -131,11 +141,14 @@ class IrCommander:
             cmd = self._desired
             refresh = (self.refresh_s > 0 and self._last_attempt is not None
                        and now - self._last_attempt >= self.refresh_s)
-            if cmd is None or (cmd == self._last_sent and not refresh):
+            repeat = cmd == self._last_sent and self._repeats_left > 0
+            if cmd is None or (cmd == self._last_sent and not refresh and not repeat):
                 return None
             if self._last_attempt is not None and now - self._last_attempt < self.min_gap_s:
                 return None
             self._last_attempt = now
+            self._repeats_left = self._repeats_left - 1 if repeat else (self.repeats if cmd != self._last_sent
+                                                                        else self._repeats_left)
         ok = self._send(cmd)
         with self._lock:
             if ok:

@@ -28,6 +28,7 @@ class IrConfig:
     rate_hz: float = 50.0              # how often the service ticks the commander
     stop_at_start: bool = True         # send stop on the first tick
     refresh_ms: float = 1000.0         # re-send the current code this often (IR is unacknowledged); 0: never
+    repeats: int = 0                   # send each new code this many more times, min_gap_ms apart (lost codes)
     # hardware backend: the serial IR transmitter (docs/protocols.md §1)
     port: str = "/dev/ttyACM0"         # device path or pyserial URL (socket://, rfc2217://)
     baud: int = 115200
@@ -45,6 +46,8 @@ class IrConfig:
                              "or a stale stop could wait longer than the staleness itself")
         if self.refresh_ms < 0 or 0 < self.refresh_ms < self.min_gap_ms:
             raise ValueError(f"refresh_ms must be 0 (never) or at least min_gap_ms, got {self.refresh_ms}")
+        if not 0 <= self.repeats <= 5:
+            raise ValueError(f"repeats must be in 0..5, got {self.repeats}")
         if not 0 < self.rate_hz <= 1000:
             raise ValueError(f"rate_hz must be in (0, 1000], got {self.rate_hz}")
         if 1000.0 / self.rate_hz > self.stale_ms / 2:
@@ -82,7 +85,7 @@ class IrConfig:
     def commander_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``IrCommander(transmitter, **kwargs)``."""
         return {"min_gap_s": self.min_gap_s, "stale_s": self.stale_s, "stop_at_start": self.stop_at_start,
-                "refresh_s": self.refresh_ms / 1000.0}
+                "refresh_s": self.refresh_ms / 1000.0, "repeats": self.repeats}
 
 
 CONFIG = IrConfig

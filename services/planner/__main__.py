@@ -105,12 +105,15 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
 
 
 def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
-    """The plan JSON for one request, from the first problem whose rules the start satisfies.
+    """The plan JSON for one request, from the first tier whose rules the start satisfies.
 
-    The starts are estimates: under each tier's rules a start that breaks one
-    moves to the nearest valid configuration at most ``start_snap_m`` away, a
+    The starts are estimates, a few cm off. When the start breaks the rules of
+    every tier, the scenario's rules and then the recovery tier are tried once
+    more from the nearest valid configuration at most ``start_snap_m`` away, a
     heading rounded the other way if it is at most ``start_snap_deg`` off
-    (planner.nearest_valid), and the plan's ``start`` says where it went.
+    (planner.nearest_valid); the plan's ``start`` says where it went. (A tier
+    with margins never moves the start: its plan would begin farther off the
+    estimate than the executor's drift tolerance allows.)
     Never raises for a bad request: an invalid start gets status "invalid request".
     """
     starts = {}
@@ -124,24 +127,30 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
             return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
     gx, gy, gth = body["humanoid_goal"]
     goal = Pose(gx, gy, math.degrees(gth))
+    attempts = [(i, p, 0.0, 0.0) for i, p in enumerate(problems)]
+    if cfg.start_snap_m > 0 or cfg.start_snap_deg > 0:
+        attempts += [(i, p, cfg.start_snap_m, cfg.start_snap_deg) for i, p in enumerate(problems) if i >= 2]
     deadline = time.monotonic() + cfg.max_seconds
-    for i, problem in enumerate(problems):
-        last = i + 1 == len(problems)
-        # the time left is shared by the tiers still to try, so that a search that cannot end under
+    result, refused = None, ""
+    for n, (i, problem, slack_m, slack_deg) in enumerate(attempts):
+        last = n + 1 == len(attempts)
+        # the time left is shared by the attempts still to make, so that a search that cannot end under
         # strict rules (a start hemmed in by the margins) leaves time for the looser ones
-        budget = max(0.1, (deadline - time.monotonic()) / (len(problems) - i))
+        budget = max(0.1, (deadline - time.monotonic()) / (len(attempts) - n))
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
                           max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
-                          start_slack_m=cfg.start_snap_m, start_slack_deg=cfg.start_snap_deg)
+                          start_slack_m=slack_m, start_slack_deg=slack_deg)
         except InvalidRequest as exc:
-            log.warning("%s%s", exc, "" if last else "; trying looser rules")
-            if last:
-                return {"status": "invalid request", "reason": str(exc)}
+            refused = str(exc)
+            log.warning("tier %d%s: %s%s", i + 1, " from a moved start" if slack_m or slack_deg else "", exc,
+                        "" if last else "; trying looser rules")
             continue
-        if result.status == "ok" or last:
+        if result.status == "ok":
             break
         log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
+    if result is None:
+        return {"status": "invalid request", "reason": refused}
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
     return result.to_json()
 

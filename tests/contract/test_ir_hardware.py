@@ -310,9 +310,28 @@ def test_ir_config_validates():
     cfg = from_dict(IrConfig, {"backend": "hardware", "port": "socket://127.0.0.1:9", "min_gap_ms": 150},
                     "deploy/x.toml: services.ir")
     assert cfg.min_gap_s == 0.15 and cfg.transmitter_kwargs()["min_gap_s"] == 0.15
-    assert cfg.commander_kwargs() == {"min_gap_s": 0.15, "stale_s": 0.5, "stop_at_start": True, "refresh_s": 1.0}
+    assert cfg.commander_kwargs() == {"min_gap_s": 0.15, "stale_s": 0.5, "stop_at_start": True, "refresh_s": 1.0,
+                                       "repeats": 0}
     for bad in ({"min_gap_ms": -1}, {"stale_ms": 0}, {"min_gap_ms": 600}, {"baud": 1234},
                 {"backend": "hardware", "port": " "}, {"rate_hz": 2}, {"backend": "usb"},
                 {"retries": 9}, {"gap_ms": 1}, {"refresh_ms": 50.0}, {"refresh_ms": -1.0}):
         with pytest.raises(ConfigError, match="services.ir"):
             from_dict(IrConfig, bad, "deploy/x.toml: services.ir")
+
+
+def test_commander_repeats_a_new_code_once_unless_a_newer_command_supersedes_it():
+    tx = FakeTx()
+    c = IrCommander(tx, min_gap_s=0.2, stale_s=0.5, clock=lambda: 0.0, repeats=1)
+    assert c.tick(0.0) is IrCommand.STOP
+    assert c.tick(0.1) is None and c.tick(0.2) is IrCommand.STOP       # the start's stop, once more
+    assert c.tick(0.5) is None                                          # and no more
+    c.command("turn_left", now=0.5)
+    assert c.tick(0.5) is IrCommand.TURN_LEFT
+    c.command("stop", now=0.6)                       # supersedes the repeat of turn_left
+    assert c.tick(0.6) is None and c.tick(0.75) is IrCommand.STOP
+    for t in (0.8, 1.0, 1.25):
+        c.command("stop", now=t)
+        assert c.tick(t) is (IrCommand.STOP if t == 1.0 else None)     # the stop's one repeat
+    assert tx.codes == [0x8E, 0x8E, 0x88, 0x8E, 0x8E]
+    with pytest.raises(ValueError):
+        IrCommander(tx, repeats=-1)
