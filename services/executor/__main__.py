@@ -45,6 +45,7 @@ def main() -> None:
         pub_status = bus.publisher(k.executor_status, "status", "executor")
         status_due = svc.every(1.0 / cfg.status_hz)
         hum = karel = None
+        hum_stamp = 0
         marker_visible, last_state, next_request = False, None, 0.0
         t0 = time.monotonic()
 
@@ -63,7 +64,7 @@ def main() -> None:
         for now in svc.loop(cfg.control.rate_hz):
             t = time.monotonic() - t0
             if (msg := hum_in.latest()) is not None:
-                hum = msg["pose"]
+                hum, hum_stamp = msg["pose"], msg.stamp_ns
             if (msg := karel_in.latest()) is not None:
                 karel = msg["pose"]
             if (msg := kf_status.latest()) is not None:
@@ -74,7 +75,8 @@ def main() -> None:
                 next_request = t + cfg.plan_timeout_s
                 request_plan(hum, karel)
                 continue
-            cmds = ex.update(t, tuple(hum), tuple(karel), marker_visible)
+            age = min(1.0, max(0.0, (time.time_ns() - hum_stamp) * 1e-9))     # stamps are host time
+            cmds = ex.update(t, tuple(hum), tuple(karel), marker_visible, humanoid_age_s=age)
             if cmds.ir is not None:
                 pub_ir.put({"command": cmds.ir}, now)
             pub_wheels.put({"right_radps": cmds.wheels[0], "left_radps": cmds.wheels[1]}, now)

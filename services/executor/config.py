@@ -24,7 +24,8 @@ class ExecutorConfig:
     min_gap_s: float = 0.25               # least time between two different IR codes (transmitter)
     ir_stale_s: float = 0.5               # the IR driver stops the toy when commands are older than this
     humanoid_settle_s: float = 0.3        # after stop: wait before the next code / the end-of-segment check
-    humanoid_stop_lead_s: float = 0.025   # stop this early (remaining <= speed * lead) for the IR latency
+    humanoid_stop_lead_s: float = 0.025   # stop this early (remaining <= speed * (lead + the estimate's age)):
+                                          # the IR latency and the toy's stop delay
     time_margin: float = 1.5              # time limit = margin * amount / nominal speed + extra
     time_extra_s: float = 0.5
     align_tol_deg: float = 6.0            # before a walk: turn first when the heading is off by more

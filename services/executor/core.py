@@ -79,6 +79,7 @@ class Executor:
         self._ir_since: float | None = None      # when it last changed
         self.replans = 0
         self.recoveries = 0
+        self._hum_age = 0.0
         self._clear()
         self.state = "idle"
 
@@ -188,9 +189,16 @@ class Executor:
 
     # -- the cycle ----------------------------------------------------------------------
 
-    def update(self, now_s: float, humanoid_est: Pose, karel_est: Pose, marker_visible: bool) -> Commands:
-        """One control cycle; call at ``rate_hz`` with the latest estimates (radians)."""
+    def update(self, now_s: float, humanoid_est: Pose, karel_est: Pose, marker_visible: bool,
+               humanoid_age_s: float = 0.0) -> Commands:
+        """One control cycle; call at ``rate_hz`` with the latest estimates (radians).
+
+        ``humanoid_age_s``: how old the humanoid's estimate is (now minus its
+        stamp: the camera's latency and the vision time); a walk or turn stops
+        that much earlier, since the toy moved on meanwhile.
+        """
         now = float(now_s)
+        self._hum_age = float(humanoid_age_s)
         h = tuple(float(v) for v in humanoid_est)
         k = tuple(float(v) for v in karel_est)
         if marker_visible or self._marker_seen is None:
@@ -263,6 +271,7 @@ class Executor:
                      seg.move, seg.amount if not seg.is_turn else math.degrees(seg.amount),
                      "°" if seg.is_turn else "m", "+".join(mo.kind for mo in self._motions))
         mo = self._motions[0]
+        mo.set_pose_age(self._hum_age)
         mo.track(h)
         self._seg_progress = mo.progress(h) if mo.kind != "align" else 0.0
         if self._phase == "go":

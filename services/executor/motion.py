@@ -4,7 +4,7 @@
   the planned start → end line) and along a turn (heading change accumulated
   cycle by cycle from wrapped differences, so turns beyond 180° work).
 - :class:`HumanoidMotion`: one IR command held until the estimate shows it
-  done (remaining ≤ speed × stop lead) or its time limit
+  done (remaining ≤ speed × (stop lead + the estimate's age)) or its time limit
   ``time_margin · amount / nominal speed + time_extra_s`` passes.
 - :class:`KarelLeg`: P control of Karel toward a segment's end, clamped
   speeds; straight legs steer back onto the line (a lateral term), turns in
@@ -95,16 +95,20 @@ class HumanoidMotion:
         self.line, self.turn = line, None
         if kind == "walk":
             self.command = command
-            self.lead = h.walk_speed_mps * cfg.humanoid_stop_lead_s
             size, rate = line.length, h.walk_speed_mps
         else:
             self.turn = Turn(target, nominal, pose[2])
             self.command = IrCommand.TURN_LEFT if self.turn.needed > 0 else IrCommand.TURN_RIGHT
-            self.lead = h.turn_rate_radps * cfg.humanoid_stop_lead_s
             size, rate = abs(self.turn.needed), h.turn_rate_radps
+        self.rate, self.stop_lead_s = rate, cfg.humanoid_stop_lead_s
+        self.lead = rate * cfg.humanoid_stop_lead_s
         self.time_limit_s = cfg.time_margin * size / rate + cfg.time_extra_s
         self.active_since: float | None = None
         self.timed_out = False
+
+    def set_pose_age(self, age_s: float) -> None:
+        """Stop earlier by what the toy moves while its estimate is ``age_s`` old: lead = rate·(stop lead + age)."""
+        self.lead = self.rate * (self.stop_lead_s + max(0.0, age_s))
 
     def track(self, pose: Pose) -> None:
         if self.turn is not None:

@@ -143,3 +143,15 @@ def test_a_refused_start_turns_karel_to_see_the_humanoid_then_replans():
     assert len(req) == 1 and req[0].reason == "recovered"
     ex.load({"status": "invalid request"}, humanoid_start=h, karel_start=k)    # the one recovery is spent
     assert ex.state == "failed" and ex.reason == "plan_failed"
+
+
+def test_an_old_humanoid_estimate_stops_the_walk_earlier_by_what_the_toy_walked_meanwhile():
+    """Remaining ≤ v·(stop lead + age): 4.2 cm before the end with a 0.5 s old estimate, 2 mm without."""
+    at = (2.06, 1.5, 0.0)                                  # 4 cm before the end of a 0.10 m walk
+    irs = {}
+    for age in (0.0, 0.5):
+        ex = Executor(ExecutorConfig(), Models())
+        ex.load(walk_plan(5))
+        ex.update(0.0, H0, K0, True, humanoid_age_s=age)
+        irs[age] = ex.update(0.3, at, K0, True, humanoid_age_s=age).ir
+    assert irs == {0.0: "forward", 0.5: "stop"}
