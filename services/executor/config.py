@@ -48,7 +48,9 @@ class ExecutorConfig:
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
     marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
     max_replans: int = 20                 # more re-plans than this -> failed
-    max_recoveries: int = 5               # start refused by the planner: Karel turns to see the humanoid, this often
+    max_recoveries: int = 5               # start refused by the planner: Karel moves to see the humanoid, this often
+    recovery_distance_m: float = 0.40     # ... to this camera–marker distance (the thesis's band is 0.2-0.6 m)
+    recovery_distance_tol_m: float = 0.15  # ... when it is more than this off it (else Karel only turns)
     # goal (the final humanoid pose of the plan)
     goal_pos_m: float = 0.05
     goal_heading_deg: float = 15.0
@@ -58,7 +60,7 @@ class ExecutorConfig:
                     "karel_speed_mps", "karel_min_speed_mps", "karel_turn_rate_radps",
                     "karel_min_turn_rate_radps", "karel_kp_dist_per_s", "karel_kp_heading_per_s",
                     "karel_pos_tol_m", "karel_heading_tol_deg", "karel_max_correction_deg",
-                    "drift_pos_m", "drift_heading_deg",
+                    "drift_pos_m", "drift_heading_deg", "recovery_distance_m", "recovery_distance_tol_m",
                     "marker_timeout_s", "goal_pos_m", "goal_heading_deg")
         for name in positive:
             if not getattr(self, name) > 0:

@@ -151,31 +151,53 @@ class Executor:
             self._build(*self._start)
 
     def _recover(self, h: Pose, k: Pose) -> bool:
-        """Turn Karel in place to bring the humanoid back into view, then re-plan; False if that cannot help.
+        """Bring the humanoid back into Karel's view, then re-plan; False if that cannot help.
 
         The planner refuses a start outside even its recovery rules (the team
-        drifted, typically the humanoid's heading after a turn the filter
-        misjudged). Karel alone can restore the view: turned to the circular
-        mean of the direction to the humanoid and the humanoid's heading, the
-        marker's bearing and angle ψ = θ_H − θ_R are both half their
-        difference. A one-step plan does that turn; at its end the executor
-        re-plans (reason "recovered"). At most ``max_recoveries`` per mission.
+        drifted: typically the humanoid's heading after a turn the filter
+        misjudged, or a walk that ended far from Karel). Karel alone can
+        restore the view: it turns to face the humanoid, drives until the
+        camera is ``recovery_distance_m`` from the marker (when it is more
+        than ``recovery_distance_tol_m`` off that), and turns to the circular
+        mean of the direction to the humanoid and the humanoid's heading, so
+        that the marker's bearing and the angle ψ = θ_H − θ_R are both half
+        their difference. A plan of those Karel steps runs; at its end the
+        executor re-plans (reason "recovered"). At most ``max_recoveries``
+        per mission.
         """
-        if self.recoveries >= self.cfg.max_recoveries:
+        c = self.cfg
+        if self.recoveries >= c.max_recoveries:
             return False
         towards = math.atan2(h[1] - k[1], h[0] - k[0])
         target = math.atan2(math.sin(towards) + math.sin(h[2]), math.cos(towards) + math.cos(h[2]))
-        turn = wrap_scalar(target - k[2])
-        if abs(turn) < math.radians(self.cfg.karel_heading_tol_deg):
+        drive = math.hypot(h[0] - k[0], h[1] - k[1]) - self.models.camera.offset_m - c.recovery_distance_m
+        if abs(drive) <= c.recovery_distance_tol_m:
+            drive = 0.0
+        tol = math.radians(c.karel_heading_tol_deg)
+        steps, pose = [], k
+
+        def turn_to(heading: float) -> None:
+            nonlocal pose
+            turn = wrap_scalar(heading - pose[2])
+            if abs(turn) >= tol:
+                pose = (pose[0], pose[1], heading)
+                steps.append({"action": "karel_turn_left" if turn > 0 else "karel_turn_right",
+                              "humanoid": pose_to_plan(h), "karel": pose_to_plan(pose)})
+
+        if drive:
+            turn_to(towards)
+            pose = (pose[0] + drive * math.cos(towards), pose[1] + drive * math.sin(towards), towards)
+            steps.append({"action": "karel_forward" if drive > 0 else "karel_backward",
+                          "humanoid": pose_to_plan(h), "karel": pose_to_plan(pose)})
+        turn_to(target)
+        if not steps:
             return False
         self.recoveries += 1
-        step = {"action": "karel_turn_left" if turn > 0 else "karel_turn_right",
-                "humanoid": pose_to_plan(h), "karel": pose_to_plan((k[0], k[1], target))}
-        self._steps, self._recovering = [step], True
+        self._steps, self._recovering = steps, True
         self.plan = {"status": "ok", "steps": self._steps, "recovery": True}
         self.state = "running"
-        log.warning("executor: the planner refused the start; recovery %d: Karel turns %.0f° to see the humanoid",
-                    self.recoveries, math.degrees(turn))
+        log.warning("executor: the planner refused the start; recovery %d: Karel %s to see the humanoid",
+                    self.recoveries, ", ".join(st["action"][6:] for st in steps))
         self._build(h, k)
         return True
 
@@ -326,7 +348,7 @@ class Executor:
         self._seg_progress = 1.0
         if self.index == len(self.segments) - 1 and self._recovering:
             self._phase = ""
-            self._trigger(now, "recovered", "Karel turned to see the humanoid")
+            self._trigger(now, "recovered", "Karel moved to see the humanoid")
             return
         if self.index == len(self.segments) - 1:
             goal = seg.end_humanoid

@@ -155,3 +155,15 @@ def test_an_old_humanoid_estimate_stops_the_walk_earlier_by_what_the_toy_walked_
         ex.update(0.0, H0, K0, True, humanoid_age_s=age)
         irs[age] = ex.update(0.3, at, K0, True, humanoid_age_s=age).ir
     assert irs == {0.0: "forward", 0.5: "stop"}
+
+
+def test_a_refused_start_far_from_karel_drives_karel_closer_facing_the_humanoid():
+    """The humanoid 1 m ahead and 30° to the left: Karel turns to face it, drives to 0.40 m camera-marker
+    distance, then turns to the mean of that direction and the humanoid's heading (90°)."""
+    ex = Executor(ExecutorConfig(), Models())
+    h = (1.0 + math.cos(math.radians(30.0)), 1.0 + math.sin(math.radians(30.0)), math.radians(90.0))
+    ex.load({"status": "invalid request"}, humanoid_start=h, karel_start=(1.0, 1.0, 0.0))
+    assert [(s.robot, s.move) for s in ex.segments] == [("karel", "turn_left"), ("karel", "forward"),
+                                                        ("karel", "turn_left")]
+    assert ex.segments[1].amount == pytest.approx(1.0 - Models().camera.offset_m - 0.40)
+    assert math.degrees(ex.segments[2].end_karel[2]) == pytest.approx(60.0)
