@@ -1,7 +1,9 @@
 """Wiring of the executor; see docs/executor.md.
 
 Keys in:  ``humanoid/pose``, ``karel/pose`` (estimates), ``humanoid/kf/status``
-          (marker lost or not).
+          (marker lost or not). The humanoid's estimate is as old as its
+          frame (now minus its stamp, both host time): that age goes to the
+          controller, which stops a move that much earlier.
 Keys out: ``humanoid/ir/cmd`` and ``karel/wheels/cmd`` at ``control.rate_hz``
           (20 Hz), ``executor/status`` (state, segment, progress, re-plans,
           reason) at ``status_hz`` and on every change of state.
