@@ -32,3 +32,14 @@ def test_a_sparse_stream_waits_for_the_gating_streams_but_never_gates():
     assert [e[2] for e in seq.pop_ready(now_ns=1)] == ["m"]        # c and k wait for a marker past them
     seq.push("marker", 110, "m2", now_ns=2)
     assert [e[2] for e in seq.pop_ready(now_ns=3)] == ["c", "k"]   # m2 waits for Karel's pose at 110
+
+
+def test_a_stream_that_gates_only_itself_flows_at_once_while_the_other_waits_for_it():
+    """karel_ekf's "latency" ordering: ticks go at once; a frame's lines wait for the tick after them."""
+    seq = Sequencer(["ticks", "lines"], gating=["ticks"], max_wait_ns=10**9)
+    seq.push("lines", 150, "L", 0)
+    assert seq.pop_ready(0) == []                               # no tick at or after 150 yet
+    seq.push("ticks", 100, "T1", 0)
+    assert seq.pop_ready(0) == [(100, "ticks", "T1")]            # a tick never waits for lines
+    seq.push("ticks", 200, "T2", 0)
+    assert seq.pop_ready(0) == [(150, "lines", "L"), (200, "ticks", "T2")]
