@@ -23,6 +23,7 @@ from typing import Any
 
 from services.executor.config import ExecutorConfig
 from services.executor.motion import HumanoidMotion, KarelLeg, Line, clamp
+from services.executor.recovery import recovery_steps
 from services.executor.segments import (
     Pose,
     Segment,
@@ -151,45 +152,14 @@ class Executor:
             self._build(*self._start)
 
     def _recover(self, h: Pose, k: Pose) -> bool:
-        """Bring the humanoid back into Karel's view, then re-plan; False if that cannot help.
+        """Run Karel's recovery moves (recovery.py), then re-plan; False if none helps or none is left.
 
-        The planner refuses a start outside even its recovery rules (the team
-        drifted: typically the humanoid's heading after a turn the filter
-        misjudged, or a walk that ended far from Karel). Karel alone can
-        restore the view: it turns to face the humanoid, drives until the
-        camera is ``recovery_distance_m`` from the marker (when it is more
-        than ``recovery_distance_tol_m`` off that), and turns to the circular
-        mean of the direction to the humanoid and the humanoid's heading, so
-        that the marker's bearing and the angle ψ = θ_H − θ_R are both half
-        their difference. A plan of those Karel steps runs; at its end the
-        executor re-plans (reason "recovered"). At most ``max_recoveries``
-        per mission.
+        At the recovery plan's end the executor re-plans (reason "recovered").
+        At most ``max_recoveries`` per mission.
         """
-        c = self.cfg
-        if self.recoveries >= c.max_recoveries:
+        if self.recoveries >= self.cfg.max_recoveries:
             return False
-        towards = math.atan2(h[1] - k[1], h[0] - k[0])
-        target = math.atan2(math.sin(towards) + math.sin(h[2]), math.cos(towards) + math.cos(h[2]))
-        drive = math.hypot(h[0] - k[0], h[1] - k[1]) - self.models.camera.offset_m - c.recovery_distance_m
-        if abs(drive) <= c.recovery_distance_tol_m:
-            drive = 0.0
-        tol = math.radians(c.karel_heading_tol_deg)
-        steps, pose = [], k
-
-        def turn_to(heading: float) -> None:
-            nonlocal pose
-            turn = wrap_scalar(heading - pose[2])
-            if abs(turn) >= tol:
-                pose = (pose[0], pose[1], heading)
-                steps.append({"action": "karel_turn_left" if turn > 0 else "karel_turn_right",
-                              "humanoid": pose_to_plan(h), "karel": pose_to_plan(pose)})
-
-        if drive:
-            turn_to(towards)
-            pose = (pose[0] + drive * math.cos(towards), pose[1] + drive * math.sin(towards), towards)
-            steps.append({"action": "karel_forward" if drive > 0 else "karel_backward",
-                          "humanoid": pose_to_plan(h), "karel": pose_to_plan(pose)})
-        turn_to(target)
+        steps = recovery_steps(h, k, self.cfg, self.models.camera.offset_m)
         if not steps:
             return False
         self.recoveries += 1

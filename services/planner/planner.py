@@ -227,8 +227,9 @@ def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,
         return [(di * di + dj * dj, lat.encode(i + di, j + dj, t)) for di, dj in offsets
                 if 0 <= i + di < lat.nx and 0 <= j + dj < lat.ny and space.free[i + di, j + dj]]
 
-    combos = sorted(((th, tk) for th in headings(humanoid) for tk in headings(karel)),
-                    key=lambda c: (c[0] != headings(humanoid)[0]) + (c[1] != headings(karel)[0]))
+    h_headings, k_headings = headings(humanoid), headings(karel)
+    combos = sorted(((th, tk) for th in h_headings for tk in k_headings),
+                    key=lambda c: (c[0] != h_headings[0]) + (c[1] != k_headings[0]))
     for th, tk in combos:
         best = None
         karel_cells = cells(karel, tk, graph.karel.space)
