@@ -147,8 +147,10 @@ class IrCommander:
             if self._last_attempt is not None and now - self._last_attempt < self.min_gap_s:
                 return None
             self._last_attempt = now
-            self._repeats_left = self._repeats_left - 1 if repeat else (self.repeats if cmd != self._last_sent
-                                                                        else self._repeats_left)
+            if repeat:
+                self._repeats_left -= 1
+            elif cmd != self._last_sent:           # a new code: its repeats follow (a refresh has none)
+                self._repeats_left = self.repeats
         ok = self._send(cmd)
         with self._lock:
             if ok:
