@@ -50,7 +50,9 @@ class ExecutorConfig:
     max_replans: int = 20                 # more re-plans than this -> failed
     max_recoveries: int = 5               # start refused by the planner: Karel moves to see the humanoid, this often
     recovery_distance_m: float = 0.40     # ... to this camera–marker distance (the thesis's band is 0.2-0.6 m)
-    recovery_distance_tol_m: float = 0.15  # ... when it is more than this off it (else Karel only turns)
+    recovery_distance_tol_m: float = 0.20  # ... when it is more than this off it, i.e. outside the thesis's band
+                                           # (else Karel only turns: a drive of a start refused for another reason
+                                           # may hit the border)
     # goal (the final humanoid pose of the plan)
     goal_pos_m: float = 0.05
     goal_heading_deg: float = 15.0
