@@ -47,7 +47,8 @@ class ExecutorConfig:
     drift_heading_deg: float = 15.0       # either robot's heading this far off -> replan
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
     marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
-    max_replans: int = 20                 # more re-plans than this -> failed
+    max_replans: int = 20                 # more re-plans than this in a row without progress -> failed
+    progress_frac: float = 0.02           # progress: a plan whose cost is this fraction below the best so far
     max_recoveries: int = 5               # start refused by the planner: Karel moves to see the humanoid, this often
     recovery_distance_m: float = 0.40     # ... to this camera–marker distance (the thesis's band is 0.2-0.6 m)
     recovery_distance_tol_m: float = 0.20  # ... when it is more than this off it, i.e. outside the thesis's band
@@ -91,6 +92,8 @@ class ExecutorConfig:
         if self.karel_max_correction_deg >= self.drift_heading_deg:
             raise ValueError("karel_max_correction_deg must be below drift_heading_deg, or steering back onto "
                              "a leg would itself count as drift")
+        if not 0.0 <= self.progress_frac < 1.0:
+            raise ValueError(f"progress_frac must be in [0, 1), got {self.progress_frac}")
         if self.max_replans < 0 or self.max_recoveries < 0:
             raise ValueError(f"max_replans and max_recoveries must be >= 0, got {self.max_replans}, "
                              f"{self.max_recoveries}")

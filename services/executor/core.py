@@ -79,6 +79,8 @@ class Executor:
         self._ir: IrCommand | None = None        # IR command being output
         self._ir_since: float | None = None      # when it last changed
         self.replans = 0
+        self.stalled = 0                         # re-plans since the plan's cost last fell (see max_replans)
+        self._best_cost: float | None = None
         self.recoveries = 0
         self._hum_age = 0.0
         self._clear()
@@ -107,7 +109,8 @@ class Executor:
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
         self._clear()
-        self.replans = self.recoveries = 0
+        self.replans = self.recoveries = self.stalled = 0
+        self._best_cost = None
 
     def load(self, plan: dict[str, Any] | str, humanoid_start: Pose | None = None,
              karel_start: Pose | None = None) -> None:
@@ -147,9 +150,19 @@ class Executor:
             self._set_final("failed", "plan_failed", f"planner status {status!r}")
             return
         self.state = "running"
+        self._note_progress(plan.get("cost"))
         log.info("executor: plan loaded (%d steps, was %s, %d re-plans so far)", len(steps), was, self.replans)
         if self._start is not None:
             self._build(*self._start)
+
+    def _note_progress(self, cost) -> None:
+        """A plan whose cost is ``progress_frac`` below the best so far is progress: the stall count restarts."""
+        try:
+            cost = float(cost)
+        except (TypeError, ValueError):
+            return
+        if self._best_cost is None or cost < (1.0 - self.cfg.progress_frac) * self._best_cost:
+            self._best_cost, self.stalled = cost, 0
 
     def _recover(self, h: Pose, k: Pose) -> bool:
         """Run Karel's recovery moves (recovery.py), then re-plan; False if none helps or none is left.
@@ -376,11 +389,13 @@ class Executor:
             return None
         self._request_sent = True
         self._phase = "waiting"
-        if self.replans >= self.cfg.max_replans:
+        if self.stalled >= self.cfg.max_replans:
             self._set_final("failed", "too_many_replans",
-                            f"{self.replans} re-plans; last: {self.reason}: {self.detail}")
+                            f"{self.stalled} re-plans without progress ({self.replans} in all); last: "
+                            f"{self.reason}: {self.detail}")
             return None
         self.replans += 1
+        self.stalled += 1
         self.pending_replan = ReplanRequest(self.reason, self.detail, h, k, now)
         log.info("executor: re-plan %d requested (%s)", self.replans, self.reason)
         return self.pending_replan

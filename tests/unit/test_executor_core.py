@@ -167,3 +167,22 @@ def test_a_refused_start_far_from_karel_drives_karel_closer_facing_the_humanoid(
                                                         ("karel", "turn_left")]
     assert ex.segments[1].amount == pytest.approx(1.0 - Models().camera.offset_m - 0.40)
     assert math.degrees(ex.segments[2].end_karel[2]) == pytest.approx(60.0)
+
+
+def test_replans_count_against_the_limit_only_while_the_plan_makes_no_progress():
+    ex = Executor(ExecutorConfig(max_replans=2, marker_timeout_s=1.0), Models())
+    t = 0.0
+    for cost in (1.0, 0.9, 0.8, 0.7, 0.6):                 # every re-plan's plan is 10 % cheaper: progress
+        plan = walk_plan(5)
+        plan["cost"] = cost
+        ex.load(plan)
+        feed(ex, t, t + 2.0, marker=False)
+        t += 2.05
+    assert ex.state == "replanning" and ex.replans == 5 and ex.stalled == 1
+    for _ in range(2):                                    # the same cost twice more: stalled
+        plan = walk_plan(5)
+        plan["cost"] = 0.6
+        ex.load(plan)
+        feed(ex, t, t + 2.0, marker=False)
+        t += 2.05
+    assert ex.state == "failed" and ex.reason == "too_many_replans" and ex.replans == 6
