@@ -292,8 +292,9 @@ class Executor:
                                 now - mo.active_since, mo.remaining(h))
                 self._phase, self._phase_since = "stop", now
         if self._phase == "stop":
-            # settle from the moment stop went out (at once when no code was sent for this motion)
-            if self._want(now, STOP) and now - self._ir_since >= self.cfg.humanoid_settle_s:
+            # settle from the moment stop went out (at once when no code was sent for this motion), and
+            # judge on an estimate taken after that: its stamp (now - age) settle_s after the stop
+            if self._want(now, STOP) and now - self._hum_age - self._ir_since >= self.cfg.humanoid_settle_s:
                 self._motions.pop(0)
                 if self._motions:
                     self._phase, self._phase_since = "go", now

@@ -157,6 +157,26 @@ def test_an_old_humanoid_estimate_stops_the_walk_earlier_by_what_the_toy_walked_
     assert irs == {0.0: "forward", 0.5: "stop"}
 
 
+def test_a_segment_ends_on_an_estimate_taken_after_the_stop_settled():
+    """With a 1 s old estimate the end-of-segment check waits settle_s + 1 s after the stop, for the
+    estimate of the humanoid standing still (a check on the walking toy's last pose misjudges the goal)."""
+    cfg = ExecutorConfig()
+    ends = {}
+    for age in (0.0, 1.0):
+        ex = Executor(cfg, Models())
+        ex.load(walk_plan(5))
+        ex.update(0.0, H0, K0, True, humanoid_age_s=age)
+        t = 0.3
+        ex.update(t, (2.0995, 1.5, 0.0), K0, True, humanoid_age_s=age)     # at the end: stop goes out
+        while ex.state == "running" and t < 5.0:
+            t = round(t + 0.05, 2)
+            ex.update(t, (2.0995, 1.5, 0.0), K0, True, humanoid_age_s=age)
+        ends[age] = t
+    assert ex.reason == "goal_reached"
+    assert ends[0.0] == pytest.approx(0.3 + cfg.humanoid_settle_s, abs=0.051)
+    assert ends[1.0] == pytest.approx(0.3 + cfg.humanoid_settle_s + 1.0, abs=0.051)
+
+
 def test_a_refused_start_far_from_karel_drives_karel_closer_facing_the_humanoid():
     """The humanoid 1 m ahead and 30° to the left: Karel turns to face it, drives to 0.40 m camera-marker
     distance, then turns to the mean of that direction and the humanoid's heading (90°)."""
