@@ -70,6 +70,9 @@ def main() -> None:
             status.maybe_publish()
 
 
+SCENARIO_TIER = 2   # the index in tiers() of the scenario's own rules (after two with margins)
+
+
 def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParams]:
     """The rules a request is planned under, strictest first.
 
@@ -129,7 +132,8 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
     goal = Pose(gx, gy, math.degrees(gth))
     attempts = [(i, p, 0.0, 0.0) for i, p in enumerate(problems)]
     if cfg.start_snap_m > 0 or cfg.start_snap_deg > 0:
-        attempts += [(i, p, cfg.start_snap_m, cfg.start_snap_deg) for i, p in enumerate(problems) if i >= 2]
+        attempts += [(i, p, cfg.start_snap_m, cfg.start_snap_deg)
+                     for i, p in enumerate(problems) if i >= SCENARIO_TIER]
     deadline = time.monotonic() + cfg.max_seconds
     result, refused = None, ""
     for n, (i, problem, slack_m, slack_deg) in enumerate(attempts):
@@ -152,7 +156,14 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
     if result is None:
         return {"status": "invalid request", "reason": refused}
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
-    return result.to_json()
+    return {**result.to_json(), "rules": view_rules(problems[SCENARIO_TIER].params)}
+
+
+def view_rules(params: PlannerParams) -> dict[str, float]:
+    """The scenario's own visibility limits (without the margins), sent with each plan for the
+    executor's view guard (services/executor/view.py)."""
+    return {"d_min_m": params.d_min_m, "d_max_m": params.d_max_m, "cam_fov_max_deg": params.cam_fov_max_deg,
+            "marker_angle_max_deg": params.marker_angle_max_deg}
 
 
 if __name__ == "__main__":
