@@ -385,33 +385,58 @@ class KarelEKF:
         lines.result = LineUpdateResult(acc, gated + ambiguous + dup, 0, 0)
         return lines.result
 
+    def _associate(self, lines: _Lines, zi: np.ndarray, R: np.ndarray):
+        """The map line nearest to detection ``zi``: (Association, the R to update with, C or None)."""
+        C = None
+        if lines.measured and self._nb:      # the calibration errors as states: z ≈ h(pose) + C b
+            c = self.config
+            R = R + np.diag([c.line_min_rho_std_m ** 2, math.radians(c.line_min_alpha_std_deg) ** 2])
+            C = self.calibration_columns(zi)
+            if self.mode == "estimate":      # C at the line corrected by b̂ (≈ the predicted line)
+                C = self.calibration_columns(zi - C @ self._b)
+            P = self._P
+            X = P[:3, 3:] @ C.T                       # Σ_pb Cᵀ
+            return self.map.associate(zi - C @ self._b, self._mu, P[:3, :3], R + C @ P[3:, 3:] @ C.T, X), R, C
+        if lines.measured:
+            R = R + self.calibration_floor(zi)
+        return self.map.associate(zi, self._mu, self._P[:3, :3], R), R, C
+
+    def _contested(self, lines: _Lines) -> set[int]:
+        """Map lines that two detections of this frame claim while disagreeing with each other.
+
+        One map line seen twice (a line split by the humanoid in front of it)
+        gives two detections that agree; two that differ by more than their
+        noise (a shadow edge or the humanoid's base near a grid line) mean at
+        least one is not that line, and which one is unknown: neither is used.
+        """
+        claims: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for zi, R in zip(lines.z, lines.R, strict=True):
+            a, R_used, _ = self._associate(lines, zi, R)
+            if a.d2 <= self.gate_d2 and a.d2_second > self.ambiguity_d2:
+                claims.setdefault(a.index, []).append((zi, R_used))
+        contested = set()
+        for index, seen in claims.items():
+            for (z1, R1), (z2, R2) in zip(seen, seen[1:]):
+                d = z1 - z2
+                d[1] = wrap_scalar(d[1])
+                if d @ np.linalg.solve(R1 + R2, d) > self.gate_d2:
+                    contested.add(index)
+        return contested
+
     def _correct(self, lines: _Lines) -> tuple[int, int, int, int]:
         """Sequential EKF updates, one per detection; returns (accepted, gated, ambiguous, duplicate)."""
         acc = gated = ambiguous = dup = 0
+        contested = self._contested(lines)
         used: set[int] = set()
-        nb = self._nb
         for zi, R in zip(lines.z, lines.R, strict=True):
-            C = None
-            if lines.measured and nb:        # the calibration errors as states: z ≈ h(pose) + C b
-                c = self.config
-                R = R + np.diag([c.line_min_rho_std_m ** 2, math.radians(c.line_min_alpha_std_deg) ** 2])
-                C = self.calibration_columns(zi)
-                if self.mode == "estimate":      # C at the line corrected by b̂ (≈ the predicted line)
-                    C = self.calibration_columns(zi - C @ self._b)
-                P = self._P
-                X = P[:3, 3:] @ C.T                       # Σ_pb Cᵀ
-                a = self.map.associate(zi - C @ self._b, self._mu, P[:3, :3], R + C @ P[3:, 3:] @ C.T, X)
-            else:
-                if lines.measured:
-                    R = R + self.calibration_floor(zi)
-                a = self.map.associate(zi, self._mu, self._P[:3, :3], R)
+            a, R, C = self._associate(lines, zi, R)
             if a.d2 > self.gate_d2:
                 gated += 1
                 continue
             if a.d2_second <= self.ambiguity_d2:
                 ambiguous += 1
                 continue
-            if a.index in used:
+            if a.index in used or a.index in contested:
                 dup += 1
                 continue
             used.add(a.index)

@@ -155,10 +155,11 @@ def test_gate_uses_the_full_innovation_covariance_with_the_bias_terms():
     R = np.diag([1e-6, 1e-6])
     white = R + np.diag([0.002 ** 2, math.radians(0.1) ** 2])
     ekf.update_lines(1, [(0.7, 0.0)], R=R)
+    first = len(seen)                    # (each frame's lines are associated once more before the updates)
     z, a, P = seen[-1]
     np.testing.assert_allclose(a.S, a.H @ P[:3, :3] @ a.H.T + R + ekf.calibration_floor(z), rtol=1e-12)
     ekf.update_lines(2, [(0.69, 0.0), normalize_line(1.0 - 1.5, math.pi / 2)], R=R)
-    for z, a, P in seen[1:]:
+    for z, a, P in seen[first:]:
         assert np.abs(P[:3, 3:]).max() > 0                       # the pose is now correlated with b
         Hf = np.hstack([a.H, ekf.calibration_columns(z)])
         np.testing.assert_allclose(a.S, Hf @ P @ Hf.T + white, rtol=1e-10)

@@ -137,6 +137,18 @@ def test_duplicate_detection_of_one_line_used_once():
     assert (res.accepted, res.rejected) == (1, 1) and ekf.counters["rejected_duplicate"] == 1
 
 
+def test_two_disagreeing_detections_of_one_map_line_are_both_left_out():
+    """A shadow edge 6 cm before the line ahead: both in the gate of x = 3 (σ 4.5 cm), 6 cm apart with
+    σ 1 cm each: one of them is not that line, so neither moves the pose (in either order)."""
+    cfg = KarelEKFConfig(line_rho_std_m=0.01, line_alpha_std_deg=1.0)
+    for lines in ([(0.70, 0.0), (0.64, 0.01)], [(0.64, 0.01), (0.70, 0.0)]):
+        ekf = KarelEKF(cfg, GRID, KAREL)
+        ekf.reset(0, [2.3, 1.5, 0.0], np.diag([2e-3, 2e-3, 1e-4]))
+        res = ekf.update_lines(1, lines)
+        assert (res.accepted, res.rejected) == (0, 2) and ekf.counters["rejected_duplicate"] == 2
+        np.testing.assert_array_equal(ekf.mu, [2.3, 1.5, 0.0])
+
+
 def test_no_lines_for_20_s_keeps_odometry_and_grows_covariance():
     ekf, odo = KarelEKF(CFG, GRID, KAREL), OdometryOnly(CFG, GRID, KAREL)
     start([ekf, odo], 5)
