@@ -32,11 +32,14 @@ bench: $(STAMP)
 # the thesis's experiments on both worlds, on a seed not used for tuning (tuning: seeds 1-2), written to
 # docs/results (figures and tables in the README); then the plans
 REPORT_SEED ?= 11
+CONSISTENCY_SEEDS ?= 11 12 13 14 15
 experiments: $(STAMP)
 	for p in ideal realistic; do \
 	  $(BIN)/tandem experiment localization --profile $$p --seed $(REPORT_SEED) --out docs/results/$$p/localization || exit 1; \
 	  $(BIN)/tandem experiment humanoid --profile $$p --seed $(REPORT_SEED) --out docs/results/$$p/humanoid || exit 1; \
 	done
+	$(BIN)/tandem experiment consistency --profile realistic --seeds $(CONSISTENCY_SEEDS) --jobs 2 \
+	  --out docs/results/realistic/consistency
 	$(BIN)/tandem experiment table --out docs/results/summary.md
 	$(BIN)/tandem plan deploy/scenarios/scenario1.toml --plot docs/results/plan-scenario1.png
 	$(BIN)/tandem plan deploy/scenarios/scenario2.toml --plot docs/results/plan-scenario2.png

@@ -1,7 +1,7 @@
 """``tandem experiment table``: both profiles' headline figures side by side, with the thesis's and the targets.
 
-Reads ``docs/results/<profile>/{localization,humanoid}/*-metrics.json`` (written
-by ``make experiments``) and prints a Markdown table; ``--out FILE`` also
+Reads ``docs/results/<profile>/{localization,humanoid,consistency}/*-metrics.json``
+(written by ``make experiments``) and prints a Markdown table; ``--out FILE`` also
 writes it (the README's results table is that file's content).
 """
 
@@ -38,13 +38,14 @@ BOUNDS = {"ekf.nees_mean": "ekf.nees_bound", "humanoid.still.kf.nees_mean": "hum
 
 
 def figures(results: Path, profile: str) -> tuple[dict, str]:
+    """The profile's figures; the NEES from the Monte Carlo over seeds (consistency) where it was run."""
     out, seeds = {}, {}
-    for exp in ("localization", "humanoid"):
+    for exp in ("localization", "humanoid", "consistency"):
         path = results / profile / exp / f"{exp}-metrics.json"
         if path.exists():
             data = json.loads(path.read_text())
             out.update(data.get("figures", {}))
-            seeds[exp] = data.get("seed")
+            seeds[exp] = data["seed"] if "seed" in data else " ".join(map(str, data.get("seeds", [])))
     return out, ", ".join(f"{k} {v}" for k, v in seeds.items())
 
 
@@ -65,8 +66,11 @@ def table(results: Path) -> str:
     for name, what, scale, unit, thesis, target in ROWS:
         lines.append(f"| {what} | {cell(ideal, name, scale, unit)} | {cell(real, name, scale, unit)} | {target} | {thesis} |")
     lines.append("")
-    lines.append(f"Seeds: ideal {s_i or '–'}, realistic {s_r or '–'} (filters tuned on seeds 1–5 only). "
-                 "NEES bounds in brackets: 95 % for one independent sample per second.")
+    lines.append(f"Seeds: ideal {s_i or '–'}; realistic {s_r or '–'} (filters tuned on seeds 1–5 only). "
+                 "NEES: with consistency seeds, each run's average NEES averaged over those seeds, in brackets "
+                 "the 95 % bounds for that many independent runs (`tandem experiment consistency`); otherwise "
+                 "one run's, with bounds for one independent sample per second (too narrow: a run's errors "
+                 "are correlated over tens of seconds).")
     return "\n".join(lines)
 
 
