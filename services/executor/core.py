@@ -33,7 +33,7 @@ from services.executor.segments import (
     pose_to_plan,
     read_steps,
 )
-from services.executor.view import ViewRules, breach, view_of
+from services.executor.view import View, ViewRules, breach, view_of
 from services.ir.codes import IrCommand
 from shared.geometry import wrap_scalar
 from shared.models import Models
@@ -49,7 +49,7 @@ STOP = IrCommand.STOP
 @dataclass(frozen=True)
 class ReplanRequest:
     """Why and from where to plan again; poses are estimates with both robots stopped."""
-    reason: str          # "drift" | "view" | "marker_lost" | "goal_missed" | "recovered"
+    reason: str          # "drift" | "view" | "marker_lost" | "goal_missed" | "recovered" | "plan_timeout"
     detail: str
     humanoid: Pose       # (x m, y m, theta rad)
     karel: Pose
@@ -107,6 +107,7 @@ class Executor:
         self._seg_progress = 0.0
         self._recovering = False
         self._rules: ViewRules | None = None     # the plan's visibility rules, for the view guard
+        self._view_at_start: tuple[int, View] | None = None    # (segment, the view when it began)
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
@@ -150,6 +151,9 @@ class Executor:
         if status is not None and str(status).lower() not in OK_PLAN_STATUSES:
             if str(status).lower() == "invalid request" and self._start is not None and self._recover(*self._start):
                 return
+            if plan.get("exhausted") is True and self.stalled < self.cfg.max_replans:
+                self._ask_again(f"the planner's budget ran out: {plan.get('reason', '')}")
+                return
             self._set_final("failed", "plan_failed", f"planner status {status!r}")
             return
         self.state = "running"
@@ -157,6 +161,13 @@ class Executor:
         log.info("executor: plan loaded (%d steps, was %s, %d re-plans so far)", len(steps), was, self.replans)
         if self._start is not None:
             self._build(*self._start)
+
+    def _ask_again(self, detail: str) -> None:
+        """Re-plan at once from where the team stands (it is stopped already), as one re-plan without progress."""
+        log.warning("executor: asking again: %s", detail)
+        self.state, self.reason, self.detail = "replanning", "plan_timeout", detail
+        self._phase, self._phase_since = "stopping", -math.inf
+        self._request_sent = False
 
     def _note_progress(self, cost) -> None:
         """A plan whose cost is ``progress_frac`` below the best so far is progress: the stall count restarts."""
@@ -383,9 +394,14 @@ class Executor:
         if not self.cfg.check_view or self._rules is None or self._recovering:
             return
         offset = self.models.camera.offset_m
+        now_view = view_of(h, k, offset)
+        if self._view_at_start is None or self._view_at_start[0] != self.index:
+            self._view_at_start = (self.index, now_view)
+        # what the segment plans, and the view it began from: a plan starts from lattice poses (headings
+        # rounded to 30°), so what the team already was when the segment began is not a breach
         planned = [view_of(seg.start_humanoid, seg.start_karel, offset),
-                   view_of(seg.end_humanoid, seg.end_karel, offset)]
-        found = breach(self._rules, view_of(h, k, offset), planned, self.cfg.view_guard_m, self.cfg.view_guard_deg)
+                   view_of(seg.end_humanoid, seg.end_karel, offset), self._view_at_start[1]]
+        found = breach(self._rules, now_view, planned, self.cfg.view_guard_m, self.cfg.view_guard_deg)
         if found is not None:
             self._trigger(now, "view", f"{found} in segment {self.index + 1}")
 

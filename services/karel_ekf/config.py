@@ -44,6 +44,11 @@ class KarelEKFConfig:
     gate_prob: float = 0.99                 # chi-square gate (2 dof) on the association
     # a match is accepted only if the second-nearest grid line is outside χ²₂(ambiguity_prob)
     ambiguity_prob: float = 0.9999
+    # a grid line is fused again only from a new viewpoint (docs/estimators.md §2): after Karel moved
+    # this far or turned this much since its last fusion, or this long after it (0, 0, 0: every frame)
+    refuse_move_m: float = 0.0
+    refuse_turn_deg: float = 0.0
+    refuse_interval_s: float = 0.0
     # out-of-order handling: how far back a line may be applied
     history_s: float = 2.0
     # initial state μ₀, Σ₀ = diag(σ_xy², σ_xy², σ_θ²)
@@ -62,6 +67,8 @@ class KarelEKFConfig:
             raise ValueError("alpha_right, alpha_left, wheel_std_floor_rad and wheel_var_per_rad must be >= 0")
         if not (self.line_rho_std_m > 0 and self.line_alpha_std_deg > 0):
             raise ValueError("line_rho_std_m and line_alpha_std_deg must be > 0")
+        if min(self.refuse_move_m, self.refuse_turn_deg, self.refuse_interval_s) < 0:
+            raise ValueError("refuse_move_m, refuse_turn_deg and refuse_interval_s must be >= 0")
         if not 0.0 < self.gate_prob < 1.0:
             raise ValueError("gate_prob must be in (0, 1)")
         if not self.gate_prob <= self.ambiguity_prob < 1.0:

@@ -166,10 +166,12 @@ class KarelEKF:
         self._t_ns: int | None = None          # stamp of the kinematic state (last wheel sample or reset)
         self._rate: tuple[float, float] | None = None   # (v m/s, ω rad/s) of the last wheel sample; None: none yet
         self._pending: tuple[tuple[int, _Lines], ...] = ()
+        self._travel = (0.0, 0.0)              # wheel odometry's distance and turn so far (m, rad, both unsigned)
+        self._fused: dict[int, tuple[float, float, int]] = {}   # grid line -> travel and stamp at its last fusion
         self._hist = History(int(round(c.history_s * 1e9)))
         self.counters = dict(predictions=0, updates=0, accepted=0, rejected_gate=0, rejected_ambiguous=0,
                              rejected_duplicate=0, dropped_stale=0, late_odometry=0, out_of_order=0,
-                             replayed_events=0, rejected_invalid=0)
+                             replayed_events=0, rejected_invalid=0, skipped_same_view=0)
 
     # ----------------------------------------------------------------- state
     @property
@@ -204,6 +206,7 @@ class KarelEKF:
         self._P = self._full(np.array(Sigma, dtype=float))
         self._P[3:, 3:] = Pbb
         self._t_ns, self._rate, self._pending = int(stamp_ns), None, ()
+        self._fused = {}
         self._hist.reset(int(stamp_ns), self._snapshot())
 
     def status(self) -> dict:
@@ -280,16 +283,20 @@ class KarelEKF:
         return P
 
     def _snapshot(self):
-        return self._mu.copy(), self._P.copy(), self._t_ns, self._rate, self._pending, self._b.copy()
+        return (self._mu.copy(), self._P.copy(), self._t_ns, self._rate, self._pending, self._b.copy(),
+                self._travel, dict(self._fused))
 
     def _restore(self, snap) -> None:
         self._mu, self._P = snap[0].copy(), snap[1].copy()
         self._t_ns, self._rate, self._pending = snap[2], snap[3], snap[4]
         self._b = snap[5].copy()
+        self._travel, self._fused = snap[6], dict(snap[7])
 
     def _propagate(self, dr: float, dl: float, scale: float, fraction: float, span_ns: int) -> None:
         """The part ``fraction`` of a wheel sample over ``span_ns``: pose as :meth:`ArcOdometry.propagate`,
         cross-covariance Σ_pb ← G Σ_pb, Σ_bb + random walk ("estimate")."""
+        dL, dth = self.odo.body(dr, dl)
+        self._travel = (self._travel[0] + abs(dL) * fraction, self._travel[1] + abs(dth) * fraction)
         if not self._nb:
             self._mu, self._P = self.odo.propagate(self._mu, self._P, dr, dl, scale, fraction)
             return
@@ -374,7 +381,7 @@ class KarelEKF:
         self._pending = tuple(waiting)
 
     def _apply_lines(self, lines: _Lines) -> LineUpdateResult:
-        acc, gated, ambiguous, dup = self._correct(lines)
+        acc, gated, ambiguous, dup, same = self._correct(lines)
         if not lines.counted:
             lines.counted = True
             self.counters["updates"] += 1
@@ -382,6 +389,7 @@ class KarelEKF:
             self.counters["rejected_gate"] += gated
             self.counters["rejected_ambiguous"] += ambiguous
             self.counters["rejected_duplicate"] += dup
+            self.counters["skipped_same_view"] += same
         lines.result = LineUpdateResult(acc, gated + ambiguous + dup, 0, 0)
         return lines.result
 
@@ -423,9 +431,10 @@ class KarelEKF:
                     contested.add(index)
         return contested
 
-    def _correct(self, lines: _Lines) -> tuple[int, int, int, int]:
-        """Sequential EKF updates, one per detection; returns (accepted, gated, ambiguous, duplicate)."""
-        acc = gated = ambiguous = dup = 0
+    def _correct(self, lines: _Lines) -> tuple[int, int, int, int, int]:
+        """Sequential EKF updates, one per detection; returns (accepted, gated, ambiguous, duplicate,
+        same view)."""
+        acc = gated = ambiguous = dup = same = 0
         contested = self._contested(lines)
         used: set[int] = set()
         for zi, R in zip(lines.z, lines.R, strict=True):
@@ -440,9 +449,32 @@ class KarelEKF:
                 dup += 1
                 continue
             used.add(a.index)
+            if self._same_view(a.index):
+                same += 1
+                continue
             self._kalman_update(a.nu, a.H, a.S, R, C)
+            self._fused[a.index] = (*self._travel, self._t_ns or 0)
             acc += 1
-        return acc, gated, ambiguous, dup
+        return acc, gated, ambiguous, dup, same
+
+    def _same_view(self, index: int) -> bool:
+        """Was grid line ``index`` last fused from (nearly) this viewpoint?
+
+        A standing Karel sees a line on the same pixels frame after frame: the
+        detection's error (a lens residual, a worn edge, a shadow) repeats
+        instead of averaging out, and fusing it at 10 Hz makes the filter
+        believe a bias to the millimetre. From a new viewpoint (Karel moved
+        ``refuse_move_m`` or turned ``refuse_turn_deg``) or ``refuse_interval_s``
+        later the line is fused again (moves measured by the wheels, not by the
+        estimate a fusion itself moves).
+        """
+        c = self.config
+        last = self._fused.get(index)
+        if last is None or not (c.refuse_move_m or c.refuse_turn_deg or c.refuse_interval_s):
+            return False
+        dist, turn, t = last
+        return (self._travel[0] - dist < c.refuse_move_m and self._travel[1] - turn < math.radians(c.refuse_turn_deg)
+                and ((self._t_ns or 0) - t) * 1e-9 < c.refuse_interval_s)
 
     def _kalman_update(self, nu: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray,
                        C: np.ndarray | None = None) -> None:

@@ -192,7 +192,8 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
         log.info("no path: %s", reason)
     return PlanResult("no path" if reason else "ok", reason, cost,
                       outcome.expansions if outcome else 0, watch.total(), lat.pose(h0), lat.pose(k0),
-                      humanoid_goal, tuple(steps), heuristic, outcome.reopened if outcome else 0, watch.laps)
+                      humanoid_goal, tuple(steps), heuristic, outcome.reopened if outcome else 0, watch.laps,
+                      exhausted=bool(outcome and outcome.exhausted))
 
 
 def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,

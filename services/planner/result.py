@@ -34,6 +34,7 @@ class PlanResult:
     heuristic: str = "team"
     reopened: int = 0                # closed nodes reached again more cheaply (0 for a consistent h)
     timing_s: dict[str, float] = field(default_factory=dict)   # graph, heuristic, search
+    exhausted: bool = False          # "no path" because the budget ran out (a path may exist; ask again)
 
     @property
     def ok(self) -> bool:
@@ -54,6 +55,7 @@ class PlanResult:
             "expansions": self.expansions,
             "seconds": round(self.seconds, 4),
             "heuristic": self.heuristic,
+            "exhausted": self.exhausted,
             "steps_per_robot": self.steps_per_robot(),
             "start": {"humanoid": self.humanoid_start.as_list(), "karel": self.karel_start.as_list()},
             "goal": {"humanoid": self.humanoid_goal.as_list()},

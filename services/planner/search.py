@@ -48,6 +48,7 @@ class SearchOutcome:
     cost_units: int
     expansions: int
     reopened: int
+    exhausted: bool = False               # the budget (expansions or time) ran out: a path may exist
 
 
 def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal: bytes,
@@ -90,10 +91,11 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
             return SearchOutcome(_unwind(graph, parent, s), "", g, expansions, reopened)
         expansions += 1
         if expansions >= max_expansions:
-            return SearchOutcome(None, f"budget exhausted after {expansions} expansions", 0, expansions, reopened)
+            return SearchOutcome(None, f"budget exhausted after {expansions} expansions", 0, expansions, reopened,
+                                 exhausted=True)
         if expansions % CHECK_CLOCK_EVERY == 0 and time.perf_counter() > deadline:
             return SearchOutcome(None, f"budget exhausted after {expansions} expansions (time limit)", 0,
-                                 expansions, reopened)
+                                 expansions, reopened, exhausted=True)
         ht, kt = h % nt, k % nt
         hv_h, hv_k = h_humanoid[h], h_karel[k]
         allowed = moves[key]

@@ -177,6 +177,21 @@ def test_a_segment_ends_on_an_estimate_taken_after_the_stop_settled():
     assert ends[1.0] == pytest.approx(0.3 + cfg.humanoid_settle_s + 1.0, abs=0.051)
 
 
+def test_a_search_out_of_budget_is_asked_again_a_proved_no_path_fails():
+    ex = Executor(ExecutorConfig(max_replans=2), Models())
+    ex.load({"status": "no path", "reason": "budget exhausted after 9 expansions (time limit)", "exhausted": True})
+    assert ex.state == "replanning" and ex.reason == "plan_timeout"
+    reqs = [c.replan for _, c in feed(ex, 0.0, 1.0) if c.replan is not None]
+    assert len(reqs) == 1 and reqs[0].reason == "plan_timeout" and ex.stalled == 1
+    ex.load({"status": "no path", "reason": "budget exhausted", "exhausted": True})
+    feed(ex, 1.05, 2.0)
+    ex.load({"status": "no path", "reason": "budget exhausted", "exhausted": True})   # stalled twice: the limit
+    assert ex.state == "failed" and ex.reason == "plan_failed"
+    ex = Executor(ExecutorConfig(), Models())
+    ex.load({"status": "no path", "reason": "goal unreachable: open list empty", "exhausted": False})
+    assert ex.state == "failed" and ex.reason == "plan_failed"
+
+
 def test_a_refused_start_far_from_karel_drives_karel_closer_facing_the_humanoid():
     """The humanoid 1 m ahead and 30° to the left: Karel turns to face it, drives to 0.40 m camera-marker
     distance, then turns to the mean of that direction and the humanoid's heading (90°)."""

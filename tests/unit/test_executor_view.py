@@ -74,3 +74,16 @@ def test_a_karel_turn_that_takes_the_marker_to_the_edge_of_the_view_replans(rule
     assert ex.state == ("replanning" if reason else "running")
     if reason:
         assert ex.reason == "view" and "marker bearing" in ex.detail and cmd.wheels == (0.0, 0.0)
+
+
+def test_a_segment_that_begins_near_a_limit_is_guarded_only_beyond_where_it_began():
+    """The plan's start is a lattice pose (ψ 0°), the estimate's ψ is 42.5° (the humanoid's heading was
+    rounded): no re-plan for standing there, one once ψ reaches 46°."""
+    ex = Executor(ExecutorConfig(drift_heading_deg=50.0, karel_max_correction_deg=10.0), Models())
+    ex.load(plan_with_karel_turn(RULES_JSON))
+    h, k = (1.0, 1.48, math.radians(132.5)), (1.0, 1.0, math.radians(90.0))
+    for i in range(5):
+        ex.update(0.05 * i, h, k, True)
+    assert ex.state == "running"
+    ex.update(0.3, (1.0, 1.48, math.radians(136.0)), k, True)
+    assert ex.state == "replanning" and ex.reason == "view" and "marker angle" in ex.detail

@@ -149,6 +149,26 @@ def test_two_disagreeing_detections_of_one_map_line_are_both_left_out():
         np.testing.assert_array_equal(ekf.mu, [2.3, 1.5, 0.0])
 
 
+def test_a_standing_karel_fuses_a_line_again_only_from_a_new_viewpoint_or_after_the_interval():
+    """The line ahead at 10 Hz for 2 s standing: fused at 0, 1 and 2 s (interval 1 s), the other frames
+    skipped; after 6 cm of driving (> 5 cm) at once again. Without the rule every frame is fused."""
+    fused = {}
+    for refuse in (True, False):
+        cfg = KarelEKFConfig(refuse_move_m=0.05 if refuse else 0.0, refuse_turn_deg=3.0 if refuse else 0.0,
+                             refuse_interval_s=1.0 if refuse else 0.0)
+        ekf = KarelEKF(cfg, GRID, KAREL)
+        ekf.reset(0, [2.3, 1.5, 0.0], np.diag([1e-4, 1e-4, 1e-4]))
+        for k in range(21):                                  # frames at 0, 0.1, ..., 2.0 s
+            ekf.predict(k * 100_000_000, 0.0, 0.0)
+            ekf.update_lines(k * 100_000_000, [(0.70, 0.0)])
+        standing = ekf.counters["accepted"]
+        per_rad = 1.0 / KAREL.wheel_radius_right_m
+        ekf.predict(2_100_000_000, 0.06 * per_rad, 0.06 * per_rad)       # 6 cm forward
+        ekf.update_lines(2_100_000_000, [(0.64, 0.0)])
+        fused[refuse] = (standing, ekf.counters["accepted"] - standing, ekf.counters["skipped_same_view"])
+    assert fused == {True: (3, 1, 18), False: (21, 1, 0)}
+
+
 def test_no_lines_for_20_s_keeps_odometry_and_grows_covariance():
     ekf, odo = KarelEKF(CFG, GRID, KAREL), OdometryOnly(CFG, GRID, KAREL)
     start([ekf, odo], 5)

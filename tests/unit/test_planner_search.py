@@ -142,7 +142,7 @@ def test_goal_behind_a_wall_is_unreachable_at_once_with_the_team_heuristic():
 def test_goal_behind_a_wall_exhausts_the_open_list_without_a_heuristic():
     problem = Problem(WALLED, WALLED_PARAMS)
     result = plan(problem, Pose(0.5, 1.0, 0.0), Pose(0.2, 1.0, 0.0), Pose(2.5, 1.0, 0.0), heuristic="zero")
-    assert result.status == "no path"
+    assert result.status == "no path" and not result.exhausted           # proved: asking again cannot help
     assert result.reason.startswith("goal unreachable: open list empty after ")
     assert result.expansions > 100
 
@@ -151,6 +151,7 @@ def test_expansion_budget(scenario1_coarse):
     scenario, problem = scenario1_coarse
     result = plan_scenario(scenario, problem, max_expansions=50)
     assert (result.status, result.reason, result.expansions) == ("no path", "budget exhausted after 50 expansions", 50)
+    assert result.exhausted and result.to_json()["exhausted"] is True      # a path may exist: ask again
 
 
 def test_time_budget(scenario1_coarse):
