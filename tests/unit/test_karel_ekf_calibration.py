@@ -173,9 +173,12 @@ EXTRA_PRIORS = dict(calib_yaw_std_deg=0.289, calib_roll_std_deg=0.289, calib_lat
 
 @pytest.mark.parametrize("extra", [False, True], ids=["3-states", "9-states"])
 @pytest.mark.parametrize("mode", ["consider", "estimate"])
-def test_late_lines_bit_identical_to_in_order_with_calibration_states(mode, extra):
+@pytest.mark.parametrize("refuse", [False, True], ids=["every-frame", "new-viewpoint"])
+def test_late_lines_bit_identical_to_in_order_with_calibration_states(mode, extra, refuse):
     rng = np.random.default_rng(5)
-    cfg = KarelEKFConfig(alpha_right=ALPHA, alpha_left=ALPHA, calibration_states=mode, **(EXTRA_PRIORS if extra else {}))
+    view = dict(refuse_move_m=0.05, refuse_turn_deg=3.0, refuse_interval_s=5.0) if refuse else {}
+    cfg = KarelEKFConfig(alpha_right=ALPHA, alpha_left=ALPHA, calibration_states=mode,
+                         **(EXTRA_PRIORS if extra else {}), **view)
     odo, lm = ArcOdometry.from_model(KAREL), LineMap(GRID)
     r, b = KAREL.wheel_radius_right_m, KAREL.wheel_separation_m
     truth = np.array([2.4, 1.6, 0.2])
@@ -204,6 +207,8 @@ def test_late_lines_bit_identical_to_in_order_with_calibration_states(mode, extr
     inorder, late = filters
     assert late.counters["out_of_order"] > 20 and late.counters["replayed_events"] > 100
     assert late.counters["accepted"] == inorder.counters["accepted"] > 100
+    assert late.counters["skipped_same_view"] == inorder.counters["skipped_same_view"]
+    assert (inorder.counters["skipped_same_view"] > 20) == refuse
     np.testing.assert_array_equal(late.mu, inorder.mu)
     np.testing.assert_array_equal(late.Sigma, inorder.Sigma)
     for x, y in zip(late.calibration, inorder.calibration, strict=True):
