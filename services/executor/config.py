@@ -47,10 +47,6 @@ class ExecutorConfig:
     drift_heading_deg: float = 15.0       # either robot's heading this far off -> replan
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
     marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
-    check_view: bool = True               # the view guard (view.py), with a plan that states its rules:
-    view_guard_m: float = 0.02            # re-plan when the camera-marker distance comes this close to its band's
-    view_guard_deg: float = 3.0           # edge, the bearing or marker angle this close to its limit, and the
-                                          # plan goes less far
     max_replans: int = 20                 # more re-plans than this in a row without progress -> failed
     progress_frac: float = 0.02           # progress: a plan whose cost is this fraction below the best so far
     max_recoveries: int = 5               # start refused by the planner: Karel moves to see the humanoid, this often
@@ -73,7 +69,7 @@ class ExecutorConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         for name in ("min_gap_s", "humanoid_stop_lead_s", "time_extra_s", "karel_k_lateral_per_m",
-                     "karel_settle_s", "view_guard_m", "view_guard_deg"):
+                     "karel_settle_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.time_margin < 1.0:

@@ -33,7 +33,6 @@ from services.executor.segments import (
     pose_to_plan,
     read_steps,
 )
-from services.executor.view import View, ViewRules, breach, view_of
 from services.ir.codes import IrCommand
 from shared.geometry import wrap_scalar
 from shared.models import Models
@@ -49,7 +48,7 @@ STOP = IrCommand.STOP
 @dataclass(frozen=True)
 class ReplanRequest:
     """Why and from where to plan again; poses are estimates with both robots stopped."""
-    reason: str          # "drift" | "view" | "marker_lost" | "goal_missed" | "recovered" | "plan_timeout"
+    reason: str          # "drift" | "marker_lost" | "goal_missed" | "recovered" | "plan_timeout"
     detail: str
     humanoid: Pose       # (x m, y m, theta rad)
     karel: Pose
@@ -106,8 +105,6 @@ class Executor:
         self._drift = (0.0, 0.0)
         self._seg_progress = 0.0
         self._recovering = False
-        self._rules: ViewRules | None = None     # the plan's visibility rules, for the view guard
-        self._view_at_start: tuple[int, View] | None = None    # (segment, the view when it began)
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
@@ -146,7 +143,6 @@ class Executor:
             self._set_final("failed", "bad_plan", str(exc))
             raise ValueError(f"cannot execute plan: {exc}") from None
         self.plan, self._steps = plan, list(steps)
-        self._rules = ViewRules.from_plan(plan)
         status = plan.get("status")
         if status is not None and str(status).lower() not in OK_PLAN_STATUSES:
             if str(status).lower() == "invalid request" and self._start is not None and self._recover(*self._start):
@@ -251,8 +247,6 @@ class Executor:
             wheels = self._run_karel(now, seg, h, k)
         if self.state == "running" and self.cfg.check_drift_continuously and self._phase:
             self._check_drift(now, self.segments[self.index], h, k, moving=True)
-        if self.state == "running" and self._phase:
-            self._check_view(now, self.segments[self.index], h, k)
         return wheels if self.state == "running" else (0.0, 0.0)
 
     def _want(self, now: float, cmd: IrCommand) -> bool:
@@ -388,22 +382,6 @@ class Executor:
                               f"{self.index + 1} ({'moving' if moving else 'end'})")
                 return False
         return True
-
-    def _check_view(self, now: float, seg: Segment, h: Pose, k: Pose) -> None:
-        """The view guard (view.py): re-plan before the view breaks where the plan does not take it."""
-        if not self.cfg.check_view or self._rules is None or self._recovering:
-            return
-        offset = self.models.camera.offset_m
-        now_view = view_of(h, k, offset)
-        if self._view_at_start is None or self._view_at_start[0] != self.index:
-            self._view_at_start = (self.index, now_view)
-        # what the segment plans, and the view it began from: a plan starts from lattice poses (headings
-        # rounded to 30°), so what the team already was when the segment began is not a breach
-        planned = [view_of(seg.start_humanoid, seg.start_karel, offset),
-                   view_of(seg.end_humanoid, seg.end_karel, offset), self._view_at_start[1]]
-        found = breach(self._rules, now_view, planned, self.cfg.view_guard_m, self.cfg.view_guard_deg)
-        if found is not None:
-            self._trigger(now, "view", f"{found} in segment {self.index + 1}")
 
     # -- re-planning ------------------------------------------------------------------------
 

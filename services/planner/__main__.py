@@ -156,14 +156,7 @@ def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: Pl
     if result is None:
         return {"status": "invalid request", "reason": refused}
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
-    return {**result.to_json(), "rules": view_rules(problems[SCENARIO_TIER].params)}
-
-
-def view_rules(params: PlannerParams) -> dict[str, float]:
-    """The scenario's own visibility limits (without the margins), sent with each plan for the
-    executor's view guard (services/executor/view.py)."""
-    return {"d_min_m": params.d_min_m, "d_max_m": params.d_max_m, "cam_fov_max_deg": params.cam_fov_max_deg,
-            "marker_angle_max_deg": params.marker_angle_max_deg}
+    return result.to_json()
 
 
 if __name__ == "__main__":

@@ -40,9 +40,6 @@ def test_plan_requests(tmp_path):
                                      "humanoid_goal": pose(0.6, 1.5, 60)})
             assert good["status"] == "ok" and good["cost"] > 0 and good["steps"], good
             assert {"action", "humanoid", "karel"} <= set(good["steps"][0])
-            # the scenario's own visibility rules (the thesis's, without margins) for the executor's view guard
-            assert good["rules"] == {"d_min_m": 0.2, "d_max_m": 0.6, "cam_fov_max_deg": 45.0,
-                                     "marker_angle_max_deg": 45.0}, good["rules"]
             assert wait_for(lambda: plans, 5), "the current plan is published"
             assert plans[-1]["plan"]["cost"] == good["cost"]
 
