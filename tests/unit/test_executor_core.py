@@ -198,6 +198,8 @@ def test_karel_follows_where_the_humanoid_stands_off_its_plan(follows):
     the leg ends 4 cm north too (the camera sees the humanoid as planned); otherwise at the plan."""
     steps = [{"action": "karel_forward", "humanoid": list(H0), "karel": [1.6 + 0.02 * (i + 1), 1.5, 0.0]}
              for i in range(5)]
+    steps += [{"action": "humanoid_forward", "humanoid": [2.02, 1.5, 0.0], "karel": [1.7, 1.5, 0.0]},
+              {"action": "karel_forward", "humanoid": [2.02, 1.5, 0.0], "karel": [1.72, 1.5, 0.0]}]
     ex = Executor(ExecutorConfig(karel_follows_humanoid=follows), Models())
     ex.load({"status": "ok", "cost": 1.0, "steps": steps, "start": {"humanoid": list(H0), "karel": list(K0)}})
     h = (H0[0], H0[1] + 0.04, 0.0)
@@ -205,6 +207,9 @@ def test_karel_follows_where_the_humanoid_stands_off_its_plan(follows):
     seg = ex.segments[0]
     assert seg.end_karel[:2] == pytest.approx((1.7, 1.54 if follows else 1.5))
     assert seg.end_humanoid == pytest.approx(H0)
+    # where Karel then stands while the humanoid walks moves along; its next leg is shifted afresh later
+    assert ex.segments[1].end_karel[:2] == pytest.approx((1.7, 1.54 if follows else 1.5))
+    assert ex.segments[2].end_karel[:2] == pytest.approx((1.72, 1.5))
 
 
 def test_a_refused_start_far_from_karel_drives_karel_closer_facing_the_humanoid():
