@@ -44,7 +44,7 @@ class KarelEKFConfig:
     gate_prob: float = 0.99                 # chi-square gate (2 dof) on the association
     # a match is accepted only if the second-nearest grid line is outside χ²₂(ambiguity_prob)
     ambiguity_prob: float = 0.9999
-    # a grid line is fused again only from a new viewpoint (docs/estimators.md §2): after Karel moved
+    # a grid line is fused again only from a new viewpoint (docs/estimators.md §3): after Karel moved
     # this far or turned this much since its last fusion, or this long after it (0, 0, 0: every frame)
     refuse_move_m: float = 0.0
     refuse_turn_deg: float = 0.0

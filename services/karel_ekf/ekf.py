@@ -473,7 +473,8 @@ class KarelEKF:
         if last is None or not (c.refuse_move_m or c.refuse_turn_deg or c.refuse_interval_s):
             return False
         dist, turn, t = last
-        return (self._travel[0] - dist < c.refuse_move_m and self._travel[1] - turn < math.radians(c.refuse_turn_deg)
+        return (self._travel[0] - dist < c.refuse_move_m
+                and self._travel[1] - turn < math.radians(c.refuse_turn_deg)
                 and ((self._t_ns or 0) - t) * 1e-9 < c.refuse_interval_s)
 
     def _kalman_update(self, nu: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray,
