@@ -42,8 +42,6 @@ class ExecutorConfig:
     karel_pos_tol_m: float = 0.008        # straight leg done within this of its end (along the leg)
     karel_heading_tol_deg: float = 2.0    # turn done within this of its end heading
     karel_settle_s: float = 0.2           # wheels at zero this long before the end-of-segment check
-    karel_follows_humanoid: bool = False  # a Karel segment shifted by where the humanoid stands off its
-                                          # plan, so that the planned view of it is kept (docs/executor.md §4)
     # drift and re-planning
     drift_pos_m: float = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: float = 15.0       # either robot's heading this far off -> replan

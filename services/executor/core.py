@@ -316,16 +316,6 @@ class Executor:
     def _run_karel(self, now: float, seg: Segment, h: Pose, k: Pose) -> tuple[float, float]:
         self._want(now, STOP)
         if self._leg is None:
-            if self.cfg.karel_follows_humanoid:
-                # the humanoid stands still during Karel's segments: where it stands off the plan, Karel's
-                # leg goes along, so that the camera sees it as planned (distance and bearing)
-                # (and where it then stands while the humanoid walks, up to Karel's next segment)
-                dx, dy = h[0] - seg.start_humanoid[0], h[1] - seg.start_humanoid[1]
-                j = self.index
-                while j < len(self.segments) and (j == self.index or self.segments[j].robot == "humanoid"):
-                    self.segments[j] = self.segments[j].shifted_karel(dx, dy)
-                    j += 1
-                seg = self.segments[self.index]
             self._leg = KarelLeg(seg, self.cfg, self.models, k)
             self._phase, self._phase_since = "go", now
             log.info("executor: segment %d/%d karel %s %.3f %s", self.index + 1, len(self.segments), seg.move,

@@ -13,7 +13,6 @@ degrees are converted once here.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import re
@@ -111,12 +110,6 @@ class Segment:
     end_karel: Pose
     first_step: int
     last_step: int
-
-    def shifted_karel(self, dx: float, dy: float) -> Segment:
-        """The segment with Karel's poses moved by (dx, dy) m (its headings kept)."""
-        def move(p: Pose) -> Pose:
-            return (p[0] + dx, p[1] + dy, p[2])
-        return dataclasses.replace(self, start_karel=move(self.start_karel), end_karel=move(self.end_karel))
 
     @property
     def is_turn(self) -> bool:

@@ -192,26 +192,6 @@ def test_a_search_out_of_budget_is_asked_again_a_proved_no_path_fails():
     assert ex.state == "failed" and ex.reason == "plan_failed"
 
 
-@pytest.mark.parametrize("follows", [False, True])
-def test_karel_follows_where_the_humanoid_stands_off_its_plan(follows):
-    """A Karel leg of 0.10 m east with the humanoid estimated 4 cm north of its planned pose: following,
-    the leg ends 4 cm north too (the camera sees the humanoid as planned); otherwise at the plan."""
-    steps = [{"action": "karel_forward", "humanoid": list(H0), "karel": [1.6 + 0.02 * (i + 1), 1.5, 0.0]}
-             for i in range(5)]
-    steps += [{"action": "humanoid_forward", "humanoid": [2.02, 1.5, 0.0], "karel": [1.7, 1.5, 0.0]},
-              {"action": "karel_forward", "humanoid": [2.02, 1.5, 0.0], "karel": [1.72, 1.5, 0.0]}]
-    ex = Executor(ExecutorConfig(karel_follows_humanoid=follows), Models())
-    ex.load({"status": "ok", "cost": 1.0, "steps": steps, "start": {"humanoid": list(H0), "karel": list(K0)}})
-    h = (H0[0], H0[1] + 0.04, 0.0)
-    ex.update(0.0, h, K0, True)
-    seg = ex.segments[0]
-    assert seg.end_karel[:2] == pytest.approx((1.7, 1.54 if follows else 1.5))
-    assert seg.end_humanoid == pytest.approx(H0)
-    # where Karel then stands while the humanoid walks moves along; its next leg is shifted afresh later
-    assert ex.segments[1].end_karel[:2] == pytest.approx((1.7, 1.54 if follows else 1.5))
-    assert ex.segments[2].end_karel[:2] == pytest.approx((1.72, 1.5))
-
-
 def test_a_refused_start_far_from_karel_drives_karel_closer_facing_the_humanoid():
     """The humanoid 1 m ahead and 30° to the left: Karel turns to face it, drives to 0.40 m camera-marker
     distance, then turns to the mean of that direction and the humanoid's heading (90°)."""
