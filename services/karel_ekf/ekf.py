@@ -417,6 +417,8 @@ class KarelEKF:
         noise (a shadow edge or the humanoid's base near a grid line) mean at
         least one is not that line, and which one is unknown: neither is used.
         """
+        if len(lines.z) < 2:                 # nothing to contest: no second association pass
+            return set()
         claims: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         for zi, R in zip(lines.z, lines.R, strict=True):
             a, R_used, _ = self._associate(lines, zi, R)
