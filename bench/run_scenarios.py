@@ -4,11 +4,14 @@ For each scenario and seed: ``tandem launch deploy/sim.toml --scenario ...
 --profile P`` with ``[run] seed`` set, until the executor reports the mission
 done or failed, then the run summary: goal reached, time to goal, re-plans,
 the humanoid's final error against the goal, how often the visibility
-constraints held on the true poses, restarts. Prints a Markdown table and
-writes it with the rows as JSON.
+constraints held on the true poses, restarts. A goal counts as reached when
+the executor reports the mission done *and* the humanoid's true final position
+is within ``--goal-radius-m`` of the goal (an estimate that drifted can make
+the executor stop elsewhere). Prints a Markdown table and writes it with the
+rows as JSON.
 
     .venv/bin/python bench/run_scenarios.py [--seeds 11 12 13 14 15] [--profile realistic]
-        [--jobs 2] [--out recordings] [--table FILE.md] [scenario ...]
+        [--jobs 2] [--out recordings] [--table FILE.md] [--goal-radius-m 0.10] [scenario ...]
 
 Runs in parallel (``--jobs``) use their own loopback hub ports.
 """
@@ -31,7 +34,8 @@ from shared.config import dump_toml, read_toml  # noqa: E402
 from shared.summary import summarize  # noqa: E402
 
 
-def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: float, deploy: str) -> dict:
+def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: float, deploy: str,
+            goal_radius_m: float) -> dict:
     run_id = f"{Path(scenario).stem}-{profile}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     data = read_toml(ROOT / deploy)
     data.setdefault("run", {})["seed"] = seed
@@ -51,8 +55,11 @@ def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: 
         Path(path).unlink(missing_ok=True)
     s = summarize(ROOT / out / run_id)
     sc = s.get("scenario", {})
+    done, miss = sc.get("state") == "done", sc.get("final_position_error_m")
+    truly = done and miss is not None and miss <= goal_radius_m
     return {"scenario": Path(scenario).stem, "seed": seed, "profile": profile, "run": run_id,
-            "goal_reached": sc.get("state") == "done", "state": sc.get("state"), "reason": sc.get("reason", ""),
+            "goal_reached": truly, "executor_done": done, "state": sc.get("state"),
+            "reason": sc.get("reason", "") if not done or truly else f"true pose {miss:.2f} m from the goal",
             "time_to_goal_s": sc.get("time_to_goal_s"), "final_position_error_m": sc.get("final_position_error_m"),
             "final_heading_error_deg": sc.get("final_heading_error_deg"),
             "visibility_held_fraction": sc.get("visibility_held_fraction"), "replans": sc.get("replans"),
@@ -89,12 +96,14 @@ def main() -> None:
     ap.add_argument("--base-port", type=int, default=7600)
     ap.add_argument("--out", default="recordings")
     ap.add_argument("--max-seconds", type=float, default=900.0)
+    ap.add_argument("--goal-radius-m", type=float, default=0.10,
+                    help="the true final position must be this close to the goal to count as reached")
     ap.add_argument("--table", default=None, help="write the Markdown table here (and the rows beside it as JSON)")
     args = ap.parse_args()
     jobs = [(sc, seed) for sc in args.scenarios for seed in args.seeds]
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(one_run, sc, seed, args.profile, args.base_port + i, args.out, args.max_seconds,
-                               args.deploy) for i, (sc, seed) in enumerate(jobs)]
+                               args.deploy, args.goal_radius_m) for i, (sc, seed) in enumerate(jobs)]
         rows = []
         for fut in futures:
             rows.append(fut.result())

@@ -56,7 +56,11 @@ starting or fading (a steady gait is one midpoint step per ``step`` call):
 
 Collisions: a step that would put a footprint disc (``footprint_radius_m`` of
 each truth) into an obstacle, across the border, or into the other robot is
-refused; the robot stays where it is (counted in ``blocked``).
+refused (counted in ``blocked``). Karel stays where it is (its wheels spin, the
+encoders count). The humanoid keeps the turn and the free component of the
+step: its feet slide along the wall (the x-only, then the y-only part of the
+step, else the turn alone), so that a toy pressed against a wall can still
+turn away from it, as a real one does.
 
 Randomness: three numpy Generators spawned from ``seed`` (Karel's slip, the
 gait, the IR channel), so a run is reproducible for a given seed and command
@@ -304,8 +308,17 @@ class World:
         new = np.array([x, y, _wrap(th)])
         if self._free(new, h.footprint_radius_m, self.karel, self.kt.footprint_radius_m):
             self.humanoid = new
-        elif moved > 0.0:
+            return
+        if moved > 0.0:
             self.blocked["humanoid"] += 1
+        # against a wall the feet still turn and shuffle along it: keep the turn and the free component of
+        # the step (a disc that only turns stays free)
+        old = self.humanoid
+        for cand in ((x, old[1]), (old[0], y), (old[0], old[1])):
+            slid = np.array([cand[0], cand[1], new[2]])
+            if self._free(slid, h.footprint_radius_m, self.karel, self.kt.footprint_radius_m):
+                self.humanoid = slid
+                return
 
     def _update_sway(self) -> None:
         s = math.sin(self._phase) * self._envelope

@@ -263,6 +263,24 @@ def test_humanoid_collision_is_refused():
     assert w.humanoid[0] <= 20.4 - 0.27 + 1e-9 and w.blocked["humanoid"] > 0
 
 
+def test_humanoid_against_a_wall_slides_along_it_and_can_turn_away():
+    # walking at 45° into the border x = 30: the step's x part is refused, its y part slides on
+    w = make(h0=(29.5, 20.0, 45.0))
+    w.set_command("forward")
+    run(w, 12.0)
+    r = w.ht.footprint_radius_m
+    assert w.humanoid[0] <= 30.0 - r + 1e-9 and w.humanoid[0] > 30.0 - r - 0.03
+    assert w.humanoid[1] > 20.0 + 0.3 and w.blocked["humanoid"] > 0
+    # facing the wall head-on, it still turns in place, then walks away
+    w = make(h0=(30.0 - r - 0.001, 20.0, 0.0))
+    w.set_command("turn_left")
+    run(w, math.pi / w.ht.turn_rate_radps)
+    assert abs(math.degrees(w.humanoid[2])) > 150.0
+    w.set_command("forward")
+    run(w, 3.0)
+    assert w.humanoid[0] < 30.0 - r - 0.1
+
+
 # --- whole profiles ------------------------------------------------------
 
 def _trajectory(realized, seed):
