@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@$(PY) -c "import venv, ensurepip" 2>/dev/null || { echo "installing python3.11-venv (Debian)"; apt-get install -y -qq python3.11-venv; }
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet -e ".[dev,plots]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -52,7 +52,7 @@ def main() -> None:
     if args.role == "pub":
         publisher(args.port, args.seconds, args.rate)
         return
-    from shared.launcher import free_port
+    from tandem.launcher import free_port
 
     port = free_port()
     proc = subprocess.Popen([sys.executable, __file__, "--role", "pub", "--port", str(port),

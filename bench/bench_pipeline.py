@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from shared.bus import Bus, BusConfig  # noqa: E402
-from shared.launcher import free_port  # noqa: E402
+from tandem.launcher import free_port  # noqa: E402
 from tests.integration.harness import children_of, wait_for  # noqa: E402
 
 TICK_S = os.sysconf("SC_CLK_TCK")
@@ -49,7 +49,7 @@ def main() -> None:
     deploy = Path(out) / "deploy.toml"
     deploy.write_text((ROOT / "deploy/sim.toml").read_text().replace('recordings_dir = "recordings"',
                                                                       f'recordings_dir = "{out}"'))
-    proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "launch", str(deploy), "--scenario", args.scenario,
+    proc = subprocess.Popen([sys.executable, "-m", "tandem", "launch", str(deploy), "--scenario", args.scenario,
                              "--port", str(port), "--duration", str(args.seconds + 30)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:

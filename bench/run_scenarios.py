@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from shared.config import dump_toml, read_toml  # noqa: E402
-from shared.summary import summarize  # noqa: E402
+from tandem.summary import summarize  # noqa: E402
 
 
 def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: float, deploy: str,
@@ -48,7 +48,7 @@ def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: 
     log_path.parent.mkdir(parents=True, exist_ok=True)
     try:
         with log_path.open("w") as log:
-            subprocess.run([sys.executable, "-m", "shared.cli", "launch", path, "--scenario", scenario,
+            subprocess.run([sys.executable, "-m", "tandem", "launch", path, "--scenario", scenario,
                             "--profile", profile, "--duration", str(max_s), "--run-id", run_id, "--port", str(port)],
                            cwd=ROOT, check=True, stdout=log, stderr=subprocess.STDOUT)
     finally:

@@ -4,7 +4,7 @@ Unknowns: ``height_m``, ``pitch_deg``, ``roll_deg``, ``yaw_deg`` and
 ``lateral_m`` of ``[model.camera]``; the forward offset ``offset_m``, the
 intrinsics and the lens distortion are taken as known (calibrate the lens
 first). The mount follows the convention of the world's camera
-(:mod:`services.camera.lens`): yaw about Karel's z (left positive), then pitch
+(:mod:`services.world.lens`): yaw about Karel's z (left positive), then pitch
 down about the camera's x, then roll about the optical axis::
 
     R_ck = Rz(roll) · Rx(pitch) · R0 · Rz_K(yaw)ᵀ,   t_K = (offset_m, lateral_m, height_m)

@@ -26,7 +26,6 @@ from services.humanoid_kf.config import HumanoidKFConfig, HumanoidServiceConfig
 from services.humanoid_kf.geometric import GeometricHumanoid
 from services.humanoid_kf.kf import HumanoidKF
 from services.humanoid_kf.model import relative_pose
-from services.ir.codes import command_velocity
 from services.karel_ekf.baselines import OdometryOnly
 from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
@@ -34,8 +33,9 @@ from services.vision.features import viewing_angle
 from services.vision.pipeline import process_frame
 from services.world.config import WorldConfig
 from services.world.truth import Realized, profile_name, realize_deployment
-from shared.arena import floor_area
 from shared.geometry import wrap_scalar
+from shared.ir_codes import command_velocity
+from shared.maps import floor_area
 from shared.models import Models
 
 KAREL_START = (2.0, 2.0, 0.0)

@@ -28,7 +28,7 @@ from services.karel_ekf.ekf import KarelEKF
 from services.vision.pipeline import process_frame
 from services.world.config import Disturbance, WorldConfig
 from services.world.truth import Realized, profile_name, realize_deployment
-from shared.arena import floor_area
+from shared.maps import floor_area
 from shared.models import Models
 
 METHODS = ("ekf", "geometric", "odometry")

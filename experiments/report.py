@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
+try:
+    import matplotlib
+except ImportError as exc:   # plotting is an optional extra: no robot process needs it
+    raise ImportError("plotting needs matplotlib: pip install -e '.[plots]'") from exc
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from shared.models import Models
-
 
 @dataclass(frozen=True)
 class Rect:
@@ -39,18 +37,3 @@ class Arena:
         if x - r < b.x0 or x + r > b.x1 or y - r < b.y0 or y + r > b.y1:
             return False
         return all(o.distance(x, y) >= r for o in self.obstacles)
-
-
-def floor_area(models: Models) -> Arena:
-    """The floor grid's area with no obstacles (the localization map, docs/thesis.md §4.1)."""
-    f = models.floor
-    return Arena(Rect(f.x_min_m, f.x_max_m, f.y_min_m, f.y_max_m, "border"))
-
-
-def load_for(map_file: str, models: Models) -> Arena:
-    """The arena of a planner map file, or the floor area when ``map_file`` is empty."""
-    if not map_file:
-        return floor_area(models)
-    from shared.maps import load_map  # the map file format lives with the map data
-
-    return load_map(map_file).arena()

@@ -15,6 +15,8 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+import tomli_w
+
 from shared.errors import ConfigError
 
 T = TypeVar("T")
@@ -148,46 +150,14 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+def _without_none(value: Any) -> Any:
     if isinstance(value, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_without_none(v) for v in value]
+    return value
 
 
-def _toml_key(key: str) -> str:
-    return key if key.replace("_", "").replace("-", "").isalnum() else _toml_value(key)
-
-
-def dump_toml(data: dict[str, Any], _prefix: str = "") -> str:
-    """Write nested dicts as TOML (tables, arrays of tables, scalars, lists)."""
-    scalars, tables, arrays = [], [], []
-    for key, value in data.items():
-        if value is None:
-            continue
-        if isinstance(value, dict):
-            tables.append((key, value))
-        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
-            arrays.append((key, value))
-        else:
-            scalars.append(f"{_toml_key(key)} = {_toml_value(value)}")
-    out = "\n".join(scalars) + ("\n" if scalars else "")
-    for key, value in tables:
-        name = f"{_prefix}{_toml_key(key)}"
-        body = dump_toml(value, name + ".")
-        if any(not isinstance(v, (dict, list)) or (isinstance(v, list) and not all(isinstance(i, dict) for i in v) or not v)
-               for v in value.values()) or not value:
-            out += f"\n[{name}]\n"
-        out += body
-    for key, items in arrays:
-        name = f"{_prefix}{_toml_key(key)}"
-        for item in items:
-            out += f"\n[[{name}]]\n" + dump_toml(item, name + ".")
-    return out
+def dump_toml(data: dict[str, Any]) -> str:
+    """Write nested dicts as TOML (tomli-w); a None value is left out (TOML has no null)."""
+    return tomli_w.dumps(_without_none(data))

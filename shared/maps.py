@@ -13,6 +13,7 @@ from pathlib import Path
 
 from shared.arena import Arena, Rect
 from shared.config import from_dict, read_toml
+from shared.models import Models
 
 
 @dataclass(frozen=True)
@@ -70,3 +71,16 @@ def load_map(path: str | Path) -> WorldMap:
     """Read and validate a map file; errors are ConfigError naming the file and the key."""
     path = Path(path)
     return from_dict(WorldMap, read_toml(path), f"{path}:")
+
+
+def floor_area(models: Models) -> Arena:
+    """The floor grid's area with no obstacles (the localization map, docs/thesis.md §4.1)."""
+    f = models.floor
+    return Arena(Rect(f.x_min_m, f.x_max_m, f.y_min_m, f.y_max_m, "border"))
+
+
+def load_for(map_file: str, models: Models) -> Arena:
+    """The arena of a planner map file, or the floor area when ``map_file`` is empty."""
+    if not map_file:
+        return floor_area(models)
+    return load_map(map_file).arena()

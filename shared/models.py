@@ -27,7 +27,7 @@ import numpy as np
 class CameraModel:
     """The *assumed* (calibrated) camera: pinhole K, OpenCV lens distortion, 6-DOF mount on Karel.
 
-    Mount (same convention as the simulator's ``services/camera/lens.py``):
+    Mount (same convention as the simulator's ``services/world/lens.py``):
     the camera is yawed about K's z (``yaw_deg``, left positive), pitched down
     about its own x (``pitch_deg``, down positive), then rolled about its
     optical axis (``roll_deg``, right-handed about +z_C)::

@@ -12,10 +12,12 @@ code 2 with a one-line message instead of a traceback.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import dataclasses
 import functools
 import hashlib
 import logging
+import os
 import signal
 import sys
 import threading
@@ -25,10 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from shared.arena import Arena, load_for
+from shared.arena import Arena
 from shared.bus import Bus, BusConfig
 from shared.config import from_dict, read_toml
 from shared.errors import ConfigError
+from shared.maps import load_for
 from shared.models import Models
 from shared.scenario import Setting, load_setting
 
@@ -105,6 +108,29 @@ class Deployment:
         return int.from_bytes(digest[:4], "little")
 
 
+LAUNCHER_PID_ENV = "TANDEM_LAUNCHER_PID"   # set by the launcher in each child's environment
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_launcher() -> None:
+    """A launched service ends with its launcher, however the launcher ends.
+
+    The child asks the kernel for a SIGTERM when its parent dies
+    (``prctl(PR_SET_PDEATHSIG)``, Linux), then checks that the parent is still the
+    launcher (it may have died before the request). A service started by hand
+    (no ``TANDEM_LAUNCHER_PID``) is left alone.
+    """
+    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
+    if not launcher.isdigit():
+        return
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):       # not Linux: the launcher's own shutdown still stops us
+        return
+    if os.getppid() != int(launcher):
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def setup_logging(name: str, level: int = logging.INFO) -> None:
     logging.basicConfig(level=level, stream=sys.stderr, force=True,
                         format=f"%(asctime)s.%(msecs)03d {name} %(levelname)s %(message)s", datefmt="%H:%M:%S")
@@ -130,6 +156,7 @@ class Service:
         self.counters: dict[str, int] = {}
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
+        die_with_launcher()
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         log.info("received %s, stopping", signal.Signals(signum).name)

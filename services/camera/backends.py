@@ -22,7 +22,7 @@ import numpy as np
 
 from services.camera.config import CameraConfig
 from services.camera.exposure import Exposure, TruthHistory
-from services.camera.lens import TrueCamera
+from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, Realized
 from shared.arena import Arena
 from shared.bus import Bus

@@ -1,7 +1,7 @@
 """One simulated webcam frame as the true camera forms it: exposure, readout, optics, sensor.
 
 :class:`Exposure` holds a run's true camera (``services.world.truth``:
-the realized :class:`~services.camera.lens.TrueCamera` and the
+the realized :class:`~services.world.lens.TrueCamera` and the
 :class:`~services.world.truth.CameraTruth` magnitudes) and turns the scene's
 motion into a frame (:meth:`Exposure.frame`):
 
@@ -45,7 +45,6 @@ from services.camera.impairments import (
     shadow_gain,
     vignetting_map,
 )
-from services.camera.lens import TrueCamera
 from services.camera.render import (
     add_noise,
     camera_view,
@@ -55,6 +54,7 @@ from services.camera.render import (
     robot_shadows,
     to_output,
 )
+from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, truth_seed
 from shared.models import Models
 

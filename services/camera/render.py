@@ -1,7 +1,7 @@
 """Synthetic camera frames for Karel's camera: a pure function of the poses.
 
 :func:`render` draws the scene of :mod:`services.camera.scene` as seen by the
-*true* camera on Karel (:class:`~services.camera.lens.TrueCamera`: a 6-DOF
+*true* camera on Karel (:class:`~services.world.lens.TrueCamera`: a 6-DOF
 mount, pinhole and OpenCV lens distortion; by default the ideal camera
 ``TrueCamera.like(models.camera)``): a light floor with the dark floor-line
 grid, obstacle boxes, and the humanoid's body with the light patch and the
@@ -68,7 +68,6 @@ import cv2
 import numpy as np
 
 from services.camera.impairments import FloorLook, FloorMap, TapeStrips, shadow_gain
-from services.camera.lens import TrueCamera
 from services.camera.scene import (
     SHADES,
     Prism,
@@ -79,6 +78,7 @@ from services.camera.scene import (
     prism_faces,
     swayed,
 )
+from services.world.lens import TrueCamera
 from shared.models import Models
 
 NEAR_M = 0.05          # near clipping plane, camera depth z_c (m)

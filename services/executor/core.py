@@ -33,8 +33,8 @@ from services.executor.segments import (
     pose_to_plan,
     read_steps,
 )
-from services.ir.codes import IrCommand
 from shared.geometry import wrap_scalar
+from shared.ir_codes import IrCommand
 from shared.models import Models
 
 log = logging.getLogger(__name__)

@@ -19,8 +19,8 @@ import math
 
 from services.executor.config import ExecutorConfig
 from services.executor.segments import Pose, Segment
-from services.ir.codes import IrCommand
 from shared.geometry import wrap_scalar
+from shared.ir_codes import IrCommand
 from shared.models import Models
 
 

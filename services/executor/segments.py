@@ -24,7 +24,7 @@ from shared.geometry import wrap_scalar
 log = logging.getLogger(__name__)
 
 ROBOTS = ("humanoid", "karel")
-#: move names; for the humanoid they are also its IR command names (services/ir/codes.py)
+#: move names; for the humanoid they are also its IR command names (shared/ir_codes.py)
 MOVES = ("forward", "backward", "turn_right", "turn_left")
 
 Pose = tuple[float, float, float]

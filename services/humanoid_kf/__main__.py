@@ -30,7 +30,7 @@ import time
 from services.humanoid_kf.config import HumanoidServiceConfig
 from services.humanoid_kf.geometric import GeometricHumanoid
 from services.humanoid_kf.kf import HumanoidKF
-from services.ir.codes import command_velocity
+from shared.ir_codes import command_velocity
 from shared.runtime import Service, StatusPublisher, run
 from shared.sequencer import Sequencer
 from shared.tracks import PoseTrack

@@ -3,7 +3,7 @@
 Contract (the bus shell in ``__main__.py`` wires it):
 
 - In: humanoid commands by name (``forward``, ``backward``, ``turn_right``,
-  ``turn_left``, ``stop``; see :mod:`services.ir.codes`), e.g. on
+  ``turn_left``, ``stop``; see :mod:`shared.ir_codes`), e.g. on
   ``tandem/humanoid/ir/cmd``. The sender repeats its command faster than
   ``stale_ms`` (default 500 ms) to keep the humanoid moving.
 - Out: the IR codes, sent on change only and never closer than

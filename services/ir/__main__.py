@@ -16,10 +16,10 @@ import logging
 import time
 
 from services.ir.backends import open_transmitter
-from services.ir.codes import UnknownCommandError
 from services.ir.commander import IrCommander
 from services.ir.config import IrConfig
 from shared.errors import ConfigError, TandemError
+from shared.ir_codes import UnknownCommandError
 from shared.runtime import Service, StatusPublisher, run
 
 log = logging.getLogger("ir")

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import time
 
-from services.ir.codes import command_for_code
 from shared.bus import Bus
+from shared.ir_codes import command_for_code
 
 
 class SimTransmitter:

@@ -8,7 +8,7 @@ injected ``clock``).
 Rules (docs/protocols.md §1.5):
 
 - ``command(name)`` records the latest desired command and when it came.
-  An unknown name raises :class:`~services.ir.codes.UnknownCommandError` (a
+  An unknown name raises :class:`~shared.ir_codes.UnknownCommandError` (a
   ``ValueError``) before anything changes; it is also counted in
   ``stats.rejected``, so the caller only needs to catch and log it.
 - ``tick(now)`` (call it often, e.g. at 50 Hz) sends the desired command's
@@ -50,7 +50,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Protocol
 
-from services.ir.codes import CODES, IrCommand, UnknownCommandError, parse_command
+from shared.ir_codes import CODES, IrCommand, UnknownCommandError, parse_command
 
 log = logging.getLogger(__name__)
 

@@ -37,7 +37,7 @@ starting or fading (a steady gait is one midpoint step per ``step`` call):
   effect ``ir_code_ms`` later (its transmission time); a repeat of the command
   in effect changes nothing; a newer code replaces one still in transmission.
 * Gait: a unicycle at the command's nominal (v, w) from
-  :func:`services.ir.codes.command_velocity` with the truth's walk speed and
+  :func:`shared.ir_codes.command_velocity` with the truth's walk speed and
   turn rate, times the run's ``speed_gain``/``turn_gain``, times a gain drawn
   at every new command (``1 + command_gain_std_frac·N``, separately for v and
   w), times a per-``step`` jitter (``1 + step_std_frac·N``). A new walk or turn
@@ -73,10 +73,10 @@ import math
 
 import numpy as np
 
-from services.ir.codes import IrCommand, command_velocity, parse_command
 from services.world.config import WorldConfig
 from services.world.truth import Realized
 from shared.arena import Arena
+from shared.ir_codes import IrCommand, command_velocity, parse_command
 
 SUBSTEP_S = 0.001           # longest physics sub-step (s)
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from services.world.lens import TrueCamera
 from shared.config import from_dict, read_toml
 from shared.errors import ConfigError
 
@@ -239,7 +240,7 @@ class RealizedHumanoid:
 class Realized:
     """One run's drawn truth: the same in every simulated process of the run."""
     truth: WorldTruth
-    camera: Any                   # services.camera.lens.TrueCamera
+    camera: TrueCamera | None
     karel: RealizedKarel
     humanoid: RealizedHumanoid
     camera_latency_ms: float      # this run's mean latency, exposure start -> delivery
@@ -253,8 +254,6 @@ def truth_seed(run_seed: int, what: str = "world.truth") -> int:
 
 def realize(truth: WorldTruth, run_seed: int, width_px: int = 640, height_px: int = 480) -> Realized:
     """Draw the run's true camera mount, wheel sizes and gait gains from ``run_seed``."""
-    from services.camera.lens import TrueCamera  # the sim camera's own optics
-
     rng = np.random.default_rng(truth_seed(run_seed))
 
     def u(half: float) -> float:

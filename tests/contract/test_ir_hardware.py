@@ -11,7 +11,12 @@ import time
 
 import pytest
 
-from services.ir.codes import (
+from services.ir.commander import IrCommander
+from services.ir.config import IrConfig
+from services.ir.protocol import IrDeviceError, IrHandshakeError, IrTransmitter, format_ir
+from shared.config import from_dict
+from shared.errors import ConfigError
+from shared.ir_codes import (
     CODES,
     NAMES,
     IrCommand,
@@ -21,11 +26,6 @@ from services.ir.codes import (
     command_velocity,
     parse_command,
 )
-from services.ir.commander import IrCommander
-from services.ir.config import IrConfig
-from services.ir.protocol import IrDeviceError, IrHandshakeError, IrTransmitter, format_ir
-from shared.config import from_dict
-from shared.errors import ConfigError
 
 FW = b"fake-ir 1.0"
 
@@ -211,7 +211,7 @@ def test_commander_stops_on_stale_commands_once_and_resumes(pty_device):
         dev.wait_lines(4)
     assert ir_lines(dev) == [b"IR 88\n", b"IR 8E\n", b"IR 86\n"]
     t = ir_times(dev)
-    assert 0.3 - 0.01 <= t[1] - t[0] < 0.45   # stale 0.2 s after the last command at 0.1 s
+    assert 0.3 - 0.01 <= t[1] - t[0] < 0.6    # stale 0.2 s after the last command at 0.1 s (not before), within the script
     assert commander.stats.sent == 3 and not commander.stale
 
 

@@ -116,7 +116,7 @@ def launched(tmp: Path, overrides: dict | None = None, extra_args: list[str] | N
     deploy, port = write_deploy(tmp, overrides, source)
     log_path = tmp / "launcher.log"
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "launch", str(deploy), *(extra_args or [])],
+        proc = subprocess.Popen([sys.executable, "-m", "tandem", "launch", str(deploy), *(extra_args or [])],
                                 cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     run = Run(proc, deploy, port, log_path)
     try:

@@ -3,8 +3,8 @@
 import json
 
 from shared.compare import compare
-from shared.replay import replay
-from shared.summary import summarize
+from tandem.replay import replay
+from tandem.summary import summarize
 from tests.integration.harness import ROOT, launched
 
 

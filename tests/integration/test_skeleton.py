@@ -67,7 +67,7 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
                 s.undeclare()
 
         # introspection, as a user would run it
-        cli = [sys.executable, "-m", "shared.cli"]
+        cli = [sys.executable, "-m", "tandem"]
         listed = subprocess.run([*cli, "list", "--deploy", str(run.deploy)], capture_output=True, text=True,
                                 timeout=30, cwd=ROOT)
         assert {"world", "wheels", "karel_ekf", "recorder", "mission"} <= set(listed.stdout.split()), listed

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from shared.cli import main
+from tandem.cli import main
 from tests.unit.test_calibration_floor import TRUE_MOUNT, frames
 
 

@@ -11,8 +11,8 @@ import pytest
 
 from calibration import CalibrationError
 from calibration.floor import PARAMS, calibrate_floor, residuals_px, world_to_camera
-from services.camera.lens import TrueCamera
 from services.camera.render import render
+from services.world.lens import TrueCamera
 from shared.models import Models
 
 ASSUMED = Models()

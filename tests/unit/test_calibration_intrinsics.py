@@ -12,7 +12,7 @@ import pytest
 
 from calibration import CalibrationError
 from calibration.intrinsics import Target, calibrate
-from services.camera.lens import TrueCamera
+from services.world.lens import TrueCamera
 
 LENS = TrueCamera(width_px=640, height_px=480, fx=520.0, fy=520.0, cx=327.4, cy=236.8,
                   k1=-0.28, k2=0.11, p1=0.0012, p2=-0.0008)

@@ -10,9 +10,9 @@ import pytest
 
 from services.camera.exposure import Exposure, ScenePoses
 from services.camera.impairments import FloorLook, gain_at, row_weights, tape_strips
-from services.camera.lens import TrueCamera
 from services.camera.render import render
 from services.camera.scene import SHADES
+from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, load_truth, realize
 from shared.geometry import compose
 from shared.models import FloorGrid, Models

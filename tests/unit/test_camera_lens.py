@@ -8,9 +8,9 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from services.camera.lens import TrueCamera
 from services.camera.render import render
 from services.camera.scene import SHADES, marker_points_world, swayed
+from services.world.lens import TrueCamera
 from shared.geometry import compose
 from shared.models import FloorGrid, Models
 

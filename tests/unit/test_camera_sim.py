@@ -13,8 +13,8 @@ from services.camera.backends import CvCamera, SimCamera
 from services.camera.config import CameraConfig
 from services.camera.render import render
 from services.world.truth import CameraTruth, WorldTruth, realize
-from shared.arena import floor_area
 from shared.codec import Message
+from shared.maps import floor_area
 from shared.models import Models
 
 MODELS = replace(Models(), camera=replace(Models().camera, width_px=160, height_px=120, focal_px=50.0,

@@ -1,6 +1,6 @@
 from pathlib import Path
 
-from shared.cli import keys_markdown
+from tandem.cli import keys_markdown
 
 
 def test_bus_reference_is_current():

@@ -16,7 +16,7 @@ from services.executor.core import Executor
 from services.world.config import WorldConfig
 from services.world.core import World
 from services.world.truth import load_truth, realize
-from shared.arena import floor_area
+from shared.maps import floor_area
 from shared.models import Models
 
 H0, K0 = (2.0, 1.5, 0.0), (1.6, 1.5, 0.0)

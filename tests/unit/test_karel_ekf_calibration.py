@@ -10,7 +10,6 @@ import math
 import numpy as np
 import pytest
 
-from services.camera.lens import TrueCamera
 from services.camera.render import render
 from services.karel_ekf.config import KarelEKFConfig
 from services.karel_ekf.ekf import KarelEKF
@@ -25,6 +24,7 @@ from services.karel_ekf.lines import (
 from services.karel_ekf.odometry import ArcOdometry
 from services.vision.lines import line_from_floor_points
 from services.vision.pipeline import process_frame
+from services.world.lens import TrueCamera
 from shared.config import from_dict
 from shared.errors import ConfigError
 from shared.geometry import wrap_scalar

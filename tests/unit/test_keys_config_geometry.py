@@ -9,8 +9,8 @@ from shared.config import dump_toml, from_dict, load, read_toml
 from shared.errors import ConfigError
 from shared.geometry import compose, compose_jacobians, inverse, relative, wrap
 from shared.keys import KEYS, Keys
-from shared.launcher import validate_services
 from shared.runtime import Deployment
+from tandem.launcher import validate_services
 
 
 # --- keys -------------------------------------------------------------------

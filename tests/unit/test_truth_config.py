@@ -54,7 +54,7 @@ def test_deploy_file_world_section(tmp_path):
 
 
 def test_launch_stops_on_a_bad_world_key(tmp_path):
-    from shared.launcher import Launcher
+    from tandem.launcher import Launcher
 
     text = (PROFILES_DIR.parents[0] / "sim.toml").read_text()
     p = tmp_path / "d.toml"

@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from services.camera.lens import TrueCamera
 from services.camera.render import render
 from services.vision.features import features_from_poses
 from services.vision.lines import same_line, world_line_in_karel
 from services.vision.pipeline import process_frame, undistort
+from services.world.lens import TrueCamera
 from shared.models import CameraModel, Models
 
 MODELS = Models()

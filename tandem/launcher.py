@@ -22,11 +22,11 @@ peer; the launcher's session also watches their liveliness tokens.
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import importlib
 import json
 import logging
+import os
 import secrets
 import signal
 import socket
@@ -40,10 +40,9 @@ from pathlib import Path
 from shared.bus import Bus
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
-from shared.runtime import Deployment, LaunchPolicy
+from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy
 
 log = logging.getLogger("launcher")
-PR_SET_PDEATHSIG = 1
 
 
 def free_port() -> int:
@@ -54,13 +53,6 @@ def free_port() -> int:
 
 def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(2)
-
-
-def _die_with_parent() -> None:
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
 
 
 def validate_services(dep: Deployment) -> dict[str, LaunchPolicy]:
@@ -99,7 +91,7 @@ class Child:
     def start(self, out_lock: threading.Lock) -> None:
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True,
-                                     preexec_fn=_die_with_parent)
+                                     env={**os.environ, LAUNCHER_PID_ENV: str(os.getpid())})
         threading.Thread(target=self._pump, args=(self.proc, out_lock), daemon=True).start()
 
     def _pump(self, proc: subprocess.Popen, out_lock: threading.Lock) -> None:

@@ -33,7 +33,7 @@ def _bus_for(args: argparse.Namespace) -> Bus:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
-    from shared.launcher import Launcher
+    from tandem.launcher import Launcher
 
     launcher = Launcher(args.deploy, duration_s=args.duration, scenario=args.scenario, run_id=args.run_id,
                         profile=args.profile,
@@ -45,7 +45,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
 
 def print_summary(run_dir) -> None:
-    from shared.summary import format_summary, summarize
+    from tandem.summary import format_summary, summarize
 
     print(format_summary(summarize(run_dir), Path(run_dir)))
 
@@ -141,7 +141,7 @@ def keys_markdown(namespace: str = "tandem") -> str:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from shared.replay import replay
+    from tandem.replay import replay
 
     out = replay(args.run_dir, speed=args.speed, recordings=args.recordings)
     if args.summary:

@@ -1,4 +1,4 @@
-"""The simulated camera's true optics: mount on Karel, pinhole, lens distortion.
+"""The true camera's optics: its mount on Karel, pinhole, lens distortion (the world's; the sim camera renders through it).
 
 This is the world's camera, written apart from the estimators' assumed
 :class:`shared.models.CameraModel`: the renderer projects through it, vision

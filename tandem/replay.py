@@ -24,7 +24,7 @@ from shared.buslog import read_bus_log
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.keys import Keys
-from shared.launcher import free_port, new_run_id
+from tandem.launcher import free_port, new_run_id
 
 log = logging.getLogger("replay")
 DRIVER_STREAMS = ("ticks", "image", "ir_sent", "truth_karel", "truth_humanoid")
@@ -61,7 +61,7 @@ def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = Non
     run_id = f"{run_dir.name}-replay-{new_run_id()[-4:]}"
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
         fh.write(dump_toml(data))
-    proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "launch", fh.name, "--port", str(port),
+    proc = subprocess.Popen([sys.executable, "-m", "tandem", "launch", fh.name, "--port", str(port),
                              "--run-id", run_id])
     try:
         with Bus(BusConfig(namespace=keys.namespace, connect=[f"tcp/127.0.0.1:{port}"]), "replay") as bus:
