@@ -1,13 +1,16 @@
-"""The bus: a Zenoh session opened from the deploy file, typed in and out.
+"""The bus: a Zenoh session opened from the deploy file.
 
 * ``Bus(config, service)`` opens the session (peer on loopback, multicast
   scouting off by default) and declares the service's liveliness token.
 * ``bus.publisher(key, schema)`` declares a publisher whose ``put`` encodes
   the body with a header (source stamp, frame, sequence).
-* ``bus.subscribe(key)`` returns an :class:`Inbox`: the Zenoh callback only
-  decodes and appends to a bounded deque (``latest=True`` keeps only the
-  newest sample, for images), so a slow service never stalls the session.
-  Bad payloads are counted per key and logged once in a while, never raised.
+* ``bus.request(key, schema, body, timeout_s)`` asks a queryable.
+
+Services do not use it directly: :func:`shared.runner.serve` binds their node
+to it. The tools (``tandem echo``, the benchmarks) read it through
+``bus.subscribe(key)``, an :class:`Inbox`: the Zenoh callback only decodes and
+appends to a bounded deque, so a slow reader never stalls the session; bad
+payloads are counted per key and logged once in a while, never raised.
 
 Always use the bus as a context manager: a Zenoh session left open keeps the
 process alive (PLATFORM-NOTES).
@@ -18,10 +21,8 @@ from __future__ import annotations
 import collections
 import json
 import logging
-import queue
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -139,43 +140,6 @@ class RequestError(TandemError):
     """A query that got no reply, an error reply, or a reply that does not decode."""
 
 
-class QueryInbox:
-    """Queries waiting for the service loop: ``(Message | DecodeError, reply(schema, body, stamp))``."""
-
-    def __init__(self, depth: int):
-        self._q: queue.Queue = queue.Queue(depth)
-        self.dropped = 0
-
-    def _on_query(self, query: zenoh.Query) -> None:
-        try:
-            msg: codec.Message | DecodeError = codec.decode(query.payload.to_bytes() if query.payload else b"")
-        except DecodeError as exc:
-            msg = exc
-        try:
-            self._q.put_nowait((msg, query))
-        except queue.Full:
-            self.dropped += 1
-            query.reply_err("busy: too many queries waiting")
-            query.drop()
-
-    def get(self, timeout_s: float) -> tuple[codec.Message | DecodeError, Callable[..., None]] | None:
-        try:
-            msg, query = self._q.get(timeout=timeout_s)
-        except queue.Empty:
-            return None
-
-        def reply(schema: str | None, body: dict[str, Any] | str, stamp_ns: int = 0) -> None:
-            try:
-                if schema is None:
-                    query.reply_err(str(body))
-                else:
-                    query.reply(query.key_expr, codec.encode(schema, body, stamp_ns or time.time_ns()))
-            finally:
-                query.drop()
-
-        return msg, reply
-
-
 class Bus:
     """One service's view of the bus."""
 
@@ -184,7 +148,6 @@ class Bus:
         self.session: zenoh.Session | None = None
         self._token = None
         self._subs: list[tuple[zenoh.Subscriber, Inbox]] = []
-        self._queryables: list = []
 
     def __enter__(self) -> Bus:
         self.session = zenoh.open(self.config.zenoh_config())
@@ -221,13 +184,6 @@ class Bus:
         inbox = Inbox(key, schema, 1 if latest else depth, raw)
         sub = self.session.declare_subscriber(key, inbox._on_sample)
         self._subs.append((sub, inbox))
-        return inbox
-
-    def queryable(self, key: str, depth: int = 16) -> QueryInbox:
-        """Declare a queryable; its queries wait in the returned inbox for the service loop."""
-        assert self.session is not None, "open the bus first"
-        inbox = QueryInbox(depth)
-        self._queryables.append(self.session.declare_queryable(key, inbox._on_query))
         return inbox
 
     def request(self, key: str, schema: str, body: dict[str, Any], timeout_s: float) -> codec.Message:

@@ -12,13 +12,15 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import msgpack
 import numpy as np
 
 from shared.errors import DecodeError
-from shared.messages import SCHEMAS
+from shared.messages import SCHEMAS, Msg
+
+M = TypeVar("M", bound=Msg)
 
 VERSION = 1
 _ARRAY = re.compile(r"array\[([0-9*,]+)\]")
@@ -143,6 +145,17 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
             raise DecodeError(f"{schema}.{name}: missing")
         out[name] = _check(body[name], spec, f"{schema}.{name}")
     return Message(schema, stamp, frame, seq, out)
+
+
+def encode_msg(msg: Msg, frame: str = "", seq: int = 0) -> bytes:
+    """Pack a typed message (its schema, stamp and body)."""
+    return encode(msg.SCHEMA, msg.body(), msg.stamp_ns, frame, seq)
+
+
+def decode_as(payload: bytes | bytearray | memoryview, cls: type[M]) -> M:
+    """Unpack, validate against ``cls``'s schema and build the typed message; DecodeError on anything wrong."""
+    m = decode(payload, cls.SCHEMA)
+    return cls.from_body(m.stamp_ns, m.body)
 
 
 def to_plain(value: Any) -> Any:

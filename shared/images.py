@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from shared.messages import Image
+
 
 def image_body(img: np.ndarray, encoding: str) -> dict:
     """The karel.image body of a frame: raw pixels, or JPEG bytes."""
@@ -17,17 +19,16 @@ def image_body(img: np.ndarray, encoding: str) -> dict:
     return {"encoding": encoding, "width": int(img.shape[1]), "height": int(img.shape[0]), "data": data}
 
 
-def decode_image(body: dict) -> np.ndarray:
-    """Pixels of a karel.image body (grey or BGR)."""
-    enc = body["encoding"]
-    if enc in ("jpeg", "png"):
-        img = cv2.imdecode(np.frombuffer(body["data"], np.uint8), cv2.IMREAD_UNCHANGED)
-        if img is None:
+def decode_image(image: Image | dict) -> np.ndarray:
+    """Pixels of a karel.image message or body (grey or BGR); ValueError when they do not decode."""
+    img = Image.from_body(0, image) if isinstance(image, dict) else image
+    if img.encoding in ("jpeg", "png"):
+        out = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if out is None:
             raise ValueError("image bytes do not decode")
-        return img
-    channels = 3 if enc == "bgr8" else 1
-    arr = np.frombuffer(body["data"], np.uint8)
-    if arr.size != body["width"] * body["height"] * channels:
+        return out
+    channels = 3 if img.encoding == "bgr8" else 1
+    arr = np.frombuffer(img.data, np.uint8)
+    if arr.size != img.width * img.height * channels:
         raise ValueError("image size does not match its header")
-    shape = (body["height"], body["width"]) if channels == 1 else (body["height"], body["width"], 3)
-    return arr.reshape(shape)
+    return arr.reshape((img.height, img.width) if channels == 1 else (img.height, img.width, 3))

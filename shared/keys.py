@@ -1,41 +1,18 @@
-"""Every key expression of the bus, built under one namespace.
+"""Every key expression of the bus, built under one namespace from the topic table.
 
-Nothing else in the code spells a key by hand. The full table, with the
-schema each key carries, is in ``docs/bus.md`` (generated from
-:data:`KEYS` and :mod:`shared.messages` by ``tandem keys --markdown``).
+Nothing else in the code spells a key by hand: the paths are
+:mod:`shared.topics`'s, and ``docs/bus.md`` (``tandem keys --markdown``) lists
+them with their message schemas.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-# name -> (path under the namespace, schema carried, one-line meaning)
-KEYS: dict[str, tuple[str, str, str]] = {
-    "wheel_cmd": ("karel/wheels/cmd", "karel.wheel_cmd", "wheel speed set points for Karel (executor/mission -> wheels)"),
-    "ticks": ("karel/wheels/ticks", "karel.ticks", "cumulative encoder counts, 50 Hz (wheels driver)"),
-    "image": ("karel/camera/image", "karel.image", "camera frames (camera driver)"),
-    "lines": ("karel/vision/lines", "karel.lines", "floor lines in Karel's frame (vision)"),
-    "marker": ("humanoid/vision/marker", "humanoid.marker", "rhombus marker points and features (vision)"),
-    "karel_pose": ("karel/pose", "pose2d", "Karel's pose from the EKF, world frame"),
-    "karel_pose_odom": ("karel/pose/odometry", "pose2d", "Karel's pose, odometry-only baseline"),
-    "karel_pose_geometric": ("karel/pose/geometric", "pose2d", "Karel's pose, geometric-correction baseline"),
-    "karel_ekf_status": ("karel/ekf/status", "status", "Karel EKF counters (accepted, gated, stale)"),
-    "ir_cmd": ("humanoid/ir/cmd", "humanoid.ir_cmd", "IR command for the humanoid (executor/mission -> ir)"),
-    "ir_sent": ("humanoid/ir/sent", "humanoid.ir_cmd", "IR code actually emitted, with its time (ir driver)"),
-    "humanoid_pose": ("humanoid/pose", "pose2d", "humanoid's pose in the world (humanoid_kf)"),
-    "humanoid_pose_rel": ("humanoid/pose/relative", "pose2d", "humanoid's pose in Karel's camera frame: (d, e, psi)"),
-    "humanoid_pose_geometric": ("humanoid/pose/geometric", "pose2d", "humanoid's world pose, geometric inversion baseline"),
-    "humanoid_kf_status": ("humanoid/kf/status", "status", "humanoid KF status (marker lost, gated)"),
-    "plan": ("plan", "plan", "the current team plan (planner)"),
-    "plan_request": ("plan/request", "plan.request", "queryable: ask the planner for a plan"),
-    "executor_status": ("executor/status", "status", "executor progress, segment, re-plans"),
-    "mission_status": ("mission/status", "status", "mission source progress"),
-    "truth_karel": ("sim/truth/karel", "sim.truth", "simulation only: Karel's true pose and wheel angles"),
-    "truth_humanoid": ("sim/truth/humanoid", "sim.truth", "simulation only: the humanoid's true pose"),
-    "sim_karel_drive": ("sim/actuator/karel", "karel.wheel_cmd", "simulation only: wheel speeds the sim wheels apply"),
-    "sim_humanoid_drive": ("sim/actuator/humanoid", "humanoid.ir_cmd", "simulation only: gait the sim IR emitter applies"),
-    "service_status": ("service/*/status", "status", "per-service health counters (drops, overruns), 1 Hz"),
-}
+from shared.topics import ALL, Query, Topic, schema_of
+
+# name -> (path under the namespace, schema carried, one-line meaning), from the topic table
+KEYS: dict[str, tuple[str, str, str]] = {t.name: (t.path, schema_of(t), t.doc) for t in ALL}
 
 
 @dataclass(frozen=True)
@@ -55,6 +32,10 @@ class Keys:
         except KeyError:
             raise AttributeError(f"no bus key named {name!r}") from None
         return f"{self.namespace}/{path}"
+
+    def of(self, topic: Topic | Query) -> str:
+        """The key expression of a topic."""
+        return f"{self.namespace}/{topic.path}"
 
     def status_of(self, service: str) -> str:
         return f"{self.namespace}/service/{service}/status"

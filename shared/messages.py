@@ -1,68 +1,148 @@
-"""Message schemas: the body fields every bus payload may carry.
+"""The bus's messages: one frozen dataclass per schema, the wire's field kinds beside each field.
 
 A payload is a msgpack map (see :mod:`shared.codec`)::
 
     {"v": 1, "schema": "pose2d", "stamp_ns": 1765..., "frame": "world",
      "seq": 42, "body": {...}}
 
-Field kinds: ``float`` (finite), ``int``, ``str``, ``bool``, ``bytes``,
-``array[SHAPE]`` (float64 unless said; ``*`` is any length; an array travels
-as ``{"dtype": "<f8", "shape": [3, 3], "data": <raw bytes>}``), ``any``
-(free-form map or list). A field ending in ``?`` may be absent.
+A message class holds the header's ``stamp_ns`` (ns since the Unix epoch, set
+where the data was produced) and the body's fields. Field kinds: ``float``
+(finite), ``int``, ``str``, ``bool``, ``bytes``, ``array[SHAPE]`` (float64 unless
+said; ``*`` is any length; an array travels as ``{"dtype": "<f8", "shape": [3, 3],
+"data": <raw bytes>}``), ``list[str]``, ``any`` (free-form map or list). An
+optional field (``?`` in docs/bus.md) may be absent; it is None here.
+
+:data:`SCHEMAS` (schema -> field -> kind), which the codec validates against
+and docs/bus.md is generated from, is read off these classes.
 """
 
 from __future__ import annotations
 
-SCHEMAS: dict[str, dict[str, str]] = {
-    "pose2d": {
-        "pose": "array[3]",          # x m, y m, theta rad (or d, e, psi for relative)
-        "cov": "array[3,3]",         # covariance, same units
-    },
-    "karel.wheel_cmd": {
-        "right_radps": "float",      # right wheel angular speed set point
-        "left_radps": "float",
-    },
-    "karel.ticks": {
-        "right": "int",              # cumulative encoder counts
-        "left": "int",
-        "ticks_per_rev": "int",
-    },
-    "karel.image": {
-        "encoding": "str",           # "mono8" | "bgr8" (raw) | "jpeg" | "png"
-        "width": "int",
-        "height": "int",
-        "data": "bytes",
-    },
-    "karel.lines": {
-        "lines": "array[*,2]",       # rows (rho m, alpha rad) in Karel's frame
-        "segments": "array[*,4]",    # image segments u1 v1 u2 v2 px, same order
-        "covs?": "array[*,2,2]",     # the detector's covariance of each (rho, alpha), m^2 and rad^2
-    },
-    "humanoid.marker": {
-        "found": "bool",
-        "points": "array[*,2]",      # 5 rows: top, bottom, left, right, centre (px); empty if not found
-        "features": "array[*]",      # h_I, u_I, l1, l2 (px); empty if not found
-    },
-    "humanoid.ir_cmd": {
-        "command": "str",            # forward | backward | turn_left | turn_right | stop
-    },
-    "sim.truth": {
-        "pose": "array[3]",
-        "wheel_angles?": "array[2]",  # right, left cumulative rad (Karel only)
-        "sway_m?": "float",           # humanoid only: upper body's sideways offset from the gait centre, + = its left
-        "roll_rad?": "float",         # humanoid only: the marker's roll
-    },
-    "plan": {
-        "plan": "any",               # the planner's JSON plan (status, cost, steps...)
-    },
-    "plan.request": {
-        "scenario?": "str",
-        "humanoid_start?": "array[3]",
-        "karel_start?": "array[3]",
-        "humanoid_goal": "array[3]",
-    },
-    "status": {
-        "state": "str",
-        "fields": "any",             # counters and values
-    },
-}
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+
+M = TypeVar("M", bound="Msg")
+
+
+def f(kind: str, doc: str = "", optional: bool = False) -> Any:
+    """A message field of wire ``kind``; an optional one defaults to None."""
+    meta = {"kind": kind, "doc": doc, "optional": optional}
+    return dataclasses.field(default=None, metadata=meta) if optional else dataclasses.field(metadata=meta)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Msg:
+    """The header's stamp and, in subclasses, the body's fields."""
+
+    SCHEMA: ClassVar[str] = ""
+    stamp_ns: int
+
+    def body(self) -> dict[str, Any]:
+        """The body map for the codec (absent optional fields left out)."""
+        return {fl.name: getattr(self, fl.name) for fl in dataclasses.fields(self)
+                if fl.name != "stamp_ns" and getattr(self, fl.name) is not None}
+
+    @classmethod
+    def from_body(cls: type[M], stamp_ns: int, body: dict[str, Any]) -> M:
+        """From a body the codec validated (unknown fields were already dropped)."""
+        return cls(stamp_ns=stamp_ns, **body)
+
+
+MESSAGES: dict[str, type[Msg]] = {}
+
+
+def message(schema: str):
+    """Declare a message class for ``schema`` (frozen, keyword-only, registered)."""
+    def wrap(cls: type[M]) -> type[M]:
+        cls = dataclass(frozen=True, kw_only=True, eq=False)(cls)
+        cls.SCHEMA = schema
+        MESSAGES[schema] = cls
+        return cls
+    return wrap
+
+
+@message("pose2d")
+class Pose2D(Msg):
+    pose: np.ndarray = f("array[3]", "x m, y m, theta rad (or d, e, psi for relative)")
+    cov: np.ndarray = f("array[3,3]", "covariance, same units")
+
+
+@message("karel.wheel_cmd")
+class WheelCmd(Msg):
+    right_radps: float = f("float", "right wheel angular speed set point")
+    left_radps: float = f("float", "left wheel angular speed set point")
+
+
+@message("karel.ticks")
+class Ticks(Msg):
+    right: int = f("int", "cumulative encoder counts")
+    left: int = f("int")
+    ticks_per_rev: int = f("int")
+
+
+@message("karel.image")
+class Image(Msg):
+    encoding: str = f("str", '"mono8" | "bgr8" (raw) | "jpeg" | "png"')
+    width: int = f("int")
+    height: int = f("int")
+    data: bytes = f("bytes")
+
+
+@message("karel.lines")
+class Lines(Msg):
+    lines: np.ndarray = f("array[*,2]", "rows (rho m, alpha rad) in Karel's frame")
+    segments: np.ndarray = f("array[*,4]", "image segments u1 v1 u2 v2 px, same order")
+    covs: np.ndarray | None = f("array[*,2,2]", "the detector's covariance of each (rho, alpha), m^2 and rad^2",
+                                optional=True)
+
+
+@message("humanoid.marker")
+class Marker(Msg):
+    found: bool = f("bool")
+    points: np.ndarray = f("array[*,2]", "5 rows: top, bottom, left, right, centre (px); empty if not found")
+    features: np.ndarray = f("array[*]", "h_I, u_I, l1, l2 (px); empty if not found")
+
+
+@message("humanoid.ir_cmd")
+class IrCmd(Msg):
+    command: str = f("str", "forward | backward | turn_left | turn_right | stop")
+
+
+@message("sim.truth")
+class Truth(Msg):
+    pose: np.ndarray = f("array[3]")
+    wheel_angles: np.ndarray | None = f("array[2]", "right, left cumulative rad (Karel only)", optional=True)
+    sway_m: float | None = f("float", "humanoid only: upper body's sideways offset from the gait centre, + = its left",
+                             optional=True)
+    roll_rad: float | None = f("float", "humanoid only: the marker's roll", optional=True)
+
+
+@message("plan")
+class PlanMsg(Msg):
+    plan: Any = f("any", "the planner's JSON plan (status, cost, steps...)")
+
+
+@message("plan.request")
+class PlanRequest(Msg):
+    humanoid_goal: np.ndarray = f("array[3]")
+    scenario: str | None = f("str", optional=True)
+    humanoid_start: np.ndarray | None = f("array[3]", optional=True)
+    karel_start: np.ndarray | None = f("array[3]", optional=True)
+
+
+@message("status")
+class Status(Msg):
+    state: str = f("str")
+    fields: Any = f("any", "counters and values")
+
+
+def _schema_of(cls: type[Msg]) -> dict[str, str]:
+    return {fl.name + ("?" if fl.metadata["optional"] else ""): fl.metadata["kind"]
+            for fl in dataclasses.fields(cls) if fl.name != "stamp_ns"}
+
+
+#: schema -> field (``?``: optional) -> kind, read off the message classes.
+SCHEMAS: dict[str, dict[str, str]] = {name: _schema_of(cls) for name, cls in MESSAGES.items()}

@@ -3,10 +3,10 @@
 ``Service(name, ConfigClass)`` parses the command line the launcher gives
 (``--deploy FILE [--run-dir DIR]``), loads the service's section
 ``[services.<name>]`` and the shared ``[model.*]`` and ``[bus]`` sections,
-sets up logging prefixed with the service name, and turns SIGINT/SIGTERM into
-a stop flag. ``service.loop(rate_hz)`` is a fixed-rate loop that counts
-overruns and ends on the stop flag; ``run(main)`` maps a ConfigError to exit
-code 2 with a one-line message instead of a traceback.
+sets up logging prefixed with the service name, turns SIGINT/SIGTERM into a
+stop flag and dies with its launcher. The service's node runs on the bus with
+:func:`shared.runner.serve`; ``run(main)`` maps a ConfigError to exit code 2
+with a one-line message instead of a traceback.
 """
 
 from __future__ import annotations
@@ -21,8 +21,7 @@ import os
 import signal
 import sys
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
@@ -137,26 +136,34 @@ def setup_logging(name: str, level: int = logging.INFO) -> None:
 
 
 class Service:
-    """One running service: its config, its stop flag, its loops."""
+    """One service process: its deploy file, config section, models, scenario, bus and stop flag."""
 
     def __init__(self, name: str, config_cls: type[C] | None = None, argv: list[str] | None = None):
         parser = argparse.ArgumentParser(prog=f"services.{name}")
         parser.add_argument("--deploy", default="deploy/sim.toml", help="deploy file (TOML)")
         parser.add_argument("--log-level", default="INFO")
         args = parser.parse_args(argv)
-        self.name = name
         setup_logging(name, getattr(logging, args.log_level.upper(), logging.INFO))
-        self.deployment = Deployment.load(args.deploy)
-        self.config = self.deployment.service_config(name, config_cls) if config_cls else None
-        self.models = self.deployment.model
-        self.seed = self.deployment.seed_for(name)
-        self.run_dir = Path(self.deployment.run.run_dir) if self.deployment.run.run_dir else None
-        self.stop = threading.Event()
-        self.overruns = 0
-        self.counters: dict[str, int] = {}
+        self._setup(name, Deployment.load(args.deploy), config_cls)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
         die_with_launcher()
+
+    @classmethod
+    def inprocess(cls, name: str, deployment: Deployment, config_cls: type[C] | None = None) -> Service:
+        """The same service's settings without a process (no arguments, signals or logging setup)."""
+        svc = cls.__new__(cls)
+        svc._setup(name, deployment, config_cls)
+        return svc
+
+    def _setup(self, name: str, deployment: Deployment, config_cls: type[C] | None) -> None:
+        self.name = name
+        self.deployment = deployment
+        self.config = deployment.service_config(name, config_cls) if config_cls else None
+        self.models = deployment.model
+        self.seed = deployment.seed_for(name)
+        self.run_dir = Path(deployment.run.run_dir) if deployment.run.run_dir else None
+        self.stop = threading.Event()
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         log.info("received %s, stopping", signal.Signals(signum).name)
@@ -189,44 +196,6 @@ class Service:
             bus_cfg = dataclasses.replace(bus_cfg, connect=[*bus_cfg.connect, hub])
         return Bus(bus_cfg, self.name)
 
-    def count(self, what: str, n: int = 1) -> None:
-        self.counters[what] = self.counters.get(what, 0) + n
-
-    def loop(self, rate_hz: float) -> Iterator[int]:
-        """Yield wall-clock ``time.time_ns()`` at ``rate_hz`` until stopped.
-
-        A tick that starts later than one period after its deadline counts as
-        an overrun; the schedule then restarts from now (no burst catch-up).
-        """
-        period = 1.0 / rate_hz
-        next_t = time.monotonic()
-        while not self.stop.is_set():
-            yield time.time_ns()
-            next_t += period
-            now = time.monotonic()
-            if now - next_t > period:
-                self.overruns += 1
-                next_t = now
-            else:
-                self.stop.wait(max(0.0, next_t - now))
-
-    def every(self, period_s: float) -> Callable[[], bool]:
-        """A cheap 'is it time yet?' check for periodic side jobs."""
-        last = [0.0]
-
-        def due() -> bool:
-            now = time.monotonic()
-            if now - last[0] >= period_s:
-                last[0] = now
-                return True
-            return False
-
-        return due
-
-    def health(self, bus: Bus) -> dict[str, Any]:
-        return {"overruns": self.overruns, **self.counters,
-                "inboxes": bus.inbox_counters()}
-
 
 def run(main: Callable[[], None]) -> None:
     """Run a service's main; config errors exit 2 with one clear line."""
@@ -238,20 +207,3 @@ def run(main: Callable[[], None]) -> None:
     except KeyboardInterrupt:
         pass
     sys.exit(0)
-
-
-@dataclass
-class StatusPublisher:
-    """Publish a service's health counters at 1 Hz on its status key."""
-    service: Service
-    bus: Bus
-    extra: Callable[[], dict[str, Any]] = field(default=lambda: {})
-
-    def __post_init__(self) -> None:
-        self._pub = self.bus.publisher(self.bus.keys.status_of(self.service.name), "status")
-        self._due = self.service.every(1.0)
-
-    def maybe_publish(self) -> None:
-        if self._due():
-            self._pub.put({"state": "running", "fields": {**self.service.health(self.bus), **self.extra()}},
-                          time.time_ns())

@@ -1,52 +1,39 @@
-"""Wiring of the camera driver.
+"""The camera process: a backend → :class:`~services.camera.node.CameraNode` → ``image``.
 
-Keys out: ``karel/camera/image`` (karel.image) at ``rate_hz`` (15 Hz).
-Backends: ``sim`` (renders ``sim/truth/*`` through the run's true camera,
-          ``[world.camera]``: the scene as it was at exposure time, with the
-          true latency, drops, blur, rolling shutter, gain, vignetting, shadows
-          and noise), ``hardware`` (OpenCV device, file or URL). Both stamp a
-          frame at host receive time − ``latency_offset_ms``.
-Failure:  a source that cannot open at start is a clear error (exit 2); a
-          source lost while running is reopened every ``reconnect_s``.
+Backends: ``sim`` (renders ``truth_*`` through the run's true camera,
+``[world.camera]``: the scene as it was at exposure time, with the true latency,
+drops, blur, rolling shutter, gain, vignetting, shadows and noise), ``hardware``
+(OpenCV device, file or URL). A source that cannot open at start is a clear
+error (exit 2).
 """
 
 from __future__ import annotations
 
 from services.camera.backends import CameraError, CvCamera, SimCamera
 from services.camera.config import CameraConfig
+from services.camera.node import CameraNode
 from services.world.truth import realize_deployment
 from shared.errors import ConfigError
-from shared.images import image_body
-from shared.runtime import Service, StatusPublisher, run
+from shared.node import Node
+from shared.runner import run_service
+from shared.runtime import Service
 
 
-def main() -> None:
-    svc = Service("camera", CameraConfig)
+def build(svc: Service) -> Node:
+    """The service's node, from its settings (the process and in-process runs build it alike)."""
     cfg: CameraConfig = svc.config
-    with svc.bus() as bus:
+
+    def open_backend(node):
         if cfg.backend == "sim":
-            cam = SimCamera(bus, svc.models, svc.arena(cfg.map_file), cfg, svc.seed,
-                            realize_deployment(svc.deployment))
-        else:
-            try:
-                cam = CvCamera(cfg, svc.models)
-            except CameraError as exc:
-                raise ConfigError(str(exc)) from None
-        pub = bus.publisher(bus.keys.image, "karel.image", "camera")
-        status = StatusPublisher(svc, bus, lambda: {"reconnects": getattr(cam, "reconnects", 0),
-                                                    "dropped": getattr(cam, "dropped", 0)})
-        last_stamp = -1
+            return SimCamera(node, svc.models, svc.arena(cfg.map_file), cfg, svc.seed,
+                             realize_deployment(svc.deployment))
         try:
-            for now in svc.loop(cfg.rate_hz):
-                frame = cam.grab(now)
-                if frame is not None and frame[0] > last_stamp:
-                    last_stamp = frame[0]
-                    pub.put(image_body(frame[1], cfg.encoding), frame[0])
-                    svc.count("frames")
-                status.maybe_publish()
-        finally:
-            cam.close()
+            return CvCamera(cfg, svc.models)
+        except CameraError as exc:
+            raise ConfigError(str(exc)) from None
+
+    return CameraNode(cfg, open_backend)
 
 
 if __name__ == "__main__":
-    run(main)
+    run_service("camera", CameraConfig, build)

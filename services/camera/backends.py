@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterable
 
 import cv2
 import numpy as np
@@ -24,10 +25,12 @@ from services.camera.config import CameraConfig
 from services.camera.exposure import Exposure, TruthHistory
 from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, Realized
+from shared import topics
 from shared.arena import Arena
-from shared.bus import Bus
 from shared.errors import TandemError
+from shared.messages import Truth
 from shared.models import Models
+from shared.node import Node
 
 log = logging.getLogger("camera")
 
@@ -51,7 +54,7 @@ class SimCamera:
     drops, offset 0) stamps each frame with the truth instant it shows.
     """
 
-    def __init__(self, bus: Bus | None, models: Models, arena: Arena, cfg: CameraConfig, seed: int,
+    def __init__(self, node: Node | None, models: Models, arena: Arena, cfg: CameraConfig, seed: int,
                  realized: Realized | None = None):
         self.models, self.cfg = models, cfg
         self.realized = realized
@@ -67,26 +70,21 @@ class SimCamera:
         keep_s = 1.0 + (self.latency_ms + 5 * t.latency_jitter_ms + t.exposure_ms + t.readout_ms) * 1e-3
         self.history = TruthHistory(keep_s)
         self.dropped = 0
-        self._karel = self._humanoid = None
-        if bus is not None:
-            self._karel = bus.subscribe(bus.keys.truth_karel, "sim.truth")
-            self._humanoid = bus.subscribe(bus.keys.truth_humanoid, "sim.truth")
+        if node is not None:         # the world's truth, as it is published
+            node.subscribe(topics.TRUTH_KAREL, lambda m: self.take(karel=[m]))
+            node.subscribe(topics.TRUTH_HUMANOID, lambda m: self.take(humanoid=[m]))
 
     def _instant(self) -> bool:
         return self.truth.exposure_ms <= 0 and self.truth.readout_ms <= 0
 
-    def take(self, karel=(), humanoid=()) -> None:
-        """Add truth messages (anything with ``stamp_ns`` and ``["pose"]``; the humanoid's may carry
-        ``sway_m`` and ``roll_rad``) to the history."""
+    def take(self, karel: Iterable[Truth] = (), humanoid: Iterable[Truth] = ()) -> None:
+        """Add truth messages (the humanoid's may carry ``sway_m`` and ``roll_rad``) to the history."""
         for m in karel:
-            self.history.add_karel(m.stamp_ns, m["pose"])
+            self.history.add_karel(m.stamp_ns, m.pose)
         for m in humanoid:
-            self.history.add_humanoid(m.stamp_ns, m["pose"], m.get("sway_m", 0.0) or 0.0,
-                                      m.get("roll_rad", 0.0) or 0.0)
+            self.history.add_humanoid(m.stamp_ns, m.pose, m.sway_m or 0.0, m.roll_rad or 0.0)
 
     def grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
-        if self._karel is not None:
-            self.take(self._karel.messages(), self._humanoid.messages())
         arrival = self.history.newest_ns()
         if arrival is None:
             return None

@@ -118,7 +118,6 @@ class HumanoidKFConfig:
 @dataclass(frozen=True)
 class HumanoidServiceConfig:
     """The humanoid_kf process (``[services.humanoid_kf]``); the filter under ``filter``."""
-    rate_hz: float = 50.0                 # how often the inboxes are drained
     karel_max_age_ms: float = 100.0       # Karel's pose may be at most this older than a frame
     max_wait_ms: float = 300.0            # a frame waits at most this long for Karel's pose at its stamp
     geometric_baseline: bool = True
@@ -128,8 +127,8 @@ class HumanoidServiceConfig:
     filter: HumanoidKFConfig = field(default_factory=HumanoidKFConfig)
 
     def validate(self) -> None:
-        if self.rate_hz <= 0 or self.karel_max_age_ms <= 0 or self.max_wait_ms < 0:
-            raise ValueError("rate_hz and karel_max_age_ms must be positive, max_wait_ms >= 0")
+        if self.karel_max_age_ms <= 0 or self.max_wait_ms < 0:
+            raise ValueError("karel_max_age_ms must be positive, max_wait_ms >= 0")
 
 
 CONFIG = HumanoidServiceConfig

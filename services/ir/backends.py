@@ -7,27 +7,29 @@
 
 from __future__ import annotations
 
-import time
-
-from shared.bus import Bus
+from shared import topics
 from shared.ir_codes import command_for_code
+from shared.messages import IrCmd
+from shared.node import Node
 
 
 class SimTransmitter:
-    def __init__(self, bus: Bus):
-        self._pub = bus.publisher(bus.keys.sim_humanoid_drive, "humanoid.ir_cmd", "humanoid")
+    def __init__(self, node: Node):
+        self._node = node
+        self._pub = node.publisher(topics.SIM_HUMANOID_DRIVE)
 
     def send(self, code: int) -> bool:
-        self._pub.put({"command": command_for_code(code).value}, time.time_ns())
+        self._pub.put(IrCmd(stamp_ns=self._node.now_ns(), command=command_for_code(code).value))
         return True
 
     def close(self) -> None:
         pass
 
 
-def open_transmitter(cfg, bus: Bus):
+def open_transmitter(cfg, node: Node):
+    """The configured transmitter; the sim one declares its topic on ``node``."""
     if cfg.backend == "sim":
-        return SimTransmitter(bus)
+        return SimTransmitter(node)
     from services.ir.protocol import IrTransmitter
 
     return IrTransmitter(cfg.port, **cfg.transmitter_kwargs())

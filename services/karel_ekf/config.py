@@ -121,7 +121,6 @@ class KarelEKFConfig:
 @dataclass(frozen=True)
 class EstimatorConfig:
     """The karel_ekf process (``[services.karel_ekf]``); the filter under ``filter``."""
-    rate_hz: float = 100.0                  # how often the inboxes are drained
     baselines: bool = True                  # also run odometry-only and geometric correction
     max_step_rad: float = 2.0               # a larger encoder jump between samples is dropped
     max_wait_ms: float = 300.0              # an input waits at most this long for the other stream (see ordering)
@@ -131,8 +130,8 @@ class EstimatorConfig:
     filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
 
     def validate(self) -> None:
-        if self.rate_hz <= 0 or self.max_step_rad <= 0 or self.max_wait_ms < 0:
-            raise ValueError("rate_hz and max_step_rad must be positive, max_wait_ms >= 0")
+        if self.max_step_rad <= 0 or self.max_wait_ms < 0:
+            raise ValueError("max_step_rad must be positive, max_wait_ms >= 0")
         if self.ordering not in ("latency", "stamp"):
             raise ValueError(f"ordering must be 'latency' or 'stamp', got {self.ordering!r}")
         self.filter.validate()

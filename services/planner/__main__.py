@@ -1,163 +1,21 @@
-"""Wiring of the planner.
-
-Queryable: ``plan/request`` (plan.request: a goal, and start poses or none for
-           "from the current estimates") -> reply ``plan`` (the plan JSON of
-           ``tandem plan --json``; status "ok", "no path" with the reason, or
-           "invalid request" naming the broken constraint and robot).
-Keys in:   ``humanoid/pose``, ``karel/pose`` (the current estimates).
-Keys out:  ``plan`` (the current plan), on every new plan and every ``republish_s``.
-Failure:   a malformed request gets an error reply; planning never exceeds the
-           budget (``max_seconds``, and the scenario's ``max_expansions``).
-"""
+"""The planner process: ``plan_request`` and the estimates → :class:`~services.planner.node.PlannerNode` → plans."""
 
 from __future__ import annotations
 
-import dataclasses
-import logging
-import math
-import time
-
 from services.planner.config import PlannerServiceConfig
-from services.planner.params import PlannerParams
-from services.planner.planner import InvalidRequest, Problem, plan
-from services.planner.scenario import Pose, load_scenario
-from shared.errors import DecodeError
-from shared.runtime import Service, StatusPublisher, run
-
-log = logging.getLogger("planner")
+from services.planner.node import PlannerNode
+from services.planner.scenario import load_scenario
+from shared.node import Node
+from shared.runner import run_service
+from shared.runtime import Service
 
 
-def main() -> None:
-    svc = Service("planner", PlannerServiceConfig)
+def build(svc: Service) -> Node:
+    """The service's node, from its settings (the process and in-process runs build it alike)."""
     cfg: PlannerServiceConfig = svc.config
-    path = svc.scenario_path(cfg.scenario)
-    scenario = load_scenario(path)
-    problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
-    t0 = time.monotonic()
-    for problem in problems:           # the graphs and the heuristics towards the scenario's goal, before
-        problem.heuristic(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan) needs them
-    log.info("heuristics of %d tiers ready in %.1f s", len(problems), time.monotonic() - t0)
-    with svc.bus() as bus:
-        k = bus.keys
-        estimates = {"humanoid": bus.subscribe(k.humanoid_pose, "pose2d", latest=True),
-                     "karel": bus.subscribe(k.karel_pose, "pose2d", latest=True)}
-        latest: dict[str, Pose] = {}
-        queries = bus.queryable(k.plan_request)
-        pub = bus.publisher(k.plan, "plan", "world")
-        status = StatusPublisher(svc, bus)
-        current: dict | None = None
-        republish = svc.every(cfg.republish_s)
-        while not svc.stop.is_set():
-            for robot, inbox in estimates.items():
-                msg = inbox.latest()
-                if msg is not None:
-                    latest[robot] = Pose.from_rad(*msg["pose"])
-            got = queries.get(0.05)
-            if got is not None:
-                request, reply = got
-                if isinstance(request, DecodeError) or request.schema != "plan.request":
-                    svc.count("bad_requests")
-                    reply(None, f"bad plan request: {request if isinstance(request, DecodeError) else request.schema}")
-                else:
-                    result = answer(request.body, latest, problems, cfg)
-                    reply("plan", {"plan": result})
-                    svc.count("plans")
-                    if result["status"] == "ok":
-                        current = result
-                        pub.put({"plan": current}, time.time_ns())
-            if current is not None and republish():
-                pub.put({"plan": current}, time.time_ns())
-            status.maybe_publish()
-
-
-SCENARIO_TIER = 2   # the index in tiers() of the scenario's own rules (after two with margins)
-
-
-def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParams]:
-    """The rules a request is planned under, strictest first.
-
-    1. with margins: a clearance from obstacles, the visibility limits
-       tightened and the goal tolerance narrowed, so that the imprecise
-       execution of a plan (the humanoid walks along its heading, stops late)
-       still keeps the thesis's limits on the real robots;
-    2. with half those margins, for a team that drifted into them;
-    3. the scenario's own rules;
-    4. recovery: the visibility limits widened by ``recovery_*`` (still inside
-       the camera's real field of view), for a team that drifted just outside
-       them: its plan leads back inside, and the next re-plan is strict again.
-
-    A request goes to the first tier whose rules its start satisfies; a tier
-    whose search ends without a path (none exists under its rules, or its
-    share of ``max_seconds`` ran out) passes the request on to the next.
-    The heuristics of every tier towards the scenario's goal are built at
-    start, so that no request pays for them.
-    """
-    def margins(k: float) -> PlannerParams:
-        return dataclasses.replace(params, clearance_m=params.clearance_m + k * cfg.safety_margin_m,
-                                   cam_fov_max_deg=params.cam_fov_max_deg - k * cfg.view_margin_deg,
-                                   marker_angle_max_deg=params.marker_angle_max_deg - k * cfg.view_margin_deg,
-                                   d_min_m=params.d_min_m + k * cfg.distance_margin_m,
-                                   d_max_m=params.d_max_m - k * cfg.distance_margin_m,
-                                   goal_tolerance_m=min(params.goal_tolerance_m, cfg.goal_tolerance_m))
-
-    recovery = dataclasses.replace(params, cam_fov_max_deg=params.cam_fov_max_deg + cfg.recovery_angle_deg,
-                                   marker_angle_max_deg=params.marker_angle_max_deg + cfg.recovery_angle_deg,
-                                   d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),
-                                   d_max_m=params.d_max_m + cfg.recovery_distance_m)
-    return [margins(1.0), margins(0.5), params, recovery]
-
-
-def answer(body: dict, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
-    """The plan JSON for one request, from the first tier whose rules the start satisfies.
-
-    The starts are estimates, a few cm off. When the start breaks the rules of
-    every tier, the scenario's rules and then the recovery tier are tried once
-    more from the nearest valid configuration at most ``start_snap_m`` away, a
-    heading rounded the other way if it is at most ``start_snap_deg`` off
-    (planner.nearest_valid); the plan's ``start`` says where it went. (A tier
-    with margins never moves the start: its plan would begin farther off the
-    estimate than the executor's drift tolerance allows.)
-    Never raises for a bad request: an invalid start gets status "invalid request".
-    """
-    starts = {}
-    for robot in ("humanoid", "karel"):
-        given = body.get(f"{robot}_start")
-        if given is not None:
-            starts[robot] = Pose.from_rad(*given)
-        elif robot in latest:
-            starts[robot] = latest[robot]
-        else:
-            return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
-    gx, gy, gth = body["humanoid_goal"]
-    goal = Pose(gx, gy, math.degrees(gth))
-    attempts = [(i, p, 0.0, 0.0) for i, p in enumerate(problems)]
-    if cfg.start_snap_m > 0 or cfg.start_snap_deg > 0:
-        attempts += [(i, p, cfg.start_snap_m, cfg.start_snap_deg)
-                     for i, p in enumerate(problems) if i >= SCENARIO_TIER]
-    deadline = time.monotonic() + cfg.max_seconds
-    result, refused = None, ""
-    for n, (i, problem, slack_m, slack_deg) in enumerate(attempts):
-        last = n + 1 == len(attempts)
-        # the time left is shared by the attempts still to make, so that a search that cannot end under
-        # strict rules (a start hemmed in by the margins) leaves time for the looser ones
-        budget = max(0.1, (deadline - time.monotonic()) / (len(attempts) - n))
-        try:
-            result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
-                          max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
-                          start_slack_m=slack_m, start_slack_deg=slack_deg)
-        except InvalidRequest as exc:
-            refused = str(exc)
-            log.warning("tier %d%s: %s%s", i + 1, " from a moved start" if slack_m or slack_deg else "", exc,
-                        "" if last else "; trying looser rules")
-            continue
-        if result.status == "ok":
-            break
-        log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
-    if result is None:
-        return {"status": "invalid request", "reason": refused}
-    log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
-    return result.to_json()
+    scenario = load_scenario(svc.scenario_path(cfg.scenario))
+    return PlannerNode(cfg, scenario)
 
 
 if __name__ == "__main__":
-    run(main)
+    run_service("planner", PlannerServiceConfig, build)

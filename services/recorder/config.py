@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class RecorderConfig:
-    rate_hz: float = 50.0            # how often the inbox is drained
     rrd_name: str = "run.rrd"
     bus_log_name: str = "bus.mcap"
     jpeg_quality: int = 50
@@ -18,8 +17,8 @@ class RecorderConfig:
     depth: int = 20000               # inbox bound; overflow is counted
 
     def validate(self) -> None:
-        if not 1 <= self.jpeg_quality <= 100 or self.image_every < 1 or self.rate_hz <= 0 or self.pose_hz <= 0 or self.flush_s <= 0:
-            raise ValueError("jpeg_quality must be 1..100, image_every >= 1, rate_hz > 0")
+        if not 1 <= self.jpeg_quality <= 100 or self.image_every < 1 or self.pose_hz <= 0 or self.flush_s <= 0:
+            raise ValueError("jpeg_quality must be 1..100, image_every >= 1, pose_hz and flush_s > 0")
 
 
 CONFIG = RecorderConfig

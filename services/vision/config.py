@@ -7,13 +7,12 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class VisionConfig:
-    rate_hz: float = 100.0           # how often the image inbox is polled
     queue_frames: int = 4            # frames waiting beyond this are dropped (oldest first), counted
     max_range_m: float = 2.0         # floor lines are searched this far ahead (near floor only)
 
     def validate(self) -> None:
-        if self.rate_hz <= 0 or self.max_range_m <= 0.3 or self.queue_frames < 1:
-            raise ValueError("rate_hz must be positive and max_range_m above 0.3 m")
+        if self.max_range_m <= 0.3 or self.queue_frames < 1:
+            raise ValueError("max_range_m must be above 0.3 m and queue_frames at least 1")
 
 
 CONFIG = VisionConfig

@@ -13,8 +13,8 @@ from services.camera.backends import CvCamera, SimCamera
 from services.camera.config import CameraConfig
 from services.camera.render import render
 from services.world.truth import CameraTruth, WorldTruth, realize
-from shared.codec import Message
 from shared.maps import floor_area
+from shared.messages import Truth
 from shared.models import Models
 
 MODELS = replace(Models(), camera=replace(Models().camera, width_px=160, height_px=120, focal_px=50.0,
@@ -37,8 +37,8 @@ def feed(cam: SimCamera, until_ns: int, since_ns: int = T0, step_ns: int = 10_00
     """Truth at 100 Hz, as the world publishes it."""
     ks, hs = [], []
     for t in range(since_ns, until_ns + 1, step_ns):
-        ks.append(Message("sim.truth", t, "world", 0, {"pose": np.array(karel_at(t))}))
-        hs.append(Message("sim.truth", t, "world", 0, {"pose": np.array([karel_at(t)[0] + 0.5, 2.5, 0.0])}))
+        ks.append(Truth(stamp_ns=t, pose=np.array(karel_at(t))))
+        hs.append(Truth(stamp_ns=t, pose=np.array([karel_at(t)[0] + 0.5, 2.5, 0.0])))
     cam.take(ks, hs)
 
 

@@ -303,7 +303,7 @@ def test_service_config_nests_the_filter_config():
     with pytest.raises(ConfigError):
         from_dict(EstimatorConfig, {"filter": {"gate_prob": 2.0}}, "t.toml:")
     with pytest.raises(ConfigError):
-        from_dict(EstimatorConfig, {"rate_hz": 0.0}, "t.toml:")
+        from_dict(EstimatorConfig, {"max_step_rad": 0.0}, "t.toml:")
     assert cfg.ordering == "latency"                    # the default: wheel samples are published at once
     assert from_dict(EstimatorConfig, {"ordering": "stamp"}, "t.toml:").ordering == "stamp"
     with pytest.raises(ConfigError):

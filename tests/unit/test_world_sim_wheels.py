@@ -4,56 +4,39 @@ and the humanoid truth message carries the sway and roll."""
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from services.wheels.backends import SimWheels, open_backend
 from services.world.truth import KarelTruth
-from shared import codec
-from shared.codec import Message
+from shared import codec, topics
+from shared.localbus import LocalBus
+from shared.messages import Truth
 from shared.models import KarelModel
-
-
-class FakeBus:
-    def __init__(self):
-        self.keys = SimpleNamespace(truth_karel="sim/truth/karel", sim_karel_drive="sim/actuator/karel")
-        self.msg = None
-        self.sent = []
-        bus = self
-
-        class Sub:
-            def latest(self):
-                return bus.msg
-
-        class Pub:
-            def put(self, body, stamp):
-                bus.sent.append((body, stamp))
-
-        self._sub, self._pub = Sub(), Pub()
-
-    def subscribe(self, key, schema, latest=False):
-        return self._sub
-
-    def publisher(self, key, schema, frame):
-        return self._pub
+from shared.node import Node
 
 
 def test_sim_wheels_quantize_with_the_true_ticks_per_rev_not_the_model():
-    bus = FakeBus()
-    wheels = open_backend("sim", bus, KarelModel(ticks_per_rev=4096), cfg=None, truth=KarelTruth(ticks_per_rev=360))
+    bus, node = LocalBus(), Node("wheels")
+    wheels = open_backend("sim", node, KarelModel(ticks_per_rev=4096), cfg=None, truth=KarelTruth(ticks_per_rev=360))
+    drives = []
+    bus.tap(topics.SIM_KAREL_DRIVE, drives.append)
+    bus.add(node)
     assert isinstance(wheels, SimWheels) and wheels.ticks_per_rev == 360
     per = 2 * math.pi / 360
-    bus.msg = Message("sim.truth", 10, "world", 0, {"pose": np.zeros(3), "wheel_angles": np.array([10.5 * per,
-                                                                                                   -3.2 * per])})
+    bus.publish(topics.TRUTH_KAREL, Truth(stamp_ns=10, pose=np.zeros(3), wheel_angles=np.array([10.5 * per, -3.2 * per])))
+    bus.run_for(0.0)
+    wheels.set_speeds(1.5, -0.5)
     assert wheels.poll(10) == [(10, 10, -4)]
     assert wheels.poll(11) == []                       # same truth stamp: no new reading
+    bus.run_for(0.0)
+    assert [(d.right_radps, d.left_radps) for d in drives] == [(1.5, -0.5), (1.5, -0.5)]   # the world's actuator
 
 
 def test_sim_wheels_need_the_truth():
     with pytest.raises(ValueError):
-        open_backend("sim", FakeBus(), KarelModel(), cfg=None)
+        open_backend("sim", Node("wheels"), KarelModel(), cfg=None)
 
 
 def test_humanoid_truth_message_carries_sway_and_roll():

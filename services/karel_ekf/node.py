@@ -1,0 +1,141 @@
+"""The Karel localization node; see docs/estimators.md for the equations.
+
+In:   ``ticks`` (cumulative encoder counts), ``lines`` (floor lines and their
+      covariances ``covs``, passed as R; the filter adds its calibration floor).
+Out:  ``karel_pose`` (EKF), ``karel_pose_odom`` and ``karel_pose_geometric``
+      (the baselines of docs/thesis.md §5), one per wheel sample, stamped with
+      the sample's time; ``karel_ekf_status`` (the filter's counters), 1 Hz.
+Order: ``ordering = "latency"`` (the default): a wheel sample is applied and
+      published at once (the pose lags the wheels by nothing but the handling);
+      a frame's lines, which arrive the camera's latency after their stamp,
+      wait for the wheel sample at or after that stamp (at most ``max_wait_ms``)
+      and are applied at their stamp by the filter's rollback (ekf.py): the
+      filter's state after the same inputs is an in-order run's, but the poses
+      published before a late frame arrived do not include it.
+      ``ordering = "stamp"``: a wheel sample also waits for the frame at or
+      after its stamp, so every published pose is a function of the streams
+      alone (a replay reproduces the run's poses bit for bit), at the price of a
+      pose that lags the wheels by the camera's latency plus the vision time.
+Bad:  a counter jump larger than ``max_step_rad`` (device reset, wrap misread)
+      is dropped and counted (``dropped_jumps``); lines older than the history
+      buffer are dropped and counted by the filter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+
+from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
+from services.karel_ekf.config import EstimatorConfig
+from services.karel_ekf.ekf import KarelEKF
+from shared import topics
+from shared.messages import Lines, Pose2D, Status, Ticks
+from shared.models import Models
+from shared.node import Node
+from shared.scenario import Pose
+from shared.sequencer import Sequencer
+
+log = logging.getLogger("karel_ekf")
+
+
+class WheelIncrements:
+    """Cumulative encoder counts → each wheel's rotation since the previous sample (rad)."""
+
+    def __init__(self, max_step_rad: float):
+        self.max_step_rad = max_step_rad
+        self._last: tuple[int, int] | None = None
+
+    def __call__(self, msg: Ticks) -> tuple[float, float] | None:
+        """The increments; None for the first sample; :class:`EncoderJump` beyond ``max_step_rad``."""
+        counts = (msg.right, msg.left)
+        last, self._last = self._last, counts
+        if last is None:
+            return None
+        per_tick = 2 * math.pi / msg.ticks_per_rev
+        d_r, d_l = (counts[0] - last[0]) * per_tick, (counts[1] - last[1]) * per_tick
+        if max(abs(d_r), abs(d_l)) > self.max_step_rad:
+            raise EncoderJump(d_r, d_l)
+        return d_r, d_l
+
+
+class EncoderJump(ValueError):
+    def __init__(self, d_r: float, d_l: float):
+        super().__init__(f"an encoder jump of ({d_r:.1f}, {d_l:.1f}) rad")
+
+
+class KarelEkfNode(Node):
+    def __init__(self, cfg: EstimatorConfig, models: Models, start: Pose | None = None):
+        super().__init__("karel_ekf")
+        if start is not None:        # a scenario says where Karel starts
+            cfg = dataclasses.replace(cfg, filter=dataclasses.replace(
+                cfg.filter, initial_x_m=start.x_m, initial_y_m=start.y_m, initial_theta_deg=start.theta_deg))
+        self.cfg = cfg
+        f, floor, karel = cfg.filter, models.floor, models.karel
+        self.ekf = KarelEKF(f, floor, karel, camera=models.camera)
+        self.filters = {topics.KAREL_POSE: self.ekf}
+        if cfg.baselines:
+            self.filters[topics.KAREL_POSE_ODOM] = OdometryOnly(f, floor, karel)
+            self.filters[topics.KAREL_POSE_GEOMETRIC] = GeometricCorrection(f, floor, karel)
+        self.poses = {t: self.publisher(t) for t in self.filters}
+        self.status_out = self.publisher(topics.KAREL_EKF_STATUS)
+        self.increments = WheelIncrements(cfg.max_step_rad)
+        # lines wait for the tick at or after their stamp; with "stamp" ordering ticks wait for lines too
+        self.seq = Sequencer(["ticks", "lines"], gating=["ticks", "lines"] if cfg.ordering == "stamp" else ["ticks"],
+                             max_wait_ns=int(cfg.max_wait_ms * 1e6))
+        self._wakeup = False
+        self.subscribe(topics.TICKS, self.on_ticks)
+        self.subscribe(topics.LINES, self.on_lines)
+        self.every(1.0, self.publish_status)
+
+    def on_ticks(self, msg: Ticks) -> None:
+        self.seq.push("ticks", msg.stamp_ns, msg, self.now_ns())
+        self._release()
+
+    def on_lines(self, msg: Lines) -> None:
+        self.seq.push("lines", msg.stamp_ns, msg, self.now_ns())
+        self._release()
+
+    def _release(self) -> None:
+        for stamp, _kind, msg in self.seq.pop_ready(self.now_ns()):
+            if isinstance(msg, Lines):
+                self._apply_lines(stamp, msg)
+            else:
+                self._apply_ticks(stamp, msg)
+        if len(self.seq) and not self._wakeup:      # a held input goes at the latest after max_wait
+            self._wakeup = True
+            self.after(self.cfg.max_wait_ms * 1e-3, self._timeout)
+
+    def _timeout(self) -> None:
+        self._wakeup = False
+        self._release()
+
+    def _apply_lines(self, stamp: int, msg: Lines) -> None:
+        covs = msg.covs
+        if covs is not None and len(covs) != len(msg.lines):
+            covs = None        # R = the configured default when the covariances do not match
+        for f in self.filters.values():
+            f.update_lines(stamp, msg.lines, R=covs)
+
+    def _apply_ticks(self, stamp: int, msg: Ticks) -> None:
+        try:
+            inc = self.increments(msg)
+        except EncoderJump as exc:
+            self.count("dropped_jumps")
+            log.warning("dropping %s", exc)
+            return
+        if inc is None:
+            return
+        for topic, f in self.filters.items():
+            f.predict(stamp, *inc)
+            cov = f.Sigma if f.Sigma is not None else np.zeros((3, 3))
+            self.poses[topic].put(Pose2D(stamp_ns=stamp, pose=f.mu, cov=cov))
+
+    def publish_status(self, _now_ns: int) -> None:
+        self.status_out.put(Status(stamp_ns=self.ekf.stamp_ns or 0, state="running", fields=self.ekf.status()))
+
+    def health(self) -> dict:
+        return {"released_by_timeout": self.seq.released_by_timeout}

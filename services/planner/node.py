@@ -1,0 +1,150 @@
+"""The planner node.
+
+Serves: ``plan_request`` (a goal, and start poses or none for "from the current
+        estimates") -> a ``plan`` reply (the plan JSON of ``tandem plan --json``;
+        status "ok", "no path" with the reason, or "invalid request" naming the
+        broken constraint and robot).
+In:     ``humanoid_pose``, ``karel_pose`` (the current estimates).
+Out:    ``plan`` (the current plan), on every new plan and every ``republish_s``.
+Bad:    a malformed request gets an error reply (counted by the runner); planning
+        never exceeds the budget (``max_seconds``, and the scenario's ``max_expansions``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+
+from services.planner.config import PlannerServiceConfig
+from services.planner.params import PlannerParams
+from services.planner.planner import InvalidRequest, Problem, plan
+from services.planner.scenario import Pose, Scenario
+from shared import topics
+from shared.messages import PlanMsg, PlanRequest, Pose2D
+from shared.node import Node
+
+log = logging.getLogger("planner")
+
+
+class PlannerNode(Node):
+    def __init__(self, cfg: PlannerServiceConfig, scenario: Scenario):
+        super().__init__("planner")
+        self.cfg = cfg
+        self.problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
+        t0 = time.monotonic()
+        for problem in self.problems:     # the graphs and the heuristics towards the scenario's goal, before
+            problem.heuristic(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan)
+        log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
+        self.latest: dict[str, Pose] = {}
+        self.current: dict | None = None
+        self.plans = self.publisher(topics.PLAN)
+        self.subscribe(topics.HUMANOID_POSE, lambda m: self._estimate("humanoid", m), latest=True)
+        self.subscribe(topics.KAREL_POSE, lambda m: self._estimate("karel", m), latest=True)
+        self.serve(topics.PLAN_REQUEST, self.on_request)
+        self.every(cfg.republish_s, self.republish)
+
+    def _estimate(self, robot: str, msg: Pose2D) -> None:
+        self.latest[robot] = Pose.from_rad(*msg.pose)
+
+    def on_request(self, req: PlanRequest) -> PlanMsg:
+        result = answer(req, self.latest, self.problems, self.cfg)
+        self.count("plans")
+        if result["status"] == "ok":
+            self.current = result
+            self.plans.put(PlanMsg(stamp_ns=self.now_ns(), plan=result))
+        return PlanMsg(stamp_ns=self.now_ns(), plan=result)
+
+    def republish(self, now_ns: int) -> None:
+        if self.current is not None:
+            self.plans.put(PlanMsg(stamp_ns=now_ns, plan=self.current))
+
+
+SCENARIO_TIER = 2   # the index in tiers() of the scenario's own rules (after two with margins)
+
+
+def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParams]:
+    """The rules a request is planned under, strictest first.
+
+    1. with margins: a clearance from obstacles, the visibility limits
+       tightened and the goal tolerance narrowed, so that the imprecise
+       execution of a plan (the humanoid walks along its heading, stops late)
+       still keeps the thesis's limits on the real robots;
+    2. with half those margins, for a team that drifted into them;
+    3. the scenario's own rules;
+    4. recovery: the visibility limits widened by ``recovery_*`` (still inside
+       the camera's real field of view), for a team that drifted just outside
+       them: its plan leads back inside, and the next re-plan is strict again.
+
+    A request goes to the first tier whose rules its start satisfies; a tier
+    whose search ends without a path (none exists under its rules, or its
+    share of ``max_seconds`` ran out) passes the request on to the next.
+    The heuristics of every tier towards the scenario's goal are built at
+    start, so that no request pays for them.
+    """
+    def margins(k: float) -> PlannerParams:
+        return dataclasses.replace(params, clearance_m=params.clearance_m + k * cfg.safety_margin_m,
+                                   cam_fov_max_deg=params.cam_fov_max_deg - k * cfg.view_margin_deg,
+                                   marker_angle_max_deg=params.marker_angle_max_deg - k * cfg.view_margin_deg,
+                                   d_min_m=params.d_min_m + k * cfg.distance_margin_m,
+                                   d_max_m=params.d_max_m - k * cfg.distance_margin_m,
+                                   goal_tolerance_m=min(params.goal_tolerance_m, cfg.goal_tolerance_m))
+
+    recovery = dataclasses.replace(params, cam_fov_max_deg=params.cam_fov_max_deg + cfg.recovery_angle_deg,
+                                   marker_angle_max_deg=params.marker_angle_max_deg + cfg.recovery_angle_deg,
+                                   d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),
+                                   d_max_m=params.d_max_m + cfg.recovery_distance_m)
+    return [margins(1.0), margins(0.5), params, recovery]
+
+
+def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
+    """The plan JSON for one request, from the first tier whose rules the start satisfies.
+
+    The starts are estimates, a few cm off. When the start breaks the rules of
+    every tier, the scenario's rules and then the recovery tier are tried once
+    more from the nearest valid configuration at most ``start_snap_m`` away, a
+    heading rounded the other way if it is at most ``start_snap_deg`` off
+    (planner.nearest_valid); the plan's ``start`` says where it went. (A tier
+    with margins never moves the start: its plan would begin farther off the
+    estimate than the executor's drift tolerance allows.)
+    Never raises for a bad request: an invalid start gets status "invalid request".
+    """
+    starts = {}
+    for robot in ("humanoid", "karel"):
+        given = getattr(req, f"{robot}_start")
+        if given is not None:
+            starts[robot] = Pose.from_rad(*given)
+        elif robot in latest:
+            starts[robot] = latest[robot]
+        else:
+            return {"status": "invalid request", "reason": f"no start for the {robot}: none given and no estimate yet"}
+    gx, gy, gth = req.humanoid_goal
+    goal = Pose(gx, gy, math.degrees(gth))
+    attempts = [(i, p, 0.0, 0.0) for i, p in enumerate(problems)]
+    if cfg.start_snap_m > 0 or cfg.start_snap_deg > 0:
+        attempts += [(i, p, cfg.start_snap_m, cfg.start_snap_deg)
+                     for i, p in enumerate(problems) if i >= SCENARIO_TIER]
+    deadline = time.monotonic() + cfg.max_seconds
+    result, refused = None, ""
+    for n, (i, problem, slack_m, slack_deg) in enumerate(attempts):
+        last = n + 1 == len(attempts)
+        # the time left is shared by the attempts still to make, so that a search that cannot end under
+        # strict rules (a start hemmed in by the margins) leaves time for the looser ones
+        budget = max(0.1, (deadline - time.monotonic()) / (len(attempts) - n))
+        try:
+            result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
+                          max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
+                          start_slack_m=slack_m, start_slack_deg=slack_deg)
+        except InvalidRequest as exc:
+            refused = str(exc)
+            log.warning("tier %d%s: %s%s", i + 1, " from a moved start" if slack_m or slack_deg else "", exc,
+                        "" if last else "; trying looser rules")
+            continue
+        if result.status == "ok":
+            break
+        log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
+    if result is None:
+        return {"status": "invalid request", "reason": refused}
+    log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
+    return result.to_json()

@@ -1,0 +1,55 @@
+"""The recorder node: every message of the namespace into the bus log (MCAP) and the Rerun recording.
+
+In:   everything under the namespace, undecoded (``**``): each payload goes
+      into the bus log as it came (with its receive time and source stamp); a
+      payload that does not decode is logged as "undecodable" (counted,
+      ``undecodable``), so no recorded data is lost; the decodable ones are
+      drawn in Rerun (a drawing error is counted, ``rerun_errors``, and the
+      recording goes on).
+Stop: the bus log is closed and the Rerun recording flushed.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from services.recorder.config import RecorderConfig
+from shared import codec
+from shared.buslog import BusLogWriter
+from shared.errors import DecodeError
+from shared.node import Node
+
+log = logging.getLogger("recorder")
+
+
+class RecorderNode(Node):
+    def __init__(self, cfg: RecorderConfig, out: Path, rec, logger):
+        """``rec``: the open Rerun recording; ``logger``: its :class:`~services.recorder.core.RerunLogger`."""
+        super().__init__("recorder")
+        self.out, self.rec, self.logger = out, rec, logger
+        self.buslog = BusLogWriter(out / cfg.bus_log_name)
+        self.subscribe_raw("**", self.on_payload, depth=cfg.depth)
+
+    def on_payload(self, key: str, payload: bytes, recv_ns: int) -> None:
+        try:
+            msg = codec.decode(payload)
+        except DecodeError:
+            self.count("undecodable")
+            self.buslog.write(key, "undecodable", payload, recv_ns, recv_ns)
+            return
+        self.buslog.write(key, msg.schema, payload, recv_ns, msg.stamp_ns)
+        try:
+            self.logger.handle(key, msg)
+        except Exception:  # a drawing bug must not stop the recording
+            self.count("rerun_errors")
+            log.exception("could not log %s to Rerun", key)
+
+    def health(self) -> dict:
+        return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged}
+
+    def stop(self) -> None:
+        self.buslog.close()
+        self.rec.flush()
+        self.rec.disconnect()
+        log.info("closed %s (%d bus messages)", self.out, self.buslog.count)

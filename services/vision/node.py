@@ -1,0 +1,60 @@
+"""The vision node: every camera frame → the floor lines and the marker, stamped with the frame's stamp.
+
+In:   ``image`` (karel.image), a short queue (``queue_frames``): when vision
+      falls behind, the oldest frames are dropped (counted by the runner).
+Out:  ``lines`` (floor lines (ρ, α) in Karel's frame, their image segments and
+      covariances) and ``marker`` (found or not; the five points and the
+      features h_I, u_I, l1, l2), one each per frame.
+Bad:  an image that does not decode is counted (``bad_images``) and skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from services.vision.config import VisionConfig
+from services.vision.pipeline import process_frame
+from services.vision.subpixel import as_gray
+from shared import topics
+from shared.images import decode_image
+from shared.messages import Image, Lines, Marker
+from shared.models import Models
+from shared.node import Node
+
+log = logging.getLogger("vision")
+
+
+class VisionNode(Node):
+    def __init__(self, cfg: VisionConfig, models: Models):
+        super().__init__("vision")
+        self.cfg, self.models = cfg, models
+        self.lines = self.publisher(topics.LINES)
+        self.marker = self.publisher(topics.MARKER)
+        self.subscribe(topics.IMAGE, self.on_image, depth=cfg.queue_frames)
+
+    def on_image(self, msg: Image) -> None:
+        try:
+            gray = as_gray(decode_image(msg))
+        except ValueError as exc:
+            self.count("bad_images")
+            log.warning("skipping an image: %s", exc)
+            return
+        found = process_frame(gray, self.models, max_range_m=self.cfg.max_range_m)
+        self.marker.put(marker_msg(msg.stamp_ns, found.marker))
+        self.lines.put(lines_msg(msg.stamp_ns, found.lines))
+        self.count("frames")
+
+
+def marker_msg(stamp_ns: int, det) -> Marker:
+    if det is None:
+        return Marker(stamp_ns=stamp_ns, found=False, points=np.zeros((0, 2)), features=np.zeros(0))
+    f = det.features
+    return Marker(stamp_ns=stamp_ns, found=True, points=det.points(), features=np.array([f.h_I, f.u_I, f.l1, f.l2]))
+
+
+def lines_msg(stamp_ns: int, lines) -> Lines:
+    return Lines(stamp_ns=stamp_ns, lines=np.array([ln.rho_alpha for ln in lines]).reshape(-1, 2),
+                 segments=np.array([ln.segment_px for ln in lines]).reshape(-1, 4),
+                 covs=np.array([ln.cov for ln in lines]).reshape(-1, 2, 2))

@@ -1,0 +1,46 @@
+"""The wheel driver node; see the package docstring for the contract.
+
+In:   ``wheel_cmd`` → the backend's set points. No command for
+      ``cmd_timeout_ms`` stops the wheels (counted, ``watchdog_stops``).
+Out:  ``ticks`` (cumulative encoder counts and the encoders' resolution), every
+      reading the backend has, polled every ``1/rate_hz`` s.
+"""
+
+from __future__ import annotations
+
+from services.wheels.config import WheelsConfig
+from shared import topics
+from shared.messages import Ticks, WheelCmd
+from shared.node import Node
+
+
+class WheelsNode(Node):
+    def __init__(self, cfg: WheelsConfig, ticks_per_rev: int, open_backend):
+        """``open_backend(node)`` opens the driver; the sim one declares its topics on the node."""
+        super().__init__("wheels")
+        self.timeout_ns = int(cfg.cmd_timeout_ms * 1e6)
+        self.ticks = self.publisher(topics.TICKS)
+        self.backend = open_backend(self)
+        self.ticks_per_rev = getattr(self.backend, "ticks_per_rev", ticks_per_rev)
+        self._last_cmd_ns, self._stopped = 0, True
+        self.subscribe(topics.WHEEL_CMD, self.on_cmd)
+        self.every(1.0 / cfg.rate_hz, self.poll)
+
+    def on_cmd(self, msg: WheelCmd) -> None:
+        self.backend.set_speeds(msg.right_radps, msg.left_radps)
+        self._last_cmd_ns, self._stopped = self.now_ns(), False
+
+    def poll(self, now_ns: int) -> None:
+        if not self._stopped and now_ns - self._last_cmd_ns > self.timeout_ns:
+            self.backend.set_speeds(0.0, 0.0)
+            self._stopped = True
+            self.count("watchdog_stops")
+        for stamp, right, left in self.backend.poll(now_ns):
+            self.ticks.put(Ticks(stamp_ns=stamp, right=right, left=left, ticks_per_rev=self.ticks_per_rev))
+
+    def health(self) -> dict:
+        status = getattr(self.backend, "status", None)
+        return status() if callable(status) else {}
+
+    def stop(self) -> None:
+        self.backend.close()

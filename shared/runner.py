@@ -1,0 +1,292 @@
+"""A node on the Zenoh bus: the one way a service process runs.
+
+``serve(svc, node)`` opens the service's bus session, declares a subscriber,
+publisher or queryable per declaration of the node, then dispatches events one
+at a time on the calling thread until SIGINT/SIGTERM:
+
+* a subscriber's callback (Zenoh's thread) only decodes the payload into the
+  topic's message type and queues it; a payload that does not decode is
+  counted (``inputs.<topic>.dropped_bad``) and dropped; a full queue drops its
+  oldest message (``dropped_overflow``); ``latest`` inputs keep only the newest;
+* the dispatcher takes the oldest waiting event (arrival order across inputs),
+  or runs the timer that is due; it blocks in between, so a message is handled
+  as soon as it arrives, never on a polling period;
+* a handler that raises is logged and counted (``handler_errors``); the
+  process goes on;
+* at SIGINT/SIGTERM the events already queued are still handled, then the
+  node's ``stop`` runs (final commands, closing files) while its ports work;
+* every second the service's health (the node's counters and
+  :meth:`Node.health`, the inputs' counters, timer overruns) goes out on
+  ``service/<name>/status``.
+"""
+
+from __future__ import annotations
+
+import collections
+import heapq
+import itertools
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from shared import codec
+from shared.bus import Bus
+from shared.errors import DecodeError
+from shared.messages import Msg
+from shared.node import Client, Node, Refused, Served
+from shared.runtime import Service, run
+from shared.topics import status_of
+
+log = logging.getLogger(__name__)
+
+
+class _Queue:
+    """Per-source bounded deques, served in arrival order, with one condition to wait on."""
+
+    def __init__(self) -> None:
+        self.cv = threading.Condition()
+        self._boxes: list[collections.deque] = []
+        self._seq = itertools.count()
+        self.stopped = False
+
+    def box(self, depth: int) -> int:
+        self._boxes.append(collections.deque(maxlen=depth))
+        return len(self._boxes) - 1
+
+    def put(self, box: int, item: Any) -> bool:
+        """Queue ``item``; False when the box was full (its oldest item dropped)."""
+        with self.cv:
+            q = self._boxes[box]
+            full = len(q) == q.maxlen
+            q.append((next(self._seq), item))
+            self.cv.notify()
+            return not full
+
+    def get(self, timeout_s: float) -> Any | None:
+        with self.cv:
+            if not self.cv.wait_for(lambda: self.stopped or any(self._boxes), max(0.0, timeout_s)):
+                return None
+            if self.stopped:
+                return None
+            box = min((q for q in self._boxes if q), key=lambda q: q[0][0])
+            return box.popleft()[1]
+
+    def stop(self) -> None:
+        with self.cv:
+            self.stopped = True
+            self.cv.notify_all()
+
+    def drain(self) -> list:
+        """Everything still waiting, in arrival order (at shutdown)."""
+        with self.cv:
+            items = sorted((entry for q in self._boxes for entry in q), key=lambda e: e[0])
+            for q in self._boxes:
+                q.clear()
+        return [item for _, item in items]
+
+
+class _Counters:
+    def __init__(self) -> None:
+        self.received = self.dropped_bad = self.dropped_overflow = 0
+        self._last_warn = 0.0
+
+    def bad(self, key: str, exc: Exception) -> None:
+        self.dropped_bad += 1
+        now = time.monotonic()
+        if now - self._last_warn > 5.0:
+            self._last_warn = now
+            log.warning("dropped bad payload on %s (%d so far): %s", key, self.dropped_bad, exc)
+
+    def as_dict(self) -> dict[str, int]:
+        return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow}
+
+
+class ZenohRunner:
+    """Binds one node to an open :class:`Bus` and runs its events; see the module docstring."""
+
+    def __init__(self, node: Node, bus: Bus, stop: threading.Event):
+        self.node, self.bus, self.stop_flag = node, bus, stop
+        self.queue = _Queue()
+        self.inputs: dict[str, _Counters] = {}
+        self.overruns = 0
+        self._timers: list = []                 # heap of (due monotonic s, id, period s or None, fn)
+        self._ids = itertools.count()
+        self._subs: list = []
+        self._bind()
+
+    # -- binding ---------------------------------------------------------------------
+
+    def _bind(self) -> None:
+        node, bus, session = self.node, self.bus, self.bus.session
+        assert session is not None, "open the bus first"
+        node._clock = time.time_ns
+        node._after = lambda delay_s, fn: self._schedule(delay_s, None, lambda _now: fn())
+        for port in node.ports:
+            pub = bus.publisher(bus.keys.of(port.topic), port.topic.type.SCHEMA, port.topic.frame)
+            port._sink = lambda msg, pub=pub: pub.put(msg.body(), msg.stamp_ns)
+        for inp in node.inputs:
+            key = bus.keys.of(inp.topic)
+            counters = self.inputs.setdefault(inp.topic.name, _Counters())
+            box = self.queue.box(1 if inp.latest else inp.depth)
+            self._subs.append(session.declare_subscriber(key, self._decoder(inp.topic.type, inp.handler, box, counters)))
+        for raw in node.raw_inputs:
+            counters = self.inputs.setdefault(raw.path, _Counters())
+            box = self.queue.box(raw.depth)
+            self._subs.append(session.declare_subscriber(f"{bus.keys.namespace}/{raw.path}",
+                                                         self._raw(raw.handler, box, counters)))
+        for served in node.served:
+            box = self.queue.box(16)
+            self._subs.append(session.declare_queryable(bus.keys.of(served.query),
+                                                        lambda q, s=served, b=box: self._on_query(s, b, q)))
+        for client in node.clients:
+            box = self.queue.box(16)
+            client._send = lambda msg, timeout_s, c=client, b=box: self._request(c, b, msg, timeout_s)
+        for t in node.timers:
+            self._schedule(t.period_s, t.period_s, t.handler)
+        self._schedule(1.0, 1.0, self._publish_health)
+        self._health = bus.publisher(bus.keys.of(status_of(node.name)), "status")
+
+    def _decoder(self, cls: type[Msg], handler: Callable, box: int, counters: _Counters) -> Callable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            counters.received += 1
+            try:
+                msg = codec.decode_as(sample.payload.to_bytes(), cls)
+            except DecodeError as exc:
+                counters.bad(str(sample.key_expr), exc)
+                return
+            if not self.queue.put(box, (handler, (msg,))):
+                counters.dropped_overflow += 1
+        return on_sample
+
+    def _raw(self, handler: Callable, box: int, counters: _Counters) -> Callable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            counters.received += 1
+            if not self.queue.put(box, (handler, (str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))):
+                counters.dropped_overflow += 1
+        return on_sample
+
+    def _on_query(self, served: Served, box: int, query: zenoh.Query) -> None:
+        if not self.queue.put(box, (self._answer, (served, query))):
+            self.node.count("queries_dropped")
+
+    def _answer(self, served: Served, query: zenoh.Query) -> None:
+        try:
+            try:
+                req = codec.decode_as(query.payload.to_bytes() if query.payload else b"", served.query.request)
+            except DecodeError as exc:
+                self.node.count("bad_requests")
+                query.reply_err(f"bad {served.query.name.replace('_', ' ')}: {exc}")
+                return
+            try:
+                reply = served.handler(req)
+            except Refused as exc:
+                query.reply_err(str(exc))
+                return
+            except Exception as exc:             # a bug: the asker hears of it, the process goes on
+                self.node.count("handler_errors")
+                log.exception("%s: answering %s failed", self.node.name, served.query.name)
+                query.reply_err(f"{self.node.name} failed: {exc}")
+                return
+            query.reply(query.key_expr, codec.encode_msg(reply))
+        finally:
+            query.drop()
+
+    def _request(self, client: Client, box: int, msg: Msg, timeout_s: float) -> None:
+        """Ask in a thread (a plan may take seconds); the answer is queued as an event of the node."""
+        def ask() -> None:
+            try:
+                reply = self.bus.request(self.bus.keys.of(client.query), msg.SCHEMA, msg.body(), timeout_s)
+                cls = client.query.reply
+                if reply.schema != cls.SCHEMA:
+                    raise DecodeError(f"{client.query.name}: a {reply.schema!r} reply, not {cls.SCHEMA!r}")
+                self.queue.put(box, (self._replied, (client, cls.from_body(reply.stamp_ns, reply.body), None)))
+            except Exception as exc:  # RequestError, DecodeError: the node hears of it
+                self.queue.put(box, (self._replied, (client, None, str(exc))))
+
+        threading.Thread(target=ask, name=f"ask-{client.query.name}", daemon=True).start()
+
+    @staticmethod
+    def _replied(client: Client, reply: Msg | None, error: str | None) -> None:
+        client.pending -= 1
+        if reply is not None:
+            client.on_reply(reply)
+        else:
+            client.on_error(error or "no reply")
+
+    def _schedule(self, delay_s: float, period_s: float | None, fn: Callable[[int], None]) -> None:
+        with self.queue.cv:
+            heapq.heappush(self._timers, (time.monotonic() + delay_s, next(self._ids), period_s, fn))
+            self.queue.cv.notify()
+
+    # -- running -------------------------------------------------------------------------
+
+    def _publish_health(self, now_ns: int) -> None:
+        fields = {**self.node.counters, **self.node.health(), "overruns": self.overruns,
+                  "inboxes": {name: c.as_dict() for name, c in self.inputs.items()}}
+        self._health.put({"state": "running", "fields": fields}, now_ns)
+
+    def _call(self, fn: Callable, args: tuple) -> None:
+        try:
+            fn(*args)
+        except Exception:
+            self.node.count("handler_errors")
+            log.exception("%s: a handler failed", self.node.name)
+
+    def _due_timer(self) -> float:
+        """Run the timer that is due, if any; return the seconds until the next one."""
+        with self.queue.cv:
+            if not self._timers:
+                return 0.5
+            due, _, period, fn = self._timers[0]
+            now = time.monotonic()
+            if due > now:
+                return min(0.5, due - now)
+            heapq.heappop(self._timers)
+            if period is not None:
+                nxt = due + period
+                if now - nxt > period:              # more than a period late: restart the schedule, no burst
+                    self.overruns += 1
+                    nxt = now + period
+                heapq.heappush(self._timers, (nxt, next(self._ids), period, fn))
+        self._call(fn, (time.time_ns(),))
+        return 0.0
+
+    def run(self) -> None:
+        self.node.start()
+        watcher = threading.Thread(target=lambda: (self.stop_flag.wait(), self.queue.stop()), daemon=True)
+        watcher.start()
+        try:
+            while not self.stop_flag.is_set():
+                wait = self._due_timer()
+                if wait <= 0.0:
+                    continue
+                item = self.queue.get(wait)
+                if item is not None:
+                    self._call(*item)
+        finally:
+            for item in self.queue.drain():      # what arrived before the stop is still handled (no data lost)
+                self._call(*item)
+            self._call(self.node.stop, ())
+            for sub in self._subs:
+                try:
+                    sub.undeclare()
+                except zenoh.ZError:
+                    pass
+
+
+def serve(svc: Service, node: Node) -> None:
+    """Run ``node`` as this process's service on the deployment's bus, until stopped."""
+    with svc.bus() as bus:
+        ZenohRunner(node, bus, svc.stop).run()
+
+
+def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:
+    """A service process's whole ``main``: its settings, ``build(svc)`` its node, serve it on the bus."""
+    def main() -> None:
+        svc = Service(name, config_cls)
+        serve(svc, build(svc))
+    run(main)

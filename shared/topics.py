@@ -1,0 +1,107 @@
+"""Every topic of the bus: a key under the namespace bound to one message type.
+
+Publishing and subscribing name a topic (``topics.KAREL_POSE``), never a key
+string and a schema string. :mod:`shared.keys` builds the key expressions from
+this table, and docs/bus.md is generated from it (``tandem keys --markdown``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+from shared.messages import (
+    Image,
+    IrCmd,
+    Lines,
+    Marker,
+    Msg,
+    PlanMsg,
+    PlanRequest,
+    Pose2D,
+    Status,
+    Ticks,
+    Truth,
+    WheelCmd,
+)
+
+M = TypeVar("M", bound=Msg)
+R = TypeVar("R", bound=Msg)
+
+
+@dataclass(frozen=True)
+class Topic(Generic[M]):
+    """A stream: ``path`` under the namespace carries ``type`` messages in ``frame``."""
+    name: str
+    path: str
+    type: type[M]
+    frame: str
+    doc: str
+
+
+@dataclass(frozen=True)
+class Query(Generic[M, R]):
+    """A queryable: a ``request`` message to ``path``, answered by one ``reply`` message or an error."""
+    name: str
+    path: str
+    request: type[M]
+    reply: type[R]
+    doc: str
+
+
+WHEEL_CMD = Topic("wheel_cmd", "karel/wheels/cmd", WheelCmd, "karel",
+                  "wheel speed set points for Karel (executor/mission -> wheels)")
+TICKS = Topic("ticks", "karel/wheels/ticks", Ticks, "karel", "cumulative encoder counts, 50 Hz (wheels driver)")
+IMAGE = Topic("image", "karel/camera/image", Image, "camera", "camera frames (camera driver)")
+LINES = Topic("lines", "karel/vision/lines", Lines, "karel", "floor lines in Karel's frame (vision)")
+MARKER = Topic("marker", "humanoid/vision/marker", Marker, "camera", "rhombus marker points and features (vision)")
+KAREL_POSE = Topic("karel_pose", "karel/pose", Pose2D, "world", "Karel's pose from the EKF, world frame")
+KAREL_POSE_ODOM = Topic("karel_pose_odom", "karel/pose/odometry", Pose2D, "world",
+                        "Karel's pose, odometry-only baseline")
+KAREL_POSE_GEOMETRIC = Topic("karel_pose_geometric", "karel/pose/geometric", Pose2D, "world",
+                             "Karel's pose, geometric-correction baseline")
+KAREL_EKF_STATUS = Topic("karel_ekf_status", "karel/ekf/status", Status, "karel",
+                         "Karel EKF counters (accepted, gated, stale)")
+IR_CMD = Topic("ir_cmd", "humanoid/ir/cmd", IrCmd, "humanoid", "IR command for the humanoid (executor/mission -> ir)")
+IR_SENT = Topic("ir_sent", "humanoid/ir/sent", IrCmd, "humanoid",
+                "IR code actually emitted, with its time (ir driver)")
+HUMANOID_POSE = Topic("humanoid_pose", "humanoid/pose", Pose2D, "world", "humanoid's pose in the world (humanoid_kf)")
+HUMANOID_POSE_REL = Topic("humanoid_pose_rel", "humanoid/pose/relative", Pose2D, "camera",
+                          "humanoid's pose in Karel's camera frame: (d, e, psi)")
+HUMANOID_POSE_GEOMETRIC = Topic("humanoid_pose_geometric", "humanoid/pose/geometric", Pose2D, "world",
+                                "humanoid's world pose, geometric inversion baseline")
+HUMANOID_KF_STATUS = Topic("humanoid_kf_status", "humanoid/kf/status", Status, "humanoid",
+                           "humanoid KF status (marker lost, gated)")
+PLAN = Topic("plan", "plan", PlanMsg, "world", "the current team plan (planner)")
+PLAN_REQUEST = Query("plan_request", "plan/request", PlanRequest, PlanMsg, "queryable: ask the planner for a plan")
+EXECUTOR_STATUS = Topic("executor_status", "executor/status", Status, "executor",
+                        "executor progress, segment, re-plans")
+MISSION_STATUS = Topic("mission_status", "mission/status", Status, "mission", "mission source progress")
+TRUTH_KAREL = Topic("truth_karel", "sim/truth/karel", Truth, "world",
+                    "simulation only: Karel's true pose and wheel angles")
+TRUTH_HUMANOID = Topic("truth_humanoid", "sim/truth/humanoid", Truth, "world",
+                       "simulation only: the humanoid's true pose")
+SIM_KAREL_DRIVE = Topic("sim_karel_drive", "sim/actuator/karel", WheelCmd, "world",
+                        "simulation only: wheel speeds the sim wheels apply")
+SIM_HUMANOID_DRIVE = Topic("sim_humanoid_drive", "sim/actuator/humanoid", IrCmd, "world",
+                           "simulation only: gait the sim IR emitter applies")
+SERVICE_STATUS = Topic("service_status", "service/*/status", Status, "",
+                       "per-service health counters (drops, overruns), 1 Hz")
+
+
+def status_of(service: str) -> Topic[Status]:
+    """The health topic of one service (``service/<name>/status``)."""
+    return Topic("service_status", f"service/{service}/status", Status, "", SERVICE_STATUS.doc)
+
+
+#: every topic and queryable, in docs/bus.md's order
+ALL: tuple[Topic | Query, ...] = (
+    WHEEL_CMD, TICKS, IMAGE, LINES, MARKER, KAREL_POSE, KAREL_POSE_ODOM, KAREL_POSE_GEOMETRIC, KAREL_EKF_STATUS,
+    IR_CMD, IR_SENT, HUMANOID_POSE, HUMANOID_POSE_REL, HUMANOID_POSE_GEOMETRIC, HUMANOID_KF_STATUS, PLAN,
+    PLAN_REQUEST, EXECUTOR_STATUS, MISSION_STATUS, TRUTH_KAREL, TRUTH_HUMANOID, SIM_KAREL_DRIVE,
+    SIM_HUMANOID_DRIVE, SERVICE_STATUS)
+BY_NAME: dict[str, Topic | Query] = {t.name: t for t in ALL}
+
+
+def schema_of(t: Topic | Query) -> str:
+    return t.type.SCHEMA if isinstance(t, Topic) else t.request.SCHEMA

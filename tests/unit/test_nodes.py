@@ -1,0 +1,182 @@
+"""Nodes: the same node on the in-process LocalBus (deterministic, simulated clock) and on real Zenoh sessions."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from shared import codec, topics
+from shared.bus import Bus, BusConfig
+from shared.localbus import LocalBus
+from shared.messages import IrCmd, PlanMsg, PlanRequest, Pose2D, WheelCmd
+from shared.node import Node, Refused
+from shared.runner import ZenohRunner
+from tandem.launcher import free_port
+
+
+class Source(Node):
+    """Publishes a wheel command every 0.1 s, and one IR command 0.25 s after start."""
+
+    def __init__(self):
+        super().__init__("source")
+        self.out = self.publisher(topics.WHEEL_CMD)
+        self.ir = self.publisher(topics.IR_CMD)
+        self.n = 0
+        self.every(0.1, self.tick)
+
+    def start(self):
+        self.after(0.25, lambda: self.ir.put(IrCmd(stamp_ns=self.now_ns(), command="forward")))
+
+    def tick(self, now_ns):
+        self.n += 1
+        self.out.put(WheelCmd(stamp_ns=now_ns, right_radps=float(self.n), left_radps=-float(self.n)))
+
+
+class Sink(Node):
+    def __init__(self):
+        super().__init__("sink")
+        self.got: list = []
+        self.subscribe(topics.WHEEL_CMD, self.on_cmd)
+        self.subscribe(topics.IR_CMD, self.on_ir)
+
+    def on_cmd(self, msg: WheelCmd):
+        if msg.right_radps == 3.0:
+            raise RuntimeError("a handler bug")
+        self.got.append(("cmd", msg.stamp_ns, msg.right_radps))
+
+    def on_ir(self, msg: IrCmd):
+        self.got.append(("ir", msg.stamp_ns, msg.command))
+
+
+class Planner(Node):
+    def __init__(self):
+        super().__init__("planner")
+        self.serve(topics.PLAN_REQUEST, self.on_request)
+
+    def on_request(self, req: PlanRequest) -> PlanMsg:
+        if req.humanoid_goal[0] < 0:
+            raise Refused("goal outside the map")
+        return PlanMsg(stamp_ns=req.stamp_ns, plan={"status": "ok", "goal_x": float(req.humanoid_goal[0])})
+
+
+class Asker(Node):
+    def __init__(self):
+        super().__init__("asker")
+        self.answers: list = []
+        self.plans = self.client(topics.PLAN_REQUEST, lambda r: self.answers.append(r.plan),
+                                 lambda e: self.answers.append("error: " + e))
+
+    def ask(self, x):
+        self.plans.request(PlanRequest(stamp_ns=self.now_ns(), humanoid_goal=np.array([x, 0.0, 0.0])), 5.0)
+
+
+def _run_local(wire):
+    bus = LocalBus(wire=wire, raise_errors=False)
+    src, sink = bus.add(Source()), bus.add(Sink())
+    seen = []
+    bus.tap(topics.WHEEL_CMD, lambda m: seen.append(m.right_radps))
+    bus.run_for(0.55)
+    return bus, src, sink, seen
+
+
+def test_local_bus_runs_timers_one_shots_and_deliveries_on_its_clock():
+    bus, src, sink, seen = _run_local(wire=False)
+    t0 = bus.now_ns - int(0.55e9)
+    cmds = [g for g in sink.got if g[0] == "cmd"]
+    assert [c[2] for c in cmds] == [1.0, 2.0, 4.0, 5.0]          # the 3rd raised: counted, the node goes on
+    assert [c[1] - t0 for c in cmds] == [100_000_000, 200_000_000, 400_000_000, 500_000_000]
+    assert ("ir", t0 + 250_000_000, "forward") in sink.got
+    assert sink.counters["handler_errors"] == 1 and seen == [1.0, 2.0, 3.0, 4.0, 5.0]
+
+
+def test_local_bus_is_deterministic_and_wire_mode_changes_nothing():
+    a, b = _run_local(wire=False)[2].got, _run_local(wire=True)[2].got
+    assert a == b == _run_local(wire=False)[2].got
+
+
+def test_a_port_takes_only_its_topic_type():
+    bus = LocalBus()
+    src = bus.add(Source())
+    with pytest.raises(TypeError, match="WheelCmd"):
+        src.out.put(IrCmd(stamp_ns=1, command="stop"))
+
+
+def test_local_bus_answers_queries_and_refusals():
+    bus = LocalBus(wire=True)
+    bus.add(Planner())
+    asker = bus.add(Asker())
+    asker.ask(1.5)
+    asker.ask(-1.0)
+    bus.run_for(0.01)
+    assert asker.answers == [{"status": "ok", "goal_x": 1.5}, "error: goal outside the map"]
+
+
+# -- the same nodes on real Zenoh sessions (loopback) --------------------------------------------
+
+
+class _Running:
+    def __init__(self, node, cfg):
+        self.stop = threading.Event()
+        self.bus = Bus(cfg, node.name).__enter__()
+        self.runner = ZenohRunner(node, self.bus, self.stop)
+        self.thread = threading.Thread(target=self.runner.run, daemon=True)
+        self.thread.start()
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(5.0)
+        self.bus.close()
+
+
+def _wait(cond, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_nodes_on_zenoh_deliver_typed_messages_count_bad_payloads_and_answer_queries():
+    port = free_port()
+    hub_cfg = BusConfig(listen=[f"tcp/127.0.0.1:{port}"], connect=[])
+    cfg = BusConfig(listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+    hub = Bus(hub_cfg, "hub").__enter__()
+    sink, asker = Sink(), Asker()
+    running = [_Running(n, cfg) for n in (sink, Planner(), asker)]
+    try:
+        time.sleep(1.0)                                           # let the mesh connect
+        src = _Running(Source(), cfg)
+        running.append(src)
+        assert _wait(lambda: len([g for g in sink.got if g[0] == "cmd"]) >= 5)
+        assert _wait(lambda: any(g[0] == "ir" for g in sink.got))
+        assert _wait(lambda: sink.counters.get("handler_errors", 0) >= 1)    # the 3rd command raised
+        # a payload that does not decode as the topic's type is counted, and the node goes on
+        pub = hub.session.declare_publisher(hub.keys.of(topics.WHEEL_CMD))
+        pub.put(b"\x93garbage")
+        pub.put(codec.encode_msg(Pose2D(stamp_ns=1, pose=np.zeros(3), cov=np.eye(3))))
+        runner = running[0].runner
+        assert _wait(lambda: runner.inputs["wheel_cmd"].dropped_bad == 2)
+        n = len(sink.got)
+        assert _wait(lambda: len(sink.got) > n)
+        # queries: an answer and a refusal come back as events of the asking node
+        asker.ask(2.0)
+        asker.ask(-2.0)
+        assert _wait(lambda: len(asker.answers) == 2)
+        assert {"status": "ok", "goal_x": 2.0} in asker.answers
+        assert any(isinstance(a, str) and a.startswith("error:") and "goal outside the map" in a for a in asker.answers)
+        # health goes out on the service's status key
+        status = []
+        sub = hub.session.declare_subscriber(hub.keys.status_of("sink"),
+                                             lambda s: status.append(codec.decode(s.payload.to_bytes())))
+        assert _wait(lambda: status, 5.0)
+        fields = status[-1]["fields"]
+        assert fields["handler_errors"] >= 1 and fields["inboxes"]["wheel_cmd"]["dropped_bad"] == 2
+        sub.undeclare()
+    finally:
+        for r in running:
+            r.close()
+        hub.close()
