@@ -16,6 +16,7 @@ import dataclasses
 import importlib
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from shared.localbus import LocalBus
 from shared.node import Node
@@ -23,13 +24,23 @@ from shared.runtime import Deployment, Service
 
 
 def deployment(deploy: str | Path | Deployment, seed: int | None = None, profile: str | None = None,
-               scenario: str | None = None) -> Deployment:
-    """A deploy file with ``[run] seed``, ``[world] profile`` and ``[run] scenario`` replaced when given."""
+               scenario: str | None = None, services: dict[str, dict[str, Any]] | None = None) -> Deployment:
+    """A deploy file with ``[run] seed``, ``[world] profile`` and ``[run] scenario`` replaced when given,
+    and ``services`` merged into its ``[services.<name>]`` sections (nested tables merged key by key)."""
     dep = deploy if isinstance(deploy, Deployment) else Deployment.load(deploy)
     run = dataclasses.replace(dep.run, seed=dep.run.seed if seed is None else seed,
                               scenario=dep.run.scenario if scenario is None else str(scenario), run_dir="")
     world = {**dep.world, "profile": profile} if profile else dep.world
-    return dataclasses.replace(dep, run=run, world=world)
+    merged = {name: _merge(dep.services.get(name, {}), (services or {}).get(name, {}))
+              for name in {*dep.services, *(services or {})}}
+    return dataclasses.replace(dep, run=run, world=world, services=merged)
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def build(name: str, dep: Deployment) -> Node:
@@ -40,10 +51,11 @@ def build(name: str, dep: Deployment) -> Node:
 
 
 def deployed(deploy: str | Path | Deployment, names: Iterable[str], *, seed: int | None = None,
-             profile: str | None = None, scenario: str | None = None,
+             profile: str | None = None, scenario: str | None = None, services: dict[str, dict] | None = None,
              wire: bool = False) -> tuple[LocalBus, dict[str, Node]]:
-    """A LocalBus running the named services of ``deploy``; ``wire``: every message through the codec."""
-    dep = deployment(deploy, seed, profile, scenario)
+    """A LocalBus running the named services of ``deploy`` (see :func:`deployment` for the rest);
+    ``wire``: every message through the codec."""
+    dep = deployment(deploy, seed, profile, scenario, services)
     bus = LocalBus(wire=wire)
     nodes = {name: bus.add(build(name, dep)) for name in names}
     return bus, nodes

@@ -3,40 +3,36 @@
 (a) ``still``: Karel stands still while the humanoid walks away, turns and
     comes back; (b) ``follow``: Karel follows the walking humanoid, keeping it
     about 0.35 m ahead (driven from ground truth, so both estimators see the
-    same images). The humanoid obeys IR commands with the world's gait noise;
-    the filter predicts from the commands actually sent and is updated with
-    the features the real vision code finds in the rendered frames, through
-    Karel's EKF pose (floor lines + odometry) and its covariance. The
-    geometric inversion baseline inverts the same features frame by frame.
+    same images). The deployed nodes run it, in process on the LocalBus
+    (experiments/deployed.py): the simulated world, wheels, camera and IR link
+    of the deploy file's [world] profile, vision, karel_ekf and humanoid_kf;
+    a scripted node plays the executor's part (the IR commands at 20 Hz).
+    The geometric inversion baseline inverts the same features frame by frame.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from experiments import metrics
+from experiments.deployed import deployed, deployment
+from experiments.localization import stamp_s
 from experiments.recording import recording
-from experiments.rig import Rig, Tick, stamp_s
-from services.camera.config import CameraConfig
-from services.humanoid_kf.config import HumanoidKFConfig, HumanoidServiceConfig
-from services.humanoid_kf.geometric import GeometricHumanoid
-from services.humanoid_kf.kf import HumanoidKF
 from services.humanoid_kf.model import relative_pose
-from services.karel_ekf.baselines import OdometryOnly
-from services.karel_ekf.config import EstimatorConfig, KarelEKFConfig
-from services.karel_ekf.ekf import KarelEKF
 from services.vision.features import viewing_angle
-from services.vision.pipeline import process_frame
-from services.world.config import WorldConfig
-from services.world.truth import Realized, profile_name, realize_deployment
+from services.world.truth import profile_name
+from shared import topics
 from shared.geometry import wrap_scalar
-from shared.ir_codes import command_velocity
 from shared.maps import floor_area
+from shared.messages import IrCmd, WheelCmd
 from shared.models import Models
+from shared.node import Node
+from shared.runtime import Deployment
+from shared.tracks import PoseTrack
 
 KAREL_START = (2.0, 2.0, 0.0)
 HUMANOID_START = (2.35, 2.0, 0.0)
@@ -52,15 +48,10 @@ PROGRAMMES = {
 
 @dataclass(frozen=True)
 class Setup:
+    deploy: Deployment                           # the deployment whose nodes run (seed and profile set)
     seed: int = 7
     follow_distance_m: float = 0.35
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    world: WorldConfig = field(default_factory=WorldConfig)
-    ekf: KarelEKFConfig = field(default_factory=KarelEKFConfig)
-    kf: HumanoidKFConfig = field(default_factory=HumanoidKFConfig)
     profile: str = "ideal"
-    realized: Realized | None = None             # the world's truth for this seed (None: ideal)
-    ir_refresh_s: float = 1.0                    # the IR driver re-sends the current code this often
 
 
 class Programme:
@@ -113,93 +104,84 @@ class Trace:
         return {k: np.array(v) for k, v in self.__dict__.items() if isinstance(v, list)}
 
 
+class ProgrammeNode(Node):
+    """The executor's part, scripted: the run's IR commands at 20 Hz (the IR node sends the changes and
+    refreshes), and in ``follow`` Karel's wheel speeds from the true poses."""
+
+    def __init__(self, programme: Programme, follow: bool, distance_m: float, models: Models):
+        super().__init__("programme")
+        self.programme, self.follow, self.distance_m, self.models = programme, follow, distance_m, models
+        self.ir = self.publisher(topics.IR_CMD)
+        self.wheels = self.publisher(topics.WHEEL_CMD)
+        self.karel: np.ndarray | None = None
+        self.t0 = 0
+        self.every(0.05, self.tick)
+        if follow:
+            self.subscribe(topics.TRUTH_KAREL, lambda m: setattr(self, "karel", m.pose))
+            self.subscribe(topics.TRUTH_HUMANOID, self.on_humanoid)
+
+    def start(self) -> None:
+        self.t0 = self.now_ns()
+
+    def tick(self, now_ns: int) -> None:
+        self.ir.put(IrCmd(stamp_ns=now_ns, command=self.programme.at((now_ns - self.t0) * 1e-9)))
+
+    def on_humanoid(self, msg) -> None:
+        if self.karel is not None:
+            v, w = follow_command(self.karel, msg.pose, self.distance_m, self.models.camera.offset_m)
+            right, left = self.models.karel.wheel_speeds(v, w)
+            self.wheels.put(WheelCmd(stamp_ns=msg.stamp_ns, right_radps=right, left_radps=left))
+
+
 def simulate(setup: Setup, models: Models, run_name: str, log_to=None) -> Trace:
+    """One run of the deployed nodes (the sim world, wheels, camera and IR, vision, karel_ekf, humanoid_kf)
+    on the LocalBus; scored against the truth at each estimate's stamp."""
     programme = Programme(PROGRAMMES[run_name])
-    world_cfg = replace(setup.world, karel_start=KAREL_START, humanoid_start=HUMANOID_START)
-    rig = Rig(models, world_cfg, floor_area(models), setup.seed, setup.camera, realized=setup.realized)
-    ekf_cfg = replace(setup.ekf, initial_x_m=KAREL_START[0], initial_y_m=KAREL_START[1],
-                      initial_theta_deg=KAREL_START[2])
-    ekf = KarelEKF(ekf_cfg, models.floor, models.karel, camera=models.camera)
-    odo = OdometryOnly(ekf_cfg, models.floor, models.karel)      # Karel's motion between frames
-    true_cam = rig.world.realized.camera
-    kf = HumanoidKF(setup.kf, models.camera, models.marker)
-    geo = GeometricHumanoid(setup.kf, models.camera, models.marker)
-    h = models.humanoid
-    sent = {"cmd": None, "at": 0.0}
-    pending: list[tuple[int, str]] = []
+    bus, nodes = deployed(setup.deploy, ["world", "wheels", "camera", "ir", "vision", "karel_ekf", "humanoid_kf"])
+    bus.add(ProgrammeNode(programme, run_name == "follow", setup.follow_distance_m, models))
+    true_cam = nodes["world"].world.realized.camera
+    truth_k, truth_h, karel = PoseTrack(10 ** 6), PoseTrack(10 ** 6), PoseTrack(10 ** 6)
+    bus.tap(topics.TRUTH_KAREL, lambda m: truth_k.add(m.stamp_ns, m.pose))
+    bus.tap(topics.TRUTH_HUMANOID, lambda m: truth_h.add(m.stamp_ns, m.pose))
+    bus.tap(topics.KAREL_POSE, lambda m: karel.add(m.stamp_ns, m.pose))
+    got: dict[str, list] = {t.name: [] for t in (topics.HUMANOID_POSE, topics.HUMANOID_POSE_REL,
+                                                 topics.HUMANOID_POSE_GEOMETRIC, topics.MARKER)}
+    for name, store in got.items():
+        bus.tap(topics.BY_NAME[name], store.append)
+    if log_to:
+        for t in (topics.TRUTH_KAREL, topics.TRUTH_HUMANOID, topics.KAREL_POSE, topics.IMAGE, topics.MARKER,
+                  topics.IR_SENT, topics.HUMANOID_POSE, topics.HUMANOID_POSE_GEOMETRIC):
+            bus.tap(t, lambda m, name=t.name: log_to(name, m.stamp_ns, m.body()))
+    bus.run_for(programme.t_end)
 
-    def control(t: float, world) -> None:
-        cmd = programme.at(t)
-        refresh = setup.ir_refresh_s > 0 and t - sent["at"] >= setup.ir_refresh_s - 1e-9
-        if cmd != sent["cmd"] or refresh:        # as the IR driver: on change, and refreshed
-            world.set_command(cmd)
-            sent["cmd"], sent["at"] = cmd, t
-            pending.append((rig_stamp(t), cmd))
-        if run_name == "follow":
-            v, w = follow_command(world.karel, world.humanoid, setup.follow_distance_m, models.camera.offset_m)
-            world.set_wheel_speeds(*models.karel.wheel_speeds(v, w))
-
-    trace, last = Trace(), None
-    per_tick = models.karel.rad_per_tick
-    for ev in rig.run(programme.t_end, control):
-        for stamp, cmd in pending:                 # the IR codes actually emitted
-            v, w = command_velocity(cmd, h.walk_speed_mps, h.turn_rate_radps)
-            kf.predict(stamp, v, w, odo.mu)
-            if log_to:
-                log_to("ir_sent", stamp, {"command": cmd})
-        pending.clear()
-        if isinstance(ev, Tick):
-            if last is not None:
-                for f in (ekf, odo):
-                    f.predict(ev.stamp_ns, (ev.right - last.right) * per_tick, (ev.left - last.left) * per_tick)
-                if log_to:
-                    log_to("karel_pose", ev.stamp_ns, {"pose": ekf.mu, "cov": ekf.Sigma})
-                    log_to("truth_karel", ev.stamp_ns, {"pose": rig.world.karel.copy()})
-                    log_to("truth_humanoid", ev.stamp_ns, {"pose": rig.world.humanoid.copy()})
-            last = ev
-            continue
-        found = process_frame(ev.image, models)
-        if found.lines:
-            covs = np.array([ln.cov for ln in found.lines]).reshape(-1, 2, 2)
-            ekf.update_lines(ev.stamp_ns, [ln.rho_alpha for ln in found.lines], covs)
-        karel, karel_cov = ekf.mu, ekf.Sigma
-        moved = odo.mu                      # the odometry pose: the relative filter's frame follows it
+    trace = Trace()
+    for m in got["marker"]:
+        k, h = truth_k.at(m.stamp_ns), truth_h.at(m.stamp_ns)
+        visible = k is not None and h is not None and marker_visible(k, h, models, true_cam)
         trace.frames += 1
-        visible = marker_visible(ev.karel, ev.humanoid, models, true_cam)
         trace.visible += visible
-        if found.marker is not None:
-            trace.detected += 1
-            trace.visible_detected += visible
-            kf.update(ev.stamp_ns, found.marker.features, moved)
-            geo.update(ev.stamp_ns, found.marker.features, karel, karel_cov)
-        else:
-            kf.predict(ev.stamp_ns, *kf.command, moved)   # the frame follows Karel's motion
-        hum, hum_cov = kf.world(karel, karel_cov) if kf.initialized else (None, None)
-        if log_to:
-            log_to("image", ev.stamp_ns, {"encoding": "mono8", "width": ev.image.shape[1],
-                                          "height": ev.image.shape[0], "data": ev.image.tobytes()})
-            m = found.marker
-            log_to("marker", ev.stamp_ns, {"found": m is not None, "points": m.points() if m else np.zeros((0, 2)),
-                                           "features": np.array([m.features.h_I, m.features.u_I, m.features.l1,
-                                                                 m.features.l2]) if m else np.zeros(0)})
-            if kf.initialized:
-                log_to("humanoid_pose", ev.stamp_ns, {"pose": hum, "cov": hum_cov})
-            if geo.initialized:
-                log_to("humanoid_pose_geometric", ev.stamp_ns, {"pose": geo.mu, "cov": geo.Sigma})
-        if not (kf.initialized and geo.initialized):
+        trace.detected += m.found
+        trace.visible_detected += visible and m.found
+    rel = {m.stamp_ns: m for m in got["humanoid_pose_rel"]}
+    geo = got["humanoid_pose_geometric"]
+    g = -1
+    for m in got["humanoid_pose"]:
+        while g + 1 < len(geo) and geo[g + 1].stamp_ns <= m.stamp_ns:     # the baseline's newest estimate
+            g += 1
+        k, h, kar = truth_k.at(m.stamp_ns), truth_h.at(m.stamp_ns), karel.at(m.stamp_ns)
+        if g < 0 or k is None or h is None or kar is None or m.stamp_ns not in rel:
             continue
-        trace.t.append(stamp_s(ev.stamp_ns))
-        trace.truth.append(ev.humanoid)
-        trace.truth_rel.append(relative_pose(ev.humanoid, ev.karel, models.camera.offset_m))
-        trace.kf.append(hum)
-        trace.kf_cov.append(hum_cov)
-        rel, rel_cov = kf.relative()
-        trace.kf_rel.append(rel)
-        trace.kf_rel_cov.append(rel_cov)
-        trace.geo.append(geo.mu)
-        trace.geo_rel.append(relative_pose(geo.mu, karel, models.camera.offset_m))
-        trace.karel_err.append(math.hypot(*(karel[:2] - ev.karel[:2])))
-    trace.kf_status = kf.status()
+        trace.t.append(stamp_s(m.stamp_ns))
+        trace.truth.append(h)
+        trace.truth_rel.append(relative_pose(h, k, models.camera.offset_m))
+        trace.kf.append(m.pose)
+        trace.kf_cov.append(m.cov)
+        trace.kf_rel.append(rel[m.stamp_ns].pose)
+        trace.kf_rel_cov.append(rel[m.stamp_ns].cov)
+        trace.geo.append(geo[g].pose)
+        trace.geo_rel.append(relative_pose(geo[g].pose, kar, models.camera.offset_m))
+        trace.karel_err.append(math.hypot(*(kar[:2] - k[:2])))
+    trace.kf_status = nodes["humanoid_kf"].kf.status()
     return trace
 
 
@@ -213,11 +195,6 @@ def marker_visible(karel, humanoid, models: Models, camera, max_angle_deg: float
     uv = camera.project_world(karel, marker_points_world(humanoid, models.marker)[:4])
     return bool(np.all((uv[:, 0] >= 2) & (uv[:, 0] <= camera.width_px - 3) & (uv[:, 1] >= 2)
                        & (uv[:, 1] <= camera.height_px - 3)))
-
-
-def rig_stamp(t_s: float) -> int:
-    from experiments.rig import T0_NS
-    return T0_NS + int(round(t_s * 1e9))
 
 
 def evaluate(trace: Trace) -> dict:
@@ -252,18 +229,15 @@ def evaluate(trace: Trace) -> dict:
 
 
 def setup_from_deploy(path: str | Path, seed: int | None = None, profile: str | None = None) -> tuple[Setup, Models]:
-    from shared.runtime import Deployment
-
+    """The experiment on a deployment's nodes and settings: Karel at (2, 2, 0°) with the EKF told so, the
+    humanoid 0.35 m ahead of it."""
     dep = Deployment.load(path)
     seed = dep.run.seed if seed is None else seed
-    from services.ir.config import IrConfig
-
-    return Setup(seed=seed, world=dep.service_config("world", WorldConfig),
-                 ir_refresh_s=dep.service_config("ir", IrConfig).refresh_ms / 1000.0,
-                 profile=profile_name(dep, profile), realized=realize_deployment(dep, seed, profile),
-                 camera=dep.service_config("camera", CameraConfig),
-                 ekf=dep.service_config("karel_ekf", EstimatorConfig).filter,
-                 kf=dep.service_config("humanoid_kf", HumanoidServiceConfig).filter), dep.model
+    dep = deployment(dep, seed, profile, scenario="", services={
+        "world": {"karel_start": list(KAREL_START), "humanoid_start": list(HUMANOID_START)},
+        "karel_ekf": {"filter": {"initial_x_m": KAREL_START[0], "initial_y_m": KAREL_START[1],
+                                 "initial_theta_deg": KAREL_START[2]}}})
+    return Setup(deploy=dep, seed=seed, profile=profile_name(dep)), dep.model
 
 
 def figures(results: dict) -> dict[str, float]:

@@ -2,9 +2,10 @@
 
 The 10 m × 7 m map with its 1 m floor grid; Karel drives a closed loop that
 passes (6.5, 4.5) (driven from ground truth, so that every estimator sees the
-same trajectory); the encoder ticks and the camera frames feed, in the same
-order as on the bus, the EKF, odometry only and geometric correction. The
-floor lines come from the rendering camera through the real vision code.
+same trajectory). The deployed nodes run it, in process on the LocalBus
+(experiments/deployed.py): the simulated world, wheels and camera of the
+deploy file's [world] profile, vision, and karel_ekf with its EKF, odometry
+only and geometric correction.
 Run "disturbed" repeats it with the wheel slip variance ten times larger within
 ``zone_radius_m`` of (6.5, 4.5) (docs/thesis.md §5's robustness test).
 """
@@ -18,37 +19,31 @@ from pathlib import Path
 import numpy as np
 
 from experiments import metrics
+from experiments.deployed import deployed, deployment
 from experiments.recording import recording
-from experiments.rig import Frame, Rig, Tick, stamp_s
-from experiments.routes import WaypointDriver
-from services.camera.config import CameraConfig
-from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
-from services.karel_ekf.config import KarelEKFConfig
-from services.karel_ekf.ekf import KarelEKF
-from services.vision.pipeline import process_frame
-from services.world.config import Disturbance, WorldConfig
-from services.world.truth import Realized, profile_name, realize_deployment
+from experiments.routes import RouteNode, WaypointDriver
+from services.world.truth import profile_name
+from shared import topics
+from shared.localbus import T0_NS
 from shared.maps import floor_area
 from shared.models import Models
+from shared.runtime import Deployment
 
 METHODS = ("ekf", "geometric", "odometry")
+ESTIMATES = (topics.KAREL_POSE, topics.KAREL_POSE_GEOMETRIC, topics.KAREL_POSE_ODOM)     # in METHODS' order
 ROUTE = [(1.5, 1.5), (8.5, 1.5), (8.5, 4.5), (1.5, 4.5), (1.5, 1.5)]   # the top leg passes (6.5, 4.5)
 
 
 @dataclass(frozen=True)
 class Setup:
+    deploy: Deployment                           # the deployment whose nodes run (seed and profile set)
     seed: int = 7
     speed_mps: float = 0.3
     zone_centre_m: tuple[float, float] = (6.5, 4.5)
     zone_radius_m: float = 0.75
     zone_variance_factor: float = 10.0
     max_duration_s: float = 200.0
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    world: WorldConfig = field(default_factory=lambda: WorldConfig(karel_start=(1.5, 1.5, 0.0),
-                                                                   humanoid_start=(9.5, 6.5, 0.0)))
-    ekf: KarelEKFConfig = field(default_factory=lambda: KarelEKFConfig(initial_x_m=1.5, initial_y_m=1.5))
     profile: str = "ideal"
-    realized: Realized | None = None             # the world's truth for this seed (None: ideal)
 
 
 @dataclass
@@ -69,60 +64,48 @@ class Trace:
 
 
 def simulate(setup: Setup, models: Models, disturbed: bool, log_to=None) -> Trace:
-    """One run; ``log_to(name, stamp_ns, body)`` receives what the bus would carry (for Rerun)."""
-    zone = Disturbance(centre_m=setup.zone_centre_m, radius_m=setup.zone_radius_m if disturbed else 0.0,
-                       slip_variance_factor=setup.zone_variance_factor)
-    rig = Rig(models, replace(setup.world, disturbance=zone), floor_area(models), setup.seed, setup.camera,
-              render_humanoid=False, realized=setup.realized)
-    filters = {"ekf": KarelEKF(setup.ekf, models.floor, models.karel, camera=models.camera),
-               "odometry": OdometryOnly(setup.ekf, models.floor, models.karel),
-               "geometric": GeometricCorrection(setup.ekf, models.floor, models.karel)}
+    """One run of the deployed nodes (the sim world, wheels and camera, vision, karel_ekf) on the LocalBus;
+    ``log_to(name, stamp_ns, body)`` receives what the bus carries (for Rerun)."""
+    zone = {"centre_m": list(setup.zone_centre_m), "radius_m": setup.zone_radius_m if disturbed else 0.0,
+            "slip_variance_factor": setup.zone_variance_factor}
+    bus, nodes = deployed(setup.deploy, ["world", "wheels", "camera", "vision", "karel_ekf"],
+                          services={"world": {"disturbance": zone}})
     driver = WaypointDriver(ROUTE, setup.speed_mps)
+    bus.add(RouteNode(driver, models.karel))
+    got: dict[str, dict[int, object]] = {t.name: {} for t in ESTIMATES + (topics.TRUTH_KAREL,)}
+    for t in ESTIMATES + (topics.TRUTH_KAREL,):
+        bus.tap(t, lambda m, store=got[t.name]: store.__setitem__(m.stamp_ns, m))
+    trace = Trace()
 
-    def control(_t: float, world) -> None:
-        world.set_wheel_speeds(*models.karel.wheel_speeds(*driver.command(world.karel)))
-
-    trace, last = Trace(), None
-    per_tick = models.karel.rad_per_tick
-    for ev in rig.run(setup.max_duration_s, control):
-        if isinstance(ev, Tick):
-            if last is not None:
-                d_r, d_l = (ev.right - last.right) * per_tick, (ev.left - last.left) * per_tick
-                for f in filters.values():
-                    f.predict(ev.stamp_ns, d_r, d_l)
-                truth = rig.world.karel.copy()
-                trace.t.append(stamp_s(ev.stamp_ns))
-                trace.truth.append(truth)
-                for name, f in filters.items():
-                    trace.est[name].append(f.mu)
-                trace.cov.append(filters["ekf"].Sigma)
-                trace.in_zone.append(zone.radius_m > 0 and math.hypot(truth[0] - zone.centre_m[0],
-                                                                      truth[1] - zone.centre_m[1]) < zone.radius_m)
-                if log_to:
-                    log_to("truth_karel", ev.stamp_ns, {"pose": truth})
-                    for key, name in (("karel_pose", "ekf"), ("karel_pose_odom", "odometry"),
-                                      ("karel_pose_geometric", "geometric")):
-                        cov = filters[name].Sigma
-                        log_to(key, ev.stamp_ns, {"pose": filters[name].mu, "cov": cov if cov is not None else np.zeros((3, 3))})
-            last = ev
-            if driver.done:
-                break
-        elif isinstance(ev, Frame):
-            found = process_frame(ev.image, models)
-            z = [ln.rho_alpha for ln in found.lines]
-            covs = np.array([ln.cov for ln in found.lines]).reshape(-1, 2, 2)   # vision's, as on the bus
-            trace.frames += 1
-            trace.lines += len(z)
-            if z:
-                for f in filters.values():
-                    f.update_lines(ev.stamp_ns, z, covs)
-            if log_to:
-                log_to("image", ev.stamp_ns, {"encoding": "mono8", "width": ev.image.shape[1],
-                                              "height": ev.image.shape[0], "data": ev.image.tobytes()})
-                log_to("lines", ev.stamp_ns, {"lines": np.array(z).reshape(-1, 2),
-                                              "segments": np.array([ln.segment_px for ln in found.lines]).reshape(-1, 4)})
-    trace.ekf_status = filters["ekf"].status()
+    def on_lines(m) -> None:
+        trace.frames += 1
+        trace.lines += len(m.lines)
+    bus.tap(topics.LINES, on_lines)
+    if log_to:
+        for t in (topics.TRUTH_KAREL, *ESTIMATES, topics.IMAGE, topics.LINES):
+            bus.tap(t, lambda m, name=t.name: log_to(name, m.stamp_ns, m.body()))
+    end_ns = bus.now_ns + int(setup.max_duration_s * 1e9)
+    while not driver.done and bus.now_ns < end_ns:
+        bus.run_for(1.0)
+    r = zone["radius_m"]
+    for stamp in sorted(got["karel_pose"]):
+        truth = got["truth_karel"].get(stamp)          # a wheel sample is stamped with the truth it read
+        if truth is None:
+            continue
+        trace.t.append(stamp_s(stamp))
+        trace.truth.append(truth.pose)
+        for method, topic in zip(METHODS, ESTIMATES):
+            trace.est[method].append(got[topic.name][stamp].pose)
+        trace.cov.append(got["karel_pose"][stamp].cov)
+        trace.in_zone.append(r > 0 and math.hypot(truth.pose[0] - zone["centre_m"][0],
+                                                  truth.pose[1] - zone["centre_m"][1]) < r)
+    trace.ekf_status = nodes["karel_ekf"].ekf.status()
     return trace
+
+
+def stamp_s(stamp_ns: int) -> float:
+    """Seconds since the simulated clock's origin."""
+    return (stamp_ns - T0_NS) * 1e-9
 
 
 def recovery_s(a: dict[str, np.ndarray], method: str, threshold_m: float) -> float | None:
@@ -160,18 +143,14 @@ def evaluate(trace: Trace) -> dict:
 
 
 def setup_from_deploy(path: str | Path, seed: int | None = None, profile: str | None = None) -> tuple[Setup, Models]:
-    """The experiment on a deployment's models and filter tuning, in the world of its [world] profile."""
-    from services.karel_ekf.config import EstimatorConfig
-    from shared.runtime import Deployment
-
+    """The experiment on a deployment's nodes and settings, in the world of its [world] profile: Karel starts
+    at (1.5, 1.5, 0°) with the EKF told so, the humanoid stands aside."""
     dep = Deployment.load(path)
     seed = dep.run.seed if seed is None else seed
-    world = replace(dep.service_config("world", WorldConfig), karel_start=(1.5, 1.5, 0.0),
-                    humanoid_start=(9.5, 6.5, 0.0))
-    ekf = replace(dep.service_config("karel_ekf", EstimatorConfig).filter, initial_x_m=1.5, initial_y_m=1.5,
-                  initial_theta_deg=0.0)
-    return Setup(seed=seed, world=world, ekf=ekf, camera=dep.service_config("camera", CameraConfig),
-                 profile=profile_name(dep, profile), realized=realize_deployment(dep, seed, profile)), dep.model
+    dep = deployment(dep, seed, profile, scenario="", services={
+        "world": {"karel_start": [1.5, 1.5, 0.0], "humanoid_start": [9.5, 6.5, 0.0]},
+        "karel_ekf": {"filter": {"initial_x_m": 1.5, "initial_y_m": 1.5, "initial_theta_deg": 0.0}}})
+    return Setup(deploy=dep, seed=seed, profile=profile_name(dep)), dep.model
 
 
 def figures(results: dict) -> dict[str, float]:

@@ -9,7 +9,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from shared import topics
 from shared.geometry import wrap_scalar
+from shared.messages import Truth, WheelCmd
+from shared.models import KarelModel
+from shared.node import Node
 
 
 class WaypointDriver:
@@ -42,3 +46,17 @@ class WaypointDriver:
         if abs(err) > math.radians(15):
             return 0.0, w
         return min(self.speed, 1.5 * dist + 0.05), w
+
+
+class RouteNode(Node):
+    """The careful operator as a node: a wheel command from every true pose of Karel (``truth_karel``)."""
+
+    def __init__(self, driver: WaypointDriver, karel: KarelModel):
+        super().__init__("route")
+        self.driver, self.karel = driver, karel
+        self.cmd = self.publisher(topics.WHEEL_CMD)
+        self.subscribe(topics.TRUTH_KAREL, self.on_truth)
+
+    def on_truth(self, msg: Truth) -> None:
+        right, left = self.karel.wheel_speeds(*self.driver.command(msg.pose))
+        self.cmd.put(WheelCmd(stamp_ns=msg.stamp_ns, right_radps=right, left_radps=left))

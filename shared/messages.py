@@ -127,10 +127,11 @@ class PlanMsg(Msg):
 
 @message("plan.request")
 class PlanRequest(Msg):
-    humanoid_goal: np.ndarray = f("array[3]")
     scenario: str | None = f("str", optional=True)
-    humanoid_start: np.ndarray | None = f("array[3]", optional=True)
-    karel_start: np.ndarray | None = f("array[3]", optional=True)
+    humanoid_start: np.ndarray | None = f("array[3]", "x m, y m, theta rad; absent: the current estimate",
+                                          optional=True)
+    karel_start: np.ndarray | None = f("array[3]", "x m, y m, theta rad; absent: the current estimate", optional=True)
+    humanoid_goal: np.ndarray = f("array[3]", "x m, y m, theta rad")
 
 
 @message("status")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,6 @@ from shared.errors import DecodeError
 from shared.keys import Keys
 from shared.tracks import PoseTrack
 
-VISIBILITY = re.compile(r"camera–marker distance|field of view|marker angle|line of sight")
 SCORED = {"karel_pose": "truth_karel", "karel_pose_odom": "truth_karel", "karel_pose_geometric": "truth_karel",
           "humanoid_pose": "truth_humanoid", "humanoid_pose_geometric": "truth_humanoid"}
 
@@ -74,7 +72,7 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
 
 def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list) -> dict:
     """Time to goal, re-plans, final errors, and how often the visibility constraints held on truth."""
-    from services.planner.check import configuration_problems  # the planner's independent checker
+    from services.planner.check import VISIBILITY, configuration_problems  # the planner's independent checker
     from services.planner.scenario import Pose, load_scenario
 
     sc = load_scenario(path)
@@ -107,12 +105,11 @@ def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list) -> di
             continue
         h = hum.poses[i]
         problems = [p for p in configuration_problems(sc.world, sc.params, Pose.from_rad(*h), Pose.from_rad(*k))
-                    if VISIBILITY.search(p)]
+                    if p.kind in VISIBILITY]
         checked += 1
         held += not problems
         for p in problems:
-            kind = VISIBILITY.search(p).group(0)
-            broken[kind] = broken.get(kind, 0) + 1
+            broken[p.kind] = broken.get(p.kind, 0) + 1
     if checked:
         out["visibility_held_fraction"] = held / checked
         out["visibility_broken"] = broken

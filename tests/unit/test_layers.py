@@ -50,7 +50,7 @@ def test_the_rules_catch_a_crossing():
     assert not allowed("shared.bus", "services.vision.pipeline")
     assert not allowed("services.executor.core", "services.ir.commander")
     assert not allowed("services.karel_ekf.ekf", "services.world.truth")
-    assert not allowed("experiments.rig", "tandem.launcher")
+    assert not allowed("experiments.humanoid", "tandem.launcher")
     assert allowed("services.camera.render", "services.world.lens")
     assert allowed("tandem.cli", "services.planner.cli")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from services.planner.actions import HUMANOID_FORWARD
-from services.planner.check import configuration_problems, lattice_step, transition_problems
+from services.planner.check import VISIBILITY, configuration_problems, lattice_step, transition_problems
 from services.planner.heuristic import INF, SoloCostToGo, chains_of
 from services.planner.lattice import Lattice, SoloSpace, StepCosts, heading_primitive
 from services.planner.pairs import PairTable
@@ -182,9 +182,24 @@ def test_blocked_line_of_sight_is_a_violation():
     assert graph.violations(humanoid, karel) == [
         "line of sight from Karel's camera to the marker blocked by obstacle P"]
     assert not graph.sight.clear(humanoid, karel)
+    assert [v.kind for v in configuration_problems(world, PlannerParams(), Pose(1.5, 1.8, 90.0),
+                                                   Pose(1.5, 1.2, 90.0))] == ["line_of_sight"]
     aside = lat.snap(Pose(1.76, 1.8, 90.0))              # the sight line now passes the post
     assert graph.violations(aside, karel) == []
     assert graph.sight.clear(aside, karel)
+
+
+def test_the_checker_types_each_violation():
+    p = PlannerParams()
+    karel = Pose(1.0, 1.0, 0.0)
+    text = {"distance": "camera–marker distance", "bearing": "field of view", "marker_angle": "marker angle",
+            "overlap": "robots overlap"}
+    seen = set()
+    for hum in (Pose(2.8, 1.0, 0.0), Pose(1.4, 1.5, 0.0), Pose(1.4, 1.0, 80.0), Pose(1.1, 1.0, 0.0)):
+        for v in configuration_problems(OPEN, p, hum, karel):
+            assert text[v.kind] in v, (v.kind, v)
+            seen.add(v.kind)
+    assert seen == set(text) and {"distance", "bearing", "marker_angle"} <= VISIBILITY and "overlap" not in VISIBILITY
 
 
 # --- the solo cost-to-go ----------------------------------------------------------------------
