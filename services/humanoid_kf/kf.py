@@ -84,6 +84,7 @@ import numpy as np
 from shared.geometry import relative as pose_between
 from shared.geometry import wrap_scalar
 from shared.history import Event, History
+from shared.kalman import joseph_update
 from shared.stats import chi2_ppf
 
 from .config import HumanoidKFConfig
@@ -500,9 +501,7 @@ class HumanoidKF:
         x[2] = wrap_scalar(x[2])
         x[3] = min(c.gain_max, max(c.gain_min, x[3]))
         x[4] = min(c.gain_max, max(c.gain_min, x[4]))
-        A = _I5 - K @ H
-        P = A @ P @ A.T + K @ R @ K.T
-        self._x, self._P = x, 0.5 * (P + P.T)
+        self._x, self._P = x, joseph_update(P, K, H, R)
         return UpdateResult(True, "accepted", d2, 0)
 
     def _maybe_reacquire(self, ev: Event, feat, karel, cov, res: UpdateResult) -> UpdateResult:

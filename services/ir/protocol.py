@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import serial
 
 from shared.errors import TandemError
+from shared.serialport import ReconnectingPort
 
 log = logging.getLogger(__name__)
 
@@ -125,20 +126,15 @@ class IrTransmitter:
         self._clock = clock
         self._sleep = sleep
         self._poll_s = min(0.02, self.ack_timeout_s / 4)
-        self._baud = baud
-        self.reconnect_s = float(reconnect_s)
-        self._broken = False      # the port failed; reopened every reconnect_s (URL ports only)
-        self._next_reopen = 0.0
-        if isinstance(port, str):
-            self.port_name, self._url = port, port
-            self._ser = open_port(port, baud, self._poll_s)
-        else:
-            self.port_name, self._url = getattr(port, "port", None) or repr(port), None
-            self._ser = port
-            self._ser.timeout = self._poll_s
+        self._buf = bytearray()
+        # the port failed: reopened every reconnect_s (URL ports only), no handshake (the next answer tells)
+        self._link = ReconnectingPort(port, lambda url: open_port(url, baud, self._poll_s), label="IR transmitter",
+                                      reconnect_s=reconnect_s, clock=clock, on_reopen=self._buf.clear)
+        if not isinstance(port, str):
+            port.timeout = self._poll_s
+        self.port_name = self._link.name
         self.stats = IrStats()
         self.firmware: str | None = None
-        self._buf = bytearray()
         self._last_emit: float | None = None
         self._lock = threading.Lock()
         self._closed = False
@@ -146,7 +142,7 @@ class IrTransmitter:
             try:
                 self.firmware = self._handshake(handshake_timeout_s, ping_interval_s)
             except BaseException:
-                self._close_port()
+                self._link.close()
                 raise
             log.info("IR transmitter on %s: firmware %r", self.port_name, self.firmware)
 
@@ -200,7 +196,7 @@ class IrTransmitter:
         with self._lock:
             if not self._closed:
                 self._closed = True
-                self._close_port()
+                self._link.close()
 
     def __enter__(self) -> IrTransmitter:
         return self
@@ -240,36 +236,14 @@ class IrTransmitter:
 
     def _io_failed(self, what: str, exc: Exception) -> None:
         self.stats.io_errors += 1
-        if not self._broken:
-            log.error("IR transmitter on %s: I/O error (%s): %s; %s", self.port_name, what, exc,
-                      f"reopening every {self.reconnect_s:g} s" if self._url else "giving up")
-        self._broken = True
-        self._next_reopen = self._clock() + self.reconnect_s
-        self._close_port()
-
-    def _usable(self) -> bool:
-        """Open and healthy, or reopened now (no handshake: the next answer tells)."""
-        if not self._broken:
-            return True
-        if self._url is None or self._clock() < self._next_reopen:
-            return False
-        self._next_reopen = self._clock() + self.reconnect_s
-        try:
-            self._ser = open_port(self._url, self._baud, self._poll_s)
-        except IrDeviceError as exc:
-            log.debug("%s", exc)
-            return False
-        self._broken = False
-        self._buf.clear()
-        log.warning("IR transmitter on %s: port reopened", self.port_name)
-        return True
+        self._link.failed(what, exc)
 
     def _write(self, line: bytes) -> bool:
-        if not self._usable():
+        if not self._link.usable():
             return False
         try:
-            self._ser.write(line)
-            self._ser.flush()
+            self._link.ser.write(line)
+            self._link.ser.flush()
             return True
         except (serial.SerialException, OSError) as exc:
             self._io_failed("write", exc)
@@ -288,11 +262,12 @@ class IrTransmitter:
                 return None
 
     def _read_lines(self) -> list[str]:
-        if self._broken:
+        if self._link.broken:
             self._sleep(self._poll_s)
             return []
         try:
-            chunk = self._ser.read(max(1, self._ser.in_waiting))
+            ser = self._link.ser
+            chunk = ser.read(max(1, ser.in_waiting))
         except (serial.SerialException, OSError) as exc:
             self._io_failed("read", exc)
             return []
@@ -309,9 +284,3 @@ class IrTransmitter:
                       self.port_name, len(self._buf))
             self._buf.clear()
         return out
-
-    def _close_port(self) -> None:
-        try:
-            self._ser.close()
-        except (serial.SerialException, OSError) as exc:
-            log.debug("IR transmitter on %s: close failed: %s", self.port_name, exc)

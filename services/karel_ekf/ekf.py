@@ -80,6 +80,7 @@ import numpy as np
 
 from shared.geometry import wrap_scalar
 from shared.history import Event, History
+from shared.kalman import joseph_update
 from shared.models import CameraModel, FloorGrid, KarelModel
 from shared.stats import chi2_ppf
 
@@ -501,6 +502,4 @@ class KarelEKF:
                 self._b = self._b + K[3:] @ nu
         mu = self._mu + K[:3] @ nu
         mu[2] = wrap_scalar(mu[2])
-        A = np.eye(n) - K @ Hf
-        Pn = A @ P @ A.T + K @ R @ K.T
-        self._mu, self._P = mu, 0.5 * (Pn + Pn.T)
+        self._mu, self._P = mu, joseph_update(P, K, Hf, R)

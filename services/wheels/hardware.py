@@ -44,6 +44,7 @@ import serial
 from services.wheels.protocol import DeviceError, EncoderReport, Hello, SpeedEncoder, Unwrap32, WheelsParser
 from shared.errors import TandemError
 from shared.models import KarelModel
+from shared.serialport import ReconnectingPort
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +79,15 @@ class WheelsStats:
     unexpected: int = 0      # well-formed lines the MCU should not send
     io_errors: int = 0       # serial exceptions
     reconnects: int = 0      # successful reopenings after an I/O error
+
+
+def _open(url: str, baud: int) -> serial.SerialBase:
+    ser = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=0.2)
+    try:
+        ser.reset_input_buffer()  # reports buffered before we opened are stale
+    except (serial.SerialException, OSError):
+        pass
+    return ser
 
 
 class SerialWheels:
@@ -132,21 +142,15 @@ class SerialWheels:
         self._offset_mcu_ns = 0
         self._pending: list[EncoderSample] = []   # stamped with unwrapped MCU time
         self._last_out_ns: int | None = None
-        self._baud = baud
-        self.reconnect_s = float(reconnect_s)
-        self._broken = False          # the port failed; reopened every reconnect_s (URL ports only)
-        self._next_reopen = 0.0
-
-        if isinstance(port, str):
-            self.port_name, self._url = port, port
-            try:
-                self._open()
-            except (serial.SerialException, OSError, ValueError) as exc:
-                raise WheelsDeviceError(port, f"cannot open the port ({exc}); is the MCU plugged in?") from None
-        else:
-            self.port_name, self._url = getattr(port, "port", None) or repr(port), None
-            self._ser = port
-            self._ser.timeout = 0
+        # the port failed: reopened every reconnect_s (URL ports only); the MCU's state is then unknown
+        try:
+            self._link = ReconnectingPort(port, lambda url: _open(url, baud), label="wheel MCU",
+                                          reconnect_s=reconnect_s, clock=clock, on_reopen=self._reopened)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise WheelsDeviceError(str(port), f"cannot open the port ({exc}); is the MCU plugged in?") from None
+        if not isinstance(port, str):
+            port.timeout = 0
+        self.port_name = self._link.name
         self._send_zeros(self._clock())
         if ready_timeout_s is not None:
             self._wait_ready(ready_timeout_s)
@@ -192,15 +196,12 @@ class SerialWheels:
                 return
             self._send_zeros(self._clock())
             try:
-                if not self._broken:
-                    self._ser.flush()
+                if not self._link.broken:
+                    self._link.ser.flush()
             except (serial.SerialException, OSError):
                 pass
             self._closed = True
-            try:
-                self._ser.close()
-            except (serial.SerialException, OSError) as exc:
-                log.debug("wheel MCU on %s: close failed: %s", self.port_name, exc)
+            self._link.close()
 
     def __enter__(self) -> SerialWheels:
         return self
@@ -284,46 +285,19 @@ class SerialWheels:
                     f"no encoder report ('E ...') within {timeout_s:g} s; wrong port, baud or firmware?")
             time.sleep(0.005)
 
-    def _open(self) -> None:
-        self._ser = serial.serial_for_url(self._url, baudrate=self._baud, timeout=0, write_timeout=0.2)
-        try:
-            self._ser.reset_input_buffer()  # reports buffered before we opened are stale
-        except (serial.SerialException, OSError):
-            pass
-
     def _io_failed(self, what: str, exc: Exception) -> None:
         self.stats.io_errors += 1
-        if not self._broken:
-            log.error("wheel MCU on %s: I/O error (%s): %s; %s", self.port_name, what, exc,
-                      f"reopening every {self.reconnect_s:g} s" if self._url else "giving up")
-        self._broken = True
-        self._next_reopen = self._clock() + self.reconnect_s
-        try:
-            self._ser.close()
-        except (serial.SerialException, OSError):
-            pass
+        self._link.failed(what, exc)
 
     def _usable(self) -> bool:
-        """Open and healthy, or reopened now (MCU state unknown: zeros, new baseline)."""
-        if self._closed:
-            return False
-        if not self._broken:
-            return True
-        if self._url is None or self._clock() < self._next_reopen:
-            return False
-        self._next_reopen = self._clock() + self.reconnect_s
-        try:
-            self._open()
-        except (serial.SerialException, OSError, ValueError) as exc:
-            log.debug("wheel MCU on %s: reopen failed: %s", self.port_name, exc)
-            return False
-        self._broken = False
-        self.stats.reconnects += 1
+        return not self._closed and self._link.usable()
+
+    def _reopened(self) -> None:
+        """The port is back, the MCU's state unknown: zeros first, a new baseline for the counts."""
+        self.stats.reconnects = self._link.reconnects
         self.parser.reset()
         self._reset_pending = self._last_report_host_ns is not None
-        log.warning("wheel MCU on %s: port reopened (%d reconnects)", self.port_name, self.stats.reconnects)
         self._send_zeros(self._clock())
-        return True
 
     def _send_zeros(self, now: float) -> None:
         self._last_zero = now
@@ -333,7 +307,7 @@ class SerialWheels:
         if not self._usable():
             return False
         try:
-            self._ser.write(line)
+            self._link.ser.write(line)
             return True
         except (serial.SerialException, OSError) as exc:
             self._io_failed("write", exc)
@@ -343,8 +317,9 @@ class SerialWheels:
         if not self._usable():
             return
         try:
-            n = self._ser.in_waiting
-            data = self._ser.read(n) if n else b""
+            ser = self._link.ser
+            n = ser.in_waiting
+            data = ser.read(n) if n else b""
         except (serial.SerialException, OSError) as exc:
             self._io_failed("read", exc)
             return
