@@ -108,6 +108,10 @@ def _check(value: Any, spec: str, where: str) -> Any:
         if not isinstance(value, kinds[spec]):
             raise DecodeError(f"{where}: expected {spec}, got {type(value).__name__}")
         return value
+    if spec == "list[str]":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise DecodeError(f"{where}: expected a list of str")
+        return value
     if spec == "any":
         return value
     raise DecodeError(f"{where}: schema uses unknown kind {spec!r}")

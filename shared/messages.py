@@ -122,7 +122,52 @@ class Truth(Msg):
 
 @message("plan")
 class PlanMsg(Msg):
-    plan: Any = f("any", "the planner's JSON plan (status, cost, steps...)")
+    """A team plan (or the reason there is none); poses as the planner's lattice has them: x m, y m, θ degrees."""
+    status: str = f("str", '"ok" | "no path" | "invalid request"')
+    reason: str = f("str", 'why there is no path ("" when ok)')
+    exhausted: bool = f("bool", '"no path" because the budget ran out (a path may exist: ask again)')
+    cost: float | None = f("float", "sum of the step costs; absent without a path", optional=True)
+    expansions: int = f("int", "search nodes expanded")
+    seconds: float = f("float", "planning time")
+    heuristic: str = f("str", '"team" | "euclidean"')
+    humanoid_start: np.ndarray | None = f("array[3]", "the lattice pose the plan starts from (x m, y m, θ deg)",
+                                          optional=True)
+    karel_start: np.ndarray | None = f("array[3]", "likewise for Karel", optional=True)
+    humanoid_goal: np.ndarray | None = f("array[3]", "as requested (x m, y m, θ deg)", optional=True)
+    actions: list[str] = f("list[str]", 'one per step: "humanoid_forward", ..., "karel_turn_left"')
+    humanoid_path: np.ndarray = f("array[*,3]", "the humanoid's pose after each step (x m, y m, θ deg)")
+    karel_path: np.ndarray = f("array[*,3]", "Karel's pose after each step (x m, y m, θ deg)")
+
+    @classmethod
+    def from_json(cls, stamp_ns: int, plan: dict[str, Any]) -> PlanMsg:
+        """From the planner's plan JSON (``PlanResult.to_json``, or ``{"status", "reason"}`` alone)."""
+        steps = plan.get("steps") or []
+        start, goal = plan.get("start") or {}, plan.get("goal") or {}
+
+        def pose(p: Any) -> np.ndarray | None:
+            return None if p is None else np.asarray(p, float).reshape(3)
+        return cls(stamp_ns=stamp_ns, status=str(plan["status"]), reason=str(plan.get("reason") or ""),
+                   exhausted=bool(plan.get("exhausted", False)),
+                   cost=None if plan.get("cost") is None else float(plan["cost"]),
+                   expansions=int(plan.get("expansions", 0)), seconds=float(plan.get("seconds", 0.0)),
+                   heuristic=str(plan.get("heuristic", "")), humanoid_start=pose(start.get("humanoid")),
+                   karel_start=pose(start.get("karel")), humanoid_goal=pose(goal.get("humanoid")),
+                   actions=[str(s["action"]) for s in steps],
+                   humanoid_path=np.array([s["humanoid"] for s in steps], float).reshape(-1, 3),
+                   karel_path=np.array([s["karel"] for s in steps], float).reshape(-1, 3))
+
+    def to_json(self) -> dict[str, Any]:
+        """The plan JSON the executor loads (``start``, ``steps`` with their poses)."""
+        out: dict[str, Any] = {"status": self.status, "reason": self.reason, "exhausted": self.exhausted,
+                               "cost": self.cost, "expansions": self.expansions, "seconds": self.seconds,
+                               "heuristic": self.heuristic,
+                               "steps": [{"action": a, "humanoid": h.tolist(), "karel": k.tolist()}
+                                         for a, h, k in zip(self.actions, self.humanoid_path, self.karel_path)]}
+        if self.humanoid_start is not None and self.karel_start is not None:
+            out["start"] = {"humanoid": self.humanoid_start.tolist(), "karel": self.karel_start.tolist()}
+        if self.humanoid_goal is not None:
+            out["goal"] = {"humanoid": self.humanoid_goal.tolist()}
+        return out
 
 
 @message("plan.request")

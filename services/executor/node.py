@@ -82,10 +82,9 @@ class ExecutorNode(Node):
     def on_plan(self, reply: PlanMsg) -> None:
         humanoid, karel = self._asked or (None, None)
         self._asked = None
-        plan = reply.plan
         try:
-            log.info("plan %s: %s", plan.get("status"), plan.get("reason") or f"cost {plan.get('cost')}")
-            self.ex.load(plan, humanoid_start=humanoid, karel_start=karel)
+            log.info("plan %s: %s", reply.status, reply.reason or f"cost {reply.cost}")
+            self.ex.load(reply.to_json(), humanoid_start=humanoid, karel_start=karel)
         except (ValueError, KeyError, AttributeError) as exc:
             self.count("plan_failures")
             log.warning("no plan: %s", exc)

@@ -38,7 +38,7 @@ class PlannerNode(Node):
             problem.heuristic(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan)
         log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
         self.latest: dict[str, Pose] = {}
-        self.current: dict | None = None
+        self.current: PlanMsg | None = None
         self.plans = self.publisher(topics.PLAN)
         self.subscribe(topics.HUMANOID_POSE, lambda m: self._estimate("humanoid", m), latest=True)
         self.subscribe(topics.KAREL_POSE, lambda m: self._estimate("karel", m), latest=True)
@@ -49,16 +49,16 @@ class PlannerNode(Node):
         self.latest[robot] = Pose.from_rad(*msg.pose)
 
     def on_request(self, req: PlanRequest) -> PlanMsg:
-        result = answer(req, self.latest, self.problems, self.cfg)
+        result = PlanMsg.from_json(self.now_ns(), answer(req, self.latest, self.problems, self.cfg))
         self.count("plans")
-        if result["status"] == "ok":
+        if result.status == "ok":
             self.current = result
-            self.plans.put(PlanMsg(stamp_ns=self.now_ns(), plan=result))
-        return PlanMsg(stamp_ns=self.now_ns(), plan=result)
+            self.plans.put(result)
+        return result
 
     def republish(self, now_ns: int) -> None:
         if self.current is not None:
-            self.plans.put(PlanMsg(stamp_ns=now_ns, plan=self.current))
+            self.plans.put(dataclasses.replace(self.current, stamp_ns=now_ns))
 
 
 SCENARIO_TIER = 2   # the index in tiers() of the scenario's own rules (after two with margins)

@@ -177,12 +177,10 @@ class RerunLogger:
 
     # --- plan and status ------------------------------------------------
     def _on_plan(self, msg: Message) -> None:
-        steps = msg["plan"].get("steps", []) if isinstance(msg["plan"], dict) else []
-        if not steps:
+        if not len(msg["actions"]):
             self.rec.log("map/plan", rr.Clear(recursive=True))
             return
-        hum = np.array([s["humanoid"][:2] for s in steps])
-        kar = np.array([s["karel"][:2] for s in steps])
+        hum, kar = msg["humanoid_path"][:, :2], msg["karel_path"][:, :2]
         self.rec.log("map/plan/humanoid", rr.LineStrips2D([flip(hum)], colors=[PURPLE], radii=0.01))
         self.rec.log("map/plan/karel", rr.LineStrips2D([flip(kar)], colors=[BLUE], radii=0.01))
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from shared import codec
 from shared.keys import Keys
+from shared.messages import PlanMsg
 from tests.integration.harness import ROOT, client_session, launched, wait_for
 
 K = Keys()
@@ -20,7 +21,8 @@ def request(session, body=None, raw=None, timeout=20.0):
     reply = replies[0]
     if reply.ok is None:
         return reply.err.payload.to_string()
-    return codec.decode(reply.ok.payload.to_bytes())["plan"]
+    msg = codec.decode_as(reply.ok.payload.to_bytes(), PlanMsg)      # typed, as docs/bus.md says
+    return msg.to_json()
 
 
 def pose(x, y, deg):
@@ -41,7 +43,7 @@ def test_plan_requests(tmp_path):
             assert good["status"] == "ok" and good["cost"] > 0 and good["steps"], good
             assert {"action", "humanoid", "karel"} <= set(good["steps"][0])
             assert wait_for(lambda: plans, 5), "the current plan is published"
-            assert plans[-1]["plan"]["cost"] == good["cost"]
+            assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
 
             inside = request(session, {"humanoid_start": pose(2.3, 1.0, 90), "karel_start": pose(0.5, 0.45, 90),
                                        "humanoid_goal": pose(0.6, 1.5, 60)})

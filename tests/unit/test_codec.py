@@ -87,3 +87,21 @@ def test_schema_mismatch_and_garbage_rejected():
 def test_optional_field_may_be_absent():
     msg = codec.decode(codec.encode("sim.truth", {"pose": np.zeros(3)}, 1))
     assert "wheel_angles" not in msg.body
+
+
+def test_a_plan_travels_typed_and_comes_back_as_the_planner_wrote_it():
+    from services.planner import load_scenario, plan_scenario
+    from shared.messages import PlanMsg
+
+    plan = plan_scenario(load_scenario("tests/data/short.toml")).to_json()
+    wire = codec.encode_msg(PlanMsg.from_json(5, plan))
+    raw = codec.decode(wire)
+    assert raw.schema == "plan" and raw["actions"] == [s["action"] for s in plan["steps"]]
+    assert raw["humanoid_path"].shape == (len(plan["steps"]), 3)
+    back = codec.decode_as(wire, PlanMsg).to_json()
+    assert {k: back[k] for k in plan if k != "steps_per_robot"} == {k: plan[k] for k in plan if k != "steps_per_robot"}
+    refused = codec.decode_as(codec.encode_msg(PlanMsg.from_json(1, {"status": "invalid request", "reason": "r"})),
+                              PlanMsg)
+    assert refused.status == "invalid request" and refused.cost is None and refused.to_json()["steps"] == []
+    with pytest.raises(DecodeError, match="list of str"):
+        codec.decode(codec.encode("plan", {**raw.body, "actions": [1, 2]}, 1))

@@ -59,14 +59,14 @@ class Planner(Node):
     def on_request(self, req: PlanRequest) -> PlanMsg:
         if req.humanoid_goal[0] < 0:
             raise Refused("goal outside the map")
-        return PlanMsg(stamp_ns=req.stamp_ns, plan={"status": "ok", "goal_x": float(req.humanoid_goal[0])})
+        return PlanMsg.from_json(req.stamp_ns, {"status": "ok", "cost": float(req.humanoid_goal[0])})
 
 
 class Asker(Node):
     def __init__(self):
         super().__init__("asker")
         self.answers: list = []
-        self.plans = self.client(topics.PLAN_REQUEST, lambda r: self.answers.append(r.plan),
+        self.plans = self.client(topics.PLAN_REQUEST, lambda r: self.answers.append({"status": r.status, "goal_x": r.cost}),
                                  lambda e: self.answers.append("error: " + e))
 
     def ask(self, x):
