@@ -1,6 +1,7 @@
 """Config of the plan executor (``[services.executor]``), units in the field names.
 
-``validate()`` raises ``ValueError`` for values that cannot work. The
+Each field's range is declared with its type (shared/config.py); ``validate()``
+holds the rules between fields. The
 humanoid's nominal gait (v_walk, w_turn) and Karel's wheel geometry come from
 ``[model.humanoid]`` and ``[model.karel]`` (shared/models.py), not from here.
 See docs/executor.md for what each group does. Example::
@@ -15,66 +16,54 @@ See docs/executor.md for what each group does. Example::
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from typing import Annotated
+
+from shared.config import NonNegative, NonNegativeInt, Positive, Range, checked
+from shared.errors import ConfigError
 
 
 @dataclass(frozen=True)
 class ExecutorConfig:
-    rate_hz: float = 20.0                 # update() rate the caller keeps (used for checks and leads)
+    rate_hz: Positive = 20.0                 # update() rate the caller keeps (used for checks and leads)
     # humanoid (IR) timing
-    min_gap_s: float = 0.25               # least time between two different IR codes (transmitter)
-    ir_stale_s: float = 0.5               # the IR driver stops the toy when commands are older than this
-    humanoid_settle_s: float = 0.3        # after stop: wait before the next code / the end-of-segment check
-    humanoid_stop_lead_s: float = 0.025   # stop this early (remaining <= speed * (lead + the estimate's age)):
+    min_gap_s: NonNegative = 0.25               # least time between two different IR codes (transmitter)
+    ir_stale_s: Positive = 0.5               # the IR driver stops the toy when commands are older than this
+    humanoid_settle_s: Positive = 0.3        # after stop: wait before the next code / the end-of-segment check
+    humanoid_stop_lead_s: NonNegative = 0.025   # stop this early (remaining <= speed * (lead + the estimate's age)):
                                           # the IR latency and the toy's stop delay
-    time_margin: float = 1.5              # time limit = margin * amount / nominal speed + extra
-    time_extra_s: float = 0.5
-    align_tol_deg: float = 6.0            # before a walk: turn first when the heading is off by more
+    time_margin: Annotated[float, Range(ge=1.0)] = 1.5              # time limit = margin * amount / nominal speed + extra
+    time_extra_s: NonNegative = 0.5
+    align_tol_deg: Positive = 6.0            # before a walk: turn first when the heading is off by more
     align_to_line: bool = True            # humanoid walks aim at the planned start→end line
     # Karel controller (P on the pose estimate, clamped)
-    karel_speed_mps: float = 0.15         # top forward speed
-    karel_min_speed_mps: float = 0.02     # least speed while the target is out of tolerance
-    karel_turn_rate_radps: float = 0.8    # top yaw rate
-    karel_min_turn_rate_radps: float = 0.1
-    karel_kp_dist_per_s: float = 2.0      # v = kp * remaining distance
-    karel_kp_heading_per_s: float = 3.0   # w = kp * heading error
-    karel_k_lateral_per_m: float = 15.0   # heading correction atan(k * lateral error) on straight legs
-    karel_max_correction_deg: float = 10.0  # ... at most this (stays inside drift_heading_deg)
-    karel_pos_tol_m: float = 0.008        # straight leg done within this of its end (along the leg)
-    karel_heading_tol_deg: float = 2.0    # turn done within this of its end heading
-    karel_settle_s: float = 0.2           # wheels at zero this long before the end-of-segment check
+    karel_speed_mps: Positive = 0.15         # top forward speed
+    karel_min_speed_mps: Positive = 0.02     # least speed while the target is out of tolerance
+    karel_turn_rate_radps: Positive = 0.8    # top yaw rate
+    karel_min_turn_rate_radps: Positive = 0.1
+    karel_kp_dist_per_s: Positive = 2.0      # v = kp * remaining distance
+    karel_kp_heading_per_s: Positive = 3.0   # w = kp * heading error
+    karel_k_lateral_per_m: NonNegative = 15.0   # heading correction atan(k * lateral error) on straight legs
+    karel_max_correction_deg: Positive = 10.0  # ... at most this (stays inside drift_heading_deg)
+    karel_pos_tol_m: Positive = 0.008        # straight leg done within this of its end (along the leg)
+    karel_heading_tol_deg: Positive = 2.0    # turn done within this of its end heading
+    karel_settle_s: NonNegative = 0.2           # wheels at zero this long before the end-of-segment check
     # drift and re-planning
-    drift_pos_m: float = 0.05             # either robot this far from the plan -> replan (< the planner margin)
-    drift_heading_deg: float = 15.0       # either robot's heading this far off -> replan
+    drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
+    drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
-    marker_timeout_s: float = 2.0         # marker unseen this long while running -> replan
-    max_replans: int = 20                 # more re-plans than this in a row without progress -> failed
-    progress_frac: float = 0.02           # progress: a plan whose cost is this fraction below the best so far
-    max_recoveries: int = 5               # start refused by the planner: Karel moves to see the humanoid, this often
-    recovery_distance_m: float = 0.40     # ... to this camera–marker distance (the thesis's band is 0.2-0.6 m)
-    recovery_distance_tol_m: float = 0.20  # ... when it is more than this off it, i.e. outside the thesis's band
+    marker_timeout_s: Positive = 2.0         # marker unseen this long while running -> replan
+    max_replans: NonNegativeInt = 20                 # more re-plans than this in a row without progress -> failed
+    progress_frac: Annotated[float, Range(ge=0, lt=1)] = 0.02           # progress: a plan whose cost is this fraction below the best so far
+    max_recoveries: NonNegativeInt = 5               # start refused by the planner: Karel moves to see the humanoid, this often
+    recovery_distance_m: Positive = 0.40     # ... to this camera–marker distance (the thesis's band is 0.2-0.6 m)
+    recovery_distance_tol_m: Positive = 0.20  # ... when it is more than this off it, i.e. outside the thesis's band
                                            # (else Karel only turns: a drive of a start refused for another reason
                                            # may hit the border)
     # goal (the final humanoid pose of the plan)
-    goal_pos_m: float = 0.05
-    goal_heading_deg: float = 15.0
+    goal_pos_m: Positive = 0.05
+    goal_heading_deg: Positive = 15.0
 
     def validate(self) -> None:
-        positive = ("rate_hz", "ir_stale_s", "humanoid_settle_s", "time_margin", "align_tol_deg",
-                    "karel_speed_mps", "karel_min_speed_mps", "karel_turn_rate_radps",
-                    "karel_min_turn_rate_radps", "karel_kp_dist_per_s", "karel_kp_heading_per_s",
-                    "karel_pos_tol_m", "karel_heading_tol_deg", "karel_max_correction_deg",
-                    "drift_pos_m", "drift_heading_deg", "recovery_distance_m", "recovery_distance_tol_m",
-                    "marker_timeout_s", "goal_pos_m", "goal_heading_deg")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("min_gap_s", "humanoid_stop_lead_s", "time_extra_s", "karel_k_lateral_per_m",
-                     "karel_settle_s"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.time_margin < 1.0:
-            raise ValueError(f"time_margin must be >= 1 (a limit below the nominal time cuts every move), "
-                             f"got {self.time_margin}")
         if self.min_gap_s >= self.ir_stale_s:
             raise ValueError(f"min_gap_s ({self.min_gap_s}) must be below ir_stale_s ({self.ir_stale_s})")
         if 1.0 / self.rate_hz > self.ir_stale_s / 2:
@@ -92,11 +81,6 @@ class ExecutorConfig:
         if self.karel_max_correction_deg >= self.drift_heading_deg:
             raise ValueError("karel_max_correction_deg must be below drift_heading_deg, or steering back onto "
                              "a leg would itself count as drift")
-        if not 0.0 <= self.progress_frac < 1.0:
-            raise ValueError(f"progress_frac must be in [0, 1), got {self.progress_frac}")
-        if self.max_replans < 0 or self.max_recoveries < 0:
-            raise ValueError(f"max_replans and max_recoveries must be >= 0, got {self.max_replans}, "
-                             f"{self.max_recoveries}")
 
     def replace(self, **changes) -> ExecutorConfig:
         """A validated copy with some fields changed."""
@@ -104,9 +88,10 @@ class ExecutorConfig:
         unknown = set(changes) - known
         if unknown:
             raise ValueError(f"unknown executor config fields: {sorted(unknown)}")
-        cfg = ExecutorConfig(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
-        cfg.validate()
-        return cfg
+        try:
+            return checked(ExecutorConfig(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes}))
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
 
 
 
@@ -115,13 +100,10 @@ class ExecutorConfig:
 class ExecutorServiceConfig:
     """The executor process (``[services.executor]``); the controller under ``control``."""
     scenario: str = ""                    # goal and map; "" = [run] scenario
-    plan_timeout_s: float = 15.0          # wait for the planner's answer
-    status_hz: float = 2.0
+    plan_timeout_s: Positive = 15.0          # wait for the planner's answer
+    status_hz: Positive = 2.0
     control: ExecutorConfig = field(default_factory=ExecutorConfig)
 
-    def validate(self) -> None:
-        if self.plan_timeout_s <= 0 or self.status_hz <= 0:
-            raise ValueError("plan_timeout_s and status_hz must be positive")
 
 
 CONFIG = ExecutorServiceConfig

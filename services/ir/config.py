@@ -14,7 +14,9 @@ naming the file and section. Example::
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+from shared.config import NonNegative, Positive, Range
 
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
@@ -23,33 +25,25 @@ STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 class IrConfig:
     backend: Literal["sim", "hardware"] = "sim"     # replay: `tandem replay` takes the driver's place
     # commander (all backends)
-    min_gap_ms: float = 200.0          # least time between two IR codes
-    stale_ms: float = 500.0            # no command for this long -> stop
-    rate_hz: float = 50.0              # how often the service ticks the commander
+    min_gap_ms: NonNegative = 200.0          # least time between two IR codes
+    stale_ms: Positive = 500.0            # no command for this long -> stop
+    rate_hz: Annotated[float, Range(gt=0, le=1000)] = 50.0              # how often the service ticks the commander
     stop_at_start: bool = True         # send stop on the first tick
-    refresh_ms: float = 1000.0         # re-send the current code this often (IR is unacknowledged); 0: never
-    repeats: int = 0                   # send each new code this many more times, min_gap_ms apart (lost codes)
+    refresh_ms: NonNegative = 1000.0         # re-send the current code this often (IR is unacknowledged); 0: never
+    repeats: Annotated[int, Range(ge=0, le=5)] = 0                   # send each new code this many more times, min_gap_ms apart (lost codes)
     # hardware backend: the serial IR transmitter (docs/protocols.md §1)
     port: str = "/dev/ttyACM0"         # device path or pyserial URL (socket://, rfc2217://)
     baud: int = 115200
-    ack_timeout_ms: float = 150.0      # wait for OK/ERR after each IR line
-    retries: int = 1                   # re-sends after a missing answer
-    handshake_timeout_ms: float = 2500.0  # PING/PONG at open (board reset on open ~2 s)
+    ack_timeout_ms: Annotated[float, Range(gt=0, le=5000)] = 150.0      # wait for OK/ERR after each IR line
+    retries: Annotated[int, Range(ge=0, le=5)] = 1                   # re-sends after a missing answer
+    handshake_timeout_ms: Positive = 2500.0  # PING/PONG at open (board reset on open ~2 s)
 
     def validate(self) -> None:
-        if self.min_gap_ms < 0:
-            raise ValueError(f"min_gap_ms must be >= 0, got {self.min_gap_ms}")
-        if self.stale_ms <= 0:
-            raise ValueError(f"stale_ms must be > 0, got {self.stale_ms}")
         if self.min_gap_ms >= self.stale_ms:
             raise ValueError(f"min_gap_ms ({self.min_gap_ms}) must be below stale_ms ({self.stale_ms}), "
                              "or a stale stop could wait longer than the staleness itself")
-        if self.refresh_ms < 0 or 0 < self.refresh_ms < self.min_gap_ms:
+        if 0 < self.refresh_ms < self.min_gap_ms:
             raise ValueError(f"refresh_ms must be 0 (never) or at least min_gap_ms, got {self.refresh_ms}")
-        if not 0 <= self.repeats <= 5:
-            raise ValueError(f"repeats must be in 0..5, got {self.repeats}")
-        if not 0 < self.rate_hz <= 1000:
-            raise ValueError(f"rate_hz must be in (0, 1000], got {self.rate_hz}")
         if 1000.0 / self.rate_hz > self.stale_ms / 2:
             raise ValueError(f"rate_hz {self.rate_hz} is too slow for stale_ms {self.stale_ms}: "
                              "tick at least twice per stale period")
@@ -57,12 +51,6 @@ class IrConfig:
             raise ValueError("port must name the IR transmitter's serial device for the hardware backend")
         if self.baud not in STANDARD_BAUDS:
             raise ValueError(f"baud must be one of {list(STANDARD_BAUDS)}, got {self.baud}")
-        if self.ack_timeout_ms <= 0 or self.ack_timeout_ms > 5000:
-            raise ValueError(f"ack_timeout_ms must be in (0, 5000], got {self.ack_timeout_ms}")
-        if not 0 <= self.retries <= 5:
-            raise ValueError(f"retries must be in 0..5, got {self.retries}")
-        if self.handshake_timeout_ms <= 0:
-            raise ValueError(f"handshake_timeout_ms must be > 0, got {self.handshake_timeout_ms}")
 
     @property
     def min_gap_s(self) -> float:

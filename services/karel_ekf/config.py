@@ -8,85 +8,64 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+
+from shared.config import NonNegative, Positive, Probability, Range
 
 
 @dataclass(frozen=True)
 class KarelEKFConfig:
     # odometry noise M (docs/thesis.md §3): std of a wheel increment per unit increment
-    alpha_right: float = 0.05
-    alpha_left: float = 0.05
-    wheel_std_floor_rad: float = 1e-6       # σ₀ added to both wheels (keeps Σ PD at rest)
-    wheel_var_per_rad: float = 0.0          # κ²: slip variance per rad of wheel rotation (rad²/rad), ours
+    alpha_right: NonNegative = 0.05
+    alpha_left: NonNegative = 0.05
+    wheel_std_floor_rad: NonNegative = 1e-6       # σ₀ added to both wheels (keeps Σ PD at rest)
+    wheel_var_per_rad: NonNegative = 0.0          # κ²: slip variance per rad of wheel rotation (rad²/rad), ours
     # floor-line measurement noise R (docs/thesis.md §4.1), the whole R when the caller gives none
-    line_rho_std_m: float = 0.03
-    line_alpha_std_deg: float = 2.0
+    line_rho_std_m: Positive = 0.03
+    line_alpha_std_deg: Positive = 2.0
     # with a measured covariance (vision's "covs"), R = cov + floor (docs/estimators.md §2):
-    line_min_rho_std_m: float = 0.002       # σ_ρ0: least noise of any detected line (m)
-    line_min_alpha_std_deg: float = 0.1     # σ_α0: least noise of any detected line (deg)
-    calib_pitch_std_deg: float = 1.0        # σ of the camera's pitch calibration error (deg)
-    calib_height_std_m: float = 0.01        # σ of the camera's height calibration error (m)
-    stamp_std_ms: float = 10.0              # σ of a frame's stamp error (ms), times Karel's motion
+    line_min_rho_std_m: NonNegative = 0.002       # σ_ρ0: least noise of any detected line (m)
+    line_min_alpha_std_deg: NonNegative = 0.1     # σ_α0: least noise of any detected line (deg)
+    calib_pitch_std_deg: NonNegative = 1.0        # σ of the camera's pitch calibration error (deg)
+    calib_height_std_m: NonNegative = 0.01        # σ of the camera's height calibration error (m)
+    stamp_std_ms: NonNegative = 10.0              # σ of a frame's stamp error (ms), times Karel's motion
     # further camera errors (docs/estimators.md §2), states only when their σ > 0 (0: not modelled)
-    calib_yaw_std_deg: float = 0.0          # σ of the mount's yaw error (deg)
-    calib_roll_std_deg: float = 0.0         # σ of the mount's roll error (deg)
-    calib_lateral_std_m: float = 0.0        # σ of the camera's lateral mount offset error (m)
-    calib_principal_std_px: float = 0.0     # σ of the principal point's error, each of cx and cy (px)
-    calib_focal_std_frac: float = 0.0       # σ of the focal length's error, fraction of focal_px
+    calib_yaw_std_deg: NonNegative = 0.0          # σ of the mount's yaw error (deg)
+    calib_roll_std_deg: NonNegative = 0.0         # σ of the mount's roll error (deg)
+    calib_lateral_std_m: NonNegative = 0.0        # σ of the camera's lateral mount offset error (m)
+    calib_principal_std_px: NonNegative = 0.0     # σ of the principal point's error, each of cx and cy (px)
+    calib_focal_std_frac: NonNegative = 0.0       # σ of the focal length's error, fraction of focal_px
     # how those three errors (constant over a run) enter (docs/estimators.md §3): "consider" — states
     # b = (δpitch, δheight, δt) held at their prior, their correlation with the pose propagated
     # (Schmidt–Kalman); "estimate" — the same states estimated; "off" — white noise added to each R
     calibration_states: Literal["consider", "estimate", "off"] = "consider"
     # "estimate": random walk of b, as a fraction of the prior σ per √s (a mount that settles slowly)
-    calib_random_walk_frac_per_sqrt_s: float = 1e-3
-    gate_prob: float = 0.99                 # chi-square gate (2 dof) on the association
+    calib_random_walk_frac_per_sqrt_s: NonNegative = 1e-3
+    gate_prob: Probability = 0.99                 # chi-square gate (2 dof) on the association
     # a match is accepted only if the second-nearest grid line is outside χ²₂(ambiguity_prob)
-    ambiguity_prob: float = 0.9999
+    ambiguity_prob: Probability = 0.9999
     # a grid line is fused again only from a new viewpoint (docs/estimators.md §3): after Karel moved
     # this far or turned this much since its last fusion, or this long after it (0, 0, 0: every frame)
-    refuse_move_m: float = 0.0
-    refuse_turn_deg: float = 0.0
-    refuse_interval_s: float = 0.0
+    refuse_move_m: NonNegative = 0.0
+    refuse_turn_deg: NonNegative = 0.0
+    refuse_interval_s: NonNegative = 0.0
     # out-of-order handling: how far back a line may be applied
-    history_s: float = 2.0
+    history_s: Annotated[float, Range(ge=0, le=60)] = 2.0
     # initial state μ₀, Σ₀ = diag(σ_xy², σ_xy², σ_θ²)
     initial_x_m: float = 0.0
     initial_y_m: float = 0.0
     initial_theta_deg: float = 0.0
-    initial_std_xy_m: float = 0.05
-    initial_std_theta_deg: float = 5.0
+    initial_std_xy_m: Positive = 0.05
+    initial_std_theta_deg: Positive = 5.0
     # geometric baseline (docs/thesis.md §5): a detection matches a grid line only
     # if their angles differ by at most this much
-    geometric_angle_gate_deg: float = 30.0
+    geometric_angle_gate_deg: Annotated[float, Range(gt=0, le=90)] = 30.0
 
     def validate(self) -> None:
-        if not (self.alpha_right >= 0 and self.alpha_left >= 0 and self.wheel_std_floor_rad >= 0
-                and self.wheel_var_per_rad >= 0):
-            raise ValueError("alpha_right, alpha_left, wheel_std_floor_rad and wheel_var_per_rad must be >= 0")
-        if not (self.line_rho_std_m > 0 and self.line_alpha_std_deg > 0):
-            raise ValueError("line_rho_std_m and line_alpha_std_deg must be > 0")
-        if min(self.refuse_move_m, self.refuse_turn_deg, self.refuse_interval_s) < 0:
-            raise ValueError("refuse_move_m, refuse_turn_deg and refuse_interval_s must be >= 0")
-        if not 0.0 < self.gate_prob < 1.0:
-            raise ValueError("gate_prob must be in (0, 1)")
-        if not self.gate_prob <= self.ambiguity_prob < 1.0:
+        if not self.gate_prob <= self.ambiguity_prob:
             raise ValueError("ambiguity_prob must be in [gate_prob, 1)")
-        if min(self.line_min_rho_std_m, self.line_min_alpha_std_deg, self.calib_pitch_std_deg,
-               self.calib_height_std_m, self.stamp_std_ms, self.calib_yaw_std_deg, self.calib_roll_std_deg,
-               self.calib_lateral_std_m, self.calib_principal_std_px, self.calib_focal_std_frac) < 0:
-            raise ValueError("line_min_*, calib_* and stamp_std_ms must be >= 0")
-        if self.calibration_states not in ("consider", "estimate", "off"):
-            raise ValueError('calibration_states must be "consider", "estimate" or "off"')
-        if not self.calib_random_walk_frac_per_sqrt_s >= 0:
-            raise ValueError("calib_random_walk_frac_per_sqrt_s must be >= 0")
-        if not 0.0 <= self.history_s <= 60.0:
-            raise ValueError("history_s must be in [0, 60]")
-        if not (self.initial_std_xy_m > 0 and self.initial_std_theta_deg > 0):
-            raise ValueError("initial standard deviations must be > 0")
-        if not 0.0 < self.geometric_angle_gate_deg <= 90.0:
-            raise ValueError("geometric_angle_gate_deg must be in (0, 90]")
         for name in ("initial_x_m", "initial_y_m", "initial_theta_deg"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite")
@@ -122,19 +101,16 @@ class KarelEKFConfig:
 class EstimatorConfig:
     """The karel_ekf process (``[services.karel_ekf]``); the filter under ``filter``."""
     baselines: bool = True                  # also run odometry-only and geometric correction
-    max_step_rad: float = 2.0               # a larger encoder jump between samples is dropped
-    max_wait_ms: float = 300.0              # an input waits at most this long for the other stream (see ordering)
+    max_step_rad: Positive = 2.0               # a larger encoder jump between samples is dropped
+    max_wait_ms: NonNegative = 300.0              # an input waits at most this long for the other stream (see ordering)
     # "latency": wheel samples are published at once, late lines applied by rollback; "stamp": wheel
     # samples also wait for the frame after them (published poses reproducible, but camera-latency old)
     ordering: Literal["latency", "stamp"] = "latency"
     filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
 
     def validate(self) -> None:
-        if self.max_step_rad <= 0 or self.max_wait_ms < 0:
-            raise ValueError("max_step_rad must be positive, max_wait_ms >= 0")
         if self.ordering not in ("latency", "stamp"):
             raise ValueError(f"ordering must be 'latency' or 'stamp', got {self.ordering!r}")
-        self.filter.validate()
 
 
 CONFIG = EstimatorConfig

@@ -16,7 +16,9 @@ with the file and section.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
+
+from shared.config import NonNegative, Positive, Range
 
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
@@ -25,27 +27,19 @@ STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 class WheelsHardwareConfig:
     port: str = "/dev/ttyACM0"       # device path or pyserial URL (socket://, rfc2217://)
     baud: int = 115200
-    cmd_timeout_ms: float = 500.0    # no set_speeds for this long -> zeros
-    keepalive_ms: float = 200.0      # zeros repeated this often while stale
-    ready_timeout_ms: float = 3000.0  # first encoder report expected within this at open; 0 = don't wait
-    clock_drift_ppm: float = 1000.0  # bound on MCU vs host clock drift, for host stamps
-    poll_rate_hz: float = 100.0      # how often the service polls and ticks the driver
+    cmd_timeout_ms: Annotated[float, Range(gt=0, le=10_000)] = 500.0    # no set_speeds for this long -> zeros
+    keepalive_ms: Positive = 200.0      # zeros repeated this often while stale
+    ready_timeout_ms: NonNegative = 3000.0  # first encoder report expected within this at open; 0 = don't wait
+    clock_drift_ppm: Annotated[float, Range(ge=0, le=100_000)] = 1000.0  # bound on MCU vs host clock drift, for host stamps
+    poll_rate_hz: Annotated[float, Range(gt=0, le=1000)] = 100.0      # how often the service polls and ticks the driver
 
     def validate(self) -> None:
         if not self.port.strip():
             raise ValueError("port must name the motor MCU's serial device")
         if self.baud not in STANDARD_BAUDS:
             raise ValueError(f"baud must be one of {list(STANDARD_BAUDS)}, got {self.baud}")
-        if not 0 < self.cmd_timeout_ms <= 10_000:
-            raise ValueError(f"cmd_timeout_ms must be in (0, 10000], got {self.cmd_timeout_ms}")
-        if not 0 < self.keepalive_ms <= self.cmd_timeout_ms:
-            raise ValueError(f"keepalive_ms must be in (0, cmd_timeout_ms], got {self.keepalive_ms}")
-        if self.ready_timeout_ms < 0:
-            raise ValueError(f"ready_timeout_ms must be >= 0, got {self.ready_timeout_ms}")
-        if not 0 <= self.clock_drift_ppm <= 100_000:
-            raise ValueError(f"clock_drift_ppm must be in [0, 100000], got {self.clock_drift_ppm}")
-        if not 0 < self.poll_rate_hz <= 1000:
-            raise ValueError(f"poll_rate_hz must be in (0, 1000], got {self.poll_rate_hz}")
+        if not self.keepalive_ms <= self.cmd_timeout_ms:
+            raise ValueError(f"keepalive_ms must be at most cmd_timeout_ms, got {self.keepalive_ms}")
         if 1000.0 / self.poll_rate_hz > self.cmd_timeout_ms / 2:
             raise ValueError(f"poll_rate_hz {self.poll_rate_hz} is too slow for cmd_timeout_ms "
                              f"{self.cmd_timeout_ms}: tick at least twice per timeout")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from shared.config import NonNegative, Positive
+
 
 @dataclass(frozen=True)
 class Disturbance:
@@ -20,28 +22,18 @@ class Disturbance:
     ``slip_variance_factor`` (their standard deviations by its square root).
     """
     centre_m: tuple[float, float] = (6.5, 4.5)
-    radius_m: float = 0.0            # 0: no disturbance
-    slip_variance_factor: float = 10.0
-
-    def validate(self) -> None:
-        if self.radius_m < 0 or self.slip_variance_factor < 0:
-            raise ValueError("disturbance radius_m and slip_variance_factor must be non-negative")
+    radius_m: NonNegative = 0.0      # 0: no disturbance
+    slip_variance_factor: NonNegative = 10.0
 
 
 @dataclass(frozen=True)
 class WorldConfig:
-    rate_hz: float = 100.0
+    rate_hz: Positive = 100.0
     karel_start: tuple[float, float, float] = (1.5, 1.5, 0.0)       # x m, y m, theta deg
     humanoid_start: tuple[float, float, float] = (1.9, 1.5, 0.0)
     map_file: str = ""               # obstacles and border (planner map TOML); "" = floor grid area, no obstacles
-    actuator_timeout_ms: float = 600.0
+    actuator_timeout_ms: Positive = 600.0
     disturbance: Disturbance = field(default_factory=Disturbance)
-
-    def validate(self) -> None:
-        if self.rate_hz <= 0:
-            raise ValueError("rate_hz must be positive")
-        if self.actuator_timeout_ms <= 0:
-            raise ValueError("actuator_timeout_ms must be positive")
 
 
 CONFIG = WorldConfig

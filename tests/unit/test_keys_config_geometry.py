@@ -4,6 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from services.camera.config import CameraConfig
 from services.wheels.config import WheelsConfig
 from shared.config import dump_toml, from_dict, load, read_toml
 from shared.errors import ConfigError
@@ -58,11 +59,32 @@ def test_mistyped_value_names_the_key(tmp_path):
         load(WheelsConfig, f, "services.wheels")
 
 
-def test_literal_and_validate_errors():
+def test_literal_and_range_errors_name_the_key():
     with pytest.raises(ConfigError, match="backend: expected one of"):
         from_dict(WheelsConfig, {"backend": "usb"}, "x.toml:")
-    with pytest.raises(ConfigError, match="positive"):
+    with pytest.raises(ConfigError, match=r"x\.toml: rate_hz: must be > 0, got -1\.0"):
         from_dict(WheelsConfig, {"rate_hz": -1.0}, "x.toml:")
+    with pytest.raises(ConfigError, match=r"services\.camera\.latency_offset_ms: must be >= 0 and < 2000"):
+        from_dict(CameraConfig, {"latency_offset_ms": 2500.0}, "d.toml: services.camera")
+    with pytest.raises(ConfigError, match="must be > 0, got nan"):
+        from_dict(WheelsConfig, {"rate_hz": float("nan")}, "x.toml:")
+
+
+def test_every_config_default_is_inside_its_declared_range():
+    import importlib
+    import pkgutil
+
+    import services
+
+    checked = 0
+    for mod in pkgutil.iter_modules(services.__path__):
+        try:
+            cls = importlib.import_module(f"services.{mod.name}.config").CONFIG
+        except ModuleNotFoundError:
+            continue
+        from_dict(cls, {}, f"services.{mod.name}:")           # raises when a default breaks its own range
+        checked += 1
+    assert checked >= 10
 
 
 def test_int_accepted_as_float_but_bool_is_not():

@@ -131,13 +131,13 @@ def test_start_outside_the_map_is_rejected(tmp_path):
 
 
 @pytest.mark.parametrize("override, message", [
-    ("step_deg = 35.0", "step_deg must divide 360"),
-    ("d_min_m = 0.7", "need 0 <= d_min_m < d_max_m"),
-    ("K3 = 0.0", "K3 must be positive"),
-    ("view_angle_max_deg = 95.0", "view_angle_max_deg must be in"),
+    ("step_deg = 35.0", r"planner: step_deg must divide 360"),
+    ("d_min_m = 0.7", r"planner: need d_min_m < d_max_m"),
+    ("K3 = 0.0", r"planner\.K3: must be > 0, got 0\.0"),
+    ("view_angle_max_deg = 95.0", r"planner\.view_angle_max_deg: must be > 0 and < 90, got 95\.0"),
 ])
 def test_bad_parameter_values_are_rejected(tmp_path, override, message):
     write(tmp_path, "tiny.toml", MAP)
     path = write(tmp_path, "s.toml", SCENARIO + f"\n[planner]\n{override}\n")
-    with pytest.raises(ConfigError, match=rf"s\.toml: planner: {message}"):
+    with pytest.raises(ConfigError, match=rf"s\.toml: {message}"):
         load_scenario(path)
