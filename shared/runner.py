@@ -8,9 +8,11 @@ at a time on the calling thread until SIGINT/SIGTERM:
   topic's message type and queues it; a payload that does not decode is
   counted (``inputs.<topic>.dropped_bad``) and dropped; a full queue drops its
   oldest message (``dropped_overflow``); ``latest`` inputs keep only the newest;
-* the dispatcher takes the oldest waiting event (arrival order across inputs),
-  or runs the timer that is due; it blocks in between, so a message is handled
-  as soon as it arrives, never on a polling period;
+* the dispatcher runs whatever comes first in time: the oldest waiting
+  message (arrival order across inputs) or the timer that fell due before it
+  arrived; it blocks in between, so a message is handled as soon as it
+  arrives, never on a polling period, and a slow timer cannot starve the
+  messages (nor they the timer);
 * a handler that raises is logged and counted (``handler_errors``); the
   process goes on;
 * at SIGINT/SIGTERM the events already queued are still handled, then the
@@ -26,6 +28,7 @@ import collections
 import heapq
 import itertools
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -45,13 +48,21 @@ log = logging.getLogger(__name__)
 
 
 class _Queue:
-    """Per-source bounded deques, served in arrival order, with one condition to wait on."""
+    """Per-source bounded deques and the timers, with one condition to wait on.
+
+    ``next_event`` hands out whatever comes first in time: the oldest waiting
+    message (by arrival) or the earliest due timer, so that a slow timer (a
+    camera's render) cannot starve the messages it needs, nor a flood of
+    messages a timer.
+    """
 
     def __init__(self) -> None:
         self.cv = threading.Condition()
         self._boxes: list[collections.deque] = []
-        self._seq = itertools.count()
+        self._timers: list = []                 # heap of (due monotonic s, order, period s or None, fn)
+        self._order = itertools.count()
         self.stopped = False
+        self.overruns = 0
 
     def box(self, depth: int) -> int:
         self._boxes.append(collections.deque(maxlen=depth))
@@ -62,18 +73,39 @@ class _Queue:
         with self.cv:
             q = self._boxes[box]
             full = len(q) == q.maxlen
-            q.append((next(self._seq), item))
+            q.append((time.monotonic(), next(self._order), item))
             self.cv.notify()
             return not full
 
-    def get(self, timeout_s: float) -> Any | None:
+    def schedule(self, delay_s: float, period_s: float | None, fn: Callable[[int], None]) -> None:
         with self.cv:
-            if not self.cv.wait_for(lambda: self.stopped or any(self._boxes), max(0.0, timeout_s)):
-                return None
-            if self.stopped:
-                return None
-            box = min((q for q in self._boxes if q), key=lambda q: q[0][0])
-            return box.popleft()[1]
+            heapq.heappush(self._timers, (time.monotonic() + delay_s, next(self._order), period_s, fn))
+            self.cv.notify()
+
+    def next_event(self, max_wait_s: float = 0.5) -> tuple[Callable, tuple] | None:
+        """The next thing to run, ``(fn, args)``; None after ``max_wait_s`` of nothing, or once stopped."""
+        with self.cv:
+            deadline = time.monotonic() + max_wait_s
+            while not self.stopped:
+                now = time.monotonic()
+                heads = [q for q in self._boxes if q]
+                oldest = min(heads, key=lambda q: q[0][:2]) if heads else None
+                due = self._timers[0][0] if self._timers else math.inf
+                if oldest is not None and oldest[0][0] <= due:
+                    return oldest.popleft()[2]
+                if due <= now:
+                    due, _, period, fn = heapq.heappop(self._timers)
+                    if period is not None:
+                        nxt = due + period
+                        if now - nxt > period:          # more than a period late: restart the schedule, no burst
+                            self.overruns += 1
+                            nxt = now + period
+                        heapq.heappush(self._timers, (nxt, next(self._order), period, fn))
+                    return fn, (time.time_ns(),)
+                if now >= deadline:
+                    return None
+                self.cv.wait(min(due, deadline) - now)
+            return None
 
     def stop(self) -> None:
         with self.cv:
@@ -81,12 +113,12 @@ class _Queue:
             self.cv.notify_all()
 
     def drain(self) -> list:
-        """Everything still waiting, in arrival order (at shutdown)."""
+        """Every message still waiting, in arrival order (at shutdown)."""
         with self.cv:
-            items = sorted((entry for q in self._boxes for entry in q), key=lambda e: e[0])
+            items = sorted((entry for q in self._boxes for entry in q), key=lambda e: e[:2])
             for q in self._boxes:
                 q.clear()
-        return [item for _, item in items]
+        return [item for _, _, item in items]
 
 
 class _Counters:
@@ -112,9 +144,6 @@ class ZenohRunner:
         self.node, self.bus, self.stop_flag = node, bus, stop
         self.queue = _Queue()
         self.inputs: dict[str, _Counters] = {}
-        self.overruns = 0
-        self._timers: list = []                 # heap of (due monotonic s, id, period s or None, fn)
-        self._ids = itertools.count()
         self._subs: list = []
         self._bind()
 
@@ -124,7 +153,7 @@ class ZenohRunner:
         node, bus, session = self.node, self.bus, self.bus.session
         assert session is not None, "open the bus first"
         node._clock = time.time_ns
-        node._after = lambda delay_s, fn: self._schedule(delay_s, None, lambda _now: fn())
+        node._after = lambda delay_s, fn: self.queue.schedule(delay_s, None, lambda _now: fn())
         for port in node.ports:
             pub = bus.publisher(bus.keys.of(port.topic), port.topic.type.SCHEMA, port.topic.frame)
             port._sink = lambda msg, pub=pub: pub.put(msg.body(), msg.stamp_ns)
@@ -146,8 +175,8 @@ class ZenohRunner:
             box = self.queue.box(16)
             client._send = lambda msg, timeout_s, c=client, b=box: self._request(c, b, msg, timeout_s)
         for t in node.timers:
-            self._schedule(t.period_s, t.period_s, t.handler)
-        self._schedule(1.0, 1.0, self._publish_health)
+            self.queue.schedule(t.period_s, t.period_s, t.handler)
+        self.queue.schedule(1.0, 1.0, self._publish_health)
         self._health = bus.publisher(bus.keys.of(status_of(node.name)), "status")
 
     def _decoder(self, cls: type[Msg], handler: Callable, box: int, counters: _Counters) -> Callable:
@@ -217,15 +246,10 @@ class ZenohRunner:
         else:
             client.on_error(error or "no reply")
 
-    def _schedule(self, delay_s: float, period_s: float | None, fn: Callable[[int], None]) -> None:
-        with self.queue.cv:
-            heapq.heappush(self._timers, (time.monotonic() + delay_s, next(self._ids), period_s, fn))
-            self.queue.cv.notify()
-
     # -- running -------------------------------------------------------------------------
 
     def _publish_health(self, now_ns: int) -> None:
-        fields = {**self.node.counters, **self.node.health(), "overruns": self.overruns,
+        fields = {**self.node.counters, **self.node.health(), "overruns": self.queue.overruns,
                   "inboxes": {name: c.as_dict() for name, c in self.inputs.items()}}
         self._health.put({"state": "running", "fields": fields}, now_ns)
 
@@ -236,37 +260,15 @@ class ZenohRunner:
             self.node.count("handler_errors")
             log.exception("%s: a handler failed", self.node.name)
 
-    def _due_timer(self) -> float:
-        """Run the timer that is due, if any; return the seconds until the next one."""
-        with self.queue.cv:
-            if not self._timers:
-                return 0.5
-            due, _, period, fn = self._timers[0]
-            now = time.monotonic()
-            if due > now:
-                return min(0.5, due - now)
-            heapq.heappop(self._timers)
-            if period is not None:
-                nxt = due + period
-                if now - nxt > period:              # more than a period late: restart the schedule, no burst
-                    self.overruns += 1
-                    nxt = now + period
-                heapq.heappush(self._timers, (nxt, next(self._ids), period, fn))
-        self._call(fn, (time.time_ns(),))
-        return 0.0
-
     def run(self) -> None:
         self.node.start()
         watcher = threading.Thread(target=lambda: (self.stop_flag.wait(), self.queue.stop()), daemon=True)
         watcher.start()
         try:
             while not self.stop_flag.is_set():
-                wait = self._due_timer()
-                if wait <= 0.0:
-                    continue
-                item = self.queue.get(wait)
-                if item is not None:
-                    self._call(*item)
+                event = self.queue.next_event()
+                if event is not None:
+                    self._call(*event)
         finally:
             for item in self.queue.drain():      # what arrived before the stop is still handled (no data lost)
                 self._call(*item)

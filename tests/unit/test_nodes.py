@@ -180,3 +180,26 @@ def test_nodes_on_zenoh_deliver_typed_messages_count_bad_payloads_and_answer_que
         for r in running:
             r.close()
         hub.close()
+
+
+def test_a_slow_timer_does_not_starve_the_messages_it_needs():
+    """The dispatcher runs whatever came first: a message that arrived before a timer fell due goes first,
+    even when the timer is always late (a camera whose render takes longer than its period)."""
+    from shared.runner import _Queue
+
+    q = _Queue()
+    box = q.box(100)
+    ran = []
+    q.schedule(0.0, 0.01, lambda now: (ran.append("timer"), time.sleep(0.02)))   # always late
+    waits = []
+    for i in range(20):
+        q.put(box, (ran.append, (f"msg{i}",)))
+        for n in range(5):                                     # run events until the message has run
+            fn, args = q.next_event(0.1)
+            fn(*args)
+            if ran[-1] == f"msg{i}":
+                break
+        waits.append(n)
+    assert [r for r in ran if r != "timer"] == [f"msg{i}" for i in range(20)]
+    assert max(waits) <= 2                     # at most the timer runs that fell due before the message came
+    assert ran.count("timer") >= 10 and q.overruns > 0           # and the timer still runs, restarting late
