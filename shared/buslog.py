@@ -11,13 +11,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 
 class BusLogWriter:
     def __init__(self, path: str | Path):
         self._fh = open(path, "wb")
-        self._w = Writer(self._fh)
+        self._w = Writer(self._fh, compression=CompressionType.LZ4)   # zstd cost the recorder a tenth of a core
         self._w.start(profile="tandem", library="tandem recorder")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}

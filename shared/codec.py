@@ -151,6 +151,20 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
     return Message(schema, stamp, frame, seq, out)
 
 
+def header(payload: bytes | bytearray | memoryview) -> tuple[str, int]:
+    """The schema and source stamp of a payload, without validating its body; DecodeError if it has none."""
+    try:
+        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several types: normalize to one
+        raise DecodeError(f"not a msgpack payload: {exc}") from None
+    if not isinstance(raw, dict) or raw.get("v") != VERSION or raw.get("schema") not in SCHEMAS:
+        raise DecodeError("not a tandem payload (version, schema)")
+    stamp = raw.get("stamp_ns")
+    if isinstance(stamp, bool) or not isinstance(stamp, int) or stamp < 0:
+        raise DecodeError("header stamp_ns must be a non-negative int")
+    return raw["schema"], stamp
+
+
 def encode_msg(msg: Msg, frame: str = "", seq: int = 0) -> bytes:
     """Pack a typed message (its schema, stamp and body)."""
     return encode(msg.SCHEMA, msg.body(), msg.stamp_ns, frame, seq)

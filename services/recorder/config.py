@@ -15,7 +15,7 @@ class RecorderConfig:
     jpeg_quality: Annotated[int, Range(ge=1, le=100)] = 50
     image_every: PositiveInt = 10    # log every n-th camera frame to Rerun, with its detections (the bus log keeps all)
     flush_s: Positive = 5.0          # Rerun chunks gather this long (bigger chunks, smaller files)
-    pose_hz: Positive = 10.0         # poses drawn at most this often per entity (the bus log keeps all)
+    pose_hz: Positive = 5.0          # poses drawn at most this often per entity (the bus log keeps all)
     map_file: str = ""               # arena drawn in the map view ("" = floor area)
     depth: PositiveInt = 20000       # inbox bound; overflow is counted
 

@@ -63,6 +63,12 @@ class RerunLogger:
         self.paths: dict[str, deque] = {}
         self.logged = 0
         self._log_static_map(arena)
+        for entity, colour, _ in ESTIMATES.values():      # the styles once: each pose then logs only its numbers
+            self.rec.log(entity, rr.Arrows2D.from_fields(colors=[colour], radii=0.02), static=True)
+            self.rec.log(f"{entity}/path", rr.LineStrips2D.from_fields(colors=[colour], radii=0.008), static=True)
+            self.rec.log(f"{entity}/cov", rr.LineStrips2D.from_fields(colors=[colour], radii=0.005), static=True)
+        self.rec.log("map/karel/camera_cone", rr.LineStrips2D.from_fields(colors=[(90, 160, 255)], radii=0.005),
+                     static=True)
 
     def _log_static_map(self, arena: Arena) -> None:
         b = arena.border
@@ -81,15 +87,24 @@ class RerunLogger:
                 grid.append(flip([[f.x_min_m, c], [f.x_max_m, c]]))
         self.rec.log("map/floor_lines", rr.LineStrips2D(grid, colors=[(200, 200, 200)], radii=0.005), static=True)
 
+    def wants(self, key: str, stamp_ns: int) -> bool:
+        """Would :meth:`handle` draw (or keep) this message? False for an estimate or a tick whose
+        entity was drawn less than a pose period ago, so the caller need not decode it."""
+        name = self.keys.name_of(key)
+        if name in self.truth:
+            return True                      # the truth tracks score every estimate drawn
+        entity = ESTIMATES[name][0] if name in ESTIMATES else "sensors/ticks" if name == "ticks" else None
+        return entity is None or stamp_ns - self._drawn.get(entity, -self.pose_period_ns) >= self.pose_period_ns
+
     def handle(self, key: str, msg: Message) -> None:
         name = self.keys.name_of(key)
         if name is None:
             return
-        self.rec.set_time("stamp", timestamp=msg.stamp_ns * 1e-9)
         handler = getattr(self, f"_on_{name}", None)
         if name in ESTIMATES:
-            self._pose(name, msg)
+            self._pose(name, msg)                # sets the time itself, only when it draws
         elif handler is not None:
+            self.rec.set_time("stamp", timestamp=msg.stamp_ns * 1e-9)
             handler(msg)
         else:
             return
@@ -97,27 +112,24 @@ class RerunLogger:
 
     # --- poses -----------------------------------------------------------
     def _pose(self, name: str, msg: Message) -> None:
-        entity, colour, truth_name = ESTIMATES[name]
+        entity, _, truth_name = ESTIMATES[name]
         pose = msg["pose"]
         if name in self.truth:
             self.truth[name].add(msg.stamp_ns, pose)
-        if msg.stamp_ns - self._drawn.get(entity, -self.pose_period_ns) < self.pose_period_ns:
+        if not self._due(entity, msg.stamp_ns):
             return
-        self._drawn[entity] = msg.stamp_ns
+        self.rec.set_time("stamp", timestamp=msg.stamp_ns * 1e-9)
         heading = 0.15 * np.array([math.cos(pose[2]), math.sin(pose[2])])
-        self.rec.log(entity, rr.Points2D(flip(pose[:2]), colors=[colour], radii=0.04))
-        self.rec.log(f"{entity}/heading", rr.Arrows2D(vectors=flip(heading), origins=flip(pose[:2]), colors=[colour]))
+        self.rec.log(entity, rr.Arrows2D.from_fields(vectors=flip(heading), origins=flip(pose[:2])))   # at the pose
         path = self.paths.setdefault(entity, deque(maxlen=20000))
         if not path or math.hypot(*(np.asarray(path[-1]) - pose[:2])) > 0.02:
             path.append(pose[:2].copy())
             if len(path) % 10 == 0:
-                self.rec.log(f"{entity}/path", rr.LineStrips2D([flip(np.array(path))], colors=[colour], radii=0.008))
+                self.rec.log(f"{entity}/path", rr.LineStrips2D.from_fields(strips=[flip(np.array(path))]))
         if name == "karel_pose":
-            self.rec.log("map/karel/camera_cone", rr.LineStrips2D([flip(self._cone(pose))], colors=[(90, 160, 255)],
-                                                                 radii=0.005))
+            self.rec.log("map/karel/camera_cone", rr.LineStrips2D.from_fields(strips=[flip(self._cone(pose))]))
         if "cov" in msg.body:
-            self.rec.log(f"{entity}/cov", rr.LineStrips2D([flip(ellipse(pose[:2], msg["cov"][:2, :2]))],
-                                                          colors=[colour], radii=0.005))
+            self.rec.log(f"{entity}/cov", rr.LineStrips2D.from_fields(strips=[flip(ellipse(pose[:2], msg["cov"][:2, :2]))]))
         if truth_name is not None:
             truth = self.truth[truth_name].at(msg.stamp_ns)
             if truth is not None:
@@ -125,6 +137,13 @@ class RerunLogger:
                 self.rec.log(f"errors/{what}/position_m", rr.Scalars(float(np.hypot(*(pose[:2] - truth[:2])))))
                 dth = math.atan2(math.sin(pose[2] - truth[2]), math.cos(pose[2] - truth[2]))
                 self.rec.log(f"errors/{what}/heading_deg", rr.Scalars(math.degrees(abs(dth))))
+
+    def _due(self, entity: str, stamp_ns: int) -> bool:
+        """At most one drawing per ``pose_period_ns`` of stamps per entity (the bus log keeps every message)."""
+        if stamp_ns - self._drawn.get(entity, -self.pose_period_ns) < self.pose_period_ns:
+            return False
+        self._drawn[entity] = stamp_ns
+        return True
 
     def _cone(self, pose, fov_deg: float = 45.0, near_m: float = 0.2, far_m: float = 0.6) -> np.ndarray:
         """The planner's visibility region: ±fov from the camera, between near and far (docs/thesis.md §7)."""
@@ -138,6 +157,8 @@ class RerunLogger:
 
     # --- sensors ----------------------------------------------------------
     def _on_ticks(self, msg: Message) -> None:
+        if not self._due("sensors/ticks", msg.stamp_ns):       # 50 Hz on the bus, drawn at pose_hz
+            return
         self.rec.log("sensors/ticks/right", rr.Scalars(float(msg["right"])))
         self.rec.log("sensors/ticks/left", rr.Scalars(float(msg["left"])))
 

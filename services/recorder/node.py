@@ -4,8 +4,9 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       into the bus log as it came (with its receive time and source stamp); a
       payload that does not decode is logged as "undecodable" (counted,
       ``undecodable``), so no recorded data is lost; the decodable ones are
-      drawn in Rerun (a drawing error is counted, ``rerun_errors``, and the
-      recording goes on).
+      drawn in Rerun, each entity at most ``pose_hz`` (a message not drawn is
+      not decoded beyond its header; a drawing error is counted,
+      ``rerun_errors``, and the recording goes on).
 Stop: the bus log is closed and the Rerun recording flushed.
 """
 
@@ -33,12 +34,18 @@ class RecorderNode(Node):
 
     def on_payload(self, key: str, payload: bytes, recv_ns: int) -> None:
         try:
-            msg = codec.decode(payload)
+            schema, stamp_ns = codec.header(payload)
+            if self.logger.wants(key, stamp_ns):        # decoded (and validated) only when drawn
+                msg = codec.decode(payload)
+            else:
+                msg = None
         except DecodeError:
             self.count("undecodable")
             self.buslog.write(key, "undecodable", payload, recv_ns, recv_ns)
             return
-        self.buslog.write(key, msg.schema, payload, recv_ns, msg.stamp_ns)
+        self.buslog.write(key, schema, payload, recv_ns, stamp_ns)
+        if msg is None:
+            return
         try:
             self.logger.handle(key, msg)
         except Exception:  # a drawing bug must not stop the recording
