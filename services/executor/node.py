@@ -90,9 +90,13 @@ class ExecutorNode(Node):
             log.warning("no plan: %s", exc)
 
     def on_plan_error(self, error: str) -> None:
+        """No answer (planner down or too slow) or an error reply: a re-plan is asked again, as one without
+        progress (the executor's own limit ends it); the first request is repeated every plan_timeout_s."""
         self._asked = None
         self.count("plan_failures")
         log.warning("no plan: %s", error)
+        if self.ex.state == "replanning":
+            self.ex.load({"status": "no path", "reason": f"no answer from the planner: {error}", "exhausted": True})
 
     # -- the control cycle -----------------------------------------------------------------
 
