@@ -161,7 +161,8 @@ class ZenohRunner:
             key = bus.keys.of(inp.topic)
             counters = self.inputs.setdefault(inp.topic.name, _Counters())
             box = self.queue.box(1 if inp.latest else inp.depth)
-            self._subs.append(session.declare_subscriber(key, self._decoder(inp.topic.type, inp.handler, box, counters)))
+            self._subs.append(session.declare_subscriber(
+                key, self._decoder(inp.topic.type, inp.handler, box, counters, inp.latest)))
         for raw in node.raw_inputs:
             counters = self.inputs.setdefault(raw.path, _Counters())
             box = self.queue.box(raw.depth)
@@ -179,7 +180,8 @@ class ZenohRunner:
         self.queue.schedule(1.0, 1.0, self._publish_health)
         self._health = bus.publisher(bus.keys.of(status_of(node.name)), "status")
 
-    def _decoder(self, cls: type[Msg], handler: Callable, box: int, counters: _Counters) -> Callable:
+    def _decoder(self, cls: type[Msg], handler: Callable, box: int, counters: _Counters,
+                 latest: bool) -> Callable:
         def on_sample(sample: zenoh.Sample) -> None:
             counters.received += 1
             try:
@@ -187,7 +189,7 @@ class ZenohRunner:
             except DecodeError as exc:
                 counters.bad(str(sample.key_expr), exc)
                 return
-            if not self.queue.put(box, (handler, (msg,))):
+            if not self.queue.put(box, (handler, (msg,))) and not latest:   # a latest input keeps only the newest
                 counters.dropped_overflow += 1
         return on_sample
 
