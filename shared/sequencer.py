@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+from collections.abc import Callable
 from typing import Any
 
 
@@ -51,3 +52,33 @@ class Sequencer:
 
     def __len__(self) -> int:
         return len(self._heap)
+
+
+class NodeSequencer:
+    """A :class:`Sequencer` inside a node: what is ready goes to ``apply(stamp_ns, stream, item)`` at once;
+    an input still held is released at the latest ``max_wait_ms`` later, by a one-shot timer of the node."""
+
+    def __init__(self, node: Any, streams: list[str], gating: list[str], max_wait_ms: float,
+                 apply: Callable[[int, str, Any], None]):
+        self.node, self.apply, self.max_wait_s = node, apply, max_wait_ms * 1e-3
+        self.seq = Sequencer(streams, gating=gating, max_wait_ns=int(max_wait_ms * 1e6))
+        self._wakeup = False
+
+    def push(self, stream: str, stamp_ns: int, item: Any) -> None:
+        self.seq.push(stream, stamp_ns, item, self.node.now_ns())
+        self.release()
+
+    def advance(self, stream: str, stamp_ns: int) -> None:
+        self.seq.advance(stream, stamp_ns)
+        self.release()
+
+    def release(self) -> None:
+        for stamp, stream, item in self.seq.pop_ready(self.node.now_ns()):
+            self.apply(stamp, stream, item)
+        if len(self.seq) and not self._wakeup:
+            self._wakeup = True
+            self.node.after(self.max_wait_s, self._timeout)
+
+    def _timeout(self) -> None:
+        self._wakeup = False
+        self.release()

@@ -154,7 +154,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: list[str]) -> int:
-    from services.planner.cli import main as plan_main
+    from tandem.plan import main as plan_main
 
     return plan_main(args)
 

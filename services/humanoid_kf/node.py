@@ -37,7 +37,7 @@ from shared.ir_codes import command_velocity
 from shared.messages import IrCmd, Marker, Pose2D, Status
 from shared.models import Models
 from shared.node import Node
-from shared.sequencer import Sequencer
+from shared.sequencer import NodeSequencer
 from shared.tracks import PoseTrack
 
 log = logging.getLogger("humanoid_kf")
@@ -56,9 +56,8 @@ class HumanoidKfNode(Node):
         self.rel_out = self.publisher(topics.HUMANOID_POSE_REL)
         self.geo_out = self.publisher(topics.HUMANOID_POSE_GEOMETRIC)
         self.status_out = self.publisher(topics.HUMANOID_KF_STATUS)
-        self.seq = Sequencer(["ir_sent", "marker", "karel"], gating=["marker", "karel"],
-                             max_wait_ns=int(cfg.max_wait_ms * 1e6))
-        self._wakeup = False
+        self.seq = NodeSequencer(self, ["ir_sent", "marker", "karel"], ["marker", "karel"], cfg.max_wait_ms,
+                                 self._apply)
         self._state: str | None = None
         self.subscribe(topics.KAREL_POSE, self.on_karel_pose)
         if self.motion is not self.karel:
@@ -78,34 +77,23 @@ class HumanoidKfNode(Node):
         self._karel_advanced()
 
     def on_ir_sent(self, msg: IrCmd) -> None:
-        self.seq.push("ir_sent", msg.stamp_ns, msg, self.now_ns())
-        self._release()
+        self.seq.push("ir_sent", msg.stamp_ns, msg)
 
     def on_marker(self, msg: Marker) -> None:
-        self.seq.push("marker", msg.stamp_ns, msg, self.now_ns())
-        self._release()
+        self.seq.push("marker", msg.stamp_ns, msg)
 
     def _karel_advanced(self) -> None:
         if self.karel.stamps and self.motion.stamps:     # a frame waits until both of Karel's streams passed it
             self.seq.advance("karel", min(self.karel.stamps[-1], self.motion.stamps[-1]))
-            self._release()
 
     # -- in stamp order -------------------------------------------------------------
 
-    def _release(self) -> None:
-        for stamp, _kind, msg in self.seq.pop_ready(self.now_ns()):
-            if isinstance(msg, IrCmd):
-                self._apply_command(stamp, msg)
-            else:
-                self._apply_frame(stamp, msg)
-        self.publish_status()
-        if len(self.seq) and not self._wakeup:      # a held input goes at the latest after max_wait
-            self._wakeup = True
-            self.after(self.cfg.max_wait_ms * 1e-3, self._timeout)
-
-    def _timeout(self) -> None:
-        self._wakeup = False
-        self._release()
+    def _apply(self, stamp: int, stream: str, msg) -> None:
+        if stream == "ir_sent":
+            self._apply_command(stamp, msg)
+        else:
+            self._apply_frame(stamp, msg)
+        self.publish_status()                       # on a change of state (and every second, by the timer)
 
     def _apply_command(self, stamp: int, msg: IrCmd) -> None:
         h = self.models.humanoid

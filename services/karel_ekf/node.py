@@ -37,7 +37,7 @@ from shared.messages import Lines, Pose2D, Status, Ticks
 from shared.models import Models
 from shared.node import Node
 from shared.scenario import Pose
-from shared.sequencer import Sequencer
+from shared.sequencer import NodeSequencer
 
 log = logging.getLogger("karel_ekf")
 
@@ -84,34 +84,25 @@ class KarelEkfNode(Node):
         self.status_out = self.publisher(topics.KAREL_EKF_STATUS)
         self.increments = WheelIncrements(cfg.max_step_rad)
         # lines wait for the tick at or after their stamp; with "stamp" ordering ticks wait for lines too
-        self.seq = Sequencer(["ticks", "lines"], gating=["ticks", "lines"] if cfg.ordering == "stamp" else ["ticks"],
-                             max_wait_ns=int(cfg.max_wait_ms * 1e6))
-        self._wakeup = False
+        self.seq = NodeSequencer(self, ["ticks", "lines"],
+                                 ["ticks", "lines"] if cfg.ordering == "stamp" else ["ticks"], cfg.max_wait_ms,
+                                 self._apply)
         self.subscribe(topics.TICKS, self.on_ticks)
         self.subscribe(topics.LINES, self.on_lines)
         self.every(1.0, self.publish_status)
 
     def on_ticks(self, msg: Ticks) -> None:
-        self.seq.push("ticks", msg.stamp_ns, msg, self.now_ns())
-        self._release()
+        self.seq.push("ticks", msg.stamp_ns, msg)
 
     def on_lines(self, msg: Lines) -> None:
-        self.seq.push("lines", msg.stamp_ns, msg, self.now_ns())
-        self._release()
+        self.seq.push("lines", msg.stamp_ns, msg)
 
-    def _release(self) -> None:
-        for stamp, _kind, msg in self.seq.pop_ready(self.now_ns()):
-            if isinstance(msg, Lines):
-                self._apply_lines(stamp, msg)
-            else:
-                self._apply_ticks(stamp, msg)
-        if len(self.seq) and not self._wakeup:      # a held input goes at the latest after max_wait
-            self._wakeup = True
-            self.after(self.cfg.max_wait_ms * 1e-3, self._timeout)
-
-    def _timeout(self) -> None:
-        self._wakeup = False
-        self._release()
+    def _apply(self, stamp: int, stream: str, msg) -> None:
+        """In stamp order (the sequencer's)."""
+        if stream == "lines":
+            self._apply_lines(stamp, msg)
+        else:
+            self._apply_ticks(stamp, msg)
 
     def _apply_lines(self, stamp: int, msg: Lines) -> None:
         covs = msg.covs
@@ -138,4 +129,4 @@ class KarelEkfNode(Node):
         self.status_out.put(Status(stamp_ns=self.ekf.stamp_ns or 0, state="running", fields=self.ekf.status()))
 
     def health(self) -> dict:
-        return {"released_by_timeout": self.seq.released_by_timeout}
+        return {"released_by_timeout": self.seq.seq.released_by_timeout}

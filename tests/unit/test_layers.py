@@ -52,7 +52,7 @@ def test_the_rules_catch_a_crossing():
     assert not allowed("services.karel_ekf.ekf", "services.world.truth")
     assert not allowed("experiments.humanoid", "tandem.launcher")
     assert allowed("services.camera.render", "services.world.lens")
-    assert allowed("tandem.cli", "services.planner.cli")
+    assert allowed("tandem.plan", "services.planner.planner")
 
 
 def cycles(graph: dict[str, list[str]]) -> list[list[str]]:

@@ -194,12 +194,14 @@ def test_a_slow_timer_does_not_starve_the_messages_it_needs():
     waits = []
     for i in range(20):
         q.put(box, (ran.append, (f"msg{i}",)))
-        for n in range(5):                                     # run events until the message has run
+        before = 0                                             # run events until the message has run
+        while True:
             fn, args = q.next_event(0.1)
             fn(*args)
-            if ran[-1] == f"msg{i}":
+            if ran[-1] == f"msg{i}" or before == 4:
                 break
-        waits.append(n)
+            before += 1
+        waits.append(before)
     assert [r for r in ran if r != "timer"] == [f"msg{i}" for i in range(20)]
     assert max(waits) <= 2                     # at most the timer runs that fell due before the message came
     assert ran.count("timer") >= 10 and q.overruns > 0           # and the timer still runs, restarting late

@@ -23,9 +23,9 @@ from services.planner import (
     plan_scenario,
 )
 from services.planner.actions import ACTIONS
-from services.planner.cli import main as cli_main
 from services.planner.heuristic import INF
 from shared.maps import Obstacle
+from tandem.plan import main as cli_main
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 THESIS_COSTS = {"scenario1": 17.575364121, "scenario2": 20.740189992}
