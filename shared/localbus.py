@@ -28,7 +28,7 @@ from typing import Any
 from shared import codec
 from shared.errors import DecodeError
 from shared.messages import Msg
-from shared.node import Client, Input, Node, Refused, Served
+from shared.node import Client, Node, Refused, Served
 from shared.topics import Topic
 
 log = logging.getLogger(__name__)
@@ -55,7 +55,7 @@ class LocalBus:
         for port in node.ports:
             port._sink = lambda msg, t=port.topic: self.publish(t, msg)
         for inp in node.inputs:
-            self._subs[inp.topic.path].append(self._deliverer(node, inp))
+            self._subs[inp.topic.path].append(self._guarded(node, inp.handler))
         if node.raw_inputs:
             raise ValueError(f"{node.name}: raw inputs need the real bus")
         for served in node.served:
@@ -115,9 +115,6 @@ class LocalBus:
                 node.count("handler_errors")
                 log.exception("%s: a handler failed", node.name)
         return call
-
-    def _deliverer(self, node: Node, inp: Input) -> Callable[[Msg], None]:
-        return self._guarded(node, inp.handler)
 
     def _periodic(self, node: Node, period_s: float, handler: Callable[[int], None], due_ns: int) -> None:
         def fire() -> None:
