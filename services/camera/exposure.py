@@ -176,10 +176,12 @@ class Exposure:
         t, cam = self.truth, self.camera
         instants = self.instants_ns(t0_ns)
         mid = len(instants) // 2
+        scene = [poses_at(tk) for tk in instants]
         lit = self.look.lights_floor
+        moved = any(not _same(scene[0], p) for p in scene[1:])
         images, floor = [], None
-        for k, tk in enumerate(instants):
-            p = poses_at(tk)
+        for k in (range(len(scene)) if moved else [mid]):     # a still scene: one render is exact
+            p = scene[k]
             img, fl = draw_scene(p.karel, p.humanoid, self.obstacles, self.models, cam, self.supersample,
                                  sway_m=p.sway_m, roll_rad=p.roll_rad, tape=self.look.tape, mask=lit and k == mid)
             images.append(img)
@@ -192,7 +194,7 @@ class Exposure:
         else:
             out = images[0].astype(np.float32)
         if lit:
-            pm = poses_at(instants[mid])
+            pm = scene[mid]
             shadow = shadow_gain(self.look.floor, robot_shadows(self.models, pm.karel, pm.humanoid, pm.sway_m),
                                  self.look.shadow_strength_frac)
             gain, grey = floor_light(cam, pm.karel, self.look.floor, shadow)
@@ -209,6 +211,18 @@ class Exposure:
         if t.noise_std > 0:
             img = add_noise(img, t.noise_std, rng)
         return img
+
+
+STILL_TOL = 1e-5     # m, rad: poses this close render the same image (< 0.05 px at 0.2 m, f = 600 px)
+
+
+def _same(a: ScenePoses, b: ScenePoses) -> bool:
+    """Whether two instants' poses differ by less than ``STILL_TOL`` everywhere (the image would not change)."""
+    if (a.humanoid is None) != (b.humanoid is None):
+        return False
+    va = [*a.karel, *(a.humanoid if a.humanoid is not None else ()), a.sway_m, a.roll_rad]
+    vb = [*b.karel, *(b.humanoid if b.humanoid is not None else ()), b.sway_m, b.roll_rad]
+    return all(abs(x - y) <= STILL_TOL for x, y in zip(va, vb))
 
 
 @lru_cache(maxsize=8)

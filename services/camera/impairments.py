@@ -198,6 +198,7 @@ class FloorMap:
     y0: float
     res: float
     texture: np.ndarray        # (rows, cols) float32 additive grey levels
+    textured: bool = False     # whether any texel is non-zero
 
     @classmethod
     def build(cls, grid: FloorGrid, std_grey: float = 0.0, seed: int = 0,
@@ -212,7 +213,7 @@ class FloorMap:
             tex = rng.standard_normal((rows, cols)).astype(np.float32)
             tex = cv2.GaussianBlur(tex, (0, 0), TEXTURE_CORR_M / res_m)
             tex *= np.float32(std_grey / max(float(tex.std()), 1e-9))
-        return cls(x0, y0, res_m, tex)
+        return cls(x0, y0, res_m, tex, bool(np.any(tex)))
 
     @property
     def to_world(self) -> np.ndarray:
@@ -262,7 +263,7 @@ class FloorLook:
     @property
     def lights_floor(self) -> bool:
         """Whether shadows or texture change the floor's brightness."""
-        return self.shadow_strength_frac > 0 or bool(np.any(self.floor.texture))
+        return self.shadow_strength_frac > 0 or self.floor.textured
 
     @classmethod
     def build(cls, grid: FloorGrid, seed: int, tape_width_std_m: float = 0.0, tape_wear_frac: float = 0.0,

@@ -372,7 +372,7 @@ def floor_light(camera: TrueCamera, karel_pose: Sequence[float], fmap: FloorMap,
     not show the floor get meaningless values (the caller weighs them by the
     floor coverage).
     """
-    has_tex = bool(np.any(fmap.texture))
+    has_tex = fmap.textured
     if shadow is None and not has_tex:
         return None, None
     view = camera_view(camera)
@@ -394,10 +394,17 @@ def floor_light(camera: TrueCamera, karel_pose: Sequence[float], fmap: FloorMap,
 
 def light_floor(img: np.ndarray, floor: np.ndarray, gain: np.ndarray | None, grey: np.ndarray | None
                 ) -> np.ndarray:
-    """img (float32) with the floor-plane part of each pixel (coverage ``floor``) lit by gain and grey."""
-    out = img.astype(np.float32)
+    """img with the floor-plane part of each pixel (coverage ``floor``) lit by gain and grey (float32).
+
+    out = img · (1 + floor·(gain − 1)) + floor·grey, computed in place on a
+    float32 copy (a float32 ``img`` is updated in place).
+    """
+    out = img if img.dtype == np.float32 else img.astype(np.float32)
     if gain is not None:
-        out *= 1.0 + floor * (gain - 1.0)
+        g = gain - np.float32(1.0)
+        g *= floor
+        g += np.float32(1.0)
+        out *= g
     if grey is not None:
         out += floor * grey
     return out

@@ -177,3 +177,24 @@ def test_realistic_frames_are_deterministic_for_a_seed():
     assert np.array_equal(a, b)
     other = Exposure(MODELS, realize(truth, 6).camera, truth.camera, 6, WALL, samples=3, supersample=2)
     assert np.mean(np.abs(a.astype(int) - other.frame(poses, 10**9, 7))) > 1.0
+
+
+def test_a_still_scene_renders_once_and_matches_the_full_exposure():
+    """No motion during the exposure: one render is taken, and it is the image the weighted instants give."""
+    truth = replace(load_truth({"profile": "realistic"}).camera, noise_std=0.0)
+    real = realize(load_truth({"profile": "realistic"}), 5)
+    ex = Exposure(MODELS, real.camera, truth, 5, WALL, samples=3, supersample=1)
+    human = compose((3.0, 2.0, 0.5), (0.5, 0.0, 0.1))
+    drawn = []
+
+    def counted(t_ns, karel=(3.0, 2.0, 0.5)):
+        drawn.append(t_ns)
+        return ScenePoses(karel, human, 0.01, 0.05)
+
+    still = ex.frame(counted, 10**9)
+    creeping = ex.frame(lambda t: ScenePoses((3.0, 2.0, 0.5 + 1e-12 * (t - 10**9)), human, 0.01, 0.05), 10**9)
+    assert len(drawn) == 3                      # all instants are asked for, to see that nothing moved
+    diff = np.abs(still.astype(int) - creeping)   # 0.03 px of motion: only aliased edge pixels may flip
+    assert np.mean(diff > 1) < 0.002 and diff.mean() < 0.05
+    moving = ex.frame(lambda t: ScenePoses((3.0, 2.0, 0.5 + 5e-9 * (t - 10**9)), human, 0.01, 0.05), 10**9)
+    assert np.mean(np.abs(still.astype(int) - moving)) > 0.5     # 5 rad/s: the shortcut is not taken
