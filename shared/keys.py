@@ -8,11 +8,13 @@ them with their message schemas.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 from shared.topics import ALL, Query, Topic, schema_of
 
 # name -> (path under the namespace, schema carried, one-line meaning), from the topic table
 KEYS: dict[str, tuple[str, str, str]] = {t.name: (t.path, schema_of(t), t.doc) for t in ALL}
+_NAME_OF_PATH = {path: name for name, (path, _, _) in KEYS.items()}
 
 
 @dataclass(frozen=True)
@@ -54,14 +56,18 @@ class Keys:
 
     def name_of(self, key: str) -> str | None:
         """Inverse lookup: the KEYS name of a concrete key, or None."""
-        rel = key.removeprefix(self.namespace + "/")
-        for name, (path, _, _) in KEYS.items():
-            if path == rel:
-                return name
-        if rel.startswith("service/") and rel.endswith("/status"):
-            return "service_status"
-        return None
+        return _name_of(self.namespace, key)
 
     def schema_of(self, key: str) -> str | None:
         name = self.name_of(key)
         return KEYS[name][1] if name else None
+
+
+@lru_cache(maxsize=1024)
+def _name_of(namespace: str, key: str) -> str | None:
+    rel = key.removeprefix(namespace + "/")
+    if rel in _NAME_OF_PATH:
+        return _NAME_OF_PATH[rel]
+    if rel.startswith("service/") and rel.endswith("/status"):
+        return "service_status"
+    return None

@@ -29,7 +29,7 @@ def build(svc: Service) -> Node:
     rec = rr.RecordingStream("tandem", recording_id=run_cfg.run_id or None, batcher_config=batching)
     rec.save(out / cfg.rrd_name, default_blueprint=default_blueprint())
     logger = RerunLogger(rec, Keys(svc.deployment.bus.namespace), svc.models, svc.arena(cfg.map_file),
-                         cfg.jpeg_quality, cfg.image_every, cfg.pose_hz)
+                         cfg.jpeg_quality, cfg.image_hz, cfg.pose_hz)
     return RecorderNode(cfg, out, rec, logger)
 
 

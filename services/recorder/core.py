@@ -53,12 +53,13 @@ class RerunLogger:
     """Turn decoded bus messages into Rerun log calls on one recording."""
 
     def __init__(self, rec: rr.RecordingStream, keys: Keys, models: Models, arena: Arena, jpeg_quality: int = 60,
-                 image_every: int = 3, pose_hz: float = 10.0):
+                 image_hz: float = 2.0, pose_hz: float = 10.0):
         self.rec, self.keys, self.models, self.jpeg_quality = rec, keys, models, jpeg_quality
-        self.image_every, self._images = image_every, 0
+        self.image_period_ns = int(1e9 / image_hz)     # camera frames drawn at most this often
         self._shown: deque[int] = deque(maxlen=64)     # stamps of the frames drawn: their overlays go with them
         self.pose_period_ns = int(1e9 / pose_hz)       # poses are drawn at most this often (the bus log has all)
         self._drawn: dict[str, int] = {}
+        self._series_names: dict[str, list[str]] = {}
         self.truth = {"truth_karel": PoseTrack(), "truth_humanoid": PoseTrack()}
         self.paths: dict[str, deque] = {}
         self.logged = 0
@@ -88,13 +89,19 @@ class RerunLogger:
         self.rec.log("map/floor_lines", rr.LineStrips2D(grid, colors=[(200, 200, 200)], radii=0.005), static=True)
 
     def wants(self, key: str, stamp_ns: int) -> bool:
-        """Would :meth:`handle` draw (or keep) this message? False for an estimate or a tick whose
-        entity was drawn less than a pose period ago, so the caller need not decode it."""
+        """Would :meth:`handle` draw (or keep) this message? False for an image, estimate, tick or marker
+        that would not be drawn (see the ``_on_*``), so the caller need not decode it."""
         name = self.keys.name_of(key)
         if name in self.truth:
             return True                      # the truth tracks score every estimate drawn
+        if name == "image":
+            return self._is_due("camera/image", stamp_ns, self.image_period_ns)
+        if name == "lines":
+            return stamp_ns in self._shown
+        if name == "marker":
+            return stamp_ns in self._shown or self._is_due("vision/marker", stamp_ns)
         entity = ESTIMATES[name][0] if name in ESTIMATES else "sensors/ticks" if name == "ticks" else None
-        return entity is None or stamp_ns - self._drawn.get(entity, -self.pose_period_ns) >= self.pose_period_ns
+        return entity is None or self._is_due(entity, stamp_ns)
 
     def handle(self, key: str, msg: Message) -> None:
         name = self.keys.name_of(key)
@@ -138,9 +145,14 @@ class RerunLogger:
                 dth = math.atan2(math.sin(pose[2] - truth[2]), math.cos(pose[2] - truth[2]))
                 self.rec.log(f"errors/{what}/heading_deg", rr.Scalars(math.degrees(abs(dth))))
 
-    def _due(self, entity: str, stamp_ns: int) -> bool:
-        """At most one drawing per ``pose_period_ns`` of stamps per entity (the bus log keeps every message)."""
-        if stamp_ns - self._drawn.get(entity, -self.pose_period_ns) < self.pose_period_ns:
+    def _is_due(self, entity: str, stamp_ns: int, period_ns: int | None = None) -> bool:
+        period_ns = self.pose_period_ns if period_ns is None else period_ns
+        return entity not in self._drawn or stamp_ns - self._drawn[entity] >= period_ns
+
+    def _due(self, entity: str, stamp_ns: int, period_ns: int | None = None) -> bool:
+        """At most one drawing per ``period_ns`` (default: the pose period) of stamps per entity (the bus
+        log keeps every message)."""
+        if not self._is_due(entity, stamp_ns, period_ns):
             return False
         self._drawn[entity] = stamp_ns
         return True
@@ -159,12 +171,10 @@ class RerunLogger:
     def _on_ticks(self, msg: Message) -> None:
         if not self._due("sensors/ticks", msg.stamp_ns):       # 50 Hz on the bus, drawn at pose_hz
             return
-        self.rec.log("sensors/ticks/right", rr.Scalars(float(msg["right"])))
-        self.rec.log("sensors/ticks/left", rr.Scalars(float(msg["left"])))
+        self._series("sensors/ticks", {"right": float(msg["right"]), "left": float(msg["left"])})
 
     def _on_image(self, msg: Message) -> None:
-        self._images += 1
-        if (self._images - 1) % self.image_every:
+        if not self._due("camera/image", msg.stamp_ns, self.image_period_ns):
             return
         self._shown.append(msg.stamp_ns)
         enc = msg["encoding"]
@@ -186,8 +196,8 @@ class RerunLogger:
         self.rec.log("camera/lines", rr.LineStrips2D([s.reshape(2, 2) for s in segs], colors=[(0, 200, 255)], radii=1.5))
 
     def _on_marker(self, msg: Message) -> None:
-        for name, value in zip(("h_I", "u_I", "l1", "l2"), msg["features"]):
-            self.rec.log(f"vision/marker/{name}_px", rr.Scalars(float(value)))
+        if self._due("vision/marker", msg.stamp_ns):          # 15 Hz on the bus, plotted at pose_hz
+            self._series("vision/marker_px", dict(zip(("h_I", "u_I", "l1", "l2"), map(float, msg["features"]))))
         if msg.stamp_ns not in self._shown:
             return
         if msg["found"]:
@@ -205,11 +215,23 @@ class RerunLogger:
         self.rec.log("map/plan/humanoid", rr.LineStrips2D([flip(hum)], colors=[PURPLE], radii=0.01))
         self.rec.log("map/plan/karel", rr.LineStrips2D([flip(kar)], colors=[BLUE], radii=0.01))
 
+    def _series(self, entity: str, values: dict[str, float]) -> None:
+        """Named numbers as the series of one entity: one log call, however many numbers.
+
+        A name keeps its series index for the whole run (new names are appended,
+        a name absent from a message is NaN there), so history never changes label.
+        """
+        names = self._series_names.setdefault(entity, [])
+        if any(k not in names for k in values):
+            names.extend(k for k in values if k not in names)
+            self.rec.log(entity, rr.SeriesLines(names=list(names)), static=True)
+        self.rec.log(entity, rr.Scalars([values.get(k, math.nan) for k in names]))
+
     def _status(self, prefix: str, msg: Message) -> None:
         fields = msg["fields"] if isinstance(msg["fields"], dict) else {}
-        for k, v in fields.items():
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
-                self.rec.log(f"{prefix}/{k}", rr.Scalars(float(v)))
+        numbers = {k: float(v) for k, v in fields.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        if numbers:
+            self._series(prefix, numbers)
 
     def _on_executor_status(self, msg: Message) -> None:
         self._status("status/executor", msg)

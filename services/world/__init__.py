@@ -5,7 +5,7 @@ Keys in:  ``sim/actuator/karel`` (wheel speeds the sim wheels apply),
 Keys out: ``sim/truth/karel`` (true pose + cumulative true wheel angles),
           ``sim/truth/humanoid`` (true pose of the gait centre, ``sway_m``:
           the upper body's sideways offset, + = its left, ``roll_rad``: the
-          marker's roll), both at ``rate_hz`` (100 Hz),
+          marker's roll), both at ``truth_hz`` (50 Hz; the physics steps at ``rate_hz``, 100 Hz),
           stamped with the simulated instant (wall clock).
 Failure:  wheel speeds older than ``actuator_timeout_ms`` stop Karel; the
           humanoid, like the real toy, keeps its last gait until the next IR

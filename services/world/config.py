@@ -28,7 +28,9 @@ class Disturbance:
 
 @dataclass(frozen=True)
 class WorldConfig:
-    rate_hz: Positive = 100.0
+    rate_hz: Positive = 100.0        # physics steps per second
+    truth_hz: Positive = 50.0        # truth messages per second (at most one per step): the camera
+                                     # interpolates between them, the sim wheels sample the newest
     karel_start: tuple[float, float, float] = (1.5, 1.5, 0.0)       # x m, y m, theta deg
     humanoid_start: tuple[float, float, float] = (1.9, 1.5, 0.0)
     map_file: str = ""               # obstacles and border (planner map TOML); "" = floor grid area, no obstacles

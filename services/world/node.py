@@ -4,7 +4,7 @@ In:   ``sim_karel_drive`` (wheel speeds from the sim wheels), ``sim_humanoid_dri
       (the gait the sim IR emitter commands; a bad command name is counted,
       ``bad_command``). No wheel command for ``actuator_timeout_ms`` stops Karel.
 Out:  ``truth_karel`` (pose and wheel angles) and ``truth_humanoid`` (pose, sway,
-      roll), every step, stamped with the step's time.
+      roll), at ``truth_hz`` (the step falling due then), stamped with the step's time.
 """
 
 from __future__ import annotations
@@ -25,10 +25,13 @@ class WorldNode(Node):
         super().__init__("world")
         self.world = world
         self.timeout_ns = int(cfg.actuator_timeout_ms * 1e6)
+        self._half_step_ns = int(0.5e9 / cfg.rate_hz)
         self.karel_out = self.publisher(topics.TRUTH_KAREL)
         self.humanoid_out = self.publisher(topics.TRUTH_HUMANOID)
         self._last_cmd_ns: int | None = None
         self._last_step_ns: int | None = None
+        self._truth_period_ns = int(1e9 / min(cfg.truth_hz, cfg.rate_hz))
+        self._next_truth_ns: int | None = None
         self.subscribe(topics.SIM_KAREL_DRIVE, self.on_karel_drive)
         self.subscribe(topics.SIM_HUMANOID_DRIVE, self.on_humanoid_drive)
         self.every(1.0 / cfg.rate_hz, self.step)
@@ -54,6 +57,11 @@ class WorldNode(Node):
         if self._last_step_ns is not None:
             w.step((now_ns - self._last_step_ns) * 1e-9)
         self._last_step_ns = now_ns
+        if self._next_truth_ns is not None and now_ns < self._next_truth_ns - self._half_step_ns:
+            return
+        due = self._next_truth_ns                  # keep the phase (40 Hz on a 10 ms grid: gaps 20, 30, 20 ms...)
+        self._next_truth_ns = (due if due is not None and now_ns - due < self._truth_period_ns else now_ns) \
+            + self._truth_period_ns
         self.karel_out.put(Truth(stamp_ns=now_ns, pose=w.karel, wheel_angles=w.wheel_angles))
         self.humanoid_out.put(Truth(stamp_ns=now_ns, pose=w.humanoid, sway_m=float(w.sway_m),
                                     roll_rad=float(w.roll_rad)))

@@ -341,3 +341,28 @@ def test_the_world_is_written_apart_from_the_estimators():
     names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | \
             {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
     assert not names & {"Models", "KarelModel", "HumanoidModel", "models"}
+
+
+def test_the_world_node_steps_at_rate_hz_and_publishes_truth_at_truth_hz():
+    from services.world.node import WorldNode
+    from shared import topics
+    from shared.localbus import LocalBus
+
+    cfg = WorldConfig(rate_hz=100.0, truth_hz=40.0, karel_start=(2.0, 2.0, 0.0), humanoid_start=(20.0, 20.0, 0.0))
+    world = make(k0=(2.0, 2.0, 0.0))
+    steps = []
+    step = world.step
+    world.step = lambda dt: (steps.append(dt), step(dt))
+    bus = LocalBus()
+    node = bus.add(WorldNode(cfg, world))
+    got = []
+    bus.tap(topics.TRUTH_KAREL, lambda m: got.append(m.stamp_ns))
+    bus.tap(topics.TRUTH_HUMANOID, lambda m: got.append(m.stamp_ns))
+    bus.run_for(2.0)
+    bus.stop()
+    assert 195 <= len(steps) <= 201 and all(abs(dt - 0.01) < 1e-6 for dt in steps)
+    stamps = sorted(set(got))
+    assert len(got) == 2 * len(stamps)                   # both robots, same instants
+    gaps = np.diff(stamps) * 1e-9
+    assert 70 <= len(stamps) <= 81 and np.all((gaps > 0.0199) & (gaps < 0.0301))   # 40 Hz on a 10 ms step grid
+    assert node.name == "world"

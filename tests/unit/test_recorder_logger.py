@@ -1,0 +1,66 @@
+"""The recorder's Rerun translation: what is drawn, how often, and as which entities (read back from the .rrd)."""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from services.recorder.core import RerunLogger
+from shared import codec
+from shared.keys import Keys
+from shared.maps import floor_area
+from shared.messages import Image, Lines, Marker, Msg, Status
+from shared.models import Models
+
+KEYS = Keys()
+S = 1_000_000_000
+
+
+def logger_at(path, **kw) -> tuple[rr.RecordingStream, RerunLogger]:
+    rec = rr.RecordingStream("tandem-test", recording_id="t")
+    rec.save(path)
+    models = Models()
+    return rec, RerunLogger(rec, KEYS, models, floor_area(models), **kw)
+
+
+def feed(logger: RerunLogger, key: str, msg: Msg) -> bool:
+    """As the recorder node does: decode only what the logger wants."""
+    payload = codec.encode_msg(msg)
+    if not logger.wants(key, codec.header(payload)[1]):
+        return False
+    logger.handle(key, codec.decode(payload))
+    return True
+
+
+def rows(path) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        if "stamp" in chunk.timeline_names:
+            out[chunk.entity_path] = out.get(chunk.entity_path, 0) + chunk.num_rows
+    return out
+
+
+def test_frames_overlays_and_numbers_are_drawn_at_their_rates(tmp_path):
+    rec, lg = logger_at(tmp_path / "r.rrd", image_hz=2.0, pose_hz=5.0)
+    img = np.zeros((48, 64), np.uint8)
+    drawn_images = drawn_lines = 0
+    for i in range(30):                                   # 3 s of a 10 fps camera
+        t = 10 * S + i * S // 10
+        drawn_images += feed(lg, KEYS.image, Image(stamp_ns=t, encoding="mono8", width=64, height=48,
+                                                   data=img.tobytes()))
+        drawn_lines += feed(lg, KEYS.lines, Lines(stamp_ns=t, lines=np.zeros((1, 2)), segments=np.zeros((1, 4)),
+                                                  covs=np.zeros((1, 2, 2))))
+        feed(lg, KEYS.marker, Marker(stamp_ns=t, found=False, points=np.zeros((0, 2)),
+                                     features=np.array([1.0, 2.0, 3.0, 4.0])))
+    for i in range(3):                                    # status once a second, a counter appearing late
+        fields = {"fused": i, "rejected_gate": 2 * i} | ({"reinitialized": 1} if i == 2 else {})
+        feed(lg, KEYS.humanoid_kf_status, Status(stamp_ns=10 * S + i * S, state="running", fields=fields))
+    rec.flush()
+    rec.disconnect()
+    got = rows(tmp_path / "r.rrd")
+    assert drawn_images == 6 and drawn_lines == 6        # 2 Hz of stamps; each drawn frame keeps its lines
+    assert got["/camera/image"] == 6 and got["/camera/lines"] == 6
+    assert got["/vision/marker_px"] == 15                 # the features at pose_hz, one entity for the four
+    assert got["/status/humanoid_kf"] == 3                # one row per status, every number a named series
+    assert not any(e.startswith("/status/humanoid_kf/") for e in got)
