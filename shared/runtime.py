@@ -24,11 +24,11 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 from shared.arena import Arena
 from shared.bus import Bus, BusConfig
-from shared.config import from_dict, read_toml
+from shared.config import Range, from_dict, read_toml
 from shared.errors import ConfigError
 from shared.maps import load_for
 from shared.models import Models
@@ -48,6 +48,8 @@ class LaunchPolicy:
     module: str = ""                 # default: services.<name>
     when: Literal["always", "scenario", "no-scenario"] = "always"   # run only with / without a scenario
     stage: int = 1                   # start order: 0 recorder, 1 consumers, 2 producers; stop in reverse
+    nice: Annotated[int, Range(ge=0, le=19)] = 0   # CPU priority (os.nice): raise it for work that may lag
+                                     # (the recorder, the planner) so the pose path keeps its latency
 
 
 @dataclass(frozen=True)
@@ -148,6 +150,8 @@ class Service:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
         die_with_launcher()
+        if name in self.deployment.services and (nice := self.deployment.launch_policy(name).nice) > 0:
+            os.nice(nice)
 
     @classmethod
     def inprocess(cls, name: str, deployment: Deployment, config_cls: type[C] | None = None) -> Service:
