@@ -9,6 +9,7 @@ otherwise the model's is reported.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from shared import topics
 from shared.messages import Truth, WheelCmd
@@ -21,24 +22,35 @@ class SimWheels:
 
     ``truth`` is the ``[world]`` profile's :class:`~services.world.truth.KarelTruth`;
     its ``ticks_per_rev`` (not the model's) quantizes the counts and is reported.
+    A truth message is read as it arrives (a real encoder is read when it is
+    sampled, not up to a poll period later): ``on_reading``, set by the node,
+    is called then, at most ``rate_hz`` times a second of truth stamps.
     """
 
-    def __init__(self, node: Node, truth):
+    def __init__(self, node: Node, truth, rate_hz: float):
         self.ticks_per_rev = int(truth.ticks_per_rev)
+        self.on_reading: Callable[[], None] | None = None
+        self._min_gap_ns = int(0.9e9 / rate_hz)
         self._truth: Truth | None = None
         node.subscribe(topics.TRUTH_KAREL, self._on_truth, latest=True)
         self._drive = node.publisher(topics.SIM_KAREL_DRIVE)
         self._speeds = (0.0, 0.0)
-        self._last_stamp = -1
+        self._last_stamp = -(1 << 62)
 
     def _on_truth(self, msg: Truth) -> None:
         self._truth = msg
+        if self.on_reading is not None and msg.stamp_ns - self._last_stamp >= self._min_gap_ns:
+            self.on_reading()
 
     def set_speeds(self, right_radps: float, left_radps: float) -> None:
         self._speeds = (right_radps, left_radps)
 
     def poll(self, now_ns: int) -> list[tuple[int, int, int]]:
+        """Apply the set points (to the world); without ``on_reading``, the reading not yet taken, if any."""
         self._drive.put(WheelCmd(stamp_ns=now_ns, right_radps=self._speeds[0], left_radps=self._speeds[1]))
+        return self.readings() if self.on_reading is None else []
+
+    def readings(self) -> list[tuple[int, int, int]]:
         msg = self._truth
         if msg is None or msg.wheel_angles is None or msg.stamp_ns <= self._last_stamp:
             return []
@@ -56,7 +68,7 @@ def open_backend(backend: str, node: Node, model: KarelModel, cfg, truth=None) -
     if backend == "sim":
         if truth is None:
             raise ValueError("the sim wheels need the world's KarelTruth")
-        return SimWheels(node, truth)
+        return SimWheels(node, truth, cfg.rate_hz)
     from services.wheels.hardware import SerialWheels
 
     return SerialWheels(cfg.hardware.port, model, **cfg.hardware.driver_kwargs())

@@ -3,7 +3,8 @@
 In:   ``wheel_cmd`` → the backend's set points. No command for
       ``cmd_timeout_ms`` stops the wheels (counted, ``watchdog_stops``).
 Out:  ``ticks`` (cumulative encoder counts and the encoders' resolution), every
-      reading the backend has, polled every ``1/rate_hz`` s.
+      reading the backend has, polled every ``1/rate_hz`` s; a backend that
+      says when it has a reading (``on_reading``, the sim) is read at once.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ class WheelsNode(Node):
         self.ticks = self.publisher(topics.TICKS)
         self.backend = open_backend(self)
         self.ticks_per_rev = getattr(self.backend, "ticks_per_rev", ticks_per_rev)
+        if hasattr(self.backend, "on_reading"):
+            self.backend.on_reading = lambda: self._publish(self.backend.readings())
         self._last_cmd_ns, self._stopped = 0, True
         self.subscribe(topics.WHEEL_CMD, self.on_cmd)
         self.every(1.0 / cfg.rate_hz, self.poll)
@@ -35,7 +38,10 @@ class WheelsNode(Node):
             self.backend.set_speeds(0.0, 0.0)
             self._stopped = True
             self.count("watchdog_stops")
-        for stamp, right, left in self.backend.poll(now_ns):
+        self._publish(self.backend.poll(now_ns))
+
+    def _publish(self, readings: list[tuple[int, int, int]]) -> None:
+        for stamp, right, left in readings:
             self.ticks.put(Ticks(stamp_ns=stamp, right=right, left=left, ticks_per_rev=self.ticks_per_rev))
 
     def health(self) -> dict:

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from services.wheels.backends import SimWheels, open_backend
+from services.wheels.config import WheelsConfig
+from services.wheels.node import WheelsNode
 from services.world.truth import KarelTruth
 from shared import codec, topics
 from shared.localbus import LocalBus
@@ -19,7 +21,8 @@ from shared.node import Node
 
 def test_sim_wheels_quantize_with_the_true_ticks_per_rev_not_the_model():
     bus, node = LocalBus(), Node("wheels")
-    wheels = open_backend("sim", node, KarelModel(ticks_per_rev=4096), cfg=None, truth=KarelTruth(ticks_per_rev=360))
+    wheels = open_backend("sim", node, KarelModel(ticks_per_rev=4096), cfg=WheelsConfig(),
+                          truth=KarelTruth(ticks_per_rev=360))
     drives = []
     bus.tap(topics.SIM_KAREL_DRIVE, drives.append)
     bus.add(node)
@@ -32,6 +35,22 @@ def test_sim_wheels_quantize_with_the_true_ticks_per_rev_not_the_model():
     assert wheels.poll(11) == []                       # same truth stamp: no new reading
     bus.run_for(0.0)
     assert [(d.right_radps, d.left_radps) for d in drives] == [(1.5, -0.5), (1.5, -0.5)]   # the world's actuator
+
+
+def test_sim_wheels_publish_a_reading_when_the_truth_arrives_not_at_the_next_poll():
+    bus = LocalBus()
+    cfg = WheelsConfig(rate_hz=50.0)
+    node = bus.add(WheelsNode(cfg, 4096, lambda n: open_backend("sim", n, KarelModel(), cfg, KarelTruth())))
+    got = []
+    bus.tap(topics.TICKS, lambda m: got.append((m.stamp_ns, bus.now_ns)))
+    t0 = bus.now_ns + 3_000_000                        # between two polls (every 20 ms)
+    for k in range(4):                                 # truth at 100 Hz: read at most 50 times a second
+        bus.at(t0 + k * 10_000_000, bus.publish, topics.TRUTH_KAREL,
+               Truth(stamp_ns=t0 + k * 10_000_000, pose=np.zeros(3), wheel_angles=np.array([0.1 * k, 0.0])))
+    bus.run_for(0.05)
+    assert [s for s, _ in got] == [t0, t0 + 20_000_000]
+    assert all(at == s for s, at in got)               # published the instant the truth came
+    assert node.name == "wheels"
 
 
 def test_sim_wheels_need_the_truth():
