@@ -2,9 +2,10 @@
 
 In:   ``image`` (karel.image), a short queue (``queue_frames``): when vision
       falls behind, the oldest frames are dropped (counted by the runner).
-Out:  ``lines`` (floor lines (ρ, α) in Karel's frame, their image segments and
-      covariances) and ``marker`` (found or not; the five points and the
-      features h_I, u_I, l1, l2), one each per frame.
+Out:  ``marker`` (found or not; the five points and the features h_I, u_I,
+      l1, l2), published as soon as it is found, then ``lines`` (floor lines
+      (ρ, α) in Karel's frame, their image segments and covariances), one each
+      per frame.
 Bad:  an image that does not decode is counted (``bad_images``) and skipped.
 """
 
@@ -15,7 +16,7 @@ import logging
 import numpy as np
 
 from services.vision.config import VisionConfig
-from services.vision.pipeline import process_frame
+from services.vision.pipeline import find_lines, find_marker, undistort
 from services.vision.subpixel import as_gray
 from shared import topics
 from shared.images import decode_image
@@ -41,9 +42,11 @@ class VisionNode(Node):
             self.count("bad_images")
             log.warning("skipping an image: %s", exc)
             return
-        found = process_frame(gray, self.models, max_range_m=self.cfg.max_range_m)
-        self.marker.put(marker_msg(msg.stamp_ns, found.marker))
-        self.lines.put(lines_msg(msg.stamp_ns, found.lines))
+        gray = undistort(gray, self.models.camera)
+        marker = find_marker(gray, self.models)
+        self.marker.put(marker_msg(msg.stamp_ns, marker))     # first: the humanoid's pose does not wait for lines
+        lines, _ = find_lines(gray, self.models, marker, max_range_m=self.cfg.max_range_m)
+        self.lines.put(lines_msg(msg.stamp_ns, lines))
         self.count("frames")
 
 

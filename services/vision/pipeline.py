@@ -35,18 +35,31 @@ class FrameResult:
     exclude: list[tuple[int, int, int, int]]
 
 
+def find_marker(gray: np.ndarray, models: Models) -> MarkerDetection | None:
+    """The marker in an undistorted grey frame (:func:`undistort`), or None."""
+    return detect_marker(gray, models.camera, models.marker)
+
+
+def find_lines(gray: np.ndarray, models: Models, marker: MarkerDetection | None, *, max_range_m: float = 2.0
+               ) -> tuple[list[FloorLine], list[tuple[int, int, int, int]]]:
+    """The floor lines of an undistorted grey frame, the humanoid behind ``marker`` masked; (lines, mask)."""
+    exclude = [] if marker is None else [exclusion_box(marker, models.camera, models.marker, models.humanoid)]
+    lines = detect_floor_lines(gray, models.camera, line_width_m=models.floor.line_width_m,
+                               max_range_m=max_range_m, exclude=exclude)
+    return lines, exclude
+
+
 def process_frame(image: np.ndarray, models: Models, *, max_range_m: float = 2.0) -> FrameResult:
     """Detect the marker and the floor lines in a grey or BGR frame (pure; see the two detectors).
 
     The frame is undistorted first when the camera has distortion coefficients;
     every pixel in the result (line segments, marker points) is an ideal
-    (undistorted) pixel of ``models.camera``.
+    (undistorted) pixel of ``models.camera``. (The vision node runs the same
+    steps, publishing the marker before it searches for the lines.)
     """
     gray = undistort(as_gray(image), models.camera)
-    marker = detect_marker(gray, models.camera, models.marker)
-    exclude = [] if marker is None else [exclusion_box(marker, models.camera, models.marker, models.humanoid)]
-    lines = detect_floor_lines(gray, models.camera, line_width_m=models.floor.line_width_m,
-                               max_range_m=max_range_m, exclude=exclude)
+    marker = find_marker(gray, models)
+    lines, exclude = find_lines(gray, models, marker, max_range_m=max_range_m)
     return FrameResult(lines=lines, marker=marker, exclude=exclude)
 
 

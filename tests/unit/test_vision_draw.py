@@ -50,3 +50,23 @@ def test_process_frame_runs_both_detectors():
     assert res.marker == detect_marker(img, MODELS.camera, MODELS.marker)
     assert len(res.exclude) == 1 and res.lines
     assert process_frame(render(karel, None, None, MODELS, rng=1), MODELS).exclude == []
+
+
+def test_the_vision_node_publishes_the_marker_before_it_searches_for_lines():
+    from services.vision.config import VisionConfig
+    from services.vision.node import VisionNode
+    from shared import topics
+    from shared.images import image_body
+    from shared.localbus import LocalBus
+    from shared.messages import Image
+
+    karel = (2.5, 1.5, 0.3)
+    img = render(karel, compose(karel, (MODELS.camera.offset_m + 0.4, 0.0, 0.0)), None, MODELS, rng=1)
+    bus = LocalBus()
+    bus.add(VisionNode(VisionConfig(), MODELS))
+    order = []
+    bus.tap(topics.MARKER, lambda m: order.append(("marker", m.stamp_ns, m.found)))
+    bus.tap(topics.LINES, lambda m: order.append(("lines", m.stamp_ns, len(m.lines) > 0)))
+    bus.publish(topics.IMAGE, Image(stamp_ns=123, **image_body(img, "mono8")))
+    bus.run_for(0.0)
+    assert order == [("marker", 123, True), ("lines", 123, True)]
