@@ -19,8 +19,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Annotated
 
 import numpy as np
+
+from shared.config import Positive, PositiveInt, Range
 
 
 @dataclass(frozen=True)
@@ -42,30 +45,22 @@ class CameraModel:
     With the new keys at 0 every number equals the level/pitched model of
     before (tests/unit/test_vision_distortion.py).
     """
-    width_px: int = 640
-    height_px: int = 480
-    focal_px: float = 200.0
+    width_px: PositiveInt = 640
+    height_px: PositiveInt = 480
+    focal_px: Positive = 200.0
     cu_px: float = 320.0
     cv_px: float = 240.0
-    height_m: float = 0.30
+    height_m: Positive = 0.30
     offset_m: float = 0.08
-    pitch_deg: float = 0.0
+    pitch_deg: Annotated[float, Range(gt=-60, lt=60)] = 0.0
     lateral_m: float = 0.0          # camera centre to the left of Karel's axis (m)
-    roll_deg: float = 0.0           # about the optical axis (deg)
-    yaw_deg: float = 0.0            # about K's z, left positive (deg)
+    roll_deg: Annotated[float, Range(ge=-45, le=45)] = 0.0    # about the optical axis (deg)
+    yaw_deg: Annotated[float, Range(ge=-45, le=45)] = 0.0     # about K's z, left positive (deg)
     k1: float = 0.0                 # OpenCV distortion coefficients (dimensionless)
     k2: float = 0.0
     p1: float = 0.0
     p2: float = 0.0
     k3: float = 0.0
-
-    def validate(self) -> None:
-        if self.width_px <= 0 or self.height_px <= 0 or self.focal_px <= 0:
-            raise ValueError("image size and focal length must be positive")
-        if self.height_m <= 0:
-            raise ValueError("height_m must be positive")
-        if max(abs(self.roll_deg), abs(self.yaw_deg)) > 45.0 or abs(self.pitch_deg) >= 60.0:
-            raise ValueError("roll_deg and yaw_deg must be within ±45°, pitch_deg within ±60°")
 
     @property
     def pitch_rad(self) -> float:
@@ -164,16 +159,14 @@ class CameraModel:
 @dataclass(frozen=True)
 class MarkerModel:
     """Rhombus on the humanoid's back (docs/thesis.md §6)."""
-    diag_v_m: float = 0.12
-    diag_h_m: float = 0.08
+    diag_v_m: Positive = 0.12
+    diag_h_m: Positive = 0.08
     centre_height_m: float = 0.30
     patch_width_m: float = 0.14     # light patch around the rhombus
     patch_height_m: float = 0.18
     back_offset_m: float = 0.0      # marker plane behind the humanoid's centre
 
     def validate(self) -> None:
-        if self.diag_v_m <= 0 or self.diag_h_m <= 0:
-            raise ValueError("marker diagonals must be positive")
         if self.patch_width_m <= self.diag_h_m or self.patch_height_m <= self.diag_v_m:
             raise ValueError("the light patch must be larger than the rhombus")
 
@@ -185,12 +178,12 @@ class FloorGrid:
     x_max_m: float = 10.0
     y_min_m: float = 0.0
     y_max_m: float = 7.0
-    spacing_m: float = 1.0
+    spacing_m: Positive = 1.0
     line_width_m: float = 0.02
 
     def validate(self) -> None:
-        if self.x_max_m <= self.x_min_m or self.y_max_m <= self.y_min_m or self.spacing_m <= 0:
-            raise ValueError("bad floor grid extent or spacing")
+        if self.x_max_m <= self.x_min_m or self.y_max_m <= self.y_min_m:
+            raise ValueError("bad floor grid extent: need x_max_m > x_min_m and y_max_m > y_min_m")
 
     def lines(self) -> list[tuple[float, float]]:
         """World lines as (beta, c): n·p = c with n = (cos beta, sin beta)."""
@@ -207,18 +200,12 @@ class FloorGrid:
 @dataclass(frozen=True)
 class KarelModel:
     """Differential drive (docs/thesis.md §3)."""
-    wheel_radius_right_m: float = 0.05
-    wheel_radius_left_m: float = 0.05
-    wheel_separation_m: float = 0.30
-    ticks_per_rev: int = 4096
+    wheel_radius_right_m: Positive = 0.05
+    wheel_radius_left_m: Positive = 0.05
+    wheel_separation_m: Positive = 0.30
+    ticks_per_rev: PositiveInt = 4096
     footprint_radius_m: float = 0.15
     max_wheel_speed_radps: float = 12.0
-
-    def validate(self) -> None:
-        if min(self.wheel_radius_right_m, self.wheel_radius_left_m, self.wheel_separation_m) <= 0:
-            raise ValueError("wheel radii and separation must be positive")
-        if self.ticks_per_rev <= 0:
-            raise ValueError("ticks_per_rev must be positive")
 
     @property
     def rad_per_tick(self) -> float:
@@ -233,16 +220,12 @@ class KarelModel:
 @dataclass(frozen=True)
 class HumanoidModel:
     """Robosapien gait (docs/thesis.md §6) and body for rendering and collisions."""
-    walk_speed_mps: float = 0.08
-    turn_rate_radps: float = 0.5
+    walk_speed_mps: Positive = 0.08
+    turn_rate_radps: Positive = 0.5
     footprint_radius_m: float = 0.12
     body_width_m: float = 0.22
     body_depth_m: float = 0.10
     body_height_m: float = 0.38
-
-    def validate(self) -> None:
-        if self.walk_speed_mps <= 0 or self.turn_rate_radps <= 0:
-            raise ValueError("walk speed and turn rate must be positive")
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from services.executor.segments import (
     pose_to_plan,
     read_steps,
 )
+from shared.config import checked
 from shared.geometry import wrap_scalar
 from shared.ir_codes import IrCommand
 from shared.models import Models
@@ -74,8 +75,8 @@ class Executor:
         self.cfg = config or ExecutorConfig()
         self.cfg.validate()
         self.models = models or Models()
-        self.models.humanoid.validate()
-        self.models.karel.validate()
+        checked(self.models.humanoid, "model.humanoid")   # their declared ranges: a Models built in code
+        checked(self.models.karel, "model.karel")
         self._ir: IrCommand | None = None        # IR command being output
         self._ir_since: float | None = None      # when it last changed
         self.replans = 0

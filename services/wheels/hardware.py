@@ -42,6 +42,7 @@ from typing import Literal, NamedTuple
 import serial
 
 from services.wheels.protocol import DeviceError, EncoderReport, Hello, SpeedEncoder, Unwrap32, WheelsParser
+from shared.config import checked
 from shared.errors import TandemError
 from shared.models import KarelModel
 from shared.serialport import ReconnectingPort
@@ -108,7 +109,7 @@ class SerialWheels:
         clock: Callable[[], float] = time.monotonic,
         host_clock_ns: Callable[[], int] = time.time_ns,
     ):
-        model.validate()
+        checked(model, "model.karel")          # its declared ranges (ConfigError naming the key)
         if cmd_timeout_s <= 0 or keepalive_s <= 0:
             raise ValueError("cmd_timeout_s and keepalive_s must be positive")
         if stamps not in ("host", "mcu"):

@@ -24,147 +24,115 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from services.world.lens import TrueCamera
-from shared.config import from_dict, read_toml
+from shared.config import NonNegative, Positive, PositiveInt, Range, from_dict, read_toml
 from shared.errors import ConfigError
 
-
-def _check(cond: bool, message: str) -> None:
-    if not cond:
-        raise ValueError(message)
-
-
-def _non_negative(obj: Any, skip: tuple[str, ...] = ()) -> None:
-    """Every float/int field not in ``skip`` must be finite and >= 0."""
-    for f in fields(obj):
-        v = getattr(obj, f.name)
-        if f.name in skip or isinstance(v, bool) or not isinstance(v, (int, float)):
-            continue
-        _check(math.isfinite(v) and v >= 0, f"{f.name} must be finite and >= 0, got {v!r}")
+Below1 = Annotated[float, Range(ge=0, lt=1)]       # a fraction that must leave something: [0, 1)
 
 
 @dataclass(frozen=True)
 class CameraTruth:
     """The true camera on Karel: mount, lens, timing and image formation."""
     # optics (nominal values, then the seeded draw half-widths)
-    focal_px: float = 200.0
-    focal_draw_frac: float = 0.0           # ± fraction of focal_px
-    cu_px: float = 320.0
-    cv_px: float = 240.0
-    principal_draw_px: float = 0.0         # ± px on each of cu, cv
+    focal_px: Positive = 200.0
+    focal_draw_frac: Annotated[float, Range(ge=0, lt=0.5)] = 0.0   # ± fraction of focal_px
+    cu_px: NonNegative = 320.0
+    cv_px: NonNegative = 240.0
+    principal_draw_px: NonNegative = 0.0   # ± px on each of cu, cv
     k1: float = 0.0                        # OpenCV radial / tangential distortion
     k2: float = 0.0
     p1: float = 0.0
     p2: float = 0.0
     k3: float = 0.0
-    distortion_residual_px: float = 0.0    # RMS px by which the true lens differs from k1..k3 above
+    distortion_residual_px: NonNegative = 0.0   # RMS px by which the true lens differs from k1..k3 above
     # mount on Karel (frame K: x forward, y left, z up)
-    height_m: float = 0.30
-    height_draw_m: float = 0.0
+    height_m: Positive = 0.30
+    height_draw_m: NonNegative = 0.0
     offset_m: float = 0.08                 # forward of Karel's centre
     lateral_m: float = 0.0                 # to the left of Karel's axis
-    lateral_draw_m: float = 0.0
-    pitch_deg: float = 0.0                 # down is positive
-    pitch_draw_deg: float = 0.0
+    lateral_draw_m: NonNegative = 0.0
+    pitch_deg: Annotated[float, Range(gt=-60, lt=60)] = 0.0   # down is positive; with its draw see validate()
+    pitch_draw_deg: NonNegative = 0.0
     roll_deg: float = 0.0
     yaw_deg: float = 0.0                   # to the left is positive
-    angle_draw_deg: float = 0.0            # ± on roll and yaw
+    angle_draw_deg: NonNegative = 0.0      # ± on roll and yaw
     # timing: exposure start -> delivery to the host
-    latency_ms: float = 0.0
-    latency_draw_ms: float = 0.0           # ± per-run draw of the mean latency
-    latency_jitter_ms: float = 0.0         # std of the per-frame latency
-    drop_fraction: float = 0.0             # frames lost between sensor and host
-    exposure_ms: float = 0.0               # motion blur over the exposure
-    readout_ms: float = 0.0                # rolling shutter: top row to bottom row
+    latency_ms: Annotated[float, Range(ge=0, lt=2000)] = 0.0
+    latency_draw_ms: NonNegative = 0.0     # ± per-run draw of the mean latency
+    latency_jitter_ms: NonNegative = 0.0   # std of the per-frame latency
+    drop_fraction: Below1 = 0.0            # frames lost between sensor and host
+    exposure_ms: Annotated[float, Range(ge=0, lt=200)] = 0.0   # motion blur over the exposure
+    readout_ms: Annotated[float, Range(ge=0, lt=200)] = 0.0    # rolling shutter: top row to bottom row
     # image formation
-    noise_std: float = 4.0                 # grey levels (sensor noise)
-    blur_px: float = 0.8                   # Gaussian lens blur, sigma px
-    gain_change_frac: float = 0.0          # auto-gain: std of the slowly varying gain around 1
-    gain_period_s: float = 4.0             # its correlation time
-    vignetting_frac: float = 0.0           # brightness lost at the image corners
-    shadow_strength_frac: float = 0.0      # darkening under each robot's soft shadow
-    floor_texture_grey: float = 0.0        # std of the floor's low-frequency texture, grey levels
-    tape_width_std_m: float = 0.0          # per-line variation of the tape's width
-    tape_wear_frac: float = 0.0            # fraction of tape length faded
+    noise_std: NonNegative = 4.0           # grey levels (sensor noise)
+    blur_px: NonNegative = 0.8             # Gaussian lens blur, sigma px
+    gain_change_frac: Annotated[float, Range(ge=0, lt=0.9)] = 0.0   # auto-gain: std of the slowly varying gain around 1
+    gain_period_s: Positive = 4.0          # its correlation time
+    vignetting_frac: Below1 = 0.0          # brightness lost at the image corners
+    shadow_strength_frac: Below1 = 0.0     # darkening under each robot's soft shadow
+    floor_texture_grey: NonNegative = 0.0  # std of the floor's low-frequency texture, grey levels
+    tape_width_std_m: NonNegative = 0.0    # per-line variation of the tape's width
+    tape_wear_frac: Below1 = 0.0           # fraction of tape length faded
 
     def validate(self) -> None:
-        _non_negative(self, skip=("k1", "k2", "p1", "p2", "k3", "offset_m", "lateral_m", "pitch_deg",
-                                  "roll_deg", "yaw_deg"))
-        _check(self.focal_px > 0 and self.height_m > 0, "focal_px and height_m must be positive")
-        _check(self.focal_draw_frac < 0.5, "focal_draw_frac must be < 0.5")
-        _check(self.drop_fraction < 1, "drop_fraction must be < 1")
-        _check(abs(self.pitch_deg) + self.pitch_draw_deg < 60, "|pitch_deg| + pitch_draw_deg must be < 60")
-        _check(self.latency_ms < 2000 and self.exposure_ms < 200 and self.readout_ms < 200,
-               "latency_ms < 2000, exposure_ms < 200, readout_ms < 200")
-        _check(self.gain_change_frac < 0.9 and self.vignetting_frac < 1 and self.shadow_strength_frac < 1
-               and self.tape_wear_frac < 1, "gain, vignetting, shadow and wear fractions must be < 1")
-        _check(self.gain_period_s > 0, "gain_period_s must be positive")
+        if not abs(self.pitch_deg) + self.pitch_draw_deg < 60:
+            raise ValueError(f"|pitch_deg| + pitch_draw_deg must be < 60, got |{self.pitch_deg}| + "
+                             f"{self.pitch_draw_deg}")
 
 
 @dataclass(frozen=True)
 class KarelTruth:
     """Karel's true wheels and body."""
-    wheel_radius_m: float = 0.05
-    wheel_radius_right_frac: float = 0.0   # fixed error of the right wheel's radius (fraction)
-    wheel_radius_left_frac: float = 0.0
-    wheel_radius_draw_frac: float = 0.0    # ± seeded, each wheel
-    wheel_separation_m: float = 0.30
-    wheel_separation_draw_frac: float = 0.0
-    slip_per_step_frac: float = 0.0        # white slip per physics step, fraction of the increment
-    slip_frac_of_distance: float = 0.0     # random-walk slip: σ after 1 m driven, fraction of it
-    motor_lag_s: float = 0.0               # first-order lag from set point to wheel speed
-    ticks_per_rev: int = 4096              # the true encoders' resolution
-    footprint_radius_m: float = 0.15
-    max_wheel_speed_radps: float = 12.0
-
-    def validate(self) -> None:
-        _non_negative(self, skip=("wheel_radius_right_frac", "wheel_radius_left_frac"))
-        _check(self.wheel_radius_m > 0 and self.wheel_separation_m > 0 and self.ticks_per_rev > 0,
-               "wheel_radius_m, wheel_separation_m and ticks_per_rev must be positive")
-        _check(max(abs(self.wheel_radius_right_frac), abs(self.wheel_radius_left_frac),
-                   self.wheel_radius_draw_frac, self.wheel_separation_draw_frac) < 0.2,
-               "wheel size errors must be below 20 %")
-        _check(self.motor_lag_s < 5, "motor_lag_s must be < 5")
+    wheel_radius_m: Positive = 0.05
+    wheel_radius_right_frac: Annotated[float, Range(gt=-0.2, lt=0.2)] = 0.0   # fixed error of the right wheel's radius (fraction)
+    wheel_radius_left_frac: Annotated[float, Range(gt=-0.2, lt=0.2)] = 0.0
+    wheel_radius_draw_frac: Annotated[float, Range(ge=0, lt=0.2)] = 0.0      # ± seeded, each wheel
+    wheel_separation_m: Positive = 0.30
+    wheel_separation_draw_frac: Annotated[float, Range(ge=0, lt=0.2)] = 0.0
+    slip_per_step_frac: NonNegative = 0.0      # white slip per physics step, fraction of the increment
+    slip_frac_of_distance: NonNegative = 0.0   # random-walk slip: σ after 1 m driven, fraction of it
+    motor_lag_s: Annotated[float, Range(ge=0, lt=5)] = 0.0   # first-order lag from set point to wheel speed
+    ticks_per_rev: PositiveInt = 4096      # the true encoders' resolution
+    footprint_radius_m: NonNegative = 0.15
+    max_wheel_speed_radps: NonNegative = 12.0
 
 
 @dataclass(frozen=True)
 class HumanoidTruth:
     """The true Robosapien: its gait, its IR receiver and its body."""
-    walk_speed_mps: float = 0.08
-    turn_rate_radps: float = 0.5
-    speed_gain_draw_frac: float = 0.0      # ± per-run speed gain
-    turn_gain_draw_frac: float = 0.0       # ± per-run turn-rate error
-    command_gain_std_frac: float = 0.05    # gain drawn at every new command
-    step_std_frac: float = 0.10            # per-step jitter of speed and turn rate
-    drift_draw_deg_per_m: float = 0.0      # ± per-run turning bias while walking straight
-    turn_displacement_m: float = 0.0       # std of the sideways shuffle during a turn in place (per turn)
-    start_delay_s: float = 0.0             # a new gait starts this long after its code
-    stop_delay_s: float = 0.0              # ... and a stop takes this long to settle
-    ir_code_ms: float = 0.0                # one code's transmission time
-    ir_loss_frac: float = 0.0              # codes lost facing the transmitter at short range
-    ir_loss_wide_frac: float = 0.0         # extra loss at 60° off the receiver's axis
-    ir_loss_range_m: float = 3.0           # range at which the loss doubles
-    sway_m: float = 0.0                    # lateral body sway amplitude while walking
-    roll_deg: float = 0.0                  # marker roll amplitude while walking
-    gait_hz: float = 1.5                   # the sway's frequency
-    footprint_radius_m: float = 0.12
-    body_width_m: float = 0.22
-    body_depth_m: float = 0.10
-    body_height_m: float = 0.38
+    walk_speed_mps: Positive = 0.08
+    turn_rate_radps: Positive = 0.5
+    speed_gain_draw_frac: Annotated[float, Range(ge=0, lt=0.9)] = 0.0   # ± per-run speed gain
+    turn_gain_draw_frac: Annotated[float, Range(ge=0, lt=0.9)] = 0.0    # ± per-run turn-rate error
+    command_gain_std_frac: NonNegative = 0.05   # gain drawn at every new command
+    step_std_frac: NonNegative = 0.10      # per-step jitter of speed and turn rate
+    drift_draw_deg_per_m: NonNegative = 0.0    # ± per-run turning bias while walking straight
+    turn_displacement_m: NonNegative = 0.0     # std of the sideways shuffle during a turn in place (per turn)
+    start_delay_s: NonNegative = 0.0       # a new gait starts this long after its code
+    stop_delay_s: NonNegative = 0.0        # ... and a stop takes this long to settle
+    ir_code_ms: NonNegative = 0.0          # one code's transmission time
+    ir_loss_frac: Below1 = 0.0             # codes lost facing the transmitter at short range
+    ir_loss_wide_frac: Below1 = 0.0        # extra loss at 60° off the receiver's axis (the two add up to < 1)
+    ir_loss_range_m: Positive = 3.0        # range at which the loss doubles
+    sway_m: Annotated[float, Range(ge=0, lt=0.2)] = 0.0    # lateral body sway amplitude while walking
+    roll_deg: Annotated[float, Range(ge=0, lt=45)] = 0.0   # marker roll amplitude while walking
+    gait_hz: Positive = 1.5                # the sway's frequency
+    footprint_radius_m: NonNegative = 0.12
+    body_width_m: NonNegative = 0.22
+    body_depth_m: NonNegative = 0.10
+    body_height_m: NonNegative = 0.38
 
     def validate(self) -> None:
-        _non_negative(self)
-        _check(self.walk_speed_mps > 0 and self.turn_rate_radps > 0 and self.gait_hz > 0 and self.ir_loss_range_m > 0,
-               "walk_speed_mps, turn_rate_radps, gait_hz and ir_loss_range_m must be positive")
-        _check(self.speed_gain_draw_frac < 0.9 and self.turn_gain_draw_frac < 0.9, "gain draws must be < 0.9")
-        _check(self.ir_loss_frac + self.ir_loss_wide_frac < 1, "IR loss fractions must add up to < 1")
-        _check(self.sway_m < 0.2 and self.roll_deg < 45, "sway_m < 0.2 and roll_deg < 45")
+        if not self.ir_loss_frac + self.ir_loss_wide_frac < 1:
+            raise ValueError(f"ir_loss_frac + ir_loss_wide_frac must be < 1, got {self.ir_loss_frac} + "
+                             f"{self.ir_loss_wide_frac}")
 
 
 @dataclass(frozen=True)

@@ -70,6 +70,104 @@ def test_literal_and_range_errors_name_the_key():
         from_dict(WheelsConfig, {"rate_hz": float("nan")}, "x.toml:")
 
 
+# (section class, where, table, key the error names, its message, the boundary value accepted before and now)
+RANGE_CASES = [
+    ("models", "model", {"camera": {"height_m": 0.0}}, "model.camera.height_m", "must be > 0, got 0.0",
+     {"camera": {"height_m": 1e-9}}),
+    ("models", "model", {"camera": {"roll_deg": -45.01}}, "model.camera.roll_deg", "must be >= -45 and <= 45",
+     {"camera": {"roll_deg": -45.0, "yaw_deg": 45.0}}),
+    ("models", "model", {"camera": {"pitch_deg": 60.0}}, "model.camera.pitch_deg", "must be > -60 and < 60",
+     {"camera": {"pitch_deg": -59.99}}),
+    ("models", "model", {"camera": {"width_px": 0}}, "model.camera.width_px", "must be > 0, got 0",
+     {"camera": {"width_px": 1}}),
+    ("models", "model", {"karel": {"ticks_per_rev": 0}}, "model.karel.ticks_per_rev", "must be > 0, got 0",
+     {"karel": {"ticks_per_rev": 1}}),
+    ("models", "model", {"marker": {"diag_h_m": -0.01}}, "model.marker.diag_h_m", "must be > 0",
+     {"marker": {"diag_h_m": 0.001}}),
+    ("models", "model", {"humanoid": {"turn_rate_radps": 0}}, "model.humanoid.turn_rate_radps", "must be > 0",
+     {"humanoid": {"turn_rate_radps": 1e-6}}),
+    ("models", "model", {"floor": {"spacing_m": 0.0}}, "model.floor.spacing_m", "must be > 0",
+     {"floor": {"spacing_m": 0.001}}),
+    ("truth", "world", {"camera": {"focal_draw_frac": 0.5}}, "world.camera.focal_draw_frac",
+     "must be >= 0 and < 0.5, got 0.5", {"camera": {"focal_draw_frac": 0.0}}),
+    ("truth", "world", {"camera": {"cu_px": -1.0}}, "world.camera.cu_px", "must be >= 0", {"camera": {"cu_px": 0.0}}),
+    ("truth", "world", {"camera": {"latency_ms": 2000.0}}, "world.camera.latency_ms", "must be >= 0 and < 2000",
+     {"camera": {"latency_ms": 1999.9}}),
+    ("truth", "world", {"karel": {"wheel_radius_left_frac": -0.2}}, "world.karel.wheel_radius_left_frac",
+     "must be > -0.2 and < 0.2", {"karel": {"wheel_radius_left_frac": -0.199, "wheel_radius_right_frac": 0.199}}),
+    ("truth", "world", {"karel": {"ticks_per_rev": 0}}, "world.karel.ticks_per_rev", "must be > 0",
+     {"karel": {"ticks_per_rev": 1, "motor_lag_s": 0.0}}),
+    ("truth", "world", {"humanoid": {"roll_deg": 45.0}}, "world.humanoid.roll_deg", "must be >= 0 and < 45",
+     {"humanoid": {"roll_deg": 0.0, "sway_m": 0.0}}),
+    ("truth", "world", {"humanoid": {"body_width_m": float("inf")}}, "world.humanoid.body_width_m",
+     "must be >= 0, got inf", {"humanoid": {"body_width_m": 0.0}}),
+]
+
+
+def _section_class(name):
+    from services.world.truth import WorldTruth
+    from shared.models import Models
+
+    return {"models": Models, "truth": WorldTruth}[name]
+
+
+@pytest.mark.parametrize("name, where, bad, key, message, boundary", RANGE_CASES)
+def test_model_and_truth_ranges_name_the_key_and_keep_their_boundaries(name, where, bad, key, message, boundary):
+    cls = _section_class(name)
+    with pytest.raises(ConfigError) as err:
+        from_dict(cls, bad, f"d.toml: {where}")
+    assert str(err.value).startswith(f"d.toml: {key}: {message}")
+    from_dict(cls, boundary, f"d.toml: {where}")                   # accepted before, accepted now
+
+
+def test_rules_between_fields_stay_and_name_their_section():
+    from services.world.truth import WorldTruth
+    from shared.models import Models
+
+    with pytest.raises(ConfigError, match=r"d\.toml: model\.marker: the light patch must be larger"):
+        from_dict(Models, {"marker": {"patch_width_m": 0.08}}, "d.toml: model")
+    with pytest.raises(ConfigError, match=r"d\.toml: model\.floor: bad floor grid extent"):
+        from_dict(Models, {"floor": {"x_max_m": 0.0}}, "d.toml: model")
+    with pytest.raises(ConfigError, match=r"world\.camera: \|pitch_deg\| \+ pitch_draw_deg must be < 60"):
+        from_dict(WorldTruth, {"camera": {"pitch_deg": -59.0, "pitch_draw_deg": 1.0}}, "d.toml: world")
+    from_dict(WorldTruth, {"camera": {"pitch_deg": -58.9, "pitch_draw_deg": 1.0}}, "d.toml: world")
+    with pytest.raises(ConfigError, match=r"world\.humanoid: ir_loss_frac \+ ir_loss_wide_frac must be < 1"):
+        from_dict(WorldTruth, {"humanoid": {"ir_loss_frac": 0.6, "ir_loss_wide_frac": 0.4}}, "d.toml: world")
+    from_dict(WorldTruth, {"humanoid": {"ir_loss_frac": 0.6, "ir_loss_wide_frac": 0.39}}, "d.toml: world")
+
+
+def test_map_and_bus_rules_still_name_the_key(tmp_path):
+    from shared.bus import BusConfig
+    from shared.maps import load_map
+
+    f = tmp_path / "m.toml"
+    f.write_text("x_min_m = 0.0\nx_max_m = 4.0\ny_min_m = 0.0\ny_max_m = 3.0\n"
+                 '[[obstacles]]\nname = "box"\nx_min_m = 1.0\nx_max_m = 1.0\ny_min_m = 1.0\ny_max_m = 2.0\n')
+    with pytest.raises(ConfigError, match=r"m\.toml: obstacles\[0\]: obstacle 'box': x_max_m \(1\.0\) must exceed"):
+        load_map(f)
+    f.write_text(f.read_text().replace("x_max_m = 1.0", "x_max_m = 1.5"))
+    assert load_map(f).obstacles[0].x_max_m == 1.5
+    with pytest.raises(ConfigError, match=r"d\.toml: bus: endpoint 'localhost' must look like"):
+        from_dict(BusConfig, {"connect": ["localhost"]}, "d.toml: bus")
+
+
+def test_models_built_in_code_are_checked_where_they_are_used():
+    from services.executor.config import ExecutorConfig
+    from services.executor.core import Executor
+    from shared.models import HumanoidModel, KarelModel, Models
+
+    with pytest.raises(ConfigError, match=r"^model\.karel\.ticks_per_rev: must be > 0, got 0$"):
+        Executor(ExecutorConfig(), Models(karel=KarelModel(ticks_per_rev=0)))
+    with pytest.raises(ConfigError, match=r"^model\.humanoid\.walk_speed_mps: must be > 0"):
+        Executor(ExecutorConfig(), Models(humanoid=HumanoidModel(walk_speed_mps=-0.1)))
+    Executor(ExecutorConfig(), Models(karel=KarelModel(ticks_per_rev=1)))
+
+    from services.wheels.hardware import SerialWheels
+
+    with pytest.raises(ConfigError, match=r"^model\.karel\.wheel_separation_m: must be > 0"):
+        SerialWheels("/dev/nonexistent-tandem-port", KarelModel(wheel_separation_m=0.0))   # before the port opens
+
+
 def test_every_config_default_is_inside_its_declared_range():
     import importlib
     import pkgutil
@@ -85,6 +183,8 @@ def test_every_config_default_is_inside_its_declared_range():
         from_dict(cls, {}, f"services.{mod.name}:")           # raises when a default breaks its own range
         checked += 1
     assert checked >= 10
+    from_dict(_section_class("models"), {}, "model:")
+    from_dict(_section_class("truth"), {}, "world:")
 
 
 def test_int_accepted_as_float_but_bool_is_not():
