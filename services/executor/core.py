@@ -73,7 +73,7 @@ class Executor:
 
     def __init__(self, config: ExecutorConfig | None = None, models: Models | None = None):
         self.cfg = config or ExecutorConfig()
-        self.cfg.validate()
+        checked(self.cfg)
         self.models = models or Models()
         checked(self.models.humanoid, "model.humanoid")   # their declared ranges: a Models built in code
         checked(self.models.karel, "model.karel")

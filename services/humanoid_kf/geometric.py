@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.config import checked
+
 from .config import HumanoidKFConfig
 from .model import (  # noqa: F401  (re-exported: the inversion lives with the measurement model)
     MarkerMeasurement,
@@ -42,7 +44,7 @@ class GeometricHumanoid:
 
     def __init__(self, config: HumanoidKFConfig | None = None, camera=None, marker=None):
         self.config = config or HumanoidKFConfig()
-        self.config.validate()
+        checked(self.config)
         self.mm = MarkerMeasurement(camera, marker)
         self.mu: np.ndarray | None = None
         self.Sigma: np.ndarray | None = None

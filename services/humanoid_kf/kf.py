@@ -81,6 +81,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.config import checked
 from shared.geometry import relative as pose_between
 from shared.geometry import wrap_scalar
 from shared.history import Event, History
@@ -161,7 +162,7 @@ def karel_step_noise(dK, config: HumanoidKFConfig) -> np.ndarray:
 class HumanoidKF:
     def __init__(self, config: HumanoidKFConfig | None = None, camera=None, marker=None):
         self.config = config or HumanoidKFConfig()
-        self.config.validate()
+        checked(self.config)
         c = self.config
         self.mm = MarkerMeasurement(camera, marker)
         self.gate_d2 = chi2_ppf(c.gate_prob, 3)

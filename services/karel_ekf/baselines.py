@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from shared.config import checked
 from shared.geometry import wrap_scalar
 from shared.models import FloorGrid, KarelModel
 
@@ -42,7 +43,7 @@ class OdometryOnly:
 
     def __init__(self, config: KarelEKFConfig | None = None, grid=None, karel: KarelModel | None = None):
         self.config = config or KarelEKFConfig()
-        self.config.validate()
+        checked(self.config)
         c = self.config
         self.odo = ArcOdometry.from_model(karel or KarelModel(), c.alpha_right, c.alpha_left,
                                           c.wheel_std_floor_rad, c.wheel_var_per_rad)

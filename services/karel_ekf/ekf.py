@@ -78,6 +78,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.config import checked
 from shared.geometry import wrap_scalar
 from shared.history import Event, History
 from shared.kalman import joseph_update
@@ -139,7 +140,7 @@ class KarelEKF:
     def __init__(self, config: KarelEKFConfig | None = None, grid=None, karel: KarelModel | None = None,
                  camera: CameraModel | None = None):
         self.config = config or KarelEKFConfig()
-        self.config.validate()
+        checked(self.config)
         karel = karel or KarelModel()
         self.camera = camera or CameraModel()
         c = self.config
