@@ -49,7 +49,7 @@ STOP = IrCommand.STOP
 @dataclass(frozen=True)
 class ReplanRequest:
     """Why and from where to plan again; poses are estimates with both robots stopped."""
-    reason: str          # "drift" | "marker_lost" | "goal_missed" | "recovered" | "plan_timeout"
+    reason: str          # "drift" | "marker_lost" | "goal_missed" | "recovered" | "bridge_end" | "plan_timeout"
     detail: str
     humanoid: Pose       # (x m, y m, theta rad)
     karel: Pose
@@ -106,6 +106,7 @@ class Executor:
         self._drift = (0.0, 0.0)
         self._seg_progress = 0.0
         self._recovering = False
+        self._bridge = False          # the plan ends short of its goal (the planner's bridge): re-plan there
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
@@ -154,6 +155,10 @@ class Executor:
             self._set_final("failed", "plan_failed", f"planner status {status!r}")
             return
         self.state = "running"
+        goal = (plan.get("goal") or {}).get("humanoid")
+        if goal is not None and steps:
+            end = pose_from_plan(steps[-1]["humanoid"])
+            self._bridge = math.hypot(end[0] - float(goal[0]), end[1] - float(goal[1])) > self.cfg.goal_pos_m
         self._note_progress(plan.get("cost"))
         log.info("executor: plan loaded (%d steps, was %s, %d re-plans so far)", len(steps), was, self.replans)
         if self._start is not None:
@@ -344,6 +349,10 @@ class Executor:
         if self.index == len(self.segments) - 1 and self._recovering:
             self._phase = ""
             self._trigger(now, "recovered", "Karel moved to see the humanoid")
+            return
+        if self.index == len(self.segments) - 1 and self._bridge:
+            self._phase = ""
+            self._trigger(now, "bridge_end", "the team is back inside the strictest rules")
             return
         if self.index == len(self.segments) - 1:
             goal = seg.end_humanoid

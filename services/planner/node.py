@@ -17,9 +17,11 @@ import logging
 import math
 import time
 
+from services.planner.check import configuration_problems
 from services.planner.config import PlannerServiceConfig
 from services.planner.params import PlannerParams
 from services.planner.planner import InvalidRequest, Problem, plan
+from services.planner.result import PlanResult
 from services.planner.scenario import Pose, Scenario
 from shared import topics
 from shared.messages import PlanMsg, PlanRequest, Pose2D
@@ -77,6 +79,11 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
 
+    A plan of tiers 2-4 from a start that breaks tier 1's rules is a bridge:
+    it is cut after the first step that keeps tier 1's rules again (see
+    :func:`bridge`), so the team walks no further along a path planned at (or
+    past) the limits than it must; the executor re-plans at its end.
+
     A request goes to the first tier whose rules its start satisfies; a tier
     whose search ends without a path (none exists under its rules, or its
     share of ``max_seconds`` ran out) passes the request on to the next.
@@ -96,6 +103,23 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
                                    d_min_m=max(0.0, params.d_min_m - cfg.recovery_distance_m),
                                    d_max_m=params.d_max_m + cfg.recovery_distance_m)
     return [margins(1.0), margins(0.5), params, recovery]
+
+
+def bridge(result: PlanResult, strict: Problem) -> PlanResult:
+    """``result`` cut after its first step whose configuration keeps ``strict``'s rules, if its start
+    breaks them; unchanged otherwise (or when no step keeps them). The cost stays the whole path's
+    (the executor's progress test compares plans to the goal)."""
+    def ok(h: Pose, k: Pose) -> bool:
+        return not configuration_problems(strict.world, strict.params, h, k)
+
+    if ok(result.humanoid_start, result.karel_start):
+        return result
+    for j, step in enumerate(result.steps[:-1]):
+        if ok(step.humanoid, step.karel):
+            log.info("a bridge: the plan is cut after step %d of %d, back inside the strictest rules",
+                     j + 1, len(result.steps))
+            return dataclasses.replace(result, steps=result.steps[:j + 1])
+    return result
 
 
 def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
@@ -146,5 +170,7 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
         log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
     if result is None:
         return {"status": "invalid request", "reason": refused}
+    if result.ok and i > 0:
+        result = bridge(result, problems[0])
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
     return result.to_json()

@@ -221,3 +221,16 @@ def test_replans_count_against_the_limit_only_while_the_plan_makes_no_progress()
         feed(ex, t, t + 2.0, marker=False)
         t += 2.05
     assert ex.state == "failed" and ex.reason == "too_many_replans" and ex.replans == 6
+
+
+def test_a_plan_ending_short_of_its_goal_is_a_bridge_and_re_planned_at_its_end():
+    plan = walk_plan(5) | {"goal": {"humanoid": [3.0, 1.5, 0.0]}}      # the steps end at x = 2.10
+    ex = Executor(ExecutorConfig(), Models())
+    ex.load(plan)
+    log = feed(ex, 0.0, 0.5)
+    log += feed(ex, 0.55, 1.5, h=(2.0995, 1.5, 0.0))
+    req = [c.replan for _, c in log if c.replan is not None]
+    assert ex.state == "replanning" and len(req) == 1 and req[0].reason == "bridge_end"
+    ex.load(walk_plan(5) | {"goal": {"humanoid": [2.1, 1.5, 0.0]}})   # a plan to its goal: done there
+    feed(ex, 2.0, 2.5, h=(2.0995, 1.5, 0.0))
+    assert ex.state == "done" and ex.reason == "goal_reached"

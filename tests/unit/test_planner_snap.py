@@ -60,3 +60,27 @@ def test_a_heading_between_two_lattice_headings_may_round_the_other_way_to_keep_
                   start_slack_deg=20.0)
     assert result.humanoid_start.theta_deg == -60.0 and result.karel_start.theta_deg == -30.0
     assert configuration_problems(SC.world, SC.params, result.humanoid_start, result.karel_start) == []
+
+
+def test_a_plan_from_a_start_outside_the_strictest_rules_is_cut_where_it_keeps_them_again():
+    from services.planner.config import PlannerServiceConfig
+    from services.planner.node import bridge, tiers
+
+    cfg = PlannerServiceConfig()
+    strict, scenario_rules = (Problem(SC.world, p) for p in tiers(SC.params, cfg)[0:3:2])
+    # the humanoid 0.21 m ahead of the camera: inside the thesis's band, not inside the margins
+    kar = Pose(0.6, 1.0, 90.0)
+    hum = Pose(0.6, 1.0 + SC.params.camera_offset_m + 0.21, 90.0)
+    assert configuration_problems(SC.world, strict.params, hum, kar)
+    assert not configuration_problems(SC.world, scenario_rules.params, hum, kar)
+    goal = Pose(0.6, 2.5, 90.0)
+    full = plan(scenario_rules, hum, kar, goal, max_seconds=20.0)
+    assert full.ok and len(full.steps) > 3
+    cut = bridge(full, strict)
+    j = len(cut.steps)
+    assert 1 <= j < len(full.steps) and cut.steps == full.steps[:j] and cut.cost == full.cost
+    last = cut.steps[-1]
+    assert not configuration_problems(SC.world, strict.params, last.humanoid, last.karel)
+    assert all(configuration_problems(SC.world, strict.params, s.humanoid, s.karel) for s in cut.steps[:-1])
+    inside = plan(scenario_rules, full.steps[j - 1].humanoid, full.steps[j - 1].karel, goal, max_seconds=20.0)
+    assert bridge(inside, strict) is inside                                  # a start inside: no cut
