@@ -79,10 +79,10 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
 
-    A plan of tiers 2-4 from a start that breaks tier 1's rules is a bridge:
-    it is cut after the first step that keeps tier 1's rules again (see
-    :func:`bridge`), so the team walks no further along a path planned at (or
-    past) the limits than it must; the executor re-plans at its end.
+    A plan of tiers 3-4 (at or past the limits) from a start that breaks
+    tier 1's rules is a bridge: it is cut where the team keeps tier 1's rules
+    again (see :func:`bridge`), so it walks no further along such a path than
+    it must; the executor re-plans at its end.
 
     A request goes to the first tier whose rules its start satisfies; a tier
     whose search ends without a path (none exists under its rules, or its
@@ -105,17 +105,19 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     return [margins(1.0), margins(0.5), params, recovery]
 
 
-def bridge(result: PlanResult, strict: Problem) -> PlanResult:
-    """``result`` cut after its first step whose configuration keeps ``strict``'s rules, if its start
-    breaks them; unchanged otherwise (or when no step keeps them). The cost stays the whole path's
-    (the executor's progress test compares plans to the goal)."""
+def bridge(result: PlanResult, strict: Problem, min_steps: int = 2) -> PlanResult:
+    """``result`` cut after its first step (from the ``min_steps``-th on) whose configuration keeps
+    ``strict``'s rules, if its start breaks them; unchanged otherwise (or when no such step is
+    found before the last). The first step often only takes up the start's snap to the lattice (the
+    executor has nothing to do), so a bridge of one step would leave the estimates where they were.
+    The cost stays the whole path's (the executor's progress test compares plans to the goal)."""
     def ok(h: Pose, k: Pose) -> bool:
         return not configuration_problems(strict.world, strict.params, h, k)
 
     if ok(result.humanoid_start, result.karel_start):
         return result
     for j, step in enumerate(result.steps[:-1]):
-        if ok(step.humanoid, step.karel):
+        if j + 1 >= min_steps and ok(step.humanoid, step.karel):
             log.info("a bridge: the plan is cut after step %d of %d, back inside the strictest rules",
                      j + 1, len(result.steps))
             return dataclasses.replace(result, steps=result.steps[:j + 1])
@@ -170,7 +172,7 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
         log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
     if result is None:
         return {"status": "invalid request", "reason": refused}
-    if result.ok and i > 0:
+    if result.ok and i >= SCENARIO_TIER:
         result = bridge(result, problems[0])
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
     return result.to_json()

@@ -81,6 +81,7 @@ def test_a_plan_from_a_start_outside_the_strictest_rules_is_cut_where_it_keeps_t
     assert 1 <= j < len(full.steps) and cut.steps == full.steps[:j] and cut.cost == full.cost
     last = cut.steps[-1]
     assert not configuration_problems(SC.world, strict.params, last.humanoid, last.karel)
-    assert all(configuration_problems(SC.world, strict.params, s.humanoid, s.karel) for s in cut.steps[:-1])
+    assert j >= 2 and all(configuration_problems(SC.world, strict.params, s.humanoid, s.karel)
+                          for s in cut.steps[1:-1])
     inside = plan(scenario_rules, full.steps[j - 1].humanoid, full.steps[j - 1].karel, goal, max_seconds=20.0)
     assert bridge(inside, strict) is inside                                  # a start inside: no cut
