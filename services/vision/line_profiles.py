@@ -60,26 +60,32 @@ def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, wid
     half = np.nan_to_num(width, nan=1.0) / 2.0
     reach = float(np.clip(half.max() + 5.0, 5.0, 20.0))
     s = np.arange(-reach, reach + 1e-6, 0.5, dtype=np.float32)
-    prof = sample(gray, base[:, 0:1] + s[None, :] * normals[:, 0:1], base[:, 1:2] + s[None, :] * normals[:, 1:2])
-    inner = half[:, None] + 1.5
-    core = np.abs(s)[None, :] <= inner
-    left = (s[None, :] < -inner) & (s[None, :] >= -inner - 3.0)
-    right = (s[None, :] > inner) & (s[None, :] <= inner + 3.0)
+    m, rows = len(s), np.arange(n)
+    b32, n32 = base.astype(np.float32), normals.astype(np.float32)
+    prof = sample(gray, b32[:, 0:1] + s * n32[:, 0:1], b32[:, 1:2] + s * n32[:, 1:2])
+    # floor beside the line: the mean over s in [-inner - 3, -inner) and in (inner, inner + 3]
+    inner = half + 1.5
+    s64 = s.astype(float)
+    l0, l1 = np.searchsorted(s64, -inner - 3.0, "left"), np.searchsorted(s64, -inner, "left")
+    r0, r1 = np.searchsorted(s64, inner, "right"), np.searchsorted(s64, inner + 3.0, "right")
+    cum = np.zeros((n, m + 1))
+    np.cumsum(prof, axis=1, dtype=float, out=cum[:, 1:])
     with np.errstate(invalid="ignore", divide="ignore"):
-        b_left = np.sum(np.where(left, prof, 0.0), axis=1) / np.sum(left, axis=1)
-        b_right = np.sum(np.where(right, prof, 0.0), axis=1) / np.sum(right, axis=1)
-    core_prof = np.where(core, prof, np.inf)
+        b_left = (cum[rows, l1] - cum[rows, l0]) / (l1 - l0)
+        b_right = (cum[rows, r1] - cum[rows, r0]) / (r1 - r0)
+    # darkest sample of the core |s| <= inner, and the nearest samples above the level on either side
+    core_prof = np.where(np.abs(s) <= inner[:, None], prof, np.inf)
     k = np.argmin(core_prof, axis=1)
-    rows = np.arange(n)
     i_min = core_prof[rows, k]
     bg = np.minimum(b_left, b_right)
     depth = bg - i_min
     level = (bg + i_min) / 2.0
-    idx = np.arange(len(s))[None, :]
+    idx = np.arange(m)
     above = prof >= level[:, None]
-    j_l = np.max(np.where(above & (idx < k[:, None]), idx, -1), axis=1)
-    j_r = np.min(np.where(above & (idx > k[:, None]), idx, len(s)), axis=1)
-    ok = (j_l >= 0) & (j_r < len(s)) & (depth >= min_contrast)
+    left_of, right_of = above & (idx < k[:, None]), above & (idx > k[:, None])
+    j_l = m - 1 - np.argmax(left_of[:, ::-1], axis=1)
+    j_r = np.argmax(right_of, axis=1)
+    ok = left_of[rows, j_l] & right_of[rows, j_r] & (depth >= min_contrast)
     ok &= np.abs(b_left - b_right) <= np.maximum(12.0, 0.3 * depth)
     j_l, j_r = np.clip(j_l, 0, len(s) - 2), np.clip(j_r, 1, len(s) - 1)
     a0, a1 = prof[rows, j_l], prof[rows, j_l + 1]  # falling through the level

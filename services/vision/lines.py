@@ -44,13 +44,14 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
 
 from services.vision.line_profiles import line_covariance, predicted_width, profile_centres
-from services.vision.subpixel import as_gray, fit_line
-from shared.geometry import wrap_scalar
+from services.vision.subpixel import as_gray, fit_lines
+from shared.geometry import wrap, wrap_scalar
 from shared.models import CameraModel
 
 log = logging.getLogger(__name__)
@@ -92,6 +93,23 @@ def line_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     return normalize_line(float(n @ p), math.atan2(n[1], n[0]))
 
 
+def lines_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`line_from_floor_points` for (N, 2) arrays of point pairs: (ρ, α, valid) arrays.
+
+    ``valid`` is False where a point is not finite (above the horizon) or the
+    two coincide; ρ and α are meaningless there.
+    """
+    dx, dy = q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        length = np.hypot(dx, dy)
+        valid = np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1) & (length > 1e-6)
+        nx, ny = -dy / length, dx / length
+        rho = nx * p[:, 0] + ny * p[:, 1]
+        alpha = np.arctan2(ny, nx)
+    alpha = wrap(np.where(rho < 0, alpha + math.pi, alpha))
+    return np.abs(rho), alpha, valid
+
+
 def same_line(a: tuple[float, float], b: tuple[float, float], rho_tol: float, alpha_tol: float) -> bool:
     """Do two normalized (ρ, α) describe the same line? (handles the flip at ρ ≈ 0)."""
     da = abs(wrap_scalar(a[1] - b[1]))
@@ -119,6 +137,21 @@ def _floor_row(camera: CameraModel, dist_m: float) -> float:
     return float(uv[inside, 1].min()) if inside.any() else float(camera.height_px)
 
 
+@lru_cache(maxsize=16)
+def _region(camera: CameraModel, max_range_m: float, line_width_m: float) -> tuple[int, int]:
+    """(first image row searched, black-hat kernel px): they depend on the camera only, so are cached.
+
+    The region starts below the horizon and at the row of the floor point
+    ``max_range_m`` ahead; the black-hat kernel must span the thickest line,
+    found at the bottom row.
+    """
+    h = camera.height_px
+    v0 = int(math.ceil(max(camera.horizon_v_max_px + 2.0, _floor_row(camera, max_range_m))))
+    thick = predicted_width(camera, np.array([[camera.cu_px, h - 1.0]]), np.array([[0.0, 1.0]]), line_width_m)[0]
+    kernel_px = int(np.clip(2.0 * thick + 5.0, 9, 61)) | 1 if np.isfinite(thick) else 25
+    return v0, kernel_px
+
+
 def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: float) -> np.ndarray:
     """Hough segments (N, 4) in full-resolution pixels from the black-hat of rows v0:.
 
@@ -141,17 +174,20 @@ def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: 
     return segs
 
 
-def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float
-           ) -> list[tuple[tuple[float, float], np.ndarray]]:
-    """Group segments whose floor lines agree: [(rough (ρ, α), (M, 4) segments)], longest first."""
+def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float) -> list[np.ndarray]:
+    """Group segments whose floor lines agree: (M, 4) segments per group, most total length first.
+
+    Longest segments first, each joins the first group whose founding
+    segment's floor line it matches.
+    """
     floor = camera.pixels_to_floor(segs.reshape(-1, 2)).reshape(-1, 4)
+    rho, alpha, valid = lines_from_floor_points(floor[:, :2], floor[:, 2:])
     length = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
     groups: list[tuple[tuple[float, float], list[int]]] = []
-    for i in np.argsort(-length):
-        p, q = floor[i, :2], floor[i, 2:]
-        if not (np.all(np.isfinite(floor[i])) and np.linalg.norm(q - p) > 1e-6):
+    for i in np.argsort(-length).tolist():
+        if not valid[i]:
             continue
-        line = line_from_floor_points(p, q)
+        line = (float(rho[i]), float(alpha[i]))
         for ref, members in groups:
             if same_line(ref, line, rho_tol, alpha_tol):
                 members.append(i)
@@ -160,7 +196,7 @@ def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: flo
             groups.append((line, [i]))
     total = [float(length[m].sum()) for _, m in groups]
     order = np.argsort(total)[::-1]
-    return [(groups[i][0], segs[groups[i][1]]) for i in order]
+    return [segs[groups[i][1]] for i in order]
 
 
 @dataclass(frozen=True)
@@ -203,58 +239,110 @@ def _centres(st: _Setup, bases: list[np.ndarray], dirs: list[np.ndarray], max_of
         return []
     counts = [len(b) for b in bases]
     base = np.concatenate(bases)
-    normals = np.concatenate([np.tile([-d[1], d[0]], (n, 1)) for d, n in zip(dirs, counts, strict=True)])
+    d = np.repeat(np.asarray(dirs, float).reshape(-1, 2), counts, axis=0)
+    normals = np.column_stack([-d[:, 1], d[:, 0]])
     width = predicted_width(st.camera, base, normals, st.line_width_m)
     off = profile_centres(st.gray, base, normals, width, st.min_contrast, max_offset + 0.5 * np.nan_to_num(width))
     pts = base + off[:, None] * normals
     return np.split(pts, np.cumsum(counts)[:-1])
 
 
-def _to_floor_line(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray):
-    """(ρ, α) and the image end points of the fitted line over the extent of pts."""
-    along = (pts - c) @ d
-    a, b = c + along.min() * d, c + along.max() * d
-    floor = st.camera.pixels_to_floor(np.array([a, b]))
-    if not np.all(np.isfinite(floor)) or np.linalg.norm(floor[1] - floor[0]) < 1e-6:
-        return None
-    return line_from_floor_points(floor[0], floor[1]), a, b, float(np.linalg.norm(floor[1] - floor[0]))
+def _stack(point_sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(all points (N, 2), set label of each (N,), start index of each set) of non-empty point sets."""
+    counts = [len(p) for p in point_sets]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
+    return np.concatenate(point_sets).reshape(-1, 2), np.repeat(np.arange(len(counts)), counts), starts
+
+
+def _floor_lines(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, labels: np.ndarray,
+                 starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per set of points (labels sorted, set k from ``starts[k]``) on the image line c[k] + t·d[k]:
+    (ρ, α, image end points a and b over the extent of the points, floor length a–b, valid)."""
+    along = np.sum((pts - c[labels]) * d[labels], axis=1)
+    a = c + np.minimum.reduceat(along, starts)[:, None] * d
+    b = c + np.maximum.reduceat(along, starts)[:, None] * d
+    n = len(c)
+    floor = st.camera.pixels_to_floor(np.concatenate([a, b]))
+    rho, alpha, valid = lines_from_floor_points(floor[:n], floor[n:])
+    return rho, alpha, a, b, np.hypot(*(floor[n:] - floor[:n]).T), valid
 
 
 def _seeds(st: _Setup, groups: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(c, d, positions) of the image line through each group's segment end points."""
-    lines = []
-    for group in groups:
-        ends = group.reshape(-1, 2)
-        fit = fit_line(ends, reject_sigma=10.0, min_tol=50.0, min_points=2)
-        if fit is not None:
-            c, d, _, _ = fit
-            proj = (ends - c) @ d
-            lines.append((c, d, proj.min() - 10.0, proj.max() + 10.0))
+    if not groups:
+        return []
+    ends, labels, starts = _stack([g.reshape(-1, 2) for g in groups])
+    c, d, _, ok, _ = fit_lines(ends, labels, len(groups), reject_sigma=10.0, min_tol=50.0, min_points=2)
+    proj = np.sum((ends - c[labels]) * d[labels], axis=1)
+    t0, t1 = np.minimum.reduceat(proj, starts) - 10.0, np.maximum.reduceat(proj, starts) + 10.0
+    lines = [(c[k], d[k], float(t0[k]), float(t1[k])) for k in np.flatnonzero(ok)]
     return [(c, d, base) for (c, d, _, _), base in zip(lines, _positions(st, lines), strict=True) if len(base) >= 10]
 
 
-def _finish(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray) -> FloorLine | None:
-    """Final fit of one line's centre points, with the quality gates."""
-    pts = pts[np.isfinite(pts[:, 0])]
-    fit = fit_line(pts, reject_sigma=3.0, min_tol=0.3)
-    if fit is None:
-        return None
-    c, d, rms, mask = fit
-    pts = pts[mask]
-    if len(pts) < 10 or rms > st.max_rms_px:
-        return None
-    res = _to_floor_line(st, c, d, pts)
-    if res is None:
-        return None
-    (rho, alpha), a, b, floor_len = res
-    if floor_len < 0.2 or np.hypot(*(b - a)) < 30:
-        return None
-    cov = line_covariance(st.camera, a, b, (rho, alpha), max(rms, st.sigma_floor_px), len(pts),
-                          line_from_floor_points)
-    if cov is None or cov[0, 0] > st.max_sigma_rho_m ** 2 or cov[1, 1] > st.max_sigma_alpha_rad ** 2:
-        return None
-    return FloorLine(rho_m=rho, alpha_rad=alpha, segment_px=(float(a[0]), float(a[1]), float(b[0]), float(b[1])),
-                     n_points=int(len(pts)), rms_px=float(rms), cov=tuple(map(tuple, cov.tolist())))
+def _first_pass(st: _Setup, seeds: list[tuple[np.ndarray, np.ndarray, np.ndarray]], merge_rho: float,
+                merge_alpha: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Pass 1: profiles at every third position of all hypotheses at once, a first sub-pixel fit each.
+
+    Hypotheses with too few line-like samples are dropped; of those giving the
+    same floor line the best supported is kept. Returns (c, d, positions) of
+    the fitted image lines.
+    """
+    sparse = _centres(st, [s[2][::3] for s in seeds], [s[1] for s in seeds], 4.0)
+    good = [np.isfinite(pts[:, 0]) for pts in sparse]
+    keep = [k for k, g in enumerate(good) if g.sum() >= 4 and g.mean() >= 0.3]
+    if not keep:
+        return []
+    pts, labels, starts = _stack([sparse[k][good[k]] for k in keep])
+    c, d, _, ok, _ = fit_lines(pts, labels, len(keep), reject_sigma=3.0, min_tol=0.5)
+    rho, alpha, _, _, _, valid = _floor_lines(st, c, d, pts, labels, starts)
+    firsts: list[tuple[tuple[float, float], int, np.ndarray, np.ndarray, np.ndarray]] = []
+    for j, k in enumerate(keep):
+        if not (ok[j] and valid[j]):
+            continue
+        rough, support = (float(rho[j]), float(alpha[j])), int(good[k].sum())
+        dup = [i for i, f in enumerate(firsts) if same_line(f[0], rough, merge_rho, merge_alpha)]
+        if dup and firsts[dup[0]][1] >= support:
+            continue
+        entry = (rough, support, c[j], d[j], seeds[k][2])
+        if dup:
+            firsts[dup[0]] = entry
+        else:
+            firsts.append(entry)
+    return [(c, d, base) for _, _, c, d, base in firsts]
+
+
+def _finish(st: _Setup, fits: list[tuple[np.ndarray, np.ndarray]], centres: list[np.ndarray]
+            ) -> list[FloorLine | None]:
+    """Final fit of each line's centre points, with the quality gates (None where one fails)."""
+    out: list[FloorLine | None] = [None] * len(fits)
+    finite = [pts[np.isfinite(pts[:, 0])] for pts in centres]
+    idx = [k for k, pts in enumerate(finite) if len(pts)]
+    if not idx:
+        return out
+    pts, labels, starts = _stack([finite[k] for k in idx])
+    c, d, rms, ok, inlier = fit_lines(pts, labels, len(idx), reject_sigma=3.0, min_tol=0.3)
+    n_in = np.bincount(labels, inlier, len(idx)).astype(int)
+    ok &= (n_in >= 10) & (rms <= st.max_rms_px)
+    sel = np.flatnonzero(ok)
+    if not len(sel):
+        return out
+    # the floor line over the extent of the inliers, for the sets still in
+    relabel = np.full(len(idx), -1)
+    relabel[sel] = np.arange(len(sel))
+    use = inlier & ok[labels]
+    labels = relabel[labels[use]]
+    rho, alpha, a, b, floor_len, valid = _floor_lines(st, c[sel], d[sel], pts[use], labels,
+                                                      np.searchsorted(labels, np.arange(len(sel))))
+    for i in np.flatnonzero(valid & (floor_len >= 0.2) & (np.hypot(*(b - a).T) >= 30)):
+        j, line = sel[i], (float(rho[i]), float(alpha[i]))
+        cov = line_covariance(st.camera, a[i], b[i], line, max(float(rms[j]), st.sigma_floor_px), int(n_in[j]),
+                              line_from_floor_points)
+        if cov is None or cov[0, 0] > st.max_sigma_rho_m ** 2 or cov[1, 1] > st.max_sigma_alpha_rad ** 2:
+            continue
+        out[idx[j]] = FloorLine(rho_m=line[0], alpha_rad=line[1],
+                                segment_px=(float(a[i, 0]), float(a[i, 1]), float(b[i, 0]), float(b[i, 1])),
+                                n_points=int(n_in[j]), rms_px=float(rms[j]), cov=tuple(map(tuple, cov.tolist())))
+    return out
 
 
 def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: float = 0.02,
@@ -277,44 +365,22 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
     """
     gray = as_gray(image)
     h, _ = gray.shape
-    v0 = int(math.ceil(max(camera.horizon_v_max_px + 2.0, _floor_row(camera, max_range_m))))
+    v0, kernel_px = _region(camera, float(max_range_m), float(line_width_m))
     if v0 >= h - 10:
         return []
-    # the black-hat kernel must span the thickest line, found at the bottom row
-    thick = predicted_width(camera, np.array([[camera.cu_px, h - 1.0]]), np.array([[0.0, 1.0]]), line_width_m)[0]
-    kernel_px = int(np.clip(2.0 * thick + 5.0, 9, 61)) | 1 if np.isfinite(thick) else 25
     exclude = tuple(tuple(float(x) for x in box) for box in exclude)
     st = _Setup(gray, camera, v0, exclude, line_width_m, min_contrast, step_px, max_rms_px, max_range_m,
                 sigma_floor_px, max_sigma_rho_m, math.radians(max_sigma_alpha_deg))
     merge_alpha = math.radians(merge_alpha_deg)
 
     groups = _group(_segments(gray, v0, exclude, kernel_px, min_contrast), camera, merge_rho_m, merge_alpha)
-    seeds = _seeds(st, [g for _, g in groups])
-    # pass 1, every third position of all hypotheses at once: reject non-lines, first sub-pixel fit
-    firsts: list[tuple[tuple[float, float], int, np.ndarray, np.ndarray, np.ndarray]] = []
-    sparse = _centres(st, [s[2][::3] for s in seeds], [s[1] for s in seeds], 4.0)
-    for (_, _, base), pts in zip(seeds, sparse, strict=True):
-        good = np.isfinite(pts[:, 0])
-        if good.sum() < 4 or good.mean() < 0.3:
-            continue
-        fit = fit_line(pts[good], reject_sigma=3.0, min_tol=0.5)
-        res = None if fit is None else _to_floor_line(st, fit[0], fit[1], pts[good])
-        if res is None:
-            continue
-        rough = res[0]
-        dup = [i for i, f in enumerate(firsts) if same_line(f[0], rough, merge_rho_m, merge_alpha)]
-        if dup and firsts[dup[0]][1] >= good.sum():
-            continue
-        entry = (rough, int(good.sum()), fit[0], fit[1], base)
-        if dup:
-            firsts[dup[0]] = entry
-        else:
-            firsts.append(entry)
+    seeds = _seeds(st, groups)
+    firsts = _first_pass(st, seeds, merge_rho_m, merge_alpha)
     # pass 2, every position, profiles centred on the pass-1 lines
-    bases = [c + ((base - c) @ d)[:, None] * d for _, _, c, d, base in firsts]
+    bases = [c + ((base - c) @ d)[:, None] * d for c, d, base in firsts]
+    centres = _centres(st, bases, [d for _, d, _ in firsts], 1.5)
     lines: list[FloorLine] = []
-    for (_, _, c, d, _), pts in zip(firsts, _centres(st, bases, [f[3] for f in firsts], 1.5), strict=True):
-        line = _finish(st, c, d, pts)
+    for line in _finish(st, [(c, d) for c, d, _ in firsts], centres):
         if line is None:
             continue
         dup = [i for i, o in enumerate(lines) if same_line(o.rho_alpha, line.rho_alpha, merge_rho_m, merge_alpha)]

@@ -28,12 +28,11 @@ def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     h, w = gray.shape
     u = np.clip(np.asarray(u, np.float32), 0, w - 1.001)
     v = np.clip(np.asarray(v, np.float32), 0, h - 1.001)
-    u0, v0 = u.astype(np.intp), v.astype(np.intp)
+    u0, v0 = np.floor(u), np.floor(v)
     fu, fv = u - u0, v - v0
+    i = (v0 * w + u0).astype(np.intp)      # exact: w·h is far below float32's 2^24
     flat = gray.reshape(-1)
-    i = v0 * w + u0
-    a, b = flat[i].astype(np.float32), flat[i + 1].astype(np.float32)
-    c, d = flat[i + w].astype(np.float32), flat[i + w + 1].astype(np.float32)
+    a, b, c, d = (np.take(flat, i + k).astype(np.float32) for k in (0, 1, w, w + 1))
     return (a + (b - a) * fu) * (1 - fv) + (c + (d - c) * fu) * fv
 
 
@@ -54,6 +53,42 @@ def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | flo
     out = pos[np.arange(len(pos)), k]
     out[~np.isfinite(out)] = np.nan
     return out
+
+
+def fit_lines(points: np.ndarray, labels: np.ndarray, n_sets: int, reject_sigma: float = 3.0,
+              min_tol: float = 0.15, min_points: int = 3
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fit_line` for several point sets at once: set ``labels[i]`` (0 … n_sets−1) holds point i.
+
+    Returns per set the point on the line (n_sets, 2), the unit direction
+    (n_sets, 2), the rms residual (n_sets,) and whether the fit exists
+    (n_sets,) (at least ``min_points`` finite points, before and after the
+    rejection), and the inlier mask over all points (N,). Rows of sets
+    without a fit hold meaningless numbers.
+    """
+    pts = np.asarray(points, float).reshape(-1, 2)
+    labels = np.asarray(labels, np.intp)
+    x, y = pts[:, 0], pts[:, 1]
+    mask = np.isfinite(x) & np.isfinite(y)
+    ok = np.ones(n_sets, bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(2):  # fit, reject, refit; a second rejection only sets the returned mask
+            w = mask.astype(float)
+            n = np.bincount(labels, w, n_sets)
+            ok &= n >= max(2, min_points)
+            cx = np.bincount(labels, np.where(mask, x, 0.0), n_sets) / n
+            cy = np.bincount(labels, np.where(mask, y, 0.0), n_sets) / n
+            qx, qy = x - cx[labels], y - cy[labels]
+            qxm, qym = np.where(mask, qx, 0.0), np.where(mask, qy, 0.0)
+            sxx = np.bincount(labels, qxm * qxm, n_sets)
+            syy = np.bincount(labels, qym * qym, n_sets)
+            sxy = np.bincount(labels, qxm * qym, n_sets)
+            ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of each scatter
+            dx, dy = np.cos(ang), np.sin(ang)
+            res = np.abs(qy * dx[labels] - qx * dy[labels])
+            rms = np.sqrt(np.bincount(labels, np.where(mask, res, 0.0) ** 2, n_sets) / n)
+            mask = np.isfinite(res) & (res <= np.maximum(reject_sigma * rms, min_tol)[labels])
+    return np.column_stack([cx, cy]), np.column_stack([dx, dy]), rms, ok, mask
 
 
 def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.15, min_points: int = 3
