@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from services.vision.features import MarkerFeatures
-from services.vision.subpixel import as_gray, fit_line, intersect, rising_crossing, sample
+from services.vision.subpixel import as_gray, fit_lines, intersect, rising_crossing, sample
 from shared.models import CameraModel, HumanoidModel, MarkerModel
 
 log = logging.getLogger(__name__)
@@ -83,41 +83,42 @@ def _order_quad(q: np.ndarray) -> np.ndarray | None:
     return q[[top, right, bottom, left]]
 
 
+def _edges_of(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edge i of quad runs from vertex i to vertex i+1: (vectors (4, 2), lengths (4,), outward unit normals (4, 2))."""
+    ab = quad[[1, 2, 3, 0]] - quad
+    length = np.hypot(ab[:, 0], ab[:, 1])
+    normal = ab[:, ::-1] * (np.array([1.0, -1.0]) / np.maximum(length, 1e-9)[:, None])
+    inward = np.einsum("ij,ij->i", normal, quad - quad.mean(axis=0)) < 0
+    normal[inward] *= -1.0  # outward: dark inside to light outside
+    return ab, length, normal
+
+
 def _fit_edges(gray: np.ndarray, quad: np.ndarray, half_width: float, t0: float,
                level: float) -> list[tuple[np.ndarray, np.ndarray, float]] | None:
     """Fit the four edge lines of quad (top, right, bottom, left) to the ``level`` crossing.
 
-    Profiles of all four edges are sampled in one batch; returns
-    [(point, unit direction, rms px)] per edge, or None if an edge is not found.
+    Each edge gets one profile every 1.5 px (6 to 40) over its middle part
+    [t0, 1 − t0]; the profiles of all four edges are sampled and the lines
+    fitted in one batch. Returns [(point, unit direction, rms px)] per edge,
+    or None if an edge is not found.
     """
-    centre = quad.mean(axis=0)
     s = np.arange(-half_width, half_width + 1e-6, 0.5, dtype=np.float32)
-    bases, normals, counts = [], [], []
-    for i in range(4):
-        a, b = quad[i], quad[(i + 1) % 4]
-        length = float(np.hypot(*(b - a)))
-        n_samples = int(np.clip(length / 1.5, 6, 40))
-        base = a + np.linspace(t0, 1 - t0, n_samples)[:, None] * (b - a)
-        normal = np.array([(b - a)[1], -(b - a)[0]]) / length
-        if normal @ (a - centre) < 0:
-            normal = -normal  # outward: dark inside to light outside
-        bases.append(base)
-        normals.append(np.tile(normal, (n_samples, 1)))
-        counts.append(n_samples)
-    base, normal = np.concatenate(bases), np.concatenate(normals)
-    prof = sample(gray, base[:, 0:1] + s[None, :] * normal[:, 0:1], base[:, 1:2] + s[None, :] * normal[:, 1:2])
-    pts = base + rising_crossing(prof, s, level)[:, None] * normal
-    edges = []
-    for edge_pts, n_samples in zip(np.split(pts, np.cumsum(counts)[:-1]), counts, strict=True):
-        ok = np.isfinite(edge_pts[:, 0])
-        if ok.sum() < max(4, n_samples // 2):
-            return None
-        fit = fit_line(edge_pts[ok])
-        if fit is None:
-            return None
-        p, d, rms, _ = fit
-        edges.append((p, d, rms))
-    return edges
+    ab, length, normal = _edges_of(quad)
+    counts = np.clip(length / 1.5, 6, 40).astype(int)
+    edge = np.repeat(np.arange(4), counts)
+    starts = np.cumsum(counts) - counts
+    t = t0 + (1.0 - 2.0 * t0) * (np.arange(len(edge)) - starts[edge]) / (counts[edge] - 1)
+    base = quad[edge] + t[:, None] * ab[edge]
+    nrm = normal[edge]
+    prof = sample(gray, base[:, 0:1] + s[None, :] * nrm[:, 0:1], base[:, 1:2] + s[None, :] * nrm[:, 1:2])
+    pts = base + rising_crossing(prof, s, level)[:, None] * nrm
+    found = np.bincount(edge, np.isfinite(pts[:, 0]), 4)
+    if np.any(found < np.maximum(4, counts // 2)):
+        return None
+    p, d, rms, ok, _ = fit_lines(pts, edge, 4)
+    if not ok.all():
+        return None
+    return [(p[i], d[i], float(rms[i])) for i in range(4)]
 
 
 def _vertices(edges) -> np.ndarray | None:
@@ -139,19 +140,14 @@ def _levels(gray: np.ndarray, quad: np.ndarray) -> tuple[float, float, float, fl
     Spreads are 90th minus 10th percentile.
     """
     c = quad.mean(axis=0)
-    inner = np.concatenate([c + k * (quad - c) for k in INNER_SCALES])
+    inner = (c + np.asarray(INNER_SCALES)[:, None, None] * (quad - c)).reshape(-1, 2)
     size = float(np.hypot(*(quad[2] - quad[0])))
     gap = RING_GAP_PX + RING_GAP_FRACTION * size
-    t = np.linspace(0.1, 0.9, 10)[:, None]
-    ring = []
-    for i in range(4):
-        a, b = quad[i], quad[(i + 1) % 4]
-        normal = np.array([(b - a)[1], -(b - a)[0]]) / max(float(np.hypot(*(b - a))), 1e-9)
-        if normal @ (a - c) < 0:
-            normal = -normal
-        ring.append(a + t * (b - a) + gap * normal)
-    ring = np.concatenate(ring)
-    vals = sample(gray, np.concatenate([inner[:, 0], ring[:, 0]]), np.concatenate([inner[:, 1], ring[:, 1]]))
+    ab, _, normal = _edges_of(quad)
+    t = np.linspace(0.1, 0.9, 10)[None, :, None]
+    ring = (quad[:, None, :] + t * ab[:, None, :] + gap * normal[:, None, :]).reshape(-1, 2)
+    pts = np.concatenate([inner, ring])
+    vals = sample(gray, pts[:, 0], pts[:, 1])
     out = []
     for v in (np.sort(vals[:len(inner)]), np.sort(vals[len(inner):])):
         n = len(v)

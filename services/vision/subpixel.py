@@ -43,15 +43,14 @@ def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | flo
     Of all rising crossings of a row the one nearest s = 0 is returned
     (linear interpolation); NaN for rows without one.
     """
-    lev = np.broadcast_to(np.asarray(level, np.float32).reshape(-1, 1), (profiles.shape[0], 1))
+    lev = np.asarray(level, np.float32).reshape(-1, 1)  # one level, or one per row
     a, b = profiles[:, :-1], profiles[:, 1:]
-    rising = (a < lev) & (b >= lev)
-    frac = (lev - a) / np.where(b - a == 0, 1, b - a)
-    pos = s[:-1] + frac * (s[1:] - s[:-1])
-    pos = np.where(rising, pos, np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):  # b == a: not a rising crossing, masked below
+        pos = s[:-1] + (lev - a) / (b - a) * (s[1:] - s[:-1])
+    pos = np.where((a < lev) & (b >= lev), pos, np.inf)
     k = np.argmin(np.abs(pos), axis=1)
     out = pos[np.arange(len(pos)), k]
-    out[~np.isfinite(out)] = np.nan
+    out[np.isinf(out)] = np.nan
     return out
 
 
@@ -124,8 +123,9 @@ def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.1
 
 def intersect(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray) -> np.ndarray | None:
     """Intersection of the lines p1 + t·d1 and p2 + s·d2 (None if nearly parallel)."""
-    a = np.array([[d1[0], -d2[0]], [d1[1], -d2[1]]])
-    if abs(np.linalg.det(a)) < 1e-9:
+    det = d2[0] * d1[1] - d1[0] * d2[1]
+    if abs(det) < 1e-9:
         return None
-    t, _ = np.linalg.solve(a, p2 - p1)
+    rx, ry = p2[0] - p1[0], p2[1] - p1[1]
+    t = (d2[0] * ry - d2[1] * rx) / det  # Cramer's rule for p1 + t·d1 = p2 + s·d2
     return p1 + t * d1
