@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from services.vision.subpixel import sample
-from shared.geometry import wrap_scalar
+from shared.geometry import wrap
 from shared.models import CameraModel
 
 
@@ -102,27 +102,33 @@ def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, wid
     return np.where(ok, centre, np.nan)
 
 
-def line_covariance(camera: CameraModel, a: np.ndarray, b: np.ndarray, line: tuple[float, float],
-                    sigma_px: float, n: int, line_from_points) -> np.ndarray | None:
-    """2×2 covariance of (ρ [m], α [rad]) for an image line fitted to n points spread over a..b.
+def line_covariances(camera: CameraModel, a: np.ndarray, b: np.ndarray, rho: np.ndarray, alpha: np.ndarray,
+                     sigma_px: np.ndarray, n: np.ndarray, lines_from_points) -> tuple[np.ndarray, np.ndarray]:
+    """2×2 covariances of (ρ [m], α [rad]) for k image lines, each fitted to n points spread over a..b.
 
-    The fitted line's offset and angle have standard deviations σ/√n and
-    σ·√(12/n)/L (points uniform over length L, residual σ); they are
-    propagated to the floor by finite differences of the back-projection.
-    ``line_from_points(p, q)`` gives (ρ, α) of two floor points.
+    a, b: (k, 2) end points; rho, alpha: the lines' (ρ, α); sigma_px, n: the
+    residual and point count of each fit. The fitted line's offset and angle
+    have standard deviations σ/√n and σ·√(12/n)/L (points uniform over length
+    L, residual σ); they are propagated to the floor by finite differences
+    of the back-projection (shift by 0.5 px, rotate by 0.5 px at the ends).
+    ``lines_from_points(p, q)`` gives (ρ, α, valid) arrays of floor point
+    pairs. Returns the (k, 2, 2) covariances and whether each exists (the
+    perturbed end points stay on the floor).
     """
-    length = float(np.hypot(*(b - a)))
-    d = (b - a) / length
-    normal = np.array([-d[1], d[0]])
-    sig = np.array([sigma_px / math.sqrt(n), sigma_px * math.sqrt(12.0 / n) / length])
-    jac = np.empty((2, 2))
-    for k, (da, db, h) in enumerate(((normal, normal, 0.5),                       # shift 0.5 px
-                                     (-0.5 * length * normal, 0.5 * length * normal, 0.5 / length))):  # rotate
-        fl = camera.pixels_to_floor(np.array([a + h * da, b + h * db]))
-        if not np.all(np.isfinite(fl)):
-            return None
-        r2, a2 = line_from_points(fl[0], fl[1])
-        if abs(wrap_scalar(a2 - line[1])) > math.pi / 2:  # flipped through ρ = 0
-            r2, a2 = -r2, a2 + math.pi
-        jac[:, k] = [(r2 - line[0]) / h, wrap_scalar(a2 - line[1]) / h]
-    return jac @ np.diag(sig ** 2) @ jac.T
+    k = len(a)
+    ab = b - a
+    length = np.hypot(ab[:, 0], ab[:, 1])
+    normal = np.column_stack([-ab[:, 1], ab[:, 0]]) / length[:, None]
+    sig2 = np.column_stack([sigma_px ** 2 / n, sigma_px ** 2 * (12.0 / n) / length ** 2])
+    steps = np.column_stack([np.full(k, 0.5), 0.5 / length])
+    fl = camera.pixels_to_floor(np.concatenate([a + 0.5 * normal, b + 0.5 * normal,      # shift 0.5 px
+                                                a - 0.25 * normal, b + 0.25 * normal]))  # rotate 0.5/L rad
+    ok = np.all(np.isfinite(fl.reshape(4, k, 2)), axis=(0, 2))
+    jac = np.empty((k, 2, 2))
+    for j in range(2):
+        r2, a2, _ = lines_from_points(fl[2 * j * k:(2 * j + 1) * k], fl[(2 * j + 1) * k:(2 * j + 2) * k])
+        flip = np.abs(wrap(a2 - alpha)) > math.pi / 2  # flipped through ρ = 0
+        r2, a2 = np.where(flip, -r2, r2), np.where(flip, a2 + math.pi, a2)
+        jac[:, 0, j] = (r2 - rho) / steps[:, j]
+        jac[:, 1, j] = wrap(a2 - alpha) / steps[:, j]
+    return np.einsum("kij,kj,klj->kil", jac, sig2, jac), ok

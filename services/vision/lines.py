@@ -49,7 +49,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from services.vision.line_profiles import line_covariance, predicted_width, profile_centres
+from services.vision.line_profiles import line_covariances, predicted_width, profile_centres
 from services.vision.subpixel import as_gray, fit_lines
 from shared.geometry import wrap, wrap_scalar
 from shared.models import CameraModel
@@ -333,15 +333,15 @@ def _finish(st: _Setup, fits: list[tuple[np.ndarray, np.ndarray]], centres: list
     labels = relabel[labels[use]]
     rho, alpha, a, b, floor_len, valid = _floor_lines(st, c[sel], d[sel], pts[use], labels,
                                                       np.searchsorted(labels, np.arange(len(sel))))
-    for i in np.flatnonzero(valid & (floor_len >= 0.2) & (np.hypot(*(b - a).T) >= 30)):
-        j, line = sel[i], (float(rho[i]), float(alpha[i]))
-        cov = line_covariance(st.camera, a[i], b[i], line, max(float(rms[j]), st.sigma_floor_px), int(n_in[j]),
-                              line_from_floor_points)
-        if cov is None or cov[0, 0] > st.max_sigma_rho_m ** 2 or cov[1, 1] > st.max_sigma_alpha_rad ** 2:
-            continue
-        out[idx[j]] = FloorLine(rho_m=line[0], alpha_rad=line[1],
-                                segment_px=(float(a[i, 0]), float(a[i, 1]), float(b[i, 0]), float(b[i, 1])),
-                                n_points=int(n_in[j]), rms_px=float(rms[j]), cov=tuple(map(tuple, cov.tolist())))
+    keep = np.flatnonzero(valid & (floor_len >= 0.2) & (np.hypot(*(b - a).T) >= 30))
+    j = sel[keep]
+    cov, ok = line_covariances(st.camera, a[keep], b[keep], rho[keep], alpha[keep],
+                               np.maximum(rms[j], st.sigma_floor_px), n_in[j], lines_from_floor_points)
+    ok &= (cov[:, 0, 0] <= st.max_sigma_rho_m ** 2) & (cov[:, 1, 1] <= st.max_sigma_alpha_rad ** 2)
+    for i, jj, cov_i in zip(keep[ok].tolist(), j[ok].tolist(), cov[ok], strict=True):
+        out[idx[jj]] = FloorLine(rho_m=float(rho[i]), alpha_rad=float(alpha[i]),
+                                 segment_px=(float(a[i, 0]), float(a[i, 1]), float(b[i, 0]), float(b[i, 1])),
+                                 n_points=int(n_in[jj]), rms_px=float(rms[jj]), cov=tuple(map(tuple, cov_i.tolist())))
     return out
 
 
