@@ -174,6 +174,13 @@ def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: 
     return segs
 
 
+def _same_line_matrix(rho: np.ndarray, alpha: np.ndarray, rho_tol: float, alpha_tol: float) -> np.ndarray:
+    """(N, N) booleans: :func:`same_line` of lines i and j, for N normalized (ρ, α)."""
+    da = np.abs(wrap(alpha[:, None] - alpha[None, :]))
+    return (((da <= alpha_tol) & (np.abs(rho[:, None] - rho[None, :]) <= rho_tol))
+            | ((np.abs(da - math.pi) <= alpha_tol) & (np.abs(rho[:, None] + rho[None, :]) <= rho_tol)))
+
+
 def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float) -> list[np.ndarray]:
     """Group segments whose floor lines agree: (M, 4) segments per group, most total length first.
 
@@ -183,17 +190,17 @@ def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: flo
     floor = camera.pixels_to_floor(segs.reshape(-1, 2)).reshape(-1, 4)
     rho, alpha, valid = lines_from_floor_points(floor[:, :2], floor[:, 2:])
     length = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
-    groups: list[tuple[tuple[float, float], list[int]]] = []
+    same = _same_line_matrix(rho, alpha, rho_tol, alpha_tol).tolist()
+    groups: list[tuple[int, list[int]]] = []   # (founding segment, members)
     for i in np.argsort(-length).tolist():
         if not valid[i]:
             continue
-        line = (float(rho[i]), float(alpha[i]))
         for ref, members in groups:
-            if same_line(ref, line, rho_tol, alpha_tol):
+            if same[ref][i]:
                 members.append(i)
                 break
         else:
-            groups.append((line, [i]))
+            groups.append((i, [i]))
     total = [float(length[m].sum()) for _, m in groups]
     order = np.argsort(total)[::-1]
     return [segs[groups[i][1]] for i in order]
@@ -216,132 +223,130 @@ class _Setup:
     max_sigma_alpha_rad: float
 
 
-def _positions(st: _Setup, lines: list[tuple[np.ndarray, np.ndarray, float, float]]) -> list[np.ndarray]:
-    """For each image line (c, d, t_min, t_max): points c + t·d every ``step_px`` in the usable floor."""
+# Several image lines at once are handled as one array of points and the line
+# index of each point (``lab``, ascending): the per-line work is batched.
+
+def _starts(lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(index of each line's first point, point count of each line) for ascending labels 0 … n−1."""
+    return np.searchsorted(lab, np.arange(n)), np.bincount(lab, minlength=n)
+
+
+def _positions(st: _Setup, c: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Points c + t·d, t from t0 to t1 every ``step_px``, of each image line, in the usable floor: (points, lab)."""
     h, w = st.gray.shape
-    bases = [c + np.arange(t0, t1, st.step_px)[:, None] * d for c, d, t0, t1 in lines]
-    if not bases:
-        return []
-    base = np.concatenate(bases)
+    counts = np.maximum(np.ceil((t1 - t0) / st.step_px), 0).astype(int)   # as np.arange(t0, t1, step_px)
+    lab = np.repeat(np.arange(len(c)), counts)
+    t = t0[lab] + (np.arange(len(lab)) - (np.cumsum(counts) - counts)[lab]) * st.step_px
+    base = c[lab] + t[:, None] * d[lab]
     keep = (base[:, 0] >= 3) & (base[:, 0] <= w - 4) & (base[:, 1] >= st.v0) & (base[:, 1] <= h - 4)
     for u_a, v_a, u_b, v_b in st.exclude:
         keep &= ~((base[:, 0] >= u_a) & (base[:, 0] <= u_b) & (base[:, 1] >= v_a) & (base[:, 1] <= v_b))
     floor = st.camera.pixels_to_floor(base)
     with np.errstate(invalid="ignore"):
         keep &= np.hypot(floor[:, 0] - st.camera.offset_m, floor[:, 1]) <= st.max_range_m
-    parts = np.split(np.arange(len(base)), np.cumsum([len(b) for b in bases])[:-1])
-    return [base[i[keep[i]]] for i in parts]
+    return base[keep], lab[keep]
 
 
-def _centres(st: _Setup, bases: list[np.ndarray], dirs: list[np.ndarray], max_offset: float) -> list[np.ndarray]:
-    """Line-centre points for several lines in one batch: one (N_i, 2) array each, NaN rows where none."""
-    if not bases:
-        return []
-    counts = [len(b) for b in bases]
-    base = np.concatenate(bases)
-    d = np.repeat(np.asarray(dirs, float).reshape(-1, 2), counts, axis=0)
-    normals = np.column_stack([-d[:, 1], d[:, 0]])
+def _centres(st: _Setup, base: np.ndarray, dirs: np.ndarray, max_offset: float) -> np.ndarray:
+    """Line-centre points (N, 2) near the points ``base`` of image lines with directions ``dirs``; NaN where none."""
+    normals = np.column_stack([-dirs[:, 1], dirs[:, 0]])
     width = predicted_width(st.camera, base, normals, st.line_width_m)
     off = profile_centres(st.gray, base, normals, width, st.min_contrast, max_offset + 0.5 * np.nan_to_num(width))
-    pts = base + off[:, None] * normals
-    return np.split(pts, np.cumsum(counts)[:-1])
+    return base + off[:, None] * normals
 
 
-def _stack(point_sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(all points (N, 2), set label of each (N,), start index of each set) of non-empty point sets."""
-    counts = [len(p) for p in point_sets]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-    return np.concatenate(point_sets).reshape(-1, 2), np.repeat(np.arange(len(counts)), counts), starts
+def _floor_lines(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, lab: np.ndarray):
+    """Per line k: the image line c[k] + t·d[k] over the extent of its points (finite, lab ascending).
 
-
-def _floor_lines(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, labels: np.ndarray,
-                 starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per set of points (labels sorted, set k from ``starts[k]``) on the image line c[k] + t·d[k]:
-    (ρ, α, image end points a and b over the extent of the points, floor length a–b, valid)."""
-    along = np.sum((pts - c[labels]) * d[labels], axis=1)
-    a = c + np.minimum.reduceat(along, starts)[:, None] * d
-    b = c + np.maximum.reduceat(along, starts)[:, None] * d
+    Returns (ρ, α, image end points a and b, floor length a–b, valid); a line
+    without points, or one reaching above the horizon, is not valid.
+    """
     n = len(c)
+    along = np.sum((pts - c[lab]) * d[lab], axis=1)
+    starts, counts = _starts(lab, n)
+    t_min, t_max = np.zeros(n), np.zeros(n)
+    some = counts > 0
+    if some.any():
+        t_min[some] = np.minimum.reduceat(along, starts[some])
+        t_max[some] = np.maximum.reduceat(along, starts[some])
+    a, b = c + t_min[:, None] * d, c + t_max[:, None] * d
     floor = st.camera.pixels_to_floor(np.concatenate([a, b]))
     rho, alpha, valid = lines_from_floor_points(floor[:n], floor[n:])
-    return rho, alpha, a, b, np.hypot(*(floor[n:] - floor[:n]).T), valid
+    return rho, alpha, a, b, np.hypot(*(floor[n:] - floor[:n]).T), valid & some
 
 
-def _seeds(st: _Setup, groups: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(c, d, positions) of the image line through each group's segment end points."""
-    if not groups:
-        return []
-    ends, labels, starts = _stack([g.reshape(-1, 2) for g in groups])
-    c, d, _, ok, _ = fit_lines(ends, labels, len(groups), reject_sigma=10.0, min_tol=50.0, min_points=2)
-    proj = np.sum((ends - c[labels]) * d[labels], axis=1)
+def _seeds(st: _Setup, groups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The image line through each group's segment end points and its positions: (c, d, points, lab).
+
+    Lines with fewer than 10 positions in the usable floor are left out.
+    """
+    ends = np.concatenate(groups).reshape(-1, 2)
+    lab = np.repeat(np.arange(len(groups)), [2 * len(g) for g in groups])
+    c, d, _, ok, _ = fit_lines(ends, lab, len(groups), reject_sigma=10.0, min_tol=50.0, min_points=2)
+    proj = np.sum((ends - c[lab]) * d[lab], axis=1)
+    starts, _ = _starts(lab, len(groups))
     t0, t1 = np.minimum.reduceat(proj, starts) - 10.0, np.maximum.reduceat(proj, starts) + 10.0
-    lines = [(c[k], d[k], float(t0[k]), float(t1[k])) for k in np.flatnonzero(ok)]
-    return [(c, d, base) for (c, d, _, _), base in zip(lines, _positions(st, lines), strict=True) if len(base) >= 10]
+    ok = np.flatnonzero(ok)
+    base, lab = _positions(st, c[ok], d[ok], t0[ok], t1[ok])
+    counts = np.bincount(lab, minlength=len(ok))
+    big = counts >= 10
+    relabel = np.cumsum(big) - 1
+    keep = big[lab]
+    return c[ok][big], d[ok][big], base[keep], relabel[lab[keep]]
 
 
-def _first_pass(st: _Setup, seeds: list[tuple[np.ndarray, np.ndarray, np.ndarray]], merge_rho: float,
-                merge_alpha: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _first_pass(st: _Setup, c: np.ndarray, d: np.ndarray, base: np.ndarray, lab: np.ndarray,
+                merge_rho: float, merge_alpha: float) -> list[tuple[np.ndarray, np.ndarray, int]]:
     """Pass 1: profiles at every third position of all hypotheses at once, a first sub-pixel fit each.
 
     Hypotheses with too few line-like samples are dropped; of those giving the
-    same floor line the best supported is kept. Returns (c, d, positions) of
-    the fitted image lines.
+    same floor line the best supported is kept. Returns (c, d, hypothesis
+    index) of the fitted image lines.
     """
-    sparse = _centres(st, [s[2][::3] for s in seeds], [s[1] for s in seeds], 4.0)
-    good = [np.isfinite(pts[:, 0]) for pts in sparse]
-    keep = [k for k, g in enumerate(good) if g.sum() >= 4 and g.mean() >= 0.3]
-    if not keep:
-        return []
-    pts, labels, starts = _stack([sparse[k][good[k]] for k in keep])
-    c, d, _, ok, _ = fit_lines(pts, labels, len(keep), reject_sigma=3.0, min_tol=0.5)
-    rho, alpha, _, _, _, valid = _floor_lines(st, c, d, pts, labels, starts)
-    firsts: list[tuple[tuple[float, float], int, np.ndarray, np.ndarray, np.ndarray]] = []
-    for j, k in enumerate(keep):
-        if not (ok[j] and valid[j]):
-            continue
-        rough, support = (float(rho[j]), float(alpha[j])), int(good[k].sum())
+    n = len(c)
+    starts, _ = _starts(lab, n)
+    probe = (np.arange(len(lab)) - starts[lab]) % 3 == 0
+    pts, plab = _centres(st, base[probe], d[lab[probe]], 4.0), lab[probe]
+    good = np.isfinite(pts[:, 0])
+    n_probe = np.bincount(plab, minlength=n)
+    n_good = np.bincount(plab, good, n).astype(int)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        enough = (n_good >= 4) & (n_good / n_probe >= 0.3)
+    pts, plab = pts[good], plab[good]
+    c1, d1, _, ok, _ = fit_lines(pts, plab, n, reject_sigma=3.0, min_tol=0.5)
+    rho, alpha, _, _, _, valid = _floor_lines(st, c1, d1, pts, plab)
+    firsts: list[tuple[tuple[float, float], int, int]] = []    # (rough (ρ, α), support, hypothesis)
+    for k in np.flatnonzero(enough & ok & valid).tolist():
+        rough, support = (float(rho[k]), float(alpha[k])), int(n_good[k])
         dup = [i for i, f in enumerate(firsts) if same_line(f[0], rough, merge_rho, merge_alpha)]
         if dup and firsts[dup[0]][1] >= support:
             continue
-        entry = (rough, support, c[j], d[j], seeds[k][2])
         if dup:
-            firsts[dup[0]] = entry
+            firsts[dup[0]] = (rough, support, k)
         else:
-            firsts.append(entry)
-    return [(c, d, base) for _, _, c, d, base in firsts]
+            firsts.append((rough, support, k))
+    return [(c1[k], d1[k], k) for _, _, k in firsts]
 
 
-def _finish(st: _Setup, fits: list[tuple[np.ndarray, np.ndarray]], centres: list[np.ndarray]
-            ) -> list[FloorLine | None]:
-    """Final fit of each line's centre points, with the quality gates (None where one fails)."""
-    out: list[FloorLine | None] = [None] * len(fits)
-    finite = [pts[np.isfinite(pts[:, 0])] for pts in centres]
-    idx = [k for k, pts in enumerate(finite) if len(pts)]
-    if not idx:
-        return out
-    pts, labels, starts = _stack([finite[k] for k in idx])
-    c, d, rms, ok, inlier = fit_lines(pts, labels, len(idx), reject_sigma=3.0, min_tol=0.3)
-    n_in = np.bincount(labels, inlier, len(idx)).astype(int)
+def _finish(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, lab: np.ndarray) -> list[FloorLine | None]:
+    """Final fit of each line's centre points (NaN rows where none), with the quality gates (None where one fails)."""
+    n = len(c)
+    out: list[FloorLine | None] = [None] * n
+    c, d, rms, ok, inlier = fit_lines(pts, lab, n, reject_sigma=3.0, min_tol=0.3)
+    n_in = np.bincount(lab, inlier, n).astype(int)
     ok &= (n_in >= 10) & (rms <= st.max_rms_px)
-    sel = np.flatnonzero(ok)
-    if not len(sel):
-        return out
-    # the floor line over the extent of the inliers, for the sets still in
-    relabel = np.full(len(idx), -1)
-    relabel[sel] = np.arange(len(sel))
-    use = inlier & ok[labels]
-    labels = relabel[labels[use]]
-    rho, alpha, a, b, floor_len, valid = _floor_lines(st, c[sel], d[sel], pts[use], labels,
-                                                      np.searchsorted(labels, np.arange(len(sel))))
-    keep = np.flatnonzero(valid & (floor_len >= 0.2) & (np.hypot(*(b - a).T) >= 30))
-    j = sel[keep]
+    # the floor line over the extent of the inliers
+    use = inlier & ok[lab]
+    rho, alpha, a, b, floor_len, valid = _floor_lines(st, c, d, pts[use], lab[use])
+    keep = np.flatnonzero(ok & valid & (floor_len >= 0.2) & (np.hypot(*(b - a).T) >= 30))
     cov, ok = line_covariances(st.camera, a[keep], b[keep], rho[keep], alpha[keep],
-                               np.maximum(rms[j], st.sigma_floor_px), n_in[j], lines_from_floor_points)
+                               np.maximum(rms[keep], st.sigma_floor_px), n_in[keep], lines_from_floor_points)
     ok &= (cov[:, 0, 0] <= st.max_sigma_rho_m ** 2) & (cov[:, 1, 1] <= st.max_sigma_alpha_rad ** 2)
-    for i, jj, cov_i in zip(keep[ok].tolist(), j[ok].tolist(), cov[ok], strict=True):
-        out[idx[jj]] = FloorLine(rho_m=float(rho[i]), alpha_rad=float(alpha[i]),
-                                 segment_px=(float(a[i, 0]), float(a[i, 1]), float(b[i, 0]), float(b[i, 1])),
-                                 n_points=int(n_in[jj]), rms_px=float(rms[jj]), cov=tuple(map(tuple, cov_i.tolist())))
+    for k, cov_k in zip(keep[ok].tolist(), cov[ok], strict=True):
+        out[k] = FloorLine(rho_m=float(rho[k]), alpha_rad=float(alpha[k]),
+                           segment_px=(float(a[k, 0]), float(a[k, 1]), float(b[k, 0]), float(b[k, 1])),
+                           n_points=int(n_in[k]), rms_px=float(rms[k]), cov=tuple(map(tuple, cov_k.tolist())))
     return out
 
 
@@ -374,13 +379,22 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
     merge_alpha = math.radians(merge_alpha_deg)
 
     groups = _group(_segments(gray, v0, exclude, kernel_px, min_contrast), camera, merge_rho_m, merge_alpha)
-    seeds = _seeds(st, groups)
-    firsts = _first_pass(st, seeds, merge_rho_m, merge_alpha)
-    # pass 2, every position, profiles centred on the pass-1 lines
-    bases = [c + ((base - c) @ d)[:, None] * d for c, d, base in firsts]
-    centres = _centres(st, bases, [d for _, d, _ in firsts], 1.5)
+    if not groups:
+        return []
+    c, d, base, lab = _seeds(st, groups)
+    firsts = _first_pass(st, c, d, base, lab, merge_rho_m, merge_alpha)
+    if not firsts:
+        return []
+    # pass 2, every position of the kept hypotheses, profiles centred on the pass-1 lines
+    c1, d1 = np.array([f[0] for f in firsts]), np.array([f[1] for f in firsts])
+    rank = np.full(len(c), -1)
+    rank[[f[2] for f in firsts]] = np.arange(len(firsts))
+    rows = np.flatnonzero(rank[lab] >= 0)
+    rows = rows[np.argsort(rank[lab[rows]], kind="stable")]
+    lab2 = rank[lab[rows]]
+    base2 = c1[lab2] + np.sum((base[rows] - c1[lab2]) * d1[lab2], axis=1)[:, None] * d1[lab2]
     lines: list[FloorLine] = []
-    for line in _finish(st, [(c, d) for c, d, _ in firsts], centres):
+    for line in _finish(st, c1, d1, _centres(st, base2, d1[lab2], 1.5), lab2):
         if line is None:
             continue
         dup = [i for i, o in enumerate(lines) if same_line(o.rho_alpha, line.rho_alpha, merge_rho_m, merge_alpha)]
@@ -388,5 +402,5 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
             lines.append(line)
         elif line.n_points > lines[dup[0]].n_points:
             lines[dup[0]] = line
-    log.debug("%d Hough hypotheses, %d after pass 1, %d lines", len(seeds), len(firsts), len(lines))
+    log.debug("%d Hough hypotheses, %d after pass 1, %d lines", len(c), len(firsts), len(lines))
     return sorted(lines, key=lambda ln: -ln.n_points)
