@@ -12,7 +12,10 @@ time of each stage; targets: marker ≤ 5 ms, lines ≤ 10 ms (median).
 (deploy/profiles/realistic.toml: distortion, exposure and rolling shutter
 over ``exposure_samples`` renders while Karel drives at 0.2 m/s and turns at
 0.5 rad/s, shadows, texture, worn tape, vignetting, gain, noise);
-target ≤ 30 ms.
+target ≤ 30 ms. "process_frame (realistic)" is the deployed vision's whole
+per-frame path (:func:`services.vision.pipeline.process_frame`: undistortion,
+marker, lines with the humanoid masked) on that realistic frame, with the
+camera model of deploy/sim.toml (the profile's nominal lens coefficients).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -90,9 +94,12 @@ def main() -> int:
     cfg = CameraConfig()
     exposure = Exposure(models, real.camera, real.truth.camera, args.seed, OBSTACLES, cfg.exposure_samples,
                         cfg.exposure_supersample)
+    calibrated = replace(models, camera=replace(cam, k1=real.truth.camera.k1, k2=real.truth.camera.k2,
+                                                p1=real.truth.camera.p1, p2=real.truth.camera.p2,
+                                                k3=real.truth.camera.k3))
     rng = np.random.default_rng(args.seed)
     times: dict[str, list[float]] = {"render": [], "render (realistic)": [], "marker": [], "lines": [],
-                                     "lines (humanoid masked)": []}
+                                     "lines (humanoid masked)": [], "process_frame (realistic)": []}
     detected = oblique = 0
     for karel, hp in poses(args.frames, rng):
         oblique += viewing_angle(*relative_from_poses(karel, hp, cam)) > math.radians(60)
@@ -104,7 +111,7 @@ def main() -> int:
             dt = t_ns * 1e-9
             return ScenePoses((karel[0] + 0.2 * dt * math.cos(karel[2]), karel[1] + 0.2 * dt * math.sin(karel[2]),
                                karel[2] + 0.5 * dt), hp, 0.01, 0.05)
-        _, t = timed(exposure.frame, moving, -int(50e6), rng)
+        real_img, t = timed(exposure.frame, moving, -int(50e6), rng)
         times["render (realistic)"].append(t)
         det, t = timed(detect_marker, img, cam, models.marker)
         times["marker"].append(t)
@@ -114,6 +121,8 @@ def main() -> int:
         exclude = [exclusion_box(det, cam, models.marker, models.humanoid)] if det is not None else []
         _, t = timed(detect_floor_lines, img, cam, line_width_m=models.floor.line_width_m, exclude=exclude)
         times["lines (humanoid masked)"].append(t)
+        _, t = timed(process_frame, real_img, calibrated)
+        times["process_frame (realistic)"].append(t)
     print(f"{args.frames} frames {cam.width_px}x{cam.height_px}, supersample {args.supersample}, "
           f"marker found in {detected} ({oblique} seen > 60° off its normal; obstacles may hide others)")
     print(f"{'stage':26s} {'median ms':>10s} {'p95 ms':>8s}  target")

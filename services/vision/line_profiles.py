@@ -68,11 +68,11 @@ def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, wid
     s64 = s.astype(float)
     l0, l1 = np.searchsorted(s64, -inner - 3.0, "left"), np.searchsorted(s64, -inner, "left")
     r0, r1 = np.searchsorted(s64, inner, "right"), np.searchsorted(s64, inner + 3.0, "right")
-    cum = np.zeros((n, m + 1))
-    np.cumsum(prof, axis=1, dtype=float, out=cum[:, 1:])
+    cum = np.concatenate([[0.0], np.cumsum(prof, dtype=float)])    # over the rows one after the other
+    first = rows * m
     with np.errstate(invalid="ignore", divide="ignore"):
-        b_left = (cum[rows, l1] - cum[rows, l0]) / (l1 - l0)
-        b_right = (cum[rows, r1] - cum[rows, r0]) / (r1 - r0)
+        b_left = (cum[first + l1] - cum[first + l0]) / (l1 - l0)
+        b_right = (cum[first + r1] - cum[first + r0]) / (r1 - r0)
     # darkest sample of the core |s| <= inner, and the nearest samples above the level on either side
     core_prof = np.where(np.abs(s) <= inner[:, None], prof, np.inf)
     k = np.argmin(core_prof, axis=1)
