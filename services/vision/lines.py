@@ -44,13 +44,14 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
 
-from services.vision.line_profiles import line_covariance, predicted_width, profile_centres
-from services.vision.subpixel import as_gray, fit_line
-from shared.geometry import wrap_scalar
+from services.vision.line_profiles import line_covariances, predicted_width, profile_centres
+from services.vision.subpixel import as_gray, fit_lines
+from shared.geometry import wrap, wrap_scalar
 from shared.models import CameraModel
 
 log = logging.getLogger(__name__)
@@ -92,6 +93,23 @@ def line_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     return normalize_line(float(n @ p), math.atan2(n[1], n[0]))
 
 
+def lines_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`line_from_floor_points` for (N, 2) arrays of point pairs: (ρ, α, valid) arrays.
+
+    ``valid`` is False where a point is not finite (above the horizon) or the
+    two coincide; ρ and α are meaningless there.
+    """
+    dx, dy = q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        length = np.hypot(dx, dy)
+        valid = np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1) & (length > 1e-6)
+        nx, ny = -dy / length, dx / length
+        rho = nx * p[:, 0] + ny * p[:, 1]
+        alpha = np.arctan2(ny, nx)
+    alpha = wrap(np.where(rho < 0, alpha + math.pi, alpha))
+    return np.abs(rho), alpha, valid
+
+
 def same_line(a: tuple[float, float], b: tuple[float, float], rho_tol: float, alpha_tol: float) -> bool:
     """Do two normalized (ρ, α) describe the same line? (handles the flip at ρ ≈ 0)."""
     da = abs(wrap_scalar(a[1] - b[1]))
@@ -119,6 +137,21 @@ def _floor_row(camera: CameraModel, dist_m: float) -> float:
     return float(uv[inside, 1].min()) if inside.any() else float(camera.height_px)
 
 
+@lru_cache(maxsize=16)
+def _region(camera: CameraModel, max_range_m: float, line_width_m: float) -> tuple[int, int]:
+    """(first image row searched, black-hat kernel px): they depend on the camera only, so are cached.
+
+    The region starts below the horizon and at the row of the floor point
+    ``max_range_m`` ahead; the black-hat kernel must span the thickest line,
+    found at the bottom row.
+    """
+    h = camera.height_px
+    v0 = int(math.ceil(max(camera.horizon_v_max_px + 2.0, _floor_row(camera, max_range_m))))
+    thick = predicted_width(camera, np.array([[camera.cu_px, h - 1.0]]), np.array([[0.0, 1.0]]), line_width_m)[0]
+    kernel_px = int(np.clip(2.0 * thick + 5.0, 9, 61)) | 1 if np.isfinite(thick) else 25
+    return v0, kernel_px
+
+
 def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: float) -> np.ndarray:
     """Hough segments (N, 4) in full-resolution pixels from the black-hat of rows v0:.
 
@@ -141,26 +174,36 @@ def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: 
     return segs
 
 
-def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float
-           ) -> list[tuple[tuple[float, float], np.ndarray]]:
-    """Group segments whose floor lines agree: [(rough (ρ, α), (M, 4) segments)], longest first."""
+def _same_line_matrix(rho: np.ndarray, alpha: np.ndarray, rho_tol: float, alpha_tol: float) -> np.ndarray:
+    """(N, N) booleans: :func:`same_line` of lines i and j, for N normalized (ρ, α)."""
+    da = np.abs(wrap(alpha[:, None] - alpha[None, :]))
+    return (((da <= alpha_tol) & (np.abs(rho[:, None] - rho[None, :]) <= rho_tol))
+            | ((np.abs(da - math.pi) <= alpha_tol) & (np.abs(rho[:, None] + rho[None, :]) <= rho_tol)))
+
+
+def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float) -> list[np.ndarray]:
+    """Group segments whose floor lines agree: (M, 4) segments per group, most total length first.
+
+    Longest segments first, each joins the first group whose founding
+    segment's floor line it matches.
+    """
     floor = camera.pixels_to_floor(segs.reshape(-1, 2)).reshape(-1, 4)
+    rho, alpha, valid = lines_from_floor_points(floor[:, :2], floor[:, 2:])
     length = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
-    groups: list[tuple[tuple[float, float], list[int]]] = []
-    for i in np.argsort(-length):
-        p, q = floor[i, :2], floor[i, 2:]
-        if not (np.all(np.isfinite(floor[i])) and np.linalg.norm(q - p) > 1e-6):
+    same = _same_line_matrix(rho, alpha, rho_tol, alpha_tol).tolist()
+    groups: list[tuple[int, list[int]]] = []   # (founding segment, members)
+    for i in np.argsort(-length).tolist():
+        if not valid[i]:
             continue
-        line = line_from_floor_points(p, q)
         for ref, members in groups:
-            if same_line(ref, line, rho_tol, alpha_tol):
+            if same[ref][i]:
                 members.append(i)
                 break
         else:
-            groups.append((line, [i]))
+            groups.append((i, [i]))
     total = [float(length[m].sum()) for _, m in groups]
     order = np.argsort(total)[::-1]
-    return [(groups[i][0], segs[groups[i][1]]) for i in order]
+    return [segs[groups[i][1]] for i in order]
 
 
 @dataclass(frozen=True)
@@ -180,81 +223,131 @@ class _Setup:
     max_sigma_alpha_rad: float
 
 
-def _positions(st: _Setup, lines: list[tuple[np.ndarray, np.ndarray, float, float]]) -> list[np.ndarray]:
-    """For each image line (c, d, t_min, t_max): points c + t·d every ``step_px`` in the usable floor."""
+# Several image lines at once are handled as one array of points and the line
+# index of each point (``lab``, ascending): the per-line work is batched.
+
+def _starts(lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(index of each line's first point, point count of each line) for ascending labels 0 … n−1."""
+    return np.searchsorted(lab, np.arange(n)), np.bincount(lab, minlength=n)
+
+
+def _positions(st: _Setup, c: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Points c + t·d, t from t0 to t1 every ``step_px``, of each image line, in the usable floor: (points, lab)."""
     h, w = st.gray.shape
-    bases = [c + np.arange(t0, t1, st.step_px)[:, None] * d for c, d, t0, t1 in lines]
-    if not bases:
-        return []
-    base = np.concatenate(bases)
+    counts = np.maximum(np.ceil((t1 - t0) / st.step_px), 0).astype(int)   # as np.arange(t0, t1, step_px)
+    lab = np.repeat(np.arange(len(c)), counts)
+    t = t0[lab] + (np.arange(len(lab)) - (np.cumsum(counts) - counts)[lab]) * st.step_px
+    base = c[lab] + t[:, None] * d[lab]
     keep = (base[:, 0] >= 3) & (base[:, 0] <= w - 4) & (base[:, 1] >= st.v0) & (base[:, 1] <= h - 4)
     for u_a, v_a, u_b, v_b in st.exclude:
         keep &= ~((base[:, 0] >= u_a) & (base[:, 0] <= u_b) & (base[:, 1] >= v_a) & (base[:, 1] <= v_b))
     floor = st.camera.pixels_to_floor(base)
     with np.errstate(invalid="ignore"):
         keep &= np.hypot(floor[:, 0] - st.camera.offset_m, floor[:, 1]) <= st.max_range_m
-    parts = np.split(np.arange(len(base)), np.cumsum([len(b) for b in bases])[:-1])
-    return [base[i[keep[i]]] for i in parts]
+    return base[keep], lab[keep]
 
 
-def _centres(st: _Setup, bases: list[np.ndarray], dirs: list[np.ndarray], max_offset: float) -> list[np.ndarray]:
-    """Line-centre points for several lines in one batch: one (N_i, 2) array each, NaN rows where none."""
-    if not bases:
-        return []
-    counts = [len(b) for b in bases]
-    base = np.concatenate(bases)
-    normals = np.concatenate([np.tile([-d[1], d[0]], (n, 1)) for d, n in zip(dirs, counts, strict=True)])
+def _centres(st: _Setup, base: np.ndarray, dirs: np.ndarray, max_offset: float) -> np.ndarray:
+    """Line-centre points (N, 2) near the points ``base`` of image lines with directions ``dirs``; NaN where none."""
+    normals = np.column_stack([-dirs[:, 1], dirs[:, 0]])
     width = predicted_width(st.camera, base, normals, st.line_width_m)
     off = profile_centres(st.gray, base, normals, width, st.min_contrast, max_offset + 0.5 * np.nan_to_num(width))
-    pts = base + off[:, None] * normals
-    return np.split(pts, np.cumsum(counts)[:-1])
+    return base + off[:, None] * normals
 
 
-def _to_floor_line(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray):
-    """(ρ, α) and the image end points of the fitted line over the extent of pts."""
-    along = (pts - c) @ d
-    a, b = c + along.min() * d, c + along.max() * d
-    floor = st.camera.pixels_to_floor(np.array([a, b]))
-    if not np.all(np.isfinite(floor)) or np.linalg.norm(floor[1] - floor[0]) < 1e-6:
-        return None
-    return line_from_floor_points(floor[0], floor[1]), a, b, float(np.linalg.norm(floor[1] - floor[0]))
+def _floor_lines(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, lab: np.ndarray):
+    """Per line k: the image line c[k] + t·d[k] over the extent of its points (finite, lab ascending).
+
+    Returns (ρ, α, image end points a and b, floor length a–b, valid); a line
+    without points, or one reaching above the horizon, is not valid.
+    """
+    n = len(c)
+    along = np.sum((pts - c[lab]) * d[lab], axis=1)
+    starts, counts = _starts(lab, n)
+    t_min, t_max = np.zeros(n), np.zeros(n)
+    some = counts > 0
+    if some.any():
+        t_min[some] = np.minimum.reduceat(along, starts[some])
+        t_max[some] = np.maximum.reduceat(along, starts[some])
+    a, b = c + t_min[:, None] * d, c + t_max[:, None] * d
+    floor = st.camera.pixels_to_floor(np.concatenate([a, b]))
+    rho, alpha, valid = lines_from_floor_points(floor[:n], floor[n:])
+    return rho, alpha, a, b, np.hypot(*(floor[n:] - floor[:n]).T), valid & some
 
 
-def _seeds(st: _Setup, groups: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(c, d, positions) of the image line through each group's segment end points."""
-    lines = []
-    for group in groups:
-        ends = group.reshape(-1, 2)
-        fit = fit_line(ends, reject_sigma=10.0, min_tol=50.0, min_points=2)
-        if fit is not None:
-            c, d, _, _ = fit
-            proj = (ends - c) @ d
-            lines.append((c, d, proj.min() - 10.0, proj.max() + 10.0))
-    return [(c, d, base) for (c, d, _, _), base in zip(lines, _positions(st, lines), strict=True) if len(base) >= 10]
+def _seeds(st: _Setup, groups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The image line through each group's segment end points and its positions: (c, d, points, lab).
+
+    Lines with fewer than 10 positions in the usable floor are left out.
+    """
+    ends = np.concatenate(groups).reshape(-1, 2)
+    lab = np.repeat(np.arange(len(groups)), [2 * len(g) for g in groups])
+    c, d, _, ok, _ = fit_lines(ends, lab, len(groups), reject_sigma=10.0, min_tol=50.0, min_points=2)
+    proj = np.sum((ends - c[lab]) * d[lab], axis=1)
+    starts, _ = _starts(lab, len(groups))
+    t0, t1 = np.minimum.reduceat(proj, starts) - 10.0, np.maximum.reduceat(proj, starts) + 10.0
+    ok = np.flatnonzero(ok)
+    base, lab = _positions(st, c[ok], d[ok], t0[ok], t1[ok])
+    counts = np.bincount(lab, minlength=len(ok))
+    big = counts >= 10
+    relabel = np.cumsum(big) - 1
+    keep = big[lab]
+    return c[ok][big], d[ok][big], base[keep], relabel[lab[keep]]
 
 
-def _finish(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray) -> FloorLine | None:
-    """Final fit of one line's centre points, with the quality gates."""
-    pts = pts[np.isfinite(pts[:, 0])]
-    fit = fit_line(pts, reject_sigma=3.0, min_tol=0.3)
-    if fit is None:
-        return None
-    c, d, rms, mask = fit
-    pts = pts[mask]
-    if len(pts) < 10 or rms > st.max_rms_px:
-        return None
-    res = _to_floor_line(st, c, d, pts)
-    if res is None:
-        return None
-    (rho, alpha), a, b, floor_len = res
-    if floor_len < 0.2 or np.hypot(*(b - a)) < 30:
-        return None
-    cov = line_covariance(st.camera, a, b, (rho, alpha), max(rms, st.sigma_floor_px), len(pts),
-                          line_from_floor_points)
-    if cov is None or cov[0, 0] > st.max_sigma_rho_m ** 2 or cov[1, 1] > st.max_sigma_alpha_rad ** 2:
-        return None
-    return FloorLine(rho_m=rho, alpha_rad=alpha, segment_px=(float(a[0]), float(a[1]), float(b[0]), float(b[1])),
-                     n_points=int(len(pts)), rms_px=float(rms), cov=tuple(map(tuple, cov.tolist())))
+def _first_pass(st: _Setup, c: np.ndarray, d: np.ndarray, base: np.ndarray, lab: np.ndarray,
+                merge_rho: float, merge_alpha: float) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """Pass 1: profiles at every third position of all hypotheses at once, a first sub-pixel fit each.
+
+    Hypotheses with too few line-like samples are dropped; of those giving the
+    same floor line the best supported is kept. Returns (c, d, hypothesis
+    index) of the fitted image lines.
+    """
+    n = len(c)
+    starts, _ = _starts(lab, n)
+    probe = (np.arange(len(lab)) - starts[lab]) % 3 == 0
+    pts, plab = _centres(st, base[probe], d[lab[probe]], 4.0), lab[probe]
+    good = np.isfinite(pts[:, 0])
+    n_probe = np.bincount(plab, minlength=n)
+    n_good = np.bincount(plab, good, n).astype(int)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        enough = (n_good >= 4) & (n_good / n_probe >= 0.3)
+    pts, plab = pts[good], plab[good]
+    c1, d1, _, ok, _ = fit_lines(pts, plab, n, reject_sigma=3.0, min_tol=0.5)
+    rho, alpha, _, _, _, valid = _floor_lines(st, c1, d1, pts, plab)
+    firsts: list[tuple[tuple[float, float], int, int]] = []    # (rough (ρ, α), support, hypothesis)
+    for k in np.flatnonzero(enough & ok & valid).tolist():
+        rough, support = (float(rho[k]), float(alpha[k])), int(n_good[k])
+        dup = [i for i, f in enumerate(firsts) if same_line(f[0], rough, merge_rho, merge_alpha)]
+        if dup and firsts[dup[0]][1] >= support:
+            continue
+        if dup:
+            firsts[dup[0]] = (rough, support, k)
+        else:
+            firsts.append((rough, support, k))
+    return [(c1[k], d1[k], k) for _, _, k in firsts]
+
+
+def _finish(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, lab: np.ndarray) -> list[FloorLine | None]:
+    """Final fit of each line's centre points (NaN rows where none), with the quality gates (None where one fails)."""
+    n = len(c)
+    out: list[FloorLine | None] = [None] * n
+    c, d, rms, ok, inlier = fit_lines(pts, lab, n, reject_sigma=3.0, min_tol=0.3)
+    n_in = np.bincount(lab, inlier, n).astype(int)
+    ok &= (n_in >= 10) & (rms <= st.max_rms_px)
+    # the floor line over the extent of the inliers
+    use = inlier & ok[lab]
+    rho, alpha, a, b, floor_len, valid = _floor_lines(st, c, d, pts[use], lab[use])
+    keep = np.flatnonzero(ok & valid & (floor_len >= 0.2) & (np.hypot(*(b - a).T) >= 30))
+    cov, ok = line_covariances(st.camera, a[keep], b[keep], rho[keep], alpha[keep],
+                               np.maximum(rms[keep], st.sigma_floor_px), n_in[keep], lines_from_floor_points)
+    ok &= (cov[:, 0, 0] <= st.max_sigma_rho_m ** 2) & (cov[:, 1, 1] <= st.max_sigma_alpha_rad ** 2)
+    for k, cov_k in zip(keep[ok].tolist(), cov[ok], strict=True):
+        out[k] = FloorLine(rho_m=float(rho[k]), alpha_rad=float(alpha[k]),
+                           segment_px=(float(a[k, 0]), float(a[k, 1]), float(b[k, 0]), float(b[k, 1])),
+                           n_points=int(n_in[k]), rms_px=float(rms[k]), cov=tuple(map(tuple, cov_k.tolist())))
+    return out
 
 
 def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: float = 0.02,
@@ -277,44 +370,31 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
     """
     gray = as_gray(image)
     h, _ = gray.shape
-    v0 = int(math.ceil(max(camera.horizon_v_max_px + 2.0, _floor_row(camera, max_range_m))))
+    v0, kernel_px = _region(camera, float(max_range_m), float(line_width_m))
     if v0 >= h - 10:
         return []
-    # the black-hat kernel must span the thickest line, found at the bottom row
-    thick = predicted_width(camera, np.array([[camera.cu_px, h - 1.0]]), np.array([[0.0, 1.0]]), line_width_m)[0]
-    kernel_px = int(np.clip(2.0 * thick + 5.0, 9, 61)) | 1 if np.isfinite(thick) else 25
     exclude = tuple(tuple(float(x) for x in box) for box in exclude)
     st = _Setup(gray, camera, v0, exclude, line_width_m, min_contrast, step_px, max_rms_px, max_range_m,
                 sigma_floor_px, max_sigma_rho_m, math.radians(max_sigma_alpha_deg))
     merge_alpha = math.radians(merge_alpha_deg)
 
     groups = _group(_segments(gray, v0, exclude, kernel_px, min_contrast), camera, merge_rho_m, merge_alpha)
-    seeds = _seeds(st, [g for _, g in groups])
-    # pass 1, every third position of all hypotheses at once: reject non-lines, first sub-pixel fit
-    firsts: list[tuple[tuple[float, float], int, np.ndarray, np.ndarray, np.ndarray]] = []
-    sparse = _centres(st, [s[2][::3] for s in seeds], [s[1] for s in seeds], 4.0)
-    for (_, _, base), pts in zip(seeds, sparse, strict=True):
-        good = np.isfinite(pts[:, 0])
-        if good.sum() < 4 or good.mean() < 0.3:
-            continue
-        fit = fit_line(pts[good], reject_sigma=3.0, min_tol=0.5)
-        res = None if fit is None else _to_floor_line(st, fit[0], fit[1], pts[good])
-        if res is None:
-            continue
-        rough = res[0]
-        dup = [i for i, f in enumerate(firsts) if same_line(f[0], rough, merge_rho_m, merge_alpha)]
-        if dup and firsts[dup[0]][1] >= good.sum():
-            continue
-        entry = (rough, int(good.sum()), fit[0], fit[1], base)
-        if dup:
-            firsts[dup[0]] = entry
-        else:
-            firsts.append(entry)
-    # pass 2, every position, profiles centred on the pass-1 lines
-    bases = [c + ((base - c) @ d)[:, None] * d for _, _, c, d, base in firsts]
+    if not groups:
+        return []
+    c, d, base, lab = _seeds(st, groups)
+    firsts = _first_pass(st, c, d, base, lab, merge_rho_m, merge_alpha)
+    if not firsts:
+        return []
+    # pass 2, every position of the kept hypotheses, profiles centred on the pass-1 lines
+    c1, d1 = np.array([f[0] for f in firsts]), np.array([f[1] for f in firsts])
+    rank = np.full(len(c), -1)
+    rank[[f[2] for f in firsts]] = np.arange(len(firsts))
+    rows = np.flatnonzero(rank[lab] >= 0)
+    rows = rows[np.argsort(rank[lab[rows]], kind="stable")]
+    lab2 = rank[lab[rows]]
+    base2 = c1[lab2] + np.sum((base[rows] - c1[lab2]) * d1[lab2], axis=1)[:, None] * d1[lab2]
     lines: list[FloorLine] = []
-    for (_, _, c, d, _), pts in zip(firsts, _centres(st, bases, [f[3] for f in firsts], 1.5), strict=True):
-        line = _finish(st, c, d, pts)
+    for line in _finish(st, c1, d1, _centres(st, base2, d1[lab2], 1.5), lab2):
         if line is None:
             continue
         dup = [i for i, o in enumerate(lines) if same_line(o.rho_alpha, line.rho_alpha, merge_rho_m, merge_alpha)]
@@ -322,5 +402,5 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
             lines.append(line)
         elif line.n_points > lines[dup[0]].n_points:
             lines[dup[0]] = line
-    log.debug("%d Hough hypotheses, %d after pass 1, %d lines", len(seeds), len(firsts), len(lines))
+    log.debug("%d Hough hypotheses, %d after pass 1, %d lines", len(c), len(firsts), len(lines))
     return sorted(lines, key=lambda ln: -ln.n_points)

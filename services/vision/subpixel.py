@@ -28,12 +28,11 @@ def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     h, w = gray.shape
     u = np.clip(np.asarray(u, np.float32), 0, w - 1.001)
     v = np.clip(np.asarray(v, np.float32), 0, h - 1.001)
-    u0, v0 = u.astype(np.intp), v.astype(np.intp)
+    u0, v0 = np.floor(u), np.floor(v)
     fu, fv = u - u0, v - v0
+    i = (v0 * w + u0).astype(np.intp)      # exact: w·h is far below float32's 2^24
     flat = gray.reshape(-1)
-    i = v0 * w + u0
-    a, b = flat[i].astype(np.float32), flat[i + 1].astype(np.float32)
-    c, d = flat[i + w].astype(np.float32), flat[i + w + 1].astype(np.float32)
+    a, b, c, d = (np.take(flat, i + k).astype(np.float32) for k in (0, 1, w, w + 1))
     return (a + (b - a) * fu) * (1 - fv) + (c + (d - c) * fu) * fv
 
 
@@ -44,16 +43,51 @@ def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | flo
     Of all rising crossings of a row the one nearest s = 0 is returned
     (linear interpolation); NaN for rows without one.
     """
-    lev = np.broadcast_to(np.asarray(level, np.float32).reshape(-1, 1), (profiles.shape[0], 1))
+    lev = np.asarray(level, np.float32).reshape(-1, 1)  # one level, or one per row
     a, b = profiles[:, :-1], profiles[:, 1:]
-    rising = (a < lev) & (b >= lev)
-    frac = (lev - a) / np.where(b - a == 0, 1, b - a)
-    pos = s[:-1] + frac * (s[1:] - s[:-1])
-    pos = np.where(rising, pos, np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):  # b == a: not a rising crossing, masked below
+        pos = s[:-1] + (lev - a) / (b - a) * (s[1:] - s[:-1])
+    pos = np.where((a < lev) & (b >= lev), pos, np.inf)
     k = np.argmin(np.abs(pos), axis=1)
     out = pos[np.arange(len(pos)), k]
-    out[~np.isfinite(out)] = np.nan
+    out[np.isinf(out)] = np.nan
     return out
+
+
+def fit_lines(points: np.ndarray, labels: np.ndarray, n_sets: int, reject_sigma: float = 3.0,
+              min_tol: float = 0.15, min_points: int = 3
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fit_line` for several point sets at once: set ``labels[i]`` (0 … n_sets−1) holds point i.
+
+    Returns per set the point on the line (n_sets, 2), the unit direction
+    (n_sets, 2), the rms residual (n_sets,) and whether the fit exists
+    (n_sets,) (at least ``min_points`` finite points, before and after the
+    rejection), and the inlier mask over all points (N,). Rows of sets
+    without a fit hold meaningless numbers.
+    """
+    pts = np.asarray(points, float).reshape(-1, 2)
+    labels = np.asarray(labels, np.intp)
+    x, y = pts[:, 0], pts[:, 1]
+    mask = np.isfinite(x) & np.isfinite(y)
+    ok = np.ones(n_sets, bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(2):  # fit, reject, refit; a second rejection only sets the returned mask
+            w = mask.astype(float)
+            n = np.bincount(labels, w, n_sets)
+            ok &= n >= max(2, min_points)
+            cx = np.bincount(labels, np.where(mask, x, 0.0), n_sets) / n
+            cy = np.bincount(labels, np.where(mask, y, 0.0), n_sets) / n
+            qx, qy = x - cx[labels], y - cy[labels]
+            qxm, qym = np.where(mask, qx, 0.0), np.where(mask, qy, 0.0)
+            sxx = np.bincount(labels, qxm * qxm, n_sets)
+            syy = np.bincount(labels, qym * qym, n_sets)
+            sxy = np.bincount(labels, qxm * qym, n_sets)
+            ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of each scatter
+            dx, dy = np.cos(ang), np.sin(ang)
+            res = np.abs(qy * dx[labels] - qx * dy[labels])
+            rms = np.sqrt(np.bincount(labels, np.where(mask, res, 0.0) ** 2, n_sets) / n)
+            mask = np.isfinite(res) & (res <= np.maximum(reject_sigma * rms, min_tol)[labels])
+    return np.column_stack([cx, cy]), np.column_stack([dx, dy]), rms, ok, mask
 
 
 def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.15, min_points: int = 3
@@ -89,8 +123,9 @@ def fit_line(points: np.ndarray, reject_sigma: float = 3.0, min_tol: float = 0.1
 
 def intersect(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray) -> np.ndarray | None:
     """Intersection of the lines p1 + t·d1 and p2 + s·d2 (None if nearly parallel)."""
-    a = np.array([[d1[0], -d2[0]], [d1[1], -d2[1]]])
-    if abs(np.linalg.det(a)) < 1e-9:
+    det = d2[0] * d1[1] - d1[0] * d2[1]
+    if abs(det) < 1e-9:
         return None
-    t, _ = np.linalg.solve(a, p2 - p1)
+    rx, ry = p2[0] - p1[0], p2[1] - p1[1]
+    t = (d2[0] * ry - d2[1] * rx) / det  # Cramer's rule for p1 + t·d1 = p2 + s·d2
     return p1 + t * d1
