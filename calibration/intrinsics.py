@@ -171,6 +171,8 @@ def detect(img: np.ndarray, target: Target) -> tuple[np.ndarray, np.ndarray] | N
     if ids is None or len(ids) < 6:
         return None
     obj = np.asarray(board.getChessboardCorners(), np.float64).reshape(-1, 3)[ids.ravel()]
+    corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (3, 3), (-1, -1),      # a marker is near
+                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4))
     return obj, corners.reshape(-1, 2).astype(np.float64)
 
 

@@ -18,6 +18,8 @@ LENS = TrueCamera(width_px=640, height_px=480, fx=520.0, fy=520.0, cx=327.4, cy=
                   k1=-0.28, k2=0.11, p1=0.0012, p2=-0.0008)
 CHESS = Target("chessboard", 9, 6, 0.025)       # 10x7 squares of 25 mm
 CIRCLES = Target("acircles", 4, 11, 0.015)      # centres 30 mm apart in a row
+CHARUCO = Target("charuco", 8, 6, 0.03)          # 8x6 squares of 30 mm, 22.5 mm markers
+TEXELS_PER_SQUARE = 60                           # the printed board's raster (square edges on texel edges)
 
 
 # --- a small target renderer: inverse mapping through the true lens, supersampled ------------------
@@ -40,6 +42,15 @@ def _shade(target: Target, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         black = ((np.floor(x / s) + np.floor(y / s)) % 2 == 0) & sq
         out[black] = 25.0
         return out
+    if target.pattern == "charuco":
+        # the board as OpenCV draws it (origin at its top-left corner, x right, y down), a white margin
+        board = _charuco_raster(target)
+        inside = (x > -s) & (x < (target.cols + 1) * s) & (y > -s) & (y < (target.rows + 1) * s)
+        out[inside] = 225.0
+        j, i = np.floor(x / s * TEXELS_PER_SQUARE), np.floor(y / s * TEXELS_PER_SQUARE)
+        on = (j >= 0) & (j < board.shape[1]) & (i >= 0) & (i < board.shape[0])
+        out[on] = np.where(board[i[on].astype(int), j[on].astype(int)] > 127, 225.0, 25.0)
+        return out
     w, h = (2 * target.cols - 1) * s, (target.rows - 1) * s
     inside = (x > -2 * s) & (x < w + 2 * s) & (y > -2 * s) & (y < h + 2 * s)
     out[inside] = 225.0
@@ -48,6 +59,12 @@ def _shade(target: Target, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     for cx, cy in centres:
         out[(x - cx) ** 2 + (y - cy) ** 2 < r * r] = 25.0
     return out
+
+
+@functools.lru_cache(maxsize=2)
+def _charuco_raster(target: Target) -> np.ndarray:
+    size = (target.cols * TEXELS_PER_SQUARE, target.rows * TEXELS_PER_SQUARE)
+    return target.charuco_board().generateImage(size, marginSize=0, borderBits=1)
 
 
 @functools.lru_cache(maxsize=4)
@@ -201,3 +218,20 @@ def test_asymmetric_circles_recover_lens():
     assert abs(res.focal_px / LENS.fx - 1) < 0.005
     assert abs(res.cu_px - LENS.cx) < 0.5 and abs(res.cv_px - LENS.cy) < 0.5
     assert field_rms_px(LENS, _as_lens(res)) < 0.5
+
+
+def test_charuco_board_recovers_lens():
+    """A ChArUco board, drawn by OpenCV and photographed through the lens (partial views are fine).
+
+    Its corners sit a few pixels from the markers' edges, which limits their
+    refinement: 0.17 px RMS against the chessboard's 0.06, and the principal
+    point within a pixel rather than 0.3 px, and (the board seen less far into
+    the image's corners) the whole-image field within 1.5 px rather than 0.5."""
+    imgs = photos(LENS, CHARUCO, 24, seed=13)
+    res = calibrate(imgs, CHARUCO)
+    print(res.report())
+    assert not res.missing
+    assert abs(res.focal_px / LENS.fx - 1) < 0.005
+    assert abs(res.cu_px - LENS.cx) < 1.0 and abs(res.cv_px - LENS.cy) < 1.0
+    assert res.rms_px < 0.25
+    assert field_rms_px(LENS, _as_lens(res)) < 1.5
