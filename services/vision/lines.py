@@ -87,10 +87,9 @@ def world_line_in_karel(beta: float, c: float, karel_pose: Sequence[float]) -> t
 
 
 def line_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[float, float]:
-    """(ρ, α) of the line through two floor points of K."""
-    t = (q - p) / np.linalg.norm(q - p)
-    n = np.array([-t[1], t[0]])
-    return normalize_line(float(n @ p), math.atan2(n[1], n[0]))
+    """(ρ, α) of the line through two floor points of K (one pair of :func:`lines_from_floor_points`)."""
+    rho, alpha, _ = lines_from_floor_points(np.reshape(p, (1, 2)), np.reshape(q, (1, 2)))
+    return float(rho[0]), float(alpha[0])
 
 
 def lines_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
