@@ -48,6 +48,7 @@ from services.camera.impairments import (
 from services.camera.render import (
     add_noise,
     camera_view,
+    StandingView,
     draw_scene,
     floor_light,
     light_floor,
@@ -156,6 +157,7 @@ class Exposure:
         self.obstacles = list(obstacles or [])
         self.samples, self.supersample = max(1, int(samples)), max(1, int(supersample))
         self.gain_seed = truth_seed(seed, "camera.gain")
+        self.standing = StandingView()      # Karel's view without the humanoid, while Karel stands
         self.look = FloorLook.build(models.floor, truth_seed(seed, "camera.floor"), truth.tape_width_std_m,
                                     truth.tape_wear_frac, truth.floor_texture_grey, truth.shadow_strength_frac)
 
@@ -183,14 +185,12 @@ class Exposure:
         for k in (range(len(scene)) if moved else [mid]):     # a still scene: one render is exact
             p = scene[k]
             img, fl = draw_scene(p.karel, p.humanoid, self.obstacles, self.models, cam, self.supersample,
-                                 sway_m=p.sway_m, roll_rad=p.roll_rad, tape=self.look.tape, mask=lit and k == mid)
+                                 sway_m=p.sway_m, roll_rad=p.roll_rad, tape=self.look.tape, mask=lit and k == mid,
+                                 standing=self.standing)
             images.append(img)
             floor = fl if fl is not None else floor
         if len(images) > 1:           # on the canvas: each pixel weighs the instants of its sensor row
-            w = _canvas_weights(cam, t.exposure_ms, t.readout_ms, tuple(x - t0_ns for x in instants))
-            out = np.zeros(images[0].shape, np.float32)
-            for img, wk in zip(images, w):
-                out += img * wk
+            out = _blend(images, _canvas_weights(cam, t.exposure_ms, t.readout_ms, tuple(x - t0_ns for x in instants)))
         else:
             out = images[0].astype(np.float32)
         if lit:
@@ -211,6 +211,28 @@ class Exposure:
         if t.noise_std > 0:
             img = add_noise(img, t.noise_std, rng)
         return img
+
+
+def _blend(images: list[np.ndarray], weights: np.ndarray) -> np.ndarray:
+    """Σ_k weights[k] · images[k] (float32), computed only in the box where the images differ.
+
+    Elsewhere every image has the same value and the weights sum to 1, so the
+    sum is that value (while Karel stands, only the humanoid's box moves).
+    """
+    first = images[0]
+    diff = np.zeros(first.shape, bool)
+    for img in images[1:]:
+        diff |= img != first
+    rows, cols = np.flatnonzero(diff.any(axis=1)), np.flatnonzero(diff.any(axis=0))
+    out = first.astype(np.float32)
+    if len(rows):
+        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        wbox = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1] if weights.shape[2] > 1 else np.s_[rows[0]:rows[-1] + 1]
+        acc = np.zeros(out[box].shape, np.float32)
+        for img, wk in zip(images, weights):
+            acc += img[box] * wk[wbox]
+        out[box] = acc
+    return out
 
 
 STILL_TOL = 1e-5     # m, rad: poses this close render the same image (< 0.05 px at 0.2 m, f = 600 px)

@@ -35,7 +35,9 @@ class CameraNode(Node):
             self.count("frames")
 
     def health(self) -> dict:
-        return {"reconnects": getattr(self.cam, "reconnects", 0), "dropped": getattr(self.cam, "dropped", 0)}
+        exposure = getattr(self.cam, "exposure", None)      # the sim backend: renders from the standing view
+        return {"reconnects": getattr(self.cam, "reconnects", 0), "dropped": getattr(self.cam, "dropped", 0),
+                **({"standing_view_hits": exposure.standing.hits} if exposure is not None else {})}
 
     def stop(self) -> None:
         self.cam.close()

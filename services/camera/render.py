@@ -232,12 +232,15 @@ class _Canvas:
     """
 
     def __init__(self, camera: TrueCamera, view: View, r: np.ndarray, t: np.ndarray, s: int, far_m: float,
-                 mask: bool = False):
+                 mask: bool = False, record: bool = False):
         self.s = s
         self.r, self.t = r.tolist(), t.tolist()
         shape = (view.height * s, view.width * s)
-        self.img = np.empty(shape, np.uint8)
-        self.mask = np.empty(shape, np.uint8) if mask else None
+        self.shape = shape
+        # recording: fills are kept as (points, shade, solid) in ``ops`` for :meth:`apply`, not drawn
+        self.ops: list[tuple[np.ndarray, int, bool]] | None = [] if record else None
+        self.img = None if record else np.empty(shape, np.uint8)
+        self.mask = np.empty(shape, np.uint8) if mask and not record else None
         self.fx, self.fy = camera.fx, camera.fy
         self.cu, self.cv = camera.cx - view.u0, camera.cy - view.v0
         self.view = view
@@ -250,6 +253,9 @@ class _Canvas:
         q = [((x + 0.5) * s - 0.5, (y + 0.5) * s - 0.5) for x, y in q]
         q = _shrink(q) or q
         pts = np.round(np.array(q) * (1 << _SHIFT)).astype(np.int32)
+        if self.ops is not None:
+            self.ops.append((pts, int(shade), solid))
+            return
         cv2.fillConvexPoly(self.img, pts, int(shade), cv2.LINE_8, _SHIFT)
         if solid and self.mask is not None:
             cv2.fillConvexPoly(self.mask, pts, 255, cv2.LINE_8, _SHIFT)
@@ -321,10 +327,84 @@ def to_output(img: np.ndarray, view: View) -> np.ndarray:
     return cv2.remap(img, view.map_x, view.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
+class StandingView:
+    """Karel's view without the humanoid, kept while Karel stands (one camera and scene per instance).
+
+    While Karel stands (most of a mission: the robots move one at a time),
+    the floor, its lines and the boxes look the same frame after frame;
+    only the humanoid moves. :func:`draw_scene` then paints the humanoid
+    over a copy of this layer, only in the block of supersampled pixels its
+    faces reach, and box-filters that block alone. The result is identical
+    to painting everything: the layer is used only when the humanoid is the
+    last prism of the painter's order and the boxes keep their order, and a
+    box filter by an integer factor averages each block on its own.
+    A layer (with its floor coverage) is built on the second render from
+    the same Karel pose (the first one may be a pose Karel only passes
+    through).
+    """
+
+    def __init__(self) -> None:
+        self._seen: tuple | None = None
+        self._key: tuple | None = None
+        self._layer: tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None] | None = None
+        self.hits = 0
+
+    def layer(self, key: tuple, paint) -> tuple | None:
+        """(img_ss, mask_ss, img, cover) for ``key``, painted by ``paint()`` (a canvas) when first wanted."""
+        if key == self._key:
+            self.hits += 1
+            return self._layer
+        if key != self._seen:
+            self._seen = key
+            return None
+        canvas = paint()
+        img, cover = canvas.pixels()
+        self._key, self._layer = key, (canvas.img, canvas.mask, img, cover)
+        return self._layer
+
+
+def _paint_prism(canvas: _Canvas, prism: Prism, eye: np.ndarray) -> None:
+    for poly, shade, has_decals in prism_faces(prism, eye):
+        canvas.fill(poly, shade)
+        if has_decals:
+            for decal, dshade in prism.decals:
+                canvas.fill(decal, dshade)
+
+
+def _over_layer(layer: tuple, ops: list[tuple[np.ndarray, int, bool]], s: int, mask: bool
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The standing layer with the recorded fills ``ops`` painted over it (see :class:`StandingView`)."""
+    img_ss, mask_ss, img, cover = layer
+    if not mask:
+        mask_ss = cover = None
+    img, cover = img.copy(), (cover.copy() if cover is not None else None)
+    if not ops:
+        return img, cover
+    pts = np.concatenate([p for p, _, _ in ops]) >> _SHIFT
+    h, w = img_ss.shape
+    x0, y0 = (max(0, int(pts[:, 0].min()) - 1) // s) * s, (max(0, int(pts[:, 1].min()) - 1) // s) * s
+    x1 = min(w, -(-(int(pts[:, 0].max()) + 2) // s) * s)
+    y1 = min(h, -(-(int(pts[:, 1].max()) + 2) // s) * s)
+    if x1 <= x0 or y1 <= y0:
+        return img, cover
+    shift = np.array([x0 << _SHIFT, y0 << _SHIFT], np.int32)
+    crops = [img_ss[y0:y1, x0:x1].copy(), mask_ss[y0:y1, x0:x1].copy() if mask_ss is not None else None]
+    for p, shade, solid in ops:
+        cv2.fillConvexPoly(crops[0], p - shift, shade, cv2.LINE_8, _SHIFT)
+        if solid and crops[1] is not None:
+            cv2.fillConvexPoly(crops[1], p - shift, 255, cv2.LINE_8, _SHIFT)
+    size = ((x1 - x0) // s, (y1 - y0) // s)
+    for out, crop in ((img, crops[0]), (cover, crops[1])):
+        if out is not None:
+            out[y0 // s:y1 // s, x0 // s:x1 // s] = crop if s == 1 else cv2.resize(crop, size,
+                                                                                  interpolation=cv2.INTER_AREA)
+    return img, cover
+
+
 def draw_scene(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | None, obstacles, models: Models,
                camera: TrueCamera, supersample: int = 3, far_m: float = FAR_M, sway_m: float = 0.0,
-               roll_rad: float = 0.0, tape: TapeStrips | None = None, mask: bool = False
-               ) -> tuple[np.ndarray, np.ndarray | None]:
+               roll_rad: float = 0.0, tape: TapeStrips | None = None, mask: bool = False,
+               standing: StandingView | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """The noiseless, unblurred ideal-pinhole canvas of ``camera`` and its floor-plane coverage.
 
     Returns (image, floor) on the canvas of :func:`camera_view` (the output
@@ -332,30 +412,46 @@ def draw_scene(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | Non
     through the lens): image (Hc, Wc) uint8, floor (Hc, Wc) float32 in
     [0, 1] or None, the fraction of each pixel showing the floor plane (floor
     and tape), only with ``mask``. ``tape`` replaces the model grid's strips.
+    ``standing``: a :class:`StandingView` kept between calls for one camera
+    and scene (same result, faster while Karel stands).
     """
     view = camera_view(camera)
     r, t = camera.world_to_camera(karel_pose)
     eye = camera.eye_world(karel_pose)
-    canvas = _Canvas(camera, view, r, t, int(supersample), far_m, mask)
-    canvas.background(SHADES["floor"], SHADES["wall"])
-    if tape is None:
-        for strip in floor_strips(models.floor):
-            canvas.fill(strip, SHADES["floor_line"], far=True, solid=False)
-    else:
-        for strip, shade in tape.visible(r, t, canvas.planes_far):
-            canvas.fill(strip, shade, far=True, solid=False)
-
-    prisms = _as_prisms(obstacles)
+    s = int(supersample)
+    boxes = _as_prisms(obstacles)
+    human = None
     if humanoid_pose is not None:
-        prisms.append(humanoid_prism(swayed(humanoid_pose, sway_m), models.humanoid, models.marker, roll_rad))
-    for prism in back_to_front(prisms, eye):
-        for poly, shade, has_decals in prism_faces(prism, eye):
-            canvas.fill(poly, shade)
-            if has_decals:
-                for decal, dshade in prism.decals:
-                    canvas.fill(decal, dshade)
+        human = humanoid_prism(swayed(humanoid_pose, sway_m), models.humanoid, models.marker, roll_rad)
+    order = back_to_front(boxes + ([human] if human is not None else []), eye)
 
-    img, cover = canvas.pixels()
+    def paint(prisms: list[Prism], mask: bool) -> _Canvas:
+        canvas = _Canvas(camera, view, r, t, s, far_m, mask)
+        canvas.background(SHADES["floor"], SHADES["wall"])
+        if tape is None:
+            for strip in floor_strips(models.floor):
+                canvas.fill(strip, SHADES["floor_line"], far=True, solid=False)
+        else:
+            for strip, shade in tape.visible(r, t, canvas.planes_far):
+                canvas.fill(strip, shade, far=True, solid=False)
+        for prism in prisms:
+            _paint_prism(canvas, prism, eye)
+        return canvas
+
+    img = cover = None
+    if standing is not None and (human is None or order[-1] is human):
+        box_order = tuple(next(i for i, b in enumerate(boxes) if b is p) for p in order if p is not human)
+        key = (tuple(map(float, karel_pose)), id(camera), id(tape), s, far_m, box_order)
+        layer = standing.layer(key, lambda: paint([p for p in order if p is not human], True))
+        if layer is not None:
+            ops = []
+            if human is not None:
+                rec = _Canvas(camera, view, r, t, s, far_m, record=True)
+                _paint_prism(rec, human, eye)
+                ops = rec.ops
+            img, cover = _over_layer(layer, ops, s, mask)
+    if img is None:
+        img, cover = paint(order, mask).pixels()
     if cover is None:
         return img, None
     return img, 1.0 - cover.astype(np.float32) * np.float32(1 / 255)
