@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from services.vision.subpixel import sample
+from services.vision.subpixel import sample_remap
 from shared.geometry import wrap
 from shared.models import CameraModel
 
@@ -37,11 +37,14 @@ def predicted_width(camera: CameraModel, pts: np.ndarray, normals: np.ndarray,
         return line_width_m / np.abs(np.sum(delta * n_floor, axis=1))
 
 
-def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, width: np.ndarray,
+def profile_centres(image: np.ndarray, base: np.ndarray, normals: np.ndarray, width: np.ndarray,
                     min_contrast: float, max_offset: np.ndarray | float) -> np.ndarray:
     """Offsets (px, along each normal) of the floor-line centre at each base point; NaN if none.
 
-    At each point a grey profile across the line is sampled every 0.5 px.
+    ``image`` is the grey frame, or the part of it that holds all profiles,
+    as float32 (an 8-bit one is converted), base in its pixels. At each
+    point a grey profile across the line is sampled every 0.5 px (bilinear,
+    :func:`~services.vision.subpixel.sample_remap`).
     The dark bump's centre is the midpoint of its two crossings of the level
     halfway between its darkest value and the floor beside it; for a wide
     line these are its two edges, so the result is the centre line. A sample
@@ -62,7 +65,7 @@ def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, wid
     s = np.arange(-reach, reach + 1e-6, 0.5, dtype=np.float32)
     m, rows = len(s), np.arange(n)
     b32, n32 = base.astype(np.float32), normals.astype(np.float32)
-    prof = sample(gray, b32[:, 0:1] + s * n32[:, 0:1], b32[:, 1:2] + s * n32[:, 1:2])
+    prof = sample_remap(image, b32[:, 0:1] + s * n32[:, 0:1], b32[:, 1:2] + s * n32[:, 1:2])
     # floor beside the line: the mean over s in [-inner - 3, -inner) and in (inner, inner + 3]
     inner = half + 1.5
     s64 = s.astype(float)

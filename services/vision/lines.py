@@ -252,7 +252,11 @@ def _centres(st: _Setup, base: np.ndarray, dirs: np.ndarray, max_offset: float) 
     """Line-centre points (N, 2) near the points ``base`` of image lines with directions ``dirs``; NaN where none."""
     normals = np.column_stack([-dirs[:, 1], dirs[:, 0]])
     width = predicted_width(st.camera, base, normals, st.line_width_m)
-    off = profile_centres(st.gray, base, normals, width, st.min_contrast, max_offset + 0.5 * np.nan_to_num(width))
+    # the rows the profiles reach (at most 20 px from a point), as float32
+    top = int(max(0.0, np.floor(base[:, 1].min()) - 21.0)) if len(base) else 0
+    crop = st.gray[top:].astype(np.float32)
+    off = profile_centres(crop, base - [0.0, top], normals, width, st.min_contrast,
+                          max_offset + 0.5 * np.nan_to_num(width))
     return base + off[:, None] * normals
 
 

@@ -36,6 +36,20 @@ def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (a + (b - a) * fu) * (1 - fv) + (c + (d - c) * fu) * fv
 
 
+def sample_remap(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear grey values (float32) at float pixel positions (arrays of one shape), by ``cv2.remap``.
+
+    Much faster than :func:`sample` on many points; positions are quantized
+    to 1/32 px (OpenCV's interpolation table), so a value may differ from the
+    exact bilinear one by the grey slope times 1/64 px. A float32 ``image``
+    gives unrounded values (an 8-bit one is converted first); positions
+    outside the image take the border's values.
+    """
+    image = image if image.dtype == np.float32 else image.astype(np.float32)
+    return cv2.remap(image, np.asarray(u, np.float32), np.asarray(v, np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+
+
 def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | float) -> np.ndarray:
     """Position along ``s`` where each row of ``profiles`` rises through ``level``.
 

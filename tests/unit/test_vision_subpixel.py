@@ -9,7 +9,7 @@ import pytest
 
 from services.vision.line_profiles import line_covariances, predicted_width, profile_centres
 from services.vision.lines import line_from_floor_points, lines_from_floor_points
-from services.vision.subpixel import fit_line, fit_lines, intersect, rising_crossing, sample
+from services.vision.subpixel import fit_line, fit_lines, intersect, rising_crossing, sample, sample_remap
 from shared.geometry import wrap_scalar
 from shared.models import CameraModel
 
@@ -108,6 +108,18 @@ def test_sample_is_bilinear_and_float32():
         p = img[v0:v0 + 2, u0:u0 + 2].astype(float)
         ref = (p[0, 0] * (1 - fu) + p[0, 1] * fu) * (1 - fv) + (p[1, 0] * (1 - fu) + p[1, 1] * fu) * fv
         assert out[k] == pytest.approx(ref, abs=1e-3)
+
+
+def test_sample_remap_is_bilinear_to_a_thirty_second_of_a_pixel():
+    v, u = np.mgrid[0:120, 0:160]
+    img = np.clip(128 + 100 * np.sin(u / 7.0) * np.cos(v / 5.0), 0, 255).astype(np.uint8)
+    rng = np.random.default_rng(4)
+    pu, pv = rng.uniform(0, 159, (50, 20)), rng.uniform(0, 119, (50, 20))
+    exact, fast = sample(img, pu, pv), sample_remap(img, pu, pv)
+    slope = 100 / 5.0 + 100 / 7.0 + 1.0        # grey levels per px, at most (plus rounding of the image)
+    assert fast.dtype == np.float32 and fast.shape == exact.shape
+    assert np.max(np.abs(fast - exact)) <= slope / 64 + 1e-3
+    assert np.array_equal(sample_remap(img.astype(np.float32), pu, pv), fast)
 
 
 def test_rising_crossing_and_intersect():
