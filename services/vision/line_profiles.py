@@ -124,14 +124,15 @@ def line_covariances(camera: CameraModel, a: np.ndarray, b: np.ndarray, rho: np.
     normal = np.column_stack([-ab[:, 1], ab[:, 0]]) / length[:, None]
     sig2 = np.column_stack([sigma_px ** 2 / n, sigma_px ** 2 * (12.0 / n) / length ** 2])
     steps = np.column_stack([np.full(k, 0.5), 0.5 / length])
-    fl = camera.pixels_to_floor(np.concatenate([a + 0.5 * normal, b + 0.5 * normal,      # shift 0.5 px
-                                                a - 0.25 * normal, b + 0.25 * normal]))  # rotate 0.5/L rad
-    ok = np.all(np.isfinite(fl.reshape(4, k, 2)), axis=(0, 2))
+    # the perturbed end points: a shift by 0.5 px, then a rotation by 0.5/L rad
+    fl = camera.pixels_to_floor(np.concatenate([a + 0.5 * normal, a - 0.25 * normal,
+                                                b + 0.5 * normal, b + 0.25 * normal]))
+    ok = np.all(np.isfinite(fl.reshape(2, 2, k, 2)), axis=(0, 1, 3))
+    r2, a2, _ = lines_from_points(fl[:2 * k], fl[2 * k:])
+    rho2, alpha2 = np.tile(rho, 2), np.tile(alpha, 2)
+    flip = np.abs(wrap(a2 - alpha2)) > math.pi / 2  # flipped through ρ = 0
+    r2, a2 = np.where(flip, -r2, r2), np.where(flip, a2 + math.pi, a2)
     jac = np.empty((k, 2, 2))
-    for j in range(2):
-        r2, a2, _ = lines_from_points(fl[2 * j * k:(2 * j + 1) * k], fl[(2 * j + 1) * k:(2 * j + 2) * k])
-        flip = np.abs(wrap(a2 - alpha)) > math.pi / 2  # flipped through ρ = 0
-        r2, a2 = np.where(flip, -r2, r2), np.where(flip, a2 + math.pi, a2)
-        jac[:, 0, j] = (r2 - rho) / steps[:, j]
-        jac[:, 1, j] = wrap(a2 - alpha) / steps[:, j]
+    jac[:, 0, :] = ((r2 - rho2) / steps.T.ravel()).reshape(2, k).T
+    jac[:, 1, :] = (wrap(a2 - alpha2) / steps.T.ravel()).reshape(2, k).T
     return np.einsum("kij,kj,klj->kil", jac, sig2, jac), ok

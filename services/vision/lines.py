@@ -102,7 +102,7 @@ def lines_from_floor_points(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, n
     dx, dy = q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]
     with np.errstate(invalid="ignore", divide="ignore"):
         length = np.hypot(dx, dy)
-        valid = np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1) & (length > 1e-6)
+        valid = length > 1e-6               # NaN (a point above the horizon) compares False
         nx, ny = -dy / length, dx / length
         rho = nx * p[:, 0] + ny * p[:, 1]
         alpha = np.arctan2(ny, nx)
@@ -181,11 +181,13 @@ def _same_line_matrix(rho: np.ndarray, alpha: np.ndarray, rho_tol: float, alpha_
             | ((np.abs(da - math.pi) <= alpha_tol) & (np.abs(rho[:, None] + rho[None, :]) <= rho_tol)))
 
 
-def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float) -> list[np.ndarray]:
-    """Group segments whose floor lines agree: (M, 4) segments per group, most total length first.
+def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: float
+           ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Group segments whose floor lines agree: (segments (M, 4), group of each (ascending), group count).
 
     Longest segments first, each joins the first group whose founding
-    segment's floor line it matches.
+    segment's floor line it matches; groups are numbered by total segment
+    length, longest first.
     """
     floor = camera.pixels_to_floor(segs.reshape(-1, 2)).reshape(-1, 4)
     rho, alpha, valid = lines_from_floor_points(floor[:, :2], floor[:, 2:])
@@ -201,9 +203,13 @@ def _group(segs: np.ndarray, camera: CameraModel, rho_tol: float, alpha_tol: flo
                 break
         else:
             groups.append((i, [i]))
-    total = [float(length[m].sum()) for _, m in groups]
-    order = np.argsort(total)[::-1]
-    return [segs[groups[i][1]] for i in order]
+    members = np.array([i for _, m in groups for i in m], dtype=np.intp)
+    lab = np.repeat(np.arange(len(groups)), [len(m) for _, m in groups])
+    rank = np.empty(len(groups), np.intp)
+    rank[np.argsort(np.bincount(lab, length[members], len(groups)))[::-1]] = np.arange(len(groups))
+    lab = rank[lab]
+    order = np.argsort(lab, kind="stable")
+    return segs[members[order]], lab[order], len(groups)
 
 
 @dataclass(frozen=True)
@@ -280,16 +286,17 @@ def _floor_lines(st: _Setup, c: np.ndarray, d: np.ndarray, pts: np.ndarray, lab:
     return rho, alpha, a, b, np.hypot(*(floor[n:] - floor[:n]).T), valid & some
 
 
-def _seeds(st: _Setup, groups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _seeds(st: _Setup, segs: np.ndarray, group: np.ndarray, n_groups: int
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The image line through each group's segment end points and its positions: (c, d, points, lab).
 
     Lines with fewer than 10 positions in the usable floor are left out.
     """
-    ends = np.concatenate(groups).reshape(-1, 2)
-    lab = np.repeat(np.arange(len(groups)), [2 * len(g) for g in groups])
-    c, d, _, ok, _ = fit_lines(ends, lab, len(groups), reject_sigma=10.0, min_tol=50.0, min_points=2)
+    ends = segs.reshape(-1, 2)
+    lab = np.repeat(group, 2)
+    c, d, _, ok, _ = fit_lines(ends, lab, n_groups, reject_sigma=10.0, min_tol=50.0, min_points=2)
     proj = np.sum((ends - c[lab]) * d[lab], axis=1)
-    starts, _ = _starts(lab, len(groups))
+    starts, _ = _starts(lab, n_groups)
     t0, t1 = np.minimum.reduceat(proj, starts) - 10.0, np.maximum.reduceat(proj, starts) + 10.0
     ok = np.flatnonzero(ok)
     base, lab = _positions(st, c[ok], d[ok], t0[ok], t1[ok])
@@ -382,10 +389,11 @@ def detect_floor_lines(image: np.ndarray, camera: CameraModel, *, line_width_m: 
                 sigma_floor_px, max_sigma_rho_m, math.radians(max_sigma_alpha_deg))
     merge_alpha = math.radians(merge_alpha_deg)
 
-    groups = _group(_segments(gray, v0, exclude, kernel_px, min_contrast), camera, merge_rho_m, merge_alpha)
-    if not groups:
+    segs, group, n_groups = _group(_segments(gray, v0, exclude, kernel_px, min_contrast), camera, merge_rho_m,
+                                   merge_alpha)
+    if not n_groups:
         return []
-    c, d, base, lab = _seeds(st, groups)
+    c, d, base, lab = _seeds(st, segs, group, n_groups)
     firsts = _first_pass(st, c, d, base, lab, merge_rho_m, merge_alpha)
     if not firsts:
         return []
