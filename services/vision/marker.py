@@ -85,12 +85,20 @@ def _order_quad(q: np.ndarray) -> np.ndarray | None:
 
 def _edges_of(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Edge i of quad runs from vertex i to vertex i+1: (vectors (4, 2), lengths (4,), outward unit normals (4, 2))."""
-    ab = quad[[1, 2, 3, 0]] - quad
-    length = np.hypot(ab[:, 0], ab[:, 1])
-    normal = ab[:, ::-1] * (np.array([1.0, -1.0]) / np.maximum(length, 1e-9)[:, None])
-    inward = np.einsum("ij,ij->i", normal, quad - quad.mean(axis=0)) < 0
-    normal[inward] *= -1.0  # outward: dark inside to light outside
-    return ab, length, normal
+    q = quad.tolist()                    # four points: plain floats are cheaper than numpy here
+    cu, cv = sum(p[0] for p in q) / 4.0, sum(p[1] for p in q) / 4.0
+    ab, length, normal = [], [], []
+    for i in range(4):
+        (ua, va), (ub, vb) = q[i], q[(i + 1) % 4]
+        du, dv = ub - ua, vb - va
+        n = math.hypot(du, dv)
+        nu, nv = dv / max(n, 1e-9), -du / max(n, 1e-9)
+        if nu * (ua - cu) + nv * (va - cv) < 0:
+            nu, nv = -nu, -nv            # outward: dark inside to light outside
+        ab.append((du, dv))
+        length.append(n)
+        normal.append((nu, nv))
+    return np.array(ab), np.array(length), np.array(normal)
 
 
 def _fit_edges(gray: np.ndarray, quad: np.ndarray, half_width: float, t0: float,

@@ -22,8 +22,8 @@ def as_gray(image: np.ndarray) -> np.ndarray:
 def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear grey values (float32) at float pixel positions (arrays of one shape).
 
-    Exact bilinear interpolation in numpy (cv2.remap quantizes positions to
-    1/32 px); positions are clamped to the image.
+    Exact bilinear interpolation in numpy, the reference for
+    :func:`sample_remap`; positions are clamped to the image.
     """
     h, w = gray.shape
     u = np.clip(np.asarray(u, np.float32), 0, w - 1.001)
@@ -39,15 +39,22 @@ def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def sample_remap(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear grey values (float32) at float pixel positions (arrays of one shape), by ``cv2.remap``.
 
-    Much faster than :func:`sample` on many points; positions are quantized
-    to 1/32 px (OpenCV's interpolation table), so a value may differ from the
-    exact bilinear one by the grey slope times 1/64 px. A float32 ``image``
-    gives unrounded values (an 8-bit one is converted first); positions
+    The same values as :func:`sample` (to float32 rounding with OpenCV 5's
+    remap of a float32 image and float32 maps; tests/unit/test_vision_subpixel.py
+    checks it), several times faster on many points. An 8-bit ``image`` is
+    converted to float32 first (remap would round 8-bit results); positions
     outside the image take the border's values.
     """
     image = image if image.dtype == np.float32 else image.astype(np.float32)
-    return cv2.remap(image, np.asarray(u, np.float32), np.asarray(v, np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+    u, v = np.asarray(u, np.float32), np.asarray(v, np.float32)
+    shape = u.shape
+    if u.ndim != 2 or max(shape) >= 32767:   # remap takes 2-D maps under 2^15 a side: lay the points out in rows
+        n = u.size
+        pad = -n % 256
+        u, v = (np.concatenate([x.ravel(), np.zeros(pad, np.float32)]).reshape(-1, 256) for x in (u, v))
+        out = cv2.remap(image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out.ravel()[:n].reshape(shape)
+    return cv2.remap(image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | float) -> np.ndarray:

@@ -110,16 +110,22 @@ def test_sample_is_bilinear_and_float32():
         assert out[k] == pytest.approx(ref, abs=1e-3)
 
 
-def test_sample_remap_is_bilinear_to_a_thirty_second_of_a_pixel():
+def test_sample_remap_gives_the_exact_bilinear_values():
     v, u = np.mgrid[0:120, 0:160]
     img = np.clip(128 + 100 * np.sin(u / 7.0) * np.cos(v / 5.0), 0, 255).astype(np.uint8)
     rng = np.random.default_rng(4)
-    pu, pv = rng.uniform(0, 159, (50, 20)), rng.uniform(0, 119, (50, 20))
+    pu, pv = rng.uniform(-3, 162, (50, 20)), rng.uniform(-3, 122, (50, 20))    # some off the image
     exact, fast = sample(img, pu, pv), sample_remap(img, pu, pv)
-    slope = 100 / 5.0 + 100 / 7.0 + 1.0        # grey levels per px, at most (plus rounding of the image)
     assert fast.dtype == np.float32 and fast.shape == exact.shape
-    assert np.max(np.abs(fast - exact)) <= slope / 64 + 1e-3
+    inside = (pu >= 0) & (pu <= 158.999) & (pv >= 0) & (pv <= 118.999)
+    assert np.max(np.abs(fast - exact)[inside]) < 1e-3
+    assert np.max(np.abs(fast - exact)) < 0.05      # off the image sample() clamps 0.001 px inside the border
     assert np.array_equal(sample_remap(img.astype(np.float32), pu, pv), fast)
+    # one-dimensional and long inputs are laid out for remap and come back in their shape
+    flat = sample_remap(img, pu.ravel(), pv.ravel())
+    assert flat.shape == (1000,) and np.array_equal(flat, fast.ravel())
+    long_u, long_v = np.tile(pu.ravel(), 40), np.tile(pv.ravel(), 40)
+    assert np.array_equal(sample_remap(img, long_u, long_v), np.tile(fast.ravel(), 40))
 
 
 def test_rising_crossing_and_intersect():
