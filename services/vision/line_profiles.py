@@ -26,15 +26,16 @@ def predicted_width(camera: CameraModel, pts: np.ndarray, normals: np.ndarray,
     the distance to it, so the width is line_width_m / |Δ·n_floor|. NaN at or
     above the horizon.
     """
-    along = np.column_stack([normals[:, 1], -normals[:, 0]])
+    along2 = 2.0 * normals[:, ::-1] * [1.0, -1.0]
+    across2 = 2.0 * normals
     n = len(pts)
-    fl = camera.pixels_to_floor(np.concatenate([pts + 2.0 * along, pts - 2.0 * along,
-                                                pts + 2.0 * normals, pts - 2.0 * normals]))
-    f_along = fl[:n] - fl[n:2 * n]
-    delta = (fl[2 * n:3 * n] - fl[3 * n:]) / 4.0
+    fl = camera.pixels_to_floor(np.concatenate([pts + along2, pts - along2, pts + across2, pts - across2]))
+    f_along = fl[:n] - fl[n:2 * n]         # floor vectors of 4 px along and 4 px across the image line
+    f_across = fl[2 * n:3 * n] - fl[3 * n:]
+    # Δ·n_floor = (f_across / 4)·perp(f_along) / |f_along|
+    cross = f_along[:, 0] * f_across[:, 1] - f_along[:, 1] * f_across[:, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
-        n_floor = np.column_stack([-f_along[:, 1], f_along[:, 0]]) / np.hypot(f_along[:, 0], f_along[:, 1])[:, None]
-        return line_width_m / np.abs(np.sum(delta * n_floor, axis=1))
+        return 4.0 * line_width_m * np.hypot(f_along[:, 0], f_along[:, 1]) / np.abs(cross)
 
 
 def profile_centres(image: np.ndarray, base: np.ndarray, normals: np.ndarray, width: np.ndarray,

@@ -88,26 +88,26 @@ def fit_lines(points: np.ndarray, labels: np.ndarray, n_sets: int, reject_sigma:
     """
     pts = np.asarray(points, float).reshape(-1, 2)
     labels = np.asarray(labels, np.intp)
-    x, y = pts[:, 0], pts[:, 1]
-    mask = np.isfinite(x) & np.isfinite(y)
-    ok = np.ones(n_sets, bool)
+    finite = np.isfinite(pts).all(axis=1)
+    x, y = np.where(finite, pts[:, 0], 0.0), np.where(finite, pts[:, 1], 0.0)
+    mask, ok = finite, np.ones(n_sets, bool)
     with np.errstate(invalid="ignore", divide="ignore"):
         for _ in range(2):  # fit, reject, refit; a second rejection only sets the returned mask
-            w = mask.astype(float)
+            w = mask.astype(float)  # sums over a set's points in the mask
             n = np.bincount(labels, w, n_sets)
             ok &= n >= max(2, min_points)
-            cx = np.bincount(labels, np.where(mask, x, 0.0), n_sets) / n
-            cy = np.bincount(labels, np.where(mask, y, 0.0), n_sets) / n
+            cx = np.bincount(labels, w * x, n_sets) / n
+            cy = np.bincount(labels, w * y, n_sets) / n
             qx, qy = x - cx[labels], y - cy[labels]
-            qxm, qym = np.where(mask, qx, 0.0), np.where(mask, qy, 0.0)
-            sxx = np.bincount(labels, qxm * qxm, n_sets)
-            syy = np.bincount(labels, qym * qym, n_sets)
-            sxy = np.bincount(labels, qxm * qym, n_sets)
+            wqx, wqy = w * qx, w * qy
+            sxx = np.bincount(labels, wqx * qx, n_sets)
+            syy = np.bincount(labels, wqy * qy, n_sets)
+            sxy = np.bincount(labels, wqx * qy, n_sets)
             ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of each scatter
             dx, dy = np.cos(ang), np.sin(ang)
             res = np.abs(qy * dx[labels] - qx * dy[labels])
-            rms = np.sqrt(np.bincount(labels, np.where(mask, res, 0.0) ** 2, n_sets) / n)
-            mask = np.isfinite(res) & (res <= np.maximum(reject_sigma * rms, min_tol)[labels])
+            rms = np.sqrt(np.bincount(labels, w * res * res, n_sets) / n)
+            mask = finite & (res <= np.maximum(reject_sigma * rms, min_tol)[labels])
     return np.column_stack([cx, cy]), np.column_stack([dx, dy]), rms, ok, mask
 
 
