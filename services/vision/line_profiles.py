@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from services.vision.subpixel import sample
+from services.vision.subpixel import sample_remap
 from shared.geometry import wrap
 from shared.models import CameraModel
 
@@ -26,22 +26,26 @@ def predicted_width(camera: CameraModel, pts: np.ndarray, normals: np.ndarray,
     the distance to it, so the width is line_width_m / |Δ·n_floor|. NaN at or
     above the horizon.
     """
-    along = np.column_stack([normals[:, 1], -normals[:, 0]])
+    along2 = 2.0 * normals[:, ::-1] * [1.0, -1.0]
+    across2 = 2.0 * normals
     n = len(pts)
-    fl = camera.pixels_to_floor(np.concatenate([pts + 2.0 * along, pts - 2.0 * along,
-                                                pts + 2.0 * normals, pts - 2.0 * normals]))
-    f_along = fl[:n] - fl[n:2 * n]
-    delta = (fl[2 * n:3 * n] - fl[3 * n:]) / 4.0
+    fl = camera.pixels_to_floor(np.concatenate([pts + along2, pts - along2, pts + across2, pts - across2]))
+    f_along = fl[:n] - fl[n:2 * n]         # floor vectors of 4 px along and 4 px across the image line
+    f_across = fl[2 * n:3 * n] - fl[3 * n:]
+    # Δ·n_floor = (f_across / 4)·perp(f_along) / |f_along|
+    cross = f_along[:, 0] * f_across[:, 1] - f_along[:, 1] * f_across[:, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
-        n_floor = np.column_stack([-f_along[:, 1], f_along[:, 0]]) / np.hypot(f_along[:, 0], f_along[:, 1])[:, None]
-        return line_width_m / np.abs(np.sum(delta * n_floor, axis=1))
+        return 4.0 * line_width_m * np.hypot(f_along[:, 0], f_along[:, 1]) / np.abs(cross)
 
 
-def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, width: np.ndarray,
+def profile_centres(image: np.ndarray, base: np.ndarray, normals: np.ndarray, width: np.ndarray,
                     min_contrast: float, max_offset: np.ndarray | float) -> np.ndarray:
     """Offsets (px, along each normal) of the floor-line centre at each base point; NaN if none.
 
-    At each point a grey profile across the line is sampled every 0.5 px.
+    ``image`` is the grey frame, or the part of it that holds all profiles,
+    as float32 (an 8-bit one is converted), base in its pixels. At each
+    point a grey profile across the line is sampled every 0.5 px (bilinear,
+    :func:`~services.vision.subpixel.sample_remap`).
     The dark bump's centre is the midpoint of its two crossings of the level
     halfway between its darkest value and the floor beside it; for a wide
     line these are its two edges, so the result is the centre line. A sample
@@ -62,7 +66,7 @@ def profile_centres(gray: np.ndarray, base: np.ndarray, normals: np.ndarray, wid
     s = np.arange(-reach, reach + 1e-6, 0.5, dtype=np.float32)
     m, rows = len(s), np.arange(n)
     b32, n32 = base.astype(np.float32), normals.astype(np.float32)
-    prof = sample(gray, b32[:, 0:1] + s * n32[:, 0:1], b32[:, 1:2] + s * n32[:, 1:2])
+    prof = sample_remap(image, b32[:, 0:1] + s * n32[:, 0:1], b32[:, 1:2] + s * n32[:, 1:2])
     # floor beside the line: the mean over s in [-inner - 3, -inner) and in (inner, inner + 3]
     inner = half + 1.5
     s64 = s.astype(float)
@@ -121,14 +125,15 @@ def line_covariances(camera: CameraModel, a: np.ndarray, b: np.ndarray, rho: np.
     normal = np.column_stack([-ab[:, 1], ab[:, 0]]) / length[:, None]
     sig2 = np.column_stack([sigma_px ** 2 / n, sigma_px ** 2 * (12.0 / n) / length ** 2])
     steps = np.column_stack([np.full(k, 0.5), 0.5 / length])
-    fl = camera.pixels_to_floor(np.concatenate([a + 0.5 * normal, b + 0.5 * normal,      # shift 0.5 px
-                                                a - 0.25 * normal, b + 0.25 * normal]))  # rotate 0.5/L rad
-    ok = np.all(np.isfinite(fl.reshape(4, k, 2)), axis=(0, 2))
+    # the perturbed end points: a shift by 0.5 px, then a rotation by 0.5/L rad
+    fl = camera.pixels_to_floor(np.concatenate([a + 0.5 * normal, a - 0.25 * normal,
+                                                b + 0.5 * normal, b + 0.25 * normal]))
+    ok = np.all(np.isfinite(fl.reshape(2, 2, k, 2)), axis=(0, 1, 3))
+    r2, a2, _ = lines_from_points(fl[:2 * k], fl[2 * k:])
+    rho2, alpha2 = np.tile(rho, 2), np.tile(alpha, 2)
+    flip = np.abs(wrap(a2 - alpha2)) > math.pi / 2  # flipped through ρ = 0
+    r2, a2 = np.where(flip, -r2, r2), np.where(flip, a2 + math.pi, a2)
     jac = np.empty((k, 2, 2))
-    for j in range(2):
-        r2, a2, _ = lines_from_points(fl[2 * j * k:(2 * j + 1) * k], fl[(2 * j + 1) * k:(2 * j + 2) * k])
-        flip = np.abs(wrap(a2 - alpha)) > math.pi / 2  # flipped through ρ = 0
-        r2, a2 = np.where(flip, -r2, r2), np.where(flip, a2 + math.pi, a2)
-        jac[:, 0, j] = (r2 - rho) / steps[:, j]
-        jac[:, 1, j] = wrap(a2 - alpha) / steps[:, j]
+    jac[:, 0, :] = ((r2 - rho2) / steps.T.ravel()).reshape(2, k).T
+    jac[:, 1, :] = (wrap(a2 - alpha2) / steps.T.ravel()).reshape(2, k).T
     return np.einsum("kij,kj,klj->kil", jac, sig2, jac), ok

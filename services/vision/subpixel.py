@@ -22,8 +22,8 @@ def as_gray(image: np.ndarray) -> np.ndarray:
 def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear grey values (float32) at float pixel positions (arrays of one shape).
 
-    Exact bilinear interpolation in numpy (cv2.remap quantizes positions to
-    1/32 px); positions are clamped to the image.
+    Exact bilinear interpolation in numpy, the reference for
+    :func:`sample_remap`; positions are clamped to the image.
     """
     h, w = gray.shape
     u = np.clip(np.asarray(u, np.float32), 0, w - 1.001)
@@ -34,6 +34,27 @@ def sample(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     flat = gray.reshape(-1)
     a, b, c, d = (np.take(flat, i + k).astype(np.float32) for k in (0, 1, w, w + 1))
     return (a + (b - a) * fu) * (1 - fv) + (c + (d - c) * fu) * fv
+
+
+def sample_remap(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear grey values (float32) at float pixel positions (arrays of one shape), by ``cv2.remap``.
+
+    The same values as :func:`sample` (to float32 rounding with OpenCV 5's
+    remap of a float32 image and float32 maps; tests/unit/test_vision_subpixel.py
+    checks it), several times faster on many points. An 8-bit ``image`` is
+    converted to float32 first (remap would round 8-bit results); positions
+    outside the image take the border's values.
+    """
+    image = image if image.dtype == np.float32 else image.astype(np.float32)
+    u, v = np.asarray(u, np.float32), np.asarray(v, np.float32)
+    shape = u.shape
+    if u.ndim != 2 or max(shape) >= 32767:   # remap takes 2-D maps under 2^15 a side: lay the points out in rows
+        n = u.size
+        pad = -n % 256
+        u, v = (np.concatenate([x.ravel(), np.zeros(pad, np.float32)]).reshape(-1, 256) for x in (u, v))
+        out = cv2.remap(image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out.ravel()[:n].reshape(shape)
+    return cv2.remap(image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def rising_crossing(profiles: np.ndarray, s: np.ndarray, level: np.ndarray | float) -> np.ndarray:
@@ -67,26 +88,26 @@ def fit_lines(points: np.ndarray, labels: np.ndarray, n_sets: int, reject_sigma:
     """
     pts = np.asarray(points, float).reshape(-1, 2)
     labels = np.asarray(labels, np.intp)
-    x, y = pts[:, 0], pts[:, 1]
-    mask = np.isfinite(x) & np.isfinite(y)
-    ok = np.ones(n_sets, bool)
+    finite = np.isfinite(pts).all(axis=1)
+    x, y = np.where(finite, pts[:, 0], 0.0), np.where(finite, pts[:, 1], 0.0)
+    mask, ok = finite, np.ones(n_sets, bool)
     with np.errstate(invalid="ignore", divide="ignore"):
         for _ in range(2):  # fit, reject, refit; a second rejection only sets the returned mask
-            w = mask.astype(float)
+            w = mask.astype(float)  # sums over a set's points in the mask
             n = np.bincount(labels, w, n_sets)
             ok &= n >= max(2, min_points)
-            cx = np.bincount(labels, np.where(mask, x, 0.0), n_sets) / n
-            cy = np.bincount(labels, np.where(mask, y, 0.0), n_sets) / n
+            cx = np.bincount(labels, w * x, n_sets) / n
+            cy = np.bincount(labels, w * y, n_sets) / n
             qx, qy = x - cx[labels], y - cy[labels]
-            qxm, qym = np.where(mask, qx, 0.0), np.where(mask, qy, 0.0)
-            sxx = np.bincount(labels, qxm * qxm, n_sets)
-            syy = np.bincount(labels, qym * qym, n_sets)
-            sxy = np.bincount(labels, qxm * qym, n_sets)
+            wqx, wqy = w * qx, w * qy
+            sxx = np.bincount(labels, wqx * qx, n_sets)
+            syy = np.bincount(labels, wqy * qy, n_sets)
+            sxy = np.bincount(labels, wqx * qy, n_sets)
             ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of each scatter
             dx, dy = np.cos(ang), np.sin(ang)
             res = np.abs(qy * dx[labels] - qx * dy[labels])
-            rms = np.sqrt(np.bincount(labels, np.where(mask, res, 0.0) ** 2, n_sets) / n)
-            mask = np.isfinite(res) & (res <= np.maximum(reject_sigma * rms, min_tol)[labels])
+            rms = np.sqrt(np.bincount(labels, w * res * res, n_sets) / n)
+            mask = finite & (res <= np.maximum(reject_sigma * rms, min_tol)[labels])
     return np.column_stack([cx, cy]), np.column_stack([dx, dy]), rms, ok, mask
 
 
