@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from services.camera.exposure import Exposure, ScenePoses
+from services.camera.exposure import Exposure, ScenePoses, _blend
 from services.camera.impairments import FloorLook, gain_at, row_weights, tape_strips
-from services.camera.render import render
+from services.camera.render import StandingView, draw_scene, render
 from services.camera.scene import SHADES
 from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, load_truth, realize
@@ -198,3 +198,41 @@ def test_a_still_scene_renders_once_and_matches_the_full_exposure():
     assert np.mean(diff > 1) < 0.002 and diff.mean() < 0.05
     moving = ex.frame(lambda t: ScenePoses((3.0, 2.0, 0.5 + 5e-9 * (t - 10**9)), human, 0.01, 0.05), 10**9)
     assert np.mean(np.abs(still.astype(int) - moving)) > 0.5     # 5 rad/s: the shortcut is not taken
+
+
+def test_the_standing_view_gives_the_frames_a_full_render_gives():
+    """While Karel stands the humanoid is painted over the kept view: every pixel as a full render has it."""
+    real = realize(load_truth({"profile": "realistic"}), 5)
+    look = FloorLook.build(MODELS.floor, 3, 0.003, 0.2, 6.0, 0.3)
+    boxes = WALL + [(3.6, 3.9, 2.3, 2.6, 0.5)]
+    rng = np.random.default_rng(4)
+    hits = 0
+    for _ in range(6):
+        karel = (rng.uniform(2.0, 4.0), rng.uniform(1.0, 3.0), rng.uniform(-math.pi, math.pi))
+        standing = StandingView()
+        for k in range(4):                      # the humanoid walks, Karel stands
+            human = compose(karel, (0.45 + 0.02 * k, rng.uniform(-0.15, 0.15), rng.uniform(-0.6, 0.6)))
+            for mask in (k % 2 == 0, True):
+                args = (karel, human, boxes, MODELS, real.camera, 2)
+                kw = dict(sway_m=0.01 * k, roll_rad=0.03, tape=look.tape, mask=mask)
+                full, kept = draw_scene(*args, **kw), draw_scene(*args, **kw, standing=standing)
+                assert np.array_equal(full[0], kept[0])
+                assert (full[1] is None and kept[1] is None) or np.array_equal(full[1], kept[1])
+        hits += standing.hits
+    assert hits >= 6 * 5          # the view is built on the second render and used for the rest
+
+
+def test_the_blend_weighs_the_instants_only_where_they_differ():
+    rng = np.random.default_rng(2)
+    base = rng.integers(0, 256, (40, 30), dtype=np.uint8)
+    images = [base.copy() for _ in range(3)]
+    for k, img in enumerate(images):
+        img[10:14, 5 + k:9 + k] = 200 - 40 * k                 # something moves in one box
+    weights = rng.uniform(0.1, 1.0, (3, 40, 30)).astype(np.float32)
+    weights /= weights.sum(axis=0)
+    full = sum(img.astype(np.float32) * w for img, w in zip(images, weights))
+    out = _blend(images, weights)
+    assert np.allclose(out, full, atol=1e-4)
+    assert np.array_equal(out[20:], base[20:].astype(np.float32))     # untouched rows are the image itself
+    rows = weights[:, :, :1]                                             # per-row weights, as without a lens
+    assert np.allclose(_blend(images, rows), sum(i.astype(np.float32) * w for i, w in zip(images, rows)), atol=1e-4)
