@@ -27,6 +27,8 @@ class SimWheels:
     is called then, at most ``rate_hz`` times a second of truth stamps.
     """
 
+    DRIVE_REFRESH_S = 0.2
+
     def __init__(self, node: Node, truth, rate_hz: float):
         self.ticks_per_rev = int(truth.ticks_per_rev)
         self.on_reading: Callable[[], None] | None = None
@@ -35,6 +37,8 @@ class SimWheels:
         node.subscribe(topics.TRUTH_KAREL, self._on_truth, latest=True)
         self._drive = node.publisher(topics.SIM_KAREL_DRIVE)
         self._speeds = (0.0, 0.0)
+        self._sent: tuple[float, float] | None = None      # the set points the world has, and when they were sent
+        self._sent_ns = 0
         self._last_stamp = -(1 << 62)
 
     def _on_truth(self, msg: Truth) -> None:
@@ -46,8 +50,15 @@ class SimWheels:
         self._speeds = (right_radps, left_radps)
 
     def poll(self, now_ns: int) -> list[tuple[int, int, int]]:
-        """Apply the set points (to the world); without ``on_reading``, the reading not yet taken, if any."""
-        self._drive.put(WheelCmd(stamp_ns=now_ns, right_radps=self._speeds[0], left_radps=self._speeds[1]))
+        """Apply the set points (to the world); without ``on_reading``, the reading not yet taken, if any.
+
+        The world holds the last set points, so they are sent when they change
+        and otherwise every ``DRIVE_REFRESH_S`` (the world's actuator watchdog
+        stops a Karel that hears nothing for longer).
+        """
+        if self._speeds != self._sent or now_ns - self._sent_ns >= self.DRIVE_REFRESH_S * 1e9:
+            self._drive.put(WheelCmd(stamp_ns=now_ns, right_radps=self._speeds[0], left_radps=self._speeds[1]))
+            self._sent, self._sent_ns = self._speeds, now_ns
         return self.readings() if self.on_reading is None else []
 
     def readings(self) -> list[tuple[int, int, int]]:

@@ -11,6 +11,7 @@ import pytest
 from services.wheels.backends import SimWheels, open_backend
 from services.wheels.config import WheelsConfig
 from services.wheels.node import WheelsNode
+from services.world.config import WorldConfig
 from services.world.truth import KarelTruth
 from shared import codec, topics
 from shared.localbus import LocalBus
@@ -34,7 +35,15 @@ def test_sim_wheels_quantize_with_the_true_ticks_per_rev_not_the_model():
     assert wheels.poll(10) == [(10, 10, -4)]
     assert wheels.poll(11) == []                       # same truth stamp: no new reading
     bus.run_for(0.0)
-    assert [(d.right_radps, d.left_radps) for d in drives] == [(1.5, -0.5), (1.5, -0.5)]   # the world's actuator
+    assert [(d.right_radps, d.left_radps) for d in drives] == [(1.5, -0.5)]   # the world's actuator: once
+    refresh = int(SimWheels.DRIVE_REFRESH_S * 1e9)
+    wheels.poll(10 + refresh - 1)                      # unchanged: the world keeps it
+    wheels.set_speeds(0.0, 0.0)
+    wheels.poll(10 + refresh)                          # changed: sent at once
+    wheels.poll(10 + 2 * refresh)                      # unchanged for the refresh period: sent again
+    bus.run_for(0.0)
+    assert [(d.stamp_ns, d.right_radps) for d in drives] == [(10, 1.5), (10 + refresh, 0.0), (10 + 2 * refresh, 0.0)]
+    assert SimWheels.DRIVE_REFRESH_S * 1e3 < WorldConfig().actuator_timeout_ms / 2   # never stopped by the world
 
 
 def test_sim_wheels_publish_a_reading_when_the_truth_arrives_not_at_the_next_poll():
