@@ -20,7 +20,7 @@ import time
 from services.planner.check import configuration_problems
 from services.planner.config import PlannerServiceConfig
 from services.planner.params import PlannerParams
-from services.planner.planner import InvalidRequest, Problem, plan
+from services.planner.planner import InvalidRequest, Problem, plan, release_memory
 from services.planner.result import PlanResult
 from services.planner.scenario import Pose, Scenario
 from shared import topics
@@ -52,6 +52,7 @@ class PlannerNode(Node):
 
     def on_request(self, req: PlanRequest) -> PlanMsg:
         result = PlanMsg.from_json(self.now_ns(), answer(req, self.latest, self.problems, self.cfg))
+        release_memory()               # the search's open and closed sets: back to the OS
         self.count("plans")
         if result.status == "ok":
             self.current = result

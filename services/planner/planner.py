@@ -7,6 +7,8 @@ sets and heuristics, so that re-planning towards the same goal is cheap.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
 import math
 import time
@@ -50,9 +52,11 @@ class GoalSets:
 class Problem:
     """A map and planner parameters, and what the planner derives from them.
 
-    The team graph and the solo cost-to-go solvers are built on first use;
-    goal sets and heuristics are cached per goal and heuristic kind (the
-    KEEP_GOALS most recent), so re-planning towards the same goal skips them.
+    The team graph is built on first use; goal sets and heuristics are
+    cached per goal and heuristic kind (the KEEP_GOALS most recent), so
+    re-planning towards the same goal skips them. The solo cost-to-go solvers
+    are built for each new goal and dropped after it (~80 MB a tier at the
+    thesis resolution, for a few tenths of a second to rebuild).
     """
 
     def __init__(self, world: WorldMap, params: PlannerParams):
@@ -67,8 +71,8 @@ class Problem:
     def graph(self) -> TeamGraph:
         return TeamGraph(self.world, self.params)
 
-    @cached_property
     def solvers(self) -> tuple[SoloCostToGo, SoloCostToGo]:
+        """The humanoid's and Karel's solo cost-to-go solvers on this map."""
         chains = chains_of(self.graph.lattice)
         return (SoloCostToGo(self.graph.humanoid.space, self.graph.humanoid.costs, chains),
                 SoloCostToGo(self.graph.karel.space, self.graph.karel.costs, chains))
@@ -107,21 +111,34 @@ class Problem:
             if len(self._heuristics) >= KEEP_GOALS:        # ~25 MB each at the thesis resolution
                 del self._heuristics[next(iter(self._heuristics))]
             sets = self.goal_sets(goal)
-            zeros = np.zeros(sets.humanoid.shape, dtype=np.int64)
             if kind == "team":
-                solve_h, solve_k = self.solvers
+                solve_h, solve_k = self.solvers()
                 h_h, h_k = solve_h.solve(sets.humanoid), solve_k.solve(sets.karel)
             elif kind == "euclidean":
                 per_metre = min(self.params.K1, self.params.K2)
                 h_h = euclidean_lower_bound(self.graph.lattice, (goal.x_m, goal.y_m), self.params.goal_tolerance_m,
                                             per_metre)
-                h_k = zeros
+                h_k = np.zeros(sets.humanoid.shape, dtype=np.int64)
             elif kind == "zero":
-                h_h = h_k = zeros
+                h_h = h_k = np.zeros(sets.humanoid.shape, dtype=np.int64)
             else:
                 raise ValueError(f"unknown heuristic {kind!r} (team, euclidean, zero)")
             self._heuristics[key] = (to_lookup(h_h), to_lookup(h_k), bytes(sets.humanoid.ravel()))
+            del h_h, h_k, sets
+            release_memory()
         return self._heuristics[key]
+
+
+def release_memory() -> None:
+    """Give the heap's freed pages back to the OS (glibc's malloc_trim; a no-op elsewhere).
+
+    The solvers and the search free hundreds of MB of small and mid-sized
+    blocks that glibc would otherwise keep in the process.
+    """
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goal: Pose,
