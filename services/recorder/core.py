@@ -100,8 +100,11 @@ class RerunLogger:
             return stamp_ns in self._shown
         if name == "marker":
             return stamp_ns in self._shown or self._is_due("vision/marker", stamp_ns)
-        entity = ESTIMATES[name][0] if name in ESTIMATES else "sensors/ticks" if name == "ticks" else None
-        return entity is None or self._is_due(entity, stamp_ns)
+        if name in ESTIMATES:
+            return self._is_due(ESTIMATES[name][0], stamp_ns)
+        if name == "ticks":
+            return self._is_due("sensors/ticks", stamp_ns)
+        return hasattr(self, f"_on_{name}")         # nothing draws the others (commands, the relative pose...)
 
     def handle(self, key: str, msg: Message) -> None:
         name = self.keys.name_of(key)

@@ -13,8 +13,9 @@ Karel (docs/thesis.md §3), advanced in sub-steps of at most ``SUBSTEP_S`` (1 ms
 
 * Motor: the set point (clipped to ``max_wheel_speed_radps``) drives each
   wheel's actual speed through a first-order lag of time constant
-  ``motor_lag_s`` (exact exponential per sub-step; 0 = no lag). The wheel
-  angle is the exact integral of the actual speed; the encoders see it.
+  ``motor_lag_s`` (exact exponential per sub-step; 0 = no lag); a wheel
+  set to 0 stops dead once slower than ``stop_speed_radps`` (friction). The
+  wheel angle is the exact integral of the actual speed; the encoders see it.
 * Wheel travel = true radius (``radius_right_m``/``radius_left_m`` of the
   per-run draw) × wheel rotation, then slip:
   (a) ``slip_per_step_frac``: a factor ``1 + s·N(0,1)`` per wheel drawn once
@@ -205,8 +206,13 @@ class World:
         x, y, th = (float(v) for v in self.karel)
         pr = pl = 0.0
         moved = 0.0
+        stop = k.stop_speed_radps
         for i in range(n):
             wr1, wl1 = ur + (wr - ur) * decay, ul + (wl - ul) * decay
+            if ur == 0.0 and abs(wr1) < stop:         # friction holds an undriven wheel that slowed enough
+                wr1 = 0.0
+            if ul == 0.0 and abs(wl1) < stop:
+                wl1 = 0.0
             dpr, dpl = ur * h + (wr - ur) * lag_area, ul * h + (wl - ul) * lag_area
             pr, pl = pr + dpr, pl + dpl
             dr, dl = rr * dpr * white[0], rl * dpl * white[1]

@@ -99,6 +99,7 @@ class KarelTruth:
     slip_per_step_frac: NonNegative = 0.0      # white slip per physics step, fraction of the increment
     slip_frac_of_distance: NonNegative = 0.0   # random-walk slip: σ after 1 m driven, fraction of it
     motor_lag_s: Annotated[float, Range(ge=0, lt=5)] = 0.0   # first-order lag from set point to wheel speed
+    stop_speed_radps: NonNegative = 0.0    # a wheel set to 0 stops dead below this speed (friction; 0: coasts on)
     ticks_per_rev: PositiveInt = 4096      # the true encoders' resolution
     footprint_radius_m: NonNegative = 0.15
     max_wheel_speed_radps: NonNegative = 12.0

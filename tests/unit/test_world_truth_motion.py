@@ -80,6 +80,25 @@ def test_motor_lag_reaches_63_percent_after_one_time_constant():
     assert w.wheel_speeds_radps[0] == pytest.approx(5.0, rel=0.01)
 
 
+def test_an_undriven_wheel_stops_dead_below_the_stop_speed():
+    tau, stop = 0.2, 0.2
+    coasting, held = make(karel={"motor_lag_s": tau}), make(karel={"motor_lag_s": tau, "stop_speed_radps": stop})
+    for w in (coasting, held):
+        w.set_wheel_speeds(5.0, 5.0)
+        run(w, 2.0)
+        w.set_wheel_speeds(0.0, 0.0)
+    t_stop = tau * math.log(5.0 / stop)             # when the lagged speed falls below the stop speed
+    run(held, t_stop - 0.05)
+    assert held.wheel_speeds_radps[0] > stop        # still turning just before
+    run(held, 0.1)
+    run(coasting, t_stop + 0.05)
+    assert list(held.wheel_speeds_radps) == [0.0, 0.0]          # exactly: Karel stands still
+    assert 0.0 < coasting.wheel_speeds_radps[0] < stop         # without friction it creeps on
+    pose = held.karel.copy()
+    run(held, 1.0)
+    assert np.array_equal(held.karel, pose)
+
+
 def test_no_lag_follows_the_set_point_at_once_and_clips_at_max_speed():
     w = make(karel={"max_wheel_speed_radps": 10.0})
     w.set_wheel_speeds(50.0, 3.0)
