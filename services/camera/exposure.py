@@ -204,10 +204,10 @@ class Exposure:
             out = cv2.GaussianBlur(out, (0, 0), t.blur_px)
         level = gain_at(instants[mid] * 1e-9, t.gain_change_frac, t.gain_period_s, self.gain_seed)
         if t.vignetting_frac > 0:
-            out = out * (vignetting_map(cam.width_px, cam.height_px, t.vignetting_frac) * np.float32(level))
+            out = cv2.multiply(out, vignetting_map(cam.width_px, cam.height_px, t.vignetting_frac), scale=level)
         elif level != 1.0:
             out = out * np.float32(level)
-        img = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+        img = cv2.convertScaleAbs(np.maximum(out, 0.0, out=out))     # rounded to nearest even, saturated at 255
         if t.noise_std > 0:
             img = add_noise(img, t.noise_std, rng)
         return img

@@ -496,13 +496,18 @@ def light_floor(img: np.ndarray, floor: np.ndarray, gain: np.ndarray | None, gre
     float32 copy (a float32 ``img`` is updated in place).
     """
     out = img if img.dtype == np.float32 else img.astype(np.float32)
+    shows = np.flatnonzero(floor.max(axis=1) > 0)         # the rows that show floor (none above the horizon)
+    if not len(shows):
+        return out
+    rows = np.s_[shows[0]:shows[-1] + 1]
+    part, cover = out[rows], floor[rows]
     if gain is not None:
-        g = gain - np.float32(1.0)
-        g *= floor
+        g = gain[rows] - np.float32(1.0)
+        g *= cover
         g += np.float32(1.0)
-        out *= g
+        part *= g
     if grey is not None:
-        out += floor * grey
+        part += cover * grey[rows]
     return out
 
 
