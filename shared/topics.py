@@ -51,7 +51,7 @@ class Query(Generic[M, R]):
 
 WHEEL_CMD = Topic("wheel_cmd", "karel/wheels/cmd", WheelCmd, "karel",
                   "wheel speed set points for Karel (executor/mission -> wheels)")
-TICKS = Topic("ticks", "karel/wheels/ticks", Ticks, "karel", "cumulative encoder counts, 50 Hz (wheels driver)")
+TICKS = Topic("ticks", "karel/wheels/ticks", Ticks, "karel", "cumulative encoder counts at the driver's rate (wheels driver)")
 IMAGE = Topic("image", "karel/camera/image", Image, "camera", "camera frames (camera driver)")
 LINES = Topic("lines", "karel/vision/lines", Lines, "karel", "floor lines in Karel's frame (vision)")
 MARKER = Topic("marker", "humanoid/vision/marker", Marker, "camera", "rhombus marker points and features (vision)")

@@ -172,7 +172,7 @@ class RerunLogger:
 
     # --- sensors ----------------------------------------------------------
     def _on_ticks(self, msg: Message) -> None:
-        if not self._due("sensors/ticks", msg.stamp_ns):       # 50 Hz on the bus, drawn at pose_hz
+        if not self._due("sensors/ticks", msg.stamp_ns):       # the driver's rate on the bus, drawn at pose_hz
             return
         self._series("sensors/ticks", {"right": float(msg["right"]), "left": float(msg["left"])})
 
@@ -199,7 +199,7 @@ class RerunLogger:
         self.rec.log("camera/lines", rr.LineStrips2D([s.reshape(2, 2) for s in segs], colors=[(0, 200, 255)], radii=1.5))
 
     def _on_marker(self, msg: Message) -> None:
-        if self._due("vision/marker", msg.stamp_ns):          # 15 Hz on the bus, plotted at pose_hz
+        if self._due("vision/marker", msg.stamp_ns):          # the camera's rate on the bus, plotted at pose_hz
             self._series("vision/marker_px", dict(zip(("h_I", "u_I", "l1", "l2"), map(float, msg["features"]))))
         if msg.stamp_ns not in self._shown:
             return
