@@ -11,7 +11,7 @@ for ``--seconds``, listens from this separate process, and prints:
 * each service's CPU share (user + system time over the window, from /proc)
   and memory (resident set), and their totals.
 
-    .venv/bin/python bench/bench_pipeline.py [--seconds 40] [--deploy deploy/sim.toml] [--json FILE]
+    .venv/bin/python bench/bench_pipeline.py [--seconds 120] [--deploy deploy/sim.toml] [--json FILE]
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def hop_latency(src: list, dst: list) -> list[float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--seconds", type=float, default=120.0)   # long enough to average a mission's phases
     ap.add_argument("--scenario", default="deploy/scenarios/scenario1.toml")
     ap.add_argument("--deploy", default="deploy/sim.toml")
     ap.add_argument("--json", default=None, help="also write the figures here")

@@ -46,9 +46,9 @@ from services.camera.impairments import (
     vignetting_map,
 )
 from services.camera.render import (
+    StandingView,
     add_noise,
     camera_view,
-    StandingView,
     draw_scene,
     floor_light,
     light_floor,

@@ -10,6 +10,7 @@ import numpy as np
 from rerun.chunk import RrdReader
 
 from shared import codec
+from shared.config import read_toml
 from shared.keys import Keys
 from tests.integration.harness import ROOT, children_of, client_session, launched, pid_alive, pid_of, wait_for
 
@@ -47,8 +48,9 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
                                                            handler=lambda s: alive.add(str(s.key_expr)))]
             assert wait_for(lambda: len(ticks.stamps) > 20 and len(poses.stamps) > 20, 30), run.output()
             tick_rate, pose_rate = ticks.rate_over(3.0), poses.rate_over(2.0)
-            assert 40 <= tick_rate <= 60, tick_rate
-            assert 40 <= pose_rate <= 60, pose_rate
+            hz = read_toml(run.deploy)["services"]["wheels"]["rate_hz"]      # one pose per wheel sample
+            assert 0.8 * hz <= tick_rate <= 1.2 * hz, (tick_rate, hz)
+            assert 0.8 * hz <= pose_rate <= 1.2 * hz, (pose_rate, hz)
             assert ticks.bad == 0 and poses.bad == 0
             stamps = np.array(ticks.stamps)
             assert np.all(np.diff(stamps) > 0), "ticks carry increasing source stamps"

@@ -7,6 +7,7 @@ import numpy as np
 
 from experiments.deployed import deployed
 from shared import topics
+from shared.config import read_toml
 from shared.geometry import wrap_scalar
 from shared.messages import IrCmd
 from shared.node import Node
@@ -43,7 +44,10 @@ def run_once():
 
 def test_the_deployed_nodes_track_both_robots_in_process_and_deterministically():
     got, nodes = run_once()
-    assert len(got["karel_pose"]) > 200 and len(got["humanoid_pose"]) > 40
+    services = read_toml(ROOT / "deploy/sim.toml")["services"]
+    wheels_hz, camera_hz = services["wheels"]["rate_hz"], services["camera"]["rate_hz"]
+    assert len(got["karel_pose"]) > 0.8 * 5.0 * wheels_hz      # a pose per wheel sample, for 5 s
+    assert len(got["humanoid_pose"]) > 0.6 * 5.0 * camera_hz   # a pose per frame once the marker is seen
     found = [m for m in got["marker"] if m.found]
     assert len(found) >= 0.9 * len(got["marker"])
     truth = {m.stamp_ns: m.pose for m in got["truth_humanoid"]}
