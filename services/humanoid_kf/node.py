@@ -112,15 +112,15 @@ class HumanoidKfNode(Node):
         kf = self.kf
         if msg.found:
             kf.update(stamp, msg.features, moved)
-            if self.geo is not None and self.geo.update(stamp, msg.features, pose, pose_cov):
-                self.geo_out.put(Pose2D(stamp_ns=stamp, pose=self.geo.mu, cov=self.geo.Sigma))
         elif kf.initialized:
             kf.predict(stamp, *kf.command, moved)
-        if kf.initialized:
+        if kf.initialized:                  # the estimate first: the baseline below does not delay it
             mu, cov = kf.world(pose, pose_cov)
             self.world_out.put(Pose2D(stamp_ns=stamp, pose=mu, cov=cov))
             rel, rel_cov = kf.relative()
             self.rel_out.put(Pose2D(stamp_ns=stamp, pose=rel, cov=rel_cov))
+        if msg.found and self.geo is not None and self.geo.update(stamp, msg.features, pose, pose_cov):
+            self.geo_out.put(Pose2D(stamp_ns=stamp, pose=self.geo.mu, cov=self.geo.Sigma))
 
     def publish_status(self, force: bool = False) -> None:
         st = self.kf.status(self.now_ns())
