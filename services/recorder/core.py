@@ -142,11 +142,11 @@ class RerunLogger:
             self.rec.log(f"{entity}/cov", rr.LineStrips2D.from_fields(strips=[flip(ellipse(pose[:2], msg["cov"][:2, :2]))]))
         if truth_name is not None:
             truth = self.truth[truth_name].at(msg.stamp_ns)
-            if truth is not None:
-                what = entity.split("/")[1] + "/" + entity.split("/")[2]
-                self.rec.log(f"errors/{what}/position_m", rr.Scalars(float(np.hypot(*(pose[:2] - truth[:2])))))
+            if truth is not None:                    # both errors as the two series of one entity: one log call
                 dth = math.atan2(math.sin(pose[2] - truth[2]), math.cos(pose[2] - truth[2]))
-                self.rec.log(f"errors/{what}/heading_deg", rr.Scalars(math.degrees(abs(dth))))
+                self._series("errors/" + "/".join(entity.split("/")[1:3]),
+                             {"position_m": float(np.hypot(*(pose[:2] - truth[:2]))),
+                              "heading_deg": math.degrees(abs(dth))})
 
     def _is_due(self, entity: str, stamp_ns: int, period_ns: int | None = None) -> bool:
         period_ns = self.pose_period_ns if period_ns is None else period_ns

@@ -10,7 +10,7 @@ from services.recorder.core import RerunLogger
 from shared import codec
 from shared.keys import Keys
 from shared.maps import floor_area
-from shared.messages import Image, Lines, Marker, Msg, Status
+from shared.messages import Image, Lines, Marker, Msg, Pose2D, Status
 from shared.models import Models
 
 KEYS = Keys()
@@ -64,3 +64,23 @@ def test_frames_overlays_and_numbers_are_drawn_at_their_rates(tmp_path):
     assert got["/vision/marker_px"] == 15                 # the features at pose_hz, one entity for the four
     assert got["/status/humanoid_kf"] == 3                # one row per status, every number a named series
     assert not any(e.startswith("/status/humanoid_kf/") for e in got)
+
+
+def test_estimates_are_drawn_at_pose_hz_and_scored_against_the_truth_as_one_series(tmp_path):
+    rec, lg = logger_at(tmp_path / "r.rrd", pose_hz=5.0)
+    drawn = 0
+    for i in range(50):                                   # 2 s of 25 Hz truth and EKF poses, the EKF 3 cm off
+        t = 10 * S + i * S // 25
+        feed(lg, KEYS.truth_karel, Pose2D(stamp_ns=t, pose=np.array([1.0 + 0.01 * i, 2.0, 0.0]), cov=np.zeros((3, 3))))
+        drawn += feed(lg, KEYS.karel_pose, Pose2D(stamp_ns=t, pose=np.array([1.03 + 0.01 * i, 2.0, 0.0]),
+                                                  cov=np.eye(3) * 1e-4))
+    rec.flush()
+    rec.disconnect()
+    got = rows(tmp_path / "r.rrd")
+    assert drawn == 10 and got["/map/karel/ekf"] == 10     # 5 Hz of stamps
+    assert got["/errors/karel/ekf"] == 10                  # position and heading: one row each time
+    assert not any(e.startswith("/errors/karel/ekf/") for e in got)
+    errors = [c for c in RrdReader(tmp_path / "r.rrd").stream() if c.entity_path == "/errors/karel/ekf"]
+    values = np.concatenate([np.asarray(c.to_record_batch().column("Scalars:scalars").to_pylist(), float)
+                             for c in errors if "Scalars:scalars" in c.to_record_batch().schema.names])
+    assert np.allclose(values[:, 0], 0.03, atol=1e-9) and np.allclose(values[:, 1], 0.0)
