@@ -151,18 +151,11 @@ def _region(camera: CameraModel, max_range_m: float, line_width_m: float) -> tup
     return v0, kernel_px
 
 
-_RIDGE_KERNEL = np.ones((3, 3), np.uint8)
-
-
 def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: float) -> np.ndarray:
     """Hough segments (N, 4) in full-resolution pixels from the black-hat of rows v0:.
 
     Works at half resolution: averaging 2×2 pixels halves the noise, so the
-    black-hat of the noise stays well under the threshold. Only the ridge of
-    each thresholded band votes (the pixels farthest from its edges, by a
-    distance transform): a near line is many pixels thick, and every pixel of
-    it voting made ~4× the votes and ~5× the segments, one per parallel strip
-    of the band, for the same seeds.
+    black-hat of the noise stays well under the threshold.
     """
     roi = gray[v0:]
     small = cv2.resize(roi, (roi.shape[1] // 2, roi.shape[0] // 2), interpolation=cv2.INTER_AREA)
@@ -172,9 +165,7 @@ def _segments(gray: np.ndarray, v0: int, exclude, kernel_px: int, min_contrast: 
         r0, r1 = max(0, int(v_a - v0) // 2), max(0, int(v_b - v0) // 2 + 1)
         hat[r0:r1, max(0, int(u_a) // 2):max(0, int(u_b) // 2 + 1)] = 0
     _, binary = cv2.threshold(hat, min_contrast * 0.6, 255, cv2.THRESH_BINARY)
-    dist = cv2.distanceTransform(binary, cv2.DIST_L1, 3)
-    ridge = cv2.bitwise_and(binary, cv2.compare(dist, cv2.dilate(dist, _RIDGE_KERNEL), cv2.CMP_GE))
-    segs = cv2.HoughLinesP(ridge, 1, math.pi / 180, threshold=20, minLineLength=15, maxLineGap=4)
+    segs = cv2.HoughLinesP(binary, 1, math.pi / 180, threshold=20, minLineLength=15, maxLineGap=4)
     if segs is None:
         return np.zeros((0, 4))
     segs = np.asarray(segs, float).reshape(-1, 4) * 2.0 + 0.5
