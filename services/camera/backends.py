@@ -45,7 +45,7 @@ class SimCamera:
     Every truth message is kept (:class:`~services.camera.exposure.TruthHistory`),
     so a frame shows the scene as it was when it was exposed. The frame
     arrives at the newest truth instant t (the simulated world's clock; with
-    the world stepping at 50 Hz it trails the host clock by at most a step); its first
+    the world at 100 Hz it trails the host clock by at most a step); its first
     row started exposing at t − L, L = the run's latency
     (``realized.camera_latency_ms``) + N(0, ``latency_jitter_ms``), ≥ 0. A
     fraction ``drop_fraction`` of frames is lost. The frame is stamped as
