@@ -227,7 +227,7 @@ def _blend(images: list[np.ndarray], weights: np.ndarray) -> np.ndarray:
     out = first.astype(np.float32)
     if len(rows):
         box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
-        wbox = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1] if weights.shape[2] > 1 else np.s_[rows[0]:rows[-1] + 1]
+        wbox = box if weights.shape[2] > 1 else box[:1]             # per-pixel weights, or per row
         acc = np.zeros(out[box].shape, np.float32)
         for img, wk in zip(images, weights):
             acc += img[box] * wk[wbox]

@@ -236,8 +236,7 @@ class _Canvas:
         self.s = s
         self.r, self.t = r.tolist(), t.tolist()
         shape = (view.height * s, view.width * s)
-        self.shape = shape
-        # recording: fills are kept as (points, shade, solid) in ``ops`` for :meth:`apply`, not drawn
+        # recording: fills are kept as (points, shade, solid) in ``ops`` (for :func:`_over_layer`), not drawn
         self.ops: list[tuple[np.ndarray, int, bool]] | None = [] if record else None
         self.img = None if record else np.empty(shape, np.uint8)
         self.mask = np.empty(shape, np.uint8) if mask and not record else None
@@ -330,8 +329,10 @@ def to_output(img: np.ndarray, view: View) -> np.ndarray:
 class StandingView:
     """Karel's view without the humanoid, kept while Karel stands (one camera and scene per instance).
 
-    While Karel stands (most of a mission: the robots move one at a time),
-    the floor, its lines and the boxes look the same frame after frame;
+    While Karel stands (the robots move one at a time; in scenario 1 Karel is
+    exactly still for a quarter to two fifths of the frames, and creeps on
+    through its motor lag for a while after each stop), the floor, its lines
+    and the boxes look the same frame after frame;
     only the humanoid moves. :func:`draw_scene` then paints the humanoid
     over a copy of this layer, only in the block of supersampled pixels its
     faces reach, and box-filters that block alone. The result is identical
