@@ -11,3 +11,7 @@ class ConfigError(TandemError):
 
 class DecodeError(TandemError):
     """A bus payload is malformed; the receiving service counts and drops it."""
+
+
+class UnknownKeyError(TandemError):
+    """A key a user typed names no bus key; the message lists the close matches."""

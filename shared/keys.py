@@ -7,9 +7,11 @@ them with their message schemas.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from functools import lru_cache
 
+from shared.errors import UnknownKeyError
 from shared.topics import ALL, Query, Topic, schema_of
 
 # name -> (path under the namespace, schema carried, one-line meaning), from the topic table
@@ -53,6 +55,21 @@ class Keys:
     @property
     def everything(self) -> str:
         return f"{self.namespace}/**"
+
+    def resolve(self, text: str) -> str:
+        """The key expression a user means: a short name (``ticks``), a path with or without the
+        namespace (``karel/pose``, ``tandem/karel/pose``; wildcards and status keys allowed).
+
+        Raises :class:`~shared.errors.UnknownKeyError` naming the closest names and paths.
+        """
+        if text in KEYS:
+            return getattr(self, text)
+        rel = text.removeprefix(self.namespace + "/")
+        if rel in _NAME_OF_PATH or any(c in rel for c in "*$") or rel.startswith(("service/", "alive/")):
+            return f"{self.namespace}/{rel}"
+        close = difflib.get_close_matches(rel, [*KEYS, *_NAME_OF_PATH], n=3, cutoff=0.5)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UnknownKeyError(f"no bus key {text!r}{hint} (`tandem keys` lists the names and keys)")
 
     def name_of(self, key: str) -> str | None:
         """Inverse lookup: the KEYS name of a concrete key, or None."""

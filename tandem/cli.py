@@ -61,7 +61,7 @@ def _until_signal(seconds: float | None) -> threading.Event:
 
 def cmd_echo(args: argparse.Namespace) -> int:
     keys = Keys(Deployment.load(args.deploy).bus.namespace)
-    key = args.key if "/" in args.key else getattr(keys, args.key)
+    key = keys.resolve(args.key)
     stop = _until_signal(args.seconds)
     shown = 0
     with _bus_for(args) as bus:

@@ -7,7 +7,7 @@ import pytest
 from services.camera.config import CameraConfig
 from services.wheels.config import WheelsConfig
 from shared.config import dump_toml, from_dict, load, read_toml
-from shared.errors import ConfigError
+from shared.errors import ConfigError, UnknownKeyError
 from shared.geometry import compose, compose_jacobians, inverse, relative, wrap
 from shared.keys import KEYS, Keys
 from shared.runtime import Deployment
@@ -256,3 +256,21 @@ def test_compose_jacobians_match_finite_differences():
         d[i] = h
         np.testing.assert_allclose((compose(a + d, b) - compose(a - d, b)) / (2 * h), ja[:, i], atol=1e-6)
         np.testing.assert_allclose((compose(a, b + d) - compose(a, b - d)) / (2 * h), jb[:, i], atol=1e-6)
+
+
+def test_a_typed_key_resolves_from_a_name_a_path_or_a_full_key_and_an_unknown_one_names_close_matches():
+    k = Keys("lab")
+    assert k.resolve("ticks") == k.resolve("karel/wheels/ticks") == k.resolve("lab/karel/wheels/ticks") == k.ticks
+    assert k.resolve("karel/**") == "lab/karel/**" and k.resolve("service/vision/status") == k.status_of("vision")
+    with pytest.raises(UnknownKeyError, match=r"did you mean karel/pose"):
+        k.resolve("karel/poze")
+    with pytest.raises(UnknownKeyError, match="tandem keys"):
+        k.resolve("nosuchkey")
+
+
+def test_echo_of_an_unknown_key_is_one_line_with_the_fix_not_a_traceback(capsys):
+    from tandem.cli import main
+
+    assert main(["echo", "humanoid/pos", "--seconds", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("tandem: no bus key 'humanoid/pos'; did you mean humanoid/pose"), err
