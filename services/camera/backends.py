@@ -98,6 +98,10 @@ class SimCamera:
         img = self.exposure.frame(self.history.at, t0, self.rng)
         return arrival - int(round(self.cfg.latency_offset_ms * 1e6)), img
 
+    def status(self) -> dict:
+        """Health fields: frames lost, renders served from Karel's standing view."""
+        return {"dropped": self.dropped, "standing_view_hits": self.exposure.standing.hits}
+
     def close(self) -> None:
         pass
 
@@ -147,6 +151,9 @@ class CvCamera:
         if self.cfg.encoding == "mono8" and frame.ndim == 3:
             frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         return stamp, frame
+
+    def status(self) -> dict:
+        return {"reconnects": self.reconnects}
 
     def close(self) -> None:
         if self.cap is not None:

@@ -45,16 +45,8 @@ from services.camera.impairments import (
     shadow_gain,
     vignetting_map,
 )
-from services.camera.render import (
-    StandingView,
-    add_noise,
-    camera_view,
-    draw_scene,
-    floor_light,
-    light_floor,
-    robot_shadows,
-    to_output,
-)
+from services.camera.raster import StandingView, camera_view, to_output
+from services.camera.render import add_noise, draw_scene, floor_light, light_floor, robot_shadows
 from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, truth_seed
 from shared.models import Models

@@ -7,7 +7,7 @@ tested alone. The magnitudes come from :class:`services.world.truth.CameraTruth`
 together into a frame. Modelled:
 
 * **Exposure and rolling shutter** (:func:`exposure_instants`,
-  :func:`row_weights`, :func:`combine_rows`): row r of an H-row sensor is
+  :func:`row_weights`; summed in :func:`services.camera.exposure._blend`): row r of an H-row sensor is
   exposed over [t0 + r/H·readout, t0 + r/H·readout + exposure] (seconds).
   The scene is rendered at a few instants spanning that whole interval and
   each row integrates the piecewise-linear interpolation between them over
@@ -89,16 +89,6 @@ def row_weights(instants_s: np.ndarray, t0_s: float, exposure_s: float, readout_
     w = np.stack([np.interp(ts, t, np.eye(n)[k]) for k in range(n)])  # hat function k at every instant
     w = w.mean(axis=2)
     return (w / w.sum(axis=0, keepdims=True)).astype(np.float32)
-
-
-def combine_rows(images: Sequence[np.ndarray], weights: np.ndarray) -> np.ndarray:
-    """Σ_k weights[k, r] · images[k][r, :]: (H, W) float32."""
-    if len(images) == 1:
-        return images[0].astype(np.float32)
-    out = np.zeros(images[0].shape, np.float32)
-    for img, w in zip(images, weights):
-        out += img.astype(np.float32) * w[:, None]
-    return out
 
 
 # --- auto-gain and vignetting ----------------------------------------------------------------------

@@ -35,9 +35,8 @@ class CameraNode(Node):
             self.count("frames")
 
     def health(self) -> dict:
-        exposure = getattr(self.cam, "exposure", None)      # the sim backend: renders from the standing view
-        return {"reconnects": getattr(self.cam, "reconnects", 0), "dropped": getattr(self.cam, "dropped", 0),
-                **({"standing_view_hits": exposure.standing.hits} if exposure is not None else {})}
+        status = getattr(self.cam, "status", None)          # the backend's own fields, as the wheels node does
+        return status() if callable(status) else {}
 
     def stop(self) -> None:
         self.cam.close()

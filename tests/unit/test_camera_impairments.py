@@ -10,7 +10,8 @@ import pytest
 
 from services.camera.exposure import Exposure, ScenePoses, _blend
 from services.camera.impairments import FloorLook, gain_at, row_weights, tape_strips
-from services.camera.render import StandingView, draw_scene, render
+from services.camera.raster import StandingView
+from services.camera.render import draw_scene, render
 from services.camera.scene import SHADES
 from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, load_truth, realize
