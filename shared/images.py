@@ -8,10 +8,10 @@ import numpy as np
 from shared.messages import Image
 
 
-def image_body(img: np.ndarray, encoding: str) -> dict:
+def image_body(img: np.ndarray, encoding: str, jpeg_quality: int = 85) -> dict:
     """The karel.image body of a frame: raw pixels, or JPEG bytes."""
     if encoding == "jpeg":
-        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
         data = buf.tobytes()
     else:
         encoding = "mono8" if img.ndim == 2 else "bgr8"

@@ -148,7 +148,7 @@ class CvCamera:
             return None
         if (frame.shape[1], frame.shape[0]) != self.size:
             frame = cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA)
-        if self.cfg.encoding == "mono8" and frame.ndim == 3:
+        if self.cfg.encoding != "bgr8" and frame.ndim == 3:      # grey unless colour is asked for
             frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         return stamp, frame
 

@@ -28,7 +28,10 @@ class CameraConfig:
     source: str = "0"                # V4L2 index ("0"), a file path, or a stream URL
     loop_file: bool = False          # replay a video file from the start when it ends
     reconnect_s: NonNegative = 1.0   # wait before reopening a lost source
-    encoding: Literal["mono8", "bgr8", "jpeg"] = "mono8"
+    # what travels on the bus (both backends): "jpeg" as a USB webcam's MJPEG mode delivers it (the
+    # recording keeps these bytes as they are, so a replay is bit for bit), or raw "mono8" / "bgr8"
+    encoding: Literal["mono8", "bgr8", "jpeg"] = "jpeg"
+    jpeg_quality: Annotated[int, Range(ge=1, le=100)] = 85   # 640x480 grey: ~45 KB a frame, 0.7 MB/s at 15 Hz
 
 
 CONFIG = CameraConfig

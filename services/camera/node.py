@@ -1,6 +1,6 @@
 """The camera node: a frame from the backend every ``1/rate_hz`` s → ``image``.
 
-Out:  ``image`` (karel.image), each frame stamped by the backend: host
+Out:  ``image`` (karel.image, ``encoding``: JPEG by default), each frame stamped by the backend: host
       receive time − ``latency_offset_ms`` (the sim backend stamps its frames
       the same way). A frame not newer than the last one is not sent again.
 Backends (``backends.py``): ``sim`` renders the world's truth (it subscribes to
@@ -31,7 +31,7 @@ class CameraNode(Node):
         frame = self.cam.grab(now_ns)
         if frame is not None and frame[0] > self._last_stamp:
             self._last_stamp = frame[0]
-            self.images.put(Image(stamp_ns=frame[0], **image_body(frame[1], self.cfg.encoding)))
+            self.images.put(Image(stamp_ns=frame[0], **image_body(frame[1], self.cfg.encoding, self.cfg.jpeg_quality)))
             self.count("frames")
 
     def health(self) -> dict:

@@ -4,10 +4,11 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       into the bus log as it came (with its receive time and source stamp); a
       payload that does not decode is logged as "undecodable" (counted,
       ``undecodable``), so no recorded data is lost; the decodable ones are
-      drawn in Rerun, each entity at most ``pose_hz`` (a message not drawn is
-      not decoded beyond its header; a drawing error is counted,
-      ``rerun_errors``, and the recording goes on).
-Stop: the bus log is closed and the Rerun recording flushed.
+      drawn in Rerun (``core.py``: every message unless ``pose_hz`` or
+      ``image_hz`` decimates; a message not drawn is not decoded beyond its
+      header; a drawing error is counted, ``rerun_errors``, and the recording
+      goes on). The gathered rows go to Rerun every ``rows_s``.
+Stop: the gathered rows are sent, the bus log is closed and the Rerun recording flushed.
 """
 
 from __future__ import annotations
@@ -31,6 +32,14 @@ class RecorderNode(Node):
         self.out, self.rec, self.logger = out, rec, logger
         self.buslog = BusLogWriter(out / cfg.bus_log_name)
         self.subscribe_raw("**", self.on_payload, depth=cfg.depth)
+        self.every(cfg.rows_s, self.send_rows)
+
+    def send_rows(self, _now_ns: int = 0) -> None:
+        try:
+            self.logger.flush()
+        except Exception:  # a drawing bug must not stop the recording
+            self.count("rerun_errors")
+            log.exception("could not send the gathered rows to Rerun")
 
     def on_payload(self, key: str, payload: bytes, recv_ns: int) -> None:
         try:
@@ -56,6 +65,7 @@ class RecorderNode(Node):
         return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged}
 
     def stop(self) -> None:
+        self.send_rows()
         self.buslog.close()
         self.rec.flush()
         self.rec.disconnect()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import rerun as rr
 from rerun.chunk import RrdReader
@@ -10,7 +11,7 @@ from services.recorder.core import RerunLogger
 from shared import codec
 from shared.keys import Keys
 from shared.maps import floor_area
-from shared.messages import Image, Lines, Marker, Msg, Pose2D, Status
+from shared.messages import Image, IrCmd, Lines, Marker, Msg, Pose2D, Status, Ticks, WheelCmd
 from shared.models import Models
 
 KEYS = Keys()
@@ -41,6 +42,53 @@ def rows(path) -> dict[str, int]:
     return out
 
 
+def column(path, entity: str, component: str) -> list:
+    out: list = []
+    for c in RrdReader(path).stream():
+        if c.entity_path == entity and component in c.to_record_batch().schema.names:
+            out += c.to_record_batch().column(component).to_pylist()
+    return out
+
+
+def test_by_default_every_message_is_drawn_at_its_full_rate(tmp_path):
+    rec, lg = logger_at(tmp_path / "r.rrd")
+    jpeg = cv2.imencode(".jpg", np.full((48, 64), 128, np.uint8))[1].tobytes()
+    commands = ["forward", "stop", "turn_left"]
+    for i in range(50):                                   # 1 s at 50 Hz: truth, EKF, ticks, wheel commands
+        t = 10 * S + i * S // 50
+        feed(lg, KEYS.truth_karel, Pose2D(stamp_ns=t, pose=np.array([1.0 + 0.01 * i, 2.0, 0.0]), cov=np.zeros((3, 3))))
+        feed(lg, KEYS.karel_pose, Pose2D(stamp_ns=t, pose=np.array([1.02 + 0.01 * i, 2.0, 0.1]), cov=np.eye(3) * 1e-4))
+        feed(lg, KEYS.karel_pose_odom, Pose2D(stamp_ns=t, pose=np.array([1.0, 2.0, 0.0]), cov=np.zeros((3, 3))))
+        feed(lg, KEYS.ticks, Ticks(stamp_ns=t, right=i, left=2 * i, ticks_per_rev=1000))
+        feed(lg, KEYS.wheel_cmd, WheelCmd(stamp_ns=t, right_radps=1.0, left_radps=-1.0))
+        if i % 3 == 0:                                    # ~15 Hz: frames, their marker, the relative pose
+            feed(lg, KEYS.image, Image(stamp_ns=t, encoding="jpeg", width=64, height=48, data=jpeg))
+            feed(lg, KEYS.marker, Marker(stamp_ns=t, found=True, points=np.ones((5, 2)),
+                                         features=np.array([1.0, 2.0, 3.0, 4.0])))
+            feed(lg, KEYS.humanoid_pose_rel, Pose2D(stamp_ns=t, pose=np.array([0.5, 0.01, 0.1]), cov=np.eye(3)))
+    for i, c in enumerate(commands):
+        feed(lg, KEYS.ir_cmd, IrCmd(stamp_ns=10 * S + i * S // 3, command=c))
+        feed(lg, "tandem/service/camera/status", Status(stamp_ns=10 * S + i * S // 3, state="running",
+                                                         fields={"frames": 15 * i, "drops": 0}))
+    assert lg.flush() > 0 and lg.flush() == 0            # the gathered rows go once
+    rec.flush()
+    rec.disconnect()
+    got = rows(tmp_path / "r.rrd")
+    for entity in ("/map/karel/truth", "/map/karel/ekf", "/map/karel/odometry", "/errors/karel/ekf",
+                   "/map/karel/ekf/cov", "/map/karel/camera_cone", "/sensors/ticks", "/commands/karel/wheels"):
+        assert got[entity] == 50, entity
+    assert "/map/karel/odometry/cov" not in got            # an all-zero covariance is no covariance
+    assert got["/camera/image"] == got["/camera/marker"] == got["/vision/marker_px"] == got["/relative/humanoid"] == 17
+    assert column(tmp_path / "r.rrd", "/camera/image", "EncodedImage:blob")[0] == [list(jpeg)]   # the bytes as sent
+    assert column(tmp_path / "r.rrd", "/commands/humanoid/ir", "TextLog:text") == [[c] for c in commands]
+    assert got["/status/services/camera"] == 3
+    assert np.allclose(column(tmp_path / "r.rrd", "/sensors/ticks", "Scalars:scalars")[7], [7.0, 14.0])
+    errors = np.array(column(tmp_path / "r.rrd", "/errors/karel/ekf", "Scalars:scalars"))
+    assert np.allclose(errors[:, 0], 0.02) and np.allclose(errors[:, 1], np.degrees(0.1))
+    rel = column(tmp_path / "r.rrd", "/relative/humanoid", "Scalars:scalars")[0]
+    assert np.allclose(rel, [0.5, 0.01, np.degrees(0.1)])
+
+
 def test_frames_overlays_and_numbers_are_drawn_at_their_rates(tmp_path):
     rec, lg = logger_at(tmp_path / "r.rrd", image_hz=2.0, pose_hz=5.0)
     img = np.zeros((48, 64), np.uint8)
@@ -56,6 +104,7 @@ def test_frames_overlays_and_numbers_are_drawn_at_their_rates(tmp_path):
     for i in range(3):                                    # status once a second, a counter appearing late
         fields = {"fused": i, "rejected_gate": 2 * i} | ({"reinitialized": 1} if i == 2 else {})
         feed(lg, KEYS.humanoid_kf_status, Status(stamp_ns=10 * S + i * S, state="running", fields=fields))
+    lg.flush()
     rec.flush()
     rec.disconnect()
     got = rows(tmp_path / "r.rrd")
@@ -74,6 +123,7 @@ def test_estimates_are_drawn_at_pose_hz_and_scored_against_the_truth_as_one_seri
         feed(lg, KEYS.truth_karel, Pose2D(stamp_ns=t, pose=np.array([1.0 + 0.01 * i, 2.0, 0.0]), cov=np.zeros((3, 3))))
         drawn += feed(lg, KEYS.karel_pose, Pose2D(stamp_ns=t, pose=np.array([1.03 + 0.01 * i, 2.0, 0.0]),
                                                   cov=np.eye(3) * 1e-4))
+    lg.flush()
     rec.flush()
     rec.disconnect()
     got = rows(tmp_path / "r.rrd")
