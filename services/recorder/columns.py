@@ -71,5 +71,22 @@ def strips(rows: Sequence[np.ndarray]):
     return rr.LineStrips2D.columns(strips=list(rows)).partition([1] * len(rows))
 
 
+def strip_sets(rows: Sequence[np.ndarray]):
+    """Any number of line strips per row: each row a (k, points, 2) array."""
+    flat = [s for row in rows for s in row]
+    return rr.LineStrips2D.columns(strips=flat).partition([len(row) for row in rows])
+
+
+def point_sets(rows: Sequence[np.ndarray]):
+    """Any number of points per row (none: nothing drawn at that stamp)."""
+    flat = np.concatenate([np.asarray(r, float).reshape(-1, 2) for r in rows])
+    return rr.Points2D.columns(positions=flat).partition([len(r) for r in rows])
+
+
+def images(rows: Sequence[tuple[bytes, str]]):
+    """One encoded image (bytes, media type) per row."""
+    return rr.EncodedImage.columns(blob=[b for b, _ in rows], media_type=[m for _, m in rows])
+
+
 def texts(rows: Sequence[str]):
     return rr.TextLog.columns(text=list(rows))

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 import rerun as rr
 
-from services.recorder.columns import Columns, Series, strips, texts
+from services.recorder.columns import Columns, Series, images, point_sets, strip_sets, strips, texts
 from shared.arena import Arena
 from shared.codec import Message
 from shared.keys import Keys
@@ -110,6 +110,10 @@ class RerunLogger:
             self.rec.log(f"{entity}/path", rr.LineStrips2D.from_fields(colors=[colour], radii=0.008), static=True)
             self.rec.log(f"{entity}/cov", rr.LineStrips2D.from_fields(colors=[colour], radii=0.005), static=True)
         self.rec.log("map/karel/camera_cone", rr.LineStrips2D.from_fields(colors=[(90, 160, 255)], radii=0.005),
+                     static=True)
+        self.rec.log("camera/lines", rr.LineStrips2D.from_fields(colors=[(0, 200, 255)], radii=1.5), static=True)
+        self.rec.log("camera/marker", rr.Points2D.from_fields(colors=[(255, 40, 40)], radii=3.0,
+                                                              labels=["top", "bottom", "left", "right", "centre"]),
                      static=True)
 
     def _log_static_map(self, arena: Arena) -> None:
@@ -253,24 +257,19 @@ class RerunLogger:
             if not ok:
                 return
             data, media = buf.tobytes(), "image/jpeg"
-        self.rec.log("camera/image", rr.EncodedImage(contents=data, media_type=media))
+        self._rows("camera/image", images).add(msg.stamp_ns, (data, media))
 
     def _on_lines(self, msg: Message) -> None:
         if msg.stamp_ns not in self._shown:
             return
-        segs = msg["segments"]
-        self.rec.log("camera/lines", rr.LineStrips2D([s.reshape(2, 2) for s in segs], colors=[(0, 200, 255)], radii=1.5))
+        self._rows("camera/lines", strip_sets).add(msg.stamp_ns, msg["segments"].reshape(-1, 2, 2))
 
     def _on_marker(self, msg: Message) -> None:
         if self._due("vision/marker", msg.stamp_ns) and len(msg["features"]) == 4:
             self._series("vision/marker_px", msg.stamp_ns, dict(zip(("h_I", "u_I", "l1", "l2"), map(float, msg["features"]))))
         if msg.stamp_ns not in self._shown:
             return
-        if msg["found"]:
-            self.rec.log("camera/marker", rr.Points2D(msg["points"], colors=[(255, 40, 40)], radii=3.0,
-                                                      labels=["top", "bottom", "left", "right", "centre"][: len(msg["points"])]))
-        else:
-            self.rec.log("camera/marker", rr.Clear(recursive=False))
+        self._rows("camera/marker", point_sets).add(msg.stamp_ns, msg["points"] if msg["found"] else np.zeros((0, 2)))
 
     # --- plan and status ------------------------------------------------
     def _on_plan(self, msg: Message) -> None:
