@@ -18,8 +18,10 @@ at a time on the calling thread until SIGINT/SIGTERM:
 * at SIGINT/SIGTERM the events already queued are still handled, then the
   node's ``stop`` runs (final commands, closing files) while its ports work;
 * every second the service's health (the node's counters and
-  :meth:`Node.health`, the inputs' counters, timer overruns) goes out on
-  ``service/<name>/status``.
+  :meth:`Node.health`, the inputs' counters, timer overruns, and what the node
+  declared: the keys it publishes, subscribes, serves and asks) goes out on
+  ``service/<name>/status``; a query on that key gets the latest of them at
+  once, from Zenoh's thread (``tandem list`` and ``tandem info`` ask it).
 """
 
 from __future__ import annotations
@@ -177,8 +179,22 @@ class ZenohRunner:
             client._send = lambda msg, timeout_s, c=client, b=box: self._request(c, b, msg, timeout_s)
         for t in node.timers:
             self.queue.schedule(t.period_s, t.period_s, t.handler)
+        status_key = bus.keys.of(status_of(node.name))
+        self._health = bus.publisher(status_key, "status")
+        self._declared = self._declarations(status_key)
+        self._latest_health = ({"state": "starting", "fields": {"declared": self._declared}}, time.time_ns())
+        self._status_key = status_key
+        self._subs.append(session.declare_queryable(status_key, self._on_health_query))
         self.queue.schedule(1.0, 1.0, self._publish_health)
-        self._health = bus.publisher(bus.keys.of(status_of(node.name)), "status")
+
+    def _declarations(self, status_key: str) -> dict[str, list[str]]:
+        """The key expressions this node publishes, subscribes, serves and asks (for ``tandem info``)."""
+        node, keys = self.node, self.bus.keys
+        return {"publishes": sorted({keys.of(p.topic) for p in node.ports} | {status_key}),
+                "subscribes": sorted({keys.of(i.topic) for i in node.inputs}
+                                     | {f"{keys.namespace}/{r.path}" for r in node.raw_inputs}),
+                "serves": sorted({keys.of(s.query) for s in node.served}),
+                "asks": sorted({keys.of(c.query) for c in node.clients})}
 
     def _decoder(self, cls: type[Msg], handler: Callable, box: int, counters: _Counters,
                  latest: bool) -> Callable:
@@ -252,8 +268,15 @@ class ZenohRunner:
 
     def _publish_health(self, now_ns: int) -> None:
         fields = {**self.node.counters, **self.node.health(), "overruns": self.queue.overruns,
-                  "inboxes": {name: c.as_dict() for name, c in self.inputs.items()}}
-        self._health.put({"state": "running", "fields": fields}, now_ns)
+                  "inboxes": {name: c.as_dict() for name, c in self.inputs.items()}, "declared": self._declared}
+        body = {"state": "running", "fields": fields}
+        self._health.put(body, now_ns)
+        self._latest_health = (body, now_ns)      # a new tuple each time: the query thread reads it whole
+
+    def _on_health_query(self, query: zenoh.Query) -> None:
+        body, stamp_ns = self._latest_health
+        with query:
+            query.reply(self._status_key, codec.encode("status", body, stamp_ns))
 
     def _call(self, fn: Callable, args: tuple) -> None:
         try:

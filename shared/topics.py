@@ -86,7 +86,8 @@ SIM_KAREL_DRIVE = Topic("sim_karel_drive", "sim/actuator/karel", WheelCmd, "worl
 SIM_HUMANOID_DRIVE = Topic("sim_humanoid_drive", "sim/actuator/humanoid", IrCmd, "world",
                            "simulation only: gait the sim IR emitter applies")
 SERVICE_STATUS = Topic("service_status", "service/*/status", Status, "",
-                       "per-service health counters (drops, overruns), 1 Hz")
+                       "per-service health: counters (drops, overruns) and the keys it declares, 1 Hz; "
+                       "a query gets the latest at once")
 
 
 def status_of(service: str) -> Topic[Status]:

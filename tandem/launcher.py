@@ -17,7 +17,9 @@ progress line every few seconds. Children get
 
 The launcher holds one Zenoh peer session listening on a loopback port: the
 services connect to it to discover each other (gossip) and then talk peer to
-peer; the launcher's session also watches their liveliness tokens.
+peer; the launcher's session also watches their liveliness tokens. Its own
+status (each service's process id, state and restarts) goes out every second
+on ``service/launcher/status`` and answers a query there (``tandem list``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zenoh
+
+from shared import codec
 from shared.bus import Bus
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
@@ -49,6 +54,17 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def require_free_port(port: int) -> None:
+    """A ConfigError in one line when the loopback ``port`` is taken (a hub cannot listen there)."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)    # as a listener does: TIME_WAIT is no obstacle
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            raise ConfigError(f"port {port} is taken (another deployment? `tandem list --port {port}` shows it); "
+                              f"pass --port P to use another") from None
 
 
 def new_run_id() -> str:
@@ -133,6 +149,7 @@ class Launcher:
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
+        self._stopping = False
 
     def resolved(self) -> dict:
         data = read_toml(self.source)
@@ -152,6 +169,7 @@ class Launcher:
         self._stop.set()
 
     def run(self) -> int:
+        require_free_port(self.port)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         resolved_path = self.run_dir / "config.toml"
         resolved_path.write_text(f"# resolved deploy file of run {self.run_id} (from {self.source})\n"
@@ -162,6 +180,10 @@ class Launcher:
         hub_cfg = dataclasses.replace(dep.bus, listen=[dep.run.hub], connect=[])
         log.info("run %s -> %s (hub %s)", self.run_id, self.run_dir, dep.run.hub)
         with Bus(hub_cfg, "launcher") as hub:
+            assert hub.session is not None
+            status_key = hub.keys.status_of("launcher")
+            status_pub = hub.publisher(status_key, "status")
+            answering = hub.session.declare_queryable(status_key, lambda q: self._on_status_query(q, status_key))
             enabled = [n for n, p in self.policies.items() if p.enabled and self._wanted(p)]
             for group in self._stages(enabled):       # each stage is alive before the next starts
                 for name in group:
@@ -173,12 +195,15 @@ class Launcher:
                 self._wait_alive(hub, group, timeout_s=20.0)
             t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
             mission = hub.subscribe(hub.keys.executor_status, "status", latest=True) if self.scenario else None
-            progress_due, finished_at = time.monotonic(), None
+            progress_due, finished_at, status_due = time.monotonic(), None, time.monotonic()
             while not self._stop.is_set():
                 if t_end is not None and time.monotonic() >= t_end:
                     log.info("duration of %.1f s reached", self.duration_s)
                     break
                 self._supervise()
+                if time.monotonic() >= status_due:
+                    status_pub.put(*self.status())
+                    status_due = time.monotonic() + 1.0
                 status = mission.latest() if mission is not None else None
                 if status is not None and finished_at is None:
                     ended = status["state"] in ("done", "failed")
@@ -191,9 +216,27 @@ class Launcher:
                     log.info("the mission ended: stopping")
                     break
                 self._stop.wait(0.1)
+            self._stopping = True
             self._shutdown()
+            answering.undeclare()
         self._write_summary()
         return 0
+
+    def status(self) -> tuple[dict, int]:
+        """The launcher's status body and stamp: each service's process id, state and restarts."""
+        services = {}
+        for name, c in list(self.children.items()):
+            state = "running" if c.alive() else "gave up" if c.gave_up else "exited"
+            services[name] = {"pid": c.proc.pid if c.proc is not None else 0, "state": state,
+                              "restarts": c.restarts, "exit_codes": list(c.exits)}
+        return ({"state": "stopping" if self._stopping else "running",
+                 "fields": {"pid": os.getpid(), "run_id": self.run_id, "hub": f"tcp/127.0.0.1:{self.port}", "services": services}},
+                time.time_ns())
+
+    def _on_status_query(self, query: zenoh.Query, key: str) -> None:
+        body, stamp_ns = self.status()
+        with query:
+            query.reply(key, codec.encode("status", body, stamp_ns))
 
     def _progress(self, status) -> None:
         f = status["fields"] if isinstance(status["fields"], dict) else {}

@@ -7,6 +7,10 @@ re-publishes the driver streams from ``RUN_DIR/bus.mcap`` (encoder ticks,
 camera frames, IR codes sent, and the simulator's truth for scoring) with
 their original payloads, stamps included, at their original pace (or
 ``--speed``). The replay's own run folder gets its recording and bus log.
+
+The replay's hub listens on the recorded deployment's ``[bus] hub_port`` (or
+``--port``), so ``tandem echo``, ``list`` and the other live tools see it as
+they see a live run; a taken port stops it at once, in one line.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from shared.buslog import read_bus_log
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.keys import Keys
-from tandem.launcher import free_port, new_run_id
+from tandem.launcher import free_port, new_run_id, require_free_port
 
 log = logging.getLogger("replay")
 DRIVER_STREAMS = ("ticks", "image", "ir_sent", "truth_karel", "truth_humanoid")
@@ -48,7 +52,14 @@ def replay_deploy(run_dir: Path, recordings: str) -> dict:
     return data
 
 
-def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = None, settle_s: float = 2.0) -> Path:
+def hub_port(data: dict, port: int | None = None) -> int:
+    """The replay's hub port: ``port`` if given (0: any free one), else the deployment's ``[bus] hub_port``."""
+    chosen = data.get("bus", {}).get("hub_port", BusConfig.hub_port) if port is None else port
+    return chosen or free_port()
+
+
+def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = None, settle_s: float = 2.0,
+           port: int | None = None) -> Path:
     run_dir = Path(run_dir)
     log_path = run_dir / "bus.mcap"
     if not log_path.exists():
@@ -57,7 +68,9 @@ def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = Non
     keys = Keys(data.get("bus", {}).get("namespace", "tandem"))
     wanted = {getattr(keys, name) for name in DRIVER_STREAMS}
     live = [n for n, s in data["services"].items() if s.get("launch", {}).get("enabled", True)]
-    port = free_port()
+    port = hub_port(data, port)
+    require_free_port(port)
+    log.info("replay hub on tcp/127.0.0.1:%d", port)
     run_id = f"{run_dir.name}-replay-{new_run_id()[-4:]}"
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
         fh.write(dump_toml(data))
