@@ -70,9 +70,12 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
 
         # introspection, as a user would run it
         cli = [sys.executable, "-m", "tandem"]
-        listed = subprocess.run([*cli, "list", "--deploy", str(run.deploy)], capture_output=True, text=True,
+        listed = subprocess.run([*cli, "list", "--port", str(run.port)], capture_output=True, text=True,
                                 timeout=30, cwd=ROOT)
-        assert {"world", "wheels", "karel_ekf", "recorder", "mission"} <= set(listed.stdout.split()), listed
+        rows = {line.split()[0]: line.split()[1:4] for line in listed.stdout.splitlines()[1:-1]}
+        assert {"world", "wheels", "karel_ekf", "recorder", "mission"} <= set(rows), listed
+        assert rows["wheels"][0] in ("running", "starting") and rows["wheels"][2] == "1", listed   # its restart
+        assert rows["world"][0] == "running" and rows["world"][2] == "0", listed
         echoed = subprocess.run([*cli, "echo", "ticks", "--count", "2", "--json", "--deploy", str(run.deploy)],
                                 capture_output=True, text=True, timeout=30, cwd=ROOT)
         lines = [json.loads(line) for line in echoed.stdout.splitlines()]
