@@ -180,8 +180,9 @@ def ask_statuses(bus: Bus, timeout_s: float = 0.2) -> dict[str, codec.Message]:
 def survey(bus: Bus, budget_s: float = 0.8) -> tuple[dict[str, codec.Message], set[str]]:
     """The live services' statuses and names, asked again until they are complete or ``budget_s`` passes.
 
-    Complete: every service the launcher runs, and every one alive, has answered; without a launcher,
-    the set of live services must also have held still for 0.1 s (the mesh forms as we connect).
+    Complete: every service the launcher runs has answered; without a launcher, every one holding a
+    liveliness token has, and that set has held still for 0.1 s (the mesh forms as we connect). A
+    token without a status (a tool's session, the replay's publisher) is shown, not waited for.
     """
     t_end = time.monotonic() + budget_s
     statuses: dict[str, codec.Message] = {}
@@ -194,8 +195,11 @@ def survey(bus: Bus, budget_s: float = 0.8) -> tuple[dict[str, codec.Message], s
         statuses.update(ask_statuses(bus))
         launched = _launched(statuses.get("launcher"))
         running = {n for n, c in launched.items() if c.get("state") == "running"}
-        answered = (alive | running) <= set(statuses)
-        if answered and (launched or time.monotonic() - steady_since >= 0.1) or time.monotonic() >= t_end:
+        if launched:
+            done = running <= set(statuses)
+        else:
+            done = alive <= set(statuses) and time.monotonic() - steady_since >= 0.1
+        if done or time.monotonic() >= t_end:
             return statuses, alive
         time.sleep(0.02)
 
@@ -308,21 +312,20 @@ def measure(bus: Bus, keys: list[str], seconds: float, stop: threading.Event | N
     return arrivals, window
 
 
-def _measured(args: argparse.Namespace) -> tuple[list[tuple[str, str, Stats | None]], bool]:
-    """(asked, key, stats) rows for the keys of ``args``; and whether every asked key got a message."""
+def _measured(args: argparse.Namespace) -> tuple[list[tuple[str, str, Stats | None]], float]:
+    """(asked, key, stats) rows for the keys of ``args`` (stats None: no message), and the window in s."""
     dep, keys = keys_of(args)
     resolved = [keys.resolve(k) for k in args.keys]
     with connected(args, dep) as bus:
         arrivals, window = measure(bus, resolved, args.seconds, stop_on_signal())
-    rows, complete = [], True
+    rows = []
     for asked, key in zip(args.keys, resolved):
         got = arrivals[key].by_key
         if not got:
             rows.append((asked, key, None))
-            complete = False
         for concrete in sorted(got):
             rows.append((asked, concrete, stats_of(*got[concrete], window)))
-    return rows, complete
+    return rows, window
 
 
 def _table(header: tuple[str, ...], lines: list[tuple[str, ...]]) -> str:
@@ -335,32 +338,33 @@ def _num(v: float | None, scale: float = 1.0, digits: int = 2) -> str:
     return "-" if v is None else f"{v * scale:.{digits}f}"
 
 
-def _silent(rows: list[tuple[str, str, Stats | None]], seconds: float) -> str:
+def _check_silent(rows: list[tuple[str, str, Stats | None]], seconds: float) -> None:
+    """:class:`NothingMatched` naming the keys that got no message, if any."""
     silent = [key for _, key, st in rows if st is None]
-    return f"nothing published on {', '.join(silent)} within {seconds:g} s (tandem list shows what runs)"
+    if silent:
+        raise NothingMatched(f"nothing published on {', '.join(silent)} within {seconds:g} s "
+                             f"(tandem list shows what runs)")
 
 
 def hz(args: argparse.Namespace) -> int:
-    rows, complete = _measured(args)
+    rows, window = _measured(args)
     lines = [(key, "0", *["-"] * 5) if st is None else
              (key, str(st.count), _num(st.rate_hz), _num(st.period_mean_s, 1e3), _num(st.period_min_s, 1e3),
               _num(st.period_max_s, 1e3), _num(st.period_std_s, 1e3)) for _, key, st in rows]
     print(_table(("key", "msgs", "rate Hz", "mean ms", "min ms", "max ms", "std ms"), lines))
-    print(f"over {args.seconds:g} s; periods between arrivals here")
-    if not complete:
-        raise NothingMatched(_silent(rows, args.seconds))
+    print(f"over {window:.1f} s; periods between arrivals here")
+    _check_silent(rows, args.seconds)
     return 0
 
 
 def bw(args: argparse.Namespace) -> int:
-    rows, complete = _measured(args)
+    rows, window = _measured(args)
     lines = [(key, "0", *["-"] * 4) if st is None else
              (key, str(st.count), _num(st.bytes_per_s, digits=0), _num(st.size_mean, digits=0), str(st.size_min),
               str(st.size_max)) for _, key, st in rows]
     print(_table(("key", "msgs", "B/s", "mean B", "min B", "max B"), lines))
-    print(f"over {args.seconds:g} s")
-    if not complete:
-        raise NothingMatched(_silent(rows, args.seconds))
+    print(f"over {window:.1f} s")
+    _check_silent(rows, args.seconds)
     return 0
 
 

@@ -89,3 +89,14 @@ def test_replay_on_a_taken_port_stops_in_one_line_naming_the_option(tmp_path, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and err[0].startswith(f"tandem: port {port} is taken") and "--port" in err[0], err
+
+
+def test_launch_on_a_taken_port_stops_in_one_line(capsys):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        rc = main(["launch", "deploy/sim.toml", "--port", str(port), "--duration", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith(f"tandem: port {port} is taken") and "--port" in err[0], err
