@@ -1,7 +1,12 @@
 """The raw bus log: every payload as it crossed the bus, in MCAP.
 
-Channel topic = the key expression, message encoding ``msgpack`` (the
-codec of docs/bus.md), schema name = the message schema. ``log_time`` is the
+Channel topic = the key expression, message encoding ``msgpack`` (the codec of
+docs/bus.md; not one of MCAP's well-known message encodings, which name json and
+cbor but not msgpack), schema name = the message schema, schema encoding
+``jsonschema`` with the message's JSON Schema as its data (docs/schemas/, from
+:mod:`shared.json_schema`), so a generic MCAP reader can describe and validate
+every channel. Payloads that did not decode go to channels of the schema
+``undecodable`` (a JSON Schema that promises no structure). ``log_time`` is the
 receive time, ``publish_time`` the source stamp of the header.
 """
 
@@ -11,7 +16,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from mcap.reader import make_reader
+from mcap.well_known import SchemaEncoding
 from mcap.writer import CompressionType, Writer
+
+from shared.json_schema import schema_text
 
 
 class BusLogWriter:
@@ -19,16 +27,19 @@ class BusLogWriter:
         self._fh = open(path, "wb")
         self._w = Writer(self._fh, compression=CompressionType.LZ4)   # zstd cost the recorder a tenth of a core
         self._w.start(profile="tandem", library="tandem recorder")
-        self._channels: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
         self._schemas: dict[str, int] = {}
         self.count = 0
 
     def write(self, key: str, schema: str, payload: bytes, log_time_ns: int, stamp_ns: int) -> None:
-        if key not in self._channels:
+        """Log one payload; ``schema``: its message schema, or ``shared.json_schema.UNDECODABLE`` when it did
+        not decode (a key gets one channel per schema seen on it)."""
+        if (key, schema) not in self._channels:
             if schema not in self._schemas:
-                self._schemas[schema] = self._w.register_schema(schema, "tandem-msgpack", b"see docs/bus.md")
-            self._channels[key] = self._w.register_channel(key, "msgpack", self._schemas[schema])
-        self._w.add_message(self._channels[key], log_time=log_time_ns, data=payload,
+                self._schemas[schema] = self._w.register_schema(schema, SchemaEncoding.JSONSchema,
+                                                                schema_text(schema).encode())
+            self._channels[key, schema] = self._w.register_channel(key, "msgpack", self._schemas[schema])
+        self._w.add_message(self._channels[key, schema], log_time=log_time_ns, data=payload,
                             publish_time=stamp_ns, sequence=self.count)
         self.count += 1
 

@@ -3,8 +3,8 @@
 ``encode`` builds a payload; ``decode`` validates it against
 :data:`shared.messages.SCHEMAS` and raises :class:`DecodeError` (only that) on
 anything wrong: truncated bytes, a wrong version, a missing or mistyped field,
-a NaN or infinite float. Arrays travel as raw little-endian bytes with dtype
-and shape, never as lists.
+a value outside its field's enumeration, a NaN or infinite float. Arrays travel
+as raw little-endian bytes with dtype and shape, never as lists.
 """
 
 from __future__ import annotations
@@ -18,13 +18,19 @@ import msgpack
 import numpy as np
 
 from shared.errors import DecodeError
-from shared.messages import SCHEMAS, Msg
+from shared.messages import HEADER, SCHEMAS, VERSION, Msg, Spec
 
 M = TypeVar("M", bound=Msg)
 
-VERSION = 1
+#: the array dtypes a reader accepts (a writer sends <f8 for floats, <i8 for integers, |u1 for bytes)
+DTYPES = ("<f8", "<f4", "<i4", "<i8", "|u1", "<u2")
 _ARRAY = re.compile(r"array\[([0-9*,]+)\]")
-_DTYPES = {"<f8", "<f4", "<i4", "<i8", "|u1", "<u2"}
+
+
+def array_shape(kind: str) -> list[int | None] | None:
+    """The shape of an ``array[...]`` kind (None for a ``*`` axis); None for other kinds."""
+    m = _ARRAY.fullmatch(kind)
+    return None if m is None else [None if w == "*" else int(w) for w in m.group(1).split(",")]
 
 
 @dataclass
@@ -70,17 +76,16 @@ def encode(schema: str, body: dict[str, Any], stamp_ns: int, frame: str = "", se
     )
 
 
-def _unpack_array(value: Any, spec: str, where: str) -> np.ndarray:
+def _unpack_array(value: Any, want: list[int | None], kind: str, where: str) -> np.ndarray:
     if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
         raise DecodeError(f"{where}: expected an array map with dtype, shape, data")
     dtype, shape, data = value["dtype"], value["shape"], value["data"]
-    if dtype not in _DTYPES or not isinstance(shape, list) or not isinstance(data, bytes):
+    if dtype not in DTYPES or not isinstance(shape, list) or not isinstance(data, bytes):
         raise DecodeError(f"{where}: bad array header dtype={dtype!r} shape={shape!r}")
-    if not all(isinstance(n, int) and n >= 0 for n in shape):
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
         raise DecodeError(f"{where}: bad array shape {shape!r}")
-    want = _ARRAY.fullmatch(spec).group(1).split(",")  # type: ignore[union-attr]
-    if len(want) != len(shape) or any(w != "*" and int(w) != n for w, n in zip(want, shape)):
-        raise DecodeError(f"{where}: shape {shape} does not match {spec}")
+    if len(want) != len(shape) or any(w is not None and w != n for w, n in zip(want, shape)):
+        raise DecodeError(f"{where}: shape {shape} does not match {kind}")
     dt = np.dtype(dtype)
     if dt.itemsize * math.prod(shape) != len(data):
         raise DecodeError(f"{where}: {len(data)} bytes do not fill shape {shape} of {dtype}")
@@ -90,31 +95,44 @@ def _unpack_array(value: Any, spec: str, where: str) -> np.ndarray:
     return arr
 
 
-def _check(value: Any, spec: str, where: str) -> Any:
-    if spec.startswith("array["):
-        return _unpack_array(value, spec, where)
-    if spec == "float":
+def _check(value: Any, spec: Spec, where: str) -> Any:
+    value = _check_kind(value, spec.kind, where)
+    if spec.minimum is not None and value < spec.minimum:
+        raise DecodeError(f"{where}: {value!r} is below {spec.minimum}")
+    if spec.enum:
+        items = value if spec.kind == "list[str]" else [value]
+        bad = [v for v in items if v not in spec.enum]
+        if bad:
+            raise DecodeError(f"{where}: {bad[0]!r} is not one of {', '.join(map(repr, spec.enum))}")
+    return value
+
+
+def _check_kind(value: Any, kind: str, where: str) -> Any:
+    shape = array_shape(kind)
+    if shape is not None:
+        return _unpack_array(value, shape, kind, where)
+    if kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise DecodeError(f"{where}: expected float, got {type(value).__name__}")
         if not math.isfinite(value):
             raise DecodeError(f"{where}: not a finite number")
         return float(value)
-    if spec == "int":
+    if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise DecodeError(f"{where}: expected int, got {type(value).__name__}")
         return value
-    kinds = {"str": str, "bool": bool, "bytes": bytes}
-    if spec in kinds:
-        if not isinstance(value, kinds[spec]):
-            raise DecodeError(f"{where}: expected {spec}, got {type(value).__name__}")
+    kinds = {"str": str, "bool": bool, "bytes": bytes, "map": dict}
+    if kind in kinds:
+        if not isinstance(value, kinds[kind]):
+            raise DecodeError(f"{where}: expected {kind}, got {type(value).__name__}")
         return value
-    if spec == "list[str]":
+    if kind == "list[str]":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise DecodeError(f"{where}: expected a list of str")
         return value
-    if spec == "any":
+    if kind == "any":
         return value
-    raise DecodeError(f"{where}: schema uses unknown kind {spec!r}")
+    raise DecodeError(f"{where}: schema uses unknown kind {kind!r}")
 
 
 def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -> Message:
@@ -132,19 +150,14 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
         raise DecodeError(f"unknown schema {schema!r}")
     if expect is not None and schema != expect:
         raise DecodeError(f"expected schema {expect!r}, got {schema!r}")
-    stamp, frame, seq, body = raw.get("stamp_ns"), raw.get("frame"), raw.get("seq"), raw.get("body")
-    if isinstance(stamp, bool) or not isinstance(stamp, int) or stamp < 0:
-        raise DecodeError("header stamp_ns must be a non-negative int")
-    if not isinstance(frame, str) or isinstance(seq, bool) or not isinstance(seq, int):
-        raise DecodeError("header frame must be str and seq int")
+    stamp, frame, seq = (_header_field(raw, name) for name in ("stamp_ns", "frame", "seq"))
+    body = raw.get("body")
     if not isinstance(body, dict):
         raise DecodeError("body must be a map")
     out: dict[str, Any] = {}
     for name, spec in SCHEMAS[schema].items():
-        optional = name.endswith("?")
-        name = name.rstrip("?")
         if name not in body:
-            if optional:
+            if spec.optional:
                 continue
             raise DecodeError(f"{schema}.{name}: missing")
         out[name] = _check(body[name], spec, f"{schema}.{name}")
@@ -159,10 +172,11 @@ def header(payload: bytes | bytearray | memoryview) -> tuple[str, int]:
         raise DecodeError(f"not a msgpack payload: {exc}") from None
     if not isinstance(raw, dict) or raw.get("v") != VERSION or raw.get("schema") not in SCHEMAS:
         raise DecodeError("not a tandem payload (version, schema)")
-    stamp = raw.get("stamp_ns")
-    if isinstance(stamp, bool) or not isinstance(stamp, int) or stamp < 0:
-        raise DecodeError("header stamp_ns must be a non-negative int")
-    return raw["schema"], stamp
+    return raw["schema"], _header_field(raw, "stamp_ns")
+
+
+def _header_field(raw: dict, name: str) -> Any:
+    return _check(raw.get(name), HEADER[name], f"header {name}")
 
 
 def encode_msg(msg: Msg, frame: str = "", seq: int = 0) -> bytes:

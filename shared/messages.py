@@ -1,36 +1,91 @@
-"""The bus's messages: one frozen dataclass per schema, the wire's field kinds beside each field.
+"""The bus's messages: one frozen dataclass per schema, each field's wire description beside it.
 
 A payload is a msgpack map (see :mod:`shared.codec`)::
 
     {"v": 1, "schema": "pose2d", "stamp_ns": 1765..., "frame": "world",
      "seq": 42, "body": {...}}
 
-A message class holds the header's ``stamp_ns`` (ns since the Unix epoch, set
-where the data was produced) and the body's fields. Field kinds: ``float``
-(finite), ``int``, ``str``, ``bool``, ``bytes``, ``array[SHAPE]`` (float64 unless
-said; ``*`` is any length; an array travels as ``{"dtype": "<f8", "shape": [3, 3],
-"data": <raw bytes>}``), ``list[str]``, ``any`` (free-form map or list). An
-optional field (``?`` in docs/bus.md) may be absent; it is None here.
+A message class holds the header's ``stamp_ns`` and the body's fields. Each
+field is declared with :func:`f`: its wire kind, meaning, unit, allowed values
+and, for a map, its known keys (a :class:`Spec`). Kinds: ``float`` (finite),
+``int``, ``str``, ``bool``, ``bytes``, ``array[SHAPE]`` (``*`` is any length; an
+array travels as ``{"dtype": "<f8", "shape": [3, 3], "data": <raw bytes>}``),
+``list[str]``, ``map`` (string keys; free values unless its keys are declared)
+and ``any`` (a value of any kind, only inside a map). An optional field may be
+absent (never nil); it is None here.
 
-:data:`SCHEMAS` (schema -> field -> kind), which the codec validates against
-and docs/bus.md is generated from, is read off these classes.
+These declarations are the one source of the wire format: the codec validates
+against :data:`SCHEMAS`, and docs/bus.md and docs/schemas/*.json
+(:mod:`shared.json_schema`) are generated from them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from shared.ir_codes import NAMES as IR_COMMANDS
+
 M = TypeVar("M", bound="Msg")
 
+#: the payload format's version (the header's ``v``)
+VERSION = 1
+KINDS = ("float", "int", "str", "bool", "bytes", "list[str]", "map", "any")   # and array[SHAPE]
 
-def f(kind: str, doc: str = "", optional: bool = False) -> Any:
-    """A message field of wire ``kind``; an optional one defaults to None."""
-    meta = {"kind": kind, "doc": doc, "optional": optional}
+
+@dataclass(frozen=True)
+class Spec:
+    """One value on the wire: its kind and what it means.
+
+    ``unit`` is the unit of the value (of every element, for an array), ``columns``
+    names an array's last axis ((name, unit) per column, when they differ),
+    ``enum`` the allowed values (of each item, for ``list[str]``), ``minimum`` the least
+    allowed number, ``special``
+    the meaning of special values (empty arrays, zeros, absence). A ``map``
+    lists its known ``keys``; ``others`` describes the keys it does not list
+    (None: no other key is expected). ``nullable``: may be nil (map values only).
+    """
+    kind: str
+    doc: str = ""
+    unit: str = ""
+    enum: tuple = ()
+    minimum: int | None = None
+    optional: bool = False
+    nullable: bool = False
+    columns: tuple[tuple[str, str], ...] = ()
+    special: str = ""
+    keys: Mapping[str, Spec] = dataclasses.field(default_factory=dict)
+    others: Spec | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS and not self.kind.startswith("array["):
+            raise ValueError(f"unknown field kind {self.kind!r}")
+
+
+def f(kind: str, doc: str = "", optional: bool = False, **more: Any) -> Any:
+    """A message field of wire ``kind`` (more: the :class:`Spec`'s unit, enum, columns, ...); an optional
+    one defaults to None."""
+    meta = {"spec": Spec(kind, doc, optional=optional, **more)}
     return dataclasses.field(default=None, metadata=meta) if optional else dataclasses.field(metadata=meta)
+
+
+#: the header of every payload (the body's fields are the message class's)
+HEADER: dict[str, Spec] = {
+    "v": Spec("int", "payload format version", enum=(VERSION,)),
+    "schema": Spec("str", "the message schema (the body's layout), e.g. pose2d"),
+    "stamp_ns": Spec("int", "when the data was produced (a measurement: when it was taken), since the Unix "
+                            "epoch", unit="ns", minimum=0, special="0: no data yet (a status sent before the first "
+                                                              "measurement)"),
+    "frame": Spec("str", "the frame the body's geometry is in (docs/bus.md, Frames), or the component a "
+                           "status is about",
+                  special='"": no frame (queryable requests and replies, service health)'),
+    "seq": Spec("int", "per publisher: 1 for its first message, +1 for each next",
+                special="0: not from a publisher (queryable requests and replies)"),
+}
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -64,79 +119,138 @@ def message(schema: str):
     return wrap
 
 
+# -- the vocabularies of the wire (the code that produces or reads these values uses them) ----------
+
+#: karel.image encodings: raw mono8 (1 byte a pixel), raw bgr8 (3: blue, green, red), or a compressed file
+IMAGE_ENCODINGS = ("mono8", "bgr8", "jpeg", "png")
+#: plan.status
+PLAN_STATUSES = ("ok", "no path", "invalid request")
+#: the planner's heuristics (plan.heuristic; "" when no search ran)
+PLAN_HEURISTICS = ("team", "euclidean", "zero")
+#: the 8 team actions (docs/thesis.md §7), in the planner's order (an action's index is its bit)
+PLAN_ACTIONS = ("humanoid_forward", "humanoid_backward", "humanoid_turn_right", "humanoid_turn_left",
+                "karel_forward", "karel_backward", "karel_turn_right", "karel_turn_left")
+#: the executor's states (docs/executor.md §6)
+EXECUTOR_STATES = ("idle", "running", "replanning", "done", "failed")
+#: the humanoid KF's states
+HUMANOID_KF_STATES = ("tracking", "marker lost")
+
+WORLD_POSE = (("x", "m"), ("y", "m"), ("theta", "rad"))
+PLAN_POSE = (("x", "m"), ("y", "m"), ("theta", "deg"))
+_PLAN_POSE_DOC = "x m, y m, θ degrees in (−180, 180], world frame, on the planner's lattice"
+
+
 @message("pose2d")
 class Pose2D(Msg):
-    pose: np.ndarray = f("array[3]", "x m, y m, theta rad (or d, e, psi for relative)")
-    cov: np.ndarray = f("array[3,3]", "covariance, same units")
+    """A pose and its covariance: an estimate, or a baseline's (which may have none)."""
+    pose: np.ndarray = f("array[3]", "the pose in the topic's frame: world (x, y, θ; θ wrapped to [−π, π)), or on "
+                                     "humanoid/pose/relative the humanoid relative to Karel's camera (d m ahead of "
+                                     "the lens, e m to Karel's right, ψ rad relative heading; docs/thesis.md §2)",
+                         columns=WORLD_POSE)
+    cov: np.ndarray = f("array[3,3]", "covariance of pose (symmetric, rows and columns in pose's order)",
+                        unit="m², m·rad, rad²",
+                        special="all zeros: no covariance, a deterministic baseline (karel/pose/geometric)")
 
 
 @message("karel.wheel_cmd")
 class WheelCmd(Msg):
-    right_radps: float = f("float", "right wheel angular speed set point")
-    left_radps: float = f("float", "left wheel angular speed set point")
+    """Karel's two wheel speed set points."""
+    right_radps: float = f("float", "right wheel angular speed set point; + rolls Karel forward", unit="rad/s")
+    left_radps: float = f("float", "left wheel angular speed set point; + rolls Karel forward", unit="rad/s")
 
 
 @message("karel.ticks")
 class Ticks(Msg):
-    right: int = f("int", "cumulative encoder counts")
-    left: int = f("int")
-    ticks_per_rev: int = f("int")
+    """Karel's cumulative wheel encoder counts."""
+    right: int = f("int", "right encoder's cumulative count since the driver started; + forward", unit="ticks")
+    left: int = f("int", "left encoder's cumulative count since the driver started; + forward", unit="ticks")
+    ticks_per_rev: int = f("int", "the encoders' resolution: counts per wheel revolution", unit="ticks/rev")
 
 
 @message("karel.image")
 class Image(Msg):
-    encoding: str = f("str", '"mono8" | "bgr8" (raw) | "jpeg" | "png"')
-    width: int = f("int")
-    height: int = f("int")
-    data: bytes = f("bytes")
+    """One camera frame."""
+    encoding: str = f("str", "mono8 and bgr8: raw pixels; jpeg, png: a compressed image file",
+                      enum=IMAGE_ENCODINGS)
+    width: int = f("int", "image width", unit="px")
+    height: int = f("int", "image height", unit="px")
+    data: bytes = f("bytes", "raw: the pixels row by row from the top-left one, no padding "
+                             "(width·height bytes for mono8, ·3 for bgr8: blue, green, red); else the file's bytes")
 
 
 @message("karel.lines")
 class Lines(Msg):
-    lines: np.ndarray = f("array[*,2]", "rows (rho m, alpha rad) in Karel's frame")
-    segments: np.ndarray = f("array[*,4]", "image segments u1 v1 u2 v2 px, same order")
-    covs: np.ndarray | None = f("array[*,2,2]", "the detector's covariance of each (rho, alpha), m^2 and rad^2",
-                                optional=True)
+    """The floor lines seen in one camera frame."""
+    lines: np.ndarray = f("array[*,2]", "one row per floor line seen, in Karel's frame K: the line "
+                                        "x·cos α + y·sin α = ρ, with ρ ≥ 0 and α in [−π, π)",
+                          columns=(("rho", "m"), ("alpha", "rad")), special="0 rows: no line seen")
+    segments: np.ndarray = f("array[*,4]", "each line's image segment (its two end points), same order as lines; "
+                                           "pixels of the undistorted image",
+                             columns=(("u1", "px"), ("v1", "px"), ("u2", "px"), ("v2", "px")))
+    covs: np.ndarray | None = f("array[*,2,2]", "the detector's covariance of each (ρ, α), same order as lines",
+                                optional=True, unit="m², m·rad, rad²",
+                                special="absent, or not one per line: the EKF uses its configured line noise")
 
 
 @message("humanoid.marker")
 class Marker(Msg):
-    found: bool = f("bool")
-    points: np.ndarray = f("array[*,2]", "5 rows: top, bottom, left, right, centre (px); empty if not found")
-    features: np.ndarray = f("array[*]", "h_I, u_I, l1, l2 (px); empty if not found")
+    """The humanoid's rhombus marker in one camera frame: found or not, its points and features."""
+    found: bool = f("bool", "whether the rhombus marker was detected in this frame",
+                    special="false: points and features are empty (0 rows)")
+    points: np.ndarray = f("array[*,2]", "5 rows when found: the top, bottom, left and right vertices and the "
+                                         "centre (the diagonals' crossing), pixels of the undistorted image",
+                           columns=(("u", "px"), ("v", "px")))
+    features: np.ndarray = f("array[*]", "4 values when found (docs/thesis.md §6): h_I the vertical diagonal's "
+                                         "length, u_I the centre's u from the principal point (+ right), l1 and l2 "
+                                         "the horizontal diagonal's halves left and right of the centre",
+                             columns=(("h_I", "px"), ("u_I", "px"), ("l1", "px"), ("l2", "px")))
 
 
 @message("humanoid.ir_cmd")
 class IrCmd(Msg):
-    command: str = f("str", "forward | backward | turn_left | turn_right | stop")
+    """One of the humanoid's five IR commands."""
+    command: str = f("str", "the humanoid's gait (shared/ir_codes.py): walk forward or backward, turn left "
+                            "(counter-clockwise) or right, stop; it keeps a walk or turn until the next command",
+                     enum=IR_COMMANDS)
 
 
 @message("sim.truth")
 class Truth(Msg):
-    pose: np.ndarray = f("array[3]")
-    wheel_angles: np.ndarray | None = f("array[2]", "right, left cumulative rad (Karel only)", optional=True)
+    """Simulation only: a robot's true state."""
+    pose: np.ndarray = f("array[3]", "the robot's true pose, world frame (θ wrapped to [−π, π))", columns=WORLD_POSE)
+    wheel_angles: np.ndarray | None = f("array[2]", "Karel only: the wheels' cumulative angles; + forward",
+                                        optional=True, columns=(("right", "rad"), ("left", "rad")))
     sway_m: float | None = f("float", "humanoid only: upper body's sideways offset from the gait centre, + = its left",
-                             optional=True)
-    roll_rad: float | None = f("float", "humanoid only: the marker's roll", optional=True)
+                             optional=True, unit="m")
+    roll_rad: float | None = f("float", "humanoid only: the marker's roll while walking", optional=True, unit="rad")
 
 
 @message("plan")
 class PlanMsg(Msg):
     """A team plan (or the reason there is none); poses as the planner's lattice has them: x m, y m, θ degrees."""
-    status: str = f("str", '"ok" | "no path" | "invalid request"')
-    reason: str = f("str", 'why there is no path ("" when ok)')
+    status: str = f("str", '"ok": a path; "no path": none found; "invalid request": the start or goal breaks a '
+                           "rule (reason names it)", enum=PLAN_STATUSES)
+    reason: str = f("str", "why there is no path", special='"": status is ok')
     exhausted: bool = f("bool", '"no path" because the budget ran out (a path may exist: ask again)')
-    cost: float | None = f("float", "sum of the step costs; absent without a path", optional=True)
+    cost: float | None = f("float", "sum of the step costs (docs/thesis.md §7): each step's length (a turn's: "
+                                    "its wheel arc Δθ·L/2) times the robot's factor K",
+                           optional=True, unit="m", special="absent: no path")
     expansions: int = f("int", "search nodes expanded")
-    seconds: float = f("float", "planning time")
-    heuristic: str = f("str", '"team" | "euclidean"')
-    humanoid_start: np.ndarray | None = f("array[3]", "the lattice pose the plan starts from (x m, y m, θ deg)",
-                                          optional=True)
-    karel_start: np.ndarray | None = f("array[3]", "likewise for Karel", optional=True)
-    humanoid_goal: np.ndarray | None = f("array[3]", "as requested (x m, y m, θ deg)", optional=True)
-    actions: list[str] = f("list[str]", 'one per step: "humanoid_forward", ..., "karel_turn_left"')
-    humanoid_path: np.ndarray = f("array[*,3]", "the humanoid's pose after each step (x m, y m, θ deg)")
-    karel_path: np.ndarray = f("array[*,3]", "Karel's pose after each step (x m, y m, θ deg)")
+    seconds: float = f("float", "planning time", unit="s")
+    heuristic: str = f("str", "the search's heuristic", enum=(*PLAN_HEURISTICS, ""),
+                       special='"": no search ran (an invalid request)')
+    humanoid_start: np.ndarray | None = f("array[3]", "the lattice pose the plan starts from: " + _PLAN_POSE_DOC,
+                                          optional=True, columns=PLAN_POSE,
+                                          special="absent (all three poses): an invalid request")
+    karel_start: np.ndarray | None = f("array[3]", "likewise for Karel", optional=True, columns=PLAN_POSE)
+    humanoid_goal: np.ndarray | None = f("array[3]", "the goal as requested: " + _PLAN_POSE_DOC, optional=True,
+                                         columns=PLAN_POSE)
+    actions: list[str] = f("list[str]", "one per step: which robot moves and how (the other stands still)",
+                           enum=PLAN_ACTIONS, special="[]: no path")
+    humanoid_path: np.ndarray = f("array[*,3]", "the humanoid's pose after each step: " + _PLAN_POSE_DOC,
+                                  columns=PLAN_POSE, special="0 rows: no path")
+    karel_path: np.ndarray = f("array[*,3]", "Karel's pose after each step: " + _PLAN_POSE_DOC, columns=PLAN_POSE,
+                               special="0 rows: no path")
 
     @classmethod
     def from_json(cls, stamp_ns: int, plan: dict[str, Any]) -> PlanMsg:
@@ -172,23 +286,105 @@ class PlanMsg(Msg):
 
 @message("plan.request")
 class PlanRequest(Msg):
-    scenario: str | None = f("str", optional=True)
-    humanoid_start: np.ndarray | None = f("array[3]", "x m, y m, theta rad; absent: the current estimate",
-                                          optional=True)
-    karel_start: np.ndarray | None = f("array[3]", "x m, y m, theta rad; absent: the current estimate", optional=True)
-    humanoid_goal: np.ndarray = f("array[3]", "x m, y m, theta rad")
+    """A request for a team plan: the humanoid's goal, and the starts (or the current estimates)."""
+    scenario: str | None = f("str", "a scenario name, for the asker's records; the planner plans on the scenario it "
+                                    "was started with and does not read it", optional=True)
+    humanoid_start: np.ndarray | None = f("array[3]", "where the humanoid starts, world frame", optional=True,
+                                          columns=WORLD_POSE,
+                                          special="absent: the planner's latest estimate (humanoid/pose); "
+                                                  "with none yet the reply is an invalid request")
+    karel_start: np.ndarray | None = f("array[3]", "where Karel starts, world frame", optional=True,
+                                       columns=WORLD_POSE, special="absent: the planner's latest estimate (karel/pose)")
+    humanoid_goal: np.ndarray = f("array[3]", "where the humanoid should end, world frame (radians here, degrees "
+                                              "in the plan)", columns=WORLD_POSE)
 
 
 @message("status")
 class Status(Msg):
-    state: str = f("str")
-    fields: Any = f("any", "counters and values")
+    """A component's state and its counters and values."""
+    state: str = f("str", "the publisher's state; its values depend on the topic (Status topics)")
+    fields: dict[str, Any] = f("map", "named counters and values; the keys depend on the topic (Status topics)",
+                               others=Spec("any", "int, float (may be ±infinity), str, bool, nil or a map"))
 
 
-def _schema_of(cls: type[Msg]) -> dict[str, str]:
-    return {fl.name + ("?" if fl.metadata["optional"] else ""): fl.metadata["kind"]
-            for fl in dataclasses.fields(cls) if fl.name != "stamp_ns"}
+@dataclass(frozen=True)
+class StatusOf:
+    """What one status topic says: the values of its ``state`` and the keys of its ``fields``."""
+    states: tuple[str, ...]
+    fields: Spec
 
 
-#: schema -> field (``?``: optional) -> kind, read off the message classes.
-SCHEMAS: dict[str, dict[str, str]] = {name: _schema_of(cls) for name, cls in MESSAGES.items()}
+def _counters(*names: str) -> dict[str, Spec]:
+    return {n: Spec("int", "event counter since the start") for n in names}
+
+
+def _nullable(kind: str, doc: str, **more: Any) -> Spec:
+    return Spec(kind, doc, nullable=True, **more)
+
+
+EXECUTOR_STATUS_SPEC = StatusOf(EXECUTOR_STATES, Spec("map", "the executor's status dict (docs/executor.md §6)", keys={
+    "state": Spec("str", "as the message's state", enum=EXECUTOR_STATES),
+    "reason": Spec("str", "machine-readable reason of the state (drift, marker_lost, goal_missed, recovered, "
+                          "bridge_end, plan_timeout, plan_failed, bad_plan, too_many_replans, empty_plan, "
+                          "goal_reached)", special='"": none yet'),
+    "detail": Spec("str", "human-readable detail of the reason"),
+    "segment": Spec("int", "the current segment's index (0-based)", special="-1: no segment (before the start)"),
+    "segments": Spec("int", "the plan's segment count (runs of one robot doing one move)"),
+    "robot": _nullable("str", "the current segment's robot", enum=("humanoid", "karel", None),
+                       special="nil: no segment"),
+    "move": _nullable("str", "the current segment's move", enum=("forward", "backward", "turn_right", "turn_left",
+                                                                  None), special="nil: no segment"),
+    "phase": Spec("str", "go/stop (humanoid), go (Karel), stopping/waiting (re-planning)", special='"": between moves'),
+    "progress": Spec("float", "share of the plan's steps done, 0..1"),
+    "segment_progress": Spec("float", "share of the current segment done, 0..1"),
+    "steps": Spec("int", "the plan's step count"),
+    "replans": Spec("int", "re-plans so far"),
+    "ir": _nullable("str", "the IR command being output", enum=(*IR_COMMANDS, None),
+                    special="nil: none yet (no plan ever loaded)"),
+    "drift_m": Spec("float", "the largest position deviation from the plan at the last check", unit="m"),
+    "drift_deg": Spec("float", "the largest heading deviation from the plan at the last check", unit="deg"),
+    "time_s": _nullable("float", "the executor's clock: since the node started", unit="s"),
+}))
+
+HUMANOID_KF_STATUS_SPEC = StatusOf(HUMANOID_KF_STATES, Spec("map", "the humanoid KF's counters and state", keys={
+    **_counters("predictions", "updates", "accepted", "rejected_gate", "rejected_invalid", "rejected_depth",
+                "dropped_stale", "late_command", "out_of_order", "replayed_events", "reinitialized"),
+    "initialized": Spec("bool", "the filter has a state (from its first detection)"),
+    "lost_for_s": Spec("float", "time since the last accepted detection", unit="s",
+                       special="+infinity (a msgpack float, not finite): no detection accepted yet"),
+    "marker_lost": Spec("bool", "not initialized, or no detection accepted for lost_timeout_s (state marker lost)"),
+    "stamp_ns": _nullable("int", "stamp of the filter's state", unit="ns", special="nil: no state nor command yet"),
+    "gain_v": Spec("float", "the estimated walking-speed gain (1: the model's speed)", optional=True,
+                   special="absent: not initialized"),
+    "gain_w": Spec("float", "the estimated turn-rate gain (1: the model's rate)", optional=True,
+                   special="absent: not initialized"),
+}))
+
+KAREL_EKF_STATUS_SPEC = StatusOf(("running",), Spec("map", "Karel EKF's counters and uncertainty", keys={
+    **_counters("predictions", "updates", "accepted", "rejected_gate", "rejected_ambiguous", "rejected_duplicate",
+                "dropped_stale", "late_odometry", "out_of_order", "replayed_events", "rejected_invalid",
+                "skipped_same_view"),
+    "stamp_ns": _nullable("int", "stamp of the filter's state", unit="ns", special="nil: no measurement yet"),
+    "pending_lines": Spec("int", "lines seen after the last wheel sample, waiting for the next one"),
+    "trace_xy_m2": Spec("float", "σx² + σy² of the pose", unit="m²"),
+    "std_theta_deg": Spec("float", "σθ of the pose", unit="deg"),
+}, others=Spec("float", "with online calibration: calib_<name>_<unit> and calib_<name>_std_<unit> (or "
+                        "calib_std_<name>_<unit>), the calibration states and their σ (pitch deg, height m, dt ms, "
+                        "yaw deg, roll deg, lateral m, ... px)")))
+
+SERVICE_STATUS_SPEC = StatusOf(("running",), Spec("map", "every service's health, 1 Hz", keys={
+    "overruns": Spec("int", "timer events more than a period late (the node's loop fell behind)"),
+    "inboxes": Spec("map", "per input (topic name, or raw key path)", others=Spec("map", "one input's counters", keys={
+        "received": Spec("int", "payloads received"),
+        "dropped_bad": Spec("int", "payloads that did not decode (dropped)"),
+        "dropped_overflow": Spec("int", "payloads dropped because the input's queue was full"),
+    })),
+}, others=Spec("any", "the node's own event counters (int) and its health fields (per service)")))
+
+
+def _specs_of(cls: type[Msg]) -> dict[str, Spec]:
+    return {fl.name: fl.metadata["spec"] for fl in dataclasses.fields(cls) if fl.name != "stamp_ns"}
+
+
+#: schema -> field -> its Spec, read off the message classes.
+SCHEMAS: dict[str, dict[str, Spec]] = {name: _specs_of(cls) for name, cls in MESSAGES.items()}

@@ -7,10 +7,15 @@ this table, and docs/bus.md is generated from it (``tandem keys --markdown``).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
 from shared.messages import (
+    EXECUTOR_STATUS_SPEC,
+    HUMANOID_KF_STATUS_SPEC,
+    KAREL_EKF_STATUS_SPEC,
+    SERVICE_STATUS_SPEC,
     Image,
     IrCmd,
     Lines,
@@ -20,6 +25,7 @@ from shared.messages import (
     PlanRequest,
     Pose2D,
     Status,
+    StatusOf,
     Ticks,
     Truth,
     WheelCmd,
@@ -29,14 +35,33 @@ M = TypeVar("M", bound=Msg)
 R = TypeVar("R", bound=Msg)
 
 
+#: the header's frames: what the geometry of a message is relative to (docs/thesis.md §2, shared/models.py)
+FRAMES: dict[str, str] = {
+    "world": "W, the arena's floor: x to the right and y up as on the map (deploy/maps), z up, in metres; "
+             "headings θ counter-clockwise from +x, radians wrapped to [−π, π) (the plan messages: degrees)",
+    "karel": "K, Karel's body: origin its centre on the floor, x forward along its heading, y to its left, "
+             "z up, metres and radians; also the header of Karel's wheel and EKF messages",
+    "camera": "C, Karel's camera (OpenCV): x right, y down, z forward along the optical axis; pixels (u, v) with "
+              "u to the right and v down from the top-left pixel; the planar relative pose (d, e, ψ): d metres "
+              "ahead of the lens along Karel's heading, e metres to Karel's right, ψ the humanoid's heading minus "
+              "Karel's, radians",
+    "humanoid": "the humanoid: its commands and its filter's status (no geometry)",
+    "executor": "the executor's status (no geometry)",
+    "mission": "the mission source's status (no geometry)",
+    "": "no frame: service health, queryable requests and replies",
+}
+
+
 @dataclass(frozen=True)
 class Topic(Generic[M]):
-    """A stream: ``path`` under the namespace carries ``type`` messages in ``frame``."""
+    """A stream: ``path`` under the namespace carries ``type`` messages in ``frame``; a status topic says
+    what its ``state`` and ``fields`` hold (``status``)."""
     name: str
     path: str
     type: type[M]
     frame: str
     doc: str
+    status: StatusOf | None = None
 
 
 @dataclass(frozen=True)
@@ -59,9 +84,9 @@ KAREL_POSE = Topic("karel_pose", "karel/pose", Pose2D, "world", "Karel's pose fr
 KAREL_POSE_ODOM = Topic("karel_pose_odom", "karel/pose/odometry", Pose2D, "world",
                         "Karel's pose, odometry-only baseline")
 KAREL_POSE_GEOMETRIC = Topic("karel_pose_geometric", "karel/pose/geometric", Pose2D, "world",
-                             "Karel's pose, geometric-correction baseline")
+                             "Karel's pose, geometric-correction baseline (deterministic: cov all zeros)")
 KAREL_EKF_STATUS = Topic("karel_ekf_status", "karel/ekf/status", Status, "karel",
-                         "Karel EKF counters (accepted, gated, stale)")
+                         "Karel EKF counters (accepted, gated, stale)", KAREL_EKF_STATUS_SPEC)
 IR_CMD = Topic("ir_cmd", "humanoid/ir/cmd", IrCmd, "humanoid", "IR command for the humanoid (executor/mission -> ir)")
 IR_SENT = Topic("ir_sent", "humanoid/ir/sent", IrCmd, "humanoid",
                 "IR code actually emitted, with its time (ir driver)")
@@ -71,12 +96,15 @@ HUMANOID_POSE_REL = Topic("humanoid_pose_rel", "humanoid/pose/relative", Pose2D,
 HUMANOID_POSE_GEOMETRIC = Topic("humanoid_pose_geometric", "humanoid/pose/geometric", Pose2D, "world",
                                 "humanoid's world pose, geometric inversion baseline")
 HUMANOID_KF_STATUS = Topic("humanoid_kf_status", "humanoid/kf/status", Status, "humanoid",
-                           "humanoid KF status (marker lost, gated)")
+                           "humanoid KF status (marker lost, gated): each second and on a change of state",
+                           HUMANOID_KF_STATUS_SPEC)
 PLAN = Topic("plan", "plan", PlanMsg, "world", "the current team plan (planner)")
 PLAN_REQUEST = Query("plan_request", "plan/request", PlanRequest, PlanMsg, "queryable: ask the planner for a plan")
 EXECUTOR_STATUS = Topic("executor_status", "executor/status", Status, "executor",
-                        "executor progress, segment, re-plans")
-MISSION_STATUS = Topic("mission_status", "mission/status", Status, "mission", "mission source progress")
+                        "executor progress, segment, re-plans", EXECUTOR_STATUS_SPEC)
+MISSION_STATUS = Topic("mission_status", "mission/status", Status, "mission",
+                       "mission source progress (reserved: the mission publishes its leg and lap in its service "
+                       "status)")
 TRUTH_KAREL = Topic("truth_karel", "sim/truth/karel", Truth, "world",
                     "simulation only: Karel's true pose and wheel angles")
 TRUTH_HUMANOID = Topic("truth_humanoid", "sim/truth/humanoid", Truth, "world",
@@ -86,12 +114,12 @@ SIM_KAREL_DRIVE = Topic("sim_karel_drive", "sim/actuator/karel", WheelCmd, "worl
 SIM_HUMANOID_DRIVE = Topic("sim_humanoid_drive", "sim/actuator/humanoid", IrCmd, "world",
                            "simulation only: gait the sim IR emitter applies")
 SERVICE_STATUS = Topic("service_status", "service/*/status", Status, "",
-                       "per-service health counters (drops, overruns), 1 Hz")
+                       "per-service health counters (drops, overruns), 1 Hz", SERVICE_STATUS_SPEC)
 
 
 def status_of(service: str) -> Topic[Status]:
     """The health topic of one service (``service/<name>/status``)."""
-    return Topic("service_status", f"service/{service}/status", Status, "", SERVICE_STATUS.doc)
+    return dataclasses.replace(SERVICE_STATUS, path=f"service/{service}/status")
 
 
 #: every topic and queryable, in docs/bus.md's order

@@ -36,11 +36,12 @@ from services.executor.segments import (
 from shared.config import checked
 from shared.geometry import wrap_scalar
 from shared.ir_codes import IrCommand
+from shared.messages import EXECUTOR_STATES
 from shared.models import Models
 
 log = logging.getLogger(__name__)
 
-STATES = ("idle", "running", "replanning", "done", "failed")
+STATES = EXECUTOR_STATES
 #: plan ``status`` values that mean "a path was found"; a plan without ``status`` is accepted too
 OK_PLAN_STATUSES = frozenset({"ok", "found", "success", "solved", "reached", "goal"})
 STOP = IrCommand.STOP

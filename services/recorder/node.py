@@ -19,6 +19,7 @@ from services.recorder.config import RecorderConfig
 from shared import codec
 from shared.buslog import BusLogWriter
 from shared.errors import DecodeError
+from shared.json_schema import UNDECODABLE
 from shared.node import Node
 
 log = logging.getLogger("recorder")
@@ -41,7 +42,7 @@ class RecorderNode(Node):
                 msg = None
         except DecodeError:
             self.count("undecodable")
-            self.buslog.write(key, "undecodable", payload, recv_ns, recv_ns)
+            self.buslog.write(key, UNDECODABLE, payload, recv_ns, recv_ns)
             return
         self.buslog.write(key, schema, payload, recv_ns, stamp_ns)
         if msg is None:
