@@ -137,6 +137,12 @@ class _Counters:
         return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow}
 
 
+def health_fields(node: Node, overruns: int, inputs: dict[str, _Counters]) -> dict[str, Any]:
+    """The ``fields`` of a service's health status (service/<name>/status; docs/bus.md, Status topics)."""
+    return {**node.counters, **node.health(), "overruns": overruns,
+            "inboxes": {name: c.as_dict() for name, c in inputs.items()}}
+
+
 class ZenohRunner:
     """Binds one node to an open :class:`Bus` and runs its events; see the module docstring."""
 
@@ -251,9 +257,8 @@ class ZenohRunner:
     # -- running -------------------------------------------------------------------------
 
     def _publish_health(self, now_ns: int) -> None:
-        fields = {**self.node.counters, **self.node.health(), "overruns": self.queue.overruns,
-                  "inboxes": {name: c.as_dict() for name, c in self.inputs.items()}}
-        self._health.put({"state": "running", "fields": fields}, now_ns)
+        self._health.put({"state": "running", "fields": health_fields(self.node, self.queue.overruns, self.inputs)},
+                         now_ns)
 
     def _call(self, fn: Callable, args: tuple) -> None:
         try:

@@ -86,7 +86,7 @@ KAREL_POSE_ODOM = Topic("karel_pose_odom", "karel/pose/odometry", Pose2D, "world
 KAREL_POSE_GEOMETRIC = Topic("karel_pose_geometric", "karel/pose/geometric", Pose2D, "world",
                              "Karel's pose, geometric-correction baseline (deterministic: cov all zeros)")
 KAREL_EKF_STATUS = Topic("karel_ekf_status", "karel/ekf/status", Status, "karel",
-                         "Karel EKF counters (accepted, gated, stale)", KAREL_EKF_STATUS_SPEC)
+                         "Karel EKF counters (accepted, gated, stale), 1 Hz", KAREL_EKF_STATUS_SPEC)
 IR_CMD = Topic("ir_cmd", "humanoid/ir/cmd", IrCmd, "humanoid", "IR command for the humanoid (executor/mission -> ir)")
 IR_SENT = Topic("ir_sent", "humanoid/ir/sent", IrCmd, "humanoid",
                 "IR code actually emitted, with its time (ir driver)")
@@ -99,9 +99,12 @@ HUMANOID_KF_STATUS = Topic("humanoid_kf_status", "humanoid/kf/status", Status, "
                            "humanoid KF status (marker lost, gated): each second and on a change of state",
                            HUMANOID_KF_STATUS_SPEC)
 PLAN = Topic("plan", "plan", PlanMsg, "world", "the current team plan (planner)")
-PLAN_REQUEST = Query("plan_request", "plan/request", PlanRequest, PlanMsg, "queryable: ask the planner for a plan")
+PLAN_REQUEST = Query("plan_request", "plan/request", PlanRequest, PlanMsg,
+                     "queryable: ask the planner for a plan; it answers every decodable request with a plan (no "
+                     "path and invalid request too, with the reason), and publishes an ok one on plan as well")
 EXECUTOR_STATUS = Topic("executor_status", "executor/status", Status, "executor",
-                        "executor progress, segment, re-plans", EXECUTOR_STATUS_SPEC)
+                        "executor progress, segment, re-plans: at status_hz and on each change of state",
+                        EXECUTOR_STATUS_SPEC)
 MISSION_STATUS = Topic("mission_status", "mission/status", Status, "mission",
                        "mission source progress (reserved: the mission publishes its leg and lap in its service "
                        "status)")

@@ -105,3 +105,11 @@ def test_a_plan_travels_typed_and_comes_back_as_the_planner_wrote_it():
     assert refused.status == "invalid request" and refused.cost is None and refused.to_json()["steps"] == []
     with pytest.raises(DecodeError, match="list of str"):
         codec.decode(codec.encode("plan", {**raw.body, "actions": [1, 2]}, 1))
+
+
+def test_values_outside_an_enumeration_rejected():
+    with pytest.raises(DecodeError, match="not one of"):
+        codec.decode(codec.encode("humanoid.ir_cmd", {"command": "jump"}, 1))
+    with pytest.raises(DecodeError, match="not one of"):
+        codec.decode(codec.encode("karel.image", {"encoding": "rgb8", "width": 1, "height": 1, "data": b"x"}, 1))
+    assert codec.decode(codec.encode("humanoid.ir_cmd", {"command": "turn_left"}, 1))["command"] == "turn_left"
