@@ -5,9 +5,10 @@ docs/bus.md; not one of MCAP's well-known message encodings, which name json and
 cbor but not msgpack), schema name = the message schema, schema encoding
 ``jsonschema`` with the message's JSON Schema as its data (docs/schemas/, from
 :mod:`shared.json_schema`), so a generic MCAP reader can describe and validate
-every channel. Payloads that did not decode go to channels of the schema
-``undecodable`` (a JSON Schema that promises no structure). ``log_time`` is the
-receive time, ``publish_time`` the source stamp of the header.
+every channel. Payloads the recorder could not decode go to channels of the
+schema ``undecodable`` (a JSON Schema that promises no structure); a key gets a
+channel per schema seen on it. ``log_time`` is the receive time, ``publish_time``
+the source stamp of the header.
 """
 
 from __future__ import annotations

@@ -304,7 +304,7 @@ class Status(Msg):
     """A component's state and its counters and values."""
     state: str = f("str", "the publisher's state; its values depend on the topic (Status topics)")
     fields: dict[str, Any] = f("map", "named counters and values; the keys depend on the topic (Status topics)",
-                               others=Spec("any", "int, float (may be ±infinity), str, bool, nil or a map"))
+                               others=Spec("any", "int, float (may be ±infinity), str, bool, nil, a list or a map"))
 
 
 @dataclass(frozen=True)

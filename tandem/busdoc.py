@@ -51,8 +51,9 @@ an array's byte count).
 The recorder's bus log (`bus.mcap`) stores every payload as it crossed the bus: channel topic = the key,
 message encoding `msgpack` (MCAP's well-known message encodings include `json` and `cbor` but not msgpack:
 a reader must unpack msgpack itself), schema name = the message schema, schema encoding `jsonschema` with
-that schema's JSON Schema as data. Payloads that did not decode are on channels of the schema
-`{UNDECODABLE}` (a JSON Schema that promises no structure); a key gets one channel per schema seen on it."""
+that schema's JSON Schema as data. The recorder checks each payload's header (and its body only when
+it draws the message): a payload that fails goes to a channel of the schema `{UNDECODABLE}` (a JSON
+Schema that promises no structure); a key gets one channel per schema seen on it."""
 
 QUERY = """\
 A queryable is asked with a Zenoh query (`get`) on its key, whose payload is the request message (header
