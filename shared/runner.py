@@ -139,6 +139,13 @@ class _Counters:
         return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow}
 
 
+def health_fields(node: Node, overruns: int, inputs: dict[str, _Counters],
+                  declared: dict[str, list[str]]) -> dict[str, Any]:
+    """The ``fields`` of a service's health status (service/<name>/status; docs/bus.md, Status topics)."""
+    return {**node.counters, **node.health(), "overruns": overruns,
+            "inboxes": {name: c.as_dict() for name, c in inputs.items()}, "declared": declared}
+
+
 class ZenohRunner:
     """Binds one node to an open :class:`Bus` and runs its events; see the module docstring."""
 
@@ -182,7 +189,8 @@ class ZenohRunner:
         status_key = bus.keys.of(status_of(node.name))
         self._health = bus.publisher(status_key, "status")
         self._declared = self._declarations(status_key)
-        self._latest_health = ({"state": "starting", "fields": {"declared": self._declared}}, time.time_ns())
+        self._latest_health = ({"state": "starting", "fields": health_fields(node, 0, self.inputs, self._declared)},
+                               time.time_ns())
         self._status_key = status_key
         self._subs.append(session.declare_queryable(status_key, self._on_health_query))
         self.queue.schedule(1.0, 1.0, self._publish_health)
@@ -267,9 +275,7 @@ class ZenohRunner:
     # -- running -------------------------------------------------------------------------
 
     def _publish_health(self, now_ns: int) -> None:
-        fields = {**self.node.counters, **self.node.health(), "overruns": self.queue.overruns,
-                  "inboxes": {name: c.as_dict() for name, c in self.inputs.items()}, "declared": self._declared}
-        body = {"state": "running", "fields": fields}
+        body = {"state": "running", "fields": health_fields(self.node, self.queue.overruns, self.inputs, self._declared)}
         self._health.put(body, now_ns)
         self._latest_health = (body, now_ns)      # a new tuple each time: the query thread reads it whole
 
