@@ -405,11 +405,11 @@ def info(args: argparse.Namespace) -> int:
     out = [("key", key + (f"  ({name})" if name else ""))]
     if topic is not None:
         schema = topic.request.SCHEMA if isinstance(topic, Query) else topic.type.SCHEMA
-        fields = ", ".join(f"{f} {kind}" for f, kind in SCHEMAS[schema].items())
+        fields = ", ".join(f"{f} {spec.kind}" for f, spec in SCHEMAS[schema].items())
         out += [("schema", f"{schema}: {fields}"), ("meaning", topic.doc)]
         if isinstance(topic, Query):
             reply = topic.reply.SCHEMA
-            out.append(("reply", f"{reply}: " + ", ".join(f"{f} {kind}" for f, kind in SCHEMAS[reply].items())))
+            out.append(("reply", f"{reply}: " + ", ".join(f"{f} {spec.kind}" for f, spec in SCHEMAS[reply].items())))
         else:
             out.append(("frame", topic.frame or "-"))
     else:
