@@ -9,9 +9,10 @@ from shared.messages import Image
 
 
 def image_body(img: np.ndarray, encoding: str, jpeg_quality: int = 85) -> dict:
-    """The karel.image body of a frame: raw pixels, or JPEG bytes."""
-    if encoding == "jpeg":
-        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    """The karel.image body of a frame: raw pixels, JPEG bytes (lossy) or PNG bytes (lossless)."""
+    if encoding in ("jpeg", "png"):
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if encoding == "jpeg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        ok, buf = cv2.imencode(".jpg" if encoding == "jpeg" else ".png", img, params)
         data = buf.tobytes()
     else:
         encoding = "mono8" if img.ndim == 2 else "bgr8"

@@ -22,19 +22,26 @@ from tandem.busdoc import keys_markdown
 def cmd_launch(args: argparse.Namespace) -> int:
     from tandem.launcher import Launcher
 
+    if args.quiet:
+        logging.getLogger().setLevel(logging.WARNING)
     launcher = Launcher(args.deploy, duration_s=args.duration, scenario=args.scenario, run_id=args.run_id,
-                        profile=args.profile,
-                        port=args.port)
+                        profile=args.profile, port=args.port, quiet=args.quiet)
     rc = launcher.run()
-    if args.summary:
-        print_summary(launcher.run_dir)
+    report_run(launcher.run_dir, args.summary)
     return rc
 
 
-def print_summary(run_dir) -> None:
-    from tandem.summary import format_summary, summarize
+def report_run(run_dir: Path, show_summary: bool) -> None:
+    """Write the run's summary.json (always), print it when asked, then where the run is and how to view it."""
+    from tandem.summary import format_summary, summarize, where_lines
 
-    print(format_summary(summarize(run_dir), Path(run_dir)))
+    try:
+        summary = summarize(run_dir)
+        if show_summary:
+            print(format_summary(summary, Path(run_dir)))
+    except (TandemError, OSError, ValueError) as exc:     # a run without a bus log (no recorder), or a cut one
+        print(f"no summary: {exc}", file=sys.stderr)
+    print("\n".join(where_lines(run_dir)), flush=True)
 
 
 def cmd_keys(args: argparse.Namespace) -> int:
@@ -58,10 +65,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from tandem.replay import replay
 
     out = replay(args.run_dir, speed=args.speed, recordings=args.recordings, port=args.port)
-    if args.summary:
-        print_summary(out)
-    else:
-        print(f"replay recorded in {out}")
+    report_run(Path(out), args.summary)
     return 0
 
 
@@ -91,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--scenario", default=None, help="scenario file for the planner and executor")
     sp.add_argument("--run-id", default=None, help="name of the run folder (default: date, time and a random tag)")
     sp.add_argument("--port", type=int, default=None, help="loopback port of the hub (default: bus.hub_port)")
-    sp.add_argument("--summary", action="store_true", help="print the run summary at the end")
+    sp.add_argument("--summary", action="store_true", help="print the run summary at the end (summary.json is always written)")
+    sp.add_argument("--quiet", action="store_true", help="only warnings, errors and the final report; no progress lines")
     sp.add_argument("--profile", default=None,
                     help="the simulated world's profile (ideal, realistic, or a profile file); default: [world] profile")
     sp.set_defaults(func=cmd_launch)

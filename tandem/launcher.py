@@ -30,6 +30,7 @@ import json
 import logging
 import os
 import secrets
+import shutil
 import signal
 import socket
 import subprocess
@@ -113,9 +114,9 @@ class Child:
     def _pump(self, proc: subprocess.Popen, out_lock: threading.Lock) -> None:
         assert proc.stdout is not None
         for raw in proc.stdout:
-            with out_lock:
-                sys.stdout.write(f"[{self.name}] {raw.decode(errors='replace')}")
-                sys.stdout.flush()
+            with out_lock:                 # the logs on stderr: stdout has the progress lines and the report
+                sys.stderr.write(f"[{self.name}] {raw.decode(errors='replace')}")
+                sys.stderr.flush()
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -132,7 +133,8 @@ class Child:
 class Launcher:
     def __init__(self, deploy: str | Path, duration_s: float | None = None, scenario: str | None = None,
                  run_id: str | None = None, port: int | None = None, grace_s: float = 5.0,
-                 progress_s: float = 5.0, profile: str | None = None):
+                 progress_s: float = 5.0, profile: str | None = None, quiet: bool = False):
+        """``quiet``: the services log warnings and errors only, and no progress line is printed."""
         self.source = Path(deploy)
         self.profile = profile
         self.dep = Deployment.load(self.source)
@@ -145,7 +147,7 @@ class Launcher:
         self.run_dir = Path(run.recordings_dir) / self.run_id
         self.port = port or self.dep.bus.hub_port or free_port()
         self.scenario = scenario if scenario is not None else run.scenario
-        self.grace_s, self.progress_s = grace_s, progress_s
+        self.grace_s, self.progress_s, self.quiet = grace_s, progress_s, quiet
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
@@ -160,8 +162,10 @@ class Launcher:
             truth = importlib.import_module("services.world.truth")
             data["world"] = truth.resolved_section(data.get("world", {}), self.source)
         run = data.setdefault("run", {})
+        # the scenario by its absolute path: the run folder's tools (summary, replay) run from anywhere
         run.update(run_id=self.run_id, run_dir=str(self.run_dir), hub=f"tcp/127.0.0.1:{self.port}",
-                   duration_s=float(self.duration_s), scenario=self.scenario or "")
+                   duration_s=float(self.duration_s),
+                   scenario=str(Path(self.scenario).resolve()) if self.scenario else "")
         return data
 
     def _on_signal(self, signum: int, _frame: object) -> None:
@@ -169,8 +173,17 @@ class Launcher:
         self._stop.set()
 
     def run(self) -> int:
+        """Run the deployment to its end; 0. A start that fails leaves no run folder behind."""
         require_free_port(self.port)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            return self._run()
+        except BaseException:
+            if not self.children:
+                shutil.rmtree(self.run_dir, ignore_errors=True)
+            raise
+
+    def _run(self) -> int:
         resolved_path = self.run_dir / "config.toml"
         resolved_path.write_text(f"# resolved deploy file of run {self.run_id} (from {self.source})\n"
                                  + dump_toml(self.resolved()))
@@ -189,7 +202,8 @@ class Launcher:
                 for name in group:
                     policy = self.policies[name]
                     module = policy.module or f"services.{name}"
-                    child = Child(name, policy, [sys.executable, "-m", module, "--deploy", str(resolved_path)])
+                    argv = [sys.executable, "-m", module, "--deploy", str(resolved_path)]
+                    child = Child(name, policy, argv + (["--log-level", "WARNING"] if self.quiet else []))
                     self.children[name] = child
                     child.start(self._out_lock)
                 self._wait_alive(hub, group, timeout_s=20.0)
@@ -207,7 +221,7 @@ class Launcher:
                 status = mission.latest() if mission is not None else None
                 if status is not None and finished_at is None:
                     ended = status["state"] in ("done", "failed")
-                    if ended or time.monotonic() >= progress_due:
+                    if not self.quiet and (ended or time.monotonic() >= progress_due):
                         self._progress(status)
                         progress_due = time.monotonic() + self.progress_s
                     if ended:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -139,5 +140,18 @@ def format_summary(s: dict, run_dir: Path) -> str:
                          f"of the run {sc['visibility_broken'] or ''}")
     if s.get("restarts"):
         lines.append(f"  restarts: {sum(s['restarts'].values())}")
-    lines.append(f"  open the recording:  .venv/bin/rerun {run_dir / 'run.rrd'}")
     return "\n".join(lines)
+
+
+def where_lines(run_dir: Path) -> list[str]:
+    """Where a run went and how to look at it, with absolute paths (any directory, any machine)."""
+    run_dir = Path(run_dir).resolve()
+    rerun = Path(sys.executable).parent / "rerun"
+    viewer = str(rerun) if rerun.exists() else "rerun"
+    rrd = run_dir / "run.rrd"
+    lines = [f"run folder: {run_dir}" + (" (summary.json, bus.mcap, run.rrd)" if rrd.exists() else "")]
+    if rrd.exists():
+        lines += [f"view it:    {viewer} {rrd}",
+                  f"no display: {viewer} {rrd} --web-viewer   then open http://localhost:9090 "
+                  "(from another machine: ssh -L 9090:localhost:9090 -L 9876:localhost:9876 this-host)"]
+    return lines

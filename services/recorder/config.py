@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 from shared.config import NonNegative, Positive, PositiveInt, Range
 
@@ -12,6 +12,10 @@ from shared.config import NonNegative, Positive, PositiveInt, Range
 class RecorderConfig:
     rrd_name: str = "run.rrd"
     bus_log_name: str = "bus.mcap"
+    # how bus.mcap keeps a RAW camera frame (mono8, bgr8): "as_sent", "png" (lossless, ~2/3 of the size: a
+    # replay is still bit for bit) or "jpeg" (lossy, at jpeg_quality: a replay is not). A compressed frame
+    # (the camera's default JPEG) is always kept as sent.
+    bus_log_frames: Literal["as_sent", "png", "jpeg"] = "as_sent"
     jpeg_quality: Annotated[int, Range(ge=1, le=100)] = 50   # raw frames are drawn as JPEG (JPEG frames as they came)
     # decimation, opt-in (0 = every message; the bus log keeps every message whatever these are):
     image_hz: NonNegative = 0.0      # camera frames drawn at most this often, with their detections

@@ -7,7 +7,8 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       drawn in Rerun (``core.py``: every message unless ``pose_hz`` or
       ``image_hz`` decimates; a message not drawn is not decoded beyond its
       header; a drawing error is counted, ``rerun_errors``, and the recording
-      goes on). The gathered rows go to Rerun every ``rows_s``.
+      goes on). The gathered rows go to Rerun every ``rows_s``. A raw camera
+      frame goes into the bus log as sent, or PNG or JPEG (``bus_log_frames``).
 Stop: the gathered rows are sent, the bus log is closed and the Rerun recording flushed.
 """
 
@@ -20,6 +21,7 @@ from services.recorder.config import RecorderConfig
 from shared import codec
 from shared.buslog import BusLogWriter
 from shared.errors import DecodeError
+from shared.images import decode_image, image_body
 from shared.json_schema import UNDECODABLE
 from shared.node import Node
 
@@ -30,7 +32,8 @@ class RecorderNode(Node):
     def __init__(self, cfg: RecorderConfig, out: Path, rec, logger):
         """``rec``: the open Rerun recording; ``logger``: its :class:`~services.recorder.core.RerunLogger`."""
         super().__init__("recorder")
-        self.out, self.rec, self.logger = out, rec, logger
+        self.out, self.rec, self.logger, self.frames = out, rec, logger, cfg.bus_log_frames
+        self.jpeg_quality = cfg.jpeg_quality
         self.buslog = BusLogWriter(out / cfg.bus_log_name)
         self.subscribe_raw("**", self.on_payload, depth=cfg.depth)
         self.every(cfg.rows_s, self.send_rows)
@@ -45,10 +48,13 @@ class RecorderNode(Node):
     def on_payload(self, key: str, payload: bytes, recv_ns: int) -> None:
         try:
             schema, stamp_ns = codec.header(payload)
-            if self.logger.wants(key, stamp_ns):        # decoded (and validated) only when drawn
+            packing = schema == "karel.image" and self.frames != "as_sent"
+            if packing or self.logger.wants(key, stamp_ns):        # decoded (and validated) only when needed
                 msg = codec.decode(payload)
             else:
                 msg = None
+            if packing and msg is not None and msg["encoding"] in ("mono8", "bgr8"):
+                payload = self._packed(msg, payload)
         except DecodeError:
             self.count("undecodable")
             self.buslog.write(key, UNDECODABLE, payload, recv_ns, recv_ns)
@@ -61,6 +67,15 @@ class RecorderNode(Node):
         except Exception:  # a drawing bug must not stop the recording
             self.count("rerun_errors")
             log.exception("could not log %s to Rerun", key)
+
+    def _packed(self, msg: codec.Message, payload: bytes) -> bytes:
+        """A raw frame's payload with its pixels as PNG or JPEG (header kept); as sent if they do not decode."""
+        try:
+            body = image_body(decode_image(msg.body), self.frames, self.jpeg_quality)
+        except ValueError:
+            self.count("frames_kept_raw")
+            return payload
+        return codec.encode(msg.schema, body, msg.stamp_ns, msg.frame, msg.seq)
 
     def health(self) -> dict:
         return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged}

@@ -102,7 +102,11 @@ class Run:
         return dirs[0]
 
     def output(self) -> str:
-        return self.log_path.read_text(errors="replace")
+        """Everything the launcher printed: its stdout (progress lines, the report), then its logs."""
+        return self.stdout() + self.log_path.read_text(errors="replace")
+
+    def stdout(self) -> str:
+        return self.log_path.with_suffix(".out").read_text(errors="replace")
 
     def stop(self, timeout: float = 30.0) -> int:
         if self.proc.poll() is None:
@@ -115,9 +119,9 @@ def launched(tmp: Path, overrides: dict | None = None, extra_args: list[str] | N
              source: str = "deploy/sim.toml"):
     deploy, port = write_deploy(tmp, overrides, source)
     log_path = tmp / "launcher.log"
-    with open(log_path, "wb") as log:
+    with open(log_path, "wb") as log, open(log_path.with_suffix(".out"), "wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "tandem", "launch", str(deploy), *(extra_args or [])],
-                                cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+                                cwd=ROOT, stdout=out, stderr=log, start_new_session=True)
     run = Run(proc, deploy, port, log_path)
     try:
         yield run

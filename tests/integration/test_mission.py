@@ -20,6 +20,12 @@ def test_short_scenario_end_to_end_then_replay_gives_the_same_estimates(tmp_path
         out = run.output()
     run_dir = run.run_dir()
     assert "[progress]" in out and "the mission ended" in out, out[-3000:]
+    printed = run.stdout().splitlines()           # stdout: progress lines and the report, the logs apart
+    assert printed and all(line.startswith(("[progress]", "run folder:", "view it:", "no display:")) for line in printed), printed
+    rrd = run_dir.resolve() / "run.rrd"
+    assert printed[-3].startswith(f"run folder: {run_dir.resolve()}") and f" {rrd}" in printed[-2], printed[-3:]
+    assert f"{rrd} --web-viewer" in printed[-1], printed[-1]
+    assert json.loads((run_dir / "summary.json").read_text())["scenario"]["state"] == "done"   # without --summary
     services = json.loads((run_dir / "launcher.json").read_text())["services"]
     assert {"planner", "executor", "camera", "vision", "humanoid_kf", "ir"} <= set(services)
     assert "mission" not in services                      # launch.when = "no-scenario"

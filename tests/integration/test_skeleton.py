@@ -98,3 +98,16 @@ def test_launch_flow_restart_and_clean_stop(tmp_path):
         assert summary["services"]["world"]["restarts"] == 0
         entities = {chunk.entity_path for chunk in RrdReader(run_dir / "run.rrd").stream()}
         assert "/map/karel/ekf" in entities and "/map/karel/truth" in entities, sorted(entities)
+
+
+def test_quiet_launch_prints_only_the_report_and_always_writes_the_summary(tmp_path):
+    with launched(tmp_path, extra_args=["--duration", "6", "--quiet"]) as run:
+        assert run.proc.wait(90) == 0, run.output()
+    logs = run.log_path.read_text(errors="replace")
+    assert " INFO " not in logs, logs[-2000:]                      # the services and the launcher: warnings only
+    printed = run.stdout().splitlines()
+    run_dir = run.run_dir().resolve()
+    assert [line.split(":")[0] for line in printed] == ["run folder", "view it", "no display"], printed
+    assert printed[0].startswith(f"run folder: {run_dir}")
+    summary = json.loads((run_dir / "summary.json").read_text())  # written without --summary
+    assert summary["run"] == run_dir.name and summary["messages"]["ticks"] > 0

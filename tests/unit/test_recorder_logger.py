@@ -134,3 +134,27 @@ def test_estimates_are_drawn_at_pose_hz_and_scored_against_the_truth_as_one_seri
     values = np.concatenate([np.asarray(c.to_record_batch().column("Scalars:scalars").to_pylist(), float)
                              for c in errors if "Scalars:scalars" in c.to_record_batch().schema.names])
     assert np.allclose(values[:, 0], 0.03, atol=1e-9) and np.allclose(values[:, 1], 0.0)
+
+
+def test_the_bus_log_keeps_raw_frames_as_png_losslessly_and_compressed_ones_as_sent(tmp_path):
+    from services.recorder.config import RecorderConfig
+    from services.recorder.node import RecorderNode
+    from shared.buslog import read_bus_log
+    from shared.images import decode_image, image_body
+
+    rng = np.random.default_rng(3)
+    raw = rng.integers(0, 256, (48, 64), dtype=np.uint8)
+    rec, lg = logger_at(tmp_path / "r.rrd")
+    node = RecorderNode(RecorderConfig(bus_log_frames="png"), tmp_path, rec, lg)
+    sent = [codec.encode_msg(Image(stamp_ns=10 * S, **image_body(raw, "mono8")), frame="camera", seq=7),
+            codec.encode_msg(Image(stamp_ns=11 * S, **image_body(raw, "jpeg")), frame="camera", seq=8),
+            codec.encode("karel.image", {"encoding": "mono8", "width": 5, "height": 5, "data": b"xx"}, 12 * S)]
+    for i, payload in enumerate(sent):
+        node.on_payload(KEYS.image, payload, 10 * S + i)
+    node.stop()
+    kept = [payload for _, payload, _, _ in read_bus_log(tmp_path / "bus.mcap")]
+    png = codec.decode(kept[0])
+    assert (png["encoding"], png.frame, png.seq, png.stamp_ns) == ("png", "camera", 7, 10 * S)
+    np.testing.assert_array_equal(decode_image(png.body), raw)               # lossless: a replay is bit for bit
+    assert kept[1] == sent[1]                                                 # a JPEG frame as it came
+    assert kept[2] == sent[2] and node.counters["frames_kept_raw"] == 1      # pixels that do not decode: as sent
