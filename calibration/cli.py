@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from calibration import CalibrationError
+from shared.cliparse import Parser
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -72,12 +73,13 @@ def cmd_floor(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="tandem calibrate", description=__doc__.splitlines()[0])
+    p = Parser(prog="tandem calibrate", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
 
     sp = sub.add_parser("intrinsics", help="focal length, principal point and distortion from target photos")
     sp.add_argument("images", nargs="+", help="photos of the target (15-25, varied angles)")
-    sp.add_argument("--pattern", choices=("chessboard", "acircles", "charuco"), default="chessboard")
+    sp.add_argument("--pattern", choices=("chessboard", "acircles", "charuco"), default="chessboard",
+                    help="the printed target's kind")
     sp.add_argument("--grid", type=_grid, required=True,
                     help="COLSxROWS: inner corners (chessboard), circles per row x rows (acircles), "
                          "squares (charuco)")
@@ -86,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--marker-m", type=float, default=0.0, help="ChArUco marker side (default 0.75 x spacing)")
     sp.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco ArUco dictionary")
     sp.add_argument("--k3", action="store_true", help="estimate k3 too (strong wide-angle lenses)")
-    sp.add_argument("--min-views", type=int, default=5)
+    sp.add_argument("--min-views", type=int, default=5, help="photos in which the target must be found, at least")
     sp.add_argument("--out", default=None, help="write the [model.camera] snippet to this file")
     sp.set_defaults(func=cmd_intrinsics)
 

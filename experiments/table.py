@@ -72,15 +72,3 @@ def table(results: Path) -> str:
                  "one run's, with bounds for one independent sample per second (too narrow: a run's errors "
                  "are correlated over tens of seconds).")
     return "\n".join(lines)
-
-
-def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="tandem experiment table", description=__doc__)
-    p.add_argument("--results", default="docs/results")
-    p.add_argument("--out", default=None)
-    args = p.parse_args(argv)
-    text = table(Path(args.results))
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    return 0

@@ -1,4 +1,4 @@
-"""The ``tandem`` command: launch, introspect, plan, experiment, replay.
+"""tandem: launch the robots, look at the bus, plan, replay, run the experiments, calibrate.
 
 A thin parser: the live tools (echo, list, hz, bw, info) are :mod:`tandem.introspect`.
 This module is the command line's own output, so it prints.
@@ -12,6 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
+from shared.cliparse import Parser
 from shared.errors import TandemError
 from shared.json_schema import write_schemas
 from shared.keys import KEYS
@@ -78,7 +79,7 @@ def cmd_plan(args: list[str]) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from tandem import introspect
 
-    p = argparse.ArgumentParser(prog="tandem", description=__doc__.splitlines()[0],
+    p = Parser(prog="tandem", description=__doc__.splitlines()[0],
                                 epilog="live tools exit 0 when done, 1 when nothing is running, 2 on a user error "
                                        "(unknown key, bad file), 3 when nothing was published in the window")
     sub = p.add_subparsers(dest="command", required=True)
@@ -145,32 +146,38 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--summary", action="store_true", help="print the run summary at the end")
     sp.set_defaults(func=cmd_replay)
 
-    sub.add_parser("plan", help="plan a scenario (tandem plan --help)", add_help=False)
-    sub.add_parser("experiment", help="run a thesis experiment (tandem experiment --help)", add_help=False)
-    sub.add_parser("calibrate", help="calibrate the camera's lens and mount (tandem calibrate --help)", add_help=False)
+    sub.add_parser("plan", help="plan a scenario offline: status, cost, both robots' steps, a plot", add_help=False)
+    sub.add_parser("experiment", help="the thesis's experiments in simulation: figures, metrics, the NEES table",
+                   add_help=False)
+    sub.add_parser("calibrate", help="the camera's lens (intrinsics) and its mount on Karel (floor)", add_help=False)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit codes: 0 done; 1 nothing running (live tools); 2 a user error, in one line on stderr; 3 nothing
+    published in the window (live tools); 130 Ctrl-C."""
     argv = sys.argv[1:] if argv is None else argv
     setup_logging("tandem", logging.INFO)
-    if argv[:1] == ["plan"]:
-        return cmd_plan(argv[1:])
-    if argv[:1] == ["experiment"]:
-        from experiments.cli import main as experiment_main
-
-        return experiment_main(argv[1:])
-    if argv[:1] == ["calibrate"]:
-        from calibration.cli import main as calibrate_main
-
-        return calibrate_main(argv[1:])
-    args = build_parser().parse_args(argv)
     try:
+        if argv[:1] == ["plan"]:
+            return cmd_plan(argv[1:])
+        if argv[:1] == ["experiment"]:
+            from experiments.cli import main as experiment_main
+
+            return experiment_main(argv[1:])
+        if argv[:1] == ["calibrate"]:
+            from calibration.cli import main as calibrate_main
+
+            return calibrate_main(argv[1:])
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except TandemError as exc:
         from tandem.introspect import fail
 
         return fail(exc)
+    except OSError as exc:           # a folder that cannot be written, a file that cannot be read
+        print(f"tandem: {exc.strerror or exc}: {exc.filename}" if exc.filename else f"tandem: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

@@ -47,6 +47,7 @@ from shared.bus import Bus
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy
+from shared.scenario import load_setting
 
 log = logging.getLogger("launcher")
 
@@ -147,6 +148,8 @@ class Launcher:
         self.run_dir = Path(run.recordings_dir) / self.run_id
         self.port = port or self.dep.bus.hub_port or free_port()
         self.scenario = scenario if scenario is not None else run.scenario
+        if self.scenario:
+            load_setting(self.scenario)           # a missing or wrong scenario stops the launch here, in one line
         self.grace_s, self.progress_s, self.quiet = grace_s, progress_s, quiet
         self._stop = threading.Event()
         self._out_lock = threading.Lock()

@@ -1,4 +1,4 @@
-"""``tandem plan SCENARIO.toml``: plan a scenario and print the result (this module prints)."""
+"""tandem plan SCENARIO.toml: plan a scenario and print the result (this module prints)."""
 
 from __future__ import annotations
 
@@ -8,19 +8,22 @@ import sys
 
 from services.planner.planner import InvalidRequest, Problem, plan_scenario
 from services.planner.scenario import load_scenario
+from shared.cliparse import Parser
 from shared.errors import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="tandem plan", description="Plan the humanoid–Karel team for a scenario "
+    p = Parser(prog="tandem plan", description="Plan the humanoid–Karel team for a scenario "
                                                                "(docs/thesis.md §7).")
     p.add_argument("scenario", help="scenario file, e.g. deploy/scenarios/scenario1.toml")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="draw the map and both paths")
     p.add_argument("--heuristic", choices=("team", "euclidean"), default="team",
                    help="team: exact solo costs-to-go (default); euclidean: the plain baseline")
-    p.add_argument("--max-expansions", type=int, default=None, metavar="N")
-    p.add_argument("--max-seconds", type=float, default=None, metavar="S")
+    p.add_argument("--max-expansions", type=int, default=None, metavar="N",
+                   help="give up after N search nodes (default: the planner's budget)")
+    p.add_argument("--max-seconds", type=float, default=None, metavar="S",
+                   help="give up after S seconds (default: the planner's budget)")
     return p
 
 

@@ -1,0 +1,41 @@
+"""Every misuse of the README's commands is one line on stderr with the fix, and exit code 2; nothing starts.
+
+(Nothing running, an unknown key and a busy port: tests/unit/test_introspect.py.)
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.integration.harness import ROOT
+
+CASES = {
+    "unknown scenario": (["launch", "deploy/sim.toml", "--scenario", "no/such.toml", "--duration", "1"],
+                         "no/such.toml: no such file"),
+    "missing deploy file": (["launch", "no-such-deploy.toml"], "no-such-deploy.toml: no such file"),
+    "unknown profile": (["launch", "deploy/sim.toml", "--profile", "glass", "--duration", "1"], "no profile 'glass'"),
+    "bad option value": (["launch", "deploy/sim.toml", "--duration", "soon"], "invalid float value: 'soon'"),
+    "unknown option": (["hz", "ticks", "--sekonds", "2"], "unrecognized arguments: --sekonds"),
+    "missing recording": (["replay", "recordings/no-such-run"], "no-such-run: no bus log"),
+    "plan: unknown scenario": (["plan", "no/such.toml"], "no/such.toml: no such file"),
+    "plan: bad budget": (["plan", "deploy/scenarios/scenario1.toml", "--max-seconds", "x"], "invalid float value"),
+    "experiment: unknown one": (["experiment", "walk", "--out", "x"], "invalid choice: 'walk'"),
+    "experiment: unknown profile": (["experiment", "humanoid", "--out", "x", "--profile", "glass"], "no profile 'glass'"),
+    "calibrate: bad pose": (["calibrate", "floor", "f.png", "--pose", "1"], "pose must be X,Y,THETA_DEG"),
+    "keys: folder not writable": (["keys", "--json-schemas", "/proc/no/such"], "No such file or directory: /proc/no"),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_misuse_is_one_line_with_exit_code_2_and_starts_nothing(case, tmp_path):
+    args, expected = CASES[case]
+    before = set((ROOT / "recordings").iterdir())
+    out = subprocess.run([sys.executable, "-m", "tandem", *args], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and expected in lines[0], (out.returncode, out.stderr[-2000:])
+    assert lines[0].startswith("tandem") and "Traceback" not in out.stderr and out.stdout == ""
+    assert set((ROOT / "recordings").iterdir()) == before           # no run folder left behind
