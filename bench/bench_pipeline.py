@@ -9,7 +9,8 @@ for ``--seconds``, listens from this separate process, and prints:
   p50/p99/max; and from each message's source stamp to its receipt (which adds
   the camera's own latency, ``latency_offset_ms`` before the frame's arrival);
 * each service's CPU share (user + system time over the window, from /proc)
-  and memory (resident set), and their totals.
+  and memory (resident set), and their totals;
+* the recording's size per second (bus.mcap and run.rrd of the whole run).
 
     .venv/bin/python bench/bench_pipeline.py [--seconds 120] [--deploy deploy/sim.toml] [--json FILE]
 """
@@ -27,6 +28,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -104,6 +106,7 @@ def main() -> None:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
         proc.wait(60)
+    recording = recording_rates(next(d for d in Path(out).iterdir() if d.is_dir()))
     figures = {
         "window_s": wall, "deploy": args.deploy, "scenario": args.scenario,
         # the system's own latency: from the frame (wheel sample) reaching the bus to the pose reaching us
@@ -116,6 +119,7 @@ def main() -> None:
         "rates_hz": {name: len(v) / wall for name, v in got.items()},
         "cpu": {"total_cores": sum(cpu.values()), "per_service": cpu},
         "memory_mb": {"total": sum(mem.values()), "per_service": mem},
+        "recording": recording,
     }
     print(f"window {wall:.0f} s of {args.scenario} on {args.deploy}, every service its own process")
     for name in ("humanoid_pose", "karel_control_pose", "vision_marker"):
@@ -129,8 +133,19 @@ def main() -> None:
     print(f"  CPU {figures['cpu']['total_cores']:.2f} cores in all, memory {figures['memory_mb']['total']:.0f} MB; per service:")
     for n, c in sorted(cpu.items(), key=lambda x: -x[1]):
         print(f"    {n:12s} {100 * c:5.1f}% of a core  {mem[n]:6.0f} MB")
+    print(f"  recording: bus.mcap {recording['bus_mcap_mbps']:.2f} MB/s, run.rrd {recording['run_rrd_mbps']:.2f} MB/s "
+          f"over the {recording['seconds']:.0f} s it spans")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
+
+
+def recording_rates(run_dir: Path) -> dict:
+    """The run's recording sizes per second of the time its bus log spans."""
+    with open(run_dir / "bus.mcap", "rb") as fh:
+        stats = make_reader(fh).get_summary().statistics
+    seconds = (stats.message_end_time - stats.message_start_time) * 1e-9
+    return {"seconds": seconds, "bus_mcap_mbps": (run_dir / "bus.mcap").stat().st_size / seconds / 1e6,
+            "run_rrd_mbps": (run_dir / "run.rrd").stat().st_size / seconds / 1e6}
 
 
 if __name__ == "__main__":

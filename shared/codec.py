@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, TypeVar
 
 import msgpack
@@ -27,10 +28,11 @@ DTYPES = ("<f8", "<f4", "<i4", "<i8", "|u1", "<u2")
 _ARRAY = re.compile(r"array\[([0-9*,]+)\]")
 
 
-def array_shape(kind: str) -> list[int | None] | None:
+@lru_cache(maxsize=None)
+def array_shape(kind: str) -> tuple[int | None, ...] | None:
     """The shape of an ``array[...]`` kind (None for a ``*`` axis); None for other kinds."""
     m = _ARRAY.fullmatch(kind)
-    return None if m is None else [None if w == "*" else int(w) for w in m.group(1).split(",")]
+    return None if m is None else tuple(None if w == "*" else int(w) for w in m.group(1).split(","))
 
 
 @dataclass
@@ -76,7 +78,10 @@ def encode(schema: str, body: dict[str, Any], stamp_ns: int, frame: str = "", se
     )
 
 
-def _unpack_array(value: Any, want: list[int | None], kind: str, where: str) -> np.ndarray:
+_NP_DTYPES = {d: np.dtype(d) for d in DTYPES}
+
+
+def _unpack_array(value: Any, want: tuple[int | None, ...], kind: str, where: str) -> np.ndarray:
     if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
         raise DecodeError(f"{where}: expected an array map with dtype, shape, data")
     dtype, shape, data = value["dtype"], value["shape"], value["data"]
@@ -86,11 +91,12 @@ def _unpack_array(value: Any, want: list[int | None], kind: str, where: str) -> 
         raise DecodeError(f"{where}: bad array shape {shape!r}")
     if len(want) != len(shape) or any(w is not None and w != n for w, n in zip(want, shape)):
         raise DecodeError(f"{where}: shape {shape} does not match {kind}")
-    dt = np.dtype(dtype)
+    dt = _NP_DTYPES[dtype]
     if dt.itemsize * math.prod(shape) != len(data):
         raise DecodeError(f"{where}: {len(data)} bytes do not fill shape {shape} of {dtype}")
     arr = np.frombuffer(data, dtype=dt).reshape(shape)
-    if dt.kind == "f" and not np.all(np.isfinite(arr)):
+    if dt.kind == "f" and not (all(map(math.isfinite, arr.ravel().tolist())) if arr.size <= 32
+                               else np.isfinite(arr).all()):          # small arrays: Python is faster
         raise DecodeError(f"{where}: array holds NaN or infinity")
     return arr
 

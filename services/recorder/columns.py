@@ -67,13 +67,13 @@ class Series(Columns):
 
 
 def strips(rows: Sequence[np.ndarray]):
-    """One line strip per row."""
-    return rr.LineStrips2D.columns(strips=list(rows)).partition([1] * len(rows))
+    """One line strip per row, all of the same number of points (one array: Rerun's fast path)."""
+    return rr.LineStrips2D.columns(strips=np.stack(rows)).partition([1] * len(rows))
 
 
 def strip_sets(rows: Sequence[np.ndarray]):
-    """Any number of line strips per row: each row a (k, points, 2) array."""
-    flat = [s for row in rows for s in row]
+    """Any number of line strips per row: each row a (k, points, 2) array, the same points for all."""
+    flat = np.concatenate([np.asarray(r, float) for r in rows])
     return rr.LineStrips2D.columns(strips=flat).partition([len(row) for row in rows])
 
 
