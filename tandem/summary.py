@@ -143,6 +143,10 @@ def format_summary(s: dict, run_dir: Path) -> str:
     return "\n".join(lines)
 
 
+# the page the web viewer serves, pointed at the recording it streams (rerun 0.41: http 9090, gRPC 9876)
+WEB_VIEWER_URL = "http://localhost:9090/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A9876%2Fproxy"
+
+
 def where_lines(run_dir: Path) -> list[str]:
     """Where a run went and how to look at it, with absolute paths (any directory, any machine)."""
     run_dir = Path(run_dir).resolve()
@@ -152,6 +156,6 @@ def where_lines(run_dir: Path) -> list[str]:
     lines = [f"run folder: {run_dir}" + (" (summary.json, bus.mcap, run.rrd)" if rrd.exists() else "")]
     if rrd.exists():
         lines += [f"view it:    {viewer} {rrd}",
-                  f"no display: {viewer} {rrd} --web-viewer   then open http://localhost:9090 "
+                  f"no display: {viewer} {rrd} --web-viewer   then open {WEB_VIEWER_URL} "
                   "(from another machine: ssh -L 9090:localhost:9090 -L 9876:localhost:9876 this-host)"]
     return lines
