@@ -344,6 +344,14 @@ EXECUTOR_STATUS_SPEC = StatusOf(EXECUTOR_STATES, Spec("map", "the executor's sta
     "drift_m": Spec("float", "the largest position deviation from the plan at the last check", unit="m"),
     "drift_deg": Spec("float", "the largest heading deviation from the plan at the last check", unit="deg"),
     "time_s": _nullable("float", "the executor's clock: since the node started", unit="s"),
+    "walk_left_m": _nullable("float", "the humanoid's walk left to the goal: the rest of the plan, and from a plan "
+                                      "that ends short of the goal the straight line on", unit="m",
+                             special="nil: no plan yet"),
+    "time_left_s": _nullable("float", "the mission's nominal time left: the rest of the plan's moves at the "
+                                      "commanded rates (and the straight walk beyond a short plan)", unit="s",
+                             special="nil: no plan yet"),
+    "eta_s": _nullable("float", "time_s + time_left_s: when the mission should end, on the executor's clock",
+                       unit="s", special="nil: no plan yet"),
 }))
 
 HUMANOID_KF_STATUS_SPEC = StatusOf(HUMANOID_KF_STATES, Spec("map", "the humanoid KF's counters and state", keys={

@@ -256,10 +256,13 @@ class Launcher:
             query.reply(key, codec.encode("status", body, stamp_ns))
 
     def _progress(self, status) -> None:
+        """The whole mission's progress: the humanoid's walk and the nominal time left to the goal, the ETA."""
         f = status["fields"] if isinstance(status["fields"], dict) else {}
-        line = (f"[progress] {status['state']}: segment {f.get('segment', 0) + 1}/{f.get('segments', '?')}, "
-                f"{100 * float(f.get('progress', 0.0)):.0f}% of the plan, {f.get('replans', 0)} re-plans, "
-                f"t = {float(f.get('time_s', 0.0)):.0f} s")
+        line = f"[progress] {status['state']}: t = {float(f.get('time_s') or 0.0):.0f} s"
+        if f.get("walk_left_m") is not None:
+            line += (f", {float(f['walk_left_m']):.2f} m of walking and ~{float(f['time_left_s']):.0f} s of moves "
+                     f"left (ETA t = {float(f['eta_s']):.0f} s)")
+        line += f", {f.get('replans', 0)} re-plans"
         if f.get("reason"):
             line += f" ({f['reason']})"
         with self._out_lock:

@@ -94,6 +94,7 @@ class Executor:
         self.state, self.reason, self.detail = "idle", "", ""
         self.plan: dict[str, Any] | None = None
         self.segments: list[Segment] | None = None
+        self._nominal_s: list[float] = []     # each segment's duration under the command model
         self.index = 0
         self._steps: list[dict] = []
         self._start: tuple[Pose, Pose] | None = None
@@ -203,7 +204,40 @@ class Executor:
 
     def _build(self, h0: Pose, k0: Pose) -> None:
         self.segments = build_segments(self._steps, h0, k0)
+        self._nominal_s = [self._nominal(seg) for seg in self.segments]
         log.info("executor: %d steps in %d segments", len(self._steps), len(self.segments))
+
+    def _nominal(self, seg) -> float:
+        """A segment's duration under the command model: its amount at the robot's commanded rate."""
+        h, c = self.models.humanoid, self.cfg
+        if seg.robot == "humanoid":
+            rate = h.turn_rate_radps if seg.is_turn else h.walk_speed_mps
+        else:
+            rate = c.karel_turn_rate_radps if seg.is_turn else c.karel_speed_mps
+        return abs(seg.amount) / rate
+
+    def _remaining(self) -> tuple[float, float] | None:
+        """(the humanoid's walk left to the goal m, the mission's nominal time left s), or None before a plan.
+
+        The rest of the current plan (its current segment's undone part and the
+        segments after it), and when the plan ends short of the goal (a bridge),
+        the straight walk from its end to the goal.
+        """
+        segs = self.segments
+        if self.state == "done":
+            return 0.0, 0.0
+        if not segs or self.index >= len(segs):
+            return None
+        left = [1.0 - self._seg_progress] + [1.0] * (len(segs) - self.index - 1)
+        now_on = segs[self.index:]
+        walk = sum(f * abs(sg.amount) for f, sg in zip(left, now_on) if sg.robot == "humanoid" and not sg.is_turn)
+        time_s = sum(f * t for f, t in zip(left, self._nominal_s[self.index:]))
+        goal = (self.plan or {}).get("goal", {}).get("humanoid") if isinstance(self.plan, dict) else None
+        if self._bridge and goal is not None:
+            end = segs[-1].end_humanoid
+            beyond = math.hypot(float(goal[0]) - end[0], float(goal[1]) - end[1])
+            walk, time_s = walk + beyond, time_s + beyond / self.models.humanoid.walk_speed_mps
+        return walk, time_s
 
     def _set_final(self, state: str, reason: str, detail: str) -> None:
         self.state, self.reason, self.detail = state, reason, detail
@@ -452,4 +486,13 @@ class Executor:
             "drift_m": round(self._drift[0], 4),
             "drift_deg": round(self._drift[1], 2),
             "time_s": now,
+            **self._mission_left(now),
         }
+
+    def _mission_left(self, now: float | None) -> dict[str, Any]:
+        left = self._remaining()
+        if left is None:
+            return {"walk_left_m": None, "time_left_s": None, "eta_s": None}
+        walk, time_s = left
+        return {"walk_left_m": round(walk, 3), "time_left_s": round(time_s, 1),
+                "eta_s": None if now is None else round(now + time_s, 1)}

@@ -11,7 +11,8 @@ from shared.models import Models
 
 H0, K0 = (2.0, 1.5, 0.0), (1.6, 1.5, 0.0)
 STATUS_KEYS = {"state", "reason", "detail", "segment", "segments", "robot", "move", "phase", "progress",
-               "segment_progress", "steps", "replans", "ir", "drift_m", "drift_deg", "time_s"}
+               "segment_progress", "steps", "replans", "ir", "drift_m", "drift_deg", "time_s", "walk_left_m",
+               "time_left_s", "eta_s"}
 
 
 def walk_plan(n=5, status="found"):
@@ -234,3 +235,29 @@ def test_a_plan_ending_short_of_its_goal_is_a_bridge_and_re_planned_at_its_end()
     ex.load(walk_plan(5) | {"goal": {"humanoid": [2.1, 1.5, 0.0]}})   # a plan to its goal: done there
     feed(ex, 2.0, 2.5, h=(2.0995, 1.5, 0.0))
     assert ex.state == "done" and ex.reason == "goal_reached"
+
+
+def test_status_reports_the_whole_missions_walk_and_time_left_and_a_replan_does_not_reset_them():
+    models = Models()
+    v = models.humanoid.walk_speed_mps
+    ex = Executor(ExecutorConfig(), models)
+    assert ex.update(0.0, H0, K0, True).status["walk_left_m"] is None          # no plan yet
+    plan = walk_plan(10)
+    plan["goal"] = {"humanoid": [2.4, 1.5, 0.0]}                                # the plan ends 0.2 m short: a bridge
+    ex.load(plan)
+    st = ex.update(0.0, H0, K0, True).status
+    assert st["walk_left_m"] == pytest.approx(0.4, abs=1e-6)                    # 0.2 m of plan + 0.2 m beyond
+    assert st["time_left_s"] == pytest.approx(0.4 / v, abs=0.1) and st["eta_s"] == pytest.approx(st["time_left_s"])
+    lefts = []
+    for i in range(1, 40):                                                      # the toy walks at v along the plan
+        t = i * 0.05
+        x = min(2.0 + v * t, 2.2)
+        lefts.append(ex.update(t, (x, 1.5, 0.0), K0, True).status["walk_left_m"])
+    assert all(b <= a + 1e-9 for a, b in zip(lefts, lefts[1:])) and lefts[-1] < 0.4 - 0.5 * v * 1.9
+    before = lefts[-1]
+    replan = {**walk_plan(5), "goal": plan["goal"]}                             # a fresh plan from about there
+    for st_ in replan["steps"]:
+        st_["humanoid"][0] += 0.1
+    ex.load(replan)
+    after = ex.update(2.0, (2.1, 1.5, 0.0), K0, True).status["walk_left_m"]
+    assert after == pytest.approx(0.3, abs=1e-6) and abs(after - before) < 0.15  # no reset to a new plan's length
