@@ -18,6 +18,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from services.world.truth import load_truth
 from shared.localbus import LocalBus
 from shared.node import Node
 from shared.runtime import Deployment, Service
@@ -31,6 +32,7 @@ def deployment(deploy: str | Path | Deployment, seed: int | None = None, profile
     run = dataclasses.replace(dep.run, seed=dep.run.seed if seed is None else seed,
                               scenario=dep.run.scenario if scenario is None else str(scenario), run_dir="")
     world = {**dep.world, "profile": profile} if profile else dep.world
+    load_truth(world, dep.path)                 # a wrong profile or world key stops here, before any output
     merged = {name: _merge(dep.services.get(name, {}), (services or {}).get(name, {}))
               for name in {*dep.services, *(services or {})}}
     return dataclasses.replace(dep, run=run, world=world, services=merged)

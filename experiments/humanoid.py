@@ -264,8 +264,8 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
     from experiments import report
 
     out = Path(out)
+    setup, models = setup_from_deploy(deploy, seed, profile)        # a wrong setting stops before any output
     out.mkdir(parents=True, exist_ok=True)
-    setup, models = setup_from_deploy(deploy, seed, profile)
     results = {}
     for run_name in PROGRAMMES:
         with recording(out / f"humanoid-{run_name}.rrd", f"humanoid-{run_name}-{setup.profile}-{setup.seed}", models,

@@ -171,8 +171,8 @@ def run(out: str | Path, deploy: str | Path = "deploy/sim.toml", seed: int | Non
     from experiments import report
 
     out = Path(out)
+    setup, models = setup_from_deploy(deploy, seed, profile)        # a wrong setting stops before any output
     out.mkdir(parents=True, exist_ok=True)
-    setup, models = setup_from_deploy(deploy, seed, profile)
     if max_duration_s is not None:
         setup = replace(setup, max_duration_s=max_duration_s)
     results, arrays = {}, {}

@@ -22,8 +22,9 @@ CASES = {
     "missing recording": (["replay", "recordings/no-such-run"], "no-such-run: no bus log"),
     "plan: unknown scenario": (["plan", "no/such.toml"], "no/such.toml: no such file"),
     "plan: bad budget": (["plan", "deploy/scenarios/scenario1.toml", "--max-seconds", "x"], "invalid float value"),
-    "experiment: unknown one": (["experiment", "walk", "--out", "x"], "invalid choice: 'walk'"),
-    "experiment: unknown profile": (["experiment", "humanoid", "--out", "x", "--profile", "glass"], "no profile 'glass'"),
+    "experiment: unknown one": (["experiment", "walk", "--out", "{out}"], "invalid choice: 'walk'"),
+    "experiment: unknown profile": (["experiment", "humanoid", "--out", "{out}", "--profile", "glass"],
+                                    "no profile 'glass'"),
     "calibrate: bad pose": (["calibrate", "floor", "f.png", "--pose", "1"], "pose must be X,Y,THETA_DEG"),
     "keys: folder not writable": (["keys", "--json-schemas", "/proc/no/such"], "No such file or directory: /proc/no"),
 }
@@ -32,10 +33,12 @@ CASES = {
 @pytest.mark.parametrize("case", CASES)
 def test_a_misuse_is_one_line_with_exit_code_2_and_starts_nothing(case, tmp_path):
     args, expected = CASES[case]
+    out_dir = tmp_path / "out"
+    args = [a.replace("{out}", str(out_dir)) for a in args]
     before = set((ROOT / "recordings").iterdir())
     out = subprocess.run([sys.executable, "-m", "tandem", *args], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1 and expected in lines[0], (out.returncode, out.stderr[-2000:])
     assert lines[0].startswith("tandem") and "Traceback" not in out.stderr and out.stdout == ""
-    assert set((ROOT / "recordings").iterdir()) == before           # no run folder left behind
+    assert set((ROOT / "recordings").iterdir()) == before and not out_dir.exists()   # no output left behind
