@@ -4,7 +4,8 @@ For each scenario and seed: ``tandem launch deploy/sim.toml --scenario ...
 --profile P`` with ``[run] seed`` set, until the executor reports the mission
 done or failed, then the run summary: goal reached, time to goal, re-plans,
 the humanoid's final error against the goal, how often the visibility
-constraints held on the true poses, restarts. A goal counts as reached when
+constraints held on the true poses, in how many of the mission's frames vision
+found the marker, restarts. A goal counts as reached when
 the executor reports the mission done *and* the humanoid's true final position
 is within ``--goal-radius-m`` of the goal (an estimate that drifted can make
 the executor stop elsewhere). Prints a Markdown table and writes it with the
@@ -62,7 +63,8 @@ def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: 
             "reason": sc.get("reason", "") if not done or truly else f"true pose {miss:.2f} m from the goal",
             "time_to_goal_s": sc.get("time_to_goal_s"), "final_position_error_m": sc.get("final_position_error_m"),
             "final_heading_error_deg": sc.get("final_heading_error_deg"),
-            "visibility_held_fraction": sc.get("visibility_held_fraction"), "replans": sc.get("replans"),
+            "visibility_held_fraction": sc.get("visibility_held_fraction"),
+            "marker_detected_fraction": sc.get("marker_detected_fraction"), "replans": sc.get("replans"),
             "restarts": sum((s.get("restarts") or {}).values()), "wall_s": time.monotonic() - t0}
 
 
@@ -70,15 +72,17 @@ def table(rows: list[dict]) -> str:
     def f(v, fmt):
         return "–" if v is None else format(v, fmt)
 
-    out = ["| scenario | seed | goal reached | time to goal (s) | final error (m / °) | visibility held | re-plans |"
-           " restarts |", "|---|---|---|---|---|---|---|---|"]
+    def pct(v):
+        return "–" if v is None else f"{100 * v:.1f} %"
+
+    out = ["| scenario | seed | goal reached | time to goal (s) | final error (m / °) | visibility held |"
+           " marker detected | re-plans | restarts |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        vis = r["visibility_held_fraction"]
-        vis = "–" if vis is None else f"{100 * vis:.1f} %"
+        vis, seen = pct(r["visibility_held_fraction"]), pct(r.get("marker_detected_fraction"))
         out.append(f"| {r['scenario']} | {r['seed']} | {'yes' if r['goal_reached'] else 'no: ' + (r['reason'] or str(r['state']))}"
                    f" | {f(r['time_to_goal_s'], '.0f')} | {f(r['final_position_error_m'], '.3f')} / "
                    f"{f(r['final_heading_error_deg'], '.1f')} | "
-                   f"{vis} | {r['replans']} | {r['restarts']} |")
+                   f"{vis} | {seen} | {r['replans']} | {r['restarts']} |")
     for name in sorted({r["scenario"] for r in rows}):
         mine = [r for r in rows if r["scenario"] == name]
         ok = [r for r in mine if r["goal_reached"] and (r["visibility_held_fraction"] or 0) >= 0.95]

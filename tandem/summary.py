@@ -26,12 +26,13 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
     truth = {"truth_karel": PoseTrack(horizon=10**7), "truth_humanoid": PoseTrack(horizon=10**7)}
     estimates: dict[str, list[tuple[int, np.ndarray]]] = {}
     statuses = []
+    markers: list[tuple[int, bool]] = []          # (stamp, found) of every frame's marker detection
     counts: dict[str, int] = {}
     bad = 0
     for key, payload, _, _ in read_bus_log(run_dir / "bus.mcap"):
         name = keys.name_of(key) or key
         counts[name] = counts.get(name, 0) + 1
-        if name not in truth and name not in SCORED and name != "executor_status":
+        if name not in truth and name not in SCORED and name not in ("executor_status", "marker"):
             continue
         try:
             msg = codec.decode(payload)
@@ -40,6 +41,8 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
             continue
         if name == "executor_status":
             statuses.append(msg)
+        elif name == "marker":
+            markers.append((msg.stamp_ns, bool(msg["found"])))
         elif name in truth:
             truth[name].add(msg.stamp_ns, msg["pose"])
         else:
@@ -63,7 +66,7 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
     config = read_toml(run_dir / "config.toml") if (run_dir / "config.toml").exists() else {}
     scenario = config.get("run", {}).get("scenario", "")
     if scenario:
-        out["scenario"] = score_scenario(scenario, truth, statuses)
+        out["scenario"] = score_scenario(scenario, truth, statuses, markers)
     launcher = run_dir / "launcher.json"
     if launcher.exists():
         out["restarts"] = {n: v["restarts"] for n, v in json.loads(launcher.read_text())["services"].items()}
@@ -71,8 +74,10 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
     return out
 
 
-def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list) -> dict:
-    """Time to goal, re-plans, final errors, and how often the visibility constraints held on truth."""
+def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list,
+                   markers: list[tuple[int, bool]] = ()) -> dict:
+    """Time to goal, re-plans, final errors, how often the visibility constraints held on the true poses, and
+    in how many of the mission's frames vision really found the marker."""
     from services.planner.check import VISIBILITY, configuration_problems  # the planner's independent checker
     from services.planner.scenario import Pose, load_scenario
 
@@ -111,6 +116,10 @@ def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list) -> di
         held += not problems
         for p in problems:
             broken[p.kind] = broken.get(p.kind, 0) + 1
+    during = [found for stamp, found in markers if (t0 is None or stamp >= t0) and (t1 is None or stamp <= t1)]
+    if during:
+        out["marker_detected_fraction"] = sum(during) / len(during)
+        out["marker_frames"] = len(during)
     if checked:
         out["visibility_held_fraction"] = held / checked
         out["visibility_broken"] = broken
@@ -138,6 +147,9 @@ def format_summary(s: dict, run_dir: Path) -> str:
         if "visibility_held_fraction" in sc:
             lines.append(f"  visibility constraints held on the true poses {100 * sc['visibility_held_fraction']:.1f}% "
                          f"of the run {sc['visibility_broken'] or ''}")
+        if "marker_detected_fraction" in sc:
+            lines.append(f"  marker detected in {100 * sc['marker_detected_fraction']:.1f}% of the mission's "
+                         f"{sc['marker_frames']} frames")
     if s.get("restarts"):
         lines.append(f"  restarts: {sum(s['restarts'].values())}")
     return "\n".join(lines)
