@@ -150,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("experiment", help="the thesis's experiments in simulation: figures, metrics, the NEES table",
                    add_help=False)
     sub.add_parser("calibrate", help="the camera's lens (intrinsics) and its mount on Karel (floor)", add_help=False)
+    sub.add_parser("marker", help="the rhombus marker to print at its exact size, and the floor-grid tape layout",
+                   add_help=False)
     return p
 
 
@@ -165,6 +167,10 @@ def main(argv: list[str] | None = None) -> int:
             from experiments.cli import main as experiment_main
 
             return experiment_main(argv[1:])
+        if argv[:1] == ["marker"]:
+            from tandem.marker import main as marker_main
+
+            return marker_main(argv[1:])
         if argv[:1] == ["calibrate"]:
             from calibration.cli import main as calibrate_main
 
