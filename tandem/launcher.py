@@ -47,7 +47,6 @@ from shared.bus import Bus
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy
-from shared.scenario import load_setting
 
 log = logging.getLogger("launcher")
 
@@ -89,6 +88,20 @@ def validate_services(dep: Deployment) -> dict[str, LaunchPolicy]:
         # what the simulated world is: checked here so that a bad key stops the launch
         importlib.import_module("services.world.truth").load_truth(dep.world, dep.path)
     return policies
+
+
+def check_scenario(path: str) -> None:
+    """A ConfigError in one line for a scenario that cannot be run: a missing or wrong file, a map that does
+    not load, a start where a robot would stand in an obstacle, across the border or on the other robot.
+    (A start that breaks only the visibility constraints is the executor's to recover from.)"""
+    from services.planner.check import configuration_problems
+    from services.planner.scenario import load_scenario
+
+    sc = load_scenario(path)
+    solid = [v for v in configuration_problems(sc.world, sc.params, sc.humanoid_start, sc.karel_start)
+             if v.kind in ("border", "obstacle", "overlap")]
+    if solid:
+        raise ConfigError(f"{path}: the start cannot be: {'; '.join(solid)}")
 
 
 def simulated(dep: Deployment) -> bool:
@@ -149,7 +162,7 @@ class Launcher:
         self.port = port or self.dep.bus.hub_port or free_port()
         self.scenario = scenario if scenario is not None else run.scenario
         if self.scenario:
-            load_setting(self.scenario)           # a missing or wrong scenario stops the launch here, in one line
+            check_scenario(self.scenario)         # a missing, wrong or impossible scenario stops the launch here
         self.grace_s, self.progress_s, self.quiet = grace_s, progress_s, quiet
         self._stop = threading.Event()
         self._out_lock = threading.Lock()

@@ -15,6 +15,8 @@ from tests.integration.harness import ROOT
 CASES = {
     "unknown scenario": (["launch", "deploy/sim.toml", "--scenario", "no/such.toml", "--duration", "1"],
                          "no/such.toml: no such file"),
+    "impossible start": (["launch", "deploy/sim.toml", "--scenario", "{inside}", "--duration", "1"],
+                         "the start cannot be: humanoid overlaps obstacle"),
     "missing deploy file": (["launch", "no-such-deploy.toml"], "no-such-deploy.toml: no such file"),
     "unknown profile": (["launch", "deploy/sim.toml", "--profile", "glass", "--duration", "1"], "no profile 'glass'"),
     "bad option value": (["launch", "deploy/sim.toml", "--duration", "soon"], "invalid float value: 'soon'"),
@@ -34,7 +36,11 @@ CASES = {
 def test_a_misuse_is_one_line_with_exit_code_2_and_starts_nothing(case, tmp_path):
     args, expected = CASES[case]
     out_dir = tmp_path / "out"
-    args = [a.replace("{out}", str(out_dir)) for a in args]
+    inside = tmp_path / "inside.toml"          # scenario 1 with the humanoid standing in an obstacle
+    text = (ROOT / "deploy/scenarios/scenario1.toml").read_text()
+    text = text.replace("map = \"../maps/", f"map = \"{ROOT}/deploy/maps/")
+    inside.write_text(text.replace("humanoid_start = { x_m = 0.2, y_m = 0.5", "humanoid_start = { x_m = 2.3, y_m = 1.5"))
+    args = [a.replace("{out}", str(out_dir)).replace("{inside}", str(inside)) for a in args]
     before = set((ROOT / "recordings").iterdir())
     out = subprocess.run([sys.executable, "-m", "tandem", *args], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
