@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from shared import codec
-from shared.buslog import read_bus_log
+from shared.buslog import read_run_log
 from shared.errors import DecodeError
 from shared.keys import Keys
 
@@ -16,7 +16,7 @@ def estimates(run_dir: str | Path, name: str, namespace: str = "tandem") -> dict
     """{stamp_ns: pose} of one estimate key in a run's bus log."""
     key = getattr(Keys(namespace), name)
     out = {}
-    for k, payload, _, _ in read_bus_log(Path(run_dir) / "bus.mcap"):
+    for k, payload, _, _ in read_run_log(run_dir):
         if k == key:
             try:
                 msg = codec.decode(payload)

@@ -150,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("experiment", help="the thesis's experiments in simulation: figures, metrics, the NEES table",
                    add_help=False)
     sub.add_parser("calibrate", help="the camera's lens (intrinsics) and its mount on Karel (floor)", add_help=False)
+    sub.add_parser("recover", help="repair the files a killed recorder left unfinished (bus log, Rerun recording)",
+                   add_help=False)
     sub.add_parser("marker", help="the rhombus marker to print at its exact size, and the floor-grid tape layout",
                    add_help=False)
     return p
@@ -167,6 +169,10 @@ def main(argv: list[str] | None = None) -> int:
             from experiments.cli import main as experiment_main
 
             return experiment_main(argv[1:])
+        if argv[:1] == ["recover"]:
+            from tandem.recover import main as recover_main
+
+            return recover_main(argv[1:])
         if argv[:1] == ["marker"]:
             from tandem.marker import main as marker_main
 

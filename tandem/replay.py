@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from shared.bus import Bus, BusConfig
-from shared.buslog import read_bus_log
+from shared.buslog import check_run_log, read_run_log
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.keys import Keys
@@ -61,9 +61,7 @@ def hub_port(data: dict, port: int | None = None) -> int:
 def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = None, settle_s: float = 2.0,
            port: int | None = None) -> Path:
     run_dir = Path(run_dir)
-    log_path = run_dir / "bus.mcap"
-    if not log_path.exists():
-        raise ConfigError(f"{run_dir}: no bus log (bus.mcap)")
+    check_run_log(run_dir)                   # every segment there and finished, before anything starts
     data = replay_deploy(run_dir, recordings or str(run_dir.parent))
     keys = Keys(data.get("bus", {}).get("namespace", "tandem"))
     wanted = {getattr(keys, name) for name in DRIVER_STREAMS}
@@ -86,7 +84,7 @@ def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = Non
             time.sleep(0.5)
             t0_log = t0_wall = None
             sent = 0
-            for key, payload, log_time, _stamp in read_bus_log(log_path):
+            for key, payload, log_time, _stamp in read_run_log(run_dir):
                 if key not in wanted:
                     continue
                 if t0_log is None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from shared import codec
-from shared.buslog import read_bus_log
+from shared.buslog import read_run_log
 from shared.config import read_toml
 from shared.errors import DecodeError
 from shared.keys import Keys
@@ -29,7 +29,7 @@ def summarize(run_dir: str | Path, namespace: str = "tandem") -> dict:
     markers: list[tuple[int, bool]] = []          # (stamp, found) of every frame's marker detection
     counts: dict[str, int] = {}
     bad = 0
-    for key, payload, _, _ in read_bus_log(run_dir / "bus.mcap"):
+    for key, payload, _, _ in read_run_log(run_dir):
         name = keys.name_of(key) or key
         counts[name] = counts.get(name, 0) + 1
         if name not in truth and name not in SCORED and name not in ("executor_status", "marker"):

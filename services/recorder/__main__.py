@@ -11,6 +11,7 @@ from services.recorder.blueprint import default_blueprint
 from services.recorder.config import RecorderConfig
 from services.recorder.core import RerunLogger
 from services.recorder.node import RecorderNode
+from shared.buslog import next_segment_index, segment
 from shared.keys import Keys
 from shared.node import Node
 from shared.runner import run_service
@@ -23,14 +24,16 @@ def build(svc: Service) -> Node:
     run_cfg = svc.deployment.run
     out = svc.run_dir or Path(run_cfg.recordings_dir) / "adhoc"
     out.mkdir(parents=True, exist_ok=True)
-    # big chunks: a live stream batched every 200 ms (the default) makes a file several times larger
-    batching = rr.ChunkBatcherConfig(flush_tick=datetime.timedelta(seconds=cfg.flush_s),
+    index = next_segment_index(out, cfg.bus_log_name, cfg.rrd_name)   # a restarted recorder never overwrites
+    # big chunks: a live stream batched every 200 ms (the default) makes a file several times larger; the
+    # node flushes the batch every flush_s itself
+    batching = rr.ChunkBatcherConfig(flush_tick=datetime.timedelta(seconds=5 * cfg.flush_s),
                                      flush_num_bytes=16 * 1024 * 1024, flush_num_rows=1_000_000)
     rec = rr.RecordingStream("tandem", recording_id=run_cfg.run_id or None, batcher_config=batching)
-    rec.save(out / cfg.rrd_name, default_blueprint=default_blueprint())
+    rec.save(segment(out, cfg.rrd_name, index), default_blueprint=default_blueprint())
     logger = RerunLogger(rec, Keys(svc.deployment.bus.namespace), svc.models, svc.arena(cfg.map_file),
                          cfg.jpeg_quality, cfg.image_hz, cfg.pose_hz)
-    return RecorderNode(cfg, out, rec, logger)
+    return RecorderNode(cfg, out, rec, logger, index)
 
 
 if __name__ == "__main__":

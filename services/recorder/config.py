@@ -20,8 +20,9 @@ class RecorderConfig:
     # decimation, opt-in (0 = every message; the bus log keeps every message whatever these are):
     image_hz: NonNegative = 0.0      # camera frames drawn at most this often, with their detections
     pose_hz: NonNegative = 0.0       # every other stream drawn at most this often per entity
-    rows_s: Positive = 1.0           # poses, numbers and commands are sent to Rerun as columns this often
-    flush_s: Positive = 5.0          # Rerun chunks gather this long (bigger chunks, smaller files)
+    flush_s: Positive = 1.0          # everything gathered is written this often (poses, numbers and commands go to
+                                     # Rerun as columns, the bus log's chunk is closed, Rerun's chunks are cut):
+                                     # a killed recorder loses at most this much
     map_file: str = ""               # arena drawn in the map view ("" = floor area)
     depth: PositiveInt = 20000       # inbox bound; overflow is counted
 

@@ -7,7 +7,10 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       drawn in Rerun (``core.py``: every message unless ``pose_hz`` or
       ``image_hz`` decimates; a message not drawn is not decoded beyond its
       header; a drawing error is counted, ``rerun_errors``, and the recording
-      goes on). The gathered rows go to Rerun every ``rows_s``. A raw camera
+      goes on). Every ``flush_s`` (1 s) the gathered rows go to Rerun, and
+      both files are written out up to then, so a killed recorder loses at
+      most that; a restarted one writes the next segment (bus-001.mcap,
+      run-001.rrd: shared.buslog) and never overwrites. A raw camera
       frame goes into the bus log as sent, or PNG or JPEG (``bus_log_frames``).
 Stop: the gathered rows are sent, the bus log is closed and the Rerun recording flushed.
 """
@@ -19,6 +22,7 @@ from pathlib import Path
 
 from services.recorder.config import RecorderConfig
 from shared import codec
+from shared import buslog
 from shared.buslog import BusLogWriter
 from shared.errors import DecodeError
 from shared.images import decode_image, image_body
@@ -29,18 +33,22 @@ log = logging.getLogger("recorder")
 
 
 class RecorderNode(Node):
-    def __init__(self, cfg: RecorderConfig, out: Path, rec, logger):
-        """``rec``: the open Rerun recording; ``logger``: its :class:`~services.recorder.core.RerunLogger`."""
+    def __init__(self, cfg: RecorderConfig, out: Path, rec, logger, segment: int = 0):
+        """``rec``: the open Rerun recording; ``logger``: its :class:`~services.recorder.core.RerunLogger`;
+        ``segment``: the bus log segment to write (a restarted recorder's next one, shared.buslog)."""
         super().__init__("recorder")
         self.out, self.rec, self.logger, self.frames = out, rec, logger, cfg.bus_log_frames
         self.jpeg_quality = cfg.jpeg_quality
-        self.buslog = BusLogWriter(out / cfg.bus_log_name)
+        self.buslog = BusLogWriter(buslog.segment(out, cfg.bus_log_name, segment))
         self.subscribe_raw("**", self.on_payload, depth=cfg.depth)
-        self.every(cfg.rows_s, self.send_rows)
+        self.every(cfg.flush_s, self.flush)
 
-    def send_rows(self, _now_ns: int = 0) -> None:
+    def flush(self, _now_ns: int = 0) -> None:
+        """The gathered rows to Rerun and Rerun's batch to its file, the bus log's open chunk to its file."""
+        self.buslog.flush()
         try:
             self.logger.flush()
+            self.rec.flush(timeout_sec=0)      # started, not waited for
         except Exception:  # a drawing bug must not stop the recording
             self.count("rerun_errors")
             log.exception("could not send the gathered rows to Rerun")
@@ -81,7 +89,7 @@ class RecorderNode(Node):
         return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged}
 
     def stop(self) -> None:
-        self.send_rows()
+        self.flush()
         self.buslog.close()
         self.rec.flush()
         self.rec.disconnect()

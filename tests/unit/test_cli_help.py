@@ -11,6 +11,7 @@ from calibration.cli import build_parser as calibrate_parser
 from experiments.cli import build_parser as experiment_parser
 from tandem.cli import build_parser
 from tandem.marker import build_parser as marker_parser
+from tandem.recover import build_parser as recover_parser
 from tandem.plan import build_parser as plan_parser
 from tests.integration.harness import ROOT
 
@@ -29,7 +30,8 @@ def parsers() -> dict[str, argparse.ArgumentParser]:
                     walk(f"{prog} {name}", sub)
     walk("tandem", build_parser())
     for prog, p in (("tandem plan", plan_parser()), ("tandem experiment", experiment_parser()),
-                    ("tandem calibrate", calibrate_parser()), ("tandem marker", marker_parser())):
+                    ("tandem calibrate", calibrate_parser()), ("tandem marker", marker_parser()),
+                    ("tandem recover", recover_parser())):
         walk(prog, p)                          # replaces the placeholder of the top-level parser
     return out
 
@@ -64,4 +66,4 @@ def test_tandem_help_lists_every_command_with_what_it_does():
     assert out.returncode == 0 and "``" not in out.stdout
     listed = dict(re.findall(r"^    (\w+)\s+(\S.*)$", out.stdout, re.M))
     assert {"launch", "echo", "list", "hz", "bw", "info", "keys", "replay", "plan", "experiment",
-            "calibrate", "marker"} <= set(listed), out.stdout
+            "calibrate", "marker", "recover"} <= set(listed), out.stdout

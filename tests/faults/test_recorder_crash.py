@@ -1,0 +1,63 @@
+"""A SIGKILLed recorder: its files hold everything up to its last flush, its restart writes a new segment
+and overwrites nothing, the tools say what to do, and ``tandem recover`` makes the run whole again."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from mcap.reader import make_reader
+
+from shared import codec
+from shared.buslog import finished, read_bus_log, segments
+from tandem.summary import summarize
+from tests.integration.harness import ROOT, launched, pid_of, wait_for
+
+CLI = [sys.executable, "-m", "tandem"]
+
+
+def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path):
+    with launched(tmp_path, extra_args=["--duration", "24"]) as run:
+        assert wait_for(lambda: run.recordings.exists() and any(run.recordings.iterdir()), 30), run.output()
+        run_dir = run.run_dir()
+        assert wait_for(lambda: (run_dir / "bus.mcap").exists() and (run_dir / "bus.mcap").stat().st_size > 200_000,
+                        40), run.output()
+        time.sleep(3.0)
+        old = pid_of(run.proc.pid, "recorder")
+        os.kill(old, signal.SIGKILL)
+        killed_ns = time.time_ns()
+        time.sleep(0.3)
+        cut = (run_dir / "bus.mcap").read_bytes()                 # what the killed recorder left
+        assert wait_for(lambda: (p := pid_of(run.proc.pid, "recorder")) is not None and p != old, 10), run.output()
+        assert run.proc.wait(90) == 0, run.output()
+    assert [p.name for p in segments(run_dir)] == ["bus.mcap", "bus-001.mcap"]
+    assert [p.name for p in segments(run_dir, "run.rrd")] == ["run.rrd", "run-001.rrd"]
+    assert not finished(run_dir / "bus.mcap") and finished(run_dir / "bus-001.mcap")
+    assert (run_dir / "bus.mcap").read_bytes() == cut                # the restart overwrote nothing
+
+    replayed = subprocess.run([*CLI, "replay", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    lines = replayed.stderr.strip().splitlines()
+    assert replayed.returncode == 2 and len(lines) == 1 and "unfinished" in lines[0] and "tandem recover" in lines[0]
+
+    recovered = subprocess.run([*CLI, "recover", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert recovered.returncode == 0, recovered.stderr
+    assert (run_dir / "bus.mcap.unfinished").read_bytes() == cut and (run_dir / "run.rrd.unfinished").exists()
+    for rrd in segments(run_dir, "run.rrd"):
+        verify = subprocess.run([str(ROOT / ".venv/bin/rerun") if (ROOT / ".venv/bin/rerun").exists() else "rerun",
+                                 "rrd", "verify", str(rrd)], capture_output=True, text=True)
+        assert verify.returncode == 0, (rrd, verify.stderr[-500:])
+    with open(run_dir / "bus.mcap", "rb") as fh:                  # a generic reader reads it whole
+        stats = make_reader(fh).get_summary().statistics
+    assert stats.message_count > 1000
+    last_kept = max(log_time for _, _, log_time, _ in read_bus_log(run_dir / "bus.mcap"))
+    assert killed_ns - last_kept <= 1.5e9, (killed_ns - last_kept) / 1e9   # flushed every second
+    first_new = min(log_time for _, _, log_time, _ in read_bus_log(run_dir / "bus-001.mcap"))
+    assert first_new - killed_ns <= 5e9, (first_new - killed_ns) / 1e9    # the new recorder took over
+
+    s = summarize(run_dir)                                             # every tool reads both segments
+    ticks = [codec.decode(p).stamp_ns for seg in segments(run_dir) for k, p, _, _ in read_bus_log(seg)
+             if k.endswith("karel/wheels/ticks")]
+    assert s["messages"]["ticks"] == len(ticks) and ticks[-1] > killed_ns
