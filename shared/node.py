@@ -118,6 +118,10 @@ class Node:
         self.counters: dict[str, int] = {}
         self._clock: Callable[[], int] = time.time_ns
         self._after: Callable[[float, Callable[[], None]], None] | None = None
+        self.kept: tuple[Callable[[], dict[str, Any]], float] | None = None
+        #: what this service's previous process kept (see :meth:`keep`), set by the runner before
+        #: :meth:`start`; None on a first start and in process
+        self.restored: dict[str, Any] | None = None
 
     # -- declarations (in __init__) --------------------------------------------------
 
@@ -140,6 +144,11 @@ class Node:
 
     def serve(self, query: Query[M, R], handler: Callable[[M], R]) -> None:
         self.served.append(Served(query, handler))
+
+    def keep(self, state: Callable[[], dict[str, Any]], every_s: float = 1.0) -> None:
+        """Save ``state()`` (plain JSON values) every ``every_s`` where a restarted process of this service
+        finds it as :attr:`restored` (on the bus: the run folder's ``state/<service>.json``)."""
+        self.kept = (state, every_s)
 
     def client(self, query: Query[M, R], on_reply: Callable[[R], None], on_error: Callable[[str], None]) -> Client[M, R]:
         c = Client(query, on_reply, on_error)

@@ -29,11 +29,14 @@ from __future__ import annotations
 import collections
 import heapq
 import itertools
+import json
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -149,8 +152,10 @@ def health_fields(node: Node, overruns: int, inputs: dict[str, _Counters],
 class ZenohRunner:
     """Binds one node to an open :class:`Bus` and runs its events; see the module docstring."""
 
-    def __init__(self, node: Node, bus: Bus, stop: threading.Event):
+    def __init__(self, node: Node, bus: Bus, stop: threading.Event, state_dir: Path | None = None):
+        """``state_dir``: where the node's :meth:`~shared.node.Node.keep` state is saved and found again."""
         self.node, self.bus, self.stop_flag = node, bus, stop
+        self.state_path = None if state_dir is None else Path(state_dir) / f"{node.name}.json"
         self.queue = _Queue()
         self.inputs: dict[str, _Counters] = {}
         self._subs: list = []
@@ -291,7 +296,32 @@ class ZenohRunner:
             self.node.count("handler_errors")
             log.exception("%s: a handler failed", self.node.name)
 
+    def _restore(self) -> None:
+        if self.node.kept is None or self.state_path is None:
+            return
+        if self.state_path.exists():
+            try:
+                self.node.restored = json.loads(self.state_path.read_text())
+                log.info("%s: resuming from the state its previous process kept", self.node.name)
+            except (OSError, ValueError) as exc:
+                log.warning("%s: cannot read %s (%s): starting afresh", self.node.name, self.state_path, exc)
+        state, every_s = self.node.kept
+        self.queue.schedule(every_s, every_s, lambda _now: self._save(state))
+
+    def _save(self, state: Callable[[], dict]) -> None:
+        """Written whole or not at all (a process killed while writing leaves the previous state)."""
+        assert self.state_path is not None
+        try:
+            self.state_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.state_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(state()))
+            os.replace(tmp, self.state_path)
+        except (OSError, TypeError, ValueError) as exc:
+            self.node.count("state_save_errors")
+            log.warning("%s: cannot save its state: %s", self.node.name, exc)
+
     def run(self) -> None:
+        self._restore()
         self.node.start()
         watcher = threading.Thread(target=lambda: (self.stop_flag.wait(), self.queue.stop()), daemon=True)
         watcher.start()
@@ -312,9 +342,10 @@ class ZenohRunner:
 
 
 def serve(svc: Service, node: Node) -> None:
-    """Run ``node`` as this process's service on the deployment's bus, until stopped."""
+    """Run ``node`` as this process's service on the deployment's bus, until stopped (its kept state in the
+    run folder's ``state/``)."""
     with svc.bus() as bus:
-        ZenohRunner(node, bus, svc.stop).run()
+        ZenohRunner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
 
 
 def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:

@@ -16,6 +16,11 @@ Order: ``ordering = "latency"`` (the default): a wheel sample is applied and
       after its stamp, so every published pose is a function of the streams
       alone (a replay reproduces the run's poses bit for bit), at the price of a
       pose that lags the wheels by the camera's latency plus the vision time.
+Restart: every second the node keeps each filter's pose and covariance and
+      the last counts (``Node.keep``: the run folder's state/karel_ekf.json); a
+      restarted process resumes from them, not from the start pose, and takes
+      the first wheel step after the gap whole (bounded by the wheels' top
+      speed over the gap).
 Bad:  a counter jump larger than ``max_step_rad`` (device reset, wrap misread)
       is dropped and counted (``dropped_jumps``); lines older than the history
       buffer are dropped and counted by the filter.
@@ -47,19 +52,30 @@ class WheelIncrements:
 
     def __init__(self, max_step_rad: float):
         self.max_step_rad = max_step_rad
-        self._last: tuple[int, int] | None = None
+        self.last: tuple[int, int] | None = None
+        self.last_stamp_ns: int | None = None
+        self._gap_rate: float | None = None       # after a resume: the wheels' top speed over the gap
 
     def __call__(self, msg: Ticks) -> tuple[float, float] | None:
         """The increments; None for the first sample; :class:`EncoderJump` beyond ``max_step_rad``."""
         counts = (msg.right, msg.left)
-        last, self._last = self._last, counts
+        last, last_stamp, self.last, self.last_stamp_ns = self.last, self.last_stamp_ns, counts, msg.stamp_ns
         if last is None:
             return None
+        bound = self.max_step_rad
+        if self._gap_rate is not None:            # the first sample after a resume spans the restart
+            bound += self._gap_rate * max(0.0, (msg.stamp_ns - (last_stamp or msg.stamp_ns)) * 1e-9)
+            self._gap_rate = None
         per_tick = 2 * math.pi / msg.ticks_per_rev
         d_r, d_l = (counts[0] - last[0]) * per_tick, (counts[1] - last[1]) * per_tick
-        if max(abs(d_r), abs(d_l)) > self.max_step_rad:
+        if max(abs(d_r), abs(d_l)) > bound:
             raise EncoderJump(d_r, d_l)
         return d_r, d_l
+
+    def resume(self, counts: tuple[int, int], stamp_ns: int, max_rate_radps: float) -> None:
+        """Go on from the counts a previous process saw at ``stamp_ns``: the next step may span the gap at up
+        to ``max_rate_radps``."""
+        self.last, self.last_stamp_ns, self._gap_rate = (int(counts[0]), int(counts[1])), int(stamp_ns), max_rate_radps
 
 
 class EncoderJump(ValueError):
@@ -73,7 +89,7 @@ class KarelEkfNode(Node):
         if start is not None:        # a scenario says where Karel starts
             cfg = dataclasses.replace(cfg, filter=dataclasses.replace(
                 cfg.filter, initial_x_m=start.x_m, initial_y_m=start.y_m, initial_theta_deg=start.theta_deg))
-        self.cfg = cfg
+        self.cfg, self.max_wheel_radps = cfg, models.karel.max_wheel_speed_radps
         f, floor, karel = cfg.filter, models.floor, models.karel
         self.ekf = KarelEKF(f, floor, karel, camera=models.camera)
         self.filters = {topics.KAREL_POSE: self.ekf}
@@ -90,6 +106,27 @@ class KarelEkfNode(Node):
         self.subscribe(topics.TICKS, self.on_ticks)
         self.subscribe(topics.LINES, self.on_lines)
         self.every(1.0, self.publish_status)
+        self.keep(self.state)
+
+    def state(self) -> dict:
+        """What a restarted process resumes from: each filter's pose (and covariance) and the last counts."""
+        return {"counts": self.increments.last, "counts_stamp_ns": self.increments.last_stamp_ns,
+                "filters": {t.name: {"stamp_ns": f.stamp_ns, "mu": f.mu.tolist(),
+                                     "Sigma": None if f.Sigma is None else f.Sigma.tolist()}
+                            for t, f in self.filters.items()}}
+
+    def start(self) -> None:
+        """Resume from the previous process's state, if this is a restart (not from the start pose)."""
+        r = self.restored
+        if not r:
+            return
+        for topic, f in self.filters.items():
+            s = r["filters"].get(topic.name)
+            if s and s["stamp_ns"] is not None:
+                f.reset(s["stamp_ns"], s["mu"], s["Sigma"])
+        if r.get("counts") is not None and r.get("counts_stamp_ns") is not None:
+            self.increments.resume(r["counts"], r["counts_stamp_ns"], self.max_wheel_radps)
+        self.count("resumed")
 
     def on_ticks(self, msg: Ticks) -> None:
         self.seq.push("ticks", msg.stamp_ns, msg)
