@@ -7,7 +7,6 @@ This module is the command line's own output, so it prints.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import sys
 from pathlib import Path

@@ -6,6 +6,8 @@ Serves: ``plan_request`` (a goal, and start poses or none for "from the current
         broken constraint and robot).
 In:     ``humanoid_pose``, ``karel_pose`` (the current estimates).
 Out:    ``plan`` (the current plan), on every new plan and every ``republish_s``.
+Restart: the plan in force is kept every 2 s (``Node.keep``); a restarted
+        planner publishes it at once.
 Bad:    a malformed request gets an error reply (counted by the runner); planning
         never exceeds the budget (``max_seconds``, and the scenario's ``max_expansions``).
 """
@@ -46,6 +48,15 @@ class PlannerNode(Node):
         self.subscribe(topics.KAREL_POSE, lambda m: self._estimate("karel", m), latest=True)
         self.serve(topics.PLAN_REQUEST, self.on_request)
         self.every(cfg.republish_s, self.republish)
+        self.keep(lambda: {"plan": None if self.current is None else self.current.to_json()}, every_s=2.0)
+
+    def start(self) -> None:
+        """A restarted planner publishes the plan in force at once (the executor goes on with it)."""
+        plan = (self.restored or {}).get("plan")
+        if plan is not None:
+            self.current = PlanMsg.from_json(self.now_ns(), plan)
+            self.plans.put(self.current)
+            self.count("resumed")
 
     def _estimate(self, robot: str, msg: Pose2D) -> None:
         self.latest[robot] = Pose.from_rad(*msg.pose)

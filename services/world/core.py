@@ -133,6 +133,14 @@ class World:
         vmax = self.kt.max_wheel_speed_radps
         self.wheel_cmd_radps = np.clip([right_radps, left_radps], -vmax, vmax).astype(float)
 
+    def resume(self, state: dict) -> None:
+        """Go on from a kept state (the world node's ``state``): the poses, wheel angles, clock and gait."""
+        self.karel = np.array(state["karel"], dtype=float)
+        self.humanoid = np.array(state["humanoid"], dtype=float)
+        self.wheel_angles = np.array(state["wheel_angles"], dtype=float)
+        self.t_s = float(state["t_s"])
+        self.command, self._pending = parse_command(state["command"]), None
+
     def set_command(self, command: str | IrCommand) -> bool:
         """Karel transmits one IR code now; False when the humanoid did not receive it."""
         cmd = parse_command(command)

@@ -5,6 +5,8 @@ In:   ``sim_karel_drive`` (wheel speeds from the sim wheels), ``sim_humanoid_dri
       ``bad_command``). No wheel command for ``actuator_timeout_ms`` stops Karel.
 Out:  ``truth_karel`` (pose and wheel angles) and ``truth_humanoid`` (pose, sway,
       roll), at ``truth_hz`` (the step falling due then), stamped with the step's time.
+Restart: the robots' poses, the wheels' angles and the gait in effect are kept
+      every second (``Node.keep``); a restarted world resumes from them.
 """
 
 from __future__ import annotations
@@ -35,9 +37,19 @@ class WorldNode(Node):
         self.subscribe(topics.SIM_KAREL_DRIVE, self.on_karel_drive)
         self.subscribe(topics.SIM_HUMANOID_DRIVE, self.on_humanoid_drive)
         self.every(1.0 / cfg.rate_hz, self.step)
+        self.keep(self.state)
+
+    def state(self) -> dict:
+        """What a restarted world resumes from: where the robots are, the wheels' angles, the gait in effect."""
+        w = self.world
+        return {"karel": w.karel.tolist(), "humanoid": w.humanoid.tolist(), "wheel_angles": w.wheel_angles.tolist(),
+                "t_s": w.t_s, "command": str(w.command)}
 
     def start(self) -> None:
         self._last_cmd_ns = self.now_ns()
+        if self.restored:           # a restart: the robots stay where they were (no teleport to the start)
+            self.world.resume(self.restored)
+            self.count("resumed")
 
     def on_karel_drive(self, msg: WheelCmd) -> None:
         self.world.set_wheel_speeds(msg.right_radps, msg.left_radps)

@@ -45,8 +45,19 @@ def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path):
             assert wait_for(lambda: (p := pid_of(run.proc.pid, "karel_ekf")) is not None and p != old, 10)
             assert wait_for(lambda: len(est.since(killed)) > 150, 20), "no pose after the restart"
             after = est.since(killed)
+
+            # the world: a restarted simulator goes on from where the robots were (no teleport to the start)
+            time.sleep(1.5)
+            old_world, where = pid_of(run.proc.pid, "world"), truth.poses[-1][2]
+            os.kill(old_world, signal.SIGKILL)
+            killed_world = time.monotonic()
+            assert wait_for(lambda: len(truth.since(killed_world)) > 100, 20), "no truth after the world's restart"
+            resumed = truth.since(killed_world)[0][2]
+            assert wait_for(lambda: len(est.since(killed_world)) > 150, 20), "no pose after the world's restart"
+            after_world = est.since(killed_world)
             for s in subs:
                 s.undeclare()
+    assert math.hypot(*(resumed[:2] - where[:2])) < 0.2, (resumed, where)
     first = after[0][2]
     assert math.hypot(*(first[:2] - before[:2])) < 0.3, (first, before)   # where it was, not the start pose
     stamps = [stamp for _, stamp, _ in truth.poses]
@@ -55,6 +66,7 @@ def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path):
         i = min(max(bisect.bisect_left(stamps, stamp), 1), len(stamps) - 1)
         j = min((i - 1, i), key=lambda k: abs(stamps[k] - stamp))
         return truth.poses[j][2] if abs(stamps[j] - stamp) <= 25_000_000 else None
-    pairs = [(pose, true_at(stamp)) for _, stamp, pose in after]
-    errors = [math.hypot(*(pose[:2] - t[:2])) for pose, t in pairs if t is not None]
-    assert len(errors) > 100 and max(errors) <= 0.05, max(errors)
+    for poses in (after, after_world):             # the estimate holds through both restarts (wheel angles kept)
+        pairs = [(pose, true_at(stamp)) for _, stamp, pose in poses]
+        errors = [math.hypot(*(pose[:2] - t[:2])) for pose, t in pairs if t is not None]
+        assert len(errors) > 100 and max(errors) <= 0.05, max(errors)

@@ -1,6 +1,8 @@
 """The planner as a process: its queryable answers good, bad and malformed plan requests."""
 
 import math
+import os
+import signal
 import time
 
 import numpy as np
@@ -8,7 +10,7 @@ import numpy as np
 from shared import codec
 from shared.keys import Keys
 from shared.messages import PlanMsg
-from tests.integration.harness import ROOT, client_session, launched, wait_for
+from tests.integration.harness import ROOT, client_session, launched, pid_of, wait_for
 
 K = Keys()
 OTHERS = ("world", "wheels", "karel_ekf", "mission", "camera", "vision", "ir", "humanoid_kf", "executor", "recorder")
@@ -58,5 +60,14 @@ def test_plan_requests(tmp_path):
 
             assert "bad plan request" in request(session, raw=b"\x93garbage")
             assert run.proc.poll() is None, "the planner survives bad requests"
+
+            # SIGKILL: the restarted planner publishes the plan in force before anyone asks
+            time.sleep(2.5)                                   # the state is kept every 2 s
+            old = pid_of(run.proc.pid, "planner")
+            os.kill(old, signal.SIGKILL)
+            n = len(plans)
+            assert wait_for(lambda: (p := pid_of(run.proc.pid, "planner")) not in (None, old), 10)
+            assert wait_for(lambda: len(plans) > n, 30), "no plan from the restarted planner"
+            assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
             sub.undeclare()
         assert run.stop() == 0
