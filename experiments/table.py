@@ -7,7 +7,6 @@ writes it (the README's results table is that file's content).
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 from typing import Any, TypeVar
 
 import msgpack
@@ -28,7 +28,7 @@ DTYPES = ("<f8", "<f4", "<i4", "<i8", "|u1", "<u2")
 _ARRAY = re.compile(r"array\[([0-9*,]+)\]")
 
 
-@lru_cache(maxsize=None)
+@cache
 def array_shape(kind: str) -> tuple[int | None, ...] | None:
     """The shape of an ``array[...]`` kind (None for a ``*`` axis); None for other kinds."""
     m = _ARRAY.fullmatch(kind)

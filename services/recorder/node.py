@@ -21,8 +21,7 @@ import logging
 from pathlib import Path
 
 from services.recorder.config import RecorderConfig
-from shared import codec
-from shared import buslog
+from shared import buslog, codec
 from shared.buslog import BusLogWriter
 from shared.errors import DecodeError
 from shared.images import decode_image, image_body

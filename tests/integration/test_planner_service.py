@@ -66,7 +66,7 @@ def test_plan_requests(tmp_path):
             old = pid_of(run.proc.pid, "planner")
             os.kill(old, signal.SIGKILL)
             n = len(plans)
-            assert wait_for(lambda: (p := pid_of(run.proc.pid, "planner")) not in (None, old), 10)
+            assert wait_for(lambda: pid_of(run.proc.pid, "planner") not in (None, old), 10)
             assert wait_for(lambda: len(plans) > n, 30), "no plan from the restarted planner"
             assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
             sub.undeclare()

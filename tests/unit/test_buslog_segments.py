@@ -7,8 +7,16 @@ import shutil
 import pytest
 
 from shared import codec
-from shared.buslog import (BusLogWriter, UnfinishedLog, finished, next_segment_index, read_run_log,
-                           recover_bus_log, segment, segments)
+from shared.buslog import (
+    BusLogWriter,
+    UnfinishedLog,
+    finished,
+    next_segment_index,
+    read_run_log,
+    recover_bus_log,
+    segment,
+    segments,
+)
 
 KEY = "tandem/karel/wheels/ticks"
 

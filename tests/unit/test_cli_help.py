@@ -11,8 +11,8 @@ from calibration.cli import build_parser as calibrate_parser
 from experiments.cli import build_parser as experiment_parser
 from tandem.cli import build_parser
 from tandem.marker import build_parser as marker_parser
-from tandem.recover import build_parser as recover_parser
 from tandem.plan import build_parser as plan_parser
+from tandem.recover import build_parser as recover_parser
 from tests.integration.harness import ROOT
 
 MARKUP = re.compile(r"``|:\w+:`|\*\*[A-Za-z]")
