@@ -14,6 +14,7 @@ class WheelsConfig:
     backend: Literal["sim", "hardware"] = "sim"   # replay: `tandem replay` takes the driver's place
     rate_hz: Positive = 50.0
     cmd_timeout_ms: Positive = 500.0
+    max_wheel_radps: Positive = 12.0     # a set point beyond this is clamped to it (counted: clamped)
     hardware: WheelsHardwareConfig = field(default_factory=WheelsHardwareConfig)
 
 

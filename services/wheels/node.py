@@ -1,6 +1,7 @@
 """The wheel driver node; see the package docstring for the contract.
 
-In:   ``wheel_cmd`` → the backend's set points. No command for
+In:   ``wheel_cmd`` → the backend's set points, each clamped to
+      ±``max_wheel_radps`` (counted, ``clamped``). No command for
       ``cmd_timeout_ms`` stops the wheels (counted, ``watchdog_stops``).
 Out:  ``ticks`` (cumulative encoder counts and the encoders' resolution), every
       reading the backend has, polled every ``1/rate_hz`` s; a backend that
@@ -19,7 +20,7 @@ class WheelsNode(Node):
     def __init__(self, cfg: WheelsConfig, ticks_per_rev: int, open_backend):
         """``open_backend(node)`` opens the driver; the sim one declares its topics on the node."""
         super().__init__("wheels")
-        self.timeout_ns = int(cfg.cmd_timeout_ms * 1e6)
+        self.timeout_ns, self.max_radps = int(cfg.cmd_timeout_ms * 1e6), cfg.max_wheel_radps
         self.ticks = self.publisher(topics.TICKS)
         self.backend = open_backend(self)
         self.ticks_per_rev = getattr(self.backend, "ticks_per_rev", ticks_per_rev)
@@ -30,7 +31,10 @@ class WheelsNode(Node):
         self.every(1.0 / cfg.rate_hz, self.poll)
 
     def on_cmd(self, msg: WheelCmd) -> None:
-        self.backend.set_speeds(msg.right_radps, msg.left_radps)
+        right, left = (max(-self.max_radps, min(self.max_radps, v)) for v in (msg.right_radps, msg.left_radps))
+        if (right, left) != (msg.right_radps, msg.left_radps):
+            self.count("clamped")
+        self.backend.set_speeds(right, left)
         self._last_cmd_ns, self._stopped = self.now_ns(), False
 
     def poll(self, now_ns: int) -> None:

@@ -15,7 +15,7 @@ from services.world.config import WorldConfig
 from services.world.truth import KarelTruth
 from shared import codec, topics
 from shared.localbus import LocalBus
-from shared.messages import Truth
+from shared.messages import Truth, WheelCmd
 from shared.models import KarelModel
 from shared.node import Node
 
@@ -70,3 +70,21 @@ def test_sim_wheels_need_the_truth():
 def test_humanoid_truth_message_carries_sway_and_roll():
     msg = codec.decode(codec.encode("sim.truth", {"pose": np.zeros(3), "sway_m": 0.012, "roll_rad": -0.1}, 1))
     assert msg["sway_m"] == pytest.approx(0.012) and msg["roll_rad"] == pytest.approx(-0.1)
+
+
+def test_the_wheel_driver_clamps_set_points_to_its_limit_and_counts_them():
+    class Backend:
+        def __init__(self):
+            self.sent = []
+
+        def set_speeds(self, right, left):
+            self.sent.append((right, left))
+
+        def poll(self, now_ns):
+            return []
+
+    backend = Backend()
+    node = WheelsNode(WheelsConfig(max_wheel_radps=12.0), 4096, lambda n: backend)
+    for right, left in ((1000.0, -3.0), (5.0, -1e6), (12.0, -12.0)):
+        node.on_cmd(WheelCmd(stamp_ns=1, right_radps=right, left_radps=left))
+    assert backend.sent == [(12.0, -3.0), (5.0, -12.0), (12.0, -12.0)] and node.counters["clamped"] == 2
