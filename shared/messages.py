@@ -387,6 +387,8 @@ SERVICE_STATUS_SPEC = StatusOf(("starting", "running"), Spec("map", "every servi
         "received": Spec("int", "payloads received"),
         "dropped_bad": Spec("int", "payloads that did not decode (dropped)"),
         "dropped_overflow": Spec("int", "payloads dropped because the input's queue was full"),
+        "dropped_future": Spec("int", "messages dropped because they were stamped more than 2 s ahead of the "
+                                      "receiver's clock"),
     })),
     "declared": Spec("map", "the key expressions the service declared (for tandem info)", keys={
         "publishes": Spec("list[str]", "keys it publishes"),

@@ -126,9 +126,14 @@ class _Queue:
         return [item for _, _, item in items]
 
 
+#: a message stamped further ahead of this host's clock is refused (a clock gone wrong, a hostile sender);
+#: hosts a deployment spans agree far better than this (`tandem doctor` checks)
+MAX_FUTURE_NS = 2_000_000_000
+
+
 class _Counters:
     def __init__(self) -> None:
-        self.received = self.dropped_bad = self.dropped_overflow = 0
+        self.received = self.dropped_bad = self.dropped_overflow = self.dropped_future = 0
         self._last_warn = 0.0
 
     def bad(self, key: str, exc: Exception) -> None:
@@ -139,7 +144,8 @@ class _Counters:
             log.warning("dropped bad payload on %s (%d so far): %s", key, self.dropped_bad, exc)
 
     def as_dict(self) -> dict[str, int]:
-        return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow}
+        return {"received": self.received, "dropped_bad": self.dropped_bad, "dropped_overflow": self.dropped_overflow,
+                "dropped_future": self.dropped_future}
 
 
 def health_fields(node: Node, overruns: int, inputs: dict[str, _Counters],
@@ -217,6 +223,9 @@ class ZenohRunner:
                 msg = codec.decode_as(sample.payload.to_bytes(), cls)
             except DecodeError as exc:
                 counters.bad(str(sample.key_expr), exc)
+                return
+            if msg.stamp_ns > time.time_ns() + MAX_FUTURE_NS:       # it would stall every later message
+                counters.dropped_future += 1
                 return
             if not self.queue.put(box, (handler, (msg,))) and not latest:   # a latest input keeps only the newest
                 counters.dropped_overflow += 1

@@ -158,8 +158,12 @@ def test_nodes_on_zenoh_deliver_typed_messages_count_bad_payloads_and_answer_que
         pub = hub.session.declare_publisher(hub.keys.of(topics.WHEEL_CMD))
         pub.put(b"\x93garbage")
         pub.put(codec.encode_msg(Pose2D(stamp_ns=1, pose=np.zeros(3), cov=np.eye(3))))
+        year_ahead = time.time_ns() + 365 * 86400 * 10**9                 # a valid message from the future
+        pub.put(codec.encode_msg(WheelCmd(stamp_ns=year_ahead, right_radps=9.0, left_radps=9.0)))
         runner = running[0].runner
         assert _wait(lambda: runner.inputs["wheel_cmd"].dropped_bad == 2)
+        assert _wait(lambda: runner.inputs["wheel_cmd"].dropped_future == 1)
+        assert not any(g[1] == year_ahead for g in sink.got)
         n = len(sink.got)
         assert _wait(lambda: len(sink.got) > n)
         # queries: an answer and a refusal come back as events of the asking node
