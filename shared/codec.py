@@ -105,6 +105,10 @@ def _check(value: Any, spec: Spec, where: str) -> Any:
     value = _check_kind(value, spec.kind, where)
     if spec.minimum is not None and value < spec.minimum:
         raise DecodeError(f"{where}: {value!r} is below {spec.minimum}")
+    if spec.maximum is not None:
+        big = float(np.abs(value).max(initial=0.0)) if isinstance(value, np.ndarray) else value
+        if big > spec.maximum:
+            raise DecodeError(f"{where}: {big!r} is beyond {spec.maximum:g}")
     if spec.enum:
         items = value if spec.kind == "list[str]" else [value]
         bad = [v for v in items if v not in spec.enum]

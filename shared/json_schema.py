@@ -63,6 +63,11 @@ def value_schema(spec: Spec) -> dict[str, Any]:
         out["items"] = {"type": "string"}
     if spec.minimum is not None:
         out["minimum"] = spec.minimum
+    if spec.maximum is not None:
+        if spec.kind in ("int", "float"):
+            out["maximum"] = spec.maximum
+        else:
+            out["x-max-abs"] = spec.maximum        # an array's elements: JSON Schema cannot see into its bytes
     if spec.kind == "map":
         out.update(_map(spec))
     out = {"description": describe(spec), **out, "x-kind": spec.kind}

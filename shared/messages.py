@@ -44,7 +44,7 @@ class Spec:
     ``unit`` is the unit of the value (of every element, for an array), ``columns``
     names an array's last axis ((name, unit) per column, when they differ),
     ``enum`` the allowed values (of each item, for ``list[str]``), ``minimum`` the least
-    allowed number, ``special``
+    allowed number, ``maximum`` the largest (for a float array: of every element's magnitude), ``special``
     the meaning of special values (empty arrays, zeros, absence). A ``map``
     lists its known ``keys``; ``others`` describes the keys it does not list
     (None: no other key is expected). ``nullable``: may be nil (map values only).
@@ -54,6 +54,7 @@ class Spec:
     unit: str = ""
     enum: tuple = ()
     minimum: int | None = None
+    maximum: float | None = None
     optional: bool = False
     nullable: bool = False
     columns: tuple[tuple[str, str], ...] = ()
@@ -136,6 +137,7 @@ EXECUTOR_STATES = ("idle", "running", "replanning", "done", "failed")
 HUMANOID_KF_STATES = ("tracking", "marker lost")
 
 WORLD_POSE = (("x", "m"), ("y", "m"), ("theta", "rad"))
+POSE_BOUND = 1.0e4    # no pose component beyond 10 km (or 10^4 rad): a larger one is a fault, refused at decode
 PLAN_POSE = (("x", "m"), ("y", "m"), ("theta", "deg"))
 _PLAN_POSE_DOC = "x m, y m, θ degrees in (−180, 180], world frame, on the planner's lattice"
 
@@ -146,7 +148,7 @@ class Pose2D(Msg):
     pose: np.ndarray = f("array[3]", "the pose in the topic's frame: world (x, y, θ; θ wrapped to [−π, π)), or on "
                                      "humanoid/pose/relative the humanoid relative to Karel's camera (d m ahead of "
                                      "the lens, e m to Karel's right, ψ rad relative heading; docs/thesis.md §2)",
-                         columns=WORLD_POSE)
+                         columns=WORLD_POSE, maximum=POSE_BOUND)
     cov: np.ndarray = f("array[3,3]", "covariance of pose (symmetric, rows and columns in pose's order)",
                         unit="m², m·rad, rad²",
                         special="all zeros: no covariance, a deterministic baseline (karel/pose/geometric)")
@@ -164,7 +166,8 @@ class Ticks(Msg):
     """Karel's cumulative wheel encoder counts."""
     right: int = f("int", "right encoder's cumulative count since the driver started; + forward", unit="ticks")
     left: int = f("int", "left encoder's cumulative count since the driver started; + forward", unit="ticks")
-    ticks_per_rev: int = f("int", "the encoders' resolution: counts per wheel revolution", unit="ticks/rev")
+    ticks_per_rev: int = f("int", "the encoders' resolution: counts per wheel revolution", unit="ticks/rev",
+                           minimum=1, maximum=10**7)
 
 
 @message("karel.image")
@@ -172,8 +175,8 @@ class Image(Msg):
     """One camera frame."""
     encoding: str = f("str", "mono8 and bgr8: raw pixels; jpeg, png: a compressed image file",
                       enum=IMAGE_ENCODINGS)
-    width: int = f("int", "image width", unit="px")
-    height: int = f("int", "image height", unit="px")
+    width: int = f("int", "image width", unit="px", minimum=1, maximum=8192)
+    height: int = f("int", "image height", unit="px", minimum=1, maximum=8192)
     data: bytes = f("bytes", "raw: the pixels row by row from the top-left one, no padding "
                              "(width·height bytes for mono8, ·3 for bgr8: blue, green, red); else the file's bytes")
 
@@ -217,7 +220,8 @@ class IrCmd(Msg):
 @message("sim.truth")
 class Truth(Msg):
     """Simulation only: a robot's true state."""
-    pose: np.ndarray = f("array[3]", "the robot's true pose, world frame (θ wrapped to [−π, π))", columns=WORLD_POSE)
+    pose: np.ndarray = f("array[3]", "the robot's true pose, world frame (θ wrapped to [−π, π))", columns=WORLD_POSE,
+                         maximum=POSE_BOUND)
     wheel_angles: np.ndarray | None = f("array[2]", "Karel only: the wheels' cumulative angles; + forward",
                                         optional=True, columns=(("right", "rad"), ("left", "rad")))
     sway_m: float | None = f("float", "humanoid only: upper body's sideways offset from the gait centre, + = its left",

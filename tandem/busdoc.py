@@ -87,6 +87,10 @@ def _values(spec: Spec) -> str:
     shown = " \\| ".join("nil" if v is None else f"`{json.dumps(v, ensure_ascii=False)}`" for v in spec.enum)
     if spec.minimum is not None:
         shown = " ".join(filter(None, [shown, f"≥ {spec.minimum}"]))
+    if spec.maximum is not None:
+        top = str(int(spec.maximum)) if float(spec.maximum).is_integer() else f"{spec.maximum:g}"
+        bound = f"≤ {top}" if spec.kind in ("int", "float") else f"\\|each\\| ≤ {top}"
+        shown = " ".join(filter(None, [shown, bound]))
     return f"each: {shown}" if spec.kind == "list[str]" and shown else shown
 
 

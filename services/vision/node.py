@@ -6,7 +6,8 @@ Out:  ``marker`` (found or not; the five points and the features h_I, u_I,
       l1, l2), published as soon as it is found, then ``lines`` (floor lines
       (ρ, α) in Karel's frame, their image segments and covariances), one each
       per frame.
-Bad:  an image that does not decode is counted (``bad_images``) and skipped.
+Bad:  an image that does not decode, or not of the camera model's size, is counted (``bad_images``)
+      and skipped.
 """
 
 from __future__ import annotations
@@ -36,8 +37,12 @@ class VisionNode(Node):
         self.subscribe(topics.IMAGE, self.on_image, depth=cfg.queue_frames)
 
     def on_image(self, msg: Image) -> None:
+        cam = self.models.camera
         try:
             gray = as_gray(decode_image(msg))
+            if gray.shape != (cam.height_px, cam.width_px):      # the calibration is of one image size
+                raise ValueError(f"a {gray.shape[1]}x{gray.shape[0]} image, the camera model is "
+                                 f"{cam.width_px}x{cam.height_px}")
         except ValueError as exc:
             self.count("bad_images")
             log.warning("skipping an image: %s", exc)

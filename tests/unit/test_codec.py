@@ -113,3 +113,17 @@ def test_values_outside_an_enumeration_rejected():
     with pytest.raises(DecodeError, match="not one of"):
         codec.decode(codec.encode("karel.image", {"encoding": "rgb8", "width": 1, "height": 1, "data": b"x"}, 1))
     assert codec.decode(codec.encode("humanoid.ir_cmd", {"command": "turn_left"}, 1))["command"] == "turn_left"
+
+
+def test_values_beyond_their_declared_limits_are_refused_at_decode():
+    from shared.messages import Pose2D, Ticks, Truth
+
+    bad = [codec.encode_msg(Ticks(stamp_ns=1, right=0, left=0, ticks_per_rev=0)),          # a division by zero
+           codec.encode_msg(Truth(stamp_ns=1, pose=np.array([1e300, 0.0, 0.0]))),          # an overflow
+           codec.encode_msg(Pose2D(stamp_ns=1, pose=np.array([0.0, -2e4, 0.0]), cov=np.eye(3))),
+           codec.encode("karel.image", {"encoding": "mono8", "width": 0, "height": 0, "data": b""}, 1)]
+    for payload in bad:
+        with pytest.raises(DecodeError, match="below|beyond"):
+            codec.decode(payload)
+    ok = codec.decode(codec.encode_msg(Truth(stamp_ns=1, pose=np.array([9999.0, -9999.0, 3.1]))))
+    assert ok["pose"][0] == 9999.0

@@ -70,3 +70,26 @@ def test_the_vision_node_publishes_the_marker_before_it_searches_for_lines():
     bus.publish(topics.IMAGE, Image(stamp_ns=123, **image_body(img, "mono8")))
     bus.run_for(0.0)
     assert order == [("marker", 123, True), ("lines", 123, True)]
+
+
+def test_the_vision_node_counts_and_skips_images_it_cannot_use():
+    from services.vision.config import VisionConfig
+    from services.vision.node import VisionNode
+    from shared import topics
+    from shared.images import image_body
+    from shared.localbus import LocalBus
+    from shared.messages import Image
+
+    bus = LocalBus()
+    node = bus.add(VisionNode(VisionConfig(), MODELS))
+    out = []
+    bus.tap(topics.MARKER, out.append)
+    for w, h in ((1, 1), (0, 0), (320, 240)):          # schema-valid, but not this camera's frames
+        bus.publish(topics.IMAGE, Image(stamp_ns=1, encoding="mono8", width=w, height=h, data=bytes(w * h)))
+    bus.publish(topics.IMAGE, Image(stamp_ns=2, encoding="jpeg", width=640, height=480, data=b"not a jpeg"))
+    bus.run_for(0.0)
+    assert node.counters["bad_images"] == 4 and out == []
+    good = render((2.5, 1.5, 0.3), None, None, MODELS, rng=1)
+    bus.publish(topics.IMAGE, Image(stamp_ns=3, **image_body(good, "jpeg")))
+    bus.run_for(0.0)
+    assert [m.stamp_ns for m in out] == [3]                   # and goes on with the next good one
