@@ -6,7 +6,7 @@ In:   ``sim_karel_drive`` (wheel speeds from the sim wheels), ``sim_humanoid_dri
 Out:  ``truth_karel`` (pose and wheel angles) and ``truth_humanoid`` (pose, sway,
       roll), at ``truth_hz`` (the step falling due then), stamped with the step's time.
 Restart: the robots' poses, the wheels' angles and the gait in effect are kept
-      every second (``Node.keep``); a restarted world resumes from them.
+      every 0.1 s (``Node.keep``); a restarted world resumes from them.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class WorldNode(Node):
         self.subscribe(topics.SIM_KAREL_DRIVE, self.on_karel_drive)
         self.subscribe(topics.SIM_HUMANOID_DRIVE, self.on_humanoid_drive)
         self.every(1.0 / cfg.rate_hz, self.step)
-        self.keep(self.state)
+        self.keep(self.state, every_s=0.1)     # Karel moves ≤ 1.5 cm in that time: a restart hardly moves it
 
     def state(self) -> dict:
         """What a restarted world resumes from: where the robots are, the wheels' angles, the gait in effect."""

@@ -66,7 +66,7 @@ def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path):
         i = min(max(bisect.bisect_left(stamps, stamp), 1), len(stamps) - 1)
         j = min((i - 1, i), key=lambda k: abs(stamps[k] - stamp))
         return truth.poses[j][2] if abs(stamps[j] - stamp) <= 25_000_000 else None
-    for poses in (after, after_world):             # the estimate holds through both restarts (wheel angles kept)
-        pairs = [(pose, true_at(stamp)) for _, stamp, pose in poses]
+    for name, poses in (("after karel_ekf's restart", after), ("after the world's", after_world)):
+        pairs = [(pose, true_at(stamp)) for _, stamp, pose in poses]  # the estimate holds through both restarts
         errors = [math.hypot(*(pose[:2] - t[:2])) for pose, t in pairs if t is not None]
-        assert len(errors) > 100 and max(errors) <= 0.05, max(errors)
+        assert len(errors) > 100 and max(errors) <= 0.05, (name, max(errors), errors[:5], errors[-5:])

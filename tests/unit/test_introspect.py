@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from shared.bus import BusConfig
+from shared.buslog import BusLogWriter
 from shared.keys import KEYS
 from tandem.cli import main
 from tandem.introspect import stats_of
@@ -74,7 +75,7 @@ def _run_dir(tmp_path, hub: int):
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.toml").write_text(f"[bus]\nhub_port = {hub}\n\n[services.recorder]\n")
-    (run / "bus.mcap").write_bytes(b"")
+    BusLogWriter(run / "bus.mcap").close()          # an empty, finished bus log
     return run
 
 
