@@ -16,7 +16,7 @@ Order: ``ordering = "latency"`` (the default): a wheel sample is applied and
       after its stamp, so every published pose is a function of the streams
       alone (a replay reproduces the run's poses bit for bit), at the price of a
       pose that lags the wheels by the camera's latency plus the vision time.
-Restart: every second the node keeps each filter's pose and covariance and
+Restart: every 0.2 s the node keeps each filter's pose and covariance and
       the last counts (``Node.keep``: the run folder's state/karel_ekf.json); a
       restarted process resumes from them, not from the start pose, and takes
       the first wheel step after the gap whole (bounded by the wheels' top
@@ -106,7 +106,7 @@ class KarelEkfNode(Node):
         self.subscribe(topics.TICKS, self.on_ticks)
         self.subscribe(topics.LINES, self.on_lines)
         self.every(1.0, self.publish_status)
-        self.keep(self.state)
+        self.keep(self.state, every_s=0.2)      # a restart loses at most 0.2 s of lines
 
     def state(self) -> dict:
         """What a restarted process resumes from: each filter's pose (and covariance) and the last counts."""

@@ -69,4 +69,5 @@ def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path):
     for name, poses in (("after karel_ekf's restart", after), ("after the world's", after_world)):
         pairs = [(pose, true_at(stamp)) for _, stamp, pose in poses]  # the estimate holds through both restarts
         errors = [math.hypot(*(pose[:2] - t[:2])) for pose, t in pairs if t is not None]
+        print(f"[restart] {name}: max error {max(errors):.3f} m over {len(errors)} poses")
         assert len(errors) > 100 and max(errors) <= 0.05, (name, max(errors), errors[:5], errors[-5:])
