@@ -21,7 +21,13 @@ at a time on the calling thread until SIGINT/SIGTERM:
   :meth:`Node.health`, the inputs' counters, timer overruns, and what the node
   declared: the keys it publishes, subscribes, serves and asks) goes out on
   ``service/<name>/status``; a query on that key gets the latest of them at
-  once, from Zenoh's thread (``tandem list`` and ``tandem info`` ask it).
+  once, from Zenoh's thread (``tandem list`` and ``tandem info`` ask it);
+* a typed message stamped more than 2 s ahead of this host's clock is
+  dropped and counted (``dropped_future``), as a payload that does not decode is
+  (``dropped_bad``);
+* what a node keeps (:meth:`Node.keep`) is written to the run folder's
+  ``state/<service>.json`` at its period, and a restarted process of the same
+  service finds it as ``node.restored`` before ``start``.
 """
 
 from __future__ import annotations
@@ -127,7 +133,7 @@ class _Queue:
 
 
 #: a message stamped further ahead of this host's clock is refused (a clock gone wrong, a hostile sender);
-#: hosts a deployment spans agree far better than this (`tandem doctor` checks)
+#: the hosts of a deployment agree far better than this
 MAX_FUTURE_NS = 2_000_000_000
 
 
