@@ -19,7 +19,7 @@ import msgpack
 import numpy as np
 
 from shared.errors import DecodeError
-from shared.messages import HEADER, SCHEMAS, VERSION, Msg, Spec
+from shared.messages import HEADER, MESSAGES, SCHEMAS, VERSION, Msg, Spec
 
 M = TypeVar("M", bound=Msg)
 
@@ -79,6 +79,8 @@ def encode(schema: str, body: dict[str, Any], stamp_ns: int, frame: str = "", se
 
 
 _NP_DTYPES = {d: np.dtype(d) for d in DTYPES}
+#: the largest payload any schema allows
+LARGEST = max(cls.MAX_BYTES for cls in MESSAGES.values())
 
 
 def _unpack_array(value: Any, want: tuple[int | None, ...], kind: str, where: str) -> np.ndarray:
@@ -146,7 +148,10 @@ def _check_kind(value: Any, kind: str, where: str) -> Any:
 
 
 def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -> Message:
-    """Unpack and validate a payload; raise DecodeError on anything wrong."""
+    """Unpack and validate a payload; raise DecodeError on anything wrong (a payload larger than its schema's
+    ``MAX_BYTES`` among them: larger than any schema's, it is not even unpacked)."""
+    if len(payload) > LARGEST:
+        raise DecodeError(f"a payload of {len(payload)} bytes, beyond the largest of any schema ({LARGEST})")
     try:
         raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several types: normalize to one
@@ -160,6 +165,8 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
         raise DecodeError(f"unknown schema {schema!r}")
     if expect is not None and schema != expect:
         raise DecodeError(f"expected schema {expect!r}, got {schema!r}")
+    if len(payload) > MESSAGES[schema].MAX_BYTES:
+        raise DecodeError(f"a {schema} payload of {len(payload)} bytes, beyond its {MESSAGES[schema].MAX_BYTES}")
     stamp, frame, seq = (_header_field(raw, name) for name in ("stamp_ns", "frame", "seq"))
     body = raw.get("body")
     if not isinstance(body, dict):
@@ -196,6 +203,8 @@ def encode_msg(msg: Msg, frame: str = "", seq: int = 0) -> bytes:
 
 def decode_as(payload: bytes | bytearray | memoryview, cls: type[M]) -> M:
     """Unpack, validate against ``cls``'s schema and build the typed message; DecodeError on anything wrong."""
+    if len(payload) > cls.MAX_BYTES:                  # refused before it is unpacked
+        raise DecodeError(f"a {cls.SCHEMA} payload of {len(payload)} bytes, beyond its {cls.MAX_BYTES}")
     m = decode(payload, cls.SCHEMA)
     return cls.from_body(m.stamp_ns, m.body)
 

@@ -127,6 +127,7 @@ def message_schema(schema: str) -> dict[str, Any]:
         "required": [*HEADER, "body"],
         "properties": {**head, "body": body},
         "x-keys": [t.path for t in carriers],
+        "x-max-bytes": cls.MAX_BYTES,             # a larger msgpack payload is refused before it is unpacked
     }
     states = {t.name: t.status for t in carriers if isinstance(t, Topic) and t.status is not None}
     if states:

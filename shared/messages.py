@@ -94,6 +94,7 @@ class Msg:
     """The header's stamp and, in subclasses, the body's fields."""
 
     SCHEMA: ClassVar[str] = ""
+    MAX_BYTES: ClassVar[int] = 0
     stamp_ns: int
 
     def body(self) -> dict[str, Any]:
@@ -110,11 +111,12 @@ class Msg:
 MESSAGES: dict[str, type[Msg]] = {}
 
 
-def message(schema: str):
-    """Declare a message class for ``schema`` (frozen, keyword-only, registered)."""
+def message(schema: str, max_bytes: int = 64 * 1024):
+    """Declare a message class for ``schema`` (frozen, keyword-only, registered); a payload of it larger than
+    ``max_bytes`` is refused before it is unpacked."""
     def wrap(cls: type[M]) -> type[M]:
         cls = dataclass(frozen=True, kw_only=True, eq=False)(cls)
-        cls.SCHEMA = schema
+        cls.SCHEMA, cls.MAX_BYTES = schema, max_bytes
         MESSAGES[schema] = cls
         return cls
     return wrap
@@ -170,7 +172,7 @@ class Ticks(Msg):
                            minimum=1, maximum=10**7)
 
 
-@message("karel.image")
+@message("karel.image", max_bytes=16 * 1024 * 1024)     # a raw 2560x2048 colour frame
 class Image(Msg):
     """One camera frame."""
     encoding: str = f("str", "mono8 and bgr8: raw pixels; jpeg, png: a compressed image file",
@@ -181,7 +183,7 @@ class Image(Msg):
                              "(width·height bytes for mono8, ·3 for bgr8: blue, green, red); else the file's bytes")
 
 
-@message("karel.lines")
+@message("karel.lines", max_bytes=1024 * 1024)
 class Lines(Msg):
     """The floor lines seen in one camera frame."""
     lines: np.ndarray = f("array[*,2]", "one row per floor line seen, in Karel's frame K: the line "
@@ -229,7 +231,7 @@ class Truth(Msg):
     roll_rad: float | None = f("float", "humanoid only: the marker's roll while walking", optional=True, unit="rad")
 
 
-@message("plan")
+@message("plan", max_bytes=4 * 1024 * 1024)
 class PlanMsg(Msg):
     """A team plan (or the reason there is none); poses as the planner's lattice has them: x m, y m, θ degrees."""
     status: str = f("str", '"ok": a path; "no path": none found; "invalid request": the start or goal breaks a '
@@ -303,7 +305,7 @@ class PlanRequest(Msg):
                                               "in the plan)", columns=WORLD_POSE)
 
 
-@message("status")
+@message("status", max_bytes=256 * 1024)
 class Status(Msg):
     """A component's state and its counters and values."""
     state: str = f("str", "the publisher's state; its values depend on the topic (Status topics)")

@@ -158,7 +158,9 @@ def keys_markdown(namespace: str = "tandem") -> str:
               "## JSON Schemas and the bus log", "", SCHEMA_FILES, "",
               "## Schemas", ""]
     for name, cls in MESSAGES.items():
-        lines += [f"### `{name}` ({cls.__name__})", "", inspect.cleandoc(cls.__doc__ or ""), "", *TABLE]
+        lines += [f"### `{name}` ({cls.__name__})", "", inspect.cleandoc(cls.__doc__ or "") +
+                  f" A payload is at most {cls.MAX_BYTES} bytes (a larger one is refused before it is unpacked).",
+                  "", *TABLE]
         lines += [_row(field, spec) for field, spec in SCHEMAS[name].items()]
         lines.append("")
     lines += ["## Status topics", "",

@@ -127,3 +127,21 @@ def test_values_beyond_their_declared_limits_are_refused_at_decode():
             codec.decode(payload)
     ok = codec.decode(codec.encode_msg(Truth(stamp_ns=1, pose=np.array([9999.0, -9999.0, 3.1]))))
     assert ok["pose"][0] == 9999.0
+
+
+def test_a_payload_larger_than_its_schema_allows_is_refused_before_it_is_unpacked(monkeypatch):
+    from shared.messages import Pose2D
+
+    wide = msgpack.packb({"v": 1, "schema": "pose2d", "stamp_ns": 1, "frame": "world", "seq": 1,
+                          "body": {f"k{i}": i for i in range(50_000)}}, use_bin_type=True)   # ~400 KB of keys
+    assert len(wide) > Pose2D.MAX_BYTES
+    unpacked = []
+    monkeypatch.setattr(codec.msgpack, "unpackb", lambda *a, **k: unpacked.append(1))
+    with pytest.raises(DecodeError, match="beyond its 65536"):
+        codec.decode_as(wide, Pose2D)
+    with pytest.raises(DecodeError, match="beyond the largest"):
+        codec.decode(b"\x00" * (codec.LARGEST + 1))
+    assert unpacked == []                                   # neither was unpacked
+    monkeypatch.undo()
+    with pytest.raises(DecodeError, match="beyond its 65536"):
+        codec.decode(wide)                                  # untyped: refused once its schema is read
