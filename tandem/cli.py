@@ -28,6 +28,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                         profile=args.profile, port=args.port, quiet=args.quiet)
     rc = launcher.run()
     report_run(launcher.run_dir, args.summary)
+    if launcher.failed:
+        print(f"tandem: {launcher.failed}", file=sys.stderr)
     return rc
 
 

@@ -168,6 +168,7 @@ class Launcher:
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
         self._stopping = False
+        self.failed = ""                  # why the run stopped early: a service that kept failing
 
     def resolved(self) -> dict:
         data = read_toml(self.source)
@@ -189,7 +190,8 @@ class Launcher:
         self._stop.set()
 
     def run(self) -> int:
-        """Run the deployment to its end; 0. A start that fails leaves no run folder behind."""
+        """Run the deployment to its end: 0, or 1 when a service kept failing (``failed`` says which; the
+        others are stopped then). A start that fails leaves no run folder behind."""
         require_free_port(self.port)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         try:
@@ -231,6 +233,9 @@ class Launcher:
                     log.info("duration of %.1f s reached", self.duration_s)
                     break
                 self._supervise()
+                if self.failed:                       # a service that cannot run: the run cannot either
+                    log.error("%s", self.failed)
+                    break
                 if time.monotonic() >= status_due:
                     status_pub.put(*self.status())
                     status_due = time.monotonic() + 1.0
@@ -250,7 +255,7 @@ class Launcher:
             self._shutdown()
             answering.undeclare()
         self._write_summary()
-        return 0
+        return 1 if self.failed else 0
 
     def status(self) -> tuple[dict, int]:
         """The launcher's status body and stamp: each service's process id, state and restarts."""
@@ -314,6 +319,8 @@ class Launcher:
             elif child.restarts >= p.max_restarts:
                 log.error("%s exited with %s; gave up after %d restarts", child.name, rc, child.restarts)
                 child.gave_up = True
+                self.failed = self.failed or (f"{child.name} failed {child.restarts + 1} times (last exit code {rc}; "
+                                              f"its log is above): the deployment stopped")
             else:
                 child.restarts += 1
                 log.warning("%s exited with %s; restart %d/%d", child.name, rc, child.restarts, p.max_restarts)

@@ -111,3 +111,17 @@ def test_quiet_launch_prints_only_the_report_and_always_writes_the_summary(tmp_p
     assert printed[0].startswith(f"run folder: {run_dir}")
     summary = json.loads((run_dir / "summary.json").read_text())  # written without --summary
     assert summary["run"] == run_dir.name and summary["messages"]["ticks"] > 0
+
+
+def test_a_service_that_keeps_failing_stops_the_run_in_one_line(tmp_path):
+    overrides = {"services": {"wheels": {"backend": "hardware", "hardware": {"port": "/dev/tandem-no-such-board"},
+                                         "launch": {"max_restarts": 1, "restart_delay_s": 0.1}}}}
+    t0 = time.monotonic()
+    with launched(tmp_path, overrides, extra_args=["--duration", "120"]) as run:
+        rc = run.proc.wait(90)
+    took = time.monotonic() - t0
+    errors = [line for line in run.log_path.read_text(errors="replace").splitlines() if line.startswith("tandem:")]
+    assert rc == 1 and took < 60, (rc, took)                     # not idle until --duration
+    assert errors == ["tandem: wheels failed 2 times (last exit code 2; its log is above): the deployment stopped"], \
+        errors
+    assert json.loads((run.run_dir() / "launcher.json").read_text())["services"]["wheels"]["gave_up"]
