@@ -7,6 +7,6 @@ Backends: ``sim`` (reads the true wheel rotation from ``sim/truth/karel``,
           quantizes it to encoder counts, drives the world through
           ``sim/actuator/karel``), ``hardware`` (serial motor microcontroller,
           docs/protocols.md).
-Failure:  commands older than ``cmd_timeout_ms`` (500 ms) stop the wheels; a
+Failure:  commands older than ``cmd_timeout_ms`` (450 ms) stop the wheels at that instant; a
           bad command is counted and dropped; a lost serial device is retried.
 """

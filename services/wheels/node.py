@@ -26,7 +26,7 @@ class WheelsNode(Node):
         self.ticks_per_rev = getattr(self.backend, "ticks_per_rev", ticks_per_rev)
         if hasattr(self.backend, "on_reading"):
             self.backend.on_reading = lambda: self._publish(self.backend.readings())
-        self._last_cmd_ns, self._stopped = 0, True
+        self._last_cmd_ns, self._stopped, self._watching = 0, True, False
         self.subscribe(topics.WHEEL_CMD, self.on_cmd)
         self.every(1.0 / cfg.rate_hz, self.poll)
 
@@ -36,12 +36,23 @@ class WheelsNode(Node):
             self.count("clamped")
         self.backend.set_speeds(right, left)
         self._last_cmd_ns, self._stopped = self.now_ns(), False
+        if not self._watching:
+            self._watching = True
+            self.after(self.timeout_ns * 1e-9, self._watchdog)
 
-    def poll(self, now_ns: int) -> None:
-        if not self._stopped and now_ns - self._last_cmd_ns > self.timeout_ns:
+    def _watchdog(self) -> None:
+        """At the timeout after the last command exactly (not at the next poll): stop."""
+        left_ns = self._last_cmd_ns + self.timeout_ns - self.now_ns()
+        if left_ns > 0:                           # a command came meanwhile: wait for its own timeout
+            self.after(left_ns * 1e-9, self._watchdog)
+            return
+        self._watching = False
+        if not self._stopped:
             self.backend.set_speeds(0.0, 0.0)
             self._stopped = True
             self.count("watchdog_stops")
+
+    def poll(self, now_ns: int) -> None:
         self._publish(self.backend.poll(now_ns))
 
     def _publish(self, readings: list[tuple[int, int, int]]) -> None:

@@ -72,19 +72,39 @@ def test_humanoid_truth_message_carries_sway_and_roll():
     assert msg["sway_m"] == pytest.approx(0.012) and msg["roll_rad"] == pytest.approx(-0.1)
 
 
+class _Backend:
+    """A wheel backend that remembers what it was told, and when."""
+
+    def __init__(self, bus):
+        self.bus, self.sent = bus, []
+
+    def set_speeds(self, right, left):
+        self.sent.append((self.bus.now_ns, right, left))
+
+    def poll(self, now_ns):
+        return []
+
+
 def test_the_wheel_driver_clamps_set_points_to_its_limit_and_counts_them():
-    class Backend:
-        def __init__(self):
-            self.sent = []
-
-        def set_speeds(self, right, left):
-            self.sent.append((right, left))
-
-        def poll(self, now_ns):
-            return []
-
-    backend = Backend()
-    node = WheelsNode(WheelsConfig(max_wheel_radps=12.0), 4096, lambda n: backend)
+    bus = LocalBus()
+    backend = _Backend(bus)
+    node = bus.add(WheelsNode(WheelsConfig(max_wheel_radps=12.0), 4096, lambda n: backend))
     for right, left in ((1000.0, -3.0), (5.0, -1e6), (12.0, -12.0)):
-        node.on_cmd(WheelCmd(stamp_ns=1, right_radps=right, left_radps=left))
-    assert backend.sent == [(12.0, -3.0), (5.0, -12.0), (12.0, -12.0)] and node.counters["clamped"] == 2
+        bus.publish(topics.WHEEL_CMD, WheelCmd(stamp_ns=1, right_radps=right, left_radps=left))
+    bus.run_for(0.0)
+    assert [(r, l) for _, r, l in backend.sent] == [(12.0, -3.0), (5.0, -12.0), (12.0, -12.0)]
+    assert node.counters["clamped"] == 2
+
+
+def test_stale_commands_stop_the_wheels_at_the_timeout_exactly_not_at_the_next_poll():
+    bus = LocalBus()
+    backend = _Backend(bus)
+    cfg = WheelsConfig(rate_hz=50.0, cmd_timeout_ms=450.0)
+    node = bus.add(WheelsNode(cfg, 4096, lambda n: backend))
+    t0 = bus.now_ns + 3_000_000                        # off the 20 ms poll grid
+    last = t0 + 2 * 137_000_000
+    for k in range(3):                                 # three commands, then silence
+        bus.at(t0 + k * 137_000_000, bus.publish, topics.WHEEL_CMD, WheelCmd(stamp_ns=1, right_radps=2.0, left_radps=2.0))
+    bus.run_for(1.5)
+    stops = [t for t, r, l in backend.sent if (r, l) == (0.0, 0.0)]
+    assert stops == [last + 450_000_000] and node.counters["watchdog_stops"] == 1
