@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import NoReturn
+
+from shared.errors import UsageError
 
 
 class Parser(argparse.ArgumentParser):
-    """``argparse`` whose errors are one line on stderr (``PROG: what; see PROG --help``), exit code 2.
-
-    Its subcommands' parsers are of the same class.
-    """
+    """``argparse`` whose errors raise :class:`~shared.errors.UsageError` (``what; see PROG --help``),
+    which the ``tandem`` command prints as one line with exit code 2. Its subcommands' parsers are of
+    the same class."""
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
@@ -19,8 +19,7 @@ class Parser(argparse.ArgumentParser):
         self.register("action", "parsers", _SubParsers)
 
     def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: {message}; see {self.prog} --help", file=sys.stderr)
-        sys.exit(2)
+        raise UsageError(f"{message} (see {self.prog} --help)")
 
 
 class _SubParsers(argparse._SubParsersAction):

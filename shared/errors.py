@@ -15,3 +15,7 @@ class DecodeError(TandemError):
 
 class UnknownKeyError(TandemError):
     """A key a user typed names no bus key; the message lists the close matches."""
+
+
+class UsageError(TandemError):
+    """A command line that does not parse; the message names the option and the help to read."""

@@ -12,7 +12,6 @@ This module is the command line's own output, so it prints.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from shared.cliparse import Parser
@@ -129,7 +128,3 @@ def main(argv: list[str]) -> int:
     for path in write(out, model.marker, model.floor, args.dpi):
         print(path.resolve())
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

@@ -13,19 +13,14 @@ This module is the command line's own output, so it prints.
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 from shared.buslog import BUS_LOG, finished, recover_bus_log, segments
 from shared.cliparse import Parser
 from shared.errors import ConfigError
+from tandem.summary import rerun_cli, summarize
 
 RRD = "run.rrd"
-
-
-def rerun_cli() -> str:
-    local = Path(sys.executable).parent / "rerun"
-    return str(local) if local.exists() else "rerun"
 
 
 def rrd_ok(path: Path) -> bool:
@@ -70,8 +65,6 @@ def build_parser() -> Parser:
 
 
 def main(argv: list[str]) -> int:
-    from tandem.summary import summarize
-
     run_dir = Path(build_parser().parse_args(argv).run_dir)
     lines = recover(run_dir)
     print("\n".join(lines) if lines else f"{run_dir}: nothing to recover (every segment is finished)")

@@ -159,11 +159,16 @@ def format_summary(s: dict, run_dir: Path) -> str:
 WEB_VIEWER_URL = "http://localhost:9090/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A9876%2Fproxy"
 
 
+def rerun_cli() -> str:
+    """The rerun command beside this Python (the venv's), else the one on the PATH."""
+    local = Path(sys.executable).parent / "rerun"
+    return str(local) if local.exists() else "rerun"
+
+
 def where_lines(run_dir: Path) -> list[str]:
     """Where a run went and how to look at it, with absolute paths (any directory, any machine)."""
     run_dir = Path(run_dir).resolve()
-    rerun = Path(sys.executable).parent / "rerun"
-    viewer = str(rerun) if rerun.exists() else "rerun"
+    viewer = rerun_cli()
     rrd = run_dir / "run.rrd"
     lines = [f"run folder: {run_dir}" + (" (summary.json, bus.mcap, run.rrd)" if rrd.exists() else "")]
     if rrd.exists():

@@ -109,6 +109,7 @@ class Executor:
         self._seg_progress = 0.0
         self._recovering = False
         self._bridge = False          # the plan ends short of its goal (the planner's bridge): re-plan there
+        self._beyond_m = 0.0          # then: the straight line from the plan's end to the goal
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
@@ -160,7 +161,9 @@ class Executor:
         goal = (plan.get("goal") or {}).get("humanoid")
         if goal is not None and steps:
             end = pose_from_plan(steps[-1]["humanoid"])
-            self._bridge = math.hypot(end[0] - float(goal[0]), end[1] - float(goal[1])) > self.cfg.goal_pos_m
+            beyond = math.hypot(end[0] - float(goal[0]), end[1] - float(goal[1]))
+            self._bridge = beyond > self.cfg.goal_pos_m
+            self._beyond_m = beyond if self._bridge else 0.0
         self._note_progress(plan.get("cost"))
         log.info("executor: plan loaded (%d steps, was %s, %d re-plans so far)", len(steps), was, self.replans)
         if self._start is not None:
@@ -232,12 +235,7 @@ class Executor:
         now_on = segs[self.index:]
         walk = sum(f * abs(sg.amount) for f, sg in zip(left, now_on) if sg.robot == "humanoid" and not sg.is_turn)
         time_s = sum(f * t for f, t in zip(left, self._nominal_s[self.index:]))
-        goal = (self.plan or {}).get("goal", {}).get("humanoid") if isinstance(self.plan, dict) else None
-        if self._bridge and goal is not None:
-            end = segs[-1].end_humanoid
-            beyond = math.hypot(float(goal[0]) - end[0], float(goal[1]) - end[1])
-            walk, time_s = walk + beyond, time_s + beyond / self.models.humanoid.walk_speed_mps
-        return walk, time_s
+        return walk + self._beyond_m, time_s + self._beyond_m / self.models.humanoid.walk_speed_mps
 
     def _set_final(self, state: str, reason: str, detail: str) -> None:
         self.state, self.reason, self.detail = state, reason, detail

@@ -61,11 +61,6 @@ def flip(xy) -> np.ndarray:
     return xy
 
 
-def ellipse(mean_xy, cov_xy, n_sigma: float = 2.0, n: int = 36) -> np.ndarray:
-    """Points of the n-sigma covariance ellipse."""
-    return ellipses(np.asarray(mean_xy, float)[None], np.asarray(cov_xy, float)[None], n_sigma, n)[0]
-
-
 def ellipses(means: np.ndarray, covs: np.ndarray, n_sigma: float = 2.0, n: int = 36) -> np.ndarray:
     """(k, n, 2) points of the n-sigma ellipses of k (mean, 2x2 covariance) pairs."""
     vals, vecs = np.linalg.eigh(0.5 * (covs + np.swapaxes(covs, 1, 2)))

@@ -5,9 +5,8 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       payload that does not decode is logged as "undecodable" (counted,
       ``undecodable``), so no recorded data is lost; the decodable ones are
       drawn in Rerun (``core.py``: every message unless ``pose_hz`` or
-      ``image_hz`` decimates; a message not drawn is not decoded beyond its
-      header; a drawing error is counted, ``rerun_errors``, and the recording
-      goes on). Every ``flush_s`` (1 s) the gathered rows go to Rerun, and
+      ``image_hz`` decimates; a drawing error is counted, ``rerun_errors``,
+      and the recording goes on). Every ``flush_s`` (1 s) the gathered rows go to Rerun, and
       both files are written out up to then, so a killed recorder loses at
       most that; a restarted one writes the next segment (bus-001.mcap,
       run-001.rrd: shared.buslog) and never overwrites. A raw camera
@@ -54,20 +53,15 @@ class RecorderNode(Node):
 
     def on_payload(self, key: str, payload: bytes, recv_ns: int) -> None:
         try:
-            schema, stamp_ns = codec.header(payload)
-            packing = schema == "karel.image" and self.frames != "as_sent"
-            if packing or self.logger.wants(key, stamp_ns):        # decoded (and validated) only when needed
-                msg = codec.decode(payload)
-            else:
-                msg = None
-            if packing and msg is not None and msg["encoding"] in ("mono8", "bgr8"):
-                payload = self._packed(msg, payload)
+            msg = codec.decode(payload)                   # once: it is validated, kept and (mostly) drawn
         except DecodeError:
             self.count("undecodable")
             self.buslog.write(key, UNDECODABLE, payload, recv_ns, recv_ns)
             return
-        self.buslog.write(key, schema, payload, recv_ns, stamp_ns)
-        if msg is None:
+        if msg.schema == "karel.image" and self.frames != "as_sent" and msg["encoding"] in ("mono8", "bgr8"):
+            payload = self._packed(msg, payload)
+        self.buslog.write(key, msg.schema, payload, recv_ns, msg.stamp_ns)
+        if not self.logger.wants(key, msg.stamp_ns):
             return
         try:
             self.logger.handle(key, msg)

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 
 from shared import codec
 from shared.buslog import finished, read_bus_log, segments
-from tandem.summary import summarize
+from tandem.summary import rerun_cli, summarize
 from tests.integration.harness import ROOT, launched, pid_of, wait_for
 
 CLI = [sys.executable, "-m", "tandem"]
@@ -46,8 +46,7 @@ def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path)
     assert recovered.returncode == 0, recovered.stderr
     assert (run_dir / "bus.mcap.unfinished").read_bytes() == cut and (run_dir / "run.rrd.unfinished").exists()
     for rrd in segments(run_dir, "run.rrd"):
-        verify = subprocess.run([str(ROOT / ".venv/bin/rerun") if (ROOT / ".venv/bin/rerun").exists() else "rerun",
-                                 "rrd", "verify", str(rrd)], capture_output=True, text=True)
+        verify = subprocess.run([rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True)
         assert verify.returncode == 0, (rrd, verify.stderr[-500:])
     with open(run_dir / "bus.mcap", "rb") as fh:                  # a generic reader reads it whole
         stats = make_reader(fh).get_summary().statistics
