@@ -12,10 +12,6 @@ from dataclasses import dataclass
 from typing import Generic, TypeVar
 
 from shared.messages import (
-    EXECUTOR_STATUS_SPEC,
-    HUMANOID_KF_STATUS_SPEC,
-    KAREL_EKF_STATUS_SPEC,
-    SERVICE_STATUS_SPEC,
     Image,
     IrCmd,
     Lines,
@@ -25,10 +21,16 @@ from shared.messages import (
     PlanRequest,
     Pose2D,
     Status,
-    StatusOf,
     Ticks,
     Truth,
     WheelCmd,
+)
+from shared.statuses import (
+    EXECUTOR_STATUS_SPEC,
+    HUMANOID_KF_STATUS_SPEC,
+    KAREL_EKF_STATUS_SPEC,
+    SERVICE_STATUS_SPEC,
+    StatusOf,
 )
 
 M = TypeVar("M", bound=Msg)

@@ -1,0 +1,105 @@
+"""The structure of each status topic's ``fields``: the states it takes and the keys it holds.
+
+The ``status`` message (:mod:`shared.messages`) carries a state and a map whose
+layout depends on the key; :mod:`shared.topics` binds each status key to one of
+these, and docs/bus.md and the JSON Schemas describe them from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from shared.messages import EXECUTOR_STATES, HUMANOID_KF_STATES, IR_COMMANDS, Spec
+
+
+@dataclass(frozen=True)
+class StatusOf:
+    """What one status topic says: the values of its ``state`` and the keys of its ``fields``."""
+    states: tuple[str, ...]
+    fields: Spec
+
+
+def _counters(*names: str) -> dict[str, Spec]:
+    return {n: Spec("int", "event counter since the start") for n in names}
+
+
+def _nullable(kind: str, doc: str, **more: Any) -> Spec:
+    return Spec(kind, doc, nullable=True, **more)
+
+
+EXECUTOR_STATUS_SPEC = StatusOf(EXECUTOR_STATES, Spec("map", "the executor's status dict (docs/executor.md §6)", keys={
+    "state": Spec("str", "as the message's state", enum=EXECUTOR_STATES),
+    "reason": Spec("str", "machine-readable reason of the state (drift, marker_lost, goal_missed, recovered, "
+                          "bridge_end, plan_timeout, plan_failed, bad_plan, too_many_replans, empty_plan, "
+                          "goal_reached)", special='"": none yet'),
+    "detail": Spec("str", "human-readable detail of the reason"),
+    "segment": Spec("int", "the current segment's index (0-based)", special="-1: no segment (before the start)"),
+    "segments": Spec("int", "the plan's segment count (runs of one robot doing one move)"),
+    "robot": _nullable("str", "the current segment's robot", enum=("humanoid", "karel", None),
+                       special="nil: no segment"),
+    "move": _nullable("str", "the current segment's move", enum=("forward", "backward", "turn_right", "turn_left",
+                                                                  None), special="nil: no segment"),
+    "phase": Spec("str", "go/stop (humanoid), go (Karel), stopping/waiting (re-planning)", special='"": between moves'),
+    "progress": Spec("float", "share of the plan's steps done, 0..1"),
+    "segment_progress": Spec("float", "share of the current segment done, 0..1"),
+    "steps": Spec("int", "the plan's step count"),
+    "replans": Spec("int", "re-plans so far"),
+    "ir": _nullable("str", "the IR command being output", enum=(*IR_COMMANDS, None),
+                    special="nil: none yet (no plan ever loaded)"),
+    "drift_m": Spec("float", "the largest position deviation from the plan at the last check", unit="m"),
+    "drift_deg": Spec("float", "the largest heading deviation from the plan at the last check", unit="deg"),
+    "time_s": _nullable("float", "the executor's clock: since the node started", unit="s"),
+    "walk_left_m": _nullable("float", "the humanoid's walk left to the goal: the rest of the plan, and from a plan "
+                                      "that ends short of the goal the straight line on", unit="m",
+                             special="nil: no plan yet"),
+    "time_left_s": _nullable("float", "the mission's nominal time left: the rest of the plan's moves at the "
+                                      "commanded rates (and the straight walk beyond a short plan)", unit="s",
+                             special="nil: no plan yet"),
+    "eta_s": _nullable("float", "time_s + time_left_s: when the mission should end, on the executor's clock",
+                       unit="s", special="nil: no plan yet"),
+}))
+
+HUMANOID_KF_STATUS_SPEC = StatusOf(HUMANOID_KF_STATES, Spec("map", "the humanoid KF's counters and state", keys={
+    **_counters("predictions", "updates", "accepted", "rejected_gate", "rejected_invalid", "rejected_depth",
+                "dropped_stale", "late_command", "out_of_order", "replayed_events", "reinitialized"),
+    "initialized": Spec("bool", "the filter has a state (from its first detection)"),
+    "lost_for_s": Spec("float", "time since the last accepted detection", unit="s",
+                       special="+infinity (a msgpack float, not finite): no detection accepted yet"),
+    "marker_lost": Spec("bool", "not initialized, or no detection accepted for lost_timeout_s (state marker lost)"),
+    "stamp_ns": _nullable("int", "stamp of the filter's state", unit="ns", special="nil: no state nor command yet"),
+    "gain_v": Spec("float", "the estimated walking-speed gain (1: the model's speed)", optional=True,
+                   special="absent: not initialized"),
+    "gain_w": Spec("float", "the estimated turn-rate gain (1: the model's rate)", optional=True,
+                   special="absent: not initialized"),
+}))
+
+KAREL_EKF_STATUS_SPEC = StatusOf(("running",), Spec("map", "Karel EKF's counters and uncertainty", keys={
+    **_counters("predictions", "updates", "accepted", "rejected_gate", "rejected_ambiguous", "rejected_duplicate",
+                "dropped_stale", "late_odometry", "out_of_order", "replayed_events", "rejected_invalid",
+                "skipped_same_view"),
+    "stamp_ns": _nullable("int", "stamp of the filter's state", unit="ns", special="nil: no measurement yet"),
+    "pending_lines": Spec("int", "lines seen after the last wheel sample, waiting for the next one"),
+    "trace_xy_m2": Spec("float", "σx² + σy² of the pose", unit="m²"),
+    "std_theta_deg": Spec("float", "σθ of the pose", unit="deg"),
+}, others=Spec("float", "with online calibration: calib_<name>_<unit> and calib_<name>_std_<unit> (or "
+                        "calib_std_<name>_<unit>), the calibration states and their σ (pitch deg, height m, dt ms, "
+                        "yaw deg, roll deg, lateral m, ... px)")))
+
+SERVICE_STATUS_SPEC = StatusOf(("starting", "running"), Spec("map", "every service's health, 1 Hz (a query's answer "
+                                                            "before the first: state starting, only declared)", keys={
+    "overruns": Spec("int", "timer events more than a period late (the node's loop fell behind)"),
+    "inboxes": Spec("map", "per input (topic name, or raw key path)", others=Spec("map", "one input's counters", keys={
+        "received": Spec("int", "payloads received"),
+        "dropped_bad": Spec("int", "payloads that did not decode (dropped)"),
+        "dropped_overflow": Spec("int", "payloads dropped because the input's queue was full"),
+        "dropped_future": Spec("int", "messages dropped because they were stamped more than 2 s ahead of the "
+                                      "receiver's clock"),
+    })),
+    "declared": Spec("map", "the key expressions the service declared (for tandem info)", keys={
+        "publishes": Spec("list[str]", "keys it publishes"),
+        "subscribes": Spec("list[str]", "key expressions it subscribes"),
+        "serves": Spec("list[str]", "queryables it serves"),
+        "asks": Spec("list[str]", "queryables it asks"),
+    }),
+}, others=Spec("any", "the node's own event counters (int) and its health fields (per service)")))
