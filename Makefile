@@ -7,7 +7,7 @@ SCENARIO ?= deploy/scenarios/scenario1.toml
 DEPLOY ?= deploy/sim.toml
 DEMO_MAX_S ?= 900
 
-.PHONY: demo test bench experiments install clean-venv
+.PHONY: demo test faults bench experiments install clean-venv
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "installing $(PY) (Debian)"; apt-get update -qq && apt-get install -y -qq python3.11 python3.11-venv; }
@@ -25,6 +25,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# the long fault soak (tests marked soak; `make test` runs the short fault suite in tests/faults)
+faults: $(STAMP)
+	$(BIN)/python -m pytest -q -m soak tests/faults
 
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
