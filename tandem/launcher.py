@@ -118,19 +118,30 @@ class Child:
     restarts: int = 0
     exits: list[int] = field(default_factory=list)
     gave_up: bool = False
+    config_error: str = ""             # the one-line error of a child that exited with code 2
+    _pumping: threading.Thread | None = None
 
     def start(self, out_lock: threading.Lock) -> None:
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True,
                                      env={**os.environ, LAUNCHER_PID_ENV: str(os.getpid())})
-        threading.Thread(target=self._pump, args=(self.proc, out_lock), daemon=True).start()
+        self._pumping = threading.Thread(target=self._pump, args=(self.proc, out_lock), daemon=True)
+        self._pumping.start()
 
     def _pump(self, proc: subprocess.Popen, out_lock: threading.Lock) -> None:
         assert proc.stdout is not None
         for raw in proc.stdout:
+            line = raw.decode(errors="replace")
+            if "config error: " in line:
+                self.config_error = line.split("config error: ", 1)[1].strip()
             with out_lock:                 # the logs on stderr: stdout has the progress lines and the report
-                sys.stderr.write(f"[{self.name}] {raw.decode(errors='replace')}")
+                sys.stderr.write(f"[{self.name}] {line}")
                 sys.stderr.flush()
+
+    def drained(self, timeout_s: float) -> None:
+        """Wait until an exited child's last lines are printed (and ``config_error`` read)."""
+        if self._pumping is not None:
+            self._pumping.join(timeout_s)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -313,7 +324,12 @@ class Launcher:
             child.exits.append(rc)
             p = child.policy
             wanted = p.restart == "always" or (p.restart == "on-failure" and rc != 0)
-            if not wanted:
+            if rc == 2:                           # a config error: a restart would only fail the same way
+                child.gave_up = True
+                child.drained(timeout_s=1.0)
+                self.failed = self.failed or (f"{child.name}: {child.config_error or 'config error (exit code 2)'}"
+                                              f" (not restarted: the deployment stopped)")
+            elif not wanted:
                 log.info("%s exited with %s; policy %s: not restarting", child.name, rc, p.restart)
                 child.gave_up = True
             elif child.restarts >= p.max_restarts:

@@ -113,15 +113,30 @@ def test_quiet_launch_prints_only_the_report_and_always_writes_the_summary(tmp_p
     assert summary["run"] == run_dir.name and summary["messages"]["ticks"] > 0
 
 
-def test_a_service_that_keeps_failing_stops_the_run_in_one_line(tmp_path):
-    overrides = {"services": {"wheels": {"backend": "hardware", "hardware": {"port": "/dev/tandem-no-such-board"},
-                                         "launch": {"max_restarts": 1, "restart_delay_s": 0.1}}}}
+def test_a_service_with_a_config_error_is_not_restarted_and_stops_the_run_in_one_line(tmp_path):
+    overrides = {"services": {"wheels": {"backend": "hardware", "hardware": {"port": "/dev/tandem-no-such-board"}}}}
     t0 = time.monotonic()
     with launched(tmp_path, overrides, extra_args=["--duration", "120"]) as run:
         rc = run.proc.wait(90)
     took = time.monotonic() - t0
     errors = [line for line in run.log_path.read_text(errors="replace").splitlines() if line.startswith("tandem:")]
     assert rc == 1 and took < 60, (rc, took)                     # not idle until --duration
-    assert errors == ["tandem: wheels failed 2 times (last exit code 2; its log is above): the deployment stopped"], \
+    assert len(errors) == 1 and errors[0].startswith("tandem: wheels: ") and "/dev/tandem-no-such-board" in errors[0] \
+        and errors[0].endswith("(not restarted: the deployment stopped)"), errors
+    wheels = json.loads((run.run_dir() / "launcher.json").read_text())["services"]["wheels"]
+    assert wheels["gave_up"] and wheels["restarts"] == 0 and wheels["exit_codes"] == [2], wheels
+
+
+def test_a_service_that_keeps_crashing_stops_the_run_after_its_restarts(tmp_path):
+    overrides = {"services": {"crashing": {"launch": {"module": "tests.integration.crashing", "max_restarts": 2,
+                                                      "restart_delay_s": 0.1}}}}
+    t0 = time.monotonic()
+    with launched(tmp_path, overrides, extra_args=["--duration", "120"]) as run:
+        rc = run.proc.wait(90)
+    took = time.monotonic() - t0
+    errors = [line for line in run.log_path.read_text(errors="replace").splitlines() if line.startswith("tandem:")]
+    assert rc == 1 and took < 60, (rc, took)
+    assert errors == ["tandem: crashing failed 3 times (last exit code 1; its log is above): the deployment stopped"], \
         errors
-    assert json.loads((run.run_dir() / "launcher.json").read_text())["services"]["wheels"]["gave_up"]
+    crashing = json.loads((run.run_dir() / "launcher.json").read_text())["services"]["crashing"]
+    assert crashing["gave_up"] and crashing["restarts"] == 2 and crashing["exit_codes"] == [1, 1, 1], crashing

@@ -1,0 +1,1 @@
+"""A service that crashes as soon as it starts (exit code 1): the launcher's crash-loop test runs it."""

@@ -1,0 +1,9 @@
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class CrashingConfig:
+    pass
+
+
+CONFIG = CrashingConfig
