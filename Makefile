@@ -26,9 +26,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# the long fault soak (tests marked soak; `make test` runs the short fault suite in tests/faults)
+# the whole fault suite with its long soak (tests marked soak; `make test` runs the rest), and the table of
+# what it measured: docs/results/faults.md (the README's fault table)
+FAULT_TESTS ?= tests/faults tests/integration/test_skeleton.py tests/integration/test_planner_service.py
 faults: $(STAMP)
-	$(BIN)/python -m pytest -q -m soak tests/faults
+	TANDEM_FAULT_REPORT=docs/results/faults.md $(BIN)/python -m pytest -q -m "soak or not soak" $(FAULT_TESTS)
 
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

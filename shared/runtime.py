@@ -44,7 +44,7 @@ class LaunchPolicy:
     enabled: bool = True
     restart: Literal["always", "on-failure", "never"] = "on-failure"
     max_restarts: int = 5
-    restart_delay_s: float = 0.5
+    restart_delay_s: float = 0.2    # a SIGKILLed service is back within ~1.5 s (tests/faults)
     module: str = ""                 # default: services.<name>
     when: Literal["always", "scenario", "no-scenario"] = "always"   # run only with / without a scenario
     stage: int = 1                   # start order: 0 recorder, 1 consumers, 2 producers; stop in reverse

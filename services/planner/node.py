@@ -35,12 +35,8 @@ log = logging.getLogger("planner")
 class PlannerNode(Node):
     def __init__(self, cfg: PlannerServiceConfig, scenario: Scenario):
         super().__init__("planner")
-        self.cfg = cfg
+        self.cfg, self.goal = cfg, scenario.humanoid_goal
         self.problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
-        t0 = time.monotonic()
-        for problem in self.problems:     # the graphs and the heuristics towards the scenario's goal, before
-            problem.heuristic(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan)
-        log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
         self.latest: dict[str, Pose] = {}
         self.current: PlanMsg | None = None
         self.plans = self.publisher(topics.PLAN)
@@ -51,12 +47,18 @@ class PlannerNode(Node):
         self.keep(lambda: {"plan": None if self.current is None else self.current.to_json()}, every_s=2.0)
 
     def start(self) -> None:
-        """A restarted planner publishes the plan in force at once (the executor goes on with it)."""
+        """A restarted planner publishes the plan in force at once (the executor goes on with it); then the
+        graphs and the heuristics towards the scenario's goal are built, before the first request is answered
+        (requests wait in the queue meanwhile, and no request or re-plan pays for them)."""
         plan = (self.restored or {}).get("plan")
         if plan is not None:
             self.current = PlanMsg.from_json(self.now_ns(), plan)
             self.plans.put(self.current)
             self.count("resumed")
+        t0 = time.monotonic()
+        for problem in self.problems:
+            problem.heuristic(self.goal, self.cfg.heuristic)
+        log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
 
     def _estimate(self, robot: str, msg: Pose2D) -> None:
         self.latest[robot] = Pose.from_rad(*msg.pose)

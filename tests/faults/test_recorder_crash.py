@@ -19,7 +19,7 @@ from tests.integration.harness import ROOT, launched, pid_of, wait_for
 CLI = [sys.executable, "-m", "tandem"]
 
 
-def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path):
+def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path, fault_report):
     with launched(tmp_path, extra_args=["--duration", "24"]) as run:
         assert wait_for(lambda: run.recordings.exists() and any(run.recordings.iterdir()), 30), run.output()
         run_dir = run.run_dir()
@@ -60,3 +60,8 @@ def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path)
     ticks = [codec.decode(p).stamp_ns for seg in segments(run_dir) for k, p, _, _ in read_bus_log(seg)
              if k.endswith("karel/wheels/ticks")]
     assert s["messages"]["ticks"] == len(ticks) and ticks[-1] > killed_ns
+    fault_report("SIGKILL of the recorder", "≤ 1 s lost before the kill; a new segment, nothing overwritten; "
+                 "`tandem recover` makes the run whole",
+                 f"last message kept {(killed_ns - last_kept) / 1e9:.2f} s before the kill; the new segment's first "
+                 f"{(first_new - killed_ns) / 1e9:.1f} s after it; recovered: `rerun rrd verify` passes, "
+                 f"{stats.message_count} messages read")

@@ -30,7 +30,7 @@ class Track:
             return [p for p in self.poses if p[0] >= t]
 
 
-def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path):
+def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path, fault_report):
     with launched(tmp_path) as run:                    # the mission drives Karel round its loop
         with client_session(run.port) as session:
             est, truth = Track(), Track()
@@ -66,8 +66,15 @@ def test_a_killed_karel_ekf_resumes_from_its_last_state(tmp_path):
         i = min(max(bisect.bisect_left(stamps, stamp), 1), len(stamps) - 1)
         j = min((i - 1, i), key=lambda k: abs(stamps[k] - stamp))
         return truth.poses[j][2] if abs(stamps[j] - stamp) <= 25_000_000 else None
-    for name, poses in (("after karel_ekf's restart", after), ("after the world's", after_world)):
+    worst = {}
+    for name, poses in (("karel_ekf", after), ("world", after_world)):
         pairs = [(pose, true_at(stamp)) for _, stamp, pose in poses]  # the estimate holds through both restarts
         errors = [math.hypot(*(pose[:2] - t[:2])) for pose, t in pairs if t is not None]
-        print(f"[restart] {name}: max error {max(errors):.3f} m over {len(errors)} poses")
+        print(f"[restart] after the {name}'s restart: max error {max(errors):.3f} m over {len(errors)} poses")
         assert len(errors) > 100 and max(errors) <= 0.05, (name, max(errors), errors[:5], errors[-5:])
+        worst[name] = max(errors)
+    fault_report("SIGKILL of karel_ekf", "resumes from its last state: Karel's error ≤ 0.05 m",
+                 f"max error {worst['karel_ekf']:.3f} m after the restart")
+    fault_report("SIGKILL of the world (simulator)", "resumes from the last truth (no teleport)",
+                 f"the robots resumed {math.hypot(*(resumed[:2] - where[:2])) * 100:.1f} cm from where they were; "
+                 f"EKF max error {worst['world']:.3f} m")

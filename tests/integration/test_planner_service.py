@@ -31,7 +31,7 @@ def pose(x, y, deg):
     return np.array([x, y, math.radians(deg)])
 
 
-def test_plan_requests(tmp_path):
+def test_plan_requests(tmp_path, fault_report):
     overrides = {"services": {name: {"launch": {"enabled": False}} for name in OTHERS}}
     scenario = str(ROOT / "tests/data/short.toml")
     with launched(tmp_path, overrides, extra_args=["--scenario", scenario]) as run:
@@ -65,9 +65,12 @@ def test_plan_requests(tmp_path):
             time.sleep(2.5)                                   # the state is kept every 2 s
             old = pid_of(run.proc.pid, "planner")
             os.kill(old, signal.SIGKILL)
-            n = len(plans)
+            killed, n = time.monotonic(), len(plans)
             assert wait_for(lambda: pid_of(run.proc.pid, "planner") not in (None, old), 10)
             assert wait_for(lambda: len(plans) > n, 30), "no plan from the restarted planner"
+            republished_s = time.monotonic() - killed
             assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
             sub.undeclare()
         assert run.stop() == 0
+    fault_report("SIGKILL of the planner", "the restarted planner publishes the plan in force",
+                 f"the same plan again {republished_s:.1f} s after the kill")

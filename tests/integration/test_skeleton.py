@@ -113,7 +113,7 @@ def test_quiet_launch_prints_only_the_report_and_always_writes_the_summary(tmp_p
     assert summary["run"] == run_dir.name and summary["messages"]["ticks"] > 0
 
 
-def test_a_service_with_a_config_error_is_not_restarted_and_stops_the_run_in_one_line(tmp_path):
+def test_a_service_with_a_config_error_is_not_restarted_and_stops_the_run_in_one_line(tmp_path, fault_report):
     overrides = {"services": {"wheels": {"backend": "hardware", "hardware": {"port": "/dev/tandem-no-such-board"}}}}
     t0 = time.monotonic()
     with launched(tmp_path, overrides, extra_args=["--duration", "120"]) as run:
@@ -125,9 +125,12 @@ def test_a_service_with_a_config_error_is_not_restarted_and_stops_the_run_in_one
         and errors[0].endswith("(not restarted: the deployment stopped)"), errors
     wheels = json.loads((run.run_dir() / "launcher.json").read_text())["services"]["wheels"]
     assert wheels["gave_up"] and wheels["restarts"] == 0 and wheels["exit_codes"] == [2], wheels
+    fault_report("A service exits with a config error (a wheel board that is not there)",
+                 "not restarted; the run stops with its one-line error, exit code 1",
+                 f"stopped {took:.0f} s after the launch, 0 restarts: `{errors[0]}`")
 
 
-def test_a_service_that_keeps_crashing_stops_the_run_after_its_restarts(tmp_path):
+def test_a_service_that_keeps_crashing_stops_the_run_after_its_restarts(tmp_path, fault_report):
     overrides = {"services": {"crashing": {"launch": {"module": "tests.integration.crashing", "max_restarts": 2,
                                                       "restart_delay_s": 0.1}}}}
     t0 = time.monotonic()
@@ -140,3 +143,5 @@ def test_a_service_that_keeps_crashing_stops_the_run_after_its_restarts(tmp_path
         errors
     crashing = json.loads((run.run_dir() / "launcher.json").read_text())["services"]["crashing"]
     assert crashing["gave_up"] and crashing["restarts"] == 2 and crashing["exit_codes"] == [1, 1, 1], crashing
+    fault_report("A service that keeps crashing", "restarted `max_restarts` times, then the run stops with the reason",
+                 f"stopped {took:.0f} s after the launch after 2 restarts, exit code 1, one line")
