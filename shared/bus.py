@@ -140,6 +140,10 @@ class RequestError(TandemError):
     """A query that got no reply, an error reply, or a reply that does not decode."""
 
 
+class NotServed(RequestError):
+    """A query that nobody answered at once: no queryable serves the key (its service is down or restarting)."""
+
+
 class Bus:
     """One service's view of the bus."""
 
@@ -189,6 +193,7 @@ class Bus:
     def request(self, key: str, schema: str, body: dict[str, Any], timeout_s: float) -> codec.Message:
         """Send a query and return the first reply, decoded; raise RequestError on none or an error reply."""
         assert self.session is not None, "open the bus first"
+        t0 = time.monotonic()
         replies = self.session.get(key, payload=codec.encode(schema, body, time.time_ns()), timeout=timeout_s)
         for reply in replies:
             if reply.ok is not None:
@@ -197,7 +202,9 @@ class Bus:
                 except DecodeError as exc:
                     raise RequestError(f"{key}: bad reply: {exc}") from None
             raise RequestError(f"{key}: {reply.err.payload.to_string()}")
-        raise RequestError(f"{key}: no reply within {timeout_s:g} s (is the service running?)")
+        if time.monotonic() - t0 < 0.5 * timeout_s:         # the get ended before its time: nobody serves the key
+            raise NotServed(f"{key}: nobody serves it (is the service running?)")
+        raise RequestError(f"{key}: no reply within {timeout_s:g} s")
 
     def inbox_counters(self) -> dict[str, dict[str, int]]:
         return {inbox.key: inbox.counters() for _, inbox in self._subs}

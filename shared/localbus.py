@@ -128,7 +128,7 @@ class LocalBus:
         def answer() -> None:
             client.pending -= 1
             if served is None:
-                self._guarded(node, client.on_error)(f"{client.query.name}: no reply (no node serves it)")
+                self._guarded(node, client.on_unserved or client.on_error)(f"{client.query.name}: nobody serves it")
                 return
             try:
                 req = codec.decode_as(codec.encode_msg(msg), client.query.request) if self.wire else msg

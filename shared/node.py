@@ -90,10 +90,12 @@ class Served(Generic[M, R]):
 
 @dataclass
 class Client(Generic[M, R]):
-    """Asks a queryable; the answer comes back later as an event: ``on_reply(reply)`` or ``on_error(text)``."""
+    """Asks a queryable; the answer comes back later as an event: ``on_reply(reply)`` or ``on_error(text)``, or
+    ``on_unserved(text)`` when nobody serves the query (its service is down or restarting; default: on_error)."""
     query: Query[M, R]
     on_reply: Callable[[R], None]
     on_error: Callable[[str], None]
+    on_unserved: Callable[[str], None] | None = None
     _send: Callable[[M, float], None] | None = field(default=None, repr=False)
     pending: int = 0
 
@@ -150,8 +152,9 @@ class Node:
         finds it as :attr:`restored` (on the bus: the run folder's ``state/<service>.json``)."""
         self.kept = (state, every_s)
 
-    def client(self, query: Query[M, R], on_reply: Callable[[R], None], on_error: Callable[[str], None]) -> Client[M, R]:
-        c = Client(query, on_reply, on_error)
+    def client(self, query: Query[M, R], on_reply: Callable[[R], None], on_error: Callable[[str], None],
+               on_unserved: Callable[[str], None] | None = None) -> Client[M, R]:
+        c = Client(query, on_reply, on_error, on_unserved)
         self.clients.append(c)
         return c
 

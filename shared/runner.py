@@ -48,7 +48,7 @@ from typing import Any
 import zenoh
 
 from shared import codec
-from shared.bus import Bus
+from shared.bus import Bus, NotServed
 from shared.errors import DecodeError
 from shared.messages import Msg
 from shared.node import Client, Node, Refused, Served
@@ -279,16 +279,20 @@ class ZenohRunner:
                 if reply.schema != cls.SCHEMA:
                     raise DecodeError(f"{client.query.name}: a {reply.schema!r} reply, not {cls.SCHEMA!r}")
                 self.queue.put(box, (self._replied, (client, cls.from_body(reply.stamp_ns, reply.body), None)))
+            except NotServed as exc:
+                self.queue.put(box, (self._replied, (client, None, str(exc), True)))
             except Exception as exc:  # RequestError, DecodeError: the node hears of it
                 self.queue.put(box, (self._replied, (client, None, str(exc))))
 
         threading.Thread(target=ask, name=f"ask-{client.query.name}", daemon=True).start()
 
     @staticmethod
-    def _replied(client: Client, reply: Msg | None, error: str | None) -> None:
+    def _replied(client: Client, reply: Msg | None, error: str | None, unserved: bool = False) -> None:
         client.pending -= 1
         if reply is not None:
             client.on_reply(reply)
+        elif unserved and client.on_unserved is not None:
+            client.on_unserved(error or "nobody serves it")
         else:
             client.on_error(error or "no reply")
 

@@ -10,9 +10,12 @@ Out:  ``ir_cmd`` and ``wheel_cmd`` every ``1/control.rate_hz`` s; ``executor_sta
 Asks: ``plan_request`` (the planner): first from the current estimates, then
       again whenever the team drifts off the plan or the marker is lost. The
       answer comes back as an event; meanwhile both robots stay stopped.
-Bad:  no plan (planner down, no path, a plan that does not parse) leaves both
-      robots stopped with the reason in the status (``plan_failures``); the
-      first request is repeated every ``plan_timeout_s``.
+Bad:  no plan (no path, an error, no answer within ``plan_timeout_s``, a plan that
+      does not parse) leaves both robots stopped with the reason in the status
+      (``plan_failures``); the first request is repeated every ``plan_timeout_s``.
+      A planner that is not there (down, or restarting) is asked again every
+      ``UNSERVED_RETRY_S`` from the newest estimates, the robots stopped meanwhile:
+      that is no failed re-plan (``planner_absent`` counts the tries).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from shared.node import Node
 from shared.scenario import Pose
 
 log = logging.getLogger("executor")
+UNSERVED_RETRY_S = 0.5      # a planner that is not there is asked again this often (a restart takes ~1-2 s)
 
 
 class ExecutorNode(Node):
@@ -42,13 +46,14 @@ class ExecutorNode(Node):
         self.ir = self.publisher(topics.IR_CMD)
         self.wheels = self.publisher(topics.WHEEL_CMD)
         self.status_out = self.publisher(topics.EXECUTOR_STATUS)
-        self.planner = self.client(topics.PLAN_REQUEST, self.on_plan, self.on_plan_error)
+        self.planner = self.client(topics.PLAN_REQUEST, self.on_plan, self.on_plan_error, self.on_planner_absent)
         self.hum: np.ndarray | None = None
         self.karel: np.ndarray | None = None
         self.hum_stamp = 0
         self.marker_visible = False
         self._asked: tuple | None = None          # the starts of the request in flight
         self._next_request_s = 0.0
+        self._retry_at_s: float | None = None    # a planner that was not there: ask again then
         self._last_state = None
         self._t0_ns = 0
         self._status_due_ns = 0
@@ -98,6 +103,14 @@ class ExecutorNode(Node):
         if self.ex.state == "replanning":
             self.ex.load({"status": "no path", "reason": f"no answer from the planner: {error}", "exhausted": True})
 
+    def on_planner_absent(self, error: str) -> None:
+        """Nobody serves plan requests (the planner is down or restarting): ask again shortly; not a failure."""
+        self._asked = None
+        self.count("planner_absent")
+        if self.counters["planner_absent"] == 1 or self.counters["planner_absent"] % 20 == 0:
+            log.warning("no planner (%s): asking again every %.1f s", error, UNSERVED_RETRY_S)
+        self._retry_at_s = (self.now_ns() - self._t0_ns) * 1e-9 + UNSERVED_RETRY_S
+
     # -- the control cycle -----------------------------------------------------------------
 
     def control(self, now_ns: int) -> None:
@@ -105,7 +118,10 @@ class ExecutorNode(Node):
             return
         t = (now_ns - self._t0_ns) * 1e-9
         ex = self.ex
-        if ex.state == "idle" and self.planner.pending == 0 and t >= self._next_request_s:
+        if self._retry_at_s is not None and t >= self._retry_at_s and self.planner.pending == 0:
+            self._retry_at_s = None                   # the planner was not there: ask again, from the newest poses
+            self.request_plan(self.hum, self.karel)
+        if ex.state == "idle" and self.planner.pending == 0 and self._retry_at_s is None and t >= self._next_request_s:
             self._next_request_s = t + self.cfg.plan_timeout_s
             self.request_plan(self.hum, self.karel)
             return

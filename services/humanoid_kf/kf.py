@@ -297,6 +297,24 @@ class HumanoidKF:
         self._lost_episode = False
         self._hist.reset(self._t, self._snapshot())
 
+    def saved(self) -> dict | None:
+        """What a restarted filter resumes from (:meth:`resume`): the state and its covariance, Karel's pose
+        they are relative to, and the command and motion in force; None before the first fix."""
+        if self._x is None:
+            return None
+        return {"stamp_ns": self._t, "x": self._x.tolist(), "P": self._P.tolist(), "karel": self._K.tolist(),
+                "karel_cov": None if self._K_cov is None else self._K_cov.tolist(),
+                "command": list(self._cmd), "motion": list(self._eff), "sched": [list(s) for s in self._sched]}
+
+    def resume(self, saved: dict) -> None:
+        """Go on from what a previous process's filter :meth:`saved` (the next input predicts across the gap)."""
+        x, P = np.asarray(saved["x"], dtype=float), np.asarray(saved["P"], dtype=float)
+        self.reset(saved["stamp_ns"], x[:3], P[:3, :3], saved["karel"], saved["karel_cov"], x[3:], P[3:, 3:])
+        self._P = P.copy()                                   # with the cross-covariances
+        self._cmd, self._eff = tuple(saved["command"]), tuple(saved["motion"])
+        self._sched = tuple(tuple(s) for s in saved["sched"])
+        self._hist.reset(self._t, self._snapshot())
+
     def status(self, now_ns: int | None = None) -> dict:
         now = now_ns if now_ns is not None else self._newest
         if self._last_accept is None or now is None:

@@ -20,6 +20,9 @@ Out:  ``humanoid_pose`` (world, with covariance), ``humanoid_pose_rel`` ((d, e, 
 Order: a frame waits for both of Karel's streams at or after its stamp, a command
       for the next frame (at most ``max_wait_ms``), so that a replay gives the
       same estimates.
+Restart: every 0.2 s the node keeps the filter's state, covariance, frame and the
+      command in force (``Node.keep``); a restarted process resumes from them
+      (the gait gains it learnt included) and predicts across the gap.
 Bad:  a frame without Karel's pose near its stamp is skipped and counted
       (``frames_without_karel_pose``); a detection outside the gate is rejected
       and counted by the filter.
@@ -65,6 +68,14 @@ class HumanoidKfNode(Node):
         self.subscribe(topics.IR_SENT, self.on_ir_sent)
         self.subscribe(topics.MARKER, self.on_marker)
         self.every(1.0, lambda _now: self.publish_status(force=True))
+        self.keep(lambda: {"kf": self.kf.saved()}, every_s=0.2)
+
+    def start(self) -> None:
+        """Resume from the previous process's filter, if this is a restart."""
+        saved = (self.restored or {}).get("kf")
+        if saved is not None:
+            self.kf.resume(saved)
+            self.count("resumed")
 
     # -- inputs ----------------------------------------------------------------------
 

@@ -10,6 +10,8 @@ tests/integration/test_planner_service.py (the plan).
 
 from __future__ import annotations
 
+import bisect
+import math
 import os
 import signal
 import threading
@@ -18,6 +20,7 @@ from pathlib import Path
 
 import zenoh
 
+from shared import codec
 from shared.keys import Keys
 from tests.integration.harness import client_session, launched, pid_of, wait_for
 
@@ -53,6 +56,23 @@ class Arrivals:
             return [t for t in self.times.get(key, []) if since <= t <= until]
 
 
+class Poses:
+    """(arrival, stamp, pose) of every message on a pose key."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[float, int, tuple]] = []
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        msg = codec.decode(sample.payload.to_bytes())
+        self.rows.append((time.monotonic(), msg.stamp_ns, tuple(msg["pose"][:3])))
+
+    def nearest(self, stamp: int) -> tuple | None:
+        stamps = [r[1] for r in self.rows]
+        i = min(max(bisect.bisect_left(stamps, stamp), 1), len(stamps) - 1)
+        j = min((i - 1, i), key=lambda k: abs(stamps[k] - stamp))
+        return self.rows[j][2] if abs(stamps[j] - stamp) <= 25_000_000 else None
+
+
 def answers_status(session: zenoh.Session, service: str) -> bool:
     return any(r.ok is not None for r in session.get(K.status_of(service), timeout=0.25))
 
@@ -67,7 +87,10 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
     with launched(tmp_path, extra_args=["--scenario", scenario, "--duration", "300"]) as run:
         with client_session(run.port) as session:
             seen = Arrivals()
-            subs = [session.declare_subscriber(K.everything, seen)]
+            humanoid, truth = Poses(), Poses()
+            subs = [session.declare_subscriber(K.everything, seen),
+                    session.declare_subscriber(K.humanoid_pose, humanoid),
+                    session.declare_subscriber(K.truth_humanoid, truth)]
             assert wait_for(lambda: len(seen.on(K.humanoid_pose)) > 30 and len(seen.on(K.plan)) > 0, 60), \
                 run.output()
             back, gaps = {}, {}
@@ -86,6 +109,10 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
                 else:
                     first = answered
                 back[service] = max(answered, first)
+                if service == "humanoid_kf":                 # it resumed from its kept state, not a fresh start
+                    time.sleep(1.0)
+                    after = [(p, truth.nearest(st)) for t, st, p in humanoid.rows if t >= killed]
+                    humanoid_errors = [math.hypot(p[0] - q[0], p[1] - q[1]) for p, q in after if q is not None]
                 time.sleep(1.0)                               # the others' streams across the whole outage
                 now = time.monotonic()
                 gaps[service] = {name: max_gap(seen.on(key, killed, now), killed, now)
@@ -106,8 +133,10 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
                  f"back ≤ {RESTART_S:g} s; the streams that do not need it never pause > {GAP_S:g} s",
                  f"back in {min(back.values()):.1f}–{max(back.values()):.1f} s ("
                  + ", ".join(f"{s} {t:.1f}" for s, t in back.items()) + f"); longest pause of the others' "
-                 f"streams {max(stream_gaps):.2f} s")
+                 f"streams {max(stream_gaps):.2f} s; the humanoid's estimate after humanoid_kf's restart within "
+                 f"{max(humanoid_errors) * 100:.1f} cm of the truth")
     assert all(restarts.values()), restarts
+    assert len(humanoid_errors) > 10 and max(humanoid_errors) <= 0.10, humanoid_errors
     slow = {s: t for s, t in back.items() if t > RESTART_S}
     assert not slow, f"back later than {RESTART_S} s: {slow}"
     stalled = {s: {k: v for k, v in g.items() if v > (2.5 if k.endswith("status") else GAP_S)} for s, g in gaps.items()}

@@ -74,3 +74,24 @@ def test_the_executor_node_runs_the_plan_then_replans_and_asks_again_when_the_pl
     # every later request was refused: each counts as a re-plan without progress, until the limit
     assert len(planner.requests) == 1 + 3 and ex.counters["plan_failures"] == 3
     assert states[-1] == ("failed", "plan_failed")             # the planner never answered again: a clear end
+
+
+def test_a_planner_that_is_not_there_is_waited_for_not_a_failed_mission():
+    """The planner is down (restarting) for 3 s: the executor keeps the robots stopped and asks again every
+    UNSERVED_RETRY_S from the newest estimates; when the planner is back, its plan runs. No re-plan is spent."""
+    from services.executor.node import UNSERVED_RETRY_S
+    bus = LocalBus()
+    cfg = ExecutorServiceConfig(plan_timeout_s=5.0, control=ExecutorConfig(max_replans=3))
+    ex = bus.add(ExecutorNode(cfg, Models(), Pose(2.1, 1.5, 0.0)))
+    bus.add(Estimates())
+    ir, wheels, states = [], [], []
+    bus.tap(topics.IR_CMD, lambda m: ir.append(m.command))
+    bus.tap(topics.WHEEL_CMD, lambda m: wheels.append((m.right_radps, m.left_radps)))
+    bus.tap(topics.EXECUTOR_STATUS, lambda m: states.append(m.state))
+    bus.run_for(3.0)
+    assert ex.counters.get("planner_absent", 0) >= int(2.5 / UNSERVED_RETRY_S), ex.counters
+    assert ex.counters.get("plan_failures", 0) == 0 and "failed" not in states, (ex.counters, states)
+    assert "forward" not in ir and all(w == (0.0, 0.0) for w in wheels)          # stopped meanwhile
+    planner = bus.add(FakePlanner(answers=1))                                     # the planner is back
+    bus.run_for(3.0)
+    assert len(planner.requests) == 1 and "forward" in ir and "failed" not in states, (ex.counters, states)

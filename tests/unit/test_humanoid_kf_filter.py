@@ -279,3 +279,28 @@ def test_onset_schedule_and_its_noise():
     instant.reset(0, (0.5, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-3]))
     instant.predict(0, V_WALK, 0.0)
     assert instant.motion == (V_WALK, 0.0)
+
+
+def test_a_filter_resumed_from_what_it_saved_goes_on_as_the_original_did():
+    """A restart: a new filter resumed from ``saved()`` (through JSON, as the state file) gives the original's
+    estimates on the rest of the walk, after a gap of 1.5 s without inputs (the restart)."""
+    import json
+    events = list(simulate(seed=3))
+    cut = next(i for i, ev in enumerate(events) if ev[1] >= 9e9)        # while walking, after a turn
+    gap_end = next(i for i, ev in enumerate(events) if ev[1] >= 10.5e9)
+    original = HumanoidKF(CFG, CAM, MARKER)
+    for ev in events[:cut]:
+        (original.predict(ev[1], ev[2], ev[3]) if ev[0] == "cmd" else original.update(ev[1], ev[2], ev[3], ev[4]))
+    resumed = HumanoidKF(CFG, CAM, MARKER)
+    resumed.resume(json.loads(json.dumps(original.saved())))
+    assert HumanoidKF(CFG, CAM, MARKER).saved() is None                 # nothing to keep before the first fix
+    errors = []
+    for ev in events[gap_end:]:                                        # both miss the gap's inputs
+        for kf in (original, resumed):
+            (kf.predict(ev[1], ev[2], ev[3]) if ev[0] == "cmd" else kf.update(ev[1], ev[2], ev[3], ev[4]))
+        if ev[0] == "feat":
+            np.testing.assert_allclose(resumed.mu, original.mu, atol=1e-9)
+            np.testing.assert_allclose(resumed.Sigma, original.Sigma, atol=1e-12)
+            errors.append(math.hypot(*(resumed.mu[:2] - ev[5][:2])))
+    assert resumed.counters["initialized"] == 0 and resumed.counters["reinitialized"] == 0
+    assert max(errors) < 0.05, max(errors)
