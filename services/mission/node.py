@@ -2,6 +2,8 @@
 
 Out:  ``wheel_cmd`` every ``1/rate_hz`` s; zero speeds at the end. The leg and
       the lap go into the service's health status.
+Restart: the time along the route is kept every 0.2 s (``Node.keep``); a
+      restarted mission goes on from there (Karel stood still meanwhile).
 """
 
 from __future__ import annotations
@@ -22,9 +24,16 @@ class MissionNode(Node):
         self.leg, self.lap = -1, 0
         self._t0_ns = 0
         self.every(1.0 / cfg.rate_hz, self.drive)
+        self.keep(self.state, every_s=0.2)
 
     def start(self) -> None:
-        self._t0_ns = self.now_ns()
+        route_s = float((self.restored or {}).get("route_s", 0.0))
+        self._t0_ns = self.now_ns() - int(route_s * 1e9)
+        if self.restored:
+            self.count("resumed")
+
+    def state(self) -> dict:
+        return {"route_s": (self.now_ns() - self._t0_ns) * 1e-9}
 
     def drive(self, now_ns: int) -> None:
         v, w, self.leg, self.lap = self.route.command((now_ns - self._t0_ns) * 1e-9)
