@@ -11,12 +11,16 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       most that; a restarted one writes the next segment (bus-001.mcap,
       run-001.rrd: shared.buslog) and never overwrites. A raw camera
       frame goes into the bus log as sent, or PNG or JPEG (``bus_log_frames``).
+Start: the subscription is live before Rerun is loaded and its recording opened
+      (``open_rerun``, ~1 s): what arrives meanwhile waits in the queue, so a
+      restarted recorder loses only what came while its process started.
 Stop: the gathered rows are sent, the bus log is closed and the Rerun recording flushed.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 from services.recorder.config import RecorderConfig
@@ -31,15 +35,20 @@ log = logging.getLogger("recorder")
 
 
 class RecorderNode(Node):
-    def __init__(self, cfg: RecorderConfig, out: Path, rec, logger, segment: int = 0):
-        """``rec``: the open Rerun recording; ``logger``: its :class:`~services.recorder.core.RerunLogger`;
-        ``segment``: the bus log segment to write (a restarted recorder's next one, shared.buslog)."""
+    def __init__(self, cfg: RecorderConfig, out: Path, open_rerun: Callable[[], tuple], segment: int = 0):
+        """``open_rerun()``: the open Rerun recording and its :class:`~services.recorder.core.RerunLogger`,
+        called at start; ``segment``: the bus log segment to write (a restarted recorder's next one,
+        shared.buslog)."""
         super().__init__("recorder")
-        self.out, self.rec, self.logger, self.frames = out, rec, logger, cfg.bus_log_frames
+        self.out, self.frames, self._open_rerun = out, cfg.bus_log_frames, open_rerun
+        self.rec = self.logger = None
         self.jpeg_quality = cfg.jpeg_quality
         self.buslog = BusLogWriter(buslog.segment(out, cfg.bus_log_name, segment))
         self.subscribe_raw("**", self.on_payload, depth=cfg.depth)
         self.every(cfg.flush_s, self.flush)
+
+    def start(self) -> None:
+        self.rec, self.logger = self._open_rerun()
 
     def flush(self, _now_ns: int = 0) -> None:
         """The gathered rows to Rerun and Rerun's batch to its file, the bus log's open chunk to its file."""
@@ -79,7 +88,7 @@ class RecorderNode(Node):
         return codec.encode(msg.schema, body, msg.stamp_ns, msg.frame, msg.seq)
 
     def health(self) -> dict:
-        return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged}
+        return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged if self.logger else 0}
 
     def stop(self) -> None:
         self.flush()

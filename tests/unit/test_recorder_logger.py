@@ -145,7 +145,8 @@ def test_the_bus_log_keeps_raw_frames_as_png_losslessly_and_compressed_ones_as_s
     rng = np.random.default_rng(3)
     raw = rng.integers(0, 256, (48, 64), dtype=np.uint8)
     rec, lg = logger_at(tmp_path / "r.rrd")
-    node = RecorderNode(RecorderConfig(bus_log_frames="png"), tmp_path, rec, lg)
+    node = RecorderNode(RecorderConfig(bus_log_frames="png"), tmp_path, lambda: (rec, lg))
+    node.start()
     sent = [codec.encode_msg(Image(stamp_ns=10 * S, **image_body(raw, "mono8")), frame="camera", seq=7),
             codec.encode_msg(Image(stamp_ns=11 * S, **image_body(raw, "jpeg")), frame="camera", seq=8),
             codec.encode("karel.image", {"encoding": "mono8", "width": 5, "height": 5, "data": b"xx"}, 12 * S)]
