@@ -111,8 +111,8 @@ class ProgrammeNode(Node):
     def __init__(self, programme: Programme, follow: bool, distance_m: float, models: Models):
         super().__init__("programme")
         self.programme, self.follow, self.distance_m, self.models = programme, follow, distance_m, models
-        self.ir = self.publisher(topics.IR_CMD)
-        self.wheels = self.publisher(topics.WHEEL_CMD)
+        self.ir = self.publisher(topics.IR_CMD_EXECUTOR)          # commands as the executor would
+        self.wheels = self.publisher(topics.WHEEL_CMD_EXECUTOR)
         self.karel: np.ndarray | None = None
         self.t0 = 0
         self.every(0.05, self.tick)

@@ -54,7 +54,7 @@ class RouteNode(Node):
     def __init__(self, driver: WaypointDriver, karel: KarelModel):
         super().__init__("route")
         self.driver, self.karel = driver, karel
-        self.cmd = self.publisher(topics.WHEEL_CMD)
+        self.cmd = self.publisher(topics.WHEEL_CMD_MISSION)   # drives as the mission source would
         self.subscribe(topics.TRUTH_KAREL, self.on_truth)
 
     def on_truth(self, msg: Truth) -> None:

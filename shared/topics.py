@@ -76,8 +76,24 @@ class Query(Generic[M, R]):
     doc: str
 
 
-WHEEL_CMD = Topic("wheel_cmd", "karel/wheels/cmd", WheelCmd, "karel",
-                  "wheel speed set points for Karel (executor/mission -> wheels)")
+#: the command sources, highest priority first: each publishes on a key of its own (``.../cmd/<source>``), so
+#: the key says who commands (an access-control list can enforce it) and the actuator drivers' command mux
+#: (shared/mux.py) applies the newest command of the highest-priority source still fresh
+COMMAND_SOURCES: tuple[str, ...] = ("teleop", "executor", "mission")
+_BY = {"teleop": "a teleoperator", "executor": "the executor", "mission": "the mission"}
+
+
+def _commands(name: str, path: str, type_: type[M], frame: str, what: str, driver: str) -> dict[str, Topic[M]]:
+    """One command topic per source: ``<path>/<source>``."""
+    return {s: Topic(f"{name}_{s}", f"{path}/{s}", type_, frame,
+                     f"{what} from {_BY[s]} (-> {driver}, whose command mux prefers {' > '.join(COMMAND_SOURCES)})")
+            for s in COMMAND_SOURCES}
+
+
+#: wheel speed set points per source (``karel/wheels/cmd/<source>``)
+WHEEL_CMDS = _commands("wheel_cmd", "karel/wheels/cmd", WheelCmd, "karel", "wheel speed set points for Karel",
+                       "wheels")
+WHEEL_CMD_TELEOP, WHEEL_CMD_EXECUTOR, WHEEL_CMD_MISSION = (WHEEL_CMDS[s] for s in COMMAND_SOURCES)
 TICKS = Topic("ticks", "karel/wheels/ticks", Ticks, "karel", "cumulative encoder counts at the driver's rate (wheels driver)")
 IMAGE = Topic("image", "karel/camera/image", Image, "camera", "camera frames (camera driver)")
 LINES = Topic("lines", "karel/vision/lines", Lines, "karel", "floor lines in Karel's frame (vision)")
@@ -89,7 +105,9 @@ KAREL_POSE_GEOMETRIC = Topic("karel_pose_geometric", "karel/pose/geometric", Pos
                              "Karel's pose, geometric-correction baseline (deterministic: cov all zeros)")
 KAREL_EKF_STATUS = Topic("karel_ekf_status", "karel/ekf/status", Status, "karel",
                          "Karel EKF counters (accepted, gated, stale), 1 Hz", KAREL_EKF_STATUS_SPEC)
-IR_CMD = Topic("ir_cmd", "humanoid/ir/cmd", IrCmd, "humanoid", "IR command for the humanoid (executor/mission -> ir)")
+#: IR commands per source (``humanoid/ir/cmd/<source>``)
+IR_CMDS = _commands("ir_cmd", "humanoid/ir/cmd", IrCmd, "humanoid", "IR command for the humanoid", "ir")
+IR_CMD_TELEOP, IR_CMD_EXECUTOR, IR_CMD_MISSION = (IR_CMDS[s] for s in COMMAND_SOURCES)
 IR_SENT = Topic("ir_sent", "humanoid/ir/sent", IrCmd, "humanoid",
                 "IR code actually emitted, with its time (ir driver)")
 HUMANOID_POSE = Topic("humanoid_pose", "humanoid/pose", Pose2D, "world", "humanoid's pose in the world (humanoid_kf)")
@@ -130,8 +148,8 @@ def status_of(service: str) -> Topic[Status]:
 
 #: every topic and queryable, in docs/bus.md's order
 ALL: tuple[Topic | Query, ...] = (
-    WHEEL_CMD, TICKS, IMAGE, LINES, MARKER, KAREL_POSE, KAREL_POSE_ODOM, KAREL_POSE_GEOMETRIC, KAREL_EKF_STATUS,
-    IR_CMD, IR_SENT, HUMANOID_POSE, HUMANOID_POSE_REL, HUMANOID_POSE_GEOMETRIC, HUMANOID_KF_STATUS, PLAN,
+    *WHEEL_CMDS.values(), TICKS, IMAGE, LINES, MARKER, KAREL_POSE, KAREL_POSE_ODOM, KAREL_POSE_GEOMETRIC, KAREL_EKF_STATUS,
+    *IR_CMDS.values(), IR_SENT, HUMANOID_POSE, HUMANOID_POSE_REL, HUMANOID_POSE_GEOMETRIC, HUMANOID_KF_STATUS, PLAN,
     PLAN_REQUEST, EXECUTOR_STATUS, MISSION_STATUS, TRUTH_KAREL, TRUTH_HUMANOID, SIM_KAREL_DRIVE,
     SIM_HUMANOID_DRIVE, SERVICE_STATUS)
 BY_NAME: dict[str, Topic | Query] = {t.name: t for t in ALL}

@@ -39,8 +39,8 @@ class ExecutorNode(Node):
         self.cfg = cfg
         self.goal = np.array([goal.x_m, goal.y_m, math.radians(goal.theta_deg)])
         self.ex = Executor(cfg.control, models)
-        self.ir = self.publisher(topics.IR_CMD)
-        self.wheels = self.publisher(topics.WHEEL_CMD)
+        self.ir = self.publisher(topics.IR_CMD_EXECUTOR)
+        self.wheels = self.publisher(topics.WHEEL_CMD_EXECUTOR)
         self.status_out = self.publisher(topics.EXECUTOR_STATUS)
         self.planner = self.client(topics.PLAN_REQUEST, self.on_plan, self.on_plan_error)
         self.hum: np.ndarray | None = None

@@ -31,6 +31,13 @@ Rules (docs/protocols.md §1.5):
   the commander remembers that: it does not repeat the stop, and the next
   ``command()`` resumes normal operation. So the caller (the executor) must
   repeat its command faster than ``stale_s`` to keep the humanoid walking.
+- A caller with staleness of its own (the IR driver's command mux, which
+  knows when its sources go quiet) passes ``stale_s=None``, calls
+  :meth:`IrCommander.expire` at the instant to stop, and gives each command
+  the instant that stop is due (``command(name, stop_at=...)``): a code other
+  than ``stop`` is then not sent within ``min_gap_s`` of that instant (a
+  refresh, a repeat or a late new code would otherwise hold the stop back by
+  the gap), so the stop goes out at the instant itself.
 - At start the state of the humanoid is unknown, so the first tick sends
   ``stop`` (unless ``stop_at_start=False``).
 - A failed send (the transmitter already retried) counts in ``errors``; the
@@ -53,6 +60,7 @@ from typing import Protocol
 from shared.ir_codes import CODES, IrCommand, UnknownCommandError, parse_command
 
 log = logging.getLogger(__name__)
+HOLD_S = 1e-3      # the hold before a stop instant is a millisecond longer than the gap (clocks, timers)
 
 
 class Transmitter(Protocol):
@@ -79,7 +87,7 @@ class IrCommander:
         self,
         transmitter: Transmitter,
         min_gap_s: float = 0.2,
-        stale_s: float = 0.5,
+        stale_s: float | None = 0.5,
         clock: Callable[[], float] = time.monotonic,
         *,
         stop_at_start: bool = True,
@@ -88,11 +96,11 @@ class IrCommander:
     ):
         if min_gap_s < 0:
             raise ValueError(f"min_gap_s must be >= 0, got {min_gap_s}")
-        if stale_s <= 0:
-            raise ValueError(f"stale_s must be > 0, got {stale_s}")
+        if stale_s is not None and stale_s <= 0:
+            raise ValueError(f"stale_s must be > 0 or None, got {stale_s}")
         self._tx = transmitter
         self.min_gap_s = float(min_gap_s)
-        self.stale_s = float(stale_s)
+        self.stale_s = None if stale_s is None else float(stale_s)
         if refresh_s < 0:
             raise ValueError(f"refresh_s must be >= 0, got {refresh_s}")
         self.refresh_s = float(refresh_s)
@@ -109,11 +117,13 @@ class IrCommander:
         self._last_attempt: float | None = None
         self._last_command: float | None = None
         self._stale = False
+        self._stop_at: float | None = None      # the caller's stop instant (see expire)
 
     # -- inputs ---------------------------------------------------------------
 
-    def command(self, name: str | IrCommand, now: float | None = None) -> IrCommand:
-        """Record the desired command (``now`` on the same clock as ``tick``)."""
+    def command(self, name: str | IrCommand, now: float | None = None, stop_at: float | None = None) -> IrCommand:
+        """Record the desired command (``now`` on the same clock as ``tick``); ``stop_at``: when the caller
+        will :meth:`expire` it unless another command comes (no code but stop goes out within the gap of it)."""
         try:
             cmd = parse_command(name)
         except UnknownCommandError:
@@ -130,8 +140,16 @@ class IrCommander:
             self._desired = cmd
             self._from_caller = True
             self._last_command = now
+            self._stop_at = stop_at
             self._stale = False
         return cmd
+
+    def expire(self) -> None:
+        """The caller's commands went stale: the desired command becomes ``stop`` now (a stale stop, counted
+        once per episode); the next :meth:`tick` sends it."""
+        with self._lock:
+            if not self._stale:
+                self._go_stale()
 
     def tick(self, now: float | None = None) -> IrCommand | None:
         """Apply the rules once; the command whose code was sent now, or ``None``."""
@@ -146,6 +164,8 @@ class IrCommander:
                 return None
             if self._last_attempt is not None and now - self._last_attempt < self.min_gap_s:
                 return None
+            if cmd != IrCommand.STOP and self._stop_at is not None and now + self.min_gap_s > self._stop_at - HOLD_S:
+                return None                        # it would hold back the stop due at _stop_at
             self._last_attempt = now
             if repeat:
                 self._repeats_left -= 1
@@ -209,18 +229,22 @@ class IrCommander:
     # -- internals ----------------------------------------------------------------
 
     def _check_stale(self, now: float) -> None:
-        if self._stale:
+        if self._stale or self.stale_s is None:
             return
         if self._last_command is not None and now - self._last_command <= self.stale_s:
             return
         if self._last_command is None:
             return  # nothing was ever commanded: the start-up stop (if any) covers it
+        self._go_stale()
+
+    def _go_stale(self) -> None:
         self._stale = True
+        self._stop_at = None
         if self._desired != IrCommand.STOP:
             if self._from_caller and self._desired != self._last_sent:
                 self.stats.dropped += 1
             self.stats.stale_stops += 1
-            log.warning("IR commander: no command for %.2f s, stopping the humanoid", self.stale_s)
+            log.warning("IR commander: commands went stale, stopping the humanoid")
         self._desired = IrCommand.STOP
         self._from_caller = False
 

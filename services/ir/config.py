@@ -8,15 +8,26 @@ naming the file and section. Example::
     backend = "hardware"
     port = "/dev/ttyACM0"
     min_gap_ms = 200
-    stale_ms = 500
+    stale_ms = 450
+    sources = ["teleop", "executor"]
+    source_timeout_ms = {teleop = 300}
+
+The command mux (shared/mux.py): the driver obeys the ``sources`` listed, in
+priority order teleop > executor > mission, each on its own key
+(``humanoid/ir/cmd/<source>``) and fresh for its timeout after its newest
+command (``source_timeout_ms``; a source not named there: ``stale_ms``). When
+no source is fresh the humanoid gets the stop code at that instant: within
+0.5 s.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
 from shared.config import NonNegative, Positive, Range
+from shared.mux import MAX_TIMEOUT_MS, source_timeouts_ms
+from shared.topics import COMMAND_SOURCES
 
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
@@ -26,7 +37,10 @@ class IrConfig:
     backend: Literal["sim", "hardware"] = "sim"     # replay: `tandem replay` takes the driver's place
     # commander (all backends)
     min_gap_ms: NonNegative = 200.0          # least time between two IR codes
-    stale_ms: Positive = 500.0            # no command for this long -> stop
+    sources: tuple[str, ...] = COMMAND_SOURCES    # the command sources obeyed, highest priority first
+    stale_ms: Annotated[float, Range(gt=0, le=MAX_TIMEOUT_MS)] = 450.0   # a source is fresh this long after its
+                                       # newest command; none fresh -> stop at that instant (within 0.5 s)
+    source_timeout_ms: dict[str, float] = field(default_factory=dict)   # per source, e.g. {teleop = 300.0}
     rate_hz: Annotated[float, Range(gt=0, le=1000)] = 50.0              # how often the service ticks the commander
     stop_at_start: bool = True         # send stop on the first tick
     refresh_ms: NonNegative = 1000.0         # re-send the current code this often (IR is unacknowledged); 0: never
@@ -39,9 +53,10 @@ class IrConfig:
     handshake_timeout_ms: Positive = 2500.0  # PING/PONG at open (board reset on open ~2 s)
 
     def validate(self) -> None:
-        if self.min_gap_ms >= self.stale_ms:
-            raise ValueError(f"min_gap_ms ({self.min_gap_ms}) must be below stale_ms ({self.stale_ms}), "
-                             "or a stale stop could wait longer than the staleness itself")
+        shortest = min(self.timeouts_ms().values())
+        if self.min_gap_ms >= shortest:
+            raise ValueError(f"min_gap_ms ({self.min_gap_ms:g}) must be below every source's timeout "
+                             f"({shortest:g} ms), or a stale stop could wait longer than the staleness itself")
         if 0 < self.refresh_ms < self.min_gap_ms:
             raise ValueError(f"refresh_ms must be 0 (never) or at least min_gap_ms, got {self.refresh_ms}")
         if 1000.0 / self.rate_hz > self.stale_ms / 2:
@@ -51,6 +66,10 @@ class IrConfig:
             raise ValueError("port must name the IR transmitter's serial device for the hardware backend")
         if self.baud not in STANDARD_BAUDS:
             raise ValueError(f"baud must be one of {list(STANDARD_BAUDS)}, got {self.baud}")
+
+    def timeouts_ms(self) -> dict[str, float]:
+        """Each configured source's timeout (ValueError for a bad ``sources`` or ``source_timeout_ms``)."""
+        return source_timeouts_ms(self.sources, self.source_timeout_ms, self.stale_ms)
 
     @property
     def min_gap_s(self) -> float:

@@ -1,11 +1,17 @@
 """The IR commander node.
 
-In:   ``ir_cmd`` (a command name from the executor or mission) → the commander's
-      desired command; an unknown name is counted (``unknown_commands``) and dropped.
+In:   ``ir_cmd_<source>`` for each source of :data:`shared.topics.COMMAND_SOURCES`
+      (a command name) → the command mux (shared/mux.py): every command of the
+      highest-priority fresh configured source → the commander's desired
+      command; an unknown name is counted (``unknown_commands``) and dropped.
+      No source fresh: the commander's stop, sent at that instant (a one-shot
+      timer on the node's clock, not the next tick), within 0.5 s of the last
+      command; no code but stop goes out within ``min_gap_ms`` before it, so
+      the gap never holds the stop back.
 Out:  ``ir_sent``: every code actually emitted, stamped when it went out (the
-      humanoid filter predicts from these). The commander sends on change, as a
-      refresh, and stops the humanoid when commands go stale (``stale_ms``);
-      it runs every ``1/rate_hz`` s on the node's clock.
+      humanoid filter predicts from these). The commander sends on change (at
+      once, the gap allowing) and as a refresh; it runs every ``1/rate_hz`` s on
+      the node's clock.
 """
 
 from __future__ import annotations
@@ -15,8 +21,9 @@ import logging
 from services.ir.commander import IrCommander
 from services.ir.config import IrConfig
 from shared import topics
-from shared.ir_codes import UnknownCommandError
+from shared.ir_codes import UnknownCommandError, parse_command
 from shared.messages import IrCmd
+from shared.mux import CommandMux
 from shared.node import Node
 
 log = logging.getLogger("ir")
@@ -28,16 +35,29 @@ class IrNode(Node):
         super().__init__("ir")
         self.sent = self.publisher(topics.IR_SENT)
         self.tx = open_transmitter(self)
-        self.commander = IrCommander(self.tx, clock=lambda: self.now_ns() * 1e-9, **cfg.commander_kwargs())
-        self.subscribe(topics.IR_CMD, self.on_cmd)
+        # the mux decides when commands are stale: the commander has no staleness of its own
+        self.commander = IrCommander(self.tx, clock=lambda: self.now_ns() * 1e-9,
+                                     **{**cfg.commander_kwargs(), "stale_s": None})
+        self.mux = CommandMux(self, topics.IR_CMDS, cfg.timeouts_ms(), self._apply, self._valid)
         self.every(1.0 / cfg.rate_hz, self.tick)
 
-    def on_cmd(self, msg: IrCmd) -> None:
+    def _valid(self, msg: IrCmd) -> bool:
         try:
-            self.commander.command(msg.command)
+            parse_command(msg.command)
+            return True
         except UnknownCommandError as exc:
             self.count("unknown_commands")
             log.warning("%s", exc)
+            return False
+
+    def _apply(self, source: str | None, msg: IrCmd | None) -> None:
+        """The mux's choice: a command (until the instant no source is fresh), or (None) stop now."""
+        if msg is None:
+            self.commander.expire()
+        else:
+            stop_at = self.mux.stop_at_ns()
+            self.commander.command(msg.command, stop_at=None if stop_at is None else stop_at * 1e-9)
+        self.tick(self.now_ns())
 
     def tick(self, _now_ns: int) -> None:
         went_out = self.commander.tick()
@@ -45,7 +65,7 @@ class IrNode(Node):
             self.sent.put(IrCmd(stamp_ns=self.now_ns(), command=went_out.value))
 
     def health(self) -> dict:
-        return self.commander.status()
+        return {**self.commander.status(), **self.mux.health()}
 
     def stop(self) -> None:
         if self.commander.shutdown():

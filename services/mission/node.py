@@ -18,7 +18,7 @@ class MissionNode(Node):
     def __init__(self, cfg: LoopConfig, karel: KarelModel):
         super().__init__("mission")
         self.route, self.karel = SquareLoop(cfg), karel
-        self.cmd = self.publisher(topics.WHEEL_CMD)
+        self.cmd = self.publisher(topics.WHEEL_CMD_MISSION)
         self.leg, self.lap = -1, 0
         self._t0_ns = 0
         self.every(1.0 / cfg.rate_hz, self.drive)

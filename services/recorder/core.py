@@ -4,7 +4,7 @@ Everything is drawn at its full rate unless a decimation is asked for
 (``pose_hz``, ``image_hz``; 0 = every message): every pose and estimate with
 its covariance and its error against the truth, every camera frame (JPEG bytes
 as they came; raw frames are encoded) with the lines and marker found in it,
-the marker's features, the wheel ticks, every wheel and IR command (sent and
+the marker's features, the wheel ticks, every wheel and IR command (per source, and the IR codes
 emitted), the relative humanoid pose, the plan, the executor's state and
 every service's health. Poses, numbers and commands are gathered per entity
 and sent as columns on :meth:`RerunLogger.flush` (``columns.py``); frames,
@@ -29,6 +29,7 @@ from shared.arena import Arena
 from shared.codec import Message
 from shared.keys import Keys
 from shared.models import Models
+from shared.topics import IR_CMDS, WHEEL_CMDS
 from shared.tracks import PoseTrack
 
 GREEN, BLUE, RED, ORANGE, GREY, PURPLE = (40, 180, 60), (50, 110, 230), (220, 50, 50), (240, 150, 20), (120, 120, 120), (150, 60, 200)
@@ -46,12 +47,13 @@ ESTIMATES = {
 # key name -> (series entity, the body's numeric fields drawn as its series)
 NUMBERS = {
     "ticks": ("sensors/ticks", ("right", "left")),
-    "wheel_cmd": ("commands/karel/wheels", ("right_radps", "left_radps")),
+    **{t.name: (f"commands/karel/wheels/{source}", ("right_radps", "left_radps"))    # one per command source
+       for source, t in WHEEL_CMDS.items()},
     "sim_karel_drive": ("sim/actuator/karel", ("right_radps", "left_radps")),
 }
 # key name -> text log entity of the IR commands
-COMMANDS = {"ir_cmd": "commands/humanoid/ir", "ir_sent": "commands/humanoid/ir_sent",
-            "sim_humanoid_drive": "sim/actuator/humanoid"}
+COMMANDS = {**{t.name: f"commands/humanoid/ir/{source}" for source, t in IR_CMDS.items()},
+            "ir_sent": "commands/humanoid/ir_sent", "sim_humanoid_drive": "sim/actuator/humanoid"}
 ARROW_M = 0.15
 
 

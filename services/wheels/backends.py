@@ -24,7 +24,9 @@ class SimWheels:
     its ``ticks_per_rev`` (not the model's) quantizes the counts and is reported.
     A truth message is read as it arrives (a real encoder is read when it is
     sampled, not up to a poll period later): ``on_reading``, set by the node,
-    is called then, at most ``rate_hz`` times a second of truth stamps.
+    is called then, at most ``rate_hz`` times a second of truth stamps. A new
+    set point goes to the world at once (a motor board applies it when it
+    comes, not at the driver's next poll); ``poll`` only refreshes it.
     """
 
     DRIVE_REFRESH_S = 0.2
@@ -32,6 +34,7 @@ class SimWheels:
     def __init__(self, node: Node, truth, rate_hz: float):
         self.ticks_per_rev = int(truth.ticks_per_rev)
         self.on_reading: Callable[[], None] | None = None
+        self._node = node
         self._min_gap_ns = int(0.9e9 / rate_hz)
         self._truth: Truth | None = None
         node.subscribe(topics.TRUTH_KAREL, self._on_truth, latest=True)
@@ -48,17 +51,22 @@ class SimWheels:
 
     def set_speeds(self, right_radps: float, left_radps: float) -> None:
         self._speeds = (right_radps, left_radps)
+        if self._speeds != self._sent:
+            self._send(self._node.now_ns())
+
+    def _send(self, now_ns: int) -> None:
+        self._drive.put(WheelCmd(stamp_ns=now_ns, right_radps=self._speeds[0], left_radps=self._speeds[1]))
+        self._sent, self._sent_ns = self._speeds, now_ns
 
     def poll(self, now_ns: int) -> list[tuple[int, int, int]]:
-        """Apply the set points (to the world); without ``on_reading``, the reading not yet taken, if any.
+        """Refresh the set points (to the world); without ``on_reading``, the reading not yet taken, if any.
 
-        The world holds the last set points, so they are sent when they change
-        and otherwise every ``DRIVE_REFRESH_S`` (the world's actuator watchdog
+        The world holds the last set points, sent when they change; they are
+        sent again every ``DRIVE_REFRESH_S`` (the world's actuator watchdog
         stops a Karel that hears nothing for longer).
         """
         if self._speeds != self._sent or now_ns - self._sent_ns >= self.DRIVE_REFRESH_S * 1e9:
-            self._drive.put(WheelCmd(stamp_ns=now_ns, right_radps=self._speeds[0], left_radps=self._speeds[1]))
-            self._sent, self._sent_ns = self._speeds, now_ns
+            self._send(now_ns)
         return self.readings() if self.on_reading is None else []
 
     def readings(self) -> list[tuple[int, int, int]]:
@@ -71,7 +79,7 @@ class SimWheels:
         return [(msg.stamp_ns, right, left)]
 
     def close(self) -> None:
-        self._speeds = (0.0, 0.0)
+        self.set_speeds(0.0, 0.0)
 
 
 def open_backend(backend: str, node: Node, model: KarelModel, cfg, truth=None) -> object:

@@ -98,7 +98,7 @@ class SerialWheels:
         self,
         port: str | serial.SerialBase,
         model: KarelModel,
-        cmd_timeout_s: float = 0.5,
+        cmd_timeout_s: float = 0.45,
         *,
         baud: int = DEFAULT_BAUD,
         keepalive_s: float = 0.2,

@@ -5,7 +5,7 @@ Meant to sit in the wheels service config as a sub-table, e.g.
 
     [services.wheels.hardware]
     port = "/dev/ttyACM1"
-    cmd_timeout_ms = 500
+    cmd_timeout_ms = 450
 
 The physical numbers (ticks per revolution, speed limit) come from
 ``[model.karel]`` (:class:`shared.models.KarelModel`), not from here.
@@ -27,7 +27,10 @@ STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 class WheelsHardwareConfig:
     port: str = "/dev/ttyACM0"       # device path or pyserial URL (socket://, rfc2217://)
     baud: int = 115200
-    cmd_timeout_ms: Annotated[float, Range(gt=0, le=10_000)] = 500.0    # no set_speeds for this long -> zeros
+    # no set_speeds for this long -> zeros: the backstop behind the driver's command mux, which stops the wheels
+    # 450 ms after the last fresh command (so not below a source's timeout: checked by the wheels config), and
+    # before the MCU's own 500 ms watchdog (docs/protocols.md §2.3)
+    cmd_timeout_ms: Annotated[float, Range(gt=0, le=10_000)] = 450.0
     keepalive_ms: Positive = 200.0      # zeros repeated this often while stale
     ready_timeout_ms: NonNegative = 3000.0  # first encoder report expected within this at open; 0 = don't wait
     clock_drift_ppm: Annotated[float, Range(ge=0, le=100_000)] = 1000.0  # bound on MCU vs host clock drift, for host stamps

@@ -1,8 +1,10 @@
 """The wheel driver node; see the package docstring for the contract.
 
-In:   ``wheel_cmd`` → the backend's set points, each clamped to
-      ±``max_wheel_radps`` (counted, ``clamped``). No command for
-      ``cmd_timeout_ms`` stops the wheels (counted, ``watchdog_stops``).
+In:   ``wheel_cmd_<source>`` for each source of :data:`shared.topics.COMMAND_SOURCES`
+      → the command mux (shared/mux.py): the newest command of the
+      highest-priority fresh configured source → the backend's set points, each
+      clamped to ±``max_wheel_radps`` (counted, ``clamped``). No source fresh
+      stops the wheels at that instant (counted, ``watchdog_stops``).
 Out:  ``ticks`` (cumulative encoder counts and the encoders' resolution), every
       reading the backend has, polled every ``1/rate_hz`` s; a backend that
       says when it has a reading (``on_reading``, the sim) is read at once.
@@ -10,9 +12,12 @@ Out:  ``ticks`` (cumulative encoder counts and the encoders' resolution), every
 
 from __future__ import annotations
 
+import math
+
 from services.wheels.config import WheelsConfig
 from shared import topics
 from shared.messages import Ticks, WheelCmd
+from shared.mux import CommandMux
 from shared.node import Node
 
 
@@ -20,37 +25,29 @@ class WheelsNode(Node):
     def __init__(self, cfg: WheelsConfig, ticks_per_rev: int, open_backend):
         """``open_backend(node)`` opens the driver; the sim one declares its topics on the node."""
         super().__init__("wheels")
-        self.timeout_ns, self.max_radps = int(cfg.cmd_timeout_ms * 1e6), cfg.max_wheel_radps
+        self.max_radps = cfg.max_wheel_radps
         self.ticks = self.publisher(topics.TICKS)
         self.backend = open_backend(self)
         self.ticks_per_rev = getattr(self.backend, "ticks_per_rev", ticks_per_rev)
         if hasattr(self.backend, "on_reading"):
             self.backend.on_reading = lambda: self._publish(self.backend.readings())
-        self._last_cmd_ns, self._stopped, self._watching = 0, True, False
-        self.subscribe(topics.WHEEL_CMD, self.on_cmd)
+        self.mux = CommandMux(self, topics.WHEEL_CMDS, cfg.timeouts_ms(), self._apply, self._valid)
         self.every(1.0 / cfg.rate_hz, self.poll)
 
-    def on_cmd(self, msg: WheelCmd) -> None:
+    @staticmethod
+    def _valid(msg: WheelCmd) -> bool:
+        return math.isfinite(msg.right_radps) and math.isfinite(msg.left_radps)
+
+    def _apply(self, source: str | None, msg: WheelCmd | None) -> None:
+        """The mux's choice: a command to set, or (None) no fresh source: stop now."""
+        if msg is None:
+            self.backend.set_speeds(0.0, 0.0)
+            self.count("watchdog_stops")
+            return
         right, left = (max(-self.max_radps, min(self.max_radps, v)) for v in (msg.right_radps, msg.left_radps))
         if (right, left) != (msg.right_radps, msg.left_radps):
             self.count("clamped")
         self.backend.set_speeds(right, left)
-        self._last_cmd_ns, self._stopped = self.now_ns(), False
-        if not self._watching:
-            self._watching = True
-            self.after(self.timeout_ns * 1e-9, self._watchdog)
-
-    def _watchdog(self) -> None:
-        """At the timeout after the last command exactly (not at the next poll): stop."""
-        left_ns = self._last_cmd_ns + self.timeout_ns - self.now_ns()
-        if left_ns > 0:                           # a command came meanwhile: wait for its own timeout
-            self.after(left_ns * 1e-9, self._watchdog)
-            return
-        self._watching = False
-        if not self._stopped:
-            self.backend.set_speeds(0.0, 0.0)
-            self._stopped = True
-            self.count("watchdog_stops")
 
     def poll(self, now_ns: int) -> None:
         self._publish(self.backend.poll(now_ns))
@@ -61,7 +58,7 @@ class WheelsNode(Node):
 
     def health(self) -> dict:
         status = getattr(self.backend, "status", None)
-        return status() if callable(status) else {}
+        return {**(status() if callable(status) else {}), **self.mux.health()}
 
     def stop(self) -> None:
         self.backend.close()

@@ -58,7 +58,7 @@ def run(answers: int, seconds: float):
     ex = bus.add(ExecutorNode(cfg, Models(), Pose(2.1, 1.5, 0.0)))
     planner, est = bus.add(FakePlanner(answers)), bus.add(Estimates())
     ir, states = [], []
-    bus.tap(topics.IR_CMD, lambda m: ir.append(m.command))
+    bus.tap(topics.IR_CMD_EXECUTOR, lambda m: ir.append(m.command))
     bus.tap(topics.EXECUTOR_STATUS, lambda m: states.append((m.state, m.fields.get("reason"))))
     bus.run_for(1.0)
     est.h = np.array([H0[0], H0[1] + 0.2, math.radians(40)])       # the toy is pushed off the plan

@@ -21,7 +21,7 @@ class Walker(Node):
 
     def __init__(self):
         super().__init__("walker")
-        self.ir = self.publisher(topics.IR_CMD)
+        self.ir = self.publisher(topics.IR_CMD_EXECUTOR)
         self.t0 = None
         self.every(0.1, self.tick)
 

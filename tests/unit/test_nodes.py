@@ -22,8 +22,8 @@ class Source(Node):
 
     def __init__(self):
         super().__init__("source")
-        self.out = self.publisher(topics.WHEEL_CMD)
-        self.ir = self.publisher(topics.IR_CMD)
+        self.out = self.publisher(topics.WHEEL_CMD_EXECUTOR)
+        self.ir = self.publisher(topics.IR_CMD_EXECUTOR)
         self.n = 0
         self.every(0.1, self.tick)
 
@@ -39,8 +39,8 @@ class Sink(Node):
     def __init__(self):
         super().__init__("sink")
         self.got: list = []
-        self.subscribe(topics.WHEEL_CMD, self.on_cmd)
-        self.subscribe(topics.IR_CMD, self.on_ir)
+        self.subscribe(topics.WHEEL_CMD_EXECUTOR, self.on_cmd)
+        self.subscribe(topics.IR_CMD_EXECUTOR, self.on_ir)
 
     def on_cmd(self, msg: WheelCmd):
         if msg.right_radps == 3.0:
@@ -77,7 +77,7 @@ def _run_local(wire):
     bus = LocalBus(wire=wire, raise_errors=False)
     src, sink = bus.add(Source()), bus.add(Sink())
     seen = []
-    bus.tap(topics.WHEEL_CMD, lambda m: seen.append(m.right_radps))
+    bus.tap(topics.WHEEL_CMD_EXECUTOR, lambda m: seen.append(m.right_radps))
     bus.run_for(0.55)
     return bus, src, sink, seen
 
@@ -155,14 +155,14 @@ def test_nodes_on_zenoh_deliver_typed_messages_count_bad_payloads_and_answer_que
         assert _wait(lambda: any(g[0] == "ir" for g in sink.got))
         assert _wait(lambda: sink.counters.get("handler_errors", 0) >= 1)    # the 3rd command raised
         # a payload that does not decode as the topic's type is counted, and the node goes on
-        pub = hub.session.declare_publisher(hub.keys.of(topics.WHEEL_CMD))
+        pub = hub.session.declare_publisher(hub.keys.of(topics.WHEEL_CMD_EXECUTOR))
         pub.put(b"\x93garbage")
         pub.put(codec.encode_msg(Pose2D(stamp_ns=1, pose=np.zeros(3), cov=np.eye(3))))
         year_ahead = time.time_ns() + 365 * 86400 * 10**9                 # a valid message from the future
         pub.put(codec.encode_msg(WheelCmd(stamp_ns=year_ahead, right_radps=9.0, left_radps=9.0)))
         runner = running[0].runner
-        assert _wait(lambda: runner.inputs["wheel_cmd"].dropped_bad == 2)
-        assert _wait(lambda: runner.inputs["wheel_cmd"].dropped_future == 1)
+        assert _wait(lambda: runner.inputs["wheel_cmd_executor"].dropped_bad == 2)
+        assert _wait(lambda: runner.inputs["wheel_cmd_executor"].dropped_future == 1)
         assert not any(g[1] == year_ahead for g in sink.got)
         n = len(sink.got)
         assert _wait(lambda: len(sink.got) > n)
@@ -178,7 +178,7 @@ def test_nodes_on_zenoh_deliver_typed_messages_count_bad_payloads_and_answer_que
                                              lambda s: status.append(codec.decode(s.payload.to_bytes())))
         assert _wait(lambda: status, 5.0)
         fields = status[-1]["fields"]
-        assert fields["handler_errors"] >= 1 and fields["inboxes"]["wheel_cmd"]["dropped_bad"] == 2
+        assert fields["handler_errors"] >= 1 and fields["inboxes"]["wheel_cmd_executor"]["dropped_bad"] == 2
         sub.undeclare()
     finally:
         for r in running:

@@ -60,14 +60,14 @@ def test_by_default_every_message_is_drawn_at_its_full_rate(tmp_path):
         feed(lg, KEYS.karel_pose, Pose2D(stamp_ns=t, pose=np.array([1.02 + 0.01 * i, 2.0, 0.1]), cov=np.eye(3) * 1e-4))
         feed(lg, KEYS.karel_pose_odom, Pose2D(stamp_ns=t, pose=np.array([1.0, 2.0, 0.0]), cov=np.zeros((3, 3))))
         feed(lg, KEYS.ticks, Ticks(stamp_ns=t, right=i, left=2 * i, ticks_per_rev=1000))
-        feed(lg, KEYS.wheel_cmd, WheelCmd(stamp_ns=t, right_radps=1.0, left_radps=-1.0))
+        feed(lg, KEYS.wheel_cmd_executor, WheelCmd(stamp_ns=t, right_radps=1.0, left_radps=-1.0))
         if i % 3 == 0:                                    # ~15 Hz: frames, their marker, the relative pose
             feed(lg, KEYS.image, Image(stamp_ns=t, encoding="jpeg", width=64, height=48, data=jpeg))
             feed(lg, KEYS.marker, Marker(stamp_ns=t, found=True, points=np.ones((5, 2)),
                                          features=np.array([1.0, 2.0, 3.0, 4.0])))
             feed(lg, KEYS.humanoid_pose_rel, Pose2D(stamp_ns=t, pose=np.array([0.5, 0.01, 0.1]), cov=np.eye(3)))
     for i, c in enumerate(commands):
-        feed(lg, KEYS.ir_cmd, IrCmd(stamp_ns=10 * S + i * S // 3, command=c))
+        feed(lg, KEYS.ir_cmd_executor, IrCmd(stamp_ns=10 * S + i * S // 3, command=c))
         feed(lg, "tandem/service/camera/status", Status(stamp_ns=10 * S + i * S // 3, state="running",
                                                          fields={"frames": 15 * i, "drops": 0}))
     assert lg.flush() > 0 and lg.flush() == 0            # the gathered rows go once
@@ -75,12 +75,12 @@ def test_by_default_every_message_is_drawn_at_its_full_rate(tmp_path):
     rec.disconnect()
     got = rows(tmp_path / "r.rrd")
     for entity in ("/map/karel/truth", "/map/karel/ekf", "/map/karel/odometry", "/errors/karel/ekf",
-                   "/map/karel/ekf/cov", "/map/karel/camera_cone", "/sensors/ticks", "/commands/karel/wheels"):
+                   "/map/karel/ekf/cov", "/map/karel/camera_cone", "/sensors/ticks", "/commands/karel/wheels/executor"):
         assert got[entity] == 50, entity
     assert "/map/karel/odometry/cov" not in got            # an all-zero covariance is no covariance
     assert got["/camera/image"] == got["/camera/marker"] == got["/vision/marker_px"] == got["/relative/humanoid"] == 17
     assert column(tmp_path / "r.rrd", "/camera/image", "EncodedImage:blob")[0] == [list(jpeg)]   # the bytes as sent
-    assert column(tmp_path / "r.rrd", "/commands/humanoid/ir", "TextLog:text") == [[c] for c in commands]
+    assert column(tmp_path / "r.rrd", "/commands/humanoid/ir/executor", "TextLog:text") == [[c] for c in commands]
     assert got["/status/services/camera"] == 3
     assert np.allclose(column(tmp_path / "r.rrd", "/sensors/ticks", "Scalars:scalars")[7], [7.0, 14.0])
     errors = np.array(column(tmp_path / "r.rrd", "/errors/karel/ekf", "Scalars:scalars"))

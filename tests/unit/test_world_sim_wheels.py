@@ -31,18 +31,21 @@ def test_sim_wheels_quantize_with_the_true_ticks_per_rev_not_the_model():
     per = 2 * math.pi / 360
     bus.publish(topics.TRUTH_KAREL, Truth(stamp_ns=10, pose=np.zeros(3), wheel_angles=np.array([10.5 * per, -3.2 * per])))
     bus.run_for(0.0)
-    wheels.set_speeds(1.5, -0.5)
-    assert wheels.poll(10) == [(10, 10, -4)]
-    assert wheels.poll(11) == []                       # same truth stamp: no new reading
+    t = bus.now_ns
+    wheels.set_speeds(1.5, -0.5)                       # a new set point goes to the world at once
+    assert wheels.poll(t) == [(10, 10, -4)]
+    assert wheels.poll(t + 1) == []                    # same truth stamp: no new reading
     bus.run_for(0.0)
-    assert [(d.right_radps, d.left_radps) for d in drives] == [(1.5, -0.5)]   # the world's actuator: once
+    assert [(d.stamp_ns, d.right_radps, d.left_radps) for d in drives] == [(t, 1.5, -0.5)]   # once
     refresh = int(SimWheels.DRIVE_REFRESH_S * 1e9)
-    wheels.poll(10 + refresh - 1)                      # unchanged: the world keeps it
-    wheels.set_speeds(0.0, 0.0)
-    wheels.poll(10 + refresh)                          # changed: sent at once
-    wheels.poll(10 + 2 * refresh)                      # unchanged for the refresh period: sent again
+    wheels.poll(t + refresh - 1)                       # unchanged: the world keeps it
+    bus.run_until(t + refresh // 2)
+    wheels.set_speeds(0.0, 0.0)                        # changed: sent at once, not at the next poll
+    wheels.poll(t + refresh)                           # sent less than the refresh period ago: not again
+    wheels.poll(t + refresh // 2 + refresh)            # unchanged for the refresh period: sent again
     bus.run_for(0.0)
-    assert [(d.stamp_ns, d.right_radps) for d in drives] == [(10, 1.5), (10 + refresh, 0.0), (10 + 2 * refresh, 0.0)]
+    assert [(d.stamp_ns, d.right_radps) for d in drives] == [(t, 1.5), (t + refresh // 2, 0.0),
+                                                             (t + refresh // 2 + refresh, 0.0)]
     assert SimWheels.DRIVE_REFRESH_S * 1e3 < WorldConfig().actuator_timeout_ms / 2   # never stopped by the world
 
 
@@ -90,7 +93,7 @@ def test_the_wheel_driver_clamps_set_points_to_its_limit_and_counts_them():
     backend = _Backend(bus)
     node = bus.add(WheelsNode(WheelsConfig(max_wheel_radps=12.0), 4096, lambda n: backend))
     for right, left in ((1000.0, -3.0), (5.0, -1e6), (12.0, -12.0)):
-        bus.publish(topics.WHEEL_CMD, WheelCmd(stamp_ns=1, right_radps=right, left_radps=left))
+        bus.publish(topics.WHEEL_CMD_EXECUTOR, WheelCmd(stamp_ns=1, right_radps=right, left_radps=left))
     bus.run_for(0.0)
     assert [(r, l) for _, r, l in backend.sent] == [(12.0, -3.0), (5.0, -12.0), (12.0, -12.0)]
     assert node.counters["clamped"] == 2
@@ -104,7 +107,7 @@ def test_stale_commands_stop_the_wheels_at_the_timeout_exactly_not_at_the_next_p
     t0 = bus.now_ns + 3_000_000                        # off the 20 ms poll grid
     last = t0 + 2 * 137_000_000
     for k in range(3):                                 # three commands, then silence
-        bus.at(t0 + k * 137_000_000, bus.publish, topics.WHEEL_CMD, WheelCmd(stamp_ns=1, right_radps=2.0, left_radps=2.0))
+        bus.at(t0 + k * 137_000_000, bus.publish, topics.WHEEL_CMD_EXECUTOR, WheelCmd(stamp_ns=1, right_radps=2.0, left_radps=2.0))
     bus.run_for(1.5)
     stops = [t for t, r, l in backend.sent if (r, l) == (0.0, 0.0)]
     assert stops == [last + 450_000_000] and node.counters["watchdog_stops"] == 1
