@@ -310,7 +310,7 @@ def test_ir_config_validates():
     cfg = from_dict(IrConfig, {"backend": "hardware", "port": "socket://127.0.0.1:9", "min_gap_ms": 150},
                     "deploy/x.toml: services.ir")
     assert cfg.min_gap_s == 0.15 and cfg.transmitter_kwargs()["min_gap_s"] == 0.15
-    assert cfg.commander_kwargs() == {"min_gap_s": 0.15, "stale_s": 0.5, "stop_at_start": True, "refresh_s": 1.0,
+    assert cfg.commander_kwargs() == {"min_gap_s": 0.15, "stale_s": 0.45, "stop_at_start": True, "refresh_s": 1.0,
                                        "repeats": 0}
     for bad in ({"min_gap_ms": -1}, {"stale_ms": 0}, {"min_gap_ms": 600}, {"baud": 1234},
                 {"backend": "hardware", "port": " "}, {"rate_hz": 2}, {"backend": "usb"},
