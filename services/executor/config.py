@@ -27,7 +27,7 @@ class ExecutorConfig:
     rate_hz: Positive = 20.0                 # update() rate the caller keeps (used for checks and leads)
     # humanoid (IR) timing
     min_gap_s: NonNegative = 0.25               # least time between two different IR codes (transmitter)
-    ir_stale_s: Positive = 0.5               # the IR driver stops the toy when commands are older than this
+    ir_stale_s: Positive = 0.45              # the IR driver stops the toy when commands are older than this (its stale_ms)
     humanoid_settle_s: Positive = 0.3        # after stop: wait before the next code / the end-of-segment check
     humanoid_stop_lead_s: NonNegative = 0.025   # stop this early (remaining <= speed * (lead + the estimate's age)):
                                           # the IR latency and the toy's stop delay
