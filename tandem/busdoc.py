@@ -14,7 +14,7 @@ import json
 from shared import codec
 from shared.json_schema import UNDECODABLE
 from shared.messages import HEADER, MESSAGES, SCHEMAS, VERSION, Spec
-from shared.topics import ALL, FRAMES, Query, Topic
+from shared.topics import ALL, COMMAND_SOURCES, FRAMES, IR_CMDS, WHEEL_CMDS, Query, Topic
 
 UNITS = """\
 Lengths are in metres (m) and angles in radians (rad), counter-clockwise positive, headings wrapped to
@@ -67,6 +67,17 @@ A queryable is asked with a Zenoh query (`get`) on its key, whose payload is the
 No reply within the asker's timeout means the service is not running or is busy (its queue of waiting
 queries full; it counts `queries_dropped`). `shared.bus.Bus.request` returns the decoded reply, and raises
 `RequestError` on an error reply (with its text), on a reply that does not decode, and on no reply."""
+
+COMMANDS = """\
+The robots' commands have one key per command source: {wheels} for Karel's wheel speeds, {ir} for the
+humanoid's IR commands. The key names the source, so an access-control list can say who may publish as
+which; the message carries no source of its own. Each actuator driver (`wheels`, `ir`) obeys the sources of
+its `sources` setting through a command mux (`shared/mux.py`, [drivers.md](drivers.md)): it applies every
+command of the highest-priority source still fresh ({order}), a source being fresh for its timeout
+(`source_timeout_ms`; 450 ms by default) after its newest command; a quiet source hands over to the next
+fresh one at that instant, and when none is fresh the driver stops the robot at once (zero speeds, the IR
+`stop`), within 0.5 s of the last command. A command on the key of a source the driver does not obey is
+counted and ignored. The driver's service status reports `active_source` and per-source counts."""
 
 GENERAL_SPECIAL = """\
 - NaN and ±infinity never appear in a float field or an array (a payload with one is invalid); only the
@@ -149,6 +160,10 @@ def keys_markdown(namespace: str = "tandem") -> str:
     lines += ["", f"Liveliness tokens: `{namespace}/alive/<service>`. A query on `{namespace}/service/<name>/status`",
               "gets that service's latest status at once; the launcher answers on",
               f"`{namespace}/service/launcher/status` with each service's process id, state and restarts.", "",
+              "## Command sources", "",
+              COMMANDS.format(wheels=", ".join(f"`{namespace}/{t.path}`" for t in WHEEL_CMDS.values()),
+                              ir=", ".join(f"`{namespace}/{t.path}`" for t in IR_CMDS.values()),
+                              order=" > ".join(COMMAND_SOURCES)), "",
               "## Units and frames", "", UNITS, "",
               "The header's `frame` names what a message's geometry is relative to:", "",
               "| frame | meaning |", "|---|---|"]

@@ -1,4 +1,4 @@
-"""The executor process: the estimates and the plans → :class:`~services.executor.node.ExecutorNode` → ``ir_cmd``, ``wheel_cmd``."""
+"""The executor process: the estimates and the plans → :class:`~services.executor.node.ExecutorNode` → ``ir_cmd_executor``, ``wheel_cmd_executor``."""
 
 from __future__ import annotations
 

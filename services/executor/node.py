@@ -4,7 +4,7 @@ In:   ``humanoid_pose``, ``karel_pose`` (the newest estimates), ``humanoid_kf_st
       (marker lost or not). The humanoid's estimate is as old as its frame (now
       minus its stamp): that age goes to the controller, which stops a move
       that much earlier.
-Out:  ``ir_cmd`` and ``wheel_cmd`` every ``1/control.rate_hz`` s; ``executor_status``
+Out:  ``ir_cmd_executor`` and ``wheel_cmd_executor`` (the executor's own command keys) every ``1/control.rate_hz`` s; ``executor_status``
       (state, segment, progress, re-plans, reason) at ``status_hz`` and on every
       change of state.
 Asks: ``plan_request`` (the planner): first from the current estimates, then

@@ -4,11 +4,14 @@ Contract (the bus shell in ``__main__.py`` wires it):
 
 - In: humanoid commands by name (``forward``, ``backward``, ``turn_right``,
   ``turn_left``, ``stop``; see :mod:`shared.ir_codes`), e.g. on
-  ``tandem/humanoid/ir/cmd``. The sender repeats its command faster than
-  ``stale_ms`` (default 500 ms) to keep the humanoid moving.
+  ``tandem/humanoid/ir/cmd/<source>``, one key per command source
+  (teleop > executor > mission; the command mux, docs/drivers.md). The
+  sender repeats its command faster than its timeout (``stale_ms``, default
+  450 ms) to keep the humanoid moving; none fresh stops it at that instant.
 - Out: the IR codes, sent on change only and never closer than
-  ``min_gap_ms`` (default 200 ms); a stop of its own when commands go stale;
-  counters (sent, errors, stale_stops, dropped, rejected).
+  ``min_gap_ms`` (default 200 ms); a stop of its own when no source is
+  fresh, never held back by the gap; counters (sent, errors, stale_stops,
+  dropped, rejected) and the mux's (active_source, per-source counts).
 - Backends: ``hardware`` drives a serial IR transmitter
   (:mod:`services.ir.protocol`, docs/protocols.md §1); ``sim`` and ``replay``
   are wired by the service.

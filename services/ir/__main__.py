@@ -1,4 +1,4 @@
-"""The IR commander process: ``ir_cmd`` → :class:`~services.ir.node.IrNode` → ``ir_sent`` (and the IR codes).
+"""The IR commander process: ``ir_cmd_<source>`` → :class:`~services.ir.node.IrNode` → ``ir_sent`` (and the IR codes).
 
 Backends: ``sim`` (drives the world's humanoid), ``hardware`` (serial IR
 transmitter, docs/protocols.md). A missing transmitter at start is a clear

@@ -1,4 +1,4 @@
-"""The loop mission process: :class:`~services.mission.node.MissionNode` → ``wheel_cmd``."""
+"""The loop mission process: :class:`~services.mission.node.MissionNode` → ``wheel_cmd_mission``."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The loop mission node: Karel drives the configured square, open loop.
 
-Out:  ``wheel_cmd`` every ``1/rate_hz`` s; zero speeds at the end. The leg and
+Out:  ``wheel_cmd_mission`` every ``1/rate_hz`` s; zero speeds at the end. The leg and
       the lap go into the service's health status.
 """
 

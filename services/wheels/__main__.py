@@ -1,4 +1,4 @@
-"""The wheel driver process: ``wheel_cmd`` → :class:`~services.wheels.node.WheelsNode` → ``ticks``.
+"""The wheel driver process: ``wheel_cmd_<source>`` → :class:`~services.wheels.node.WheelsNode` → ``ticks``.
 
 Backends: ``sim`` (the world's true wheels, quantized with the true encoder
 resolution), ``hardware`` (the motor MCU on a serial line, docs/protocols.md). A

@@ -138,7 +138,7 @@ def test_one_robot_moves_at_a_time_and_commands_repeat():
     assert all(b >= a - 0.02 for a, b in zip(progress, progress[1:]))
 
 
-@pytest.mark.parametrize("gap", [0.25, 0.45])
+@pytest.mark.parametrize("gap", [0.25, 0.4])          # the gap stays below ir_stale_s (0.45 s)
 def test_min_gap_between_different_ir_codes(gap):
     # single-step humanoid segments (0.25 s walks) make the gap bind
     moves = [("humanoid_forward", 1), ("humanoid_backward", 1), ("humanoid_turn_left", 1),
