@@ -12,10 +12,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 from shared.errors import UnknownKeyError
-from shared.topics import ALL, Query, Topic, schema_of
+from shared.topics import ALL, IR_CMDS, WHEEL_CMDS, Query, Topic, schema_of
 
 # name -> (path under the namespace, schema carried, one-line meaning), from the topic table
 KEYS: dict[str, tuple[str, str, str]] = {t.name: (t.path, schema_of(t), t.doc) for t in ALL}
+# a command family's name -> every source's key (``tandem echo wheel_cmd`` shows them all)
+FAMILIES: dict[str, str] = {name: next(iter(family.values())).path.rsplit("/", 1)[0] + "/*"
+                            for name, family in (("wheel_cmd", WHEEL_CMDS), ("ir_cmd", IR_CMDS))}
 _NAME_OF_PATH = {path: name for name, (path, _, _) in KEYS.items()}
 
 
@@ -57,13 +60,16 @@ class Keys:
         return f"{self.namespace}/**"
 
     def resolve(self, text: str) -> str:
-        """The key expression a user means: a short name (``ticks``), a path with or without the
+        """The key expression a user means: a short name (``ticks``; ``wheel_cmd``, ``ir_cmd``: every command
+        source's key), a path with or without the
         namespace (``karel/pose``, ``tandem/karel/pose``; wildcards and status keys allowed).
 
         Raises :class:`~shared.errors.UnknownKeyError` naming the closest names and paths.
         """
         if text in KEYS:
             return getattr(self, text)
+        if text in FAMILIES:
+            return f"{self.namespace}/{FAMILIES[text]}"
         rel = text.removeprefix(self.namespace + "/")
         if rel in _NAME_OF_PATH or any(c in rel for c in "*$") or rel.startswith(("service/", "alive/")):
             return f"{self.namespace}/{rel}"

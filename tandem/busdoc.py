@@ -151,7 +151,8 @@ def keys_markdown(namespace: str = "tandem") -> str:
              "Schemas in [schemas/](schemas/) (one per message schema).",
              f"Every key lives under the namespace (default `{namespace}`).", "",
              "The tools (`tandem echo`, `hz`, `bw`, `info`) take the short name, the key with or without the",
-             "namespace, or a key expression with `*` or `**`.", "",
+             "namespace, or a key expression with `*` or `**` (`wheel_cmd`, `ir_cmd`: every command source's key).",
+             "",
              "| name | key | schema | frame | meaning |", "|---|---|---|---|---|"]
     for t in ALL:
         schema = f"`{t.type.SCHEMA}`" if isinstance(t, Topic) else f"`{t.request.SCHEMA}` → `{t.reply.SCHEMA}`"

@@ -128,7 +128,7 @@ def test_a_frozen_mission_stops_the_wheels_within_half_a_second_and_a_teleop_cli
             time.sleep(0.5)
             delay, cont = freeze(mission, rec, topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE, wheels_stopped)
             check_delay(f"mission frozen ({rep + 1}), Karel's wheels", delay)
-            assert wait_for(lambda: resumed(rec, topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE, cont, same_speeds)
+            assert wait_for(lambda c=cont: resumed(rec, topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE, c, same_speeds)
                             and not wheels_stopped(rec.latest(topics.SIM_KAREL_DRIVE).body), 5), \
                 "the mission did not drive again after SIGCONT"
 

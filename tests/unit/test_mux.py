@@ -13,6 +13,7 @@ from shared import topics
 from shared.config import from_dict
 from shared.errors import ConfigError
 from shared.ir_codes import command_for_code
+from shared.keys import Keys
 from shared.localbus import LocalBus
 from shared.messages import IrCmd, WheelCmd
 
@@ -223,3 +224,10 @@ def test_ir_an_unknown_command_is_counted_and_does_not_keep_the_humanoid_walking
     bus.run_until(t0 + 1000 * MS)
     assert [(t, c) for t, c in tx.sent if t >= t0] == [(t0, "forward"), (t0 + 450 * MS, "stop")]
     assert node.counters["unknown_commands"] == 1 and node.health()["sources"]["executor"]["rejected"] == 1
+
+
+def test_the_bus_tools_name_every_source_of_a_command_at_once():
+    keys = Keys()
+    assert keys.resolve("wheel_cmd") == "tandem/karel/wheels/cmd/*" and keys.resolve("ir_cmd") == "tandem/humanoid/ir/cmd/*"
+    assert [keys.of(t) for t in topics.WHEEL_CMDS.values()] == [f"tandem/karel/wheels/cmd/{s}" for s in topics.COMMAND_SOURCES]
+    assert keys.name_of("tandem/humanoid/ir/cmd/teleop") == "ir_cmd_teleop"
