@@ -137,6 +137,9 @@ PLAN_ACTIONS = ("humanoid_forward", "humanoid_backward", "humanoid_turn_right", 
 EXECUTOR_STATES = ("idle", "running", "replanning", "done", "failed")
 #: the humanoid KF's states
 HUMANOID_KF_STATES = ("tracking", "marker lost")
+#: the command sources, highest priority first: each publishes the robots' commands on a key of its own
+#: (shared/topics.py), the actuator drivers' command mux arbitrates them (shared/mux.py)
+COMMAND_SOURCES = ("teleop", "executor", "mission")
 
 WORLD_POSE = (("x", "m"), ("y", "m"), ("theta", "rad"))
 POSE_BOUND = 1.0e4    # no pose component beyond 10 km (or 10^4 rad): a larger one is a fault, refused at decode

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import EXECUTOR_STATES, HUMANOID_KF_STATES, IR_COMMANDS, Spec
+from shared.messages import COMMAND_SOURCES, EXECUTOR_STATES, HUMANOID_KF_STATES, IR_COMMANDS, Spec
 
 
 @dataclass(frozen=True)
@@ -102,4 +102,19 @@ SERVICE_STATUS_SPEC = StatusOf(("starting", "running"), Spec("map", "every servi
         "serves": Spec("list[str]", "queryables it serves"),
         "asks": Spec("list[str]", "queryables it asks"),
     }),
+    # the actuator drivers' command mux (wheels, ir; shared/mux.py, docs/drivers.md)
+    "active_source": Spec("str", "wheels and ir only: the command source in control", optional=True,
+                          nullable=True, enum=(*COMMAND_SOURCES, None),
+                          special="nil: no source fresh, the robot stopped; absent: not an actuator driver"),
+    "source_stops": Spec("int", "wheels and ir only: times no command source was fresh any more (robot stopped)",
+                         optional=True),
+    "sources": Spec("map", "wheels and ir only: per configured command source", optional=True,
+                    others=Spec("map", "one source's counters", keys={
+                        "received": Spec("int", "commands on the source's key"),
+                        "applied": Spec("int", "commands applied (the source in control)"),
+                        "shadowed": Spec("int", "commands kept, not applied: a higher source was fresh"),
+                        "rejected": Spec("int", "invalid commands (not applied, the source not refreshed)"),
+                    })),
+    "unconfigured_sources": Spec("map", "wheels and ir only: per source the driver is not configured with",
+                                 optional=True, others=Spec("int", "commands on its key, ignored")),
 }, others=Spec("any", "the node's own event counters (int) and its health fields (per service)")))

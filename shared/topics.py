@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Generic, TypeVar
 
 from shared.messages import (
+    COMMAND_SOURCES,
     Image,
     IrCmd,
     Lines,
@@ -76,10 +77,9 @@ class Query(Generic[M, R]):
     doc: str
 
 
-#: the command sources, highest priority first: each publishes on a key of its own (``.../cmd/<source>``), so
-#: the key says who commands (an access-control list can enforce it) and the actuator drivers' command mux
-#: (shared/mux.py) applies the newest command of the highest-priority source still fresh
-COMMAND_SOURCES: tuple[str, ...] = ("teleop", "executor", "mission")
+# the command sources (COMMAND_SOURCES, highest priority first) each publish on a key of their own
+# (``.../cmd/<source>``), so the key says who commands (an access-control list can enforce it) and the actuator
+# drivers' command mux (shared/mux.py) applies the newest command of the highest-priority source still fresh
 _BY = {"teleop": "a teleoperator", "executor": "the executor", "mission": "the mission"}
 
 
