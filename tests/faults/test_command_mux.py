@@ -15,6 +15,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+import pytest
+
 from shared import codec, topics
 from shared.keys import Keys
 from shared.messages import IrCmd, WheelCmd
@@ -199,3 +201,23 @@ def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_c
         # the executor's code goes out at the timeout, or the IR gap (200 ms) after a code the teleop had sent
         assert TIMEOUT_S - 0.001 <= returned_s <= TIMEOUT_S + 0.2 + 0.05, returned_s
         rec.close()
+
+
+@pytest.mark.soak
+def test_soak_the_stop_delay_over_many_freezes_of_the_mission(tmp_path):
+    """`make faults`: 20 freezes of the mission, the delays' spread printed; every one within 0.5 s."""
+    with launched(tmp_path) as run, client_session(run.port) as session:
+        rec = Recorder(session, [topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE])
+        assert wait_for(lambda: (m := rec.latest(topics.SIM_KAREL_DRIVE)) is not None and not wheels_stopped(m.body),
+                        40), run.output()
+        mission = pid_of(run.proc.pid, "mission")
+        delays = []
+        for _ in range(20):
+            time.sleep(0.6)
+            assert wait_for(lambda: not wheels_stopped(rec.latest(topics.SIM_KAREL_DRIVE).body), 5)
+            delays.append(freeze(mission, rec, topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE, wheels_stopped)[0])
+        rec.close()
+    ms = sorted(d * 1e3 for d in delays)
+    print(f"[mux] soak: {len(ms)} freezes, stop after the last command: min {ms[0]:.1f} ms, "
+          f"median {ms[len(ms) // 2]:.1f} ms, max {ms[-1]:.1f} ms")
+    assert all(TIMEOUT_S - 0.001 <= d <= LIMIT_S for d in delays), ms
