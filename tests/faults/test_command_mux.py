@@ -120,6 +120,19 @@ def teleop(session, topic, msg_of, seconds: float, rate_hz: float = 20.0) -> tup
         pub.undeclare()
 
 
+def health(session, service: str) -> dict | None:
+    """A service's latest health fields (its status queryable answers at once)."""
+    for reply in session.get(K.status_of(service), timeout=1.0):
+        if reply.ok is not None:
+            return codec.decode(reply.ok.payload.to_bytes())["fields"]
+    return None
+
+
+def reports(session, service: str, check) -> bool:
+    fields = health(session, service)
+    return fields is not None and check(fields)
+
+
 def test_a_frozen_mission_stops_the_wheels_within_half_a_second_and_a_teleop_client_preempts_it(tmp_path):
     with launched(tmp_path) as run, client_session(run.port) as session:   # no scenario: the mission drives
         rec = Recorder(session, [topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE])
@@ -150,6 +163,12 @@ def test_a_frozen_mission_stops_the_wheels_within_half_a_second_and_a_teleop_cli
         print(f"[mux] teleop over the mission: preempted in {(spin[0].stamp_ns - first) * 1e-6:.1f} ms, "
               f"control back {returned_s * 1e3:.1f} ms after its last command")
         assert TIMEOUT_S - 0.001 <= returned_s <= LIMIT_S, returned_s
+        # the driver's health says who drives and how often each source was obeyed
+        assert wait_for(lambda: reports(session, "wheels", lambda f: f["active_source"] == "mission"
+                                        and f["source_stops"] >= 3 and f["watchdog_stops"] >= 3
+                                        and f["sources"]["teleop"]["applied"] >= 10
+                                        and f["sources"]["mission"]["shadowed"] >= 10
+                                        and f["sources"]["mission"]["applied"] > 100), 5), health(session, "wheels")
         rec.close()
 
 
@@ -200,6 +219,9 @@ def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_c
               f"back {returned_s * 1e3:.1f} ms after its last command")
         # the executor's code goes out at the timeout, or the IR gap (200 ms) after a code the teleop had sent
         assert TIMEOUT_S - 0.001 <= returned_s <= TIMEOUT_S + 0.2 + 0.05, returned_s
+        assert wait_for(lambda: reports(session, "ir", lambda f: f["active_source"] == "executor"
+                                        and f["source_stops"] >= 1 and f["sources"]["teleop"]["applied"] >= 10
+                                        and f["sources"]["executor"]["shadowed"] >= 10), 5), health(session, "ir")
         rec.close()
 
 
