@@ -1,7 +1,7 @@
 """The command mux of an actuator driver: which source drives the robot.
 
 Every command source publishes on a key of its own (``karel/wheels/cmd/<source>``,
-``humanoid/ir/cmd/<source>``, :data:`shared.topics.COMMAND_SOURCES`), so the key
+``humanoid/ir/cmd/<source>``, :data:`shared.messages.COMMAND_SOURCES`), so the key
 says who commands: an access-control list on the bus can decide who may
 publish as what, where a source field in the message could be forged by
 anyone. A driver is configured with the sources it obeys (``sources``) and a
@@ -17,7 +17,7 @@ after its newest command. The priority is fixed: teleop > executor > mission.
   last fresh source's timeout ends: a one-shot timer on the node's clock
   (:meth:`shared.node.Node.after`), never the next tick of a poll.
 * A command on the key of a source the driver is not configured with is
-  counted (``unconfigured``) and ignored; one the driver finds invalid
+  counted (``unconfigured_sources``) and ignored; one the driver finds invalid
   (``accept`` returns False) is counted (``rejected``) and does not refresh
   its source.
 
