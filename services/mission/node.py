@@ -1,6 +1,6 @@
 """The loop mission node: Karel drives the configured square, open loop.
 
-Out:  ``wheel_cmd`` every ``1/rate_hz`` s; zero speeds at the end. The leg and
+Out:  ``wheel_cmd_mission`` every ``1/rate_hz`` s; zero speeds at the end. The leg and
       the lap go into the service's health status.
 Restart: the time along the route is kept every 0.2 s (``Node.keep``); a
       restarted mission goes on from there (Karel stood still meanwhile).
@@ -20,7 +20,7 @@ class MissionNode(Node):
     def __init__(self, cfg: LoopConfig, karel: KarelModel):
         super().__init__("mission")
         self.route, self.karel = SquareLoop(cfg), karel
-        self.cmd = self.publisher(topics.WHEEL_CMD)
+        self.cmd = self.publisher(topics.WHEEL_CMD_MISSION)
         self.leg, self.lap = -1, 0
         self._t0_ns = 0
         self.every(1.0 / cfg.rate_hz, self.drive)
