@@ -85,8 +85,8 @@ def test_a_planner_that_is_not_there_is_waited_for_not_a_failed_mission():
     ex = bus.add(ExecutorNode(cfg, Models(), Pose(2.1, 1.5, 0.0)))
     bus.add(Estimates())
     ir, wheels, states = [], [], []
-    bus.tap(topics.IR_CMD, lambda m: ir.append(m.command))
-    bus.tap(topics.WHEEL_CMD, lambda m: wheels.append((m.right_radps, m.left_radps)))
+    bus.tap(topics.IR_CMD_EXECUTOR, lambda m: ir.append(m.command))
+    bus.tap(topics.WHEEL_CMD_EXECUTOR, lambda m: wheels.append((m.right_radps, m.left_radps)))
     bus.tap(topics.EXECUTOR_STATUS, lambda m: states.append(m.state))
     bus.run_for(3.0)
     assert ex.counters.get("planner_absent", 0) >= int(2.5 / UNSERVED_RETRY_S), ex.counters

@@ -15,7 +15,7 @@ def drive(seconds: float, restored: dict | None = None) -> tuple[MissionNode, li
     node.restored = restored
     bus.add(node)
     cmds = []
-    bus.tap(topics.WHEEL_CMD, lambda m: cmds.append((m.right_radps, m.left_radps)))
+    bus.tap(topics.WHEEL_CMD_MISSION, lambda m: cmds.append((m.right_radps, m.left_radps)))
     bus.run_for(seconds)
     return node, cmds
 
