@@ -133,16 +133,18 @@ def reports(session, service: str, check) -> bool:
     return fields is not None and check(fields)
 
 
-def test_a_frozen_mission_stops_the_wheels_within_half_a_second_and_a_teleop_client_preempts_it(tmp_path):
+def test_a_frozen_mission_stops_the_wheels_within_half_a_second_and_a_teleop_client_preempts_it(tmp_path, fault_report):
     with launched(tmp_path) as run, client_session(run.port) as session:   # no scenario: the mission drives
         rec = Recorder(session, [topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE])
         assert wait_for(lambda: (m := rec.latest(topics.SIM_KAREL_DRIVE)) is not None and not wheels_stopped(m.body),
                         40), run.output()
         mission = pid_of(run.proc.pid, "mission")
+        delays = []
         for rep in range(3):
             time.sleep(0.5)
             delay, cont = freeze(mission, rec, topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE, wheels_stopped)
             check_delay(f"mission frozen ({rep + 1}), Karel's wheels", delay)
+            delays.append(delay)
             assert wait_for(lambda c=cont: resumed(rec, topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE, c, same_speeds)
                             and not wheels_stopped(rec.latest(topics.SIM_KAREL_DRIVE).body), 5), \
                 "the mission did not drive again after SIGCONT"
@@ -163,6 +165,11 @@ def test_a_frozen_mission_stops_the_wheels_within_half_a_second_and_a_teleop_cli
         print(f"[mux] teleop over the mission: preempted in {(spin[0].stamp_ns - first) * 1e-6:.1f} ms, "
               f"control back {returned_s * 1e3:.1f} ms after its last command")
         assert TIMEOUT_S - 0.001 <= returned_s <= LIMIT_S, returned_s
+        fault_report("SIGSTOP of the mission (a command source)", "Karel's wheels stop ≤ 0.5 s after its last command",
+                     "stopped " + ", ".join(f"{d * 1e3:.0f}" for d in delays) + " ms after it; SIGCONT: it drives again")
+        fault_report("A teleop client takes over", "teleop > executor > mission: at once; control returns after its "
+                     "timeout", f"preempted in {(spin[0].stamp_ns - first) * 1e-6:.0f} ms, control back "
+                     f"{returned_s * 1e3:.0f} ms after its last command")
         # the driver's health says who drives and how often each source was obeyed
         assert wait_for(lambda: reports(session, "wheels", lambda f: f["active_source"] == "mission"
                                         and f["source_stops"] >= 3 and f["watchdog_stops"] >= 3
@@ -184,7 +191,7 @@ def driving(rec: Recorder) -> bool:
         and not wheels_stopped(drive.body)
 
 
-def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_client_preempts_it(tmp_path):
+def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_client_preempts_it(tmp_path, fault_report):
     with launched(tmp_path, extra_args=["--scenario", SHORT]) as run, client_session(run.port) as session:
         rec = Recorder(session, [topics.IR_CMD_EXECUTOR, topics.WHEEL_CMD_EXECUTOR, topics.SIM_HUMANOID_DRIVE,
                                  topics.SIM_KAREL_DRIVE])
@@ -193,6 +200,7 @@ def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_c
         time.sleep(0.3)
         delay, cont = freeze(executor, rec, topics.IR_CMD_EXECUTOR, topics.SIM_HUMANOID_DRIVE, humanoid_stopped)
         check_delay("executor frozen, the humanoid", delay)
+        humanoid_delay = delay
         assert wait_for(lambda: resumed(rec, topics.IR_CMD_EXECUTOR, topics.SIM_HUMANOID_DRIVE, cont,
                                         lambda a, c: a["command"] == c["command"]), 5), \
             "the executor did not command the humanoid again after SIGCONT"
@@ -201,6 +209,9 @@ def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_c
         time.sleep(0.2)
         delay, cont = freeze(executor, rec, topics.WHEEL_CMD_EXECUTOR, topics.SIM_KAREL_DRIVE, wheels_stopped)
         check_delay("executor frozen, Karel's wheels", delay)
+        fault_report("SIGSTOP of the executor (a command source)", "both robots stop ≤ 0.5 s after its last command",
+                     f"the humanoid stopped {humanoid_delay * 1e3:.0f} ms, Karel {delay * 1e3:.0f} ms after it; "
+                     "SIGCONT: it commands again")
         assert wait_for(lambda: resumed(rec, topics.WHEEL_CMD_EXECUTOR, topics.SIM_KAREL_DRIVE, cont, same_speeds),
                         5), "the executor did not command the wheels again after SIGCONT"
 
@@ -226,7 +237,7 @@ def test_a_frozen_executor_stops_both_robots_within_half_a_second_and_a_teleop_c
 
 
 @pytest.mark.soak
-def test_soak_the_stop_delay_over_many_freezes_of_the_mission(tmp_path):
+def test_soak_the_stop_delay_over_many_freezes_of_the_mission(tmp_path, fault_report):
     """`make faults`: 20 freezes of the mission, the delays' spread printed; every one within 0.5 s."""
     with launched(tmp_path) as run, client_session(run.port) as session:
         rec = Recorder(session, [topics.WHEEL_CMD_MISSION, topics.SIM_KAREL_DRIVE])
@@ -243,3 +254,5 @@ def test_soak_the_stop_delay_over_many_freezes_of_the_mission(tmp_path):
     print(f"[mux] soak: {len(ms)} freezes, stop after the last command: min {ms[0]:.1f} ms, "
           f"median {ms[len(ms) // 2]:.1f} ms, max {ms[-1]:.1f} ms")
     assert all(TIMEOUT_S - 0.001 <= d <= LIMIT_S for d in delays), ms
+    fault_report("Soak: the mission SIGSTOPped 20 times", "each stop ≤ 0.5 s after its last command",
+                 f"min {ms[0]:.0f}, median {ms[len(ms) // 2]:.0f}, max {ms[-1]:.0f} ms")
