@@ -12,6 +12,15 @@ to it. The tools (``tandem echo``, the benchmarks) read it through
 appends to a bounded deque, so a slow reader never stalls the session; bad
 payloads are counted per key and logged once in a while, never raised.
 
+Two topologies (docs/deploy.md). The default is peer to peer on loopback: the
+launcher's hub is a discovery endpoint, the services learn each other by gossip.
+A secured deployment (``credentials_dir`` set) is client mode only: every
+process connects to a Zenoh router over TLS with mutual authentication and
+user/password, presenting its *identity* (the service's name, or ``launcher``,
+``tools``...) as its certificate's common name and user name, which the
+router's access-control list matches. Such a process listens on nothing and
+gossips nothing, so no path bypasses the router.
+
 Always use the bus as a context manager: a Zenoh session left open keeps the
 process alive (PLATFORM-NOTES).
 """
@@ -24,12 +33,13 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import zenoh
 
 from shared import codec
-from shared.errors import DecodeError, TandemError
+from shared.errors import ConfigError, DecodeError, TandemError
 from shared.keys import Keys
 
 log = logging.getLogger(__name__)
@@ -37,22 +47,59 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class BusConfig:
+    """``[bus]`` of a deploy file."""
     namespace: str = "tandem"
-    mode: Literal["peer", "client", "router"] = "peer"
-    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    mode: Literal["peer", "client", "router"] = "peer"   # client: through the router(s) of ``connect``
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])   # client mode: none
     connect: list[str] = field(default_factory=list)
     multicast_scouting: bool = False
     lease_ms: int = 2000
-    hub_port: int = 7447            # loopback port of the launcher's discovery hub (0: any free port)
-    zenoh_config_file: str = ""     # optional JSON5 Zenoh config applied first (TLS, ACL...)
+    hub_port: int = 7447            # loopback port of the launcher's discovery hub (0: any free port; peer mode)
+    zenoh_config_file: str = ""     # optional JSON5 Zenoh config applied first
+    credentials_dir: str = ""       # secured: ca.pem and each identity's <name>.pem/.key/.password (tandem certs)
+    connect_timeout_ms: int = 10000  # client mode: how long opening waits for a router (-1: for ever)
+
+    @property
+    def secured(self) -> bool:
+        return bool(self.credentials_dir)
 
     def validate(self) -> None:
         Keys(self.namespace)
         for ep in [*self.listen, *self.connect]:
             if "/" not in ep:
                 raise ValueError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("mode = \"client\" needs the router's endpoint in connect, e.g. "
+                             "connect = [\"tls/localhost:7448\"] (or mode = \"peer\" with the launcher's hub)")
+        if self.connect_timeout_ms < -1:
+            raise ValueError(f"connect_timeout_ms must be >= -1 (-1: wait for ever), got {self.connect_timeout_ms}")
+        if self.secured:
+            if self.mode != "client":
+                raise ValueError(f"credentials_dir is set: mode must be \"client\" (through the router), "
+                                 f"got {self.mode!r}")
+            if self.listen:
+                raise ValueError(f"credentials_dir is set: listen must be [] (a secured process listens on "
+                                 f"nothing), got {self.listen}")
+            if self.multicast_scouting:
+                raise ValueError("credentials_dir is set: multicast_scouting must be false")
+            plain = [ep for ep in self.connect if not ep.startswith("tls/")]
+            if plain:
+                raise ValueError(f"credentials_dir is set: every connect endpoint must be tls/HOST:PORT, "
+                                 f"got {plain[0]!r}")
 
-    def zenoh_config(self) -> zenoh.Config:
+    def credentials(self, identity: str) -> dict[str, Path]:
+        """The files of ``identity`` in ``credentials_dir``; ConfigError naming the first one missing."""
+        folder = Path(self.credentials_dir)
+        files = {"ca": folder / "ca.pem", "cert": folder / f"{identity}.pem", "key": folder / f"{identity}.key",
+                 "password": folder / f"{identity}.password"}
+        for path in files.values():
+            if not path.is_file():
+                raise ConfigError(f"bus.credentials_dir: no {path} for identity {identity!r} "
+                                  f"(make them with `tandem certs --out {folder}`)")
+        return files
+
+    def zenoh_config(self, identity: str = "") -> zenoh.Config:
+        """The Zenoh config of a session; ``identity`` names the credentials of a secured one."""
         cfg = zenoh.Config.from_file(self.zenoh_config_file) if self.zenoh_config_file else zenoh.Config()
         cfg.insert_json5("mode", json.dumps(self.mode))
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
@@ -60,7 +107,26 @@ class BusConfig:
             cfg.insert_json5("listen/endpoints", json.dumps(self.listen))
         cfg.insert_json5("connect/endpoints", json.dumps(self.connect))
         cfg.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        if self.mode == "client":
+            cfg.insert_json5("connect/timeout_ms", json.dumps(self.connect_timeout_ms))
+        if self.secured:
+            if not identity:
+                raise ConfigError("bus.credentials_dir is set: a session needs an identity")
+            files = self.credentials(identity)
+            for key, value in (("scouting/gossip/enabled", False),
+                               ("transport/link/tls/root_ca_certificate", str(files["ca"])),
+                               ("transport/link/tls/enable_mtls", True),
+                               ("transport/link/tls/connect_certificate", str(files["cert"])),
+                               ("transport/link/tls/connect_private_key", str(files["key"])),
+                               ("transport/link/tls/verify_name_on_connect", True),
+                               ("transport/auth/usrpwd/user", identity),
+                               ("transport/auth/usrpwd/password", files["password"].read_text().strip())):
+                cfg.insert_json5(key, json.dumps(value))
         return cfg
+
+
+class BusUnreachable(TandemError):
+    """A client-mode session found no router to connect to."""
 
 
 class Publisher:
@@ -143,14 +209,24 @@ class RequestError(TandemError):
 class Bus:
     """One service's view of the bus."""
 
-    def __init__(self, config: BusConfig, service: str):
+    def __init__(self, config: BusConfig, service: str, identity: str = ""):
+        """``identity``: whose credentials a secured session presents (default: ``service``)."""
         self.config, self.service, self.keys = config, service, Keys(config.namespace)
+        self.identity = identity or service
         self.session: zenoh.Session | None = None
         self._token = None
         self._subs: list[tuple[zenoh.Subscriber, Inbox]] = []
 
     def __enter__(self) -> Bus:
-        self.session = zenoh.open(self.config.zenoh_config())
+        cfg = self.config.zenoh_config(self.identity)
+        try:
+            self.session = zenoh.open(cfg)
+        except zenoh.ZError as exc:
+            if self.config.mode != "client":
+                raise
+            raise BusUnreachable(f"no router reachable at {', '.join(self.config.connect)} within "
+                                 f"{self.config.connect_timeout_ms} ms, or it refused {self.identity!r} "
+                                 f"({str(exc).split(' at ')[0]})") from None
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
         return self
 

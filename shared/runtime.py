@@ -6,7 +6,13 @@
 sets up logging prefixed with the service name, turns SIGINT/SIGTERM into a
 stop flag and dies with its launcher. The service's node runs on the bus with
 :func:`shared.runner.serve`; ``run(main)`` maps a ConfigError to exit code 2
-with a one-line message instead of a traceback.
+with a one-line message instead of a traceback (and a router that cannot be
+reached, in client mode, to exit code 1 with one line).
+
+A deploy file may start from another: ``base = "../sim.toml"`` (relative to the
+file) takes every section of that file, and the file's own keys replace the
+base's, table by table (deploy/multihost/sim.toml is deploy/sim.toml with a
+secured ``[bus]``).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 from shared.arena import Arena
-from shared.bus import Bus, BusConfig
+from shared.bus import Bus, BusConfig, BusUnreachable
 from shared.config import Range, from_dict, read_toml
 from shared.errors import ConfigError
 from shared.maps import load_for
@@ -61,7 +67,29 @@ class RunConfig:
     scenario: str = ""               # planner scenario file (the executor's mission)
     run_id: str = ""                 # filled in by the launcher
     run_dir: str = ""                # filled in by the launcher
-    hub: str = ""                    # filled in by the launcher: discovery endpoint
+    hub: str = ""                    # filled in by the launcher: discovery endpoint (none in client mode)
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_deploy(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A deploy file's data with its ``base`` file (if any) underneath, recursively."""
+    path = Path(path)
+    data = read_toml(path)
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: base must be the path of a deploy file, got {base!r}")
+    base_path = path.parent / base
+    if base_path.resolve() in _seen:
+        raise ConfigError(f"{path}: base {base!r} includes itself")
+    return _merged(read_deploy(base_path, (*_seen, path.resolve())), data)
 
 
 @dataclass(frozen=True)
@@ -77,7 +105,7 @@ class Deployment:
     @classmethod
     def load(cls, path: str | Path) -> Deployment:
         path = Path(path)
-        data = read_toml(path)
+        data = read_deploy(path)
         unknown = sorted(set(data) - {"run", "bus", "model", "services", "world"})
         if unknown:
             raise ConfigError(f"{path}: unknown section [{unknown[0]}] (known: run, bus, model, services, world)")
@@ -208,6 +236,9 @@ def run(main: Callable[[], None]) -> None:
     except ConfigError as exc:
         logging.getLogger("tandem").error("config error: %s", exc)
         sys.exit(2)
+    except BusUnreachable as exc:
+        logging.getLogger("tandem").error("%s", exc)
+        sys.exit(1)
     except KeyboardInterrupt:
         pass
     sys.exit(0)

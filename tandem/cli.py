@@ -71,6 +71,24 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from tandem.router import run_router
+
+    setup_logging("router", logging.INFO)
+    return run_router(args.config, credentials=args.credentials, listen=args.listen or None)
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    from tandem.certs import make_certs
+
+    report = make_certs(args.out, args.router_host)
+    if report.written:
+        print(f"wrote {len(report.written)} files in {args.out}: {' '.join(report.written)}")
+    if report.kept:
+        print(f"kept {len(report.kept)} files in {args.out}, already there and valid")
+    return 0
+
+
 def cmd_plan(args: list[str]) -> int:
     from tandem.plan import main as plan_main
 
@@ -146,6 +164,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="hub port of the replay (default: the run's bus.hub_port; 0: any free port)")
     sp.add_argument("--summary", action="store_true", help="print the run summary at the end")
     sp.set_defaults(func=cmd_replay)
+
+    sp = sub.add_parser("router", help="a Zenoh router for a client-mode (secured) deployment, until Ctrl-C")
+    sp.add_argument("config", help="the router's Zenoh config (JSON5), e.g. deploy/multihost/router.json5")
+    sp.add_argument("--credentials", default=None, metavar="DIR",
+                    help="take the CA, router certificate, key and users.txt from this tandem certs folder")
+    sp.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                    help="listen here instead of the config's endpoints, e.g. tls/127.0.0.1:7448 (repeatable)")
+    sp.set_defaults(func=cmd_router)
+
+    sp = sub.add_parser("certs", help="make the CA, certificates and passwords of a secured deployment")
+    sp.add_argument("--out", required=True, metavar="DIR",
+                    help="folder of the credentials (created; files already there and valid are kept)")
+    sp.add_argument("--router-host", action="append", default=[], metavar="HOST",
+                    help="another name or address of the router host for its certificate (repeatable)")
+    sp.set_defaults(func=cmd_certs)
 
     sub.add_parser("plan", help="plan a scenario offline: status, cost, both robots' steps, a plot", add_help=False)
     sub.add_parser("experiment", help="the thesis's experiments in simulation: figures, metrics, the NEES table",

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import zenoh
 
 from shared import codec
-from shared.bus import Bus
+from shared.bus import Bus, BusUnreachable
 from shared.errors import DecodeError, TandemError
 from shared.keys import Keys
 from shared.messages import SCHEMAS
@@ -62,16 +62,30 @@ class NothingMatched(TandemError):
 
 
 def endpoint_of(args: argparse.Namespace, dep: Deployment) -> str:
-    """Where a live tool connects: ``--connect``, else the hub on ``--port``, else the deploy file's hub port."""
-    return args.connect or f"tcp/127.0.0.1:{args.port or dep.bus.hub_port}"
+    """Where a live tool connects: ``--connect``, else the hub on ``--port``, else the deploy file's hub port;
+    in client mode the deploy file's router(s)."""
+    if args.connect:
+        return args.connect
+    if dep.bus.mode == "client":
+        return ", ".join(dep.bus.connect)
+    return f"tcp/127.0.0.1:{args.port or dep.bus.hub_port}"
 
 
 @contextmanager
 def connected(args: argparse.Namespace, dep: Deployment, wait_s: float = 0.3) -> Iterator[Bus]:
-    """An open bus session with at least one peer or router; :class:`NothingRunning` if none comes."""
+    """An open bus session with at least one peer or router; :class:`NothingRunning` if none comes.
+    In client mode the tool is a client of the router (identity ``tools`` when secured)."""
     endpoint = endpoint_of(args, dep)
-    cfg = dataclasses.replace(dep.bus, connect=[endpoint], listen=["tcp/127.0.0.1:0"])
-    with Bus(cfg, f"cli-{os.getpid()}") as bus:
+    if dep.bus.mode == "client":
+        cfg = dataclasses.replace(dep.bus, connect=[args.connect] if args.connect else dep.bus.connect,
+                                  connect_timeout_ms=2000)
+    else:
+        cfg = dataclasses.replace(dep.bus, connect=[endpoint], listen=["tcp/127.0.0.1:0"])
+    try:
+        bus = Bus(cfg, f"cli-{os.getpid()}", identity="tools").__enter__()
+    except BusUnreachable as exc:
+        raise NothingRunning(str(exc)) from None
+    with bus:
         assert bus.session is not None
         deadline = time.monotonic() + wait_s
         while not (bus.session.info.peers_zid() or bus.session.info.routers_zid()):

@@ -17,7 +17,11 @@ progress line every few seconds. Children get
 
 The launcher holds one Zenoh peer session listening on a loopback port: the
 services connect to it to discover each other (gossip) and then talk peer to
-peer; the launcher's session also watches their liveliness tokens. Its own
+peer; the launcher's session also watches their liveliness tokens. In client
+mode (``[bus] mode = "client"``, a router in ``connect``; docs/deploy.md) there
+is no hub: the launcher is one more client of the router, with its own
+identity (``launcher``) when the deployment is secured, and checks before
+anything starts that every identity it runs has its credentials. Its own
 status (each service's process id, state and restarts) goes out every second
 on ``service/launcher/status`` and answers a query there (``tandem list``).
 """
@@ -44,9 +48,9 @@ import zenoh
 
 from shared import codec
 from shared.bus import Bus
-from shared.config import dump_toml, read_toml
+from shared.config import dump_toml
 from shared.errors import ConfigError
-from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy
+from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy, read_deploy
 
 log = logging.getLogger("launcher")
 
@@ -159,11 +163,18 @@ class Launcher:
         self.duration_s = run.duration_s if duration_s is None else duration_s
         self.run_id = run_id or new_run_id()
         self.run_dir = Path(run.recordings_dir) / self.run_id
-        self.port = port or self.dep.bus.hub_port or free_port()
+        self.client_mode = self.dep.bus.mode == "client"
+        if self.client_mode and port:
+            raise ConfigError(f"{self.source}: --port {port}: there is no hub in client mode (the services "
+                              f"connect to {', '.join(self.dep.bus.connect)})")
+        self.port = 0 if self.client_mode else port or self.dep.bus.hub_port or free_port()
         self.scenario = scenario if scenario is not None else run.scenario
         if self.scenario:
             check_scenario(self.scenario)         # a missing, wrong or impossible scenario stops the launch here
         self.grace_s, self.progress_s, self.quiet = grace_s, progress_s, quiet
+        if self.dep.bus.secured:                  # a missing certificate stops the launch here, in one line
+            for name in ["launcher", *(n for n, p in self.policies.items() if p.enabled and self._wanted(p))]:
+                self.dep.bus.credentials(name)
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
@@ -171,7 +182,7 @@ class Launcher:
         self.failed = ""                  # why the run stopped early: a service that kept failing
 
     def resolved(self) -> dict:
-        data = read_toml(self.source)
+        data = read_deploy(self.source)
         if self.profile is not None:
             data.setdefault("world", {})["profile"] = self.profile
         if "world" in data or simulated(self.dep):
@@ -180,10 +191,15 @@ class Launcher:
             data["world"] = truth.resolved_section(data.get("world", {}), self.source)
         run = data.setdefault("run", {})
         # the scenario by its absolute path: the run folder's tools (summary, replay) run from anywhere
-        run.update(run_id=self.run_id, run_dir=str(self.run_dir), hub=f"tcp/127.0.0.1:{self.port}",
+        run.update(run_id=self.run_id, run_dir=str(self.run_dir), hub="" if self.client_mode else self.endpoint,
                    duration_s=float(self.duration_s),
                    scenario=str(Path(self.scenario).resolve()) if self.scenario else "")
         return data
+
+    @property
+    def endpoint(self) -> str:
+        """Where the deployment's bus is reached: the hub, or the router(s) in client mode."""
+        return ", ".join(self.dep.bus.connect) if self.client_mode else f"tcp/127.0.0.1:{self.port}"
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         log.info("%s: stopping all services", signal.Signals(signum).name)
@@ -192,7 +208,8 @@ class Launcher:
     def run(self) -> int:
         """Run the deployment to its end: 0, or 1 when a service kept failing (``failed`` says which; the
         others are stopped then). A start that fails leaves no run folder behind."""
-        require_free_port(self.port)
+        if not self.client_mode:
+            require_free_port(self.port)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         try:
             return self._run()
@@ -208,8 +225,13 @@ class Launcher:
         dep = Deployment.load(resolved_path)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
-        hub_cfg = dataclasses.replace(dep.bus, listen=[dep.run.hub], connect=[])
-        log.info("run %s -> %s (hub %s)", self.run_id, self.run_dir, dep.run.hub)
+        if self.client_mode:                      # one more client of the router
+            hub_cfg = dep.bus
+            log.info("run %s -> %s (client of %s%s)", self.run_id, self.run_dir, self.endpoint,
+                     ", secured" if dep.bus.secured else "")
+        else:
+            hub_cfg = dataclasses.replace(dep.bus, listen=[dep.run.hub], connect=[])
+            log.info("run %s -> %s (hub %s)", self.run_id, self.run_dir, dep.run.hub)
         with Bus(hub_cfg, "launcher") as hub:
             assert hub.session is not None
             status_key = hub.keys.status_of("launcher")
@@ -265,7 +287,7 @@ class Launcher:
             services[name] = {"pid": c.proc.pid if c.proc is not None else 0, "state": state,
                               "restarts": c.restarts, "exit_codes": list(c.exits)}
         return ({"state": "stopping" if self._stopping else "running",
-                 "fields": {"pid": os.getpid(), "run_id": self.run_id, "hub": f"tcp/127.0.0.1:{self.port}", "services": services}},
+                 "fields": {"pid": os.getpid(), "run_id": self.run_id, "hub": self.endpoint, "services": services}},
                 time.time_ns())
 
     def _on_status_query(self, query: zenoh.Query, key: str) -> None:
