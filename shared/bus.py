@@ -45,6 +45,11 @@ from shared.keys import Keys
 log = logging.getLogger(__name__)
 
 
+# a client that lost its router looks for it again after 0.25 s, then at least once a second (Zenoh's
+# default backs off to 4 s: data resumed ~3 s after a router down for 6 s came back, ~0.1 s with this)
+CLIENT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
+
+
 @dataclass(frozen=True)
 class BusConfig:
     """``[bus]`` of a deploy file."""
@@ -109,6 +114,7 @@ class BusConfig:
         cfg.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         if self.mode == "client":
             cfg.insert_json5("connect/timeout_ms", json.dumps(self.connect_timeout_ms))
+            cfg.insert_json5("connect/retry", json.dumps(CLIENT_RETRY))
         if self.secured:
             if not identity:
                 raise ConfigError("bus.credentials_dir is set: a session needs an identity")

@@ -174,7 +174,10 @@ class Launcher:
         self.grace_s, self.progress_s, self.quiet = grace_s, progress_s, quiet
         if self.dep.bus.secured:                  # a missing certificate stops the launch here, in one line
             for name in ["launcher", *(n for n, p in self.policies.items() if p.enabled and self._wanted(p))]:
-                self.dep.bus.credentials(name)
+                try:
+                    self.dep.bus.credentials(name)
+                except ConfigError as exc:
+                    raise ConfigError(f"{self.source}: {exc}") from None
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}

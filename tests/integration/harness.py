@@ -18,7 +18,9 @@ from pathlib import Path
 
 import zenoh
 
+from shared.bus import BusConfig
 from shared.config import dump_toml, read_toml
+from shared.runtime import read_deploy
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,7 +41,7 @@ def deep_update(base: dict, over: dict) -> dict:
 
 
 def write_deploy(tmp: Path, overrides: dict | None = None, source: str = "deploy/sim.toml") -> tuple[Path, int]:
-    data = read_toml(ROOT / source)
+    data = read_deploy(ROOT / source)          # a file's base included: the copy stands alone
     port = free_port()
     deep_update(data, {"run": {"recordings_dir": str(tmp / "recordings")}, "bus": {"hub_port": port}})
     deep_update(data, overrides or {})
@@ -86,6 +88,32 @@ def client_session(port: int) -> zenoh.Session:
     cfg.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
     return zenoh.open(cfg)
+
+
+def secured_session(endpoint: str, credentials_dir: str | Path, identity: str) -> zenoh.Session:
+    """A client of a secured deployment's router, as ``identity`` (its certificate and password)."""
+    cfg = BusConfig(mode="client", listen=[], connect=[endpoint], credentials_dir=str(credentials_dir),
+                    connect_timeout_ms=5000)
+    return zenoh.open(cfg.zenoh_config(identity))
+
+
+def listening_ports(pid: int) -> list[int]:
+    """The TCP ports process ``pid`` listens on (its sockets' inodes looked up in /proc/net/tcp, tcp6)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    ports = []
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] == "0A" and cols[9] in inodes:          # state LISTEN, this process's socket
+                ports.append(int(cols[1].rsplit(":", 1)[1], 16))
+    return ports
 
 
 class Run:

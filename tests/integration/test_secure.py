@@ -1,0 +1,197 @@
+"""The secured deployment (deploy/multihost/sim.toml) as real processes on loopback: a router with mutual
+TLS, user/password and a default-deny access-control list, every service a client of it.
+
+One run shows: the streams flow at their normal rates through the router; a client without a certificate,
+and plain TCP to the router's port, are refused; an authenticated identity without command rights
+(``guest``) publishes wheel commands and Karel does not move, while a commander (``teleop``) moves it
+with the same commands; the services and the launcher listen on no port; and after the router is killed
+and started again on the same port, the data resume within 3 s with no service restarted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from shared import codec
+from shared.config import read_toml
+from shared.keys import Keys
+from shared.messages import WheelCmd
+from tandem.certs import make_certs
+from tests.integration.harness import (ROOT, children_of, free_port, launched, listening_ports, pid_alive,
+                                       secured_session, wait_for)
+
+K = Keys()
+ROUTER_CONFIG = ROOT / "deploy" / "multihost" / "router.json5"
+INTRUDER = {"right_radps": 7.25, "left_radps": -7.25}     # a spin nobody else commands
+
+
+class Router:
+    """``tandem router`` as a process on a loopback port, with the test's credentials."""
+
+    def __init__(self, tmp: Path, credentials: Path, port: int):
+        self.tmp, self.credentials, self.port, self.starts = tmp, credentials, port, 0
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> float:
+        """Start it; the monotonic time its ready line came."""
+        self.starts += 1
+        log = self.tmp / f"router-{self.starts}.log"
+        with open(log, "wb") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "tandem", "router", str(ROUTER_CONFIG), "--credentials",
+                 str(self.credentials), "--listen", f"tls/127.0.0.1:{self.port}"],
+                cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        assert wait_for(lambda: "router ready" in log.read_text(), 20, step=0.01), log.read_text()
+        return time.monotonic()
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+
+
+class Stamps:
+    """Arrival times of one key's samples (a callback that returns at once)."""
+
+    def __init__(self):
+        self.arrivals: list[float] = []
+        self.bodies: list[dict] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        msg = codec.decode(sample.payload.to_bytes())
+        with self.lock:
+            self.arrivals.append(time.monotonic())
+            self.bodies.append(msg.body)
+
+    def rate_over(self, seconds: float) -> float:
+        n0 = len(self.arrivals)
+        time.sleep(seconds)
+        return (len(self.arrivals) - n0) / seconds
+
+    def first_after(self, t: float) -> float | None:
+        with self.lock:
+            return next((a for a in self.arrivals if a > t), None)
+
+    def latest(self) -> dict | None:
+        with self.lock:
+            return self.bodies[-1] if self.bodies else None
+
+
+@contextmanager
+def secured_run(tmp_path: Path, overrides: dict | None = None):
+    credentials = tmp_path / "credentials"
+    make_certs(credentials)
+    port = free_port()
+    router = Router(tmp_path, credentials, port)
+    router.start()
+    endpoint = f"tls/localhost:{port}"
+    bus = {"bus": {"connect": [endpoint], "credentials_dir": str(credentials)}}
+    try:
+        with launched(tmp_path, {**bus, **(overrides or {})}, source="deploy/multihost/sim.toml") as run:
+            yield run, router, endpoint, credentials
+    finally:
+        router.kill()
+
+
+def commands(session: zenoh.Session, body: dict, seconds: float, rate_hz: float = 20.0) -> None:
+    """Publish ``body`` on the wheel command key and on a per-source one, at ``rate_hz``."""
+    pubs = [session.declare_publisher(K.wheel_cmd), session.declare_publisher(f"{K.wheel_cmd}/executor")]
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        for pub in pubs:
+            pub.put(codec.encode(WheelCmd.SCHEMA, body, time.time_ns()))
+        time.sleep(1.0 / rate_hz)
+    for pub in pubs:
+        pub.undeclare()
+
+
+def pose_of(truth: dict | None) -> np.ndarray:
+    assert truth is not None
+    return np.asarray(truth["pose"], dtype=float)
+
+
+def test_secured_deployment(tmp_path):
+    # nothing else drives Karel: the mission loop is off, so any motion is a command that got through
+    with secured_run(tmp_path, {"services": {"mission": {"launch": {"enabled": False}}}}) as (run, router, ep, creds):
+        with secured_session(ep, creds, "tools") as watcher:
+            poses, images, truth, drive, launcher = Stamps(), Stamps(), Stamps(), Stamps(), Stamps()
+            subs = [watcher.declare_subscriber(K.karel_pose, poses), watcher.declare_subscriber(K.image, images),
+                    watcher.declare_subscriber(K.truth_karel, truth),
+                    watcher.declare_subscriber(K.sim_karel_drive, drive),
+                    watcher.declare_subscriber(K.status_of("launcher"), launcher)]
+            assert wait_for(lambda: len(poses.arrivals) > 20 and len(images.arrivals) > 5, 45), run.output()
+
+            # the streams at their normal rates through the router
+            deploy = read_toml(run.deploy)
+            pose_rate, image_rate = poses.rate_over(3.0), images.rate_over(2.0)
+            print(f"secured: karel/pose {pose_rate:.1f} Hz, camera image {image_rate:.1f} Hz")
+            wheels_hz, camera_hz = deploy["services"]["wheels"]["rate_hz"], deploy["services"]["camera"]["rate_hz"]
+            assert 0.8 * wheels_hz <= pose_rate <= 1.2 * wheels_hz, (pose_rate, wheels_hz)
+            assert 0.7 * camera_hz <= image_rate <= 1.2 * camera_hz, (image_rate, camera_hz)
+
+            # no certificate, or plain TCP to the router's TLS port: refused
+            bare = zenoh.Config()
+            for key, value in (("mode", "client"), ("connect/endpoints", [ep]), ("scouting/gossip/enabled", False),
+                               ("scouting/multicast/enabled", False),
+                               ("transport/link/tls/root_ca_certificate", str(creds / "ca.pem"))):
+                bare.insert_json5(key, json.dumps(value))
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(bare)
+            bare.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{router.port}"]))
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(bare)
+
+            # an identity of the CA without command rights: Karel does not move, its speeds are never applied
+            before = pose_of(truth.latest())
+            with secured_session(ep, creds, "guest") as guest:
+                commands(guest, INTRUDER, seconds=2.0)
+            time.sleep(0.5)
+            after = pose_of(truth.latest())
+            assert np.abs(after - before).max() < 1e-6, (before, after)
+            assert all(b != INTRUDER for b in drive.bodies), "the guest's speeds reached the wheels"
+
+            # a commander's identity with the same commands: Karel moves (the list tells them apart)
+            with secured_session(ep, creds, "teleop") as teleop:
+                commands(teleop, INTRUDER, seconds=1.5)
+            assert wait_for(lambda: np.abs(pose_of(truth.latest()) - after).max() > 0.1, 5), "teleop did not move Karel"
+            assert any(b == INTRUDER for b in drive.bodies)
+
+            # the services and the launcher listen on nothing: no second, plaintext way in
+            pids = children_of(run.proc.pid)
+            names = {cmd.split(" -m services.")[1].split()[0] for cmd in pids.values()}
+            assert names == {"recorder", "vision", "karel_ekf", "humanoid_kf", "world", "camera", "wheels", "ir"}
+            listening = {pid: listening_ports(pid) for pid in [run.proc.pid, *pids]}
+            assert not any(listening.values()), {pids.get(p, "launcher"): v for p, v in listening.items() if v}
+
+            # the router killed and started again on the same port: the data resume, no service restarts
+            status_before = launcher.latest()
+            assert status_before is not None
+            router.kill()
+            time.sleep(2.0)                     # an outage of 2 s: the clients' reconnection has backed off
+            ready = router.start()
+            assert wait_for(lambda: poses.first_after(ready) is not None, 10), "karel/pose did not resume"
+            resume_s = poses.first_after(ready) - ready
+            print(f"router restart: karel/pose resumed {resume_s:.2f} s after the router was ready")
+            assert resume_s <= 3.0, resume_s
+            assert wait_for(lambda: images.first_after(ready) is not None, 5), "the camera did not resume"
+            assert children_of(run.proc.pid) == pids and all(map(pid_alive, pids))
+            n = len(launcher.arrivals)
+            assert wait_for(lambda: len(launcher.arrivals) > n, 5)
+            services = launcher.latest()["fields"]["services"]
+            assert all(s["restarts"] == 0 and s["state"] == "running" for s in services.values()), services
+            for s in subs:
+                s.undeclare()
+        assert run.stop() == 0, run.output()
