@@ -6,8 +6,10 @@ STAMP := $(VENV)/.installed
 SCENARIO ?= deploy/scenarios/scenario1.toml
 DEPLOY ?= deploy/sim.toml
 DEMO_MAX_S ?= 900
+SECURE_S ?= 60
+SECURE_DIR := deploy/multihost/credentials
 
-.PHONY: demo test faults bench experiments install clean-venv
+.PHONY: demo secure-demo test faults bench experiments install clean-venv
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "installing $(PY) (Debian)"; apt-get update -qq && apt-get install -y -qq python3.11 python3.11-venv; }
@@ -22,6 +24,16 @@ install: $(STAMP)
 # scenario 1 end to end: every service its own process; stops when the humanoid is at the goal
 demo: $(STAMP)
 	$(BIN)/tandem launch $(DEPLOY) --scenario $(SCENARIO) --duration $(DEMO_MAX_S) --summary
+
+# the secured deployment on loopback (docs/deploy.md): the credentials if missing (git-ignored), the router,
+# every service a client of it over mutual TLS with user/password and the access-control list, the mission
+# loop, for SECURE_S seconds; then the router is stopped by its process id
+secure-demo: $(STAMP)
+	$(BIN)/python -m tandem certs --out $(SECURE_DIR)
+	@$(BIN)/python -m tandem router deploy/multihost/router.json5 & router=$$!; \
+	trap 'kill $$router 2>/dev/null; wait $$router 2>/dev/null' EXIT; \
+	$(BIN)/python -m tandem launch deploy/multihost/sim.toml --duration $(SECURE_S) --summary || exit $$?; \
+	kill -INT $$router; wait $$router
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
