@@ -1,7 +1,9 @@
 """Run a real deployment for a test: the launcher and its services as OS processes.
 
 Everything is on loopback: the launcher's hub on a free port, every service
-listening on 127.0.0.1:0. Processes are stopped by process id.
+listening on 127.0.0.1:0; or the secured deployment (``secured_run``): a
+``tandem router`` on a free port and every service its client over TLS.
+Processes are stopped by process id.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from shared.config import dump_toml, read_toml
 from shared.runtime import read_deploy
 
 ROOT = Path(__file__).resolve().parents[2]
+ROUTER_CONFIG = ROOT / "deploy" / "multihost" / "router.json5"
 
 
 def free_port() -> int:
@@ -116,6 +119,31 @@ def listening_ports(pid: int) -> list[int]:
     return ports
 
 
+class Router:
+    """``tandem router`` as a process on a loopback port, with the test's credentials."""
+
+    def __init__(self, tmp: Path, credentials: Path, port: int):
+        self.tmp, self.credentials, self.port, self.starts = tmp, credentials, port, 0
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> float:
+        """Start it; the monotonic time its ready line came."""
+        self.starts += 1
+        log = self.tmp / f"router-{self.starts}.log"
+        with open(log, "wb") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "tandem", "router", str(ROUTER_CONFIG), "--credentials",
+                 str(self.credentials), "--listen", f"tls/127.0.0.1:{self.port}"],
+                cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        assert wait_for(lambda: "router ready" in log.read_text(), 20, step=0.01), log.read_text()
+        return time.monotonic()
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+
+
 class Run:
     def __init__(self, proc: subprocess.Popen, deploy: Path, port: int, log_path: Path):
         self.proc, self.deploy, self.port, self.log_path = proc, deploy, port, log_path
@@ -168,3 +196,23 @@ def wait_for(cond, timeout: float, step: float = 0.05) -> bool:
             return True
         time.sleep(step)
     return bool(cond())
+
+
+@contextmanager
+def secured_run(tmp_path: Path, overrides: dict | None = None):
+    """The secured deployment (deploy/multihost/sim.toml, ``overrides`` on top) with its router on a free
+    port and fresh credentials: (run, router, the router's endpoint, the credentials folder)."""
+    from tandem.certs import make_certs
+
+    credentials = tmp_path / "credentials"
+    make_certs(credentials)
+    port = free_port()
+    router = Router(tmp_path, credentials, port)
+    router.start()
+    endpoint = f"tls/localhost:{port}"
+    bus = {"bus": {"connect": [endpoint], "credentials_dir": str(credentials)}}
+    try:
+        with launched(tmp_path, deep_update(bus, overrides or {}), source="deploy/multihost/sim.toml") as run:
+            yield run, router, endpoint, credentials
+    finally:
+        router.kill()

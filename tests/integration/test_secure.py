@@ -11,14 +11,8 @@ and started again on the same port, the data resume within 3 s with no service r
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
-from contextlib import contextmanager
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,38 +22,17 @@ from shared import codec
 from shared.config import read_toml
 from shared.keys import Keys
 from shared.messages import WheelCmd
-from tandem.certs import make_certs
-from tests.integration.harness import (ROOT, children_of, free_port, launched, listening_ports, pid_alive,
-                                       secured_session, wait_for)
+from tests.integration.harness import (
+    children_of,
+    listening_ports,
+    pid_alive,
+    secured_run,
+    secured_session,
+    wait_for,
+)
 
 K = Keys()
-ROUTER_CONFIG = ROOT / "deploy" / "multihost" / "router.json5"
 INTRUDER = {"right_radps": 7.25, "left_radps": -7.25}     # a spin nobody else commands
-
-
-class Router:
-    """``tandem router`` as a process on a loopback port, with the test's credentials."""
-
-    def __init__(self, tmp: Path, credentials: Path, port: int):
-        self.tmp, self.credentials, self.port, self.starts = tmp, credentials, port, 0
-        self.proc: subprocess.Popen | None = None
-
-    def start(self) -> float:
-        """Start it; the monotonic time its ready line came."""
-        self.starts += 1
-        log = self.tmp / f"router-{self.starts}.log"
-        with open(log, "wb") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "tandem", "router", str(ROUTER_CONFIG), "--credentials",
-                 str(self.credentials), "--listen", f"tls/127.0.0.1:{self.port}"],
-                cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-        assert wait_for(lambda: "router ready" in log.read_text(), 20, step=0.01), log.read_text()
-        return time.monotonic()
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(10)
 
 
 class Stamps:
@@ -88,22 +61,6 @@ class Stamps:
     def latest(self) -> dict | None:
         with self.lock:
             return self.bodies[-1] if self.bodies else None
-
-
-@contextmanager
-def secured_run(tmp_path: Path, overrides: dict | None = None):
-    credentials = tmp_path / "credentials"
-    make_certs(credentials)
-    port = free_port()
-    router = Router(tmp_path, credentials, port)
-    router.start()
-    endpoint = f"tls/localhost:{port}"
-    bus = {"bus": {"connect": [endpoint], "credentials_dir": str(credentials)}}
-    try:
-        with launched(tmp_path, {**bus, **(overrides or {})}, source="deploy/multihost/sim.toml") as run:
-            yield run, router, endpoint, credentials
-    finally:
-        router.kill()
 
 
 def commands(session: zenoh.Session, body: dict, seconds: float, rate_hz: float = 20.0) -> None:
