@@ -52,7 +52,7 @@ def router_config(path: str | Path, credentials: str | Path | None = None,
         value = json.loads(cfg.get_json(key))
         if value is not None and not Path(value).is_file():
             raise ConfigError(f"{path}: {key.replace('/', '.')}: no file {value} "
-                              f"(make the credentials with `tandem certs --out DIR`)")
+                              f"(make the credentials with `tandem certs --out {Path(value).parent}`)")
     return cfg
 
 

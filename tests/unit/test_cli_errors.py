@@ -28,6 +28,14 @@ CASES = {
     "experiment: unknown profile": (["experiment", "humanoid", "--out", "{out}", "--profile", "glass"],
                                     "no profile 'glass'"),
     "calibrate: bad pose": (["calibrate", "floor", "f.png", "--pose", "1"], "pose must be X,Y,THETA_DEG"),
+    "client mode without a router": (["launch", "{client}", "--duration", "1"],
+                                     'mode = "client" needs the router\'s endpoint in connect'),
+    "secured without credentials": (["launch", "{nocreds}", "--duration", "1"],
+                                    "bus.credentials_dir: no "),
+    "router: missing config": (["router", "no/such.json5"], "no/such.json5: no such file"),
+    "router: missing credentials": (["router", "deploy/multihost/router.json5", "--credentials", "{out}"],
+                                    "root_ca_certificate: no file"),
+    "certs: no folder": (["certs"], "the following arguments are required: --out"),
     "keys: folder not writable": (["keys", "--json-schemas", "/proc/no/such"], "No such file or directory: /proc/no"),
 }
 
@@ -40,7 +48,11 @@ def test_a_misuse_is_one_line_with_exit_code_2_and_starts_nothing(case, tmp_path
     text = (ROOT / "deploy/scenarios/scenario1.toml").read_text()
     text = text.replace("map = \"../maps/", f"map = \"{ROOT}/deploy/maps/")
     inside.write_text(text.replace("humanoid_start = { x_m = 0.2, y_m = 0.5", "humanoid_start = { x_m = 2.3, y_m = 1.5"))
-    args = [a.replace("{out}", str(out_dir)).replace("{inside}", str(inside)) for a in args]
+    client, nocreds = tmp_path / "client.toml", tmp_path / "nocreds.toml"     # client mode, no router / no files
+    client.write_text(f'base = "{ROOT}/deploy/sim.toml"\n[bus]\nmode = "client"\nlisten = []\n')
+    nocreds.write_text(f'base = "{ROOT}/deploy/multihost/sim.toml"\n[bus]\ncredentials_dir = "{out_dir}"\n')
+    args = [a.replace("{out}", str(out_dir)).replace("{inside}", str(inside)).replace("{client}", str(client))
+            .replace("{nocreds}", str(nocreds)) for a in args]
     before = set((ROOT / "recordings").iterdir())
     out = subprocess.run([sys.executable, "-m", "tandem", *args], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
