@@ -123,12 +123,13 @@ class Router:
     """``tandem router`` as a process on a loopback port, with the test's credentials."""
 
     def __init__(self, tmp: Path, credentials: Path, port: int):
-        self.tmp, self.credentials, self.port, self.starts = tmp, credentials, port, 0
+        self.tmp, self.credentials, self.port, self.starts, self.started = tmp, credentials, port, 0, 0.0
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> float:
-        """Start it; the monotonic time its ready line came."""
+        """Start it; the monotonic time its ready line came (``started``: when its process started)."""
         self.starts += 1
+        self.started = time.monotonic()
         log = self.tmp / f"router-{self.starts}.log"
         with open(log, "wb") as out:
             self.proc = subprocess.Popen(

@@ -141,7 +141,8 @@ def test_secured_deployment(tmp_path):
             ready = router.start()
             assert wait_for(lambda: poses.first_after(ready) is not None, 10), "karel/pose did not resume"
             resume_s = poses.first_after(ready) - ready
-            print(f"router restart: karel/pose resumed {resume_s:.2f} s after the router was ready")
+            print(f"router restart: karel/pose resumed {resume_s:.2f} s after the router was ready "
+                  f"({poses.first_after(ready) - router.started:.2f} s after its process started)")
             assert resume_s <= 3.0, resume_s
             assert wait_for(lambda: images.first_after(ready) is not None, 5), "the camera did not resume"
             assert children_of(run.proc.pid) == pids and all(map(pid_alive, pids))
