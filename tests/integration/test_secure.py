@@ -2,15 +2,19 @@
 TLS, user/password and a default-deny access-control list, every service a client of it.
 
 One run shows: the streams flow at their normal rates through the router; a client without a certificate,
-and plain TCP to the router's port, are refused; an authenticated identity without command rights
+with another authority's, with a wrong password, and plain TCP to the router's port, are refused; an authenticated identity without command rights
 (``guest``) publishes wheel commands and Karel does not move, while a commander (``teleop``) moves it
-with the same commands; the services and the launcher listen on no port; and after the router is killed
+with the same commands; the services and the launcher listen on no port; the live tools work through
+the router; and after the router is killed
 and started again on the same port, the data resume within 3 s with no service restarted.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
+import sys
 import threading
 import time
 
@@ -22,7 +26,9 @@ from shared import codec
 from shared.config import read_toml
 from shared.keys import Keys
 from shared.messages import WheelCmd
+from tandem.certs import make_certs
 from tests.integration.harness import (
+    ROOT,
     children_of,
     listening_ports,
     pid_alive,
@@ -110,6 +116,15 @@ def test_secured_deployment(tmp_path):
             bare.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{router.port}"]))
             with pytest.raises(zenoh.ZError):
                 zenoh.open(bare)
+            # a certificate of another authority, or the right certificate with a wrong password: refused
+            make_certs(tmp_path / "other")
+            with pytest.raises(zenoh.ZError):
+                secured_session(ep, tmp_path / "other", "executor")
+            wrong = tmp_path / "wrong"
+            shutil.copytree(creds, wrong)
+            (wrong / "executor.password").write_text("not-the-password\n")
+            with pytest.raises(zenoh.ZError):
+                secured_session(ep, wrong, "executor")
 
             # an identity of the CA without command rights: Karel does not move, its speeds are never applied
             before = pose_of(truth.latest())
@@ -132,6 +147,12 @@ def test_secured_deployment(tmp_path):
             assert names == {"recorder", "vision", "karel_ekf", "humanoid_kf", "world", "camera", "wheels", "ir"}
             listening = {pid: listening_ports(pid) for pid in [run.proc.pid, *pids]}
             assert not any(listening.values()), {pids.get(p, "launcher"): v for p, v in listening.items() if v}
+
+            # the live tools reach the services through the router, as the identity "tools"
+            listed = subprocess.run([sys.executable, "-m", "tandem", "list", "--deploy", str(run.deploy)],
+                                    capture_output=True, text=True, timeout=30, cwd=ROOT)
+            rows = {line.split()[0]: line.split()[1] for line in listed.stdout.splitlines()[1:-1]}
+            assert listed.returncode == 0 and set(rows) >= names and rows["wheels"] == "running", listed
 
             # the router killed and started again on the same port: the data resume, no service restarts
             status_before = launcher.latest()
