@@ -6,8 +6,11 @@ router`` over mutual TLS with user/password and the access-control list) for
 ``--seconds`` each, listens from this process, and prints for each: the rate
 of Karel's pose and of the camera images, the pose's latency from its source
 stamp (the wheel sample) to its receipt here (p50/p99), and the router's CPU
-share in the secured run. Then the router is killed and started again and
-the time until Karel's pose arrives again is printed.
+share in the secured run. On one host Zenoh hands payloads of 3 KB and more
+(the images) over in shared memory, so TLS carries only their references; a
+third run turns shared memory off, as between hosts, where every byte goes
+through TLS. Then the router is killed and started again and the time until
+Karel's pose arrives again is printed.
 
     .venv/bin/python bench/bench_secure.py [--seconds 15]
 """
@@ -68,7 +71,7 @@ def measure(session, seconds: float, router_pid: int | None = None) -> dict:
 
 
 def line(name: str, m: dict) -> str:
-    text = (f"{name:9s} karel/pose {m['pose_hz']:5.1f} Hz, image {m['image_hz']:4.1f} Hz, pose latency from its "
+    text = (f"{name}: karel/pose {m['pose_hz']:5.1f} Hz, image {m['image_hz']:4.1f} Hz, pose latency from its "
             f"stamp p50 {m['latency_p50_ms']:.2f} ms, p99 {m['latency_p99_ms']:.2f} ms")
     return text + (f", router CPU {m['router_cpu_pct']:.0f} %" if "router_cpu_pct" in m else "")
 
@@ -86,6 +89,14 @@ def main() -> int:
                 peer = measure(session, args.seconds)
             run.stop()
         print(line("peer", peer), flush=True)
+        no_shm_dir = Path(tmp) / "no-shm"
+        no_shm_dir.mkdir()
+        no_shm = no_shm_dir / "no-shm.json5"
+        no_shm.write_text('{ transport: { shared_memory: { enabled: false } } }\n')
+        with secured_run(no_shm_dir, {"bus": {"zenoh_config_file": str(no_shm)}}) as (run, router, endpoint, creds):
+            with secured_session(endpoint, creds, "tools") as session:
+                print(line("secured, no shared memory", measure(session, args.seconds, router.proc.pid)), flush=True)
+            run.stop()
         with secured_run(secured_dir) as (run, router, endpoint, creds):
             with secured_session(endpoint, creds, "tools") as session:
                 secured = measure(session, args.seconds, router.proc.pid)

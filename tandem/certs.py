@@ -67,10 +67,12 @@ def _name(cn: str) -> x509.Name:
 
 
 def _write(path: Path, data: bytes, private: bool = False) -> None:
+    """Write ``data`` whole or not at all; a private file is readable by its owner only from the start."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    if private:
-        os.chmod(tmp, 0o600)
+    tmp.unlink(missing_ok=True)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600 if private else 0o644)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
     tmp.replace(path)
 
 
