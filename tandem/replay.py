@@ -44,6 +44,9 @@ def replay_deploy(run_dir: Path, recordings: str) -> dict:
     for name in REPLACED:
         if name in data.get("services", {}):
             data["services"][name].setdefault("launch", {})["enabled"] = False
+    bus = data.setdefault("bus", {})
+    for k in ("mode", "listen", "connect", "credentials_dir", "connect_timeout_ms"):
+        bus.pop(k, None)                 # a client-mode (secured) run replays on its own loopback hub too
     run = data.setdefault("run", {})
     for k in ("run_id", "run_dir", "hub"):
         run.pop(k, None)

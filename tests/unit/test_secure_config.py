@@ -16,7 +16,7 @@ from cryptography.x509.oid import NameOID
 
 from experiments.deployed import build, deployment
 from shared.bus import Bus, BusConfig, BusUnreachable
-from shared.config import from_dict
+from shared.config import dump_toml, from_dict
 from shared.errors import ConfigError
 from shared.keys import Keys
 from shared.runtime import Deployment, read_deploy
@@ -114,6 +114,14 @@ def test_the_launcher_checks_every_identity_and_has_no_hub_in_client_mode(tmp_pa
     assert launcher.resolved()["run"]["hub"] == "" and launcher.endpoint == "tls/localhost:7448"
     with pytest.raises(ConfigError, match="no hub in client mode"):
         Launcher(tmp_path / "d.toml", port=7447)
+
+
+def test_a_secured_run_replays_on_a_loopback_hub(tmp_path):
+    from tandem.replay import replay_deploy
+
+    (tmp_path / "config.toml").write_text(dump_toml(read_deploy(SECURE)))
+    bus = from_dict(BusConfig, replay_deploy(tmp_path, str(tmp_path))["bus"], "bus")
+    assert bus.mode == "peer" and not bus.secured and not bus.connect and bus.listen == ["tcp/127.0.0.1:0"]
 
 
 def test_certs_are_made_once_and_verify(tmp_path):
