@@ -37,7 +37,7 @@ def test_the_router_killed_five_times(tmp_path):
         with secured_session(endpoint, creds, "tools") as watcher:
             poses, images, commands = Arrivals(), Arrivals(), Arrivals()
             subs = [watcher.declare_subscriber(K.karel_pose, poses), watcher.declare_subscriber(K.image, images),
-                    watcher.declare_subscriber(K.wheel_cmd, commands)]
+                    watcher.declare_subscriber(f"{K.namespace}/karel/wheels/cmd/**", commands)]   # either form
             assert wait_for(lambda: len(poses.t) > 50 and len(commands.t) > 10, 45), run.output()
             pids = children_of(run.proc.pid)
             resumed = []

@@ -39,6 +39,7 @@ from tests.integration.harness import (
 
 K = Keys()
 INTRUDER = {"right_radps": 7.25, "left_radps": -7.25}     # a spin nobody else commands
+WHEEL_CMD = f"{K.namespace}/karel/wheels/cmd"               # as the access-control list spells it
 
 
 class Stamps:
@@ -47,6 +48,7 @@ class Stamps:
     def __init__(self):
         self.arrivals: list[float] = []
         self.bodies: list[dict] = []
+        self.seqs: list[int] = []
         self.lock = threading.Lock()
 
     def __call__(self, sample: zenoh.Sample) -> None:
@@ -54,11 +56,17 @@ class Stamps:
         with self.lock:
             self.arrivals.append(time.monotonic())
             self.bodies.append(msg.body)
+            self.seqs.append(msg.seq)
 
-    def rate_over(self, seconds: float) -> float:
+    def rate_over(self, seconds: float) -> tuple[float, float]:
+        """The rate received over ``seconds``, and the share of what the publisher sent meanwhile (by the
+        header's sequence numbers) that arrived."""
         n0 = len(self.arrivals)
         time.sleep(seconds)
-        return (len(self.arrivals) - n0) / seconds
+        with self.lock:
+            seqs = self.seqs[n0:]
+        sent = max(seqs) - min(seqs) + 1 if seqs else 0
+        return len(seqs) / seconds, len(set(seqs)) / sent if sent else 0.0
 
     def first_after(self, t: float) -> float | None:
         with self.lock:
@@ -69,9 +77,9 @@ class Stamps:
             return self.bodies[-1] if self.bodies else None
 
 
-def commands(session: zenoh.Session, body: dict, seconds: float, rate_hz: float = 20.0) -> None:
-    """Publish ``body`` on the wheel command key and on a per-source one, at ``rate_hz``."""
-    pubs = [session.declare_publisher(K.wheel_cmd), session.declare_publisher(f"{K.wheel_cmd}/executor")]
+def commands(session: zenoh.Session, body: dict, seconds: float, keys: list[str], rate_hz: float = 20.0) -> None:
+    """Publish ``body`` on each of ``keys`` at ``rate_hz``."""
+    pubs = [session.declare_publisher(key) for key in keys]
     t_end = time.monotonic() + seconds
     while time.monotonic() < t_end:
         for pub in pubs:
@@ -99,11 +107,16 @@ def test_secured_deployment(tmp_path):
 
             # the streams at their normal rates through the router
             deploy = read_toml(run.deploy)
-            pose_rate, image_rate = poses.rate_over(3.0), images.rate_over(2.0)
-            print(f"secured: karel/pose {pose_rate:.1f} Hz, camera image {image_rate:.1f} Hz")
+            # the streams at their normal rates through the router, and nothing the publishers sent lost on the
+            # way (the camera's own rate falls on a loaded host, with or without the router: its rendering is
+            # niced; the bus must deliver every frame it makes)
+            (pose_rate, pose_got), (image_rate, image_got) = poses.rate_over(3.0), images.rate_over(3.0)
+            print(f"secured: karel/pose {pose_rate:.1f} Hz ({pose_got:.1%} of those sent), "
+                  f"camera image {image_rate:.1f} Hz ({image_got:.1%})")
             wheels_hz, camera_hz = deploy["services"]["wheels"]["rate_hz"], deploy["services"]["camera"]["rate_hz"]
             assert 0.8 * wheels_hz <= pose_rate <= 1.2 * wheels_hz, (pose_rate, wheels_hz)
-            assert 0.7 * camera_hz <= image_rate <= 1.2 * camera_hz, (image_rate, camera_hz)
+            assert 0.5 * camera_hz <= image_rate <= 1.2 * camera_hz, (image_rate, camera_hz)
+            assert pose_got >= 0.98 and image_got >= 0.98, (pose_got, image_got)
 
             # no certificate, or plain TCP to the router's TLS port: refused
             bare = zenoh.Config()
@@ -126,10 +139,11 @@ def test_secured_deployment(tmp_path):
             with pytest.raises(zenoh.ZError):
                 secured_session(ep, wrong, "executor")
 
-            # an identity of the CA without command rights: Karel does not move, its speeds are never applied
+            # an identity of the CA without command rights, on the plain command key and on per-source ones:
+            # Karel does not move, its speeds are never applied
             before = pose_of(truth.latest())
             with secured_session(ep, creds, "guest") as guest:
-                commands(guest, INTRUDER, seconds=2.0)
+                commands(guest, INTRUDER, 2.0, [WHEEL_CMD, *(f"{WHEEL_CMD}/{s}" for s in ("executor", "teleop"))])
             time.sleep(0.5)
             after = pose_of(truth.latest())
             assert np.abs(after - before).max() < 1e-6, (before, after)
@@ -137,7 +151,7 @@ def test_secured_deployment(tmp_path):
 
             # a commander's identity with the same commands: Karel moves (the list tells them apart)
             with secured_session(ep, creds, "teleop") as teleop:
-                commands(teleop, INTRUDER, seconds=1.5)
+                commands(teleop, INTRUDER, 1.5, [WHEEL_CMD, f"{WHEEL_CMD}/teleop"])
             assert wait_for(lambda: np.abs(pose_of(truth.latest()) - after).max() > 0.1, 5), "teleop did not move Karel"
             assert any(b == INTRUDER for b in drive.bodies)
 

@@ -26,7 +26,9 @@ from tests.integration.harness import ROOT, free_port
 
 K = Keys()
 SECURE = ROOT / "deploy" / "multihost" / "sim.toml"
-COMMANDERS = {"executor", "mission", "teleop"}
+COMMANDERS = ("executor", "mission", "teleop")
+# the command keys as the access-control list spells them: the plain one, and one per source below it
+WHEEL_CMD, IR_CMD = f"{K.namespace}/karel/wheels/cmd", f"{K.namespace}/humanoid/ir/cmd"
 DRIVERS = {"camera": [K.image], "wheels": [K.ticks, K.sim_karel_drive], "ir": [K.ir_sent, K.sim_humanoid_drive],
            "world": [K.truth_karel, K.truth_humanoid]}
 
@@ -209,12 +211,15 @@ def test_every_service_may_do_what_its_node_declares():
 
 def test_only_the_commanders_command_and_only_the_drivers_sense():
     for identity in identities():
-        for key in (K.wheel_cmd, f"{K.wheel_cmd}/executor", f"{K.wheel_cmd}/teleop", K.ir_cmd, f"{K.ir_cmd}/mission"):
+        for key in (WHEEL_CMD, IR_CMD):
             assert allowed(identity, "put", key) == (identity in COMMANDERS), (identity, key)
+        for source in COMMANDERS:         # a per-source key: its own source only
+            for key in (f"{WHEEL_CMD}/{source}", f"{IR_CMD}/{source}"):
+                assert allowed(identity, "put", key) == (identity == source), (identity, key)
         for driver, keys in DRIVERS.items():
             for key in keys:
                 assert allowed(identity, "put", key) == (identity == driver), (identity, key)
-        assert not allowed(identity, "delete", K.wheel_cmd)
+        assert not allowed(identity, "delete", WHEEL_CMD)
     # the tools and the guest watch (subscribe, liveliness, ask a status) and do nothing else
     for identity in ("tools", "guest"):
         assert allowed(identity, "declare_subscriber", K.everything)
@@ -225,5 +230,6 @@ def test_only_the_commanders_command_and_only_the_drivers_sense():
         assert not allowed(identity, "query", K.plan_request)
         assert not allowed(identity, "declare_queryable", K.plan_request)
     assert allowed("executor", "query", K.plan_request) and allowed("teleop", "query", K.plan_request)
-    assert not allowed("planner", "put", K.wheel_cmd) and not allowed("karel_ekf", "put", K.humanoid_pose)
+    assert allowed("executor", "query", f"{K.plan_request}/executor")
+    assert not allowed("planner", "put", WHEEL_CMD) and not allowed("karel_ekf", "put", K.humanoid_pose)
     assert not allowed("guest", "put", "elsewhere/karel/wheels/cmd") and not allowed("executor", "put", "@/x")
