@@ -111,6 +111,8 @@ def _check(value: Any, spec: Spec, where: str) -> Any:
         big = float(np.abs(value).max(initial=0.0)) if isinstance(value, np.ndarray) else value
         if big > spec.maximum:
             raise DecodeError(f"{where}: {big!r} is beyond {spec.maximum:g}")
+    if spec.max_rows is not None and len(value) > spec.max_rows:
+        raise DecodeError(f"{where}: {len(value)} rows, beyond {spec.max_rows}")
     if spec.enum:
         items = value if spec.kind == "list[str]" else [value]
         bad = [v for v in items if v not in spec.enum]

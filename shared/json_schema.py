@@ -48,7 +48,7 @@ def value_schema(spec: Spec) -> dict[str, Any]:
     """The JSON Schema of one value of ``spec``."""
     shape = array_shape(spec.kind)
     if shape is not None:
-        out = _array(shape)
+        out = _array(shape, spec.max_rows)
     elif spec.kind == "bytes":
         out = {"type": "string", "contentEncoding": "base64"}
     elif spec.kind == "any":
@@ -61,6 +61,8 @@ def value_schema(spec: Spec) -> dict[str, Any]:
         (out.setdefault("items", {"type": "string"}) if spec.kind == "list[str]" else out)["enum"] = list(spec.enum)
     elif spec.kind == "list[str]":
         out["items"] = {"type": "string"}
+    if spec.max_rows is not None and spec.kind == "list[str]":
+        out["maxItems"] = spec.max_rows
     if spec.minimum is not None:
         out["minimum"] = spec.minimum
     if spec.maximum is not None:
@@ -78,8 +80,10 @@ def value_schema(spec: Spec) -> dict[str, Any]:
     return out
 
 
-def _array(shape: list[int | None]) -> dict[str, Any]:
+def _array(shape: list[int | None], max_rows: int | None = None) -> dict[str, Any]:
     dims = [{"type": "integer", "minimum": 0} if n is None else {"const": n} for n in shape]
+    if max_rows is not None:
+        dims[0] = {**dims[0], "maximum": max_rows}
     return {"type": "object", "required": ["dtype", "shape", "data"], "additionalProperties": False,
             "properties": {
                 "dtype": {"enum": list(DTYPES), "description": "numpy dtype string (tandem writes <f8 for floats)"},

@@ -44,7 +44,9 @@ class Spec:
     ``unit`` is the unit of the value (of every element, for an array), ``columns``
     names an array's last axis ((name, unit) per column, when they differ),
     ``enum`` the allowed values (of each item, for ``list[str]``), ``minimum`` the least
-    allowed number, ``maximum`` the largest (for a float array: of every element's magnitude), ``special``
+    allowed number, ``maximum`` the largest (for a float array: of every element's magnitude), ``max_rows``
+    the most rows an array may have (its first axis: a hostile or broken sender's ten thousand lines would
+    stall their reader) or items a list, ``special``
     the meaning of special values (empty arrays, zeros, absence). A ``map``
     lists its known ``keys``; ``others`` describes the keys it does not list
     (None: no other key is expected). ``nullable``: may be nil (map values only).
@@ -55,6 +57,7 @@ class Spec:
     enum: tuple = ()
     minimum: int | None = None
     maximum: float | None = None
+    max_rows: int | None = None
     optional: bool = False
     nullable: bool = False
     columns: tuple[tuple[str, str], ...] = ()
@@ -79,7 +82,7 @@ HEADER: dict[str, Spec] = {
     "v": Spec("int", "payload format version", enum=(VERSION,)),
     "schema": Spec("str", "the message schema (the body's layout), e.g. pose2d"),
     "stamp_ns": Spec("int", "when the data was produced (a measurement: when it was taken), since the Unix "
-                            "epoch", unit="ns", minimum=0, special="0: no data yet (a status sent before the first "
+                            "epoch", unit="ns", minimum=0, maximum=2**63 - 1, special="0: no data yet (a status sent before the first "
                                                               "measurement)"),
     "frame": Spec("str", "the frame the body's geometry is in (docs/bus.md, Frames), or the component a "
                            "status is about",
@@ -140,6 +143,9 @@ HUMANOID_KF_STATES = ("tracking", "marker lost")
 
 WORLD_POSE = (("x", "m"), ("y", "m"), ("theta", "rad"))
 POSE_BOUND = 1.0e4    # no pose component beyond 10 km (or 10^4 rad): a larger one is a fault, refused at decode
+PIXEL_BOUND = 1.0e5   # no image coordinate beyond 10^5 px (images are at most 8192 px a side)
+#: the most floor lines one frame may carry (a camera sees a handful of grid lines; vision keeps the first ones)
+MAX_LINES = 64
 PLAN_POSE = (("x", "m"), ("y", "m"), ("theta", "deg"))
 _PLAN_POSE_DOC = "x m, y m, θ degrees in (−180, 180], world frame, on the planner's lattice"
 
@@ -188,12 +194,14 @@ class Lines(Msg):
     """The floor lines seen in one camera frame."""
     lines: np.ndarray = f("array[*,2]", "one row per floor line seen, in Karel's frame K: the line "
                                         "x·cos α + y·sin α = ρ, with ρ ≥ 0 and α in [−π, π)",
-                          columns=(("rho", "m"), ("alpha", "rad")), special="0 rows: no line seen")
+                          columns=(("rho", "m"), ("alpha", "rad")), special="0 rows: no line seen",
+                          max_rows=MAX_LINES, maximum=POSE_BOUND)
     segments: np.ndarray = f("array[*,4]", "each line's image segment (its two end points), same order as lines; "
                                            "pixels of the undistorted image",
-                             columns=(("u1", "px"), ("v1", "px"), ("u2", "px"), ("v2", "px")))
+                             columns=(("u1", "px"), ("v1", "px"), ("u2", "px"), ("v2", "px")), max_rows=MAX_LINES,
+                             maximum=PIXEL_BOUND)
     covs: np.ndarray | None = f("array[*,2,2]", "the detector's covariance of each (ρ, α), same order as lines",
-                                optional=True, unit="m², m·rad, rad²",
+                                optional=True, unit="m², m·rad, rad²", max_rows=MAX_LINES,
                                 special="absent, or not one per line: the EKF uses its configured line noise")
 
 
@@ -204,11 +212,12 @@ class Marker(Msg):
                     special="false: points and features are empty (0 rows)")
     points: np.ndarray = f("array[*,2]", "5 rows when found: the top, bottom, left and right vertices and the "
                                          "centre (the diagonals' crossing), pixels of the undistorted image",
-                           columns=(("u", "px"), ("v", "px")))
+                           columns=(("u", "px"), ("v", "px")), max_rows=5, maximum=PIXEL_BOUND)
     features: np.ndarray = f("array[*]", "4 values when found (docs/thesis.md §6): h_I the vertical diagonal's "
                                          "length, u_I the centre's u from the principal point (+ right), l1 and l2 "
                                          "the horizontal diagonal's halves left and right of the centre",
-                             columns=(("h_I", "px"), ("u_I", "px"), ("l1", "px"), ("l2", "px")))
+                             columns=(("h_I", "px"), ("u_I", "px"), ("l1", "px"), ("l2", "px")), max_rows=4,
+                             maximum=PIXEL_BOUND)
 
 
 @message("humanoid.ir_cmd")

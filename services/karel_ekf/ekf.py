@@ -130,6 +130,17 @@ def as_noise_array(R, n: int, default: np.ndarray) -> np.ndarray:
     return R
 
 
+def _covariances(R) -> bool:
+    """Whether ``R`` (2×2 or N×2×2) holds covariances: finite, symmetric, positive definite."""
+    R = np.asarray(R, float).reshape(-1, 2, 2)
+    if not np.all(np.isfinite(R)):
+        return False
+    a, b, c, d = R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1]
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.all((a > 0) & (d > 0) & (np.abs(b - c) <= 1e-9 * (np.abs(a) + np.abs(d)))
+                           & (a * d - b * c > 0)))
+
+
 class KarelEKF:
     """EKF on Karel's pose.
 
@@ -245,9 +256,10 @@ class KarelEKF:
         sample waits for the sample spanning its stamp (``pending`` in the result).
         """
         z = as_line_array(lines)
-        if not np.all(np.isfinite(z)) or (R is not None and not np.all(np.isfinite(np.asarray(R, float)))):
+        if not np.all(np.isfinite(z)) or (R is not None and not _covariances(R)):
             self.counters["rejected_invalid"] += len(z)
-            log.warning("dropping %d line detections with non-finite values", len(z))
+            log.warning("dropping %d line detections with non-finite values or a covariance that is not one",
+                        len(z))
             return LineUpdateResult(0, 0, len(z), 0)
         payload = _Lines(z, as_noise_array(R, len(z), self.R_default), R is not None)
         res = self._process(Event(int(stamp_ns), "lines", payload))
@@ -443,7 +455,7 @@ class KarelEKF:
         used: set[int] = set()
         for zi, R in zip(lines.z, lines.R, strict=True):
             a, R, C = self._associate(lines, zi, R)
-            if a.d2 > self.gate_d2:
+            if not a.d2 <= self.gate_d2:         # NaN too (an overflowing innovation): outside the gate
                 gated += 1
                 continue
             if a.d2_second <= self.ambiguity_d2:

@@ -27,6 +27,7 @@ import rerun as rr
 from services.recorder.columns import Columns, Series, images, point_sets, strip_sets, strips, texts
 from shared.arena import Arena
 from shared.codec import Message
+from shared.images import file_size
 from shared.keys import Keys
 from shared.models import Models
 from shared.tracks import PoseTrack
@@ -99,6 +100,7 @@ class RerunLogger:
         self.truth = {"truth_karel": PoseTrack(), "truth_humanoid": PoseTrack()}
         self.paths: dict[str, deque] = {}
         self.logged = 0
+        self.skipped_images = 0             # frames whose pixels are not what their header says (not drawn)
         self._log_static_map(arena)
         for entity, colour, _ in ESTIMATES.values():      # the styles once: each pose then logs only its numbers
             self.rec.log(entity, rr.Arrows2D.from_fields(colors=[colour], radii=0.02), static=True)
@@ -244,9 +246,15 @@ class RerunLogger:
         self._shown.append(msg.stamp_ns)
         enc = msg["encoding"]
         if enc in ("jpeg", "png"):
+            if file_size(msg["data"], enc) != (msg["width"], msg["height"]):   # not what it says: not drawn
+                self.skipped_images += 1
+                return
             data, media = msg["data"], f"image/{enc}"          # as the camera sent it
         else:
             channels = 1 if enc == "mono8" else 3
+            if len(msg["data"]) != msg["width"] * msg["height"] * channels:
+                self.skipped_images += 1
+                return
             img = np.frombuffer(msg["data"], np.uint8).reshape(msg["height"], msg["width"], channels)
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
             if not ok:

@@ -4,7 +4,8 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       into the bus log as it came (with its receive time and source stamp); a
       payload that does not decode is logged as "undecodable" (counted,
       ``undecodable``), so no recorded data is lost; the decodable ones are
-      drawn in Rerun (``core.py``: every message unless ``pose_hz`` or
+      drawn in Rerun (a message stamped beyond the services' future window is kept, not drawn:
+      ``future_not_drawn``; ``core.py``: every message unless ``pose_hz`` or
       ``image_hz`` decimates; a drawing error is counted, ``rerun_errors``,
       and the recording goes on). Every ``flush_s`` (1 s) the gathered rows go to Rerun, and
       both files are written out up to then, so a killed recorder loses at
@@ -26,6 +27,7 @@ from shared.errors import DecodeError
 from shared.images import decode_image, image_body
 from shared.json_schema import UNDECODABLE
 from shared.node import Node
+from shared.runner import MAX_FUTURE_NS
 
 log = logging.getLogger("recorder")
 
@@ -61,6 +63,9 @@ class RecorderNode(Node):
         if msg.schema == "karel.image" and self.frames != "as_sent" and msg["encoding"] in ("mono8", "bgr8"):
             payload = self._packed(msg, payload)
         self.buslog.write(key, msg.schema, payload, recv_ns, msg.stamp_ns)
+        if msg.stamp_ns > recv_ns + MAX_FUTURE_NS:        # kept, not drawn (the services drop it too)
+            self.count("future_not_drawn")
+            return
         if not self.logger.wants(key, msg.stamp_ns):
             return
         try:
@@ -79,7 +84,8 @@ class RecorderNode(Node):
         return codec.encode(msg.schema, body, msg.stamp_ns, msg.frame, msg.seq)
 
     def health(self) -> dict:
-        return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged}
+        return {"bus_log_messages": self.buslog.count, "rerun_logged": self.logger.logged,
+                "images_not_drawn": self.logger.skipped_images}
 
     def stop(self) -> None:
         self.flush()

@@ -6,8 +6,10 @@ Out:  ``marker`` (found or not; the five points and the features h_I, u_I,
       l1, l2), published as soon as it is found, then ``lines`` (floor lines
       (ρ, α) in Karel's frame, their image segments and covariances), one each
       per frame.
-Bad:  an image that does not decode, or not of the camera model's size, is counted (``bad_images``)
-      and skipped.
+Bad:  an image that does not decode, or not of the camera model's size (checked on its header before
+      its pixels are decoded: a compressed frame cannot unpack into more), is counted (``bad_images``)
+      and skipped. More lines than a lines message carries (``MAX_LINES``): the first ones go, the rest
+      are counted (``lines_cut``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from services.vision.pipeline import find_lines, find_marker, undistort
 from services.vision.subpixel import as_gray
 from shared import topics
 from shared.images import decode_image
-from shared.messages import Image, Lines, Marker
+from shared.messages import MAX_LINES, Image, Lines, Marker
 from shared.models import Models
 from shared.node import Node
 
@@ -39,6 +41,9 @@ class VisionNode(Node):
     def on_image(self, msg: Image) -> None:
         cam = self.models.camera
         try:
+            if (msg.width, msg.height) != (cam.width_px, cam.height_px):
+                raise ValueError(f"a {msg.width}x{msg.height} image, the camera model is "
+                                 f"{cam.width_px}x{cam.height_px}")
             gray = as_gray(decode_image(msg))
             if gray.shape != (cam.height_px, cam.width_px):      # the calibration is of one image size
                 raise ValueError(f"a {gray.shape[1]}x{gray.shape[0]} image, the camera model is "
@@ -51,6 +56,9 @@ class VisionNode(Node):
         marker = find_marker(gray, self.models)
         self.marker.put(marker_msg(msg.stamp_ns, marker))     # first: the humanoid's pose does not wait for lines
         lines, _ = find_lines(gray, self.models, marker, max_range_m=self.cfg.max_range_m)
+        if len(lines) > MAX_LINES:
+            self.count("lines_cut", len(lines) - MAX_LINES)
+            lines = lines[:MAX_LINES]
         self.lines.put(lines_msg(msg.stamp_ns, lines))
         self.count("frames")
 
