@@ -83,9 +83,14 @@ class Timer:
 
 @dataclass
 class Served(Generic[M, R]):
-    """A queryable: ``handler(request) -> reply``; raising :class:`Refused` sends an error reply."""
+    """A queryable: ``handler(request) -> reply``; raising :class:`Refused` sends an error reply.
+
+    At most ``depth`` queries wait; one more is refused at once (busy). Waiting queries of a higher
+    ``priority`` are answered first (the node's other events keep their order)."""
     query: Query[M, R]
     handler: Callable[[M], R]
+    depth: int = 16
+    priority: int = 0
 
 
 @dataclass
@@ -142,8 +147,8 @@ class Node:
             raise ValueError(f"{self.name}: a timer's period must be positive, got {period_s}")
         self.timers.append(Timer(period_s, handler))
 
-    def serve(self, query: Query[M, R], handler: Callable[[M], R]) -> None:
-        self.served.append(Served(query, handler))
+    def serve(self, query: Query[M, R], handler: Callable[[M], R], *, depth: int = 16, priority: int = 0) -> None:
+        self.served.append(Served(query, handler, depth, priority))
 
     def keep(self, state: Callable[[], dict[str, Any]], every_s: float = 1.0) -> None:
         """Save ``state()`` (plain JSON values) every ``every_s`` where a restarted process of this service

@@ -10,11 +10,14 @@ at a time on the calling thread until SIGINT/SIGTERM:
   oldest message (``dropped_overflow``); ``latest`` inputs keep only the newest;
 * the dispatcher runs whatever comes first in time: the oldest waiting
   message (arrival order across inputs) or the timer that fell due before it
-  arrived; it blocks in between, so a message is handled as soon as it
+  arrived (queries of a queryable served with a higher ``priority`` go before
+  the other waiting messages); it blocks in between, so a message is handled as soon as it
   arrives, never on a polling period, and a slow timer cannot starve the
   messages (nor they the timer);
 * a handler that raises is logged and counted (``handler_errors``); the
   process goes on;
+* a query that finds its queryable's queue full (``depth``) gets a busy error
+  reply at once (``queries_refused_busy``);
 * at SIGINT/SIGTERM the events already queued are still handled, then the
   node's ``stop`` runs (final commands, closing files) while its ports work;
 * every second the service's health (the node's counters and
@@ -70,13 +73,16 @@ class _Queue:
     def __init__(self) -> None:
         self.cv = threading.Condition()
         self._boxes: list[collections.deque] = []
+        self._priority: list[int] = []
         self._timers: list = []                 # heap of (due monotonic s, order, period s or None, fn)
         self._order = itertools.count()
         self.stopped = False
         self.overruns = 0
 
-    def box(self, depth: int) -> int:
+    def box(self, depth: int, priority: int = 0) -> int:
+        """A new box of at most ``depth`` items; a non-empty box of a higher ``priority`` goes first."""
         self._boxes.append(collections.deque(maxlen=depth))
+        self._priority.append(priority)
         return len(self._boxes) - 1
 
     def put(self, box: int, item: Any) -> bool:
@@ -87,6 +93,16 @@ class _Queue:
             q.append((time.monotonic(), next(self._order), item))
             self.cv.notify()
             return not full
+
+    def offer(self, box: int, item: Any) -> int | None:
+        """Queue ``item`` unless the box is full; None when queued, else how many items wait there."""
+        with self.cv:
+            q = self._boxes[box]
+            if len(q) == q.maxlen:
+                return len(q)
+            q.append((time.monotonic(), next(self._order), item))
+            self.cv.notify()
+            return None
 
     def schedule(self, delay_s: float, period_s: float | None, fn: Callable[[int], None]) -> None:
         with self.cv:
@@ -99,8 +115,8 @@ class _Queue:
             deadline = time.monotonic() + max_wait_s
             while not self.stopped:
                 now = time.monotonic()
-                heads = [q for q in self._boxes if q]
-                oldest = min(heads, key=lambda q: q[0][:2]) if heads else None
+                heads = [(-p, q[0][:2], q) for p, q in zip(self._priority, self._boxes) if q]
+                oldest = min(heads, key=lambda h: h[:2])[2] if heads else None
                 due = self._timers[0][0] if self._timers else math.inf
                 if oldest is not None and oldest[0][0] <= due:
                     return oldest.popleft()[2]
@@ -195,7 +211,7 @@ class ZenohRunner:
             self._subs.append(session.declare_subscriber(f"{bus.keys.namespace}/{raw.path}",
                                                          self._raw(raw.handler, box, counters)))
         for served in node.served:
-            box = self.queue.box(16)
+            box = self.queue.box(served.depth, served.priority)
             self._subs.append(session.declare_queryable(bus.keys.of(served.query),
                                                         lambda q, s=served, b=box: self._on_query(s, b, q)))
         for client in node.clients:
@@ -245,8 +261,11 @@ class ZenohRunner:
         return on_sample
 
     def _on_query(self, served: Served, box: int, query: zenoh.Query) -> None:
-        if not self.queue.put(box, (self._answer, (served, query))):
-            self.node.count("queries_dropped")
+        waiting = self.queue.offer(box, (self._answer, (served, query)))
+        if waiting is not None:                  # full: the newest is refused at once, no waiting one dropped
+            self.node.count("queries_refused_busy")
+            with query:
+                query.reply_err(f"{self.node.name} busy: {waiting} queries waiting on {query.key_expr}")
 
     def _answer(self, served: Served, query: zenoh.Query) -> None:
         try:

@@ -104,6 +104,10 @@ PLAN = Topic("plan", "plan", PlanMsg, "world", "the current team plan (planner)"
 PLAN_REQUEST = Query("plan_request", "plan/request", PlanRequest, PlanMsg,
                      "queryable: ask the planner for a plan; it answers every decodable request with a plan (no "
                      "path and invalid request too, with the reason), and publishes an ok one on plan as well")
+PLAN_REQUEST_EXECUTOR = Query("plan_request_executor", "plan/request/executor", PlanRequest, PlanMsg,
+                              "queryable: the executor's own plan requests, as plan_request; the planner answers "
+                              "them before any waiting on plan_request (a key an access rule can keep to the "
+                              "executor; docs/planner.md §10)")
 EXECUTOR_STATUS = Topic("executor_status", "executor/status", Status, "executor",
                         "executor progress, segment, re-plans: at status_hz and on each change of state",
                         EXECUTOR_STATUS_SPEC)
@@ -132,7 +136,7 @@ def status_of(service: str) -> Topic[Status]:
 ALL: tuple[Topic | Query, ...] = (
     WHEEL_CMD, TICKS, IMAGE, LINES, MARKER, KAREL_POSE, KAREL_POSE_ODOM, KAREL_POSE_GEOMETRIC, KAREL_EKF_STATUS,
     IR_CMD, IR_SENT, HUMANOID_POSE, HUMANOID_POSE_REL, HUMANOID_POSE_GEOMETRIC, HUMANOID_KF_STATUS, PLAN,
-    PLAN_REQUEST, EXECUTOR_STATUS, MISSION_STATUS, TRUTH_KAREL, TRUTH_HUMANOID, SIM_KAREL_DRIVE,
+    PLAN_REQUEST, PLAN_REQUEST_EXECUTOR, EXECUTOR_STATUS, MISSION_STATUS, TRUTH_KAREL, TRUTH_HUMANOID, SIM_KAREL_DRIVE,
     SIM_HUMANOID_DRIVE, SERVICE_STATUS)
 BY_NAME: dict[str, Topic | Query] = {t.name: t for t in ALL}
 

@@ -64,8 +64,11 @@ A queryable is asked with a Zenoh query (`get`) on its key, whose payload is the
   does not decode (e.g. `bad plan request: plan.request.humanoid_goal: missing`), `<service> failed: <error>`
   when the service failed to answer, or the service's own words when it refuses.
 
-No reply within the asker's timeout means the service is not running or is busy (its queue of waiting
-queries full; it counts `queries_dropped`). `shared.bus.Bus.request` returns the decoded reply, and raises
+- or, when the service's queue of waiting queries on that key is full, at once an error reply
+  `<service> busy: <n> queries waiting on <key>` (counted `queries_refused_busy`): the newest is refused,
+  never a waiting one dropped.
+
+No reply within the asker's timeout means the service is not running or is too slow. `shared.bus.Bus.request` returns the decoded reply, and raises
 `RequestError` on an error reply (with its text), on a reply that does not decode, and on no reply."""
 
 GENERAL_SPECIAL = """\

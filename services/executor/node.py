@@ -7,7 +7,7 @@ In:   ``humanoid_pose``, ``karel_pose`` (the newest estimates), ``humanoid_kf_st
 Out:  ``ir_cmd`` and ``wheel_cmd`` every ``1/control.rate_hz`` s; ``executor_status``
       (state, segment, progress, re-plans, reason) at ``status_hz`` and on every
       change of state.
-Asks: ``plan_request`` (the planner): first from the current estimates, then
+Asks: ``plan_request_executor`` (the planner's key for the executor, served first): first from the current estimates, then
       again whenever the team drifts off the plan or the marker is lost. The
       answer comes back as an event; meanwhile both robots stay stopped.
 Bad:  no plan (planner down, no path, a plan that does not parse) leaves both
@@ -42,7 +42,7 @@ class ExecutorNode(Node):
         self.ir = self.publisher(topics.IR_CMD)
         self.wheels = self.publisher(topics.WHEEL_CMD)
         self.status_out = self.publisher(topics.EXECUTOR_STATUS)
-        self.planner = self.client(topics.PLAN_REQUEST, self.on_plan, self.on_plan_error)
+        self.planner = self.client(topics.PLAN_REQUEST_EXECUTOR, self.on_plan, self.on_plan_error)
         self.hum: np.ndarray | None = None
         self.karel: np.ndarray | None = None
         self.hum_stamp = 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from shared.config import NonNegative, Positive, Range
+from shared.config import NonNegative, Positive, PositiveInt, Range
 
 
 @dataclass(frozen=True)
@@ -18,6 +18,11 @@ class PlannerServiceConfig:
     heuristic: Literal["team", "euclidean"] = "team"
     max_seconds: Positive = 5.0                # time budget of one plan request
     republish_s: Positive = 1.0                # the current plan is re-published this often
+    open_max_seconds: Positive = 2.0           # budget of a request on the open key (plan/request; the executor's
+                                            # key gets max_seconds): bounds the executor's wait behind one
+    open_queue: PositiveInt = 8                # requests waiting on the open key; one more is refused (busy)
+    coalesce_s: NonNegative = 2.0              # a request identical to the last one answered this recently gets
+                                            # that answer again, with no new search (0: never)
     safety_margin_m: NonNegative = 0.08           # clearance kept from obstacles (> the executor's 5 cm drift tolerance)
     view_margin_deg: Annotated[float, Range(ge=0, lt=45)] = 5.0            # field of view and marker angle planned this much inside the limits
     distance_margin_m: Annotated[float, Range(ge=0, lt=0.2)] = 0.02         # the distance band planned this much inside on both sides

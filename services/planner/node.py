@@ -3,7 +3,15 @@
 Serves: ``plan_request`` (a goal, and start poses or none for "from the current
         estimates") -> a ``plan`` reply (the plan JSON of ``tandem plan --json``;
         status "ok", "no path" with the reason, or "invalid request" naming the
-        broken constraint and robot).
+        broken constraint and robot); ``plan_request_executor``, the same for the
+        executor alone: answered before any request waiting on the open key, with
+        the whole budget ``max_seconds`` (an open request gets ``open_max_seconds``).
+Flood:  at most ``open_queue`` requests wait on the open key, one more is refused
+        at once (busy, counted by the runner); a request identical to the last one
+        answered (the same starts, or the same estimates, and goal) within
+        ``coalesce_s`` gets that answer again (``coalesced``); the heuristic towards
+        the scenario's goal is never evicted by requests for other goals
+        (docs/planner.md §10).
 In:     ``humanoid_pose``, ``karel_pose`` (the current estimates).
 Out:    ``plan`` (the current plan), on every new plan and every ``republish_s``.
 Restart: the plan in force is kept every 2 s (``Node.keep``); a restarted
@@ -39,14 +47,18 @@ class PlannerNode(Node):
         self.problems = [Problem(scenario.world, params) for params in tiers(scenario.params, cfg)]
         t0 = time.monotonic()
         for problem in self.problems:     # the graphs and the heuristics towards the scenario's goal, before
-            problem.heuristic(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan)
+            problem.pin(scenario.humanoid_goal, cfg.heuristic)   # the first request (and every re-plan), for good
         log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
         self.latest: dict[str, Pose] = {}
         self.current: PlanMsg | None = None
         self.plans = self.publisher(topics.PLAN)
         self.subscribe(topics.HUMANOID_POSE, lambda m: self._estimate("humanoid", m), latest=True)
         self.subscribe(topics.KAREL_POSE, lambda m: self._estimate("karel", m), latest=True)
-        self.serve(topics.PLAN_REQUEST, self.on_request)
+        self._last: tuple[tuple, float, int, PlanMsg] | None = None   # (request key, budget, when, answer)
+        self.serve(topics.PLAN_REQUEST, lambda req: self.on_request(req, cfg.open_max_seconds),
+                   depth=cfg.open_queue)
+        self.serve(topics.PLAN_REQUEST_EXECUTOR, lambda req: self.on_request(req, cfg.max_seconds),
+                   depth=4, priority=1)
         self.every(cfg.republish_s, self.republish)
         self.keep(lambda: {"plan": None if self.current is None else self.current.to_json()}, every_s=2.0)
 
@@ -61,9 +73,24 @@ class PlannerNode(Node):
     def _estimate(self, robot: str, msg: Pose2D) -> None:
         self.latest[robot] = Pose.from_rad(*msg.pose)
 
-    def on_request(self, req: PlanRequest) -> PlanMsg:
-        result = PlanMsg.from_json(self.now_ns(), answer(req, self.latest, self.problems, self.cfg))
+    def _key(self, req: PlanRequest) -> tuple:
+        """What the answer depends on: each start as given, or the estimate it falls back to, and the goal."""
+        starts = tuple(tuple(given.round(6)) if (given := getattr(req, f"{robot}_start")) is not None
+                       else self.latest.get(robot) for robot in ("humanoid", "karel"))
+        return (*starts, tuple(req.humanoid_goal.round(6)))
+
+    def on_request(self, req: PlanRequest, max_seconds: float | None = None) -> PlanMsg:
+        """The plan for one request, with at most ``max_seconds`` of search (default: ``max_seconds``)."""
+        budget = min(self.cfg.max_seconds, max_seconds or self.cfg.max_seconds)
+        key, now = self._key(req), self.now_ns()
+        if (self._last is not None and self._last[0] == key and self._last[1] >= budget
+                and now - self._last[2] <= self.cfg.coalesce_s * 1e9):
+            self.count("coalesced")
+            return dataclasses.replace(self._last[3], stamp_ns=now)
+        cfg = self.cfg if budget == self.cfg.max_seconds else dataclasses.replace(self.cfg, max_seconds=budget)
+        result = PlanMsg.from_json(now, answer(req, self.latest, self.problems, cfg))
         release_memory()               # the search's open and closed sets: back to the OS
+        self._last = (key, budget, self.now_ns(), result)
         self.count("plans")
         if result.status == "ok":
             self.current = result

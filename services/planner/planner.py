@@ -62,6 +62,7 @@ class Problem:
     def __init__(self, world: WorldMap, params: PlannerParams):
         self.world, self.params = world, params
         self._heuristics: dict[tuple[Pose, str], tuple[array, array, bytes]] = {}
+        self._pinned: set[tuple[Pose, str]] = set()
 
     @classmethod
     def of(cls, scenario: Scenario) -> Problem:
@@ -104,12 +105,19 @@ class Problem:
                 karel[ki[fits], kj[fits], kt[fits]] = True
         return GoalSets(humanoid, karel)
 
+    def pin(self, goal: Pose, kind: Heuristic) -> None:
+        """Build and keep the heuristic towards ``goal`` for good (requests for other goals never evict it)."""
+        self.heuristic(goal, kind)
+        self._pinned.add((goal, kind))
+
     def heuristic(self, goal: Pose, kind: Heuristic) -> tuple[array, array, bytes]:
         """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state."""
         key = (goal, kind)
         if key not in self._heuristics:
             if len(self._heuristics) >= KEEP_GOALS:        # ~25 MB each at the thesis resolution
-                del self._heuristics[next(iter(self._heuristics))]
+                oldest = next((k for k in self._heuristics if k not in self._pinned), None)
+                if oldest is not None:
+                    del self._heuristics[oldest]
             sets = self.goal_sets(goal)
             if kind == "team":
                 solve_h, solve_k = self.solvers()

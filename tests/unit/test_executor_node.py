@@ -25,7 +25,7 @@ class FakePlanner(Node):
     def __init__(self, answers: int):
         super().__init__("planner")
         self.answers, self.requests = answers, []
-        self.serve(topics.PLAN_REQUEST, self.on_request)
+        self.serve(topics.PLAN_REQUEST_EXECUTOR, self.on_request)
 
     def on_request(self, req):
         self.requests.append(req)
