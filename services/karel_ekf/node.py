@@ -22,8 +22,10 @@ Restart: every 0.2 s the node keeps each filter's pose and covariance and
       the first wheel step after the gap whole (bounded by the wheels' top
       speed over the gap).
 Bad:  a counter jump larger than ``max_step_rad`` (device reset, wrap misread)
-      is dropped and counted (``dropped_jumps``); lines older than the history
-      buffer are dropped and counted by the filter.
+      is dropped and counted (``dropped_jumps``), and so is a wheel sample stamped before the previous
+      one (``dropped_old_ticks``: one driver's samples come in order, so it is a replay or a forgery, and
+      its counts say nothing about the motion since); lines older than the history buffer are dropped
+      and counted by the filter.
 """
 
 from __future__ import annotations
@@ -149,6 +151,10 @@ class KarelEkfNode(Node):
             f.update_lines(stamp, msg.lines, R=covs)
 
     def _apply_ticks(self, stamp: int, msg: Ticks) -> None:
+        last = self.increments.last_stamp_ns
+        if last is not None and stamp < last:         # older than the sample before: no increment to take
+            self.count("dropped_old_ticks")
+            return
         try:
             inc = self.increments(msg)
         except EncoderJump as exc:

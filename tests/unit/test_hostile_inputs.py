@@ -139,7 +139,7 @@ def test_the_recorder_keeps_or_counts_every_hostile_payload_of_every_key(tmp_pat
     for t in topics.ALL:
         cls = t.type if isinstance(t, topics.Topic) else t.request
         key = keys.of(topics.status_of("vision") if t is topics.SERVICE_STATUS else t)
-        for _, data, fate in hostile_payloads(cls, synthetic_body(cls.SCHEMA), now):
+        for _, data, _fate in hostile_payloads(cls, synthetic_body(cls.SCHEMA), now):
             node.on_payload(key, data, now)          # a handler that raised would fail the test here
             sent += 1
             bad += classify_any(data) == "bad"
