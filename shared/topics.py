@@ -107,7 +107,7 @@ PLAN_REQUEST = Query("plan_request", "plan/request", PlanRequest, PlanMsg,
 PLAN_REQUEST_EXECUTOR = Query("plan_request_executor", "plan/request/executor", PlanRequest, PlanMsg,
                               "queryable: the executor's own plan requests, as plan_request; the planner answers "
                               "them before any waiting on plan_request (a key an access rule can keep to the "
-                              "executor; docs/planner.md §10)")
+                              "executor; docs/planner.md §12)")
 EXECUTOR_STATUS = Topic("executor_status", "executor/status", Status, "executor",
                         "executor progress, segment, re-plans: at status_hz and on each change of state",
                         EXECUTOR_STATUS_SPEC)

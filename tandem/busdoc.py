@@ -95,7 +95,7 @@ def _values(spec: Spec) -> str:
         bound = f"≤ {top}" if spec.kind in ("int", "float") else f"\\|each\\| ≤ {top}"
         shown = " ".join(filter(None, [shown, bound]))
     if spec.max_rows is not None:
-        shown = " ".join(filter(None, [shown, f"≤ {spec.max_rows} {'items' if spec.kind == 'list[str]' else 'rows'}"]))
+        shown = ", ".join(filter(None, [shown, f"≤ {spec.max_rows} {'items' if spec.kind == 'list[str]' else 'rows'}"]))
     return f"each: {shown}" if spec.kind == "list[str]" and shown else shown
 
 

@@ -243,7 +243,9 @@ def test_truth_ticks_and_markers_stamped_a_year_ahead_and_an_hour_behind(dep):
     def counted(st) -> bool:
         got = deltas(before, st, "dropped_future")
         old = st["karel_ekf"].get("dropped_old_ticks", 0) - before["karel_ekf"].get("dropped_old_ticks", 0)
-        return all(got.get(k, 0) >= v for k, v in want_future.items()) and old >= n
+        lost = (st["humanoid_kf"].get("frames_without_karel_pose", 0)
+                - before["humanoid_kf"].get("frames_without_karel_pose", 0))
+        return all(got.get(k, 0) >= v for k, v in want_future.items()) and old >= n and lost >= n
     after = settle(d, counted, 30.0)
     time.sleep(3.0)
     sub.undeclare()
@@ -255,6 +257,9 @@ def test_truth_ticks_and_markers_stamped_a_year_ahead_and_an_hour_behind(dep):
           f"dropped_future {({f'{s}/{i}': v for (s, i), v in got.items() if v})}, karel_ekf dropped_old_ticks "
           f"+{old} {late}")
     assert old == n                                                      # the past ticks, by the EKF node
+    # the past markers: no pose of Karel that old to compose with (each counted; live frames may add a few)
+    assert (after["humanoid_kf"].get("frames_without_karel_pose", 0)
+            - before["humanoid_kf"].get("frames_without_karel_pose", 0)) >= n
     assert late["dropped_jumps"] == 0
     later = [p for p in poses if p[0] > t_burst + 1.0]
     assert len(later) > 50, len(poses)                                   # the EKF goes on publishing

@@ -19,8 +19,9 @@ import pytest
 
 from shared import codec
 from shared.config import read_toml
-from shared.messages import PlanRequest
+from shared.messages import PlanRequest, Pose2D
 from tests.faults.busclient import Ask, K, services, status
+from tests.hostile import classify, fuzz_payloads
 from tests.integration.harness import ROOT, client_session, launched, wait_for
 
 SCENARIO = ROOT / "deploy/scenarios/scenario1.toml"
@@ -64,8 +65,15 @@ def test_the_executor_is_served_promptly_while_a_client_floods_the_planner(tmp_p
                 time.sleep(0.7)
             for a in flood + probes:
                 a.wait(45.0)
+            # then a fuzz of both keys (one at a time: none refused busy): every request refused as bad
+            bad_before = status(session, "planner").get("bad_requests", 0)
+            valid = {"plan.request": [own], "pose2d": [codec.encode_msg(Pose2D(stamp_ns=1, pose=h0, cov=np.eye(3)))]}
+            fuzzed = [Ask(session, key, data, 10.0).wait(15.0)
+                      for i, key in enumerate((K.plan_request, K.plan_request_executor))
+                      for _, data in fuzz_payloads(valid, 150, seed=i) if classify(PlanRequest, data) == "bad"]
             busy = sum("busy" in a.outcome for a in flood)
-            wait_for(lambda: status(session, "planner")["queries_refused_busy"] >= busy, 20, step=0.5)
+            wait_for(lambda: status(session, "planner")["queries_refused_busy"] >= busy
+                     and status(session, "planner").get("bad_requests", 0) - bad_before >= len(fuzzed), 20, step=0.5)
             planner = status(session, "planner")
             after = services(session)
     print({a.outcome[:200] for a in flood if "busy" not in a.outcome})
@@ -80,4 +88,7 @@ def test_the_executor_is_served_promptly_while_a_client_floods_the_planner(tmp_p
     assert counts.get("none", 0) == 0, counts                          # every query heard back
     assert counts.get("error: busy", 0) > 0 and counts.get("ok", 0) > 0, counts
     assert planner["queries_refused_busy"] == counts["error: busy"]    # each refusal counted, no other
+    assert all(a.outcome.startswith("error: bad plan request") for a in fuzzed), {a.outcome[:80] for a in fuzzed}
+    assert planner["bad_requests"] - bad_before == len(fuzzed) > 200
+    print(f"[flood] then {len(fuzzed)} bad requests on both keys: each refused as bad and counted")
     assert {n: s["pid"] for n, s in after.items()} == pids and all(s["restarts"] == 0 for s in after.values())

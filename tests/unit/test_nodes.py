@@ -209,3 +209,19 @@ def test_a_slow_timer_does_not_starve_the_messages_it_needs():
     assert [r for r in ran if r != "timer"] == [f"msg{i}" for i in range(20)]
     assert max(waits) <= 2                     # at most the timer runs that fell due before the message came
     assert ran.count("timer") >= 10 and q.overruns > 0           # and the timer still runs, restarting late
+
+
+def test_queries_of_a_higher_priority_go_first_and_a_full_queryable_box_refuses_the_newest():
+    """The planner's executor key (priority 1) before its open key; a full box keeps what waits."""
+    from shared.runner import _Queue
+
+    q = _Queue()
+    open_box, own_box = q.box(2), q.box(2, priority=1)
+    ran = []
+    assert q.offer(open_box, (ran.append, ("open 1",))) is None
+    assert q.offer(open_box, (ran.append, ("open 2",))) is None
+    assert q.offer(open_box, (ran.append, ("open 3",))) == 2          # refused: 2 waiting, none dropped
+    assert q.offer(own_box, (ran.append, ("executor",))) is None       # arrived last
+    while (event := q.next_event(0.05)) is not None:
+        event[0](*event[1])
+    assert ran == ["executor", "open 1", "open 2"]
