@@ -40,7 +40,8 @@ test: $(STAMP)
 
 # the whole fault suite with its long soak (tests marked soak; `make test` runs the rest), and the table of
 # what it measured: docs/results/faults.md (the README's fault table)
-FAULT_TESTS ?= tests/faults tests/integration/test_skeleton.py tests/integration/test_planner_service.py
+FAULT_TESTS ?= tests/faults tests/integration/test_skeleton.py tests/integration/test_planner_service.py \
+  tests/integration/test_secure.py tests/unit/test_hostile_inputs.py
 faults: $(STAMP)
 	TANDEM_FAULT_REPORT=docs/results/faults.md $(BIN)/python -m pytest -q -m "soak or not soak" $(FAULT_TESTS)
 

@@ -176,7 +176,7 @@ def fuzz(d: Deployment, n: int, rate_hz: float):
     return sent, bad_any, skipped, kinds, time.monotonic() - t0
 
 
-def run_fuzz(d: Deployment, n: int, rate_hz: float, settle_s: float = 60.0) -> None:
+def run_fuzz(d: Deployment, n: int, rate_hz: float, report, settle_s: float = 60.0) -> None:
     before = d.statuses()
     karel0, humanoid0 = d.truth("truth_karel"), d.truth("truth_humanoid")
     sent, bad_any, skipped, kinds, seconds = fuzz(d, n, rate_hz)
@@ -203,15 +203,19 @@ def run_fuzz(d: Deployment, n: int, rate_hz: float, settle_s: float = 60.0) -> N
     assert np.array_equal(d.truth("truth_karel"), karel0), (karel0, d.truth("truth_karel"))   # nothing moved
     assert np.array_equal(d.truth("truth_humanoid"), humanoid0)
     assert_healthy(d, after)
+    report(f"{sum(sent.values())} malformed payloads over {len(sent)} keys",
+           "each refused at the door and counted; nothing moves; no service restarts",
+           f"{sum(sent.values()) / seconds:.0f} payloads/s; every one counted ({t_counted:.1f} s after the last); "
+           f"the robots' truth unchanged; 0 handler errors, 0 restarts")
 
 
-def test_a_fuzz_over_every_key_is_counted_payload_by_payload_and_moves_nothing(dep):
-    run_fuzz(dep, FUZZ_N, rate_hz=1500.0)
+def test_a_fuzz_over_every_key_is_counted_payload_by_payload_and_moves_nothing(dep, fault_report):
+    run_fuzz(dep, FUZZ_N, rate_hz=1500.0, report=fault_report)
 
 
 @pytest.mark.soak
-def test_a_100000_payload_fuzz_over_every_key(dep):
-    run_fuzz(dep, 100_000, rate_hz=400.0, settle_s=300.0)   # about the recorder's pace on a loaded host
+def test_a_100000_payload_fuzz_over_every_key(dep, fault_report):
+    run_fuzz(dep, 100_000, rate_hz=400.0, report=fault_report, settle_s=300.0)   # about the recorder's pace on a loaded host
 
 
 def restamped(data: bytes, stamp_ns: int) -> bytes:
@@ -219,7 +223,7 @@ def restamped(data: bytes, stamp_ns: int) -> bytes:
     return msgpack.packb({**raw, "stamp_ns": stamp_ns}, use_bin_type=True)
 
 
-def test_truth_ticks_and_markers_stamped_a_year_ahead_and_an_hour_behind(dep):
+def test_truth_ticks_and_markers_stamped_a_year_ahead_and_an_hour_behind(dep, fault_report):
     d = dep
     poses: list[tuple[float, int, np.ndarray]] = []
     sub = d.session.declare_subscriber(K.karel_pose, lambda s: poses.append(
@@ -269,9 +273,13 @@ def test_truth_ticks_and_markers_stamped_a_year_ahead_and_an_hour_behind(dep):
     assert err < 0.05
     assert all(abs(s - time.time_ns()) < 60 * 10**9 for _, s, _ in later)   # stamped now, not a year off
     assert_healthy(d, after)
+    fault_report(f"{n} truths, ticks and markers each stamped a year ahead and an hour behind",
+                 "future stamps refused at the door, past ones by the estimators; Karel's pose goes on",
+                 f"all {sum(got.values())} future deliveries and {old} past ticks counted; Karel's EKF within "
+                 f"{err * 100:.1f} cm of the truth after the burst, stamped now")
 
 
-def test_schema_edge_values_over_zenoh_are_refused_at_the_door_or_handled(dep):
+def test_schema_edge_values_over_zenoh_are_refused_at_the_door_or_handled(dep, fault_report):
     """A subset of the unit test's hostile messages (tests/unit/test_hostile_inputs.py), to every input key of
     the running services: refused ones counted as dropped_bad, future ones as dropped_future, none raises."""
     d = dep
@@ -309,3 +317,7 @@ def test_schema_edge_values_over_zenoh_are_refused_at_the_door_or_handled(dep):
     assert {k: fut.get(k, 0) for k in want_future} == dict(want_future)
     time.sleep(1.5)                                   # what the handlers did shows in the next status
     assert_healthy(d, d.statuses())
+    fault_report(f"every field's edge values ({sent} schema-shaped payloads) to every running service",
+                 "out-of-range values refused at the door and counted; none raises in a handler",
+                 f"{sum(want_bad.values())} refusals and {sum(want_future.values())} future stamps counted, "
+                 f"exactly; 0 handler errors, 0 restarts")

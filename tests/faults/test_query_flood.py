@@ -37,7 +37,7 @@ def pose(p: dict) -> np.ndarray:
 
 
 @pytest.mark.soak          # ~100 s on a loaded 2-core machine (the planner's start alone takes most of it)
-def test_the_executor_is_served_promptly_while_a_client_floods_the_planner(tmp_path):
+def test_the_executor_is_served_promptly_while_a_client_floods_the_planner(tmp_path, fault_report):
     sc = read_toml(SCENARIO)
     h0, k0, goal = pose(sc["humanoid_start"]), pose(sc["karel_start"]), pose(sc["humanoid_goal"])
     rng = np.random.default_rng(5)
@@ -92,3 +92,8 @@ def test_the_executor_is_served_promptly_while_a_client_floods_the_planner(tmp_p
     assert planner["bad_requests"] - bad_before == len(fuzzed) > 200
     print(f"[flood] then {len(fuzzed)} bad requests on both keys: each refused as bad and counted")
     assert {n: s["pid"] for n, s in after.items()} == pids and all(s["restarts"] == 0 for s in after.values())
+    fault_report(f"a local client floods the planner ({len(flood)} requests in waves of {WAVE}), then fuzzes it",
+                 f"the executor's re-plans served within {BOUND_S:g} s on their own key; refusals counted",
+                 f"{len(probes)} of {len(probes)} re-plans served, longest wait {max(waits):.2f} s; "
+                 f"{counts.get('error: busy', 0)} flood requests refused busy, {len(fuzzed)} bad ones refused, "
+                 f"each counted; no restart")

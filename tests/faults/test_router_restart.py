@@ -32,7 +32,7 @@ class Arrivals:
 
 
 @pytest.mark.soak
-def test_the_router_killed_five_times(tmp_path):
+def test_the_router_killed_five_times(tmp_path, fault_report):
     with secured_run(tmp_path) as (run, router, endpoint, creds):
         with secured_session(endpoint, creds, "tools") as watcher:
             poses, images, commands = Arrivals(), Arrivals(), Arrivals()
@@ -53,6 +53,10 @@ def test_the_router_killed_five_times(tmp_path):
                 f"down {o:.1f} s -> {r:.2f} s" for o, r in zip(OUTAGES_S, resumed)))
             assert max(resumed) <= 3.0, resumed
             assert children_of(run.proc.pid) == pids and all(map(pid_alive, pids)), "a service restarted"
+            fault_report(f"SIGKILL of the secured router, {len(OUTAGES_S)} times (down "
+                         f"{min(OUTAGES_S):g}–{max(OUTAGES_S):g} s), under the mission loop",
+                         "poses, images and commands resume ≤ 3 s after it is back; no service restarts",
+                         f"resumed {min(resumed):.2f}–{max(resumed):.2f} s after the router was ready; no restart")
             for s in subs:
                 s.undeclare()
         assert run.stop() == 0, run.output()

@@ -94,7 +94,7 @@ def pose_of(truth: dict | None) -> np.ndarray:
     return np.asarray(truth["pose"], dtype=float)
 
 
-def test_secured_deployment(tmp_path):
+def test_secured_deployment(tmp_path, fault_report):
     # nothing else drives Karel: the mission loop is off, so any motion is a command that got through
     with secured_run(tmp_path, {"services": {"mission": {"launch": {"enabled": False}}}}) as (run, router, ep, creds):
         with secured_session(ep, creds, "tools") as watcher:
@@ -185,6 +185,14 @@ def test_secured_deployment(tmp_path):
             assert wait_for(lambda: len(launcher.arrivals) > n, 5)
             services = launcher.latest()["fields"]["services"]
             assert all(s["restarts"] == 0 and s["state"] == "running" for s in services.values()), services
+            fault_report("an intruder on the secured deployment: no certificate, another CA, a wrong password, "
+                         "plain TCP, a certified guest commanding the wheels",
+                         "refused, or heard and not obeyed; no plaintext port on any service",
+                         f"every connection refused; the guest's speeds never applied (Karel moved "
+                         f"{np.abs(after - before).max():.0e} m); 0 listening ports; the streams at "
+                         f"{pose_got:.0%}/{image_got:.0%} of what was sent")
+            fault_report("SIGKILL of the secured router, down 2 s", "data resume ≤ 3 s after it is back",
+                         f"karel/pose resumed {resume_s:.2f} s after the router was ready; no restart")
             for s in subs:
                 s.undeclare()
         assert run.stop() == 0, run.output()

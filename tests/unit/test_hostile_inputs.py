@@ -113,9 +113,13 @@ def test_what_the_schema_refuses_is_refused_at_decode_and_the_rest_decodes(barra
     assert not barrage.codec_mismatch, "\n".join(barrage.codec_mismatch[:20])
 
 
-def test_no_schema_valid_message_raises_out_of_a_handler(barrage):
+def test_no_schema_valid_message_raises_out_of_a_handler(barrage, fault_report):
     assert not barrage.errors, "\n\n".join(f"{what}\n{tb}" for what, tb in barrage.errors[:5])
     assert all(node.counters.get("handler_errors", 0) == 0 for node in barrage.nodes.values())
+    fault_report(f"every field's edge values to every input of every node, in process ({len(barrage.nodes)} nodes)",
+                 "no schema-valid message raises out of a handler",
+                 f"{sum(barrage.fates.values())} messages ({barrage.fates['handled']} handled, "
+                 f"{barrage.fates['refused']} refused at decode, {barrage.fates['future']} future): 0 handler errors")
 
 
 def test_every_node_still_publishes_valid_output_after_the_barrage(barrage):
