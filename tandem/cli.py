@@ -27,10 +27,24 @@ def cmd_launch(args: argparse.Namespace) -> int:
     launcher = Launcher(args.deploy, duration_s=args.duration, scenario=args.scenario, run_id=args.run_id,
                         profile=args.profile, port=args.port, quiet=args.quiet)
     rc = launcher.run()
+    recorder = launcher.children.get("recorder")
+    if recorder is not None and any(code != 0 for code in recorder.exits) and launcher.run_dir.exists():
+        repair_run(launcher.run_dir)               # a recorder died mid-run: its segment has no closing records
     report_run(launcher.run_dir, args.summary)
     if launcher.failed:
         print(f"tandem: {launcher.failed}", file=sys.stderr)
     return rc
+
+
+def repair_run(run_dir: Path) -> None:
+    """`tandem recover` on a run whose recorder died, once every service has stopped (nothing writes to it)."""
+    from tandem.recover import recover
+
+    try:
+        for line in recover(run_dir):
+            print(f"recovered: {line}", flush=True)
+    except (TandemError, OSError, ValueError) as exc:
+        print(f"not recovered: {exc}", file=sys.stderr)
 
 
 def report_run(run_dir: Path, show_summary: bool) -> None:

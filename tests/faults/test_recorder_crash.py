@@ -1,9 +1,11 @@
 """A SIGKILLed recorder: its files hold everything up to its last flush, its restart writes a new segment
-and overwrites nothing, the tools say what to do, and ``tandem recover`` makes the run whole again."""
+and overwrites nothing, the launcher repairs the cut segment once the run has stopped (``tandem recover``,
+the cut files kept beside), and on a cut run the tools say what to do in one line."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -33,18 +35,26 @@ def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path,
         cut = (run_dir / "bus.mcap").read_bytes()                 # what the killed recorder left
         assert wait_for(lambda: (p := pid_of(run.proc.pid, "recorder")) is not None and p != old, 10), run.output()
         assert run.proc.wait(90) == 0, run.output()
+        output = run.output()
     assert [p.name for p in segments(run_dir)] == ["bus.mcap", "bus-001.mcap"]
     assert [p.name for p in segments(run_dir, "run.rrd")] == ["run.rrd", "run-001.rrd"]
-    assert not finished(run_dir / "bus.mcap") and finished(run_dir / "bus-001.mcap")
-    assert (run_dir / "bus.mcap").read_bytes() == cut                # the restart overwrote nothing
+    # the restart overwrote nothing (the cut file kept as it was), and the launcher repaired it at the end
+    assert (run_dir / "bus.mcap.unfinished").read_bytes() == cut and (run_dir / "run.rrd.unfinished").exists()
+    assert finished(run_dir / "bus.mcap") and finished(run_dir / "bus-001.mcap")
+    assert "recovered: " in output and (run_dir / "summary.json").exists(), output[-2000:]
 
-    replayed = subprocess.run([*CLI, "replay", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    # the run as the killed recorder left it (a launcher killed too): the tools say what is missing, in one line
+    cut_run = tmp_path / "cut-run"
+    shutil.copytree(run_dir, cut_run)
+    for original in cut_run.glob("*.unfinished"):
+        original.replace(original.with_suffix(""))
+    assert not finished(cut_run / "bus.mcap")
+    replayed = subprocess.run([*CLI, "replay", str(cut_run)], cwd=ROOT, capture_output=True, text=True, timeout=60)
     lines = replayed.stderr.strip().splitlines()
     assert replayed.returncode == 2 and len(lines) == 1 and "unfinished" in lines[0] and "tandem recover" in lines[0]
-
-    recovered = subprocess.run([*CLI, "recover", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    recovered = subprocess.run([*CLI, "recover", str(cut_run)], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert recovered.returncode == 0, recovered.stderr
-    assert (run_dir / "bus.mcap.unfinished").read_bytes() == cut and (run_dir / "run.rrd.unfinished").exists()
+    assert (cut_run / "bus.mcap").read_bytes() == (run_dir / "bus.mcap").read_bytes()   # the same repair
     for rrd in segments(run_dir, "run.rrd"):
         verify = subprocess.run([rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True)
         assert verify.returncode == 0, (rrd, verify.stderr[-500:])
@@ -61,7 +71,7 @@ def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path,
              if k.endswith("karel/wheels/ticks")]
     assert s["messages"]["ticks"] == len(ticks) and ticks[-1] > killed_ns
     fault_report("SIGKILL of the recorder", "≤ 1 s lost before the kill; a new segment, nothing overwritten; "
-                 "`tandem recover` makes the run whole",
+                 "the launcher repairs the cut segment at the end (`tandem recover`, the cut file kept)",
                  f"last message kept {(killed_ns - last_kept) / 1e9:.2f} s before the kill; the new segment's first "
                  f"{(first_new - killed_ns) / 1e9:.1f} s after it; recovered: `rerun rrd verify` passes, "
                  f"{stats.message_count} messages read")

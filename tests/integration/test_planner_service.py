@@ -9,10 +9,12 @@ import numpy as np
 
 from shared import codec
 from shared.keys import Keys
-from shared.messages import PlanMsg
+from shared.messages import PlanMsg, PlanRequest
+from tests.faults.busclient import Ask, status
 from tests.integration.harness import ROOT, client_session, launched, pid_of, wait_for
 
 K = Keys()
+WAVE, WAVES, BOUND_S = 40, 3, 5.0      # the query flood: 40 at once, three times; the executor's wait bound
 OTHERS = ("world", "wheels", "karel_ekf", "mission", "camera", "vision", "ir", "humanoid_kf", "executor", "recorder")
 
 
@@ -61,6 +63,33 @@ def test_plan_requests(tmp_path, fault_report):
             assert "bad plan request" in request(session, raw=b"\x93garbage")
             assert run.proc.poll() is None, "the planner survives bad requests"
 
+            # a local client floods the open key with waves of 40 distinct requests; the executor, asking on
+            # its own key between them, is served first and never refused; every query hears back
+            rng = np.random.default_rng(3)
+            flood, probes, busy0 = [], [], status(session, "planner").get("queries_refused_busy", 0)
+            for _ in range(WAVES):
+                for _ in range(WAVE):
+                    start = pose(0.5, 0.8, 90) + rng.normal(0, [0.03, 0.03, 0.05])
+                    body = PlanRequest(stamp_ns=time.time_ns(), humanoid_start=start, karel_start=pose(0.5, 0.45, 90),
+                                       humanoid_goal=pose(0.6, 1.5, 60))
+                    flood.append(Ask(session, K.plan_request, codec.encode_msg(body), 20.0))
+                own = PlanRequest(stamp_ns=time.time_ns(), humanoid_start=pose(0.5, 0.8, 90),
+                                  karel_start=pose(0.5, 0.45, 90), humanoid_goal=pose(0.6, 1.5, 60))
+                probes.append(Ask(session, K.plan_request_executor, codec.encode_msg(own), 20.0).wait(25.0))
+            for a in flood:
+                a.wait(25.0)
+            outcomes = ["busy" if "busy" in a.outcome else a.outcome for a in flood]
+            busy = outcomes.count("busy")
+            assert wait_for(lambda: status(session, "planner")["queries_refused_busy"] - busy0 >= busy, 10)
+            refused = status(session, "planner")["queries_refused_busy"] - busy0
+            waits = [p.seconds for p in probes]
+            print(f"[flood] {len(flood)} requests: {outcomes.count('ok')} planned, {busy} refused busy; the executor's "
+                  f"{len(probes)} asks answered in at most {max(waits):.2f} s")
+            assert all(p.outcome == "ok" for p in probes), [p.outcome for p in probes]
+            assert max(waits) <= BOUND_S, waits
+            assert set(outcomes) <= {"ok", "busy"} and busy > 0 and outcomes.count("ok") > 0, set(outcomes)
+            assert refused == busy                                      # each refusal counted, no other
+
             # SIGKILL: the restarted planner publishes the plan in force before anyone asks
             time.sleep(2.5)                                   # the state is kept every 2 s
             old = pid_of(run.proc.pid, "planner")
@@ -72,5 +101,9 @@ def test_plan_requests(tmp_path, fault_report):
             assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
             sub.undeclare()
         assert run.stop() == 0
+    fault_report(f"a local client floods the planner ({WAVES} waves of {WAVE} requests at once)",
+                 f"the executor's re-plans, on their own key, served first within {BOUND_S:g} s; each refusal counted",
+                 f"{len(probes)} of {len(probes)} re-plans served, longest wait {max(waits):.2f} s; {busy} flood "
+                 f"requests refused busy, each counted")
     fault_report("SIGKILL of the planner", "the restarted planner publishes the plan in force",
                  f"the same plan again {republished_s:.1f} s after the kill")
