@@ -94,11 +94,11 @@ def test_plan_requests(tmp_path, fault_report):
             time.sleep(2.5)                                   # the state is kept every 2 s
             old = pid_of(run.proc.pid, "planner")
             os.kill(old, signal.SIGKILL)
-            killed, n = time.monotonic(), len(plans)
+            killed, n, in_force = time.monotonic(), len(plans), plans[-1]     # the flood's last plan
             assert wait_for(lambda: pid_of(run.proc.pid, "planner") not in (None, old), 10)
             assert wait_for(lambda: len(plans) > n, 30), "no plan from the restarted planner"
             republished_s = time.monotonic() - killed
-            assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
+            assert plans[-1]["cost"] == in_force["cost"] and list(plans[-1]["actions"]) == list(in_force["actions"])
             sub.undeclare()
         assert run.stop() == 0
     fault_report(f"a local client floods the planner ({WAVES} waves of {WAVE} requests at once)",

@@ -28,3 +28,10 @@ def test_the_command_writes_what_is_shipped(tmp_path, capsys):
     assert sorted(Path(p).name for p in written) == sorted(p.name for p in SCHEMAS.glob("*.json"))
     for p in SCHEMAS.glob("*.json"):
         assert (tmp_path / p.name).read_bytes() == p.read_bytes()
+
+
+def test_the_readme_fault_table_is_the_one_make_faults_wrote():
+    """The README's fault table is docs/results/faults.md's, row for row: `make faults` writes that file."""
+    written = [line for line in Path("docs/results/faults.md").read_text().splitlines() if line.startswith("|")]
+    readme = Path("README.md").read_text().splitlines()
+    assert len(written) > 2 and all(row in readme for row in written), "copy docs/results/faults.md's table"
