@@ -25,6 +25,9 @@ class PlannerServiceConfig:
                                             # that answer again, with no new search (0: never)
     safety_margin_m: NonNegative = 0.08           # clearance kept from obstacles (> the executor's 5 cm drift tolerance)
     view_margin_deg: Annotated[float, Range(ge=0, lt=45)] = 5.0            # field of view and marker angle planned this much inside the limits
+    view_angle_max_deg: Annotated[float, Range(ge=0, lt=90)] = 60.0         # every tier: the marker's face seen at most this far off
+                                            # its normal (0: the scenario's rule only); the detector's
+                                            # demonstrated limit minus a margin (bench/bench_view_angle.py)
     distance_margin_m: Annotated[float, Range(ge=0, lt=0.2)] = 0.02         # the distance band planned this much inside on both sides
     goal_tolerance_m: Positive = 0.03          # plans end this close to the goal (the executor adds its own)
     recovery_angle_deg: NonNegative = 8.0         # recovery tier: field of view and marker angle widened by this

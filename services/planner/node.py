@@ -130,11 +130,22 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     share of ``max_seconds`` ran out) passes the request on to the next.
     The heuristics of every tier towards the scenario's goal are built at
     start, so that no request pays for them.
+
+    Every tier also bounds the true viewing angle (the marker's face seen at most
+    ``cfg.view_angle_max_deg`` off its normal; the scenario's own bound if
+    tighter): it is the detector's physical limit, so the recovery tier does
+    not widen it, and the margin tiers tighten it by ``view_margin_deg``.
     """
+    if cfg.view_angle_max_deg > 0:
+        own = params.view_angle_max_deg if params.view_angle_max_deg is not None else 90.0
+        params = dataclasses.replace(params, view_angle_max_deg=min(own, cfg.view_angle_max_deg))
+
     def margins(k: float) -> PlannerParams:
+        view = params.view_angle_max_deg
         return dataclasses.replace(params, clearance_m=params.clearance_m + k * cfg.safety_margin_m,
                                    cam_fov_max_deg=params.cam_fov_max_deg - k * cfg.view_margin_deg,
                                    marker_angle_max_deg=params.marker_angle_max_deg - k * cfg.view_margin_deg,
+                                   view_angle_max_deg=None if view is None else view - k * cfg.view_margin_deg,
                                    d_min_m=params.d_min_m + k * cfg.distance_margin_m,
                                    d_max_m=params.d_max_m - k * cfg.distance_margin_m,
                                    goal_tolerance_m=min(params.goal_tolerance_m, cfg.goal_tolerance_m))
