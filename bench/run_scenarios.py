@@ -61,7 +61,8 @@ def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: 
     return {"scenario": Path(scenario).stem, "seed": seed, "profile": profile, "run": run_id,
             "goal_reached": truly, "executor_done": done, "state": sc.get("state"),
             "reason": sc.get("reason", "") if not done or truly else f"true pose {miss:.2f} m from the goal",
-            "time_to_goal_s": sc.get("time_to_goal_s"), "final_position_error_m": sc.get("final_position_error_m"),
+            "time_to_goal_s": sc.get("time_to_goal_s"), "time_over_nominal": sc.get("time_over_nominal"),
+            "final_position_error_m": sc.get("final_position_error_m"),
             "final_heading_error_deg": sc.get("final_heading_error_deg"),
             "visibility_held_fraction": sc.get("visibility_held_fraction"),
             "marker_detected_fraction": sc.get("marker_detected_fraction"), "replans": sc.get("replans"),
@@ -75,12 +76,13 @@ def table(rows: list[dict]) -> str:
     def pct(v):
         return "–" if v is None else f"{100 * v:.1f} %"
 
-    out = ["| scenario | seed | goal reached | time to goal (s) | final error (m / °) | visibility held |"
-           " marker detected | re-plans | restarts |", "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| scenario | seed | goal reached | time to goal (s) | × nominal | final error (m / °) | visibility held |"
+           " marker detected | re-plans | restarts |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         vis, seen = pct(r["visibility_held_fraction"]), pct(r.get("marker_detected_fraction"))
         out.append(f"| {r['scenario']} | {r['seed']} | {'yes' if r['goal_reached'] else 'no: ' + (r['reason'] or str(r['state']))}"
-                   f" | {f(r['time_to_goal_s'], '.0f')} | {f(r['final_position_error_m'], '.3f')} / "
+                   f" | {f(r['time_to_goal_s'], '.0f')} | {f(r.get('time_over_nominal'), '.2f')}"
+                   f" | {f(r['final_position_error_m'], '.3f')} / "
                    f"{f(r['final_heading_error_deg'], '.1f')} | "
                    f"{vis} | {seen} | {r['replans']} | {r['restarts']} |")
     for name in sorted({r["scenario"] for r in rows}):

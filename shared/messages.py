@@ -269,6 +269,10 @@ class PlanMsg(Msg):
                                   columns=PLAN_POSE, special="0 rows: no path")
     karel_path: np.ndarray = f("array[*,3]", "Karel's pose after each step: " + _PLAN_POSE_DOC, columns=PLAN_POSE,
                                special="0 rows: no path")
+    concurrent: np.ndarray = f("array[*]", "first steps of Karel's runs of moves that may start with the humanoid's "
+                                         "run just before them, Karel's progress along its run never ahead of the "
+                                         "humanoid's along its own (checked at the configurations passed)",
+                               special="0 items: one robot at a time")
 
     @classmethod
     def from_json(cls, stamp_ns: int, plan: dict[str, Any]) -> PlanMsg:
@@ -286,7 +290,8 @@ class PlanMsg(Msg):
                    karel_start=pose(start.get("karel")), humanoid_goal=pose(goal.get("humanoid")),
                    actions=[str(s["action"]) for s in steps],
                    humanoid_path=np.array([s["humanoid"] for s in steps], float).reshape(-1, 3),
-                   karel_path=np.array([s["karel"] for s in steps], float).reshape(-1, 3))
+                   karel_path=np.array([s["karel"] for s in steps], float).reshape(-1, 3),
+                   concurrent=np.array([int(i) for i in plan.get("concurrent") or ()], np.int64))
 
     def to_json(self) -> dict[str, Any]:
         """The plan JSON the executor loads (``start``, ``steps`` with their poses)."""
@@ -294,7 +299,8 @@ class PlanMsg(Msg):
                                "cost": self.cost, "expansions": self.expansions, "seconds": self.seconds,
                                "heuristic": self.heuristic,
                                "steps": [{"action": a, "humanoid": h.tolist(), "karel": k.tolist()}
-                                         for a, h, k in zip(self.actions, self.humanoid_path, self.karel_path)]}
+                                         for a, h, k in zip(self.actions, self.humanoid_path, self.karel_path)],
+                               "concurrent": [int(i) for i in self.concurrent]}
         if self.humanoid_start is not None and self.karel_start is not None:
             out["start"] = {"humanoid": self.humanoid_start.tolist(), "karel": self.karel_start.tolist()}
         if self.humanoid_goal is not None:

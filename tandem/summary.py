@@ -93,6 +93,11 @@ def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list,
     t1 = ended[0].stamp_ns if ended else None
     if t0 is not None and t1 is not None:
         out["time_to_goal_s"] = (t1 - t0) * 1e-9
+    first = running[0].body["fields"] if running and isinstance(running[0].body["fields"], dict) else {}
+    if first.get("time_left_s"):         # the first plan's nominal duration under the command model
+        out["nominal_s"] = float(first["time_left_s"])
+        if "time_to_goal_s" in out:
+            out["time_over_nominal"] = out["time_to_goal_s"] / out["nominal_s"]
     hum, kar = truth["truth_humanoid"], truth["truth_karel"]
     if hum.poses:
         g = sc.humanoid_goal
@@ -141,6 +146,8 @@ def format_summary(s: dict, run_dir: Path) -> str:
     if sc:
         lines.append(f"  {sc['name']}: {sc.get('state', '?')}" + (f" ({sc['reason']})" if sc.get("reason") else "")
                      + (f" in {sc['time_to_goal_s']:.0f} s" if "time_to_goal_s" in sc else "")
+                     + (f" ({sc['time_over_nominal']:.2f}× the plan's nominal {sc['nominal_s']:.0f} s)"
+                        if "time_over_nominal" in sc else "")
                      + f", {sc.get('replans', 0)} re-plans")
         if "final_position_error_m" in sc:
             lines.append(f"  humanoid final error: {sc['final_position_error_m']:.3f} m, {sc['final_heading_error_deg']:.1f}°")

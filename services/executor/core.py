@@ -10,7 +10,10 @@ as ``now_s``.
 
 States: ``idle`` (no plan) → ``running`` → ``done`` | ``replanning`` (stopped,
 waiting for ``load``) | ``failed``. While one robot moves the other is held
-(humanoid: ``stop``; Karel: zero wheel speeds).
+(humanoid: ``stop``; Karel: zero wheel speeds), except where the plan lets Karel
+follow: a Karel segment marked ``follows`` runs with the humanoid segment before
+it, Karel's progress along its own never ahead of the humanoid's
+(``karel_follows``; docs/executor.md).
 """
 
 from __future__ import annotations
@@ -108,8 +111,14 @@ class Executor:
         self._drift = (0.0, 0.0)
         self._seg_progress = 0.0
         self._recovering = False
+        self._reset_pair()
         self._bridge = False          # the plan ends short of its goal (the planner's bridge): re-plan there
         self._beyond_m = 0.0          # then: the straight line from the plan's end to the goal
+
+    def _reset_pair(self) -> None:
+        self._h_done, self._h_done_at = False, 0.0     # the humanoid's part of a pair is over (and when)
+        self._kphase, self._kphase_since = "", 0.0      # Karel's part: "go" | "settle" | "done"
+        self._k_progress = 0.0
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
@@ -206,7 +215,8 @@ class Executor:
         return True
 
     def _build(self, h0: Pose, k0: Pose) -> None:
-        self.segments = build_segments(self._steps, h0, k0)
+        together = (self.plan or {}).get("concurrent") or () if self.cfg.karel_follows else ()
+        self.segments = build_segments(self._steps, h0, k0, together)
         self._nominal_s = [self._nominal(seg) for seg in self.segments]
         log.info("executor: %d steps in %d segments", len(self._steps), len(self.segments))
 
@@ -231,10 +241,21 @@ class Executor:
             return 0.0, 0.0
         if not segs or self.index >= len(segs):
             return None
-        left = [1.0 - self._seg_progress] + [1.0] * (len(segs) - self.index - 1)
-        now_on = segs[self.index:]
-        walk = sum(f * abs(sg.amount) for f, sg in zip(left, now_on) if sg.robot == "humanoid" and not sg.is_turn)
-        time_s = sum(f * t for f, t in zip(left, self._nominal_s[self.index:]))
+        left = {self.index: 1.0 - self._seg_progress, self.index + 1: 1.0 - self._k_progress}
+        if self._partner() is None:
+            del left[self.index + 1]
+        walk = time_s = 0.0
+        i = self.index
+        while i < len(segs):
+            f, sg = left.get(i, 1.0), segs[i]
+            t = f * self._nominal_s[i]
+            if sg.robot == "humanoid" and not sg.is_turn:
+                walk += f * abs(sg.amount)
+            if i + 1 < len(segs) and segs[i + 1].follows and sg.robot == "humanoid":    # a pair: together
+                t = max(t, left.get(i + 1, 1.0) * self._nominal_s[i + 1])
+                i += 1
+            time_s += t
+            i += 1
         return walk + self._beyond_m, time_s + self._beyond_m / self.models.humanoid.walk_speed_mps
 
     def _set_final(self, state: str, reason: str, detail: str) -> None:
@@ -278,15 +299,24 @@ class Executor:
         if now - self._marker_seen > self.cfg.marker_timeout_s:
             self._trigger(now, "marker_lost", f"marker unseen for {now - self._marker_seen:.2f} s")
             return (0.0, 0.0)
-        seg = self.segments[self.index]
-        if seg.robot == "humanoid":
+        seg, partner = self.segments[self.index], self._partner()
+        if partner is not None:
+            wheels = self._run_pair(now, seg, partner, h, k)
+        elif seg.robot == "humanoid":
             wheels = (0.0, 0.0)
             self._run_humanoid(now, seg, h, k)
         else:
             wheels = self._run_karel(now, seg, h, k)
         if self.state == "running" and self.cfg.check_drift_continuously and self._phase:
-            self._check_drift(now, self.segments[self.index], h, k, moving=True)
+            self._check_drift(now, self.segments[self.index], h, k, moving=True, partner=self._partner())
         return wheels if self.state == "running" else (0.0, 0.0)
+
+    def _partner(self) -> Segment | None:
+        """The Karel segment driven together with the current (humanoid) one, if the plan lets it follow."""
+        segs, i = self.segments, self.index
+        if segs and i + 1 < len(segs) and segs[i + 1].follows and segs[i].robot == "humanoid":
+            return segs[i + 1]
+        return None
 
     def _want(self, now: float, cmd: IrCommand) -> bool:
         """Ask for an IR command; True once it is the one output (the minimum gap allowing)."""
@@ -347,6 +377,8 @@ class Executor:
                 self._motions.pop(0)
                 if self._motions:
                     self._phase, self._phase_since = "go", now
+                elif self._partner() is not None:
+                    self._h_done, self._h_done_at, self._phase = True, now, "done"   # Karel may finish its run
                 else:
                     self._end_segment(now, h, k)
 
@@ -373,6 +405,41 @@ class Executor:
         if now - self._phase_since >= self.cfg.karel_settle_s:
             self._end_segment(now, h, k)
         return (0.0, 0.0)
+
+    # -- both at once: Karel following the humanoid -------------------------------------------
+
+    def _run_pair(self, now: float, hseg: Segment, kseg: Segment, h: Pose, k: Pose) -> tuple[float, float]:
+        """The humanoid's segment and Karel's next one at once; Karel goes no further along its run than the
+        humanoid has gone along its own (the planner checked every such configuration, overlap.py)."""
+        if not self._h_done:
+            self._run_humanoid(now, hseg, h, k)
+            if self.state != "running":
+                return (0.0, 0.0)
+        cap = 1.0 if self._h_done else self._seg_progress
+        if self._leg is None:
+            self._leg = KarelLeg(kseg, self.cfg, self.models, k)
+            self._kphase, self._kphase_since = "go", now
+            log.info("executor: segment %d/%d karel %s %.3f %s, following the humanoid", self.index + 2,
+                     len(self.segments), kseg.move, math.degrees(kseg.amount) if kseg.is_turn else kseg.amount,
+                     "°" if kseg.is_turn else "m")
+        wheels = (0.0, 0.0)
+        if self._kphase == "go":
+            v, w, finished = self._leg.control(now, k, cap)
+            self._k_progress = self._leg.progress(k)
+            free_since = max(self._leg.started, self._h_done_at)     # its time limit counts once it may finish
+            if not finished and self._h_done and now - free_since > self._leg.time_limit_s:
+                log.warning("executor: karel %s timed out after %.2f s", kseg.move, now - free_since)
+                finished = True
+            if finished:
+                self._kphase, self._kphase_since = "settle", now
+            else:
+                wheels = self.models.karel.wheel_speeds(v, w)
+        if self._kphase == "settle" and now - self._kphase_since >= self.cfg.karel_settle_s:
+            self._kphase = "done"
+        if self._h_done and self._kphase == "done":
+            self.index += 1                                  # the pair's end: Karel's segment ends both
+            self._end_segment(now, h, k)
+        return wheels
 
     # -- checks -------------------------------------------------------------------------
 
@@ -401,18 +468,23 @@ class Executor:
         if self._check_drift(now, seg, h, k, moving=False):
             self.index += 1
             self._motions, self._leg, self._phase, self._seg_progress = None, None, "", 0.0
+            self._reset_pair()
 
-    def _check_drift(self, now: float, seg: Segment, h: Pose, k: Pose, moving: bool) -> bool:
-        """Compare the estimates with the plan; trigger a re-plan and return False when they drift."""
+    def _check_drift(self, now: float, seg: Segment, h: Pose, k: Pose, moving: bool,
+                     partner: Segment | None = None) -> bool:
+        """Compare the estimates with the plan; trigger a re-plan and return False when they drift.
+        ``partner``: Karel's segment driven together with ``seg`` (the humanoid's)."""
         worst: list[tuple[str, float, float | None]] = []
         for robot, est in (("humanoid", h), ("karel", k)):
-            end = seg.end_humanoid if robot == "humanoid" else seg.end_karel
-            if not moving or robot != seg.robot:
+            own = partner if partner is not None and robot == partner.robot else seg
+            end = own.end_humanoid if robot == "humanoid" else own.end_karel
+            finished = self._h_done if robot == "humanoid" else self._kphase in ("settle", "done")
+            if not moving or robot != own.robot or (partner is not None and finished):
                 worst.append((robot, math.hypot(est[0] - end[0], est[1] - end[1]),
                               abs(wrap_scalar(est[2] - end[2]))))
                 continue
-            start = seg.start
-            if seg.is_turn or (robot == "humanoid" and self._motions and self._motions[0].kind == "align"):
+            start = own.start
+            if own.is_turn or (robot == "humanoid" and self._motions and self._motions[0].kind == "align"):
                 worst.append((robot, math.hypot(est[0] - start[0], est[1] - start[1]), None))
             else:
                 dist = Line(start, end, start[2]).distance(est)
@@ -483,6 +555,7 @@ class Executor:
             "ir": None if self._ir is None else str(self._ir),
             "drift_m": round(self._drift[0], 4),
             "drift_deg": round(self._drift[1], 2),
+            "karel_following": self._partner() is not None and self.state == "running",
             "time_s": now,
             **self._mission_left(now),
         }

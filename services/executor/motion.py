@@ -145,19 +145,28 @@ class KarelLeg:
                                                     + 1.0 / cfg.karel_kp_dist_per_s) + cfg.time_extra_s)
         self.started: float | None = None
 
-    def control(self, now: float, pose: Pose) -> tuple[float, float, bool]:
-        """(v m/s, w rad/s, finished) for this cycle."""
+    def control(self, now: float, pose: Pose, cap: float = 1.0) -> tuple[float, float, bool]:
+        """(v m/s, w rad/s, finished) for this cycle.
+
+        ``cap`` < 1: go no further than that fraction of the leg for now (Karel
+        following the humanoid): hold there, unfinished, until the cap grows.
+        """
         c = self.cfg
         if self.started is None:
             self.started = now
+        held = cap < 1.0
         if self.turn is not None:
             self.turn.track(pose[2])
-            err = self.turn.error
+            err = self.turn.error - (1.0 - cap) * self.turn.needed
+            if held and self.turn.sign * err <= math.radians(c.karel_heading_tol_deg):
+                return 0.0, 0.0, False
             if abs(err) <= math.radians(c.karel_heading_tol_deg):
                 return 0.0, 0.0, True
             return 0.0, p_speed(err, c.karel_kp_heading_per_s, c.karel_min_turn_rate_radps,
                                c.karel_turn_rate_radps), False
-        remaining = self.line.length - self.line.along(pose)
+        remaining = cap * self.line.length - self.line.along(pose)
+        if held and remaining <= c.karel_pos_tol_m:
+            return 0.0, 0.0, False
         if abs(remaining) <= c.karel_pos_tol_m:
             return 0.0, 0.0, True
         v_line = p_speed(remaining, c.karel_kp_dist_per_s, c.karel_min_speed_mps, c.karel_speed_mps)

@@ -17,7 +17,7 @@ import logging
 import math
 import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from shared.geometry import wrap_scalar
 
@@ -99,7 +99,10 @@ class Segment:
     (negative for ``backward``), radians counter-clockwise for turns (negative
     for ``turn_right``); turn amounts add the steps' wrapped heading changes,
     so turns beyond 180° are kept. ``first_step``..``last_step`` (inclusive)
-    index the plan's steps.
+    index the plan's steps. ``follows``: a run of Karel's that may be driven
+    together with the humanoid's run just before it, Karel's progress along its
+    run never ahead of the humanoid's along its own (the plan's ``concurrent``,
+    services/planner/overlap.py).
     """
     robot: str
     move: str
@@ -110,6 +113,7 @@ class Segment:
     end_karel: Pose
     first_step: int
     last_step: int
+    follows: bool = False
 
     @property
     def is_turn(self) -> bool:
@@ -175,8 +179,13 @@ def read_steps(steps: Iterable[dict]) -> list[tuple[str, str, Pose, Pose]]:
     return out
 
 
-def build_segments(steps: Iterable[dict], start_humanoid: Pose, start_karel: Pose) -> list[Segment]:
+def build_segments(steps: Iterable[dict], start_humanoid: Pose, start_karel: Pose,
+                   concurrent: Iterable[int] = ()) -> list[Segment]:
     """Merge plan steps into segments, starting from the given poses (radians).
+
+    ``concurrent``: first steps of runs that may start with the run before them
+    (the plan's ``concurrent``); a Karel segment starting there right after a
+    humanoid segment ``follows`` it.
 
     A step that moves the wrong robot (the other one's pose changes) or turns
     the wrong way is logged as a warning, not refused: the executor tracks the
@@ -210,7 +219,10 @@ def build_segments(steps: Iterable[dict], start_humanoid: Pose, start_karel: Pos
     if parsed:
         segments.append(Segment(parsed[run_start][0], parsed[run_start][1], amount, seg_h0, seg_k0,
                                 prev_h, prev_k, run_start, len(parsed) - 1))
-    return segments
+    together = set(concurrent)
+    return [replace(seg, follows=True) if (seg.robot == "karel" and seg.first_step in together and i
+                                           and segments[i - 1].robot == "humanoid") else seg
+            for i, seg in enumerate(segments)]
 
 
 def infer_start(steps: Sequence[dict], humanoid_est: Pose, karel_est: Pose) -> tuple[Pose, Pose]:

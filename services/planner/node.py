@@ -29,6 +29,7 @@ import time
 
 from services.planner.check import configuration_problems
 from services.planner.config import PlannerServiceConfig
+from services.planner.overlap import karel_follows
 from services.planner.params import PlannerParams
 from services.planner.planner import InvalidRequest, Problem, plan, release_memory
 from services.planner.result import PlanResult
@@ -227,4 +228,7 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
     if result.ok and i >= SCENARIO_TIER:
         result = bridge(result, problems[0])
     log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
-    return result.to_json()
+    out = result.to_json()
+    if result.ok:                          # where Karel may follow the humanoid, under the plan's own rules
+        out["concurrent"] = karel_follows(problem.world, problem.params, result)
+    return out
