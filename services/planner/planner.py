@@ -61,8 +61,8 @@ class Problem:
 
     def __init__(self, world: WorldMap, params: PlannerParams):
         self.world, self.params = world, params
-        self._heuristics: dict[tuple[Pose, str], tuple[array, array, bytes]] = {}
-        self._pinned: set[tuple[Pose, str]] = set()
+        self._heuristics: dict[tuple, tuple[array, array, bytes]] = {}
+        self._pinned: set[tuple] = set()
 
     @classmethod
     def of(cls, scenario: Scenario) -> Problem:
@@ -108,11 +108,11 @@ class Problem:
     def pin(self, goal: Pose, kind: Heuristic) -> None:
         """Build and keep the heuristic towards ``goal`` for good (requests for other goals never evict it)."""
         self.heuristic(goal, kind)
-        self._pinned.add((goal, kind))
+        self._pinned.add(_goal_key(goal, kind))
 
     def heuristic(self, goal: Pose, kind: Heuristic) -> tuple[array, array, bytes]:
         """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state."""
-        key = (goal, kind)
+        key = _goal_key(goal, kind)
         if key not in self._heuristics:
             if len(self._heuristics) >= KEEP_GOALS:        # ~25 MB each at the thesis resolution
                 oldest = next((k for k in self._heuristics if k not in self._pinned), None)
@@ -135,6 +135,12 @@ class Problem:
             del h_h, h_k, sets
             release_memory()
         return self._heuristics[key]
+
+
+def _goal_key(goal: Pose, kind: Heuristic) -> tuple:
+    """A goal as the heuristics are kept by: to the µm and µ°, so that a goal sent in radians (the bus) finds
+    the one built from degrees (the scenario): degrees(radians(60)) is 59.99999999999999."""
+    return round(goal.x_m, 6), round(goal.y_m, 6), round(goal.theta_deg, 6) % 360.0, kind
 
 
 def release_memory() -> None:

@@ -8,6 +8,7 @@ import math
 from services.planner.check import configuration_problems
 from services.planner.config import PlannerServiceConfig
 from services.planner.node import tiers
+from services.planner.planner import Problem
 from services.planner.scenario import Pose, load_scenario
 
 SC = load_scenario("deploy/scenarios/scenario1.toml")
@@ -41,3 +42,13 @@ def test_a_marker_seen_almost_edge_on_is_refused_by_every_tier_though_the_thesis
         refused = [bool(configuration_problems(SC.world, p, humanoid, karel)) for p in tiers(SC.params,
                                                                                            PlannerServiceConfig())]
         assert refused[2:] == [edge_on] * 2, (bearing, psi, refused)
+
+
+def test_a_goal_sent_in_radians_finds_the_heuristic_pinned_from_degrees():
+    short = load_scenario("tests/data/short.toml")
+    problem = Problem(short.world, short.params)
+    problem.pin(Pose(0.6, 1.5, 60.0), "team")
+    again = Pose.from_rad(0.6, 1.5, math.radians(60.0))
+    assert again.theta_deg != 60.0                                   # 59.99999999999999
+    assert problem.heuristic(again, "team") is problem.heuristic(Pose(0.6, 1.5, 60.0), "team")
+    assert len(problem._heuristics) == 1
