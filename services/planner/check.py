@@ -117,25 +117,34 @@ def configuration_problems(world: WorldMap, params: PlannerParams, hum: Pose, ka
     return out
 
 
-def lattice_step(theta_deg: float, step_deg: float) -> tuple[int, int]:
-    """The lattice step (cells) of a heading, by the rule of docs/planner.md: the least n ≥ 1
-    for which n·(cos θ, sin θ), rounded half away from zero, points within Δθ/8 of θ."""
-    def rounded(v: float) -> int:
-        return int(math.floor(abs(v) + 0.5)) * (1 if v >= 0 else -1)
-    n = 1
-    while True:
-        a, b = rounded(n * math.cos(math.radians(theta_deg))), rounded(n * math.sin(math.radians(theta_deg)))
-        if (a or b) and abs(_wrap_deg(math.degrees(math.atan2(b, a)) - theta_deg)) <= step_deg / 8 + 1e-9:
-            return a, b
-        n += 1
+def step_length_m(theta_deg: float, params: PlannerParams) -> float:
+    """The length of a straight step at a heading, by the rule of docs/planner.md §2: L on the
+    multiples of 60°, √3·L on the odd multiples of 30° (the triangular lattice's steps)."""
+    sixty = theta_deg / 60.0
+    return params.step_m if abs(sixty - round(sixty)) < 1e-9 else math.sqrt(3) * params.step_m
+
+
+def straight_step(theta_deg: float, params: PlannerParams) -> tuple[float, float]:
+    """The forward step (dx, dy) in metres at a heading: its length, exactly along the heading."""
+    length = step_length_m(theta_deg, params)
+    return length * math.cos(math.radians(theta_deg)), length * math.sin(math.radians(theta_deg))
+
+
+def lattice_point(world: WorldMap, params: PlannerParams, x_m: float, y_m: float) -> bool:
+    """Is (x, y) a point of the triangular lattice (docs/planner.md §2) inside the map's border?
+    Row j at y_min + j·L·√3/2; in row j the points lie at x_min + (k + j/2)·L for integer k."""
+    row = (y_m - world.y_min_m) / (params.step_m * math.sqrt(3) / 2)
+    column = (x_m - world.x_min_m) / params.step_m - round(row) / 2
+    return (abs(row - round(row)) < TOL and abs(column - round(column)) < TOL
+            and world.x_min_m - TOL <= x_m <= world.x_max_m + TOL and world.y_min_m - TOL <= y_m <= world.y_max_m + TOL)
 
 
 def transition_problems(world: WorldMap, params: PlannerParams, action: str, hum0: Pose, kar0: Pose,
                         hum1: Pose, kar1: Pose) -> tuple[list[Violation], float]:
     """What is wrong with one step (its end configurations aside) and its cost (thesis 3.8).
 
-    The step must be the named action: the named robot moved by its heading's
-    lattice step (or turned by ±Δθ in place), the other did not move, and the
+    The step must be the named action: the named robot moved along its heading
+    by the step's length (or turned by ±Δθ in place), the other did not move, and the
     mover's swept disc stays off the obstacles and off the other robot.
     """
     p = params
@@ -160,10 +169,10 @@ def transition_problems(world: WorldMap, params: PlannerParams, action: str, hum
         return out, k_turn * math.radians(p.step_deg) * length / 2
     if abs(turned) > TOL:
         out.append(Violation("step", f"a straight step turned the {robot} by {turned:g}°"))
-    a, b = lattice_step(before.theta_deg, p.step_deg)
+    ux, uy = straight_step(before.theta_deg, p)
     sign = 1 if move == "forward" else -1
-    if math.hypot(dx - sign * a * p.step_m, dy - sign * b * p.step_m) > TOL:
-        out.append(Violation("step", f"moved by ({dx:.4f}, {dy:.4f}) m, expected {sign * a * p.step_m:.4f}, {sign * b * p.step_m:.4f}"))
+    if math.hypot(dx - sign * ux, dy - sign * uy) > TOL:
+        out.append(Violation("step", f"moved by ({dx:.4f}, {dy:.4f}) m, expected ({sign * ux:.4f}, {sign * uy:.4f})"))
     for o in world.obstacles:
         if _segment_box_distance(before.x_m, before.y_m, after.x_m, after.y_m, o) < radius - TOL:
             out.append(Violation("obstacle", f"the {robot} sweeps into obstacle {o.name}"))
@@ -176,14 +185,18 @@ def transition_problems(world: WorldMap, params: PlannerParams, action: str, hum
 
 def _start_problems(world: WorldMap, params: PlannerParams, requested: Pose, used: Pose) -> list[Violation]:
     out = []
-    for value, origin in ((used.x_m, world.x_min_m), (used.y_m, world.y_min_m)):
-        cells = (value - origin) / params.step_m
-        if abs(cells - round(cells)) > TOL:
-            out.append(Violation("start", f"starts off the lattice at {value}"))
+    if not lattice_point(world, params, used.x_m, used.y_m):
+        out.append(Violation("start", f"starts off the lattice at ({used.x_m}, {used.y_m})"))
     if abs(_wrap_deg(used.theta_deg - round(used.theta_deg / params.step_deg) * params.step_deg)) > TOL:
         out.append(Violation("start", f"starts at heading {used.theta_deg}°, not a multiple of {params.step_deg}°"))
-    if max(abs(used.x_m - requested.x_m), abs(used.y_m - requested.y_m)) > params.step_m / 2 + TOL \
-            or abs(_wrap_deg(used.theta_deg - requested.theta_deg)) > params.step_deg / 2 + TOL:
+    # nearest: no neighbour of the start on the lattice (the six at L, every 60°) is nearer to the request
+    # (the neighbours bound the start's Voronoi cell)
+    miss = math.hypot(used.x_m - requested.x_m, used.y_m - requested.y_m)
+    nearer = [(used.x_m + params.step_m * math.cos(math.radians(a)), used.y_m + params.step_m * math.sin(math.radians(a)))
+              for a in range(0, 360, 60)]
+    nearer = [q for q in nearer if lattice_point(world, params, *q)
+              and math.hypot(q[0] - requested.x_m, q[1] - requested.y_m) < miss - TOL]
+    if nearer or abs(_wrap_deg(used.theta_deg - requested.theta_deg)) > params.step_deg / 2 + TOL:
         out.append(Violation("start", f"starts at {used}, not the lattice pose nearest {requested}"))
     return out
 

@@ -40,31 +40,39 @@ MAX_CHAIN = 2 ** 11         # keeps the run offsets 2·INF·run below 2**63
 
 
 class Chains:
-    """The lattice cells arranged along one heading's step v = (a, b), in rows.
+    """The lattice cells inside the map arranged along one heading's step v = (a, b), in rows.
 
-    A chain is a maximal run of grid cells p, p + v, p + 2v, ... Chains are
+    A chain is a maximal run of cells inside the map's border p, p + v,
+    p + 2v, ... (the map is convex, so a line's cells inside it are one run;
+    the lattice's corners outside the border are in no chain). Chains are
     packed end to end into rows of one length (the longest chain first, topped
     up with the shortest), so that little of the matrix is padding.
     ``cells[r, k]`` is the flat position index i·ny + j in slot k of row r, or
     the padding index nx·ny. Slot k + 1 holds cell(k) + v except after a
-    chain's last cell, whose step leaves the grid and so is never allowed:
+    chain's last cell, whose step leaves the map and so is never allowed:
     that forbidden step is what keeps packed chains apart. ``real_slots`` are
     the flat slots holding a cell and ``real_cells`` those cells.
     """
 
     def __init__(self, lattice: Lattice, a: int, b: int):
-        nx, ny = lattice.nx, lattice.ny
+        nx, ny, world = lattice.nx, lattice.ny, lattice.world
         i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-        back = np.full(i.shape, np.iinfo(np.int64).max)      # steps back along v before leaving the grid
+        back = np.full(i.shape, np.iinfo(np.int64).max)      # steps back along v before leaving the map
         for idx, comp, n in ((i, a, nx), (j, b, ny)):
             if comp > 0:
                 back = np.minimum(back, idx // comp)
             elif comp < 0:
                 back = np.minimum(back, (n - 1 - idx) // -comp)
-        back = back.ravel()
-        start = (i.ravel() - back * a) * ny + (j.ravel() - back * b)
+        dx = lattice.offset_m(a, b)[0]                     # the rows' x range is the border's
+        if dx > 0:
+            back = np.minimum(back, np.floor((lattice.x - world.x_min_m) / dx + 1e-9).astype(np.int64))
+        elif dx < 0:
+            back = np.minimum(back, np.floor((world.x_max_m - lattice.x) / -dx + 1e-9).astype(np.int64))
+        inside = np.flatnonzero(lattice.inside.ravel())
+        back = back.ravel()[inside]
+        start = (i.ravel()[inside] - back * a) * ny + (j.ravel()[inside] - back * b)
         chain_of_start = np.full(nx * ny, -1)
-        chain_of_start[back == 0] = np.arange(np.count_nonzero(back == 0))
+        chain_of_start[start[back == 0]] = np.arange(np.count_nonzero(back == 0))
         chain = chain_of_start[start]
         length = np.bincount(chain)
         width = int(length.max())
@@ -81,7 +89,7 @@ class Chains:
                 row[c], column[c], used = r, used, used + length[c]
             r += 1
         cells = np.full((r, width), nx * ny, dtype=np.int64)
-        cells[row[chain], column[chain] + back] = np.arange(nx * ny)
+        cells[row[chain], column[chain] + back] = inside
         self._set(cells, nx * ny)
 
     def _set(self, cells: np.ndarray, padding: int) -> None:

@@ -1,16 +1,21 @@
-"""The discretization shared by both robots (docs/thesis.md §7): positions on a square
-lattice, headings in steps of Δθ, and each robot's straight step per heading.
+"""The discretization shared by both robots (docs/thesis.md §7, docs/planner.md §2):
+positions on a triangular lattice, headings in steps of Δθ = 30° or 60°, and
+each robot's straight step per heading, exactly along that heading.
 
-Positions are ``x_i = x_min + i·step_m``, ``y_j = y_min + j·step_m``; headings
-``θ_t = t·Δθ`` (counter-clockwise from +x, docs/thesis.md §2). A robot's lattice
-state is the integer ``(i·ny + j)·nt + t``.
+Positions are ``p(i, j) = (x_min + (i − shift + j/2)·L, y_min + j·L·√3/2)``
+with L = step_m: axial coordinates, i along +x and j along 60°, the columns
+shifted by ``shift`` so that every row covers the map's width. The lattice is
+the parallelogram i ∈ [0, nx), j ∈ [0, ny); its cells outside the map's border
+(``inside`` False) are never free. Headings are ``θ_t = t·Δθ``
+(counter-clockwise from +x, docs/thesis.md §2). A robot's lattice state is the
+integer ``(i·ny + j)·nt + t``.
 
 A forward step at heading θ_t moves by the lattice vector ``v_t = (a, b)``
-(in cells): the rounding of ``n·(cos θ, sin θ)`` for the least n ≥ 1 whose
-direction is within Δθ/8 of θ. On axis headings that is one cell, exactly
-ΔL = step_m; at 30° it is (2, 1): 0.0447 m at 26.6°, since no square lattice
-holds a 0.02 m step at 30° [reconstructed, see docs/planner.md]. The heading
-stays θ_t; the step's cost is its true length times K (thesis 3.8).
+(axial cells) that points exactly along θ_t: on multiples of 60° a neighbour,
+length L ((1, 0) at 0°, (0, 1) at 60°); on odd multiples of 30° the nearest
+lattice point in that direction, length √3·L ((1, 1) at 30°, (−1, 2) at 90°).
+Backward steps are −v_t, turns are ±Δθ in place. A step's cost is K times its
+length (thesis 3.8).
 
 Costs are integers in units of COST_UNIT so that equal-cost paths tie exactly
 (the search breaks ties on g) and the heuristics' consistency holds exactly.
@@ -30,40 +35,46 @@ from shared.maps import WorldMap
 
 COST_UNIT = 1e-9          # one integer cost unit, in thesis cost units (metres for K = 1)
 EPS_M = 1e-9              # geometric slack: touching is allowed, overlap is not
+ROW = math.sqrt(3) / 2    # a lattice row's height, in units of L
 
 
-def round_half_away(x: float) -> int:
-    """Round to the nearest integer, halves away from zero (symmetric in sign)."""
-    return int(math.copysign(math.floor(abs(x) + 0.5), x))
+def heading_primitive(theta_rad: float) -> tuple[int, int]:
+    """The axial lattice vector (a, b) of one straight step at heading theta, a multiple of 30°:
+    length 1 on multiples of 60°, √3 on odd multiples of 30°, exactly along theta."""
+    t = round(math.degrees(theta_rad) / 30.0)
+    if abs(math.degrees(theta_rad) - 30.0 * t) > 1e-9:
+        raise ValueError(f"no lattice step along heading {math.degrees(theta_rad):g}° (multiples of 30° only)")
+    n = 1.0 if t % 2 == 0 else math.sqrt(3)
+    b = round(n * math.sin(theta_rad) / ROW)                 # rows climbed
+    a = round(n * math.cos(theta_rad) - b / 2)               # along +x, less the rows' shift
+    return a, b
 
 
-def heading_primitive(theta_rad: float, step_rad: float) -> tuple[int, int]:
-    """The lattice vector (a, b) of one straight step at heading theta (see module doc)."""
-    c, s = math.cos(theta_rad), math.sin(theta_rad)
-    for n in range(1, 64):
-        a, b = round_half_away(n * c), round_half_away(n * s)
-        if (a, b) != (0, 0):
-            error = abs(math.remainder(math.atan2(b, a) - theta_rad, 2 * math.pi))
-            if error <= step_rad / 8 + 1e-12:
-                return a, b
-    raise ValueError(f"no lattice step within {math.degrees(step_rad) / 8:g}° of heading {math.degrees(theta_rad):g}°")
+def axial_to_metres(a, b, step_m: float):
+    """The offset (x, y) in metres of an axial lattice offset (a, b); arrays broadcast."""
+    return (a + 0.5 * b) * step_m, b * (ROW * step_m)
 
 
 class Lattice:
     """Lattice geometry and state encoding for one map and parameter set."""
 
     def __init__(self, world: WorldMap, params: PlannerParams):
+        params.validate()
         self.world, self.params = world, params
-        self.step_m = params.step_m
-        self.nx = int(math.floor((world.x_max_m - world.x_min_m) / self.step_m + 1e-9)) + 1
-        self.ny = int(math.floor((world.y_max_m - world.y_min_m) / self.step_m + 1e-9)) + 1
+        self.step_m = L = params.step_m
+        self.row_m = ROW * L
+        self.ny = int(math.floor((world.y_max_m - world.y_min_m) / self.row_m + 1e-9)) + 1
+        self.shift = (self.ny - 1) // 2           # columns left of x_min in row 0, so the top row covers x_min
+        self.nx = self.shift + int(math.floor((world.x_max_m - world.x_min_m) / L + 1e-9)) + 1
         self.nt = params.headings
         self.n_states = self.nx * self.ny * self.nt
         self.heading_rad = [t * params.step_rad for t in range(self.nt)]
-        self.primitives = [heading_primitive(th, params.step_rad) for th in self.heading_rad]
-        self.step_length_m = [math.hypot(a, b) * self.step_m for a, b in self.primitives]
-        self.xs = world.x_min_m + self.step_m * np.arange(self.nx)
-        self.ys = world.y_min_m + self.step_m * np.arange(self.ny)
+        self.primitives = [heading_primitive(th) for th in self.heading_rad]
+        self.step_length_m = [math.hypot(*axial_to_metres(a, b, L)) for a, b in self.primitives]
+        i, j = np.meshgrid(np.arange(self.nx), np.arange(self.ny), indexing="ij")
+        self.x = world.x_min_m + (i - self.shift + 0.5 * j) * L       # (nx, ny)
+        self.y = world.y_min_m + j * self.row_m
+        self.inside = (self.x >= world.x_min_m - EPS_M) & (self.x <= world.x_max_m + EPS_M)
 
     def encode(self, i: int, j: int, t: int) -> int:
         return (i * self.ny + j) * self.nt + t
@@ -73,26 +84,46 @@ class Lattice:
         i, j = divmod(p, self.ny)
         return i, j, t
 
+    def offset_m(self, di, dj):
+        """(x, y) in metres of a lattice offset (di, dj) in axial cells; arrays broadcast."""
+        return axial_to_metres(di, dj, self.step_m)
+
+    def nearest_cell(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """The lattice position (i, j) inside the map nearest to a point (ties: the lower j, then i)."""
+        jf = (y_m - self.world.y_min_m) / self.row_m
+        best = None
+        for j in range(math.floor(jf) - 1, math.floor(jf) + 3):
+            if not 0 <= j < self.ny:
+                continue
+            i0 = round((x_m - self.world.x_min_m) / self.step_m + self.shift - 0.5 * j)
+            for i in (i0 - 1, i0, i0 + 1):
+                if 0 <= i < self.nx and self.inside[i, j]:
+                    d2 = (float(self.x[i, j]) - x_m) ** 2 + (float(self.y[i, j]) - y_m) ** 2
+                    if best is None or d2 < best[0] - 1e-18:
+                        best = (d2, i, j)
+        if best is None:
+            raise ValueError(f"({x_m:g}, {y_m:g}) is not near the lattice of the {self.world.describe()}")
+        return best[1], best[2]
+
     def snap(self, pose: Pose) -> int:
         """The lattice state nearest to a pose (which must lie inside the border)."""
-        i = round((pose.x_m - self.world.x_min_m) / self.step_m)
-        j = round((pose.y_m - self.world.y_min_m) / self.step_m)
+        i, j = self.nearest_cell(pose.x_m, pose.y_m)
         t = round(pose.theta_deg / self.params.step_deg) % self.nt
-        return self.encode(min(max(i, 0), self.nx - 1), min(max(j, 0), self.ny - 1), t)
+        return self.encode(i, j, t)
 
     def pose(self, state: int) -> Pose:
         """The pose of a lattice state, heading in degrees wrapped to (−180, 180]."""
         i, j, t = self.decode(state)
         deg = t * self.params.step_deg
-        return Pose(float(self.xs[i]), float(self.ys[j]), deg - 360.0 if deg > 180.0 else deg)
+        return Pose(float(self.x[i, j]), float(self.y[i, j]), deg - 360.0 if deg > 180.0 else deg)
 
     def position_m(self, state: int) -> tuple[float, float]:
         i, j, _ = self.decode(state)
-        return float(self.xs[i]), float(self.ys[j])
+        return float(self.x[i, j]), float(self.y[i, j])
 
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
         """(nx, ny) arrays of the x and y of every lattice position."""
-        return np.meshgrid(self.xs, self.ys, indexing="ij")
+        return self.x, self.y
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,7 @@ def pair_conditions(dx_m, dy_m, theta_h, theta_r, params: PlannerParams) -> dict
 class PairTable:
     """Validity of every relative placement and of every action from it.
 
-    A placement is the humanoid's lattice offset (dx, dy) cells from Karel and
+    A placement is the humanoid's lattice offset (dx, dy) axial cells from Karel and
     the two headings (t_h, t_r), encoded as ``key(dx, dy, t_h, t_r)``.
     ``ok[key]`` is 1 when it satisfies all constraints of :func:`pair_conditions`.
     ``moves[key]`` has bit a (actions.py) set when action a from that
@@ -77,25 +77,27 @@ class PairTable:
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
         self.lattice, self.params = lattice, params
-        reach = (params.d_max_m + params.camera_offset_m) / lattice.step_m
-        self.radius = math.ceil(reach + 1e-9) + max(max(abs(a), abs(b)) for a, b in lattice.primitives)
+        # an axial offset (dx, dy) is at least max(|dx|, |dy|)·L·√3/2 long, so this radius holds every
+        # offset within reach of the camera, plus one step's margin for the moves
+        self.pad = max(max(abs(a), abs(b)) for a, b in lattice.primitives)
+        reach = (params.d_max_m + params.camera_offset_m) / lattice.row_m
+        self.radius = math.ceil(reach + 1e-9) + self.pad
         self.width = w = 2 * self.radius + 1
         nt = lattice.nt
         cells = np.arange(-self.radius, self.radius + 1)
+        dx_m, dy_m = lattice.offset_m(cells[:, None], cells[None, :])
         theta = np.array(lattice.heading_rad)
-        conditions = pair_conditions(cells[:, None, None, None] * lattice.step_m,
-                                     cells[None, :, None, None] * lattice.step_m,
+        conditions = pair_conditions(dx_m[:, :, None, None], dy_m[:, :, None, None],
                                      theta[None, None, :, None], theta[None, None, None, :], params)
         ok = np.logical_and.reduce([np.broadcast_to(c, (w, w, nt, nt)) for c in conditions.values()])
         self.ok = bytes(ok.ravel())
         self.moves = bytes(self._moves(ok).ravel())
 
     def _moves(self, ok: np.ndarray) -> np.ndarray:
-        lat, p, r, w = self.lattice, self.params, self.radius, self.width
-        pad = max(max(abs(a), abs(b)) for a, b in lat.primitives)
+        lat, p, r, w, pad = self.lattice, self.params, self.radius, self.width, self.pad
         padded = np.pad(ok, ((pad, pad), (pad, pad), (0, 0), (0, 0)))        # False beyond the table
-        offset_m = (np.arange(w) - r) * lat.step_m
-        px, py = offset_m[:, None], offset_m[None, :]
+        cells = np.arange(w) - r
+        px, py = lat.offset_m(cells[:, None], cells[None, :])
         clearance = p.humanoid_radius_m + p.karel_radius_m - EPS_M
 
         def ok_shifted(sx: int, sy: int) -> np.ndarray:
@@ -104,7 +106,8 @@ class PairTable:
 
         def apart(sx: int, sy: int) -> np.ndarray:
             """(W, W): moving the offset by (sx, sy) cells keeps the discs apart all along the step."""
-            return point_segment_distance(0.0, 0.0, px, py, px + sx * lat.step_m, py + sy * lat.step_m) >= clearance
+            sx_m, sy_m = lat.offset_m(sx, sy)
+            return point_segment_distance(0.0, 0.0, px, py, px + sx_m, py + sy_m) >= clearance
 
         bits = np.zeros(ok.shape, dtype=np.uint8)
         for t, (a, b) in enumerate(lat.primitives):
@@ -128,7 +131,7 @@ class PairTable:
         """Names of the constraints the placement violates, with the offending values."""
         p, lat = self.params, self.lattice
         th, tr = lat.heading_rad[t_h], lat.heading_rad[t_r]
-        dxm, dym = dx * lat.step_m, dy * lat.step_m
+        dxm, dym = lat.offset_m(dx, dy)
         d = dxm * math.cos(tr) + dym * math.sin(tr) - p.camera_offset_m
         e = dxm * math.sin(tr) - dym * math.cos(tr)
         psi = float(wrap(th - tr))

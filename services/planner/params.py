@@ -14,9 +14,14 @@ from typing import Annotated
 from shared.config import NonNegative, Positive, PositiveInt, Range
 
 
+#: the heading steps whose straight steps lie on the triangular lattice exactly along the heading
+STEP_DEG_ALLOWED = (30.0, 60.0)
+
+
 @dataclass(frozen=True)
 class PlannerParams:
-    # discretization: ΔL_Hum = ΔL_Rob = step_m, Δθ_Hum = Δθ_Rob = step_deg
+    # discretization (docs/planner.md §2): the triangular lattice's spacing L = step_m, headings
+    # every step_deg (30 or 60); a straight step is L on multiples of 60°, √3·L on odd multiples of 30°
     step_m: Positive = 0.02
     step_deg: float = 30.0
     # visibility constraints (thesis 3.2, figure 3.13)
@@ -47,9 +52,9 @@ class PlannerParams:
     max_seconds: Positive = 30.0
 
     def validate(self) -> None:
-        turns = 360.0 / self.step_deg if self.step_deg > 0 else 0.0
-        if not (self.step_deg > 0 and abs(turns - round(turns)) < 1e-9 and round(turns) >= 4):
-            raise ValueError(f"step_deg must divide 360 into at least 4 headings, got {self.step_deg}")
+        if self.step_deg not in STEP_DEG_ALLOWED:
+            raise ValueError(f"step_deg must be one of {', '.join(f'{d:g}' for d in STEP_DEG_ALLOWED)} "
+                             f"(the headings whose steps the triangular lattice holds exactly), got {self.step_deg:g}")
         if not self.d_min_m < self.d_max_m:
             raise ValueError("need d_min_m < d_max_m")
 

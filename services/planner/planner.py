@@ -96,9 +96,9 @@ class Problem:
             inside = (ki >= 0) & (ki < lat.nx) & (kj >= 0) & (kj < lat.ny)
             ki, kj, kt = ki[inside], kj[inside], tr[inside]
             fits = g.karel.space.free[ki, kj]
-            cx, cy = lat.xs[ki] + camera_dx[inside], lat.ys[kj] + camera_dy[inside]
+            cx, cy = x[ki, kj] + camera_dx[inside], y[ki, kj] + camera_dy[inside]
             for o in self.world.obstacles:
-                fits &= ~segment_meets_rect(cx, cy, lat.xs[hi], lat.ys[hj],
+                fits &= ~segment_meets_rect(cx, cy, x[hi, hj], y[hi, hj],
                                             (o.x_min_m - EPS_M, o.x_max_m + EPS_M, o.y_min_m - EPS_M, o.y_max_m + EPS_M))
             if fits.any():
                 humanoid[hi, hj, t_goal] = True
@@ -236,9 +236,11 @@ def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,
     farther off than the localization error it stands for.
     """
     lat = graph.lattice
-    r = int(math.floor(slack_m / lat.step_m + 1e-9))
-    offsets = sorted(((di, dj) for di in range(-r, r + 1) for dj in range(-r, r + 1) if di * di + dj * dj <= r * r),
-                     key=lambda o: o[0] * o[0] + o[1] * o[1])
+    # axial offsets (di, dj) within the slack, nearest first; |offset|² = (di² + di·dj + dj²)·L²
+    reach = (slack_m / lat.step_m) ** 2 + 1e-9
+    r = int(math.floor(slack_m / lat.row_m + 1e-9))
+    offsets = sorted(((di * di + di * dj + dj * dj, di, dj) for di in range(-r, r + 1) for dj in range(-r, r + 1)
+                      if di * di + di * dj + dj * dj <= reach))
 
     def headings(pose: Pose) -> list[int]:
         x = pose.theta_deg / lat.params.step_deg
@@ -250,7 +252,7 @@ def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,
 
     def cells(pose: Pose, t: int, space) -> list[tuple[int, int]]:
         i, j, _ = lat.decode(lat.snap(pose))
-        return [(di * di + dj * dj, lat.encode(i + di, j + dj, t)) for di, dj in offsets
+        return [(q, lat.encode(i + di, j + dj, t)) for q, di, dj in offsets
                 if 0 <= i + di < lat.nx and 0 <= j + dj < lat.ny and space.free[i + di, j + dj]]
 
     h_headings, k_headings = headings(humanoid), headings(karel)

@@ -12,7 +12,7 @@ constraints between the robots hold (PairTable) and the line of sight is clear
 disc's swept capsule stays off the obstacles and off the other robot. The
 visibility constraints (distance, field of view, marker angle, line of sight)
 hold at the configurations, the thesis's definition; between two
-configurations a robot moves at most one step (≤ 0.045 m) or turns Δθ in place.
+configurations a robot moves at most one step (≤ √3·step_m = 0.035 m) or turns Δθ in place.
 """
 
 from __future__ import annotations
