@@ -131,7 +131,8 @@ def test_start_outside_the_map_is_rejected(tmp_path):
 
 
 @pytest.mark.parametrize("override, message", [
-    ("step_deg = 35.0", r"planner: step_deg must divide 360"),
+    ("step_deg = 35.0", r"planner: step_deg must be one of 30, 60 \(.*\), got 35"),
+    ("step_deg = 45.0", r"planner: step_deg must be one of 30, 60"),
     ("d_min_m = 0.7", r"planner: need d_min_m < d_max_m"),
     ("K3 = 0.0", r"planner\.K3: must be > 0, got 0\.0"),
     ("view_angle_max_deg = 95.0", r"planner\.view_angle_max_deg: must be > 0 and < 90, got 95\.0"),

@@ -14,18 +14,30 @@ from hypothesis import strategies as st
 
 from services.planner import PlannerParams, Pose, Problem, WorldMap, check_plan, plan
 from services.planner.actions import ACTIONS
-from services.planner.check import configuration_problems, lattice_step, transition_problems
+from services.planner.check import configuration_problems, straight_step, transition_problems
 from services.planner.search import astar
 from shared.maps import Obstacle
 
 SIDE_M = 1.2
 STEP_M = 0.1
+ROW_M = STEP_M * math.sqrt(3) / 2
+
+
+def lattice_xy(i: int, j: int) -> tuple[float, float]:
+    """The triangular lattice point (docs/planner.md §2) in row j, i spacings from x = 0 in that row's parity."""
+    return (i + (j % 2) / 2) * STEP_M, j * ROW_M
+
+
+def near_lattice_xy(x: float, y: float) -> tuple[float, float]:
+    """A lattice point near (x, y): in the nearest row, the nearest point of that row."""
+    j = round(y / ROW_M)
+    return lattice_xy(round(x / STEP_M - (j % 2) / 2), j)
 
 
 @st.composite
-def small_problems(draw, step_deg: float = 45.0):
+def small_problems(draw, step_deg: float = 30.0):
     """A 1.2 m × 1.2 m map with one random box, a valid start and a goal on the lattice."""
-    cells = round(SIDE_M / STEP_M)
+    cells, rows = round(SIDE_M / STEP_M), math.floor(SIDE_M / ROW_M)
     x0 = draw(st.integers(0, cells - 2)) / 10
     y0 = draw(st.integers(0, cells - 2)) / 10
     w, h = draw(st.integers(1, 5)) / 10, draw(st.integers(1, 5)) / 10
@@ -34,13 +46,12 @@ def small_problems(draw, step_deg: float = 45.0):
     params = PlannerParams(step_m=STEP_M, step_deg=step_deg, K2=draw(st.sampled_from([1.0, 3.0])),
                            K5=draw(st.sampled_from([1.0, 3.0])), max_expansions=200_000)
     heading = draw(st.integers(0, round(360 / step_deg) - 1)) * step_deg
-    hx, hy = draw(st.integers(1, cells - 1)) / 10, draw(st.integers(1, cells - 1)) / 10
+    hx, hy = lattice_xy(draw(st.integers(1, cells - 1)), draw(st.integers(1, rows - 1)))
     back = draw(st.sampled_from([0.3, 0.4, 0.5]))
-    kx = round((hx - back * math.cos(math.radians(heading))) * 10) / 10
-    ky = round((hy - back * math.sin(math.radians(heading))) * 10) / 10
+    kx, ky = near_lattice_xy(hx - back * math.cos(math.radians(heading)), hy - back * math.sin(math.radians(heading)))
     humanoid, karel = Pose(hx, hy, heading), Pose(kx, ky, heading + draw(st.sampled_from([0.0, step_deg, -step_deg])))
-    goal = Pose(draw(st.integers(1, cells - 1)) / 10, draw(st.integers(1, cells - 1)) / 10,
-                draw(st.integers(0, round(360 / step_deg) - 1)) * step_deg)
+    gx, gy = lattice_xy(draw(st.integers(1, cells - 1)), draw(st.integers(1, rows - 1)))
+    goal = Pose(gx, gy, draw(st.integers(0, round(360 / step_deg) - 1)) * step_deg)
     assume(world.contains(kx, ky) and not configuration_problems(world, params, humanoid, karel))
     assume(world.arena().disc_free(goal.x_m, goal.y_m, params.humanoid_radius_m))   # infeasible goals: elsewhere
     return world, params, humanoid, karel, goal
@@ -72,8 +83,8 @@ def test_team_astar_cost_equals_uniform_cost_search(case):
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
-@given(small_problems(step_deg=90.0))
-def test_team_astar_cost_equals_uniform_cost_search_at_right_angles(case):
+@given(small_problems(step_deg=60.0))
+def test_team_astar_cost_equals_uniform_cost_search_at_60_degrees(case):
     team, ucs = solve(*case, "team"), solve(*case, "zero")
     assert team.status == ucs.status
     if team.ok:
@@ -88,10 +99,9 @@ def reference_cost(world, params, humanoid, karel, goal) -> float | None:
     def moved(pose: Pose, move: str) -> Pose:
         if move.startswith("turn"):
             return Pose(pose.x_m, pose.y_m, pose.theta_deg + (-params.step_deg if move == "turn_right" else params.step_deg))
-        a, b = lattice_step(pose.theta_deg, params.step_deg)
+        dx, dy = straight_step(pose.theta_deg, params)
         sign = 1 if move == "forward" else -1
-        return Pose(round(pose.x_m + sign * a * params.step_m, 9), round(pose.y_m + sign * b * params.step_m, 9),
-                    pose.theta_deg)
+        return Pose(round(pose.x_m + sign * dx, 9), round(pose.y_m + sign * dy, 9), pose.theta_deg)
 
     goal_heading = round(goal.theta_deg / params.step_deg) * params.step_deg
     best = {key(humanoid, karel): 0.0}
@@ -121,7 +131,7 @@ def reference_cost(world, params, humanoid, karel, goal) -> float | None:
     return None
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(small_problems())
 def test_team_astar_cost_equals_an_independent_reference_search(case):
     team = solve(*case, "team")
@@ -133,9 +143,10 @@ def test_team_astar_cost_equals_an_independent_reference_search(case):
 
 def test_the_oracle_catches_an_inadmissible_heuristic():
     """The comparisons above have teeth: with 3·h (inadmissible) A* returns a dearer plan here."""
-    world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.8, 1.2, 0.9, 1.2),))
-    params = PlannerParams(step_m=STEP_M, step_deg=45.0, K5=3.0)
-    humanoid, karel, goal = Pose(0.2, 0.9, 135.0), Pose(0.4, 0.7, 135.0), Pose(0.3, 0.6, 225.0)
+    world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.3, 0.5, 1.0, 1.2),))
+    params = PlannerParams(step_m=STEP_M, step_deg=30.0, K5=3.0)
+    humanoid, karel = Pose(*lattice_xy(3, 2), 270.0), Pose(*lattice_xy(3, 7), 270.0)
+    goal = Pose(*lattice_xy(9, 5), 0.0)
     problem = Problem(world, params)
     optimal = plan(problem, humanoid, karel, goal)
     assert optimal.ok and optimal.cost == pytest.approx(reference_cost(world, params, humanoid, karel, goal))

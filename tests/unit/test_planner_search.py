@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from shared.maps import Obstacle
 from tandem.plan import main as cli_main
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
-THESIS_COSTS = {"scenario1": 17.575364121, "scenario2": 20.740189992}
+THESIS_COSTS = {"scenario1": 17.467827246, "scenario2": 20.697975571}
 
 
 def checked(problem: Problem, result: PlanResult, humanoid: Pose, karel: Pose, goal: Pose) -> PlanResult:
@@ -91,6 +92,32 @@ def test_team_heuristic_is_consistent_along_the_plan(solved, name):
     assert h[0] <= result.cost + 1e-6 and result.cost - h[0] < 0.1     # and strong: within 0.1 of the optimum
 
 
+@pytest.mark.parametrize("name", ["scenario1", "scenario2"])
+def test_every_step_goes_along_the_moving_robots_heading_and_turns_stay_in_place(solved, name):
+    _, _, result = solved(name)
+    poses = [(result.humanoid_start, result.karel_start)] + [(s.humanoid, s.karel) for s in result.steps]
+    worst, kinds = 0.0, set()
+    for (h0, k0), (h1, k1), step in zip(poses[:-1], poses[1:], result.steps, strict=True):
+        robot, _, move = step.action.partition("_")
+        (a, b), (still0, still1) = ((h0, h1), (k0, k1)) if robot == "humanoid" else ((k0, k1), (h0, h1))
+        assert (still0.x_m, still0.y_m, still0.theta_deg) == (still1.x_m, still1.y_m, still1.theta_deg)
+        length = math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
+        if move.startswith("turn"):
+            assert length < 1e-12 and abs((b.theta_deg - a.theta_deg + 180) % 360 - 180) == pytest.approx(30.0)
+            continue
+        assert b.theta_deg == a.theta_deg
+        # the motion model: L on multiples of 60°, √3·L on odd multiples of 30°
+        assert length == pytest.approx(0.02 if a.theta_deg % 60 == 0 else 0.02 * math.sqrt(3), abs=1e-9)
+        direction = math.degrees(math.atan2(b.y_m - a.y_m, b.x_m - a.x_m)) + (180.0 if move == "backward" else 0.0)
+        error = abs((direction - a.theta_deg + 180.0) % 360.0 - 180.0)
+        assert error <= 0.5, (step, error)
+        worst = max(worst, error)
+        kinds.add((robot, move, a.theta_deg % 60 == 0))
+    assert worst < 1e-6                                   # in fact exactly along it, up to float rounding
+    assert {("humanoid", "forward", True), ("humanoid", "forward", False), ("karel", "forward", True),
+            ("karel", "forward", False)} <= kinds           # both robots, on both kinds of heading
+
+
 def test_the_humanoid_goes_round_the_wall_in_scenario_1(solved):
     _, _, result = solved("scenario1")
     # O1 spans y ∈ [0, 3.5]: the only way from x = 0.2 to x = 5 is over its top
@@ -103,7 +130,8 @@ def test_the_humanoid_goes_round_the_wall_in_scenario_1(solved):
 @pytest.mark.parametrize("humanoid, karel, message", [
     (Pose(2.1, 1.0, 0.0), Pose(1.7, 1.0, 0.0), "start invalid: humanoid collides with obstacle O1"),
     (Pose(1.0, 1.0, 90.0), Pose(0.1, 1.0, 0.0), "start invalid: karel collides with the map border"),
-    (Pose(1.0, 1.0, 90.0), Pose(1.0, 0.2, 90.0), "camera–marker distance 0.720 m outside"),
+    # snapped to the 0.1 m lattice's rows 12 and 2, y = 1.039 and 0.173 m: 0.866 m apart, less D_C
+    (Pose(1.0, 1.0, 90.0), Pose(1.0, 0.2, 90.0), "camera–marker distance 0.786 m outside"),
     (Pose(1.0, 1.0, -90.0), Pose(1.0, 0.6, 90.0), "marker angle"),
     (Pose(1.0, 1.0, 0.0), Pose(1.0, 0.6, 0.0), "marker bearing"),
     (Pose(1.0, 1.0, 90.0), Pose(9.0, 0.6, 90.0), r"start invalid: karel at \(9, 0.6\) is outside the map"),
@@ -116,7 +144,7 @@ def test_invalid_start_names_the_robot_and_constraint(scenario1_coarse, humanoid
 
 @pytest.mark.parametrize("goal, reason", [
     (Pose(5.0, 2.7, 0.0), r"goal infeasible: no humanoid pose within 0.05 m of \(5, 2.7\) at heading 0°"),
-    (Pose(0.2, 3.0, 0.0), "goal infeasible: no valid place for Karel to watch the humanoid"),
+    (Pose(0.13, 3.0, 0.0), "goal infeasible: no valid place for Karel to watch the humanoid"),   # Karel: behind it
     (Pose(8.0, 1.0, 0.0), r"goal infeasible: \(8, 1\) is outside the map"),
 ])
 def test_infeasible_goal_is_no_path(scenario1_coarse, goal, reason):
@@ -128,7 +156,7 @@ def test_infeasible_goal_is_no_path(scenario1_coarse, goal, reason):
 
 
 WALLED = WorldMap(0.0, 3.0, 0.0, 2.0, "walled", (Obstacle("wall", 1.4, 1.6, 0.0, 2.0),))
-WALLED_PARAMS = PlannerParams(step_m=0.1, step_deg=45.0)
+WALLED_PARAMS = PlannerParams(step_m=0.1, step_deg=30.0)
 
 
 def test_goal_behind_a_wall_is_unreachable_at_once_with_the_team_heuristic():
@@ -172,7 +200,9 @@ def test_off_lattice_start_is_snapped(scenario1_coarse):
     scenario, problem = scenario1_coarse
     humanoid, karel = Pose(0.23, 0.52, 80.0), Pose(0.19, 0.18, 95.0)
     result = plan(problem, humanoid, karel, scenario.humanoid_goal)
-    assert result.humanoid_start == Pose(0.2, 0.5, 90.0) and result.karel_start == Pose(0.2, 0.2, 90.0)
+    row = 0.1 * 3 ** 0.5 / 2                # the nearest lattice points: rows 6 and 2, each at x = 0.2
+    assert result.humanoid_start == pytest.approx(Pose(0.2, 6 * row, 90.0), abs=1e-12)
+    assert result.karel_start == pytest.approx(Pose(0.2, 2 * row, 90.0), abs=1e-12)
     checked(problem, result, humanoid, karel, scenario.humanoid_goal)
 
 
@@ -226,7 +256,7 @@ def test_checker_flags_tampered_plans(scenario1_coarse):
 
 def test_checker_sees_a_step_through_a_thin_wall():
     world = WorldMap(0.0, 2.0, 0.0, 2.0, "wall", (Obstacle("W", 1.02, 1.03, 0.0, 1.2),))
-    p = PlannerParams(step_m=0.1, step_deg=90.0, humanoid_radius_m=0.01, karel_radius_m=0.01)
+    p = PlannerParams(step_m=0.1, step_deg=60.0, humanoid_radius_m=0.01, karel_radius_m=0.01)
     hum0, kar0 = Pose(1.0, 0.5, 0.0), Pose(0.6, 0.5, 0.0)
     hum1 = Pose(1.1, 0.5, 0.0)
     fake = PlanResult("ok", "", 0.1, 1, 0.0, hum0, kar0, hum1, (Step("humanoid_forward", hum1, kar0),))
@@ -241,7 +271,8 @@ def coarse_scenario_file(tmp_path: Path, extra: str = "") -> Path:
     text = (DEPLOY / "scenarios" / "scenario2.toml").read_text()
     text = text.replace('map = "../maps/thesis.toml"', f'map = "{DEPLOY / "maps" / "thesis.toml"}"')
     path = tmp_path / "coarse.toml"
-    path.write_text(text + "step_m = 0.1\n" + extra)
+    # at 0.1 m a point may lie 0.058 m (L/√3) from the nearest lattice point: widen the 0.05 m goal disc
+    path.write_text(text + "step_m = 0.1\ngoal_tolerance_m = 0.06\n" + extra)
     return path
 
 

@@ -3,16 +3,54 @@ inside a wall or the other robot, its estimate may be."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import numpy as np
 import pytest
 
-from services.planner.check import configuration_problems
+from services.planner.check import check_plan, configuration_problems
 from services.planner.planner import InvalidRequest, Problem, plan
 from services.planner.scenario import Pose, load_scenario
 
 SC = load_scenario("deploy/scenarios/scenario1.toml")
 PROBLEM = Problem(SC.world, SC.params)
+ROW_M = SC.params.step_m * math.sqrt(3) / 2          # the triangular lattice's row height
+
+
+def test_a_pose_snaps_to_the_nearest_lattice_pose_inside_the_map():
+    lat = PROBLEM.graph.lattice
+    x, y = lat.grid()
+    inside = lat.inside
+    px, py = x[inside], y[inside]
+    rng = np.random.default_rng(7)
+    points = [(rng.uniform(0.0, 7.5), rng.uniform(0.0, 7.0)) for _ in range(300)]
+    points += [(0.0, 0.0), (7.5, 7.0), (0.0, 7.0), (7.5, 0.0), (0.001, 6.999), (7.499, 3.3), (3.21, 0.0)]
+    for qx, qy in points:
+        for theta, t in ((14.9, 0), (15.1, 1), (-100.0, 9), (179.0, 6)):
+            state = lat.snap(Pose(qx, qy, theta))
+            got = lat.pose(state)
+            nearest = float(np.min(np.hypot(px - qx, py - qy)))
+            assert math.hypot(got.x_m - qx, got.y_m - qy) == pytest.approx(nearest, abs=1e-12), (qx, qy)
+            assert state % lat.nt == t and SC.world.contains(got.x_m, got.y_m)
+            assert math.hypot(got.x_m - qx, got.y_m - qy) <= lat.step_m          # at most L, even at a border
+    mid = [math.hypot(lat.pose(lat.snap(Pose(qx, qy, 0.0))).x_m - qx, lat.pose(lat.snap(Pose(qx, qy, 0.0))).y_m - qy)
+           for qx, qy in points[:300]]
+    assert max(mid) <= lat.step_m / math.sqrt(3) + 1e-12      # the covering radius, away from the border
+
+
+def test_the_checker_accepts_the_snapped_start_and_refuses_another():
+    humanoid, karel = Pose(0.233, 0.507, 83.0), Pose(0.191, 0.211, 95.0)
+    result = plan(PROBLEM, humanoid, karel, SC.humanoid_goal, max_seconds=20.0)
+    assert result.ok
+    assert check_plan(SC.world, SC.params, result, humanoid, karel, SC.humanoid_goal) == []
+    h = result.humanoid_start
+    moved = dataclasses.replace(result, humanoid_start=Pose(h.x_m + SC.params.step_m, h.y_m, h.theta_deg))
+    assert any(v.kind == "start" and "not the lattice pose nearest" in v
+               for v in check_plan(SC.world, SC.params, moved, humanoid, karel, SC.humanoid_goal))
+    off = dataclasses.replace(result, humanoid_start=Pose(h.x_m + 0.005, h.y_m, h.theta_deg))
+    assert any("starts off the lattice" in v for v in check_plan(SC.world, SC.params, off, humanoid, karel,
+                                                                  SC.humanoid_goal))
 
 
 def _start(starts: dict[str, Pose], slack_m: float):
@@ -33,14 +71,14 @@ def test_an_invalid_estimate_moves_to_the_nearest_valid_start_within_the_slack(s
     assert result.status == "ok"
     assert configuration_problems(SC.world, SC.params, h, k) == []
     moved = [math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) for a, b in ((h, starts["humanoid"]), (k, starts["karel"]))]
-    assert max(moved) <= 0.04 + 0.015                 # the slack, plus the snap to the 2 cm lattice
+    assert max(moved) <= 0.04 + 0.0116                # the slack, plus the snap to the lattice (≤ L/√3)
     assert h.theta_deg == 90.0 and k.theta_deg == 90.0     # headings stay (snapped to 30°)
 
 
 def test_a_valid_start_stays_and_one_far_off_is_refused():
-    good = {"humanoid": Pose(0.5, 0.8, 90.0), "karel": Pose(0.5, 0.44, 90.0)}
+    good = {"humanoid": Pose(0.5, 46 * ROW_M, 90.0), "karel": Pose(0.5, 26 * ROW_M, 90.0)}     # lattice poses
     _, h, k = _start(good, 0.04)
-    assert (h.x_m, h.y_m, k.x_m, k.y_m) == pytest.approx((0.5, 0.8, 0.5, 0.44))
+    assert (h.x_m, h.y_m, k.x_m, k.y_m) == pytest.approx((0.5, 46 * ROW_M, 0.5, 26 * ROW_M), abs=1e-12)
     inside = {"humanoid": Pose(0.2, 0.5, 90.0), "karel": Pose(2.3, 1.5, 90.0)}        # in the middle of O1
     with pytest.raises(InvalidRequest, match="karel collides"):
         _start(inside, 0.04)
@@ -68,9 +106,9 @@ def test_a_plan_from_a_start_outside_the_strictest_rules_is_cut_where_it_keeps_t
 
     cfg = PlannerServiceConfig()
     strict, scenario_rules = (Problem(SC.world, p) for p in tiers(SC.params, cfg)[0:3:2])
-    # the humanoid 0.21 m ahead of the camera: inside the thesis's band, not inside the margins
-    kar = Pose(0.6, 1.0, 90.0)
-    hum = Pose(0.6, 1.0 + SC.params.camera_offset_m + 0.21, 90.0)
+    # the humanoid 0.215 m from the camera, 17 lattice rows ahead: inside the thesis's band, not inside the margins
+    kar = Pose(0.6, 58 * ROW_M, 90.0)
+    hum = Pose(0.61, 75 * ROW_M, 90.0)
     assert configuration_problems(SC.world, strict.params, hum, kar)
     assert not configuration_problems(SC.world, scenario_rules.params, hum, kar)
     goal = Pose(0.6, 2.5, 90.0)
