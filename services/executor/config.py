@@ -34,7 +34,6 @@ class ExecutorConfig:
     time_margin: Annotated[float, Range(ge=1.0)] = 1.5              # time limit = margin * amount / nominal speed + extra
     time_extra_s: NonNegative = 0.5
     align_tol_deg: Positive = 6.0            # before a walk: turn first when the heading is off by more
-    align_to_line: bool = True            # humanoid walks aim at the planned start→end line
     # Karel controller (P on the pose estimate, clamped)
     karel_speed_mps: Positive = 0.15         # top forward speed
     karel_min_speed_mps: Positive = 0.02     # least speed while the target is out of tolerance

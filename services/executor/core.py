@@ -303,15 +303,9 @@ class Executor:
     def _humanoid_motions(self, seg: Segment, h: Pose) -> list[HumanoidMotion]:
         c, m = self.cfg, self.models
         if seg.is_turn:
-            target = seg.end_humanoid[2]
-            nxt = next((s for s in self.segments[self.index + 1:] if s.robot == "humanoid"), None)
-            if c.align_to_line and nxt is not None and not nxt.is_turn:
-                offset = wrap_scalar(nxt.line_heading - target)
-                if abs(offset) <= math.radians(c.align_tol_deg):
-                    target = wrap_scalar(target + offset)
-            return [HumanoidMotion("turn", c, m, h, target=target, nominal=seg.amount)]
-        heading = seg.line_heading if c.align_to_line else seg.start_humanoid[2]
-        line = Line(seg.start_humanoid, seg.end_humanoid, seg.line_heading)
+            return [HumanoidMotion("turn", c, m, h, target=seg.end_humanoid[2], nominal=seg.amount)]
+        heading = seg.start_humanoid[2]          # the plan's steps go along the planned heading
+        line = Line(seg.start_humanoid, seg.end_humanoid, heading)
         walk = HumanoidMotion("walk", c, m, h, line=line, command=IrCommand(seg.move))
         if abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
             return [HumanoidMotion("align", c, m, h, target=heading, nominal=wrap_scalar(heading - h[2])), walk]

@@ -29,9 +29,6 @@ MOVES = ("forward", "backward", "turn_right", "turn_left")
 
 Pose = tuple[float, float, float]
 
-#: largest heading offset of a walk's line that is taken as a lattice offset (see Segment.line_heading)
-MAX_LINE_OFFSET_DEG = 4.0
-
 _ROBOT_WORDS = {
     "humanoid": "humanoid", "hum": "humanoid", "human": "humanoid", "h": "humanoid",
     "robosapien": "humanoid", "toy": "humanoid",
@@ -137,25 +134,6 @@ class Segment:
     def length_m(self) -> float:
         """Straight-line distance from the moving robot's start to its end (0 for turns)."""
         return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
-
-    @property
-    def line_heading(self) -> float:
-        """Heading that makes the moving robot travel start → end (walks).
-
-        On 30° lattice headings a step is not exactly along the planned heading
-        (services/planner/lattice.py: the step at 30° points at 26.6°; lattice
-        steps are within Δθ/8 = 3.75° of their heading), so this may differ
-        from the planned heading by a few degrees. An offset above
-        :data:`MAX_LINE_OFFSET_DEG` is not a lattice offset but a start that is
-        not on the plan (e.g. a noisy estimate 2 cm before the first step's
-        end): then, as for turns and zero-length walks, the planned heading.
-        """
-        planned = self.end[2]
-        if self.is_turn or self.length_m < 1e-9:
-            return planned
-        d = math.atan2(self.end[1] - self.start[1], self.end[0] - self.start[0])
-        offset = wrap_scalar(d + (math.pi if self.move == "backward" else 0.0) - planned)
-        return wrap_scalar(planned + offset) if abs(offset) <= math.radians(MAX_LINE_OFFSET_DEG) else planned
 
 
 def _same_pose(a: Pose, b: Pose, tol_m: float = 1e-6, tol_rad: float = 1e-6) -> bool:

@@ -61,7 +61,7 @@ def test_consecutive_same_actions_merge_into_segments():
         step("humanoid_turn_left", (2.06, 1.5, 60), (1.62, 1.5, 0)),
         step("humanoid_turn_right", (2.06, 1.5, 30), (1.62, 1.5, 0)),
         step("karel_turn_right", (2.06, 1.5, 30), (1.62, 1.5, -30)),
-        step("karel_backward", (2.06, 1.5, 30), (1.58, 1.52, -30)),
+        step("karel_backward", (2.06, 1.5, 30), (1.59, 1.5 + 0.02 * math.sqrt(3) / 2, -30)),   # √3·L at −30°
     ]
     segs = build_segments(steps, pose_from_plan(h0), pose_from_plan(k0))
     assert [(s.robot, s.move, s.first_step, s.last_step) for s in segs] == [
@@ -71,14 +71,12 @@ def test_consecutive_same_actions_merge_into_segments():
     assert amounts[0] == pytest.approx(0.06) and amounts[1] == pytest.approx(0.02)
     assert amounts[2] == pytest.approx(math.radians(60)) and amounts[3] == pytest.approx(math.radians(-30))
     assert amounts[4] == pytest.approx(math.radians(-30))
-    assert amounts[5] == pytest.approx(-math.hypot(0.04, 0.02))
+    assert amounts[5] == pytest.approx(-0.02 * math.sqrt(3))
     for a, b in zip(segs, segs[1:]):            # segments chain end to start
         assert a.end_humanoid == b.start_humanoid and a.end_karel == b.start_karel
     assert segs[0].start_humanoid == pytest.approx((2.0, 1.5, 0.0))
-    assert segs[-1].end_karel == pytest.approx((1.58, 1.52, math.radians(-30)))
+    assert segs[-1].end_karel == pytest.approx((1.59, 1.5 + 0.01 * math.sqrt(3), math.radians(-30)))
     assert segs[2].n_steps == 2 and list(segs[0].steps) == [0, 1, 2]
-    # backward leg at -30°: the lattice step (-2, +1) is at 153.4°, so the heading to drive it is -26.6°
-    assert math.degrees(segs[5].line_heading) == pytest.approx(-26.565, abs=1e-3)
 
 
 def test_turn_amounts_beyond_half_a_turn_are_kept():

@@ -2,8 +2,9 @@
 
 Physics at 100 Hz, the executor at 20 Hz; estimates are the true poses plus
 small Gaussian noise (3 mm, 0.5°); the world's gait and wheel noise are on.
-Plans are written as the planner would: one lattice step per step, 30° turns,
-diagonal steps on the (2, 1) lattice vector (services/planner/lattice.py).
+Plans are written as the planner would: one lattice step per step along the
+heading (0.02 m on multiples of 60°, 0.0346 m between), 30° turns
+(services/planner/lattice.py).
 """
 
 import math
@@ -26,14 +27,9 @@ MOVES = [("humanoid_forward", 5), ("karel_forward", 5), ("humanoid_turn_left", 1
 MOVING = {"forward", "backward", "turn_left", "turn_right"}
 
 
-def primitive(deg):
-    """The planner's lattice step at a heading: the least n·(cos, sin) rounding within Δθ/8."""
-    th = math.radians(deg)
-    for n in range(1, 64):
-        a, b = round(n * math.cos(th)), round(n * math.sin(th))
-        if (a, b) != (0, 0) and abs(math.remainder(math.atan2(b, a) - th, 2 * math.pi)) <= math.radians(3.75):
-            return a, b
-    raise AssertionError(deg)
+def step_length(deg, step_m):
+    """The planner's straight step at a heading (docs/planner.md §2): L on multiples of 60°, √3·L between."""
+    return step_m if round(deg) % 60 == 0 else math.sqrt(3) * step_m
 
 
 def make_plan(h0, k0, moves, step_m=0.02, step_deg=30.0):
@@ -44,9 +40,9 @@ def make_plan(h0, k0, moves, step_m=0.02, step_deg=30.0):
         for _ in range(n):
             p = h if robot == "humanoid" else k
             if move in ("forward", "backward"):
-                a, b = primitive(p[2])
-                s = 1 if move == "forward" else -1
-                p[0], p[1] = round(p[0] + s * a * step_m, 6), round(p[1] + s * b * step_m, 6)
+                s = step_length(p[2], step_m) * (1 if move == "forward" else -1)
+                th = math.radians(p[2])
+                p[0], p[1] = round(p[0] + s * math.cos(th), 6), round(p[1] + s * math.sin(th), 6)
             else:
                 p[2] = (p[2] + (step_deg if move == "turn_left" else -step_deg) + 180.0) % 360.0 - 180.0
             steps.append({"action": action, "humanoid": list(h), "karel": list(k)})
@@ -291,9 +287,9 @@ def test_karel_converges_onto_its_line_from_a_side_offset():
     assert abs(sim.world.karel[1] - 1.5) < 0.01 and abs(sim.world.karel[0] - 1.6) < 0.02
 
 
-def test_humanoid_walks_the_lattice_line_not_the_rounded_heading():
-    """At 30° the lattice step points at 26.6°: the turn before the walk ends on the line's heading, so a
-    1.07 m walk ends on the plan instead of 6 cm beside it."""
+def test_humanoid_walks_a_30_degree_line_to_its_end():
+    """At 30° the plan's steps go along the heading: after the turn the humanoid walks 0.83 m at 30°
+    and ends on the plan."""
     moves = [("humanoid_turn_left", 1), ("karel_turn_left", 1), ("humanoid_forward", 12), ("karel_forward", 12),
              ("humanoid_forward", 12)]
     plan = make_plan(H0, K0, moves)
