@@ -17,7 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                                "(docs/thesis.md §7).")
     p.add_argument("scenario", help="scenario file, e.g. deploy/scenarios/scenario1.toml")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
-    p.add_argument("--plot", metavar="OUT.png", help="draw the map and both paths")
+    p.add_argument("--plot", metavar="OUT.png", help="draw the map, both paths, headings and Karel's field of view")
     p.add_argument("--heuristic", choices=("team", "euclidean"), default="team",
                    help="team: exact solo costs-to-go (default); euclidean: the plain baseline")
     p.add_argument("--max-expansions", type=int, default=None, metavar="N",
@@ -52,5 +52,5 @@ def main(argv: list[str]) -> int:
     if args.plot:
         from services.planner.plot import plot_plan
 
-        plot_plan(scenario.world, result, args.plot, scenario.name)
+        plot_plan(scenario.world, result, args.plot, scenario.name, scenario.params)
     return 0 if result.ok else 1

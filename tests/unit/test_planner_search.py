@@ -295,6 +295,24 @@ def test_cli_json_and_plot(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_plot_marks_headings_and_fields_of_view_spread_along_the_plan(tmp_path, monkeypatch):
+    from services.planner import plot
+
+    assert plot.evenly(100, 6) == [0, 20, 40, 59, 79, 99] and plot.evenly(3, 6) == [0, 1, 2]
+    scenario = load_scenario(coarse_scenario_file(tmp_path))
+    result = plan_scenario(scenario)
+    drawn = {}
+    monkeypatch.setattr(plot.plt, "close", lambda fig: drawn.setdefault("fig", fig))
+    plot.plot_plan(scenario.world, result, tmp_path / "p.png", "s", scenario.params)
+    ax = drawn["fig"].axes[0]
+    cones = [a for a in ax.patches if type(a).__name__ == "Wedge"]
+    arrows = [c for c in ax.collections if type(c).__name__ == "Quiver"]
+    assert len(cones) == plot.CONES and all(c.r == scenario.params.d_max_m for c in cones)
+    assert len(arrows) == 2 and all(len(a.U) == plot.ARROWS for a in arrows)        # humanoid and Karel
+    last = result.steps[-1].karel
+    assert cones[-1].theta1 == pytest.approx(last.theta_deg - scenario.params.cam_fov_max_deg)
+
+
 def test_cli_no_path_and_bad_file(tmp_path, capsys):
     assert cli_main([str(coarse_scenario_file(tmp_path)), "--max-expansions", "3"]) == 1
     assert "budget exhausted after 3 expansions" in capsys.readouterr().out
