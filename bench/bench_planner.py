@@ -7,7 +7,8 @@ Each run is a separate process, so its peak resident memory is its own.
 Prints expansions, wall and CPU seconds, peak memory, cost and the ratio of
 expansions. Then, as a check of optimality on the thesis map itself, both
 heuristics at 0.1 m, where the Euclidean A* runs to the end: the costs must
-agree. Usage: ``python bench/bench_planner.py [--repeat N] [--no-coarse]``.
+agree (there with a goal tolerance of 0.06 m: a point may lie L/√3 = 0.058 m
+from the nearest point of the 0.1 m triangular lattice). Usage: ``python bench/bench_planner.py [--repeat N] [--no-coarse]``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("scenario1", "scenario2")
+COARSE_GOAL_TOLERANCE_M = 0.06     # at 0.1 m; the thesis's 0.05 m at the thesis resolution
 
 
 def run_one(name: str, heuristic: str, max_expansions: int | None, step_m: float | None = None) -> dict:
@@ -30,7 +32,7 @@ def run_one(name: str, heuristic: str, max_expansions: int | None, step_m: float
     sys.path.insert(0, str(ROOT))
     from services.planner import PlannerParams, Problem, check_plan, load_scenario, plan_scenario
 
-    base = PlannerParams(step_m=step_m) if step_m else None
+    base = PlannerParams(step_m=step_m, goal_tolerance_m=COARSE_GOAL_TOLERANCE_M) if step_m else None
     scenario = load_scenario(ROOT / "deploy" / "scenarios" / f"{name}.toml", base=base)
     cpu0 = time.process_time()
     result = plan_scenario(scenario, Problem.of(scenario), heuristic=heuristic, max_expansions=max_expansions,

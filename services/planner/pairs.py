@@ -154,8 +154,11 @@ class LineOfSight:
     """Line of sight [reconstructed]: the segment camera → marker meets no obstacle.
 
     Touching an obstacle's edge counts as blocked. ``clear(h, k)`` takes the
-    two robots' lattice states; results are cached. A humanoid farther than
-    D_max from every obstacle is always in sight (the segment is no longer than D_max).
+    two robots' lattice states of a configuration that keeps the distance
+    limit; results are cached. A humanoid farther than D_max from every
+    obstacle is always in sight (the segment is no longer than D_max):
+    ``near_state[h]`` is 0 then (the search tests it before calling ``clear``),
+    and only the obstacles within D_max of the humanoid are tried.
     """
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
@@ -167,10 +170,15 @@ class LineOfSight:
         self.camera_dy = [params.camera_offset_m * math.sin(th) for th in lattice.heading_rad]
         x, y = lattice.grid()
         self.x, self.y = x.ravel().tolist(), y.ravel().tolist()     # by position index i·ny + j
-        near = np.zeros(x.shape, dtype=bool)
-        for _, x0, x1, y0, y1 in self.rects:
-            near |= point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M
-        self.near = bytes(near.ravel())
+        within = [(point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M).ravel()
+                  for _, x0, x1, y0, y1 in self.rects]
+        near = np.logical_or.reduce(within) if within else np.zeros(x.size, dtype=bool)
+        self.near = bytes(near)
+        self.near_state = bytes(np.repeat(near, self.nt))             # by lattice state
+        # per position, the obstacles within D_max (one tuple shared by every position with the same set)
+        code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
+        sets = {c: tuple(r for n, r in enumerate(self.rects) if c >> n & 1) for c in np.unique(code).tolist()}
+        self.nearby = [sets[c] for c in code.tolist()]
         self._cache: dict[int, bool] = {}
 
     def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
@@ -188,11 +196,14 @@ class LineOfSight:
         if hit is None:
             if len(self._cache) >= CACHE_LIMIT:
                 self._cache.clear()
-            hit = self._cache[key] = self.blocker(h, k) is None
+            ax, ay, bx, by = self.segment(h, k)
+            hit = self._cache[key] = not any(
+                min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0
+                and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1) for _, x0, x1, y0, y1 in self.nearby[hp])
         return hit
 
     def blocker(self, h: int, k: int) -> str | None:
-        """The name of the first obstacle the sight line meets, or None."""
+        """The name of the first obstacle the sight line meets, or None (any configuration)."""
         ax, ay, bx, by = self.segment(h, k)
         for name, x0, x1, y0, y1 in self.rects:
             if min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0 \

@@ -60,7 +60,7 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
     expanded. ``deadline`` is a time.perf_counter() value.
     """
     n, nt = graph.n, graph.lattice.nt
-    moves, clear = graph.pairs.moves, graph.sight.clear
+    moves, clear, near = graph.pairs.moves, graph.sight.clear, graph.sight.near_state
     hum, kar = graph.humanoid, graph.karel
     hum_forward_ok, hum_backward_ok = hum.space.forward_ok, hum.space.backward_ok
     kar_forward_ok, kar_backward_ok = kar.space.forward_ok, kar.space.backward_ok
@@ -98,17 +98,18 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
                                  expansions, reopened, exhausted=True)
         ht, kt = h % nt, k % nt
         hv_h, hv_k = h_humanoid[h], h_karel[k]
+        near_h = near[h]                          # the humanoid may be out of sight only near an obstacle
         allowed = moves[key]
         # --- the humanoid moves, Karel stands still
         dh, dkey = state_step[ht], key_step[ht]
         if allowed & HF and hum_forward_ok[h]:
             s2, g2 = s + dh * n, g + hum_forward_cost[ht]
-            if g2 < get(s2, INF) and clear(h + dh, k):
+            if g2 < get(s2, INF) and (not near[h + dh] or clear(h + dh, k)):
                 best[s2], parent[s2] = g2, HUMANOID_FORWARD
                 push(open_heap, (g2 + h_humanoid[h + dh] + hv_k, -g2, s2, key + dkey))
         if allowed & HB and hum_backward_ok[h]:
             s2, g2 = s - dh * n, g + hum_backward_cost[ht]
-            if g2 < get(s2, INF) and clear(h - dh, k):
+            if g2 < get(s2, INF) and (not near[h - dh] or clear(h - dh, k)):
                 best[s2], parent[s2] = g2, HUMANOID_BACKWARD
                 push(open_heap, (g2 + h_humanoid[h - dh] + hv_k, -g2, s2, key - dkey))
         g2 = g + hum_turn_cost                    # turning in place moves neither disc nor sight line
@@ -128,25 +129,25 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         dk, dkey = state_step[kt], key_step[kt]
         if allowed & KF and kar_forward_ok[k]:
             s2, g2 = s + dk, g + kar_forward_cost[kt]
-            if g2 < get(s2, INF) and clear(h, k + dk):
+            if g2 < get(s2, INF) and (not near_h or clear(h, k + dk)):
                 best[s2], parent[s2] = g2, KAREL_FORWARD
                 push(open_heap, (g2 + hv_h + h_karel[k + dk], -g2, s2, key - dkey))
         if allowed & KB and kar_backward_ok[k]:
             s2, g2 = s - dk, g + kar_backward_cost[kt]
-            if g2 < get(s2, INF) and clear(h, k - dk):
+            if g2 < get(s2, INF) and (not near_h or clear(h, k - dk)):
                 best[s2], parent[s2] = g2, KAREL_BACKWARD
                 push(open_heap, (g2 + hv_h + h_karel[k - dk], -g2, s2, key + dkey))
         g2 = g + kar_turn_cost                    # the camera swings round Karel's centre
         if allowed & KR:
             dt = turn_right[kt]
             s2 = s + dt
-            if g2 < get(s2, INF) and clear(h, k + dt):
+            if g2 < get(s2, INF) and (not near_h or clear(h, k + dt)):
                 best[s2], parent[s2] = g2, KAREL_RIGHT
                 push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
         if allowed & KL:
             dt = turn_left[kt]
             s2 = s + dt
-            if g2 < get(s2, INF) and clear(h, k + dt):
+            if g2 < get(s2, INF) and (not near_h or clear(h, k + dt)):
                 best[s2], parent[s2] = g2, KAREL_LEFT
                 push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
