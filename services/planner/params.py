@@ -13,7 +13,6 @@ from typing import Annotated
 
 from shared.config import NonNegative, Positive, PositiveInt, Range
 
-
 #: the heading steps whose straight steps lie on the triangular lattice exactly along the heading
 STEP_DEG_ALLOWED = (30.0, 60.0)
 

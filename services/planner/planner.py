@@ -239,8 +239,8 @@ def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,
     # axial offsets (di, dj) within the slack, nearest first; |offset|² = (di² + di·dj + dj²)·L²
     reach = (slack_m / lat.step_m) ** 2 + 1e-9
     r = int(math.floor(slack_m / lat.row_m + 1e-9))
-    offsets = sorted(((di * di + di * dj + dj * dj, di, dj) for di in range(-r, r + 1) for dj in range(-r, r + 1)
-                      if di * di + di * dj + dj * dj <= reach))
+    offsets = sorted((di * di + di * dj + dj * dj, di, dj) for di in range(-r, r + 1) for dj in range(-r, r + 1)
+                      if di * di + di * dj + dj * dj <= reach)
 
     def headings(pose: Pose) -> list[int]:
         x = pose.theta_deg / lat.params.step_deg
