@@ -23,6 +23,7 @@ computed lazily (LineOfSight).
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
@@ -175,10 +176,13 @@ class LineOfSight:
         near = np.logical_or.reduce(within) if within else np.zeros(x.size, dtype=bool)
         self.near = bytes(near)
         self.near_state = bytes(np.repeat(near, self.nt))             # by lattice state
-        # per position, the obstacles within D_max (one tuple shared by every position with the same set)
-        code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
-        sets = {c: tuple(r for n, r in enumerate(self.rects) if c >> n & 1) for c in np.unique(code).tolist()}
-        self.nearby = [sets[c] for c in code.tolist()]
+        # per position, the obstacles within D_max as a bit code; with more than 62 obstacles, all of them
+        if len(within) <= 62:
+            code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
+            self._sets = {c: tuple(r for n, r in enumerate(self.rects) if c >> n & 1) for c in np.unique(code).tolist()}
+        else:
+            code, self._sets = np.zeros(x.size, dtype=np.int64), {0: tuple(self.rects)}
+        self._code = array("q", code.tobytes())
         self._cache: dict[int, bool] = {}
 
     def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
@@ -199,7 +203,8 @@ class LineOfSight:
             ax, ay, bx, by = self.segment(h, k)
             hit = self._cache[key] = not any(
                 min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0
-                and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1) for _, x0, x1, y0, y1 in self.nearby[hp])
+                and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1)
+                for _, x0, x1, y0, y1 in self._sets[self._code[hp]])
         return hit
 
     def blocker(self, h: int, k: int) -> str | None:
