@@ -40,9 +40,10 @@ def group_moves(graph: TeamGraph, h0: int, k0: int, path: list[tuple[int, int]])
     # best[(i, j, r)]: fewest segments reaching cell (i, j) with robot r (0 humanoid, 1 Karel) moving last
     best: dict[tuple[int, int, int], int] = {(0, 0, 0): 0, (0, 0, 1): 0}
     came: dict[tuple[int, int, int], tuple[int, int, int]] = {}
-    for total in range(n_h + n_k):
-        for i in range(max(0, total - n_k), min(n_h, total) + 1):
-            j = total - i
+    reached = [(0, 0)]                       # the cells (i, j) with i + j = total reached so far
+    for _ in range(n_h + n_k):
+        ahead: set[tuple[int, int]] = set()
+        for i, j in sorted(reached):         # i ascending, as a sweep of the whole diagonal would go
             for r in (0, 1):
                 cost = best.get((i, j, r), INF)
                 if cost >= INF:
@@ -61,6 +62,8 @@ def group_moves(graph: TeamGraph, h0: int, k0: int, path: list[tuple[int, int]])
                     if graph.successor(hs[i], ks[j], action) != (hs[nxt[0]], ks[nxt[1]]):
                         continue
                     best[nxt], came[nxt] = cost + step, (i, j, r)
+                    ahead.add(nxt[:2])
+        reached = list(ahead)
     end = min(((n_h, n_k, r) for r in (0, 1) if (n_h, n_k, r) in best), key=lambda c: best[c])
     order = []
     cell = end
