@@ -23,6 +23,7 @@ computed lazily (LineOfSight).
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
@@ -66,7 +67,7 @@ def pair_conditions(dx_m, dy_m, theta_h, theta_r, params: PlannerParams) -> dict
 class PairTable:
     """Validity of every relative placement and of every action from it.
 
-    A placement is the humanoid's lattice offset (dx, dy) cells from Karel and
+    A placement is the humanoid's lattice offset (dx, dy) axial cells from Karel and
     the two headings (t_h, t_r), encoded as ``key(dx, dy, t_h, t_r)``.
     ``ok[key]`` is 1 when it satisfies all constraints of :func:`pair_conditions`.
     ``moves[key]`` has bit a (actions.py) set when action a from that
@@ -77,25 +78,27 @@ class PairTable:
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
         self.lattice, self.params = lattice, params
-        reach = (params.d_max_m + params.camera_offset_m) / lattice.step_m
-        self.radius = math.ceil(reach + 1e-9) + max(max(abs(a), abs(b)) for a, b in lattice.primitives)
+        # an axial offset (dx, dy) is at least max(|dx|, |dy|)·L·√3/2 long, so this radius holds every
+        # offset within reach of the camera, plus one step's margin for the moves
+        self.pad = max(max(abs(a), abs(b)) for a, b in lattice.primitives)
+        reach = (params.d_max_m + params.camera_offset_m) / lattice.row_m
+        self.radius = math.ceil(reach + 1e-9) + self.pad
         self.width = w = 2 * self.radius + 1
         nt = lattice.nt
         cells = np.arange(-self.radius, self.radius + 1)
+        dx_m, dy_m = lattice.offset_m(cells[:, None], cells[None, :])
         theta = np.array(lattice.heading_rad)
-        conditions = pair_conditions(cells[:, None, None, None] * lattice.step_m,
-                                     cells[None, :, None, None] * lattice.step_m,
+        conditions = pair_conditions(dx_m[:, :, None, None], dy_m[:, :, None, None],
                                      theta[None, None, :, None], theta[None, None, None, :], params)
         ok = np.logical_and.reduce([np.broadcast_to(c, (w, w, nt, nt)) for c in conditions.values()])
         self.ok = bytes(ok.ravel())
         self.moves = bytes(self._moves(ok).ravel())
 
     def _moves(self, ok: np.ndarray) -> np.ndarray:
-        lat, p, r, w = self.lattice, self.params, self.radius, self.width
-        pad = max(max(abs(a), abs(b)) for a, b in lat.primitives)
+        lat, p, r, w, pad = self.lattice, self.params, self.radius, self.width, self.pad
         padded = np.pad(ok, ((pad, pad), (pad, pad), (0, 0), (0, 0)))        # False beyond the table
-        offset_m = (np.arange(w) - r) * lat.step_m
-        px, py = offset_m[:, None], offset_m[None, :]
+        cells = np.arange(w) - r
+        px, py = lat.offset_m(cells[:, None], cells[None, :])
         clearance = p.humanoid_radius_m + p.karel_radius_m - EPS_M
 
         def ok_shifted(sx: int, sy: int) -> np.ndarray:
@@ -104,7 +107,8 @@ class PairTable:
 
         def apart(sx: int, sy: int) -> np.ndarray:
             """(W, W): moving the offset by (sx, sy) cells keeps the discs apart all along the step."""
-            return point_segment_distance(0.0, 0.0, px, py, px + sx * lat.step_m, py + sy * lat.step_m) >= clearance
+            sx_m, sy_m = lat.offset_m(sx, sy)
+            return point_segment_distance(0.0, 0.0, px, py, px + sx_m, py + sy_m) >= clearance
 
         bits = np.zeros(ok.shape, dtype=np.uint8)
         for t, (a, b) in enumerate(lat.primitives):
@@ -128,7 +132,7 @@ class PairTable:
         """Names of the constraints the placement violates, with the offending values."""
         p, lat = self.params, self.lattice
         th, tr = lat.heading_rad[t_h], lat.heading_rad[t_r]
-        dxm, dym = dx * lat.step_m, dy * lat.step_m
+        dxm, dym = lat.offset_m(dx, dy)
         d = dxm * math.cos(tr) + dym * math.sin(tr) - p.camera_offset_m
         e = dxm * math.sin(tr) - dym * math.cos(tr)
         psi = float(wrap(th - tr))
@@ -151,8 +155,11 @@ class LineOfSight:
     """Line of sight [reconstructed]: the segment camera → marker meets no obstacle.
 
     Touching an obstacle's edge counts as blocked. ``clear(h, k)`` takes the
-    two robots' lattice states; results are cached. A humanoid farther than
-    D_max from every obstacle is always in sight (the segment is no longer than D_max).
+    two robots' lattice states of a configuration that keeps the distance
+    limit; results are cached. A humanoid farther than D_max from every
+    obstacle is always in sight (the segment is no longer than D_max):
+    ``near_state[h]`` is 0 then (the search tests it before calling ``clear``),
+    and only the obstacles within D_max of the humanoid are tried.
     """
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
@@ -164,10 +171,18 @@ class LineOfSight:
         self.camera_dy = [params.camera_offset_m * math.sin(th) for th in lattice.heading_rad]
         x, y = lattice.grid()
         self.x, self.y = x.ravel().tolist(), y.ravel().tolist()     # by position index i·ny + j
-        near = np.zeros(x.shape, dtype=bool)
-        for _, x0, x1, y0, y1 in self.rects:
-            near |= point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M
-        self.near = bytes(near.ravel())
+        within = [(point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M).ravel()
+                  for _, x0, x1, y0, y1 in self.rects]
+        near = np.logical_or.reduce(within) if within else np.zeros(x.size, dtype=bool)
+        self.near = bytes(near)
+        self.near_state = bytes(np.repeat(near, self.nt))             # by lattice state
+        # per position, the obstacles within D_max as a bit code; with more than 62 obstacles, all of them
+        if len(within) <= 62:
+            code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
+            self._sets = {c: tuple(r for n, r in enumerate(self.rects) if c >> n & 1) for c in np.unique(code).tolist()}
+        else:
+            code, self._sets = np.zeros(x.size, dtype=np.int64), {0: tuple(self.rects)}
+        self._code = array("q", code.tobytes())
         self._cache: dict[int, bool] = {}
 
     def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
@@ -185,11 +200,15 @@ class LineOfSight:
         if hit is None:
             if len(self._cache) >= CACHE_LIMIT:
                 self._cache.clear()
-            hit = self._cache[key] = self.blocker(h, k) is None
+            ax, ay, bx, by = self.segment(h, k)
+            hit = self._cache[key] = not any(
+                min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0
+                and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1)
+                for _, x0, x1, y0, y1 in self._sets[self._code[hp]])
         return hit
 
     def blocker(self, h: int, k: int) -> str | None:
-        """The name of the first obstacle the sight line meets, or None."""
+        """The name of the first obstacle the sight line meets, or None (any configuration)."""
         ax, ay, bx, by = self.segment(h, k)
         for name, x0, x1, y0, y1 in self.rects:
             if min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0 \
