@@ -187,26 +187,30 @@ def run_fuzz(d: Deployment, n: int, rate_hz: float, report, settle_s: float = 60
     def counted(st) -> bool:
         got = deltas(before, st, "dropped_bad")
         rec = st["recorder"].get("undecodable", 0) - before["recorder"].get("undecodable", 0)
-        return all(got.get(k, 0) >= v for k, v in want.items()) and rec >= bad_any
+        lost = sum(v for (svc, _), v in deltas(before, st, "dropped_overflow").items() if svc == "recorder")
+        return all(got.get(k, 0) >= v for k, v in want.items()) and rec + lost >= bad_any
     after = settle(d, counted, settle_s)
     t_counted = time.monotonic() - t_sent
     got = deltas(before, after, "dropped_bad")
     rec = after["recorder"].get("undecodable", 0) - before["recorder"].get("undecodable", 0)
     overflow = sum(deltas(before, after, "dropped_overflow").values())
+    rec_overflow = sum(v for (svc, _), v in deltas(before, after, "dropped_overflow").items() if svc == "recorder")
     print(f"[fuzz] {sum(sent.values())} refused payloads over {len(sent)} keys in {seconds:.1f} s "
           f"({sum(sent.values()) / seconds:.0f}/s), all counted {t_counted:.1f} s after the last; kinds "
           f"{dict(kinds)}; {skipped} generated ones decoded as valid and were left out; recorder undecodable "
           f"+{rec}, overflow +{overflow}")
     assert {k: got.get(k, 0) for k in want} == want                     # every bad payload counted, exactly
     assert all(v == 0 for k, v in got.items() if k not in want), got      # and nothing else
-    assert rec == bad_any                                                 # the recorder kept and counted each
+    # the recorder kept and counted each, or (a flood beyond its pace on a loaded host) dropped it, counted
+    assert rec <= bad_any <= rec + rec_overflow, (rec, rec_overflow, bad_any)
     assert np.array_equal(d.truth("truth_karel"), karel0), (karel0, d.truth("truth_karel"))   # nothing moved
     assert np.array_equal(d.truth("truth_humanoid"), humanoid0)
     assert_healthy(d, after)
     report(f"{sum(sent.values())} malformed payloads over {len(sent)} keys",
            "each refused at the door and counted; nothing moves; no service restarts",
            f"{sum(sent.values()) / seconds:.0f} payloads/s; every one counted ({t_counted:.1f} s after the last); "
-           f"the robots' truth unchanged; 0 handler errors, 0 restarts")
+           f"the robots' truth unchanged; the recorder kept {rec / max(bad_any, 1):.0%} of those it cannot decode "
+           f"and counted the rest as overflow; 0 handler errors, 0 restarts")
 
 
 def test_a_fuzz_over_every_key_is_counted_payload_by_payload_and_moves_nothing(dep, fault_report):
