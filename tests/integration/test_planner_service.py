@@ -63,15 +63,17 @@ def test_plan_requests(tmp_path, fault_report):
             assert "bad plan request" in request(session, raw=b"\x93garbage")
             assert run.proc.poll() is None, "the planner survives bad requests"
 
-            # a local client floods the open key with waves of 40 distinct requests; the executor, asking on
-            # its own key between them, is served first and never refused; every query hears back
+            # a local client floods the open key with waves of 40 distinct requests, each for another goal (a
+            # heuristic to build: the costly kind); the executor, asking on its own key between them for the
+            # scenario's goal, is served first and never refused; every query hears back
             rng = np.random.default_rng(3)
             flood, probes, busy0 = [], [], status(session, "planner").get("queries_refused_busy", 0)
             for _ in range(WAVES):
                 for _ in range(WAVE):
                     start = pose(0.5, 0.8, 90) + rng.normal(0, [0.03, 0.03, 0.05])
+                    goal = pose(0.6, 1.5, 60) + np.append(rng.uniform(-0.1, 0.1, 2), 0.0)
                     body = PlanRequest(stamp_ns=time.time_ns(), humanoid_start=start, karel_start=pose(0.5, 0.45, 90),
-                                       humanoid_goal=pose(0.6, 1.5, 60))
+                                       humanoid_goal=goal)
                     flood.append(Ask(session, K.plan_request, codec.encode_msg(body), 20.0))
                 own = PlanRequest(stamp_ns=time.time_ns(), humanoid_start=pose(0.5, 0.8, 90),
                                   karel_start=pose(0.5, 0.45, 90), humanoid_goal=pose(0.6, 1.5, 60))
@@ -80,8 +82,8 @@ def test_plan_requests(tmp_path, fault_report):
                 a.wait(25.0)
             outcomes = ["busy" if "busy" in a.outcome else a.outcome for a in flood]
             busy = outcomes.count("busy")
-            assert wait_for(lambda: status(session, "planner")["queries_refused_busy"] - busy0 >= busy, 10)
-            refused = status(session, "planner")["queries_refused_busy"] - busy0
+            assert wait_for(lambda: status(session, "planner").get("queries_refused_busy", 0) - busy0 >= busy, 10)
+            refused = status(session, "planner").get("queries_refused_busy", 0) - busy0
             waits = [p.seconds for p in probes]
             print(f"[flood] {len(flood)} requests: {outcomes.count('ok')} planned, {busy} refused busy; the executor's "
                   f"{len(probes)} asks answered in at most {max(waits):.2f} s")
