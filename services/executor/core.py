@@ -215,7 +215,7 @@ class Executor:
         return True
 
     def _build(self, h0: Pose, k0: Pose) -> None:
-        together = (self.plan or {}).get("concurrent") or () if self.cfg.karel_follows else ()
+        together = ((self.plan or {}).get("concurrent") or ()) if self.cfg.karel_follows else ()
         self.segments = build_segments(self._steps, h0, k0, together)
         self._nominal_s = [self._nominal(seg) for seg in self.segments]
         log.info("executor: %d steps in %d segments", len(self._steps), len(self.segments))
