@@ -27,6 +27,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -160,6 +161,21 @@ def die_with_launcher() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+STOP_GRACE_S = 8.0     # a stop that takes longer (a Zenoh session's close hanging on a dead hub) ends the process
+
+
+def _exit_if_still_running(name: str) -> None:
+    """Started at the stop signal: the process is gone in ``STOP_GRACE_S`` even if its shutdown hangs.
+
+    The node's own stop (the recorder closing its files) comes first in the shutdown and takes well under a
+    second; what is left to hang is the bus (a Zenoh session's close can time out when its peers
+    are gone, and a process with an open session never exits by itself)."""
+    time.sleep(STOP_GRACE_S)
+    logging.getLogger("tandem").error("%s: still stopping %g s after the signal: exiting", name, STOP_GRACE_S)
+    logging.shutdown()
+    os._exit(1)
+
+
 def setup_logging(name: str, level: int = logging.INFO) -> None:
     logging.basicConfig(level=level, stream=sys.stderr, force=True,
                         format=f"%(asctime)s.%(msecs)03d {name} %(levelname)s %(message)s", datefmt="%H:%M:%S")
@@ -199,6 +215,8 @@ class Service:
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         log.info("received %s, stopping", signal.Signals(signum).name)
+        if not self.stop.is_set():
+            threading.Thread(target=_exit_if_still_running, args=(self.name,), daemon=True).start()
         self.stop.set()
 
     @functools.cached_property

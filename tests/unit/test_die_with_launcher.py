@@ -67,3 +67,26 @@ def test_a_child_whose_launcher_already_died_stops_at_once():
     env = {**os.environ, "TANDEM_LAUNCHER_PID": "1"}         # not our parent: the launcher is gone
     p = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, capture_output=True, text=True, env=env, timeout=30)
     assert p.returncode == 0 and "ready" not in p.stdout
+
+
+HANGING = ("import time\n"
+           "import shared.runtime as runtime\n"
+           "runtime.STOP_GRACE_S = 1.0\n"
+           "svc = runtime.Service('world', None, ['--deploy', 'deploy/sim.toml'])\n"
+           "print('ready', flush=True)\n"
+           "while True:\n"
+           "    time.sleep(1)            # a shutdown that never ends (a session close hanging on a dead hub)\n")
+
+
+def test_a_service_whose_shutdown_hangs_is_gone_shortly_after_the_grace():
+    child = subprocess.Popen([sys.executable, "-c", HANGING], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        child.send_signal(signal.SIGTERM)
+        rc = child.wait(10)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert rc == 1
+    assert "still stopping 1 s after the signal: exiting" in child.stderr.read()
