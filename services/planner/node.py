@@ -68,6 +68,13 @@ class PlannerNode(Node):
             self.current = PlanMsg.from_json(self.now_ns(), plan)
             self.plans.put(self.current)
             self.count("resumed")
+            # once more when the bus has matched the new process's publisher (a put right after it is declared
+            # can be lost), before the heuristics hold the node for seconds
+            self.after(0.5, lambda: (self.republish(self.now_ns()), self._pin()))
+            return
+        self._pin()
+
+    def _pin(self) -> None:
         t0 = time.monotonic()
         for problem in self.problems:     # kept for good: requests for other goals never evict them
             problem.pin(self.goal, self.cfg.heuristic)

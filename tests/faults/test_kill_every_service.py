@@ -20,6 +20,7 @@ from pathlib import Path
 
 import zenoh
 
+from services.planner.config import PlannerServiceConfig
 from shared import codec
 from shared.keys import Keys
 from tests.integration.harness import client_session, launched, pid_of, wait_for
@@ -139,5 +140,9 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
     assert len(humanoid_errors) > 10 and max(humanoid_errors) <= 0.10, humanoid_errors
     slow = {s: t for s, t in back.items() if t > RESTART_S}
     assert not slow, f"back later than {RESTART_S} s: {slow}"
-    stalled = {s: {k: v for k, v in g.items() if v > (2.5 if k.endswith("status") else GAP_S)} for s, g in gaps.items()}
+    # a status is published between handlers: the planner's waits for the plan it is computing (at most its
+    # budget, max_seconds), the others' for at most a period and a slow handler
+    status_gap = {"planner status": PlannerServiceConfig().max_seconds + 1.0}
+    stalled = {s: {k: v for k, v in g.items() if v > (status_gap.get(k, 2.5) if k.endswith("status") else GAP_S)}
+               for s, g in gaps.items()}
     assert not any(stalled.values()), f"streams stopped while another service was down: {stalled}"
