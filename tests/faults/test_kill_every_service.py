@@ -100,12 +100,12 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
                 assert old is not None, (service, run.output()[-3000:])
                 os.kill(old, signal.SIGKILL)
                 killed = time.monotonic()
-                assert wait_for(lambda: (p := pid_of(run.proc.pid, service)) not in (None, old), 5), service
-                assert wait_for(lambda: answers_status(session, service), 5, step=0.0), f"{service} never answered"
+                assert wait_for(lambda s=service, o=old: pid_of(run.proc.pid, s) not in (None, o), 5), service
+                assert wait_for(lambda s=service: answers_status(session, s), 5, step=0.0), f"{service} never answered"
                 answered = time.monotonic() - killed
                 own = OUTPUT[service]
                 if own is not None:
-                    assert wait_for(lambda: bool(seen.on(own, since=killed + 0.2)), 5), f"{service}: no {own}"
+                    assert wait_for(lambda k=own, t=killed: bool(seen.on(k, since=t + 0.2)), 5), f"{service}: no {own}"
                     first = seen.on(own, since=killed + 0.2)[0] - killed
                 else:
                     first = answered

@@ -40,7 +40,7 @@ def test_karel_drives_with_the_humanoid_where_the_plan_lets_it_and_never_ahead_o
     assert both_moving(alone) == 0
     assert both_moving(together) > 40                    # > 2 s of the 20 Hz cycles with both robots moving
     assert together.t < 0.8 * alone.t, (together.t, alone.t)
-    for _, cmd, h, k in together.log:                   # the first pair: Karel's fraction ≤ the humanoid's
+    for _, _, h, k in together.log:                     # the first pair: Karel's fraction ≤ the humanoid's
         walked, driven = (h[0] - H0[0]) / 0.2, (k[0] - K0[0]) / 0.2
         if walked < 0.99:
             assert driven <= max(0.0, walked) + 0.05, (walked, driven)
