@@ -34,13 +34,16 @@ class ExecutorConfig:
     time_margin: Annotated[float, Range(ge=1.0)] = 1.5              # time limit = margin * amount / nominal speed + extra
     time_extra_s: NonNegative = 0.5
     align_tol_deg: Positive = 6.0            # before a walk: turn first when the heading is off by more
+    humanoid_chain_turns: bool = True        # a walk right after a turn: its code replaces the turn's, no stop between
     # Karel controller (P on the pose estimate, clamped)
     karel_speed_mps: Positive = 0.15         # top forward speed
     karel_min_speed_mps: Positive = 0.02     # least speed while the target is out of tolerance
     karel_turn_rate_radps: Positive = 0.8    # top yaw rate
     karel_min_turn_rate_radps: Positive = 0.1
-    karel_kp_dist_per_s: Positive = 2.0      # v = kp * remaining distance
-    karel_kp_heading_per_s: Positive = 3.0   # w = kp * heading error
+    karel_decel_mps2: Positive = 0.3         # v = sqrt(2 decel * remaining): the speed that can still stop there
+    karel_turn_decel_radps2: Positive = 2.0  # the same for turns in place
+    karel_stop_lead_s: NonNegative = 0.1     # brake on the remainder this much later (the wheels' lag)
+    karel_kp_heading_per_s: Positive = 3.0   # w = kp * heading error on straight legs
     karel_k_lateral_per_m: NonNegative = 15.0   # heading correction atan(k * lateral error) on straight legs
     karel_max_correction_deg: Positive = 10.0  # ... at most this (stays inside drift_heading_deg)
     karel_pos_tol_m: Positive = 0.008        # straight leg done within this of its end (along the leg)

@@ -102,6 +102,7 @@ class Executor:
         self._steps: list[dict] = []
         self._start: tuple[Pose, Pose] | None = None
         self._motions: list[HumanoidMotion] | None = None
+        self._chained = False         # the last segment's turn runs on into this segment's walk (no align)
         self._leg: KarelLeg | None = None
         self._phase = ""
         self._phase_since = 0.0
@@ -299,14 +300,18 @@ class Executor:
         if now - self._marker_seen > self.cfg.marker_timeout_s:
             self._trigger(now, "marker_lost", f"marker unseen for {now - self._marker_seen:.2f} s")
             return (0.0, 0.0)
-        seg, partner = self.segments[self.index], self._partner()
-        if partner is not None:
-            wheels = self._run_pair(now, seg, partner, h, k)
-        elif seg.robot == "humanoid":
-            wheels = (0.0, 0.0)
-            self._run_humanoid(now, seg, h, k)
-        else:
-            wheels = self._run_karel(now, seg, h, k)
+        for _ in range(2):               # a segment that ends starts the next in the same cycle
+            index = self.index
+            seg, partner = self.segments[index], self._partner()
+            if partner is not None:
+                wheels = self._run_pair(now, seg, partner, h, k)
+            elif seg.robot == "humanoid":
+                wheels = (0.0, 0.0)
+                self._run_humanoid(now, seg, h, k)
+            else:
+                wheels = self._run_karel(now, seg, h, k)
+            if self.state != "running" or self.index == index:
+                break
         if self.state == "running" and self.cfg.check_drift_continuously and self._phase:
             self._check_drift(now, self.segments[self.index], h, k, moving=True, partner=self._partner())
         return wheels if self.state == "running" else (0.0, 0.0)
@@ -337,7 +342,8 @@ class Executor:
         heading = seg.start_humanoid[2]          # the plan's steps go along the planned heading
         line = Line(seg.start_humanoid, seg.end_humanoid, heading)
         walk = HumanoidMotion("walk", c, m, h, line=line, command=IrCommand(seg.move))
-        if abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
+        chained, self._chained = self._chained, False      # the turn before still fades into this heading
+        if not chained and abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
             return [HumanoidMotion("align", c, m, h, target=heading, nominal=wrap_scalar(heading - h[2])), walk]
         return [walk]
 
@@ -364,6 +370,14 @@ class Executor:
                     log.warning("executor: humanoid %s timed out after %.2f s, %.3f short", mo.kind,
                                 now - mo.active_since, mo.remaining(h))
                 self._phase, self._phase_since = "stop", now
+                if not mo.timed_out and self._walk_follows(mo, now):
+                    self._motions.pop(0)                 # the walk's code replaces the turn's: no stop between
+                    if self._motions:
+                        self._phase, self._phase_since = "go", now
+                    else:
+                        self._chained = True
+                        self._end_segment(now, h, k)
+                    return
         if self._phase == "stop":
             # settle from the moment stop went out (at once when no code was sent for this motion), and
             # judge on an estimate taken after that: its stamp (now - age) settle_s after the stop
@@ -375,6 +389,18 @@ class Executor:
                     self._h_done, self._h_done_at, self._phase = True, now, "done"   # Karel may finish its run
                 else:
                     self._end_segment(now, h, k)
+
+    def _walk_follows(self, mo: HumanoidMotion, now: float) -> bool:
+        """A walk follows the turn ``mo`` at once (``humanoid_chain_turns``): next in this segment, or as the
+        next segment (the humanoid's, no Karel run with this one), the IR gap allowing the switch now."""
+        if not self.cfg.humanoid_chain_turns or mo.kind == "walk" or self._ir_since is None \
+                or now - self._ir_since < self.cfg.min_gap_s - 1e-9:
+            return False
+        if len(self._motions) > 1:
+            return True
+        segs, i = self.segments, self.index
+        return self._partner() is None and i + 1 < len(segs) and segs[i + 1].robot == "humanoid" \
+            and not segs[i + 1].is_turn
 
     # -- Karel segments ---------------------------------------------------------------------
 
@@ -396,9 +422,16 @@ class Executor:
             if not finished:
                 return self.models.karel.wheel_speeds(v, w)
             self._phase, self._phase_since = "settle", now
+            if self._next_is_karel():
+                self._phase_since = -math.inf            # Karel's next leg follows on: no settle between them
         if now - self._phase_since >= self.cfg.karel_settle_s:
             self._end_segment(now, h, k)
         return (0.0, 0.0)
+
+    def _next_is_karel(self) -> bool:
+        """The segment after the current one is Karel's alone (so no settle is needed before it)."""
+        segs, i = self.segments, self.index
+        return i + 1 < len(segs) and segs[i + 1].robot == "karel" and self._partner() is None
 
     # -- both at once: Karel following the humanoid -------------------------------------------
 
@@ -409,7 +442,10 @@ class Executor:
             self._run_humanoid(now, hseg, h, k)
             if self.state != "running":
                 return (0.0, 0.0)
-        cap = 1.0 if self._h_done else self._seg_progress
+        # Karel's cap: the humanoid's progress; all of its run once the humanoid's last motion is stopping
+        # at its end (it coasts the stop lead there meanwhile)
+        stopping = self._phase == "stop" and self._motions is not None and len(self._motions) == 1
+        cap = 1.0 if self._h_done or stopping else self._seg_progress
         if self._leg is None:
             self._leg = KarelLeg(kseg, self.cfg, self.models, k)
             self._kphase, self._kphase_since = "go", now

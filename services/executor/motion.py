@@ -28,9 +28,9 @@ def clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def p_speed(err: float, kp: float, lo: float, hi: float) -> float:
-    """Signed P command kp·err with magnitude clamped to [lo, hi]."""
-    return math.copysign(clamp(abs(kp * err), lo, hi), err)
+def brake_speed(err: float, decel: float, lo: float, hi: float) -> float:
+    """Signed speed toward err = 0 that can still stop there at ``decel``: √(2·decel·|err|), clamped to [lo, hi]."""
+    return math.copysign(clamp(math.sqrt(2.0 * decel * abs(err)), lo, hi), err)
 
 
 class Line:
@@ -135,15 +135,17 @@ class KarelLeg:
         if seg.is_turn:
             self.turn = Turn(seg.end_karel[2], seg.amount, pose[2])
             self.time_limit_s = (cfg.time_margin * (abs(self.turn.needed) / cfg.karel_turn_rate_radps
-                                                    + 1.0 / cfg.karel_kp_heading_per_s) + cfg.time_extra_s)
+                                                    + cfg.karel_turn_rate_radps / cfg.karel_turn_decel_radps2)
+                                 + cfg.time_extra_s)
         else:
             self.direction = -1.0 if seg.move == "backward" else 1.0
             self.line = Line(seg.start_karel, seg.end_karel, wrap_scalar(
                 seg.start_karel[2] + (math.pi if self.direction < 0 else 0.0)))
             self.heading_ref = math.atan2(self.line.uy, self.line.ux) + (math.pi if self.direction < 0 else 0.0)
             self.time_limit_s = (cfg.time_margin * (self.line.length / cfg.karel_speed_mps
-                                                    + 1.0 / cfg.karel_kp_dist_per_s) + cfg.time_extra_s)
+                                                    + cfg.karel_speed_mps / cfg.karel_decel_mps2) + cfg.time_extra_s)
         self.started: float | None = None
+        self._speed = 0.0              # the last commanded speed along the leg (m/s, or rad/s for a turn)
 
     def control(self, now: float, pose: Pose, cap: float = 1.0) -> tuple[float, float, bool]:
         """(v m/s, w rad/s, finished) for this cycle.
@@ -158,24 +160,36 @@ class KarelLeg:
         if self.turn is not None:
             self.turn.track(pose[2])
             err = self.turn.error - (1.0 - cap) * self.turn.needed
-            if held and self.turn.sign * err <= math.radians(c.karel_heading_tol_deg):
-                return 0.0, 0.0, False
-            if abs(err) <= math.radians(c.karel_heading_tol_deg):
-                return 0.0, 0.0, True
-            return 0.0, p_speed(err, c.karel_kp_heading_per_s, c.karel_min_turn_rate_radps,
-                               c.karel_turn_rate_radps), False
+            w = self._brake(err, math.radians(c.karel_heading_tol_deg), held, c.karel_turn_decel_radps2,
+                            c.karel_min_turn_rate_radps, c.karel_turn_rate_radps)
+            return 0.0, w or 0.0, w is None
         remaining = cap * self.line.length - self.line.along(pose)
-        if held and remaining <= c.karel_pos_tol_m:
-            return 0.0, 0.0, False
-        if abs(remaining) <= c.karel_pos_tol_m:
+        v_line = self._brake(remaining, c.karel_pos_tol_m, held, c.karel_decel_mps2, c.karel_min_speed_mps,
+                             c.karel_speed_mps)
+        if v_line is None:
             return 0.0, 0.0, True
-        v_line = p_speed(remaining, c.karel_kp_dist_per_s, c.karel_min_speed_mps, c.karel_speed_mps)
+        if v_line == 0.0:
+            return 0.0, 0.0, False
         lateral = self.line.lateral(pose)
         correction = min(math.atan(c.karel_k_lateral_per_m * abs(lateral)), math.radians(c.karel_max_correction_deg))
         desired = self.heading_ref - math.copysign(correction, v_line * lateral)
         herr = wrap_scalar(desired - pose[2])
         w = clamp(c.karel_kp_heading_per_s * herr, -c.karel_turn_rate_radps, c.karel_turn_rate_radps)
         return self.direction * v_line * max(0.0, math.cos(herr)), w, False
+
+    def _brake(self, err: float, tol: float, held: bool, decel: float, lo: float, hi: float) -> float | None:
+        """The signed speed along the leg for a remainder ``err``: None when the leg is done (within ``tol``),
+        0 when Karel may coast there (its wheels' lag, ``karel_stop_lead_s``, covers the rest) or is held
+        at its cap, else :func:`brake_speed` on the remainder left after that lag."""
+        if held and err * (1.0 if self.turn is None else self.turn.sign) <= tol:
+            self._speed = 0.0
+            return 0.0
+        if abs(err) <= tol:
+            self._speed = 0.0
+            return None
+        ahead = err - self._speed * self.cfg.karel_stop_lead_s
+        self._speed = 0.0 if ahead * err <= 0 else brake_speed(ahead, decel, lo, hi)
+        return self._speed
 
     def progress(self, pose: Pose) -> float:
         if self.turn is not None:

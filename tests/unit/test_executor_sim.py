@@ -135,18 +135,22 @@ def test_one_robot_moves_at_a_time_and_commands_repeat():
 
 
 @pytest.mark.parametrize("gap", [0.25, 0.4])          # the gap stays below ir_stale_s (0.45 s)
-def test_min_gap_between_different_ir_codes(gap):
-    # single-step humanoid segments (0.25 s walks) make the gap bind
+@pytest.mark.parametrize("chain", [True, False])
+def test_min_gap_between_different_ir_codes(gap, chain):
+    # single-step humanoid segments (0.25 s walks) make the gap bind; a walk right after a turn replaces
+    # the turn's code without a stop between (humanoid_chain_turns), else every move ends with a stop
     moves = [("humanoid_forward", 1), ("humanoid_backward", 1), ("humanoid_turn_left", 1),
              ("humanoid_forward", 1), ("karel_forward", 1), ("humanoid_turn_right", 1), ("humanoid_forward", 2)]
-    cfg = ExecutorConfig(min_gap_s=gap, humanoid_settle_s=max(0.3, gap), drift_pos_m=0.1)
+    cfg = ExecutorConfig(min_gap_s=gap, humanoid_settle_s=max(0.3, gap), drift_pos_m=0.1,
+                         humanoid_chain_turns=chain)
     sim = Sim(seed=6, cfg=cfg)
     sim.ex.load(make_plan(H0, K0, moves))
     sim.run()
     codes = [(sim.log[0][0], sim.log[0][1].ir)]
     codes += [(t, c.ir) for (t, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
-    assert [ir for _, ir in codes] == ["forward", "stop", "backward", "stop", "turn_left", "stop", "forward",
-                                       "stop", "turn_right", "stop", "forward", "stop"]
+    turn_stop = [] if chain else ["stop"]
+    assert [ir for _, ir in codes] == ["forward", "stop", "backward", "stop", "turn_left", *turn_stop, "forward",
+                                       "stop", "turn_right", *turn_stop, "forward", "stop"]
     times = [t for t, _ in codes]
     assert min(b - a for a, b in zip(times, times[1:])) >= gap - 1e-9
     assert sim.ex.state == "done"
@@ -264,14 +268,15 @@ def test_karel_controller_tracks_its_legs_despite_wheel_errors():
 
 
 def test_heading_off_before_a_walk_is_aligned_first():
-    """Started 12° off the planned heading, the humanoid turns back before walking, then reaches the goal."""
+    """Started 12° off the planned heading, the humanoid turns back before walking (the walk's code replacing
+    the turn's), then reaches the goal."""
     h0 = (2.0, 1.5, 12.0)
     plan = make_plan((2.0, 1.5, 0.0), K0, [("humanoid_forward", 10)])
     sim = Sim(h0=h0, seed=13)
     sim.ex.load(plan)
     sim.run()
     codes = [c.ir for (_, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
-    assert sim.log[0][1].ir == "turn_right" and codes[:3] == ["stop", "forward", "stop"]
+    assert sim.log[0][1].ir == "turn_right" and codes[:2] == ["forward", "stop"]
     d, dth = goal_error(sim, plan["steps"][-1]["humanoid"])
     assert sim.ex.state == "done" and d < 0.03 and dth < 5.0
 
@@ -298,3 +303,29 @@ def test_humanoid_walks_a_30_degree_line_to_its_end():
     sim.run()
     d, dth = goal_error(sim, plan["steps"][-1]["humanoid"])
     assert sim.ex.state == "done" and d < 0.025 and dth < 6.0
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.2])
+def test_karel_brakes_into_each_leg_end_without_a_slow_tail(lag):
+    """Karel's braking law (√(2·a·r) on the remainder left after the wheels' lag, docs/executor.md §4): a 0.2 m
+    leg and a 60° turn each end within tolerance, overshooting by at most 1 cm / 4°, and each takes at most
+    0.6 s more than at top speed (a P law's tail took about a second more); also with wheels that lag by
+    0.2 s (the realistic profile's motor). The turn runs on into the leg after it without a settle."""
+    plan = make_plan(H0, K0, [("karel_turn_left", 2), ("karel_forward", 10)])
+    sim = Sim(seed=21, karel={"motor_lag_s": lag}, est_noise=(0.001, 0.2))
+    sim.ex.load(plan)
+    sim.run(t_max=20.0)
+    assert sim.ex.state == "done"
+    starts = {}
+    for t, cmd, _, _ in sim.log:
+        starts.setdefault(cmd.status["segment"], t)
+    turn_s, leg_s = starts[1] - starts[0], sim.log[-1][0] - starts[1]
+    cfg = ExecutorConfig()
+    assert turn_s <= math.radians(60) / cfg.karel_turn_rate_radps + 0.6
+    assert leg_s <= 0.2 / cfg.karel_speed_mps + 0.6 + cfg.karel_settle_s
+    heading = [math.degrees(k[2]) for t, _, _, k in sim.log if t < starts[1] + 0.5]
+    assert max(heading) <= 60.0 + (1.0 if lag == 0 else 4.0)      # 3.2° with lag 0.2 s, the lead 0.1 s
+    x_end = plan["steps"][-1]["karel"][0]
+    k = sim.world.karel
+    assert max(k[0] for _, _, _, k in sim.log) <= x_end + 0.01
+    assert abs(k[0] - x_end) <= cfg.karel_pos_tol_m + 0.005
