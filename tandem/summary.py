@@ -93,9 +93,12 @@ def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list,
     t1 = ended[0].stamp_ns if ended else None
     if t0 is not None and t1 is not None:
         out["time_to_goal_s"] = (t1 - t0) * 1e-9
-    first = running[0].body["fields"] if running and isinstance(running[0].body["fields"], dict) else {}
-    if first.get("time_left_s"):         # the first plan's nominal duration under the command model
-        out["nominal_s"] = float(first["time_left_s"])
+    # the nominal duration: the first plan that reaches the goal (not a bridge), under the command model, and
+    # the time spent before it (the bridge's nominal only guesses the walk beyond it)
+    full = next((s for s in running if isinstance(s.body["fields"], dict) and not s.body["fields"].get("bridge")
+                 and s.body["fields"].get("time_left_s")), None)
+    if full is not None:
+        out["nominal_s"] = (full.stamp_ns - t0) * 1e-9 + float(full.body["fields"]["time_left_s"])
         if "time_to_goal_s" in out:
             out["time_over_nominal"] = out["time_to_goal_s"] / out["nominal_s"]
     hum, kar = truth["truth_humanoid"], truth["truth_karel"]

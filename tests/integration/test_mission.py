@@ -36,6 +36,7 @@ def test_short_scenario_end_to_end_then_replay_gives_the_same_estimates(tmp_path
     assert sc["state"] == "done", sc
     assert sc["final_position_error_m"] <= 0.10 and sc["final_heading_error_deg"] <= 15.0, sc
     assert sc["visibility_held_fraction"] >= 0.95, sc
+    assert 1.0 <= sc["time_over_nominal"] <= 2.0 and sc["time_to_goal_s"] > 0.5 * sc["nominal_s"], sc
     assert sc["marker_detected_fraction"] >= 0.95 and sc["marker_frames"] > 100, sc   # vision really saw it
     assert s["humanoid_pose_error_m"]["rmse"] < 0.03 and s["karel_pose_error_m"]["rmse"] < 0.03, s
 
