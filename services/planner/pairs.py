@@ -23,7 +23,6 @@ computed lazily (LineOfSight).
 from __future__ import annotations
 
 import math
-from array import array
 
 import numpy as np
 
@@ -158,13 +157,18 @@ class LineOfSight:
     two robots' lattice states of a configuration that keeps the distance
     limit; results are cached. A humanoid farther than D_max from every
     obstacle is always in sight (the segment is no longer than D_max):
-    ``near_state[h]`` is 0 then (the search tests it before calling ``clear``),
-    and only the obstacles within D_max of the humanoid are tried.
+    ``near_state[h]`` is 0 then (the search tests it before asking), and only
+    the obstacles within D_max of the humanoid are tried.
+
+    ``cache`` is the cache itself, keyed by ``(h // nt)·N + k`` (the humanoid's
+    position index, Karel's state): reading a key it does not hold computes and
+    stores it, so ``cache[key]`` is the answer for a near humanoid (the search
+    reads it so, without a call).
     """
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
         self.lattice = lattice
-        self.nt, self.n = lattice.nt, lattice.n_states
+        self.nt, self.n = nt, n = lattice.nt, lattice.n_states
         self.rects = [(o.name, o.x_min_m - EPS_M, o.x_max_m + EPS_M, o.y_min_m - EPS_M, o.y_max_m + EPS_M)
                       for o in lattice.world.obstacles]
         self.camera_dx = [params.camera_offset_m * math.cos(th) for th in lattice.heading_rad]
@@ -177,13 +181,34 @@ class LineOfSight:
         self.near = bytes(near)
         self.near_state = bytes(np.repeat(near, self.nt))             # by lattice state
         # per position, the obstacles within D_max as a bit code; with more than 62 obstacles, all of them
+        boxes = [r[1:] for r in self.rects]
         if len(within) <= 62:
             code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
-            self._sets = {c: tuple(r for n, r in enumerate(self.rects) if c >> n & 1) for c in np.unique(code).tolist()}
+            sets = {c: tuple(r for n, r in enumerate(boxes) if c >> n & 1) for c in np.unique(code).tolist()}
         else:
-            code, self._sets = np.zeros(x.size, dtype=np.int64), {0: tuple(self.rects)}
-        self._code = array("q", code.tobytes())
-        self._cache: dict[int, bool] = {}
+            code, sets = np.zeros(x.size, dtype=np.int64), {0: tuple(boxes)}
+        code = code.tolist()
+        obstacles_near = [sets[c] for c in code]                      # by position index: (x0, x1, y0, y1)s
+        px, py, cdx, cdy = self.x, self.y, self.camera_dx, self.camera_dy
+
+        def see(key: int) -> bool:
+            """Compute, store and return the line of sight for cache key hp·N + k."""
+            if len(cache) >= CACHE_LIMIT:
+                cache.clear()
+            hp, k = divmod(key, n)
+            kp, kt = divmod(k, nt)
+            ax, ay, bx, by = px[kp] + cdx[kt], py[kp] + cdy[kt], px[hp], py[hp]
+            lox, hix = (ax, bx) if ax < bx else (bx, ax)
+            loy, hiy = (ay, by) if ay < by else (by, ay)
+            for x0, x1, y0, y1 in obstacles_near[hp]:
+                if lox <= x1 and hix >= x0 and loy <= y1 and hiy >= y0 and _segment_meets(ax, ay, bx, by,
+                                                                                           x0, x1, y0, y1):
+                    cache[key] = False
+                    return False
+            cache[key] = True
+            return True
+
+        self.cache = cache = _ComputingDict(see)
 
     def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
         """(camera x, camera y, marker x, marker y) in metres."""
@@ -193,19 +218,7 @@ class LineOfSight:
 
     def clear(self, h: int, k: int) -> bool:
         hp = h // self.nt
-        if not self.near[hp]:
-            return True
-        key = hp * self.n + k
-        hit = self._cache.get(key)
-        if hit is None:
-            if len(self._cache) >= CACHE_LIMIT:
-                self._cache.clear()
-            ax, ay, bx, by = self.segment(h, k)
-            hit = self._cache[key] = not any(
-                min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0
-                and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1)
-                for _, x0, x1, y0, y1 in self._sets[self._code[hp]])
-        return hit
+        return not self.near[hp] or self.cache[hp * self.n + k]
 
     def blocker(self, h: int, k: int) -> str | None:
         """The name of the first obstacle the sight line meets, or None (any configuration)."""
@@ -215,6 +228,19 @@ class LineOfSight:
                     and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1):
                 return name
         return None
+
+
+class _ComputingDict(dict):
+    """A dict whose missing keys are computed by ``compute(key)`` (which stores them)."""
+
+    __slots__ = ("compute",)
+
+    def __init__(self, compute) -> None:
+        super().__init__()
+        self.compute = compute
+
+    def __missing__(self, key: int) -> bool:
+        return self.compute(key)
 
 
 def _bits(mask: np.ndarray, bit: int) -> np.ndarray:

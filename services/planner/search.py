@@ -2,16 +2,21 @@
 
 Ties on f go to the larger g (deeper nodes first), which matters here: with a
 strong heuristic, long runs of configurations share one f. Costs and the
-heuristic are integers (lattice.COST_UNIT), so ties are exact. A node is
-closed when popped at its best g; stale heap entries are skipped. Should a
-cheaper path reach a closed node (only an inconsistent heuristic allows that)
-the node is reopened, so the result stays optimal for any admissible h.
+heuristic are integers (lattice.COST_UNIT), so ties are exact. A heap entry
+is one int that sorts in that order, (f·2^G_BITS − g)·2^NODE_BITS + s, and
+``best`` maps each node reached to its best g and the action that reached it
+there, packed as g·2^ACTION_BITS + action (the path is unwound from it). A
+node is closed when popped at its best g; stale heap entries are skipped.
+Should a cheaper path reach a closed node (only an inconsistent heuristic
+allows that) the node is reopened, so the result stays optimal for any
+admissible h.
 
 The loop generates the successors itself (the rules are in team.py's
 docstring), one block per action, since the search spends its time there.
 Each block checks the mover's solo step (SoloSpace), the pair table's move bit
 (PairTable.moves), then whether this is a cheaper way to the successor, and
-only then the line of sight, the costly test. The independent checker and the
+only then the line of sight, the costly test (LineOfSight.cache, read without
+a call; it computes what it does not hold). The independent checker and the
 reference search of the tests recompute these rules from poses.
 """
 
@@ -39,6 +44,15 @@ CHECK_CLOCK_EVERY = 512      # expansions between deadline checks
 HF, HB, HR, HL, KF, KB, KR, KL = (1 << a for a in (HUMANOID_FORWARD, HUMANOID_BACKWARD, HUMANOID_RIGHT,
                                                    HUMANOID_LEFT, KAREL_FORWARD, KAREL_BACKWARD,
                                                    KAREL_RIGHT, KAREL_LEFT))           # PairTable.moves bits
+# An open-list entry is one int, (f·2^G_BITS − g)·2^NODE_BITS + s: ints compare faster than tuples, and the
+# order is f ascending, then g descending. Costs stay below INF = 2^50 ≤ 2^G_BITS.
+G_BITS, NODE_BITS = 51, 63
+G_MASK, NODE_MASK = (1 << G_BITS) - 1, (1 << NODE_BITS) - 1
+F_INF_RANK = (INF - 1) << G_BITS          # an entry's f·2^G_BITS − g is above this iff f ≥ INF
+ENTRY_SHIFT = G_BITS + NODE_BITS
+# best[s] = g·2^ACTION_BITS + the action that reached s at that g (NO_ACTION for the start)
+ACTION_BITS, ACTION_MASK, NO_ACTION = 4, 15, 15
+UNSEEN = INF << ACTION_BITS
 
 
 @dataclass
@@ -60,35 +74,41 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
     expanded. ``deadline`` is a time.perf_counter() value.
     """
     n, nt = graph.n, graph.lattice.nt
-    moves, clear, near = graph.pairs.moves, graph.sight.clear, graph.sight.near_state
+    moves, near, sight = graph.pairs.moves, graph.sight.near_state, graph.sight.cache
+    base_h, base_k = graph.pair_base_h, graph.pair_base_k
     hum, kar = graph.humanoid, graph.karel
     hum_forward_ok, hum_backward_ok = hum.space.forward_ok, hum.space.backward_ok
     kar_forward_ok, kar_backward_ok = kar.space.forward_ok, kar.space.backward_ok
     hum_forward_cost, hum_backward_cost, hum_turn_cost = hum.costs.forward, hum.costs.backward, hum.costs.turn
     kar_forward_cost, kar_backward_cost, kar_turn_cost = kar.costs.forward, kar.costs.backward, kar.costs.turn
-    state_step, key_step = graph.state_step, graph.key_step
+    state_step = graph.state_step
+    node_step = [d * n for d in state_step]                 # change of s for one humanoid forward step
+    sight_step = [d // nt * n for d in state_step]          # ... and of its line-of-sight key
     turn_right, turn_left = graph.turn_right, graph.turn_left
+    if n * n > 1 << NODE_BITS:
+        raise ValueError(f"{n} lattice states: too many for the search's {NODE_BITS}-bit node field")
     h_start, k_start = divmod(start, n)
-    best = {start: 0}
-    parent: dict[int, int] = {start: -1}        # the action that reached each node at its best g
-    open_heap = [(h_humanoid[h_start] + h_karel[k_start], 0, start, graph.pair_key(h_start, k_start))]
+    best = {start: 0 << ACTION_BITS | NO_ACTION}    # per node reached: its best g and the action that gave it
+    open_heap = [(h_humanoid[h_start] + h_karel[k_start]) << ENTRY_SHIFT | start]
     closed: set[int] = set()
     expansions = reopened = 0
     push, pop, get = heapq.heappush, heapq.heappop, best.get
 
     while open_heap:
-        f, neg_g, s, key = pop(open_heap)
-        if f >= INF:
+        entry = pop(open_heap)
+        rank = entry >> NODE_BITS                # f·2^G_BITS − g
+        if rank > F_INF_RANK:
             break                                # only nodes that cannot reach the goal are left
-        g = -neg_g
-        if g > best[s]:
+        s = entry & NODE_MASK
+        g = -rank & G_MASK
+        if g > best[s] >> ACTION_BITS:
             continue                             # stale: s was pushed again with a smaller g
         if s in closed:
             reopened += 1
         closed.add(s)
         h, k = divmod(s, n)
         if goal[h]:
-            return SearchOutcome(_unwind(graph, parent, s), "", g, expansions, reopened)
+            return SearchOutcome(_unwind(graph, best, s), "", g, expansions, reopened)
         expansions += 1
         if expansions >= max_expansions:
             return SearchOutcome(None, f"budget exhausted after {expansions} expansions", 0, expansions, reopened,
@@ -96,68 +116,70 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         if expansions % CHECK_CLOCK_EVERY == 0 and time.perf_counter() > deadline:
             return SearchOutcome(None, f"budget exhausted after {expansions} expansions (time limit)", 0,
                                  expansions, reopened, exhausted=True)
-        ht, kt = h % nt, k % nt
+        hp, ht = divmod(h, nt)
+        kp, kt = divmod(k, nt)
         hv_h, hv_k = h_humanoid[h], h_karel[k]
         near_h = near[h]                          # the humanoid may be out of sight only near an obstacle
-        allowed = moves[key]
+        sight_key = hp * n + k                    # LineOfSight.cache key of (h, k)
+        allowed = moves[base_h[hp] - base_k[kp] + ht * nt + kt]
         # --- the humanoid moves, Karel stands still
-        dh, dkey = state_step[ht], key_step[ht]
+        dh, ds, dsight = state_step[ht], node_step[ht], sight_step[ht]
         if allowed & HF and hum_forward_ok[h]:
-            s2, g2 = s + dh * n, g + hum_forward_cost[ht]
-            if g2 < get(s2, INF) and (not near[h + dh] or clear(h + dh, k)):
-                best[s2], parent[s2] = g2, HUMANOID_FORWARD
-                push(open_heap, (g2 + h_humanoid[h + dh] + hv_k, -g2, s2, key + dkey))
+            h2, s2, g2 = h + dh, s + ds, g + hum_forward_cost[ht]
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near[h2] or sight[sight_key + dsight]):
+                best[s2] = g2 << ACTION_BITS | HUMANOID_FORWARD
+                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & HB and hum_backward_ok[h]:
-            s2, g2 = s - dh * n, g + hum_backward_cost[ht]
-            if g2 < get(s2, INF) and (not near[h - dh] or clear(h - dh, k)):
-                best[s2], parent[s2] = g2, HUMANOID_BACKWARD
-                push(open_heap, (g2 + h_humanoid[h - dh] + hv_k, -g2, s2, key - dkey))
+            h2, s2, g2 = h - dh, s - ds, g + hum_backward_cost[ht]
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near[h2] or sight[sight_key - dsight]):
+                best[s2] = g2 << ACTION_BITS | HUMANOID_BACKWARD
+                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
         g2 = g + hum_turn_cost                    # turning in place moves neither disc nor sight line
         if allowed & HR:
             dt = turn_right[ht]
-            s2 = s + dt * n
-            if g2 < get(s2, INF):
-                best[s2], parent[s2] = g2, HUMANOID_RIGHT
-                push(open_heap, (g2 + h_humanoid[h + dt] + hv_k, -g2, s2, key + dt * nt))
+            h2, s2 = h + dt, s + dt * n
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS:
+                best[s2] = g2 << ACTION_BITS | HUMANOID_RIGHT
+                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & HL:
             dt = turn_left[ht]
-            s2 = s + dt * n
-            if g2 < get(s2, INF):
-                best[s2], parent[s2] = g2, HUMANOID_LEFT
-                push(open_heap, (g2 + h_humanoid[h + dt] + hv_k, -g2, s2, key + dt * nt))
-        # --- Karel moves, the humanoid stands still: the offset humanoid − Karel moves by −v
-        dk, dkey = state_step[kt], key_step[kt]
+            h2, s2 = h + dt, s + dt * n
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS:
+                best[s2] = g2 << ACTION_BITS | HUMANOID_LEFT
+                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
+        # --- Karel moves, the humanoid stands still
+        dk = state_step[kt]
         if allowed & KF and kar_forward_ok[k]:
             s2, g2 = s + dk, g + kar_forward_cost[kt]
-            if g2 < get(s2, INF) and (not near_h or clear(h, k + dk)):
-                best[s2], parent[s2] = g2, KAREL_FORWARD
-                push(open_heap, (g2 + hv_h + h_karel[k + dk], -g2, s2, key - dkey))
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dk]):
+                best[s2] = g2 << ACTION_BITS | KAREL_FORWARD
+                push(open_heap, ((g2 + hv_h + h_karel[k + dk]) << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & KB and kar_backward_ok[k]:
             s2, g2 = s - dk, g + kar_backward_cost[kt]
-            if g2 < get(s2, INF) and (not near_h or clear(h, k - dk)):
-                best[s2], parent[s2] = g2, KAREL_BACKWARD
-                push(open_heap, (g2 + hv_h + h_karel[k - dk], -g2, s2, key + dkey))
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key - dk]):
+                best[s2] = g2 << ACTION_BITS | KAREL_BACKWARD
+                push(open_heap, ((g2 + hv_h + h_karel[k - dk]) << G_BITS) - g2 << NODE_BITS | s2)
         g2 = g + kar_turn_cost                    # the camera swings round Karel's centre
         if allowed & KR:
             dt = turn_right[kt]
             s2 = s + dt
-            if g2 < get(s2, INF) and (not near_h or clear(h, k + dt)):
-                best[s2], parent[s2] = g2, KAREL_RIGHT
-                push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dt]):
+                best[s2] = g2 << ACTION_BITS | KAREL_RIGHT
+                push(open_heap, ((g2 + hv_h + h_karel[k + dt]) << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & KL:
             dt = turn_left[kt]
             s2 = s + dt
-            if g2 < get(s2, INF) and (not near_h or clear(h, k + dt)):
-                best[s2], parent[s2] = g2, KAREL_LEFT
-                push(open_heap, (g2 + hv_h + h_karel[k + dt], -g2, s2, key + dt))
+            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dt]):
+                best[s2] = g2 << ACTION_BITS | KAREL_LEFT
+                push(open_heap, ((g2 + hv_h + h_karel[k + dt]) << G_BITS) - g2 << NODE_BITS | s2)
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
                          expansions, reopened)
 
 
-def _unwind(graph: TeamGraph, parent: dict[int, int], s: int) -> list[tuple[int, int]]:
+def _unwind(graph: TeamGraph, best: dict[int, int], s: int) -> list[tuple[int, int]]:
     path = []
-    while parent[s] >= 0:
-        path.append((parent[s], s))
-        s = graph.predecessor(s, parent[s])
+    while (action := best[s] & ACTION_MASK) != NO_ACTION:
+        path.append((action, s))
+        s = graph.predecessor(s, action)
     path.reverse()
     return path

@@ -17,7 +17,10 @@ configurations a robot moves at most one step (≤ √3·step_m = 0.035 m) or tu
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
+
+import numpy as np
 
 from services.planner.actions import ACTIONS as ACTIONS  # re-exported: the executor reads team.ACTIONS
 from services.planner.actions import KAREL_FORWARD
@@ -55,6 +58,11 @@ class TeamGraph:
         self.key_step = [(a * w + b) * nt * nt for a, b in lat.primitives]
         self.turn_left = [(t + 1) % nt - t for t in range(nt)]     # change of a state for a +Δθ turn
         self.turn_right = [(t - 1) % nt - t for t in range(nt)]
+        # the pair key of (h, k) is pair_base_h[h // nt] − pair_base_k[k // nt] + (h % nt)·nt + k % nt
+        i, j = np.divmod(np.arange(lat.nx * lat.ny), lat.ny)
+        base = (i * w + j) * nt * nt
+        self.pair_base_k = array("q", base.tobytes())
+        self.pair_base_h = array("q", (base + self.pairs.key(0, 0, 0, 0)).tobytes())
 
     def encode(self, h: int, k: int) -> int:
         return h * self.n + k
@@ -63,10 +71,10 @@ class TeamGraph:
         return divmod(s, self.n)
 
     def pair_key(self, h: int, k: int) -> int:
-        lat = self.lattice
-        hi, hj, ht = lat.decode(h)
-        ki, kj, kt = lat.decode(k)
-        return self.pairs.key(hi - ki, hj - kj, ht, kt)
+        """PairTable.key of the configuration (h, k) (its offset must be within the table)."""
+        nt = self.lattice.nt
+        (hp, ht), (kp, kt) = divmod(h, nt), divmod(k, nt)
+        return self.pair_base_h[hp] - self.pair_base_k[kp] + ht * nt + kt
 
     def violations(self, h: int, k: int) -> list[str]:
         """Every constraint the configuration (h, k) breaks, named with the robot."""
