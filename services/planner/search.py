@@ -11,6 +11,17 @@ Should a cheaper path reach a closed node (only an inconsistent heuristic
 allows that) the node is reopened, so the result stays optimal for any
 admissible h.
 
+Successors are generated lazily against a bound on f (partial expansion): a
+successor with f above ``bound`` is only appended to ``deferred``, with no
+dictionary look-up and no line-of-sight test. When nothing within the bound is
+left in the heap, the bound is raised (by a step that starts at the cheapest
+straight step and doubles each time) and the deferred successors now within it
+are generated as the loop would have, in the order they were deferred. No node
+with f above the bound is popped before that, so the search pops exactly the
+nodes plain A* pops, in the same order, and returns the same path; but
+successors with f above the optimum (three quarters of them in scenario 1) are
+never generated at all.
+
 The loop generates the successors itself (the rules are in team.py's
 docstring), one block per action, since the search spends its time there.
 Each block checks the mover's solo step (SoloSpace), the pair table's move bit
@@ -89,12 +100,25 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         raise ValueError(f"{n} lattice states: too many for the search's {NODE_BITS}-bit node field")
     h_start, k_start = divmod(start, n)
     best = {start: 0 << ACTION_BITS | NO_ACTION}    # per node reached: its best g and the action that gave it
-    open_heap = [(h_humanoid[h_start] + h_karel[k_start]) << ENTRY_SHIFT | start]
+    f_start = h_humanoid[h_start] + h_karel[k_start]
+    open_heap = [f_start << ENTRY_SHIFT | start]
+    deferred: list[int] = []                  # successors with f > bound, not yet generated: entry·16 + action
+    step = max(min(hum_forward_cost + hum_backward_cost + kar_forward_cost + kar_backward_cost), 1)
+    bound = f_start + step
+    limit = (bound << G_BITS) + 1 << NODE_BITS  # an entry is below this iff its f ≤ bound
     closed: set[int] = set()
     expansions = reopened = 0
-    push, pop, get = heapq.heappush, heapq.heappop, best.get
+    push, pop, get, defer = heapq.heappush, heapq.heappop, best.get, deferred.append
 
-    while open_heap:
+    while open_heap or deferred:
+        if not open_heap or open_heap[0] >= limit:
+            # nothing left within the bound: raise it (doubling the step) and generate the deferred
+            # successors now within it, as they would have been generated; their order is kept
+            step *= 2
+            bound = max(bound + step, _f(open_heap[0]) if open_heap else _f(min(deferred) >> ACTION_BITS))
+            limit = (bound << G_BITS) + 1 << NODE_BITS
+            deferred[:] = _admit(deferred, limit << ACTION_BITS, best, open_heap, n, nt, near, sight)
+            continue
         entry = pop(open_heap)
         rank = entry >> NODE_BITS                # f·2^G_BITS − g
         if rank > F_INF_RANK:
@@ -126,54 +150,108 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         dh, ds, dsight = state_step[ht], node_step[ht], sight_step[ht]
         if allowed & HF and hum_forward_ok[h]:
             h2, s2, g2 = h + dh, s + ds, g + hum_forward_cost[ht]
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near[h2] or sight[sight_key + dsight]):
+            f2 = g2 + h_humanoid[h2] + hv_k
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | HUMANOID_FORWARD)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near[h2] or sight[sight_key + dsight]):
                 best[s2] = g2 << ACTION_BITS | HUMANOID_FORWARD
-                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & HB and hum_backward_ok[h]:
             h2, s2, g2 = h - dh, s - ds, g + hum_backward_cost[ht]
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near[h2] or sight[sight_key - dsight]):
+            f2 = g2 + h_humanoid[h2] + hv_k
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | HUMANOID_BACKWARD)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near[h2] or sight[sight_key - dsight]):
                 best[s2] = g2 << ACTION_BITS | HUMANOID_BACKWARD
-                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         g2 = g + hum_turn_cost                    # turning in place moves neither disc nor sight line
         if allowed & HR:
             dt = turn_right[ht]
             h2, s2 = h + dt, s + dt * n
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS:
+            f2 = g2 + h_humanoid[h2] + hv_k
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | HUMANOID_RIGHT)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS:
                 best[s2] = g2 << ACTION_BITS | HUMANOID_RIGHT
-                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & HL:
             dt = turn_left[ht]
             h2, s2 = h + dt, s + dt * n
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS:
+            f2 = g2 + h_humanoid[h2] + hv_k
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | HUMANOID_LEFT)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS:
                 best[s2] = g2 << ACTION_BITS | HUMANOID_LEFT
-                push(open_heap, ((g2 + h_humanoid[h2] + hv_k) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         # --- Karel moves, the humanoid stands still
         dk = state_step[kt]
         if allowed & KF and kar_forward_ok[k]:
             s2, g2 = s + dk, g + kar_forward_cost[kt]
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dk]):
+            f2 = g2 + hv_h + h_karel[k + dk]
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | KAREL_FORWARD)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dk]):
                 best[s2] = g2 << ACTION_BITS | KAREL_FORWARD
-                push(open_heap, ((g2 + hv_h + h_karel[k + dk]) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & KB and kar_backward_ok[k]:
             s2, g2 = s - dk, g + kar_backward_cost[kt]
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key - dk]):
+            f2 = g2 + hv_h + h_karel[k - dk]
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | KAREL_BACKWARD)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key - dk]):
                 best[s2] = g2 << ACTION_BITS | KAREL_BACKWARD
-                push(open_heap, ((g2 + hv_h + h_karel[k - dk]) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         g2 = g + kar_turn_cost                    # the camera swings round Karel's centre
         if allowed & KR:
             dt = turn_right[kt]
             s2 = s + dt
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dt]):
+            f2 = g2 + hv_h + h_karel[k + dt]
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | KAREL_RIGHT)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dt]):
                 best[s2] = g2 << ACTION_BITS | KAREL_RIGHT
-                push(open_heap, ((g2 + hv_h + h_karel[k + dt]) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
         if allowed & KL:
             dt = turn_left[kt]
             s2 = s + dt
-            if g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dt]):
+            f2 = g2 + hv_h + h_karel[k + dt]
+            if f2 > bound:
+                defer(((f2 << G_BITS) - g2 << NODE_BITS | s2) << ACTION_BITS | KAREL_LEFT)
+            elif g2 < get(s2, UNSEEN) >> ACTION_BITS and (not near_h or sight[sight_key + dt]):
                 best[s2] = g2 << ACTION_BITS | KAREL_LEFT
-                push(open_heap, ((g2 + hv_h + h_karel[k + dt]) << G_BITS) - g2 << NODE_BITS | s2)
+                push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
                          expansions, reopened)
+
+
+def _f(entry: int) -> int:
+    """The f of an open-list entry."""
+    rank = entry >> NODE_BITS
+    return rank + (-rank & G_MASK) >> G_BITS
+
+
+def _admit(deferred: list[int], limit: int, best: dict[int, int], open_heap: list[int], n: int, nt: int,
+           near: bytes, sight) -> list[int]:
+    """Generate the deferred successors below ``limit`` (in deferred-entry terms), in the order they were
+    deferred, as the loop would have: a cheaper way to the node, then the line of sight (any move but a
+    humanoid turn). Returns the successors still deferred."""
+    kept = []
+    for item in deferred:
+        if item >= limit:
+            kept.append(item)
+            continue
+        entry, action = item >> ACTION_BITS, item & ACTION_MASK
+        s2 = entry & NODE_MASK
+        g2 = -(entry >> NODE_BITS) & G_MASK
+        if g2 >= best.get(s2, UNSEEN) >> ACTION_BITS:
+            continue
+        if action != HUMANOID_RIGHT and action != HUMANOID_LEFT:
+            h2, k2 = divmod(s2, n)
+            if near[h2] and not sight[h2 // nt * n + k2]:
+                continue
+        best[s2] = g2 << ACTION_BITS | action
+        heapq.heappush(open_heap, entry)
+    return kept
 
 
 def _unwind(graph: TeamGraph, best: dict[int, int], s: int) -> list[tuple[int, int]]:
