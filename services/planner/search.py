@@ -18,9 +18,9 @@ left in the heap, the bound is raised (by a step that starts at the cheapest
 straight step and doubles each time) and the deferred successors now within it
 are generated as the loop would have, in the order they were deferred. No node
 with f above the bound is popped before that, so the search pops exactly the
-nodes plain A* pops, in the same order, and returns the same path; but
-successors with f above the optimum (three quarters of them in scenario 1) are
-never generated at all.
+nodes plain A* pops, in the same order, and returns the same path; but most
+successors with f above the optimum are never generated at all (scenario 1
+pushes 0.12 M heap entries instead of 0.53 M).
 
 The loop generates the successors itself (the rules are in team.py's
 docstring), one block per action, since the search spends its time there.
