@@ -47,11 +47,11 @@ class Chains:
     the lattice's corners outside the border are in no chain). Chains are
     packed end to end into rows of one length (the longest chain first, topped
     up with the shortest), so that little of the matrix is padding.
-    ``cells[r, k]`` is the flat position index i·ny + j in slot k of row r, or
-    the padding index nx·ny. Slot k + 1 holds cell(k) + v except after a
-    chain's last cell, whose step leaves the map and so is never allowed:
-    that forbidden step is what keeps packed chains apart. ``real_slots`` are
-    the flat slots holding a cell and ``real_cells`` those cells.
+    The cells are numbered in the order of their flat position index i·ny + j:
+    ``positions[c]`` is that index of cell c, and ``cells[r, k]`` the cell in
+    slot k of row r, or the padding index ``positions.size``. Slot k + 1 holds
+    cell(k) + v except after a chain's last cell, whose step leaves the map and
+    so is never allowed: that forbidden step is what keeps packed chains apart.
     """
 
     def __init__(self, lattice: Lattice, a: int, b: int):
@@ -88,19 +88,14 @@ class Chains:
                 c, hi = order[hi], hi - 1
                 row[c], column[c], used = r, used, used + length[c]
             r += 1
-        cells = np.full((r, width), nx * ny, dtype=np.int64)
-        cells[row[chain], column[chain] + back] = inside
-        self._set(cells, nx * ny)
-
-    def _set(self, cells: np.ndarray, padding: int) -> None:
-        self.cells, self.padding = cells, padding
-        self.real_slots = np.flatnonzero(cells < padding)
-        self.real_cells = cells.ravel()[self.real_slots]
+        cells = np.full((r, width), inside.size, dtype=np.int64)
+        cells[row[chain], column[chain] + back] = np.arange(inside.size)
+        self.cells, self.positions = cells, inside
 
     def reversed(self) -> Chains:
         """The chains of the opposite step −v: every row read backwards."""
         other = object.__new__(Chains)
-        other._set(np.ascontiguousarray(self.cells[:, ::-1]), self.padding)
+        other.cells, other.positions = np.ascontiguousarray(self.cells[:, ::-1]), self.positions
         return other
 
 
@@ -112,17 +107,19 @@ class SoloCostToGo:
     relaxations into plain cumulative minima. ``solve(targets)`` sweeps the
     headings in turn, in alternating directions (Gauss–Seidel: a heading's
     result feeds its neighbours at once), until nothing changes; a heading
-    whose layer did not change since its last relaxation is skipped.
+    whose layer did not change since its last relaxation (or holds no target
+    yet) is skipped.
     """
 
     def __init__(self, space: SoloSpace, costs: StepCosts, chains: list[Chains]):
         lat = space.lattice
         self.space, self.costs, self.chains = space, costs, chains
         self.nt, self.nxy = lat.nt, lat.nx * lat.ny
+        self.positions = chains[0].positions              # the cells inside the map, by flat position index
         self.forward_offset, self.backward_offset = [], []
         self._scratch: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for t, ch in enumerate(chains):
-            link = np.append(space.step_ok[:, :, t].ravel(), False)[ch.cells]   # step k → k+1 allowed
+            link = np.append(space.step_ok[:, :, t].ravel()[ch.positions], False)[ch.cells]   # step k → k+1 allowed
             # run index along each chain, bumped after each forbidden step: an
             # offset of 2·INF per run stops the cumulative minima at run ends
             run = np.zeros(ch.cells.shape, dtype=np.int64)
@@ -134,11 +131,12 @@ class SoloCostToGo:
     def solve(self, targets: np.ndarray) -> np.ndarray:
         """D, shape (nx, ny, nt), int64 cost units: the exact cost for the robot alone to
         reach ``targets`` (bool, same shape) from each state; INF where it cannot."""
-        nt, nxy, c_turn = self.nt, self.nxy, self.costs.turn
-        # layer t holds heading t over the flat positions, plus one INF cell for chain padding
-        dist = np.full((nt, nxy + 1), INF, dtype=np.int64)
-        dist[:, :nxy][(np.moveaxis(targets, 2, 0) & self.space.free[None]).reshape(nt, nxy)] = 0
-        dirty = [True] * nt
+        nt, nxy, c_turn, positions = self.nt, self.nxy, self.costs.turn, self.positions
+        # layer t holds heading t over the cells inside the map, plus one INF cell for chain padding
+        dist = np.full((nt, positions.size + 1), INF, dtype=np.int64)
+        seeds = (targets & self.space.free[:, :, None]).reshape(nxy, nt)[positions].T
+        dist[:, :-1][seeds] = 0
+        dirty = seeds.any(axis=1).tolist()              # a layer of INF alone has nothing to relax
         sweep = 0
         while any(dirty):
             order = range(nt) if sweep % 2 == 0 else range(nt - 1, -1, -1)   # alternate directions
@@ -148,16 +146,21 @@ class SoloCostToGo:
                     continue
                 dirty[t] = False
                 self._relax_straight(dist[t], t)
+                lowered = dist[t] + c_turn
                 for u in ((t + 1) % nt, (t - 1) % nt):      # one turn from u reaches t
-                    lowered = dist[t] + c_turn
                     if (lowered < dist[u]).any():
                         np.minimum(dist[u], lowered, out=dist[u])
                         dirty[u] = True
-        return np.ascontiguousarray(dist[:, :nxy].T).reshape(targets.shape)
+        out = np.full((nxy, nt), INF, dtype=np.int64)      # the lattice's corners outside the map: INF
+        out[positions] = dist[:, :-1].T
+        return out.reshape(targets.shape)
 
     def _relax_straight(self, layer: np.ndarray, t: int) -> None:
         """Heading t, in place: D(p_k) ← min(D(p_m) + c_f·(m − k) for m ≥ k,
-        D(p_m) + c_b·(k − m) for m ≤ k), m within k's run of allowed steps."""
+        D(p_m) + c_b·(k − m) for m ≤ k), m within k's run of allowed steps.
+
+        m = k is in both minima, so no value rises (none passes INF), and the
+        padding slots, each a run of its own, keep their INF."""
         ch = self.chains[t]
         fo, bo = self.forward_offset[t], self.backward_offset[t]
         values, forward, backward = self._buffers(ch.cells.shape)
@@ -169,8 +172,7 @@ class SoloCostToGo:
         np.minimum.accumulate(backward, axis=1, out=backward)                 # min over m ≤ k
         np.subtract(backward, bo, out=backward)
         np.minimum(forward, backward, out=forward)
-        np.minimum(forward, INF, out=forward)
-        layer[ch.real_cells] = forward.ravel()[ch.real_slots]
+        layer[ch.cells] = forward
 
     def _buffers(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Three scratch int64 arrays of this shape, reused across passes."""
@@ -181,7 +183,9 @@ class SoloCostToGo:
 
 def to_lookup(dist: np.ndarray) -> array:
     """A flat array('q') indexed by lattice state, fast to index from Python."""
-    return array("q", np.ascontiguousarray(dist, dtype=np.int64).tobytes())
+    out = array("q")
+    out.frombytes(memoryview(np.ascontiguousarray(dist, dtype=np.int64)).cast("B"))   # one copy
+    return out
 
 
 def euclidean_lower_bound(lattice: Lattice, goal_xy: tuple[float, float], tolerance_m: float,

@@ -184,10 +184,10 @@ class LineOfSight:
         boxes = [r[1:] for r in self.rects]
         if len(within) <= 62:
             code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
-            sets = {c: tuple(r for n, r in enumerate(boxes) if c >> n & 1) for c in np.unique(code).tolist()}
-        else:
-            code, sets = np.zeros(x.size, dtype=np.int64), {0: tuple(boxes)}
-        code = code.tolist()
+            code = code.tolist()
+            sets = {c: tuple(r for n, r in enumerate(boxes) if c >> n & 1) for c in set(code)}  # not np.unique:
+        else:                                                     # it imports numpy.ma (20 ms)
+            code, sets = [0] * x.size, {0: tuple(boxes)}
         obstacles_near = [sets[c] for c in code]                      # by position index: (x0, x1, y0, y1)s
         px, py, cdx, cdy = self.x, self.y, self.camera_dx, self.camera_dy
 
