@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -75,6 +76,11 @@ class Lattice:
         self.x = world.x_min_m + (i - self.shift + 0.5 * j) * L       # (nx, ny)
         self.y = world.y_min_m + j * self.row_m
         self.inside = (self.x >= world.x_min_m - EPS_M) & (self.x <= world.x_max_m + EPS_M)
+
+    @cached_property
+    def obstacle_distance(self) -> list[np.ndarray]:
+        """Per obstacle of the map, (nx, ny): the distance of each lattice position to it (0 inside)."""
+        return [point_rect_distance(self.x, self.y, _rect(o)) for o in self.world.obstacles]
 
     def encode(self, i: int, j: int, t: int) -> int:
         return (i * self.ny + j) * self.nt + t
@@ -161,20 +167,22 @@ class SoloSpace:
         x, y = lattice.grid()
         self.free = ((x - radius_m >= world.x_min_m - EPS_M) & (x + radius_m <= world.x_max_m + EPS_M)
                      & (y - radius_m >= world.y_min_m - EPS_M) & (y + radius_m <= world.y_max_m + EPS_M))
-        clearance = [point_rect_distance(x, y, _rect(o)) for o in world.obstacles]
+        clearance = lattice.obstacle_distance
         for c in clearance:
             self.free &= c >= radius_m - EPS_M
         self.step_ok = np.zeros((lat.nx, lat.ny, lat.nt), dtype=bool)
         for t, (a, b) in enumerate(lat.primitives):
             src = (slice(max(0, -a), lat.nx - max(0, a)), slice(max(0, -b), lat.ny - max(0, b)))
             dst = (slice(max(0, a), lat.nx - max(0, -a)), slice(max(0, b), lat.ny - max(0, -b)))
-            ok = self.free[src] & self.free[dst]
-            for o, c in zip(world.obstacles, clearance, strict=True):
-                # only a step starting within radius + step length of the obstacle can sweep into it
-                near = ok & (c[src] < radius_m + lat.step_length_m[t])
-                ok[near] = segment_rect_distance(x[src][near], y[src][near], x[dst][near], y[dst][near],
-                                                 _rect(o)) >= radius_m - EPS_M
-            self.step_ok[src + (t,)] = ok
+            self.step_ok[src + (t,)] = self.free[src] & self.free[dst]
+        for o, c in zip(world.obstacles, clearance, strict=True):
+            # only a step starting within radius + step length of the obstacle can sweep into it
+            i0, j0 = np.nonzero(c < radius_m + max(lat.step_length_m))
+            for t, (a, b) in enumerate(lat.primitives):
+                near = (c[i0, j0] < radius_m + lat.step_length_m[t]) & self.step_ok[i0, j0, t]
+                i, j = i0[near], j0[near]           # the step's end (i + a, j + b) is free, so on the lattice
+                swept = segment_rect_distance(x[i, j], y[i, j], x[i + a, j + b], y[i + a, j + b], _rect(o))
+                self.step_ok[i, j, t] = swept >= radius_m - EPS_M
         back = np.zeros_like(self.step_ok)
         for t, (a, b) in enumerate(lat.primitives):
             src = (slice(max(0, a), lat.nx - max(0, -a)), slice(max(0, b), lat.ny - max(0, -b)))

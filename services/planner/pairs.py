@@ -23,6 +23,7 @@ computed lazily (LineOfSight).
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
@@ -38,7 +39,7 @@ from services.planner.actions import (
 )
 from services.planner.lattice import EPS_M, Lattice
 from services.planner.params import PlannerParams
-from services.planner.shapes import point_rect_distance, point_segment_distance
+from services.planner.shapes import point_segment_distance
 from shared.geometry import wrap
 
 EPS_RAD = 1e-9
@@ -174,9 +175,9 @@ class LineOfSight:
         self.camera_dx = [params.camera_offset_m * math.cos(th) for th in lattice.heading_rad]
         self.camera_dy = [params.camera_offset_m * math.sin(th) for th in lattice.heading_rad]
         x, y = lattice.grid()
-        self.x, self.y = x.ravel().tolist(), y.ravel().tolist()     # by position index i·ny + j
-        within = [(point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M).ravel()
-                  for _, x0, x1, y0, y1 in self.rects]
+        self.x, self.y = array("d", x.ravel().tobytes()), array("d", y.ravel().tobytes())  # by position i·ny + j
+        # within D_max of the obstacle (the sight line's rectangles are EPS_M larger: 4·EPS_M covers that)
+        within = [(c <= params.d_max_m + 4 * EPS_M).ravel() for c in lattice.obstacle_distance]
         near = np.logical_or.reduce(within) if within else np.zeros(x.size, dtype=bool)
         self.near = bytes(near)
         self.near_state = bytes(np.repeat(near, self.nt))             # by lattice state
@@ -184,11 +185,12 @@ class LineOfSight:
         boxes = [r[1:] for r in self.rects]
         if len(within) <= 62:
             code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
-            code = code.tolist()
-            sets = {c: tuple(r for n, r in enumerate(boxes) if c >> n & 1) for c in set(code)}  # not np.unique:
-        else:                                                     # it imports numpy.ma (20 ms)
-            code, sets = [0] * x.size, {0: tuple(boxes)}
-        obstacles_near = [sets[c] for c in code]                      # by position index: (x0, x1, y0, y1)s
+            codes = np.sort(code)                                     # not np.unique: it imports numpy.ma (20 ms)
+            codes = codes[np.append(True, codes[1:] != codes[:-1])].tolist()
+            sets = {c: tuple(r for n, r in enumerate(boxes) if c >> n & 1) for c in codes}
+        else:
+            code, sets = np.zeros(x.size, dtype=np.int64), {0: tuple(boxes)}
+        code = array("q", code.tobytes())                             # by position index
         px, py, cdx, cdy = self.x, self.y, self.camera_dx, self.camera_dy
 
         def see(key: int) -> bool:
@@ -200,7 +202,7 @@ class LineOfSight:
             ax, ay, bx, by = px[kp] + cdx[kt], py[kp] + cdy[kt], px[hp], py[hp]
             lox, hix = (ax, bx) if ax < bx else (bx, ax)
             loy, hiy = (ay, by) if ay < by else (by, ay)
-            for x0, x1, y0, y1 in obstacles_near[hp]:
+            for x0, x1, y0, y1 in sets[code[hp]]:
                 if lox <= x1 and hix >= x0 and loy <= y1 and hiy >= y0 and _segment_meets(ax, ay, bx, by,
                                                                                            x0, x1, y0, y1):
                     cache[key] = False
