@@ -56,21 +56,21 @@ class Chains:
 
     def __init__(self, lattice: Lattice, a: int, b: int):
         nx, ny, world = lattice.nx, lattice.ny, lattice.world
-        i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-        back = np.full(i.shape, np.iinfo(np.int64).max)      # steps back along v before leaving the map
+        inside = np.flatnonzero(lattice.inside.ravel())
+        i, j = np.divmod(inside, ny)
+        back = np.full(inside.size, np.iinfo(np.int64).max)  # steps back along v before leaving the map
         for idx, comp, n in ((i, a, nx), (j, b, ny)):
             if comp > 0:
                 back = np.minimum(back, idx // comp)
             elif comp < 0:
                 back = np.minimum(back, (n - 1 - idx) // -comp)
         dx = lattice.offset_m(a, b)[0]                     # the rows' x range is the border's
+        x = lattice.x.ravel()[inside]
         if dx > 0:
-            back = np.minimum(back, np.floor((lattice.x - world.x_min_m) / dx + 1e-9).astype(np.int64))
+            back = np.minimum(back, np.floor((x - world.x_min_m) / dx + 1e-9).astype(np.int64))
         elif dx < 0:
-            back = np.minimum(back, np.floor((world.x_max_m - lattice.x) / -dx + 1e-9).astype(np.int64))
-        inside = np.flatnonzero(lattice.inside.ravel())
-        back = back.ravel()[inside]
-        start = (i.ravel()[inside] - back * a) * ny + (j.ravel()[inside] - back * b)
+            back = np.minimum(back, np.floor((world.x_max_m - x) / -dx + 1e-9).astype(np.int64))
+        start = (i - back * a) * ny + (j - back * b)
         chain_of_start = np.full(nx * ny, -1)
         chain_of_start[start[back == 0]] = np.arange(np.count_nonzero(back == 0))
         chain = chain_of_start[start]
@@ -78,8 +78,9 @@ class Chains:
         width = int(length.max())
         if width > MAX_CHAIN:
             raise ValueError(f"lattice too fine: chains of {width} cells (at most {MAX_CHAIN})")
-        row, column = np.zeros_like(length), np.zeros_like(length)
+        row, column = [0] * length.size, [0] * length.size
         order = np.argsort(-length, kind="stable").tolist()
+        length = length.tolist()
         lo, hi, r = 0, len(order) - 1, 0
         while lo <= hi:
             c, lo = order[lo], lo + 1
@@ -88,8 +89,9 @@ class Chains:
                 c, hi = order[hi], hi - 1
                 row[c], column[c], used = r, used, used + length[c]
             r += 1
+        row, column = np.array(row), np.array(column)
         cells = np.full((r, width), inside.size, dtype=np.int64)
-        cells[row[chain], column[chain] + back] = np.arange(inside.size)
+        cells.ravel()[row[chain] * width + column[chain] + back] = np.arange(inside.size)
         self.cells, self.positions = cells, inside
 
     def reversed(self) -> Chains:
@@ -116,17 +118,20 @@ class SoloCostToGo:
         self.space, self.costs, self.chains = space, costs, chains
         self.nt, self.nxy = lat.nt, lat.nx * lat.ny
         self.positions = chains[0].positions              # the cells inside the map, by flat position index
-        self.forward_offset, self.backward_offset = [], []
+        self.forward_offset, self.backward_offset = [], []     # c_f·k + 2·INF·run and c_b·k + 2·INF·run
         self._scratch: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for t, ch in enumerate(chains):
             link = np.append(space.step_ok[:, :, t].ravel()[ch.positions], False)[ch.cells]   # step k → k+1 allowed
             # run index along each chain, bumped after each forbidden step: an
             # offset of 2·INF per run stops the cumulative minima at run ends
-            run = np.zeros(ch.cells.shape, dtype=np.int64)
-            run[:, 1:] = np.cumsum(~link[:, :-1], axis=1)
+            runs = np.zeros(ch.cells.shape, dtype=np.int64)
+            np.cumsum(~link[:, :-1], axis=1, out=runs[:, 1:])
+            runs *= 2 * INF
             k = np.arange(ch.cells.shape[1], dtype=np.int64)
-            self.forward_offset.append(costs.forward[t] * k + 2 * INF * run)
-            self.backward_offset.append(-costs.backward[t] * k - 2 * INF * run)
+            forward = runs + costs.forward[t] * k
+            self.forward_offset.append(forward)
+            self.backward_offset.append(forward if costs.backward[t] == costs.forward[t]
+                                        else runs + costs.backward[t] * k)
 
     def solve(self, targets: np.ndarray) -> np.ndarray:
         """D, shape (nx, ny, nt), int64 cost units: the exact cost for the robot alone to
@@ -168,9 +173,9 @@ class SoloCostToGo:
         np.add(values, fo, out=forward)
         np.minimum.accumulate(forward[:, ::-1], axis=1, out=forward[:, ::-1])   # min over m ≥ k
         np.subtract(forward, fo, out=forward)
-        np.add(values, bo, out=backward)
+        np.subtract(values, bo, out=backward)
         np.minimum.accumulate(backward, axis=1, out=backward)                 # min over m ≤ k
-        np.subtract(backward, bo, out=backward)
+        np.add(backward, bo, out=backward)
         np.minimum(forward, backward, out=forward)
         layer[ch.cells] = forward
 
