@@ -24,6 +24,9 @@ pushes 0.12 M heap entries instead of 0.53 M).
 
 The loop generates the successors itself (the rules are in team.py's
 docstring), one block per action, since the search spends its time there.
+It skips the move that undoes the one that reached the node at its best g
+(forward after backward, a left turn after a right one, ...): that leads back
+to the parent at a higher g than the parent's, so it could never be recorded.
 Each block checks the mover's solo step (SoloSpace), the pair table's move bit
 (PairTable.moves), then whether this is a cheaper way to the successor, and
 only then the line of sight, the costly test (LineOfSight.cache, read without
@@ -64,6 +67,8 @@ ENTRY_SHIFT = G_BITS + NODE_BITS
 # best[s] = g·2^ACTION_BITS + the action that reached s at that g (NO_ACTION for the start)
 ACTION_BITS, ACTION_MASK, NO_ACTION = 4, 15, 15
 UNSEEN = INF << ACTION_BITS
+# per action (and NO_ACTION), the move bits less that of the action undoing it (forward ↔ backward, right ↔ left)
+NOT_UNDO = [0xFF & ~(1 << (a ^ 1)) for a in range(8)] + [0xFF] * (NO_ACTION - 7)
 
 
 @dataclass
@@ -125,7 +130,8 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
             break                                # only nodes that cannot reach the goal are left
         s = entry & NODE_MASK
         g = -rank & G_MASK
-        if g > best[s] >> ACTION_BITS:
+        reached = best[s]
+        if g > reached >> ACTION_BITS:
             continue                             # stale: s was pushed again with a smaller g
         if s in closed:
             reopened += 1
@@ -145,7 +151,8 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
         hv_h, hv_k = h_humanoid[h], h_karel[k]
         near_h = near[h]                          # the humanoid may be out of sight only near an obstacle
         sight_key = hp * n + k                    # LineOfSight.cache key of (h, k)
-        allowed = moves[base_h[hp] - base_k[kp] + ht * nt + kt]
+        # the move undoing the one that reached s leads back to its parent, never cheaper: not tried
+        allowed = moves[base_h[hp] - base_k[kp] + ht * nt + kt] & NOT_UNDO[reached & ACTION_MASK]
         # --- the humanoid moves, Karel stands still
         dh, ds, dsight = state_step[ht], node_step[ht], sight_step[ht]
         if allowed & HF and hum_forward_ok[h]:
