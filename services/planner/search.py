@@ -28,8 +28,9 @@ It skips the move that undoes the one that reached the node at its best g
 (forward after backward, a left turn after a right one, ...): that leads back
 to the parent at a higher g than the parent's, so it could never be recorded.
 Each block checks the mover's solo step (SoloSpace), the pair table's move bit
-(PairTable.moves), then whether this is a cheaper way to the successor, and
-only then the line of sight, the costly test (LineOfSight.cache, read without
+(PairTable.moves), then whether its f is within the bound (else it is
+deferred), whether this is a cheaper way to the successor, and only then the
+line of sight, the costly test (LineOfSight.cache, read without
 a call; it computes what it does not hold). The independent checker and the
 reference search of the tests recompute these rules from poses.
 """
