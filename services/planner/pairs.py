@@ -39,7 +39,7 @@ from services.planner.actions import (
 )
 from services.planner.lattice import EPS_M, Lattice
 from services.planner.params import PlannerParams
-from services.planner.shapes import point_rect_distance, point_segment_distance
+from services.planner.shapes import point_segment_distance
 from shared.geometry import wrap
 
 EPS_RAD = 1e-9
@@ -158,32 +158,59 @@ class LineOfSight:
     two robots' lattice states of a configuration that keeps the distance
     limit; results are cached. A humanoid farther than D_max from every
     obstacle is always in sight (the segment is no longer than D_max):
-    ``near_state[h]`` is 0 then (the search tests it before calling ``clear``),
-    and only the obstacles within D_max of the humanoid are tried.
+    ``near_state[h]`` is 0 then (the search tests it before asking), and only
+    the obstacles within D_max of the humanoid are tried.
+
+    ``cache`` is the cache itself, keyed by ``(h // nt)·N + k`` (the humanoid's
+    position index, Karel's state): reading a key it does not hold computes and
+    stores it, so ``cache[key]`` is the answer for a near humanoid (the search
+    reads it so, without a call).
     """
 
     def __init__(self, lattice: Lattice, params: PlannerParams):
         self.lattice = lattice
-        self.nt, self.n = lattice.nt, lattice.n_states
+        self.nt, self.n = nt, n = lattice.nt, lattice.n_states
         self.rects = [(o.name, o.x_min_m - EPS_M, o.x_max_m + EPS_M, o.y_min_m - EPS_M, o.y_max_m + EPS_M)
                       for o in lattice.world.obstacles]
         self.camera_dx = [params.camera_offset_m * math.cos(th) for th in lattice.heading_rad]
         self.camera_dy = [params.camera_offset_m * math.sin(th) for th in lattice.heading_rad]
         x, y = lattice.grid()
-        self.x, self.y = x.ravel().tolist(), y.ravel().tolist()     # by position index i·ny + j
-        within = [(point_rect_distance(x, y, (x0, x1, y0, y1)) <= params.d_max_m + 2 * EPS_M).ravel()
-                  for _, x0, x1, y0, y1 in self.rects]
+        self.x, self.y = array("d", x.ravel().tobytes()), array("d", y.ravel().tobytes())  # by position i·ny + j
+        # within D_max of the obstacle (the sight line's rectangles are EPS_M larger: 4·EPS_M covers that)
+        within = [(c <= params.d_max_m + 4 * EPS_M).ravel() for c in lattice.obstacle_distance]
         near = np.logical_or.reduce(within) if within else np.zeros(x.size, dtype=bool)
         self.near = bytes(near)
         self.near_state = bytes(np.repeat(near, self.nt))             # by lattice state
         # per position, the obstacles within D_max as a bit code; with more than 62 obstacles, all of them
+        boxes = [r[1:] for r in self.rects]
         if len(within) <= 62:
             code = sum((w.astype(np.int64) << n for n, w in enumerate(within)), np.zeros(x.size, dtype=np.int64))
-            self._sets = {c: tuple(r for n, r in enumerate(self.rects) if c >> n & 1) for c in np.unique(code).tolist()}
+            codes = np.sort(code)                                     # not np.unique: it imports numpy.ma (20 ms)
+            codes = codes[np.append(True, codes[1:] != codes[:-1])].tolist()
+            sets = {c: tuple(r for n, r in enumerate(boxes) if c >> n & 1) for c in codes}
         else:
-            code, self._sets = np.zeros(x.size, dtype=np.int64), {0: tuple(self.rects)}
-        self._code = array("q", code.tobytes())
-        self._cache: dict[int, bool] = {}
+            code, sets = np.zeros(x.size, dtype=np.int64), {0: tuple(boxes)}
+        code = array("q", code.tobytes())                             # by position index
+        px, py, cdx, cdy = self.x, self.y, self.camera_dx, self.camera_dy
+
+        def see(key: int) -> bool:
+            """Compute, store and return the line of sight for cache key hp·N + k."""
+            if len(cache) >= CACHE_LIMIT:
+                cache.clear()
+            hp, k = divmod(key, n)
+            kp, kt = divmod(k, nt)
+            ax, ay, bx, by = px[kp] + cdx[kt], py[kp] + cdy[kt], px[hp], py[hp]
+            lox, hix = (ax, bx) if ax < bx else (bx, ax)
+            loy, hiy = (ay, by) if ay < by else (by, ay)
+            for x0, x1, y0, y1 in sets[code[hp]]:
+                if lox <= x1 and hix >= x0 and loy <= y1 and hiy >= y0 and _segment_meets(ax, ay, bx, by,
+                                                                                           x0, x1, y0, y1):
+                    cache[key] = False
+                    return False
+            cache[key] = True
+            return True
+
+        self.cache = cache = _ComputingDict(see)
 
     def segment(self, h: int, k: int) -> tuple[float, float, float, float]:
         """(camera x, camera y, marker x, marker y) in metres."""
@@ -193,19 +220,7 @@ class LineOfSight:
 
     def clear(self, h: int, k: int) -> bool:
         hp = h // self.nt
-        if not self.near[hp]:
-            return True
-        key = hp * self.n + k
-        hit = self._cache.get(key)
-        if hit is None:
-            if len(self._cache) >= CACHE_LIMIT:
-                self._cache.clear()
-            ax, ay, bx, by = self.segment(h, k)
-            hit = self._cache[key] = not any(
-                min(ax, bx) <= x1 and max(ax, bx) >= x0 and min(ay, by) <= y1 and max(ay, by) >= y0
-                and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1)
-                for _, x0, x1, y0, y1 in self._sets[self._code[hp]])
-        return hit
+        return not self.near[hp] or self.cache[hp * self.n + k]
 
     def blocker(self, h: int, k: int) -> str | None:
         """The name of the first obstacle the sight line meets, or None (any configuration)."""
@@ -215,6 +230,19 @@ class LineOfSight:
                     and _segment_meets(ax, ay, bx, by, x0, x1, y0, y1):
                 return name
         return None
+
+
+class _ComputingDict(dict):
+    """A dict whose missing keys are computed by ``compute(key)`` (which stores them)."""
+
+    __slots__ = ("compute",)
+
+    def __init__(self, compute) -> None:
+        super().__init__()
+        self.compute = compute
+
+    def __missing__(self, key: int) -> bool:
+        return self.compute(key)
 
 
 def _bits(mask: np.ndarray, bit: int) -> np.ndarray:
