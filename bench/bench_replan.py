@@ -39,6 +39,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=40)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--slow", type=float, default=None, help="also print each re-plan slower than this (s)")
     ap.add_argument("scenarios", nargs="*", default=["deploy/scenarios/scenario1.toml",
                                                      "deploy/scenarios/scenario2.toml"])
     args = ap.parse_args()
@@ -64,6 +65,9 @@ def main() -> int:
                            problems, cfg)
             times.append(time.perf_counter() - t0)
             statuses[reply["status"]] = statuses.get(reply["status"], 0) + 1
+            if args.slow is not None and times[-1] > args.slow:
+                print(f"  step {i}: {times[-1]:.3f} s, {reply['status']}, {reply.get('expansions')} expansions "
+                      f"in the last search, {reply.get('reason', '')}")
         p50, p95, worst = np.percentile(times, 50), np.percentile(times, 95), max(times)
         ok &= p95 <= TARGET_P95_S
         print(f"{sc.name}: heuristics of {len(problems)} tiers built once in {built:.2f} s; first plan "

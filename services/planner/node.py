@@ -135,7 +135,10 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
 
     A request goes to the first tier whose rules its start satisfies; a tier
     whose search ends without a path (none exists under its rules, or its
-    share of ``max_seconds`` ran out) passes the request on to the next.
+    share of ``max_seconds`` ran out, or a margin tier's
+    ``margin_max_expansions``) passes the request on to the next. (From a
+    start hemmed in by the margins a margin tier's path can take a million
+    expansions, seconds, where the scenario's rules take a few thousand.)
     The heuristics of every tier towards the scenario's goal are built at
     start, so that no request pays for them.
 
@@ -221,6 +224,7 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
                           max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
+                          max_expansions=cfg.margin_max_expansions if i < SCENARIO_TIER else None,
                           start_slack_m=slack_m, start_slack_deg=slack_deg)
         except InvalidRequest as exc:
             refused = str(exc)
