@@ -12,7 +12,7 @@ from shared.models import Models
 H0, K0 = (2.0, 1.5, 0.0), (1.6, 1.5, 0.0)
 STATUS_KEYS = {"state", "reason", "detail", "segment", "segments", "robot", "move", "phase", "progress",
                "segment_progress", "steps", "replans", "ir", "drift_m", "drift_deg", "time_s", "walk_left_m",
-               "time_left_s", "eta_s", "karel_following"}
+               "time_left_s", "eta_s", "karel_following", "bridge"}
 
 
 def walk_plan(n=5, status="found"):
