@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from shared.config import NonNegative, Positive, PositiveInt, Range
+from shared.config import NonNegative, NonNegativeInt, Positive, PositiveInt, Range
 
 
 @dataclass(frozen=True)
@@ -30,8 +30,10 @@ class PlannerServiceConfig:
                                             # demonstrated limit minus a margin (bench/bench_view_angle.py)
     distance_margin_m: Annotated[float, Range(ge=0, lt=0.2)] = 0.02         # the distance band planned this much inside on both sides
     goal_tolerance_m: Positive = 0.03          # plans end this close to the goal (the executor adds its own)
-    margin_max_expansions: PositiveInt = 10_000    # a margin tier gives up after this many expansions and passes
-                                            # the request on (a start hemmed in by the margins can take ~1 M)
+    margin_max_expansions: NonNegativeInt = 0    # > 0: a margin tier gives up after this many expansions and
+                                            # passes the request on (0: only its time share). 10 000 cut scenario
+                                            # 1's re-plan p95 from ~2 s to 0.7 s (bench_replan) but its mission
+                                            # then planned at the scenario's own limits: visibility held 93 %
     recovery_angle_deg: NonNegative = 8.0         # recovery tier: field of view and marker angle widened by this
     recovery_distance_m: NonNegative = 0.04       # ... and the distance band by this on both sides
     start_snap_m: Annotated[float, Range(ge=0, le=0.5)] = 0.04              # an estimated start that breaks a rule moves to the nearest valid one, at most this

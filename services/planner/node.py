@@ -136,9 +136,11 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     A request goes to the first tier whose rules its start satisfies; a tier
     whose search ends without a path (none exists under its rules, or its
     share of ``max_seconds`` ran out, or a margin tier's
-    ``margin_max_expansions``) passes the request on to the next. (From a
-    start hemmed in by the margins a margin tier's path can take a million
-    expansions, seconds, where the scenario's rules take a few thousand.)
+    ``margin_max_expansions`` if set) passes the request on to the next. (From
+    a start hemmed in by the margins a margin tier's path can take a million
+    expansions, seconds, where the scenario's rules take a few thousand; the
+    margins are worth that wait: without them a mission keeps its visibility
+    constraints less of the time.)
     The heuristics of every tier towards the scenario's goal are built at
     start, so that no request pays for them.
 
@@ -224,7 +226,8 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
                           max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
-                          max_expansions=cfg.margin_max_expansions if i < SCENARIO_TIER else None,
+                          max_expansions=cfg.margin_max_expansions if i < SCENARIO_TIER and cfg.margin_max_expansions
+                          else None,
                           start_slack_m=slack_m, start_slack_deg=slack_deg)
         except InvalidRequest as exc:
             refused = str(exc)
