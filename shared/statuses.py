@@ -51,7 +51,8 @@ EXECUTOR_STATUS_SPEC = StatusOf(EXECUTOR_STATES, Spec("map", "the executor's sta
     "drift_deg": Spec("float", "the largest heading deviation from the plan at the last check", unit="deg"),
     "karel_following": Spec("bool", "Karel drives its run together with the humanoid's, never ahead of it (the plan's concurrent steps)"),
     "bridge": Spec("bool", "the plan in force ends short of the goal (the planner's bridge back inside its "
-                           "strictest rules): time_left_s counts the straight walk beyond it"),
+                           "strictest rules, or Karel's recovery moves): time_left_s counts the straight walk "
+                           "beyond it"),
     "time_s": _nullable("float", "the executor's clock: since the node started", unit="s"),
     "walk_left_m": _nullable("float", "the humanoid's walk left to the goal: the rest of the plan, and from a plan "
                                       "that ends short of the goal the straight line on", unit="m",

@@ -586,7 +586,7 @@ class Executor:
             "drift_m": round(self._drift[0], 4),
             "drift_deg": round(self._drift[1], 2),
             "karel_following": self._partner() is not None and self.state == "running",
-            "bridge": self._bridge,
+            "bridge": self._bridge or self._recovering,
             "time_s": now,
             **self._mission_left(now),
         }
