@@ -9,7 +9,7 @@ DEMO_MAX_S ?= 900
 SECURE_S ?= 60
 SECURE_DIR := deploy/multihost/credentials
 
-.PHONY: demo secure-demo test faults bench experiments install clean-venv
+.PHONY: demo secure-demo test faults bench experiments trials install clean-venv
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "installing $(PY) (Debian)"; apt-get update -qq && apt-get install -y -qq python3.11 python3.11-venv; }
@@ -44,6 +44,18 @@ FAULT_TESTS ?= tests/faults tests/integration/test_skeleton.py tests/integration
   tests/integration/test_secure.py tests/unit/test_hostile_inputs.py
 faults: $(STAMP)
 	TANDEM_FAULT_REPORT=docs/results/faults.md $(BIN)/python -m pytest -q -m "soak or not soak" $(FAULT_TESTS)
+
+# the success rates over seeds: both thesis scenarios on the realistic world, TRIALS_SEEDS seeded missions each
+# (seeds from 11: 1-2 are the tuning seeds), every one the whole deployment, about 4 minutes a trial; the
+# failed trials' recordings in recordings/trials/, the tables, JSON and figures copied to docs/results/trials/
+TRIALS_SEEDS ?= 20
+trials: $(STAMP)
+	for s in scenario1 scenario2; do \
+	  out=recordings/trials/$$s-$$(date +%Y%m%d-%H%M%S); \
+	  $(BIN)/tandem trials $$s --seeds $(TRIALS_SEEDS) --seed-start 11 --profile realistic --record failures \
+	    --out $$out || exit 1; \
+	  mkdir -p docs/results/trials/$$s && cp $$out/trials.md $$out/trials.json $$out/*.png docs/results/trials/$$s/; \
+	done
 
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

@@ -21,52 +21,31 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from types import SimpleNamespace
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from shared.config import dump_toml, read_toml  # noqa: E402
-from tandem.summary import summarize  # noqa: E402
+from tandem.trials import launch, score  # noqa: E402
 
 
 def one_run(scenario: str, seed: int, profile: str, port: int, out: str, max_s: float, deploy: str,
             goal_radius_m: float) -> dict:
+    """One mission (tandem trials' ``launch``), scored as a trial is (``score``)."""
     run_id = f"{Path(scenario).stem}-{profile}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-    data = read_toml(ROOT / deploy)
-    data.setdefault("run", {})["seed"] = seed
-    data["run"]["recordings_dir"] = str(ROOT / out)
-    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:     # no relative paths in it
-        fh.write(dump_toml(data))
-        path = fh.name
-    t0 = time.monotonic()
-    log_path = ROOT / out / f"{run_id}.log"         # the launcher's and the services' output, beside the run
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with log_path.open("w") as log:
-            subprocess.run([sys.executable, "-m", "tandem", "launch", path, "--scenario", scenario,
-                            "--profile", profile, "--duration", str(max_s), "--run-id", run_id, "--port", str(port)],
-                           cwd=ROOT, check=True, stdout=log, stderr=subprocess.STDOUT)
-    finally:
-        Path(path).unlink(missing_ok=True)
-    s = summarize(ROOT / out / run_id)
-    sc = s.get("scenario", {})
-    done, miss = sc.get("state") == "done", sc.get("final_position_error_m")
-    truly = done and miss is not None and miss <= goal_radius_m
+    wall_s = launch(ROOT / deploy, (ROOT / scenario).resolve(), profile, seed, port, ROOT / out, run_id, max_s)
+    r = score(ROOT / out / run_id, seed, wall_s, SimpleNamespace(goal_radius_m=goal_radius_m, visibility=0.95,
+                                                                 max_seconds=max_s))
     return {"scenario": Path(scenario).stem, "seed": seed, "profile": profile, "run": run_id,
-            "goal_reached": truly, "executor_done": done, "state": sc.get("state"),
-            "reason": sc.get("reason", "") if not done or truly else f"true pose {miss:.2f} m from the goal",
-            "time_to_goal_s": sc.get("time_to_goal_s"), "time_over_nominal": sc.get("time_over_nominal"),
-            "final_position_error_m": sc.get("final_position_error_m"),
-            "final_heading_error_deg": sc.get("final_heading_error_deg"),
-            "visibility_held_fraction": sc.get("visibility_held_fraction"),
-            "marker_detected_fraction": sc.get("marker_detected_fraction"), "replans": sc.get("replans"),
-            "restarts": sum((s.get("restarts") or {}).values()), "wall_s": time.monotonic() - t0}
+            "goal_reached": r["goal_reached"], "reason": r["failure_reason"] if not r["goal_reached"] else "",
+            "time_to_goal_s": r["time_to_goal_s"], "time_over_nominal": r["time_over_nominal"],
+            "final_position_error_m": r["final_error_m"], "final_heading_error_deg": r["final_heading_error_deg"],
+            "visibility_held_fraction": r["visibility_held"], "marker_detected_fraction": r["marker_detected"],
+            "replans": r["replans"], "restarts": r["restarts"], "wall_s": wall_s}
 
 
 def table(rows: list[dict]) -> str:
@@ -80,7 +59,7 @@ def table(rows: list[dict]) -> str:
            " marker detected | re-plans | restarts |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         vis, seen = pct(r["visibility_held_fraction"]), pct(r.get("marker_detected_fraction"))
-        out.append(f"| {r['scenario']} | {r['seed']} | {'yes' if r['goal_reached'] else 'no: ' + (r['reason'] or str(r['state']))}"
+        out.append(f"| {r['scenario']} | {r['seed']} | {'yes' if r['goal_reached'] else 'no: ' + r['reason']}"
                    f" | {f(r['time_to_goal_s'], '.0f')} | {f(r.get('time_over_nominal'), '.2f')}"
                    f" | {f(r['final_position_error_m'], '.3f')} / "
                    f"{f(r['final_heading_error_deg'], '.1f')} | "

@@ -200,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("calibrate", help="the camera's lens (intrinsics) and its mount on Karel (floor)", add_help=False)
     sub.add_parser("recover", help="repair the files a killed recorder left unfinished (bus log, Rerun recording)",
                    add_help=False)
+    sub.add_parser("trials", help="N seeded missions of a scenario, each the whole deployment: the success rate",
+                   add_help=False)
     sub.add_parser("marker", help="the rhombus marker to print at its exact size, and the floor-grid tape layout",
                    add_help=False)
     return p
@@ -221,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
             from tandem.recover import main as recover_main
 
             return recover_main(argv[1:])
+        if argv[:1] == ["trials"]:
+            from tandem.trials import main as trials_main
+
+            return trials_main(argv[1:])
         if argv[:1] == ["marker"]:
             from tandem.marker import main as marker_main
 

@@ -110,10 +110,12 @@ def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list,
                                                                      math.cos(final[2] - math.radians(g.theta_deg)))))
     checked = held = 0
     broken: dict[str, int] = {}
+    path = []                            # the humanoid's true path during the mission (x, y), for maps of trials
     for i in range(0, len(hum.stamps), 10):
         stamp = hum.stamps[i]
         if t0 is not None and stamp < t0 or t1 is not None and stamp > t1:
             continue
+        path.append([round(float(hum.poses[i][0]), 3), round(float(hum.poses[i][1]), 3)])
         k = kar.at(stamp)
         if k is None:
             continue
@@ -128,6 +130,7 @@ def score_scenario(path: str, truth: dict[str, PoseTrack], statuses: list,
     if during:
         out["marker_detected_fraction"] = sum(during) / len(during)
         out["marker_frames"] = len(during)
+    out["humanoid_path"] = path
     if checked:
         out["visibility_held_fraction"] = held / checked
         out["visibility_broken"] = broken

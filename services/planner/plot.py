@@ -41,12 +41,7 @@ def plot_plan(world: WorldMap, plan: PlanResult, path: str | Path, title: str = 
     """
     p = params or PlannerParams()
     fig, ax = plt.subplots(figsize=(7.5, 7.0))
-    ax.add_patch(patches.Rectangle((world.x_min_m, world.y_min_m), world.x_max_m - world.x_min_m,
-                                   world.y_max_m - world.y_min_m, fill=False, edgecolor="black"))
-    for o in world.obstacles:
-        ax.add_patch(patches.Rectangle((o.x_min_m, o.y_min_m), o.x_max_m - o.x_min_m, o.y_max_m - o.y_min_m,
-                                       facecolor="0.6", edgecolor="black"))
-        ax.text((o.x_min_m + o.x_max_m) / 2, (o.y_min_m + o.y_max_m) / 2, o.name, ha="center", va="center")
+    draw_map(ax, world)
     humanoid = [plan.humanoid_start] + [s.humanoid for s in plan.steps]
     karel = [plan.karel_start] + [s.karel for s in plan.steps]
     for k, i in enumerate(evenly(len(karel), CONES) if plan.ok else []):
@@ -64,17 +59,27 @@ def plot_plan(world: WorldMap, plan: PlanResult, path: str | Path, title: str = 
     ax.plot(plan.humanoid_start.x_m, plan.humanoid_start.y_m, "o", color="tab:blue", label="humanoid start")
     ax.plot(plan.karel_start.x_m, plan.karel_start.y_m, "s", color="tab:red", label="Karel start")
     ax.plot(plan.humanoid_goal.x_m, plan.humanoid_goal.y_m, "*", color="tab:green", markersize=14, label="goal")
-    ax.set_xlim(world.x_min_m, world.x_max_m)
-    ax.set_ylim(world.y_min_m, world.y_max_m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
     status = f"cost {plan.cost:.3f}" if plan.ok else f"no path: {plan.reason}"
     ax.set_title(f"{title}\n{status}; arrows: headings" if title else status, fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def draw_map(ax, world: WorldMap) -> None:
+    """The map's border and its named obstacles, in metres, on equal axes."""
+    ax.add_patch(patches.Rectangle((world.x_min_m, world.y_min_m), world.x_max_m - world.x_min_m,
+                                   world.y_max_m - world.y_min_m, fill=False, edgecolor="black"))
+    for o in world.obstacles:
+        ax.add_patch(patches.Rectangle((o.x_min_m, o.y_min_m), o.x_max_m - o.x_min_m, o.y_max_m - o.y_min_m,
+                                       facecolor="0.6", edgecolor="black"))
+        ax.text((o.x_min_m + o.x_max_m) / 2, (o.y_min_m + o.y_max_m) / 2, o.name, ha="center", va="center")
+    ax.set_xlim(world.x_min_m, world.x_max_m)
+    ax.set_ylim(world.y_min_m, world.y_max_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
 
 
 def _camera_cone(ax, karel: Pose, p: PlannerParams, label: str | None) -> None:

@@ -36,6 +36,14 @@ CASES = {
     "router: missing credentials": (["router", "deploy/multihost/router.json5", "--credentials", "{out}"],
                                     "root_ca_certificate: no file"),
     "certs: no folder": (["certs"], "the following arguments are required: --out"),
+    "trials: no seeds": (["trials", "scenario1", "--seeds", "0", "--out", "{out}"], "--seeds 0: at least one trial"),
+    "trials: too many jobs": (["trials", "scenario1", "--seeds", "2", "--jobs", "512", "--out", "{out}"],
+                              "--jobs 512: this machine has"),
+    "trials: unknown scenario": (["trials", "nowhere", "--seeds", "1", "--out", "{out}"], "unknown scenario 'nowhere'"),
+    "trials: unknown profile": (["trials", "scenario1", "--seeds", "1", "--profile", "glass", "--out", "{out}"],
+                                "no profile 'glass'"),
+    "trials: results already there": (["trials", "scenario1", "--seeds", "1", "--out", "{full}"],
+                                      "exists and is not an empty folder"),
     "keys: folder not writable": (["keys", "--json-schemas", "/proc/no/such"], "No such file or directory: /proc/no"),
 }
 
@@ -51,8 +59,11 @@ def test_a_misuse_is_one_line_with_exit_code_2_and_starts_nothing(case, tmp_path
     client, nocreds = tmp_path / "client.toml", tmp_path / "nocreds.toml"     # client mode, no router / no files
     client.write_text(f'base = "{ROOT}/deploy/sim.toml"\n[bus]\nmode = "client"\nlisten = []\n')
     nocreds.write_text(f'base = "{ROOT}/deploy/multihost/sim.toml"\n[bus]\ncredentials_dir = "{out_dir}"\n')
+    full = tmp_path / "full"                   # a results folder that is not empty
+    full.mkdir()
+    (full / "trials.json").write_text("{}")
     args = [a.replace("{out}", str(out_dir)).replace("{inside}", str(inside)).replace("{client}", str(client))
-            .replace("{nocreds}", str(nocreds)) for a in args]
+            .replace("{nocreds}", str(nocreds)).replace("{full}", str(full)) for a in args]
     before = set((ROOT / "recordings").iterdir())
     out = subprocess.run([sys.executable, "-m", "tandem", *args], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)

@@ -120,6 +120,6 @@ def test_plotting_without_matplotlib_says_what_to_install():
 
 def test_the_library_does_not_depend_on_plotting():
     assert all("matplotlib" not in imports(m, third_party=True) for m in ALL
-               if not m.startswith(("experiments.report", "services.planner.plot", "tandem.marker"))), \
+               if not m.startswith(("experiments.report", "services.planner.plot", "tandem.marker", "tandem.trials"))), \
         [m for m in ALL if "matplotlib" in imports(m, third_party=True)]
 

@@ -1,0 +1,66 @@
+"""tandem trials' tally (tandem/trials.py): the Wilson interval, the results files, the failure reasons.
+
+The misuses are in tests/unit/test_cli_errors.py; a real trials run in tests/integration/test_trials.py.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pytest
+
+from tandem.trials import failure_reason, wilson, write_results
+from tests.integration.harness import ROOT
+
+ARGS = SimpleNamespace(max_seconds=900.0, goal_radius_m=0.10, visibility=0.95)
+
+
+@pytest.mark.parametrize("k, n, lo, hi", [(19, 20, 0.7639, 0.9911), (0, 2, 0.0, 0.6576), (10, 10, 0.7225, 1.0),
+                                          (5, 10, 0.2366, 0.7634)])
+def test_the_wilson_interval_matches_its_published_values(k, n, lo, hi):
+    got = wilson(k, n)
+    assert got == pytest.approx((lo, hi), abs=1e-4)
+
+
+def row(seed, success, **over):
+    r = {"seed": seed, "success": success, "goal_reached": success, "time_to_goal_s": 150.0 + seed if success else None,
+         "sim_duration_s": 160.0, "wall_s": 170.0, "final_error_m": 0.03 if success else 0.4,
+         "final_heading_error_deg": 2.0, "visibility_held": 0.99 if success else 0.9, "marker_detected": 1.0,
+         "replans": 3, "restarts": 0, "time_over_nominal": 1.2, "run": None,
+         "failure_reason": "" if success else "failed: too_many_replans",
+         "humanoid_path": [[0.2, 0.5], [1.0, 1.0], [2.0, 1.2]]}
+    r.update(over)
+    return r
+
+
+def test_the_results_have_their_stable_names_a_row_per_trial_and_the_figures(tmp_path):
+    rows = [row(1, True), row(2, False), row(3, True)]
+    meta = {"scenario": "scenario1", "scenario_file": str(ROOT / "deploy/scenarios/scenario1.toml"),
+            "profile": "realistic", "deploy": "deploy/sim.toml", "seeds": 3, "seed_start": 1, "jobs": 1,
+            "goal_radius_m": 0.1, "visibility_min": 0.95, "wall_s": 240.0}
+    report = write_results(tmp_path, rows, meta)
+    data = json.loads((tmp_path / "trials.json").read_text())
+    assert data["success_rate"] == pytest.approx(2 / 3) and data["speed_factor"] == pytest.approx(480 / 240)
+    assert data["success_rate_ci95"] == pytest.approx(list(wilson(2, 3)))
+    names = {"seed", "goal_reached", "time_to_goal_s", "sim_duration_s", "wall_s", "final_error_m",
+             "visibility_held", "marker_detected", "replans", "failure_reason"}
+    assert [t["seed"] for t in data["trials"]] == [1, 2, 3] and all(names <= set(t) for t in data["trials"])
+    assert "2 of 3 trials succeeded (67 %, 95 % CI 21–94 %)" in report["line"]
+    table = (tmp_path / "trials.md").read_text().splitlines()
+    assert sum(line.startswith("| 2 | failed |") and "too_many_replans" in line for line in table) == 1
+    assert len([line for line in table if line.startswith("| ") and line[2].isdigit()]) == 3
+    for png in ("final-error.png", "time-to-goal.png", "paths.png"):
+        assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("summary, scenario, reached, miss, vis, expected", [
+    ({"error": "no bus log"}, {}, False, None, None, "no summary: no bus log"),
+    ({}, {"state": "running"}, False, None, None, "not done after 900 s (executor running)"),
+    ({}, {"state": "failed", "reason": "too_many_replans"}, False, None, None, "failed: too_many_replans"),
+    ({}, {"state": "done"}, False, 0.31, 0.99, "done, but the humanoid truly stands 0.31 m from the goal"),
+    ({}, {"state": "done", "visibility_broken": {"marker_angle": 30, "distance": 2}}, True, 0.02, 0.9,
+     "visibility held 90.0 % of the mission (< 95 %; mostly marker_angle)"),
+])
+def test_a_failure_names_its_reason(summary, scenario, reached, miss, vis, expected):
+    assert failure_reason(summary, scenario, reached, miss, vis, ARGS) == expected
