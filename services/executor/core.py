@@ -429,9 +429,9 @@ class Executor:
         return (0.0, 0.0)
 
     def _next_is_karel(self) -> bool:
-        """The segment after the current one is Karel's alone (so no settle is needed before it)."""
+        """The segment after the current (Karel's) one is Karel's too: no settle is needed before it."""
         segs, i = self.segments, self.index
-        return i + 1 < len(segs) and segs[i + 1].robot == "karel" and self._partner() is None
+        return i + 1 < len(segs) and segs[i + 1].robot == "karel"
 
     # -- both at once: Karel following the humanoid -------------------------------------------
 
