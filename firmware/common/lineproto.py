@@ -62,7 +62,7 @@ def checksum(payload):
 def frame(payload):
     """``payload`` (str) as one checksummed line: ``b"<payload>*CC\\n"``."""
     raw = payload.encode()
-    return raw + ("*%02X\n" % checksum(raw)).encode()
+    return raw + "*{:02X}\n".format(checksum(raw)).encode()
 
 
 def unframe(line):
@@ -74,13 +74,13 @@ def unframe(line):
     try:
         want = int(line[star + 1:].decode(), 16)
     except (ValueError, UnicodeError):
-        raise ValueError("checksum")
+        raise ValueError("checksum") from None
     if want != checksum(payload):
         raise ValueError("checksum")
     try:
         return payload.decode()
     except UnicodeError:
-        raise ValueError("syntax")
+        raise ValueError("syntax") from None
 
 
 def parse_int(text):

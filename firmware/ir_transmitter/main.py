@@ -7,12 +7,11 @@ or the toy's receiver output line (DIRECT = True, active low).
 
 import sys
 
+import irtx
 import machine
+import robosapien
 import uselect
 import utime
-
-import irtx
-import robosapien
 
 IR_PIN = 15
 DIRECT = False        # True: no carrier, drive the toy's IR receiver output line (active low)

@@ -7,12 +7,11 @@ IN/IN mode) and two quadrature encoders on pin IRQs (both edges of both channels
 
 import sys
 
+import encoder
 import machine
+import motorfw
 import uselect
 import utime
-
-import encoder
-import motorfw
 
 PWM_HZ = 20000
 RIGHT_MOTOR = (2, 3)      # IN1, IN2 (GP2, GP3)

@@ -168,7 +168,7 @@ class MotorBoard:
 
     def report(self):
         t, r, l = self.latch()
-        self.say("E %d %d %d" % (t, encoder.int32(r), encoder.int32(l)))
+        self.say("E {} {} {}".format(t, encoder.int32(r), encoder.int32(l)))
         self.reports += 1
         self.next_report = (self.next_report + self.report_us) & encoder.MASK
         if self.t32_since(self.next_report) >= 0:      # fell behind by a period: resync, no burst
