@@ -1,9 +1,15 @@
-"""Shared plumbing for device contract tests: a fake serial device on a pseudo-terminal.
+"""Shared plumbing for device contract tests: a fake serial device on a pseudo-terminal (or loopback TCP).
 
 The code under test opens ``device.port`` (the pty's slave path) like a real
 serial port; the fake device runs in a thread on the master side, sees the
 exact bytes the host wrote and answers through ``handler(device, line)``.
 Loopback only, no network, threads always stopped by the fixture.
+
+With ``firmware="ir"`` or ``firmware="motor"`` the device is the firmware
+itself (firmware/, run under CPython by firmware/host on the real clock, the
+motor board with simulated wheels): the bytes the host writes go to it, what
+it writes goes back to the host; ``received`` still records the host's lines.
+The ``device_kind`` fixture runs a test against both, the fake and the firmware.
 """
 
 from __future__ import annotations
@@ -18,26 +24,48 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from firmware.host import FirmwareThread, MotorBoardSim, RealClock, StreamIo, ir_transmitter
+
 Handler = Callable[["PtyDevice", bytes], None]
+
+
+FIRMWARES = {
+    "ir": lambda io, clock: ir_transmitter(io, clock),
+    "motor": lambda io, clock: MotorBoardSim(io, clock),
+}
+
+
+def start_firmware(kind: str | None, write: Callable[[bytes], None]) -> tuple[StreamIo | None, FirmwareThread | None]:
+    if kind is None:
+        return None, None
+    io = StreamIo(write)
+    return io, FirmwareThread(FIRMWARES[kind](io, RealClock()), name=f"firmware-{kind}")
 
 
 class PtyDevice:
     """A fake serial device; ``received`` holds ``(monotonic_time, line)`` in order."""
 
-    def __init__(self, handler: Handler | None = None):
+    def __init__(self, handler: Handler | None = None, firmware: str | None = None):
         self.handler = handler
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no newline translation, before the host opens it
         self.port = os.ttyname(self._slave)
         self.received: list[tuple[float, bytes]] = []
+        self.dropped = 0
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._buf = bytearray()
+        if firmware is not None:
+            os.set_blocking(self.master, False)   # a UART does not wait for its reader: full buffer, bytes lost
+        self.io, self.firmware = start_firmware(firmware, self.write)
         self._thread = threading.Thread(target=self._run, name="pty-device", daemon=True)
         self._thread.start()
 
     def write(self, data: bytes) -> None:
-        os.write(self.master, data)
+        try:
+            os.write(self.master, data)
+        except BlockingIOError:
+            self.dropped += len(data)
 
     def lines(self) -> list[bytes]:
         with self._cond:
@@ -58,6 +86,8 @@ class PtyDevice:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        if self.firmware is not None:
+            self.firmware.stop()
         for fd in (self.master, self._slave):
             try:
                 os.close(fd)
@@ -74,6 +104,8 @@ class PtyDevice:
             except OSError:
                 return
             now = time.monotonic()
+            if self.io is not None:
+                self.io.push(chunk)
             self._buf += chunk
             while (i := self._buf.find(b"\n")) >= 0:
                 line = bytes(self._buf[: i + 1])
@@ -95,7 +127,7 @@ class TcpDevice:
     pulled cable), and the device accepts the client's next connection.
     """
 
-    def __init__(self, handler: Handler | None = None):
+    def __init__(self, handler: Handler | None = None, firmware: str | None = None):
         self.handler = handler
         self._srv = socket.create_server(("127.0.0.1", 0))
         self._srv.settimeout(0.01)
@@ -105,13 +137,17 @@ class TcpDevice:
         self._conn: socket.socket | None = None
         self._cond = threading.Condition()
         self._stop = threading.Event()
+        self.io, self.firmware = start_firmware(firmware, self.write)
         self._thread = threading.Thread(target=self._run, name="tcp-device", daemon=True)
         self._thread.start()
 
     def write(self, data: bytes) -> None:
         conn = self._conn
         if conn is not None:
-            conn.sendall(data)
+            try:
+                conn.sendall(data)
+            except OSError:      # the cable is out: the firmware's bytes go nowhere
+                pass
 
     def drop(self) -> None:
         conn, self._conn = self._conn, None
@@ -124,6 +160,8 @@ class TcpDevice:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        if self.firmware is not None:
+            self.firmware.stop()
         self.drop()
         self._srv.close()
 
@@ -155,6 +193,8 @@ class TcpDevice:
                 conn.close()
                 continue
             now = time.monotonic()
+            if self.io is not None:
+                self.io.push(chunk)
             buf += chunk
             while (i := buf.find(b"\n")) >= 0:
                 line = bytes(buf[: i + 1])
@@ -174,8 +214,8 @@ def tcp_device() -> Iterator[Callable[..., TcpDevice]]:
     """Factory: ``tcp_device(handler)`` starts a fake device on loopback TCP; stopped after the test."""
     made: list[TcpDevice] = []
 
-    def make(handler: Handler | None = None) -> TcpDevice:
-        dev = TcpDevice(handler)
+    def make(handler: Handler | None = None, firmware: str | None = None) -> TcpDevice:
+        dev = TcpDevice(handler, firmware)
         made.append(dev)
         return dev
 
@@ -189,11 +229,17 @@ def pty_device() -> Iterator[Callable[..., PtyDevice]]:
     """Factory: ``pty_device(handler)`` starts a fake device; all are stopped after the test."""
     made: list[PtyDevice] = []
 
-    def make(handler: Handler | None = None) -> PtyDevice:
-        dev = PtyDevice(handler)
+    def make(handler: Handler | None = None, firmware: str | None = None) -> PtyDevice:
+        dev = PtyDevice(handler, firmware)
         made.append(dev)
         return dev
 
     yield make
     for dev in made:
         dev.stop()
+
+
+@pytest.fixture(params=["fake", "firmware"])
+def device_kind(request) -> str:
+    """Run the test against the fake device of the test file and against the firmware (firmware/)."""
+    return request.param

@@ -1,7 +1,9 @@
 """Contract of the IR hardware backend: code table, transmitter wire protocol, commander.
 
 A fake IR transmitter (tests/contract/conftest.py: a thread on a pty) checks
-the exact bytes the host writes and the time between codes.
+the exact bytes the host writes and the time between codes. The tests taking
+``device_kind`` run against the fake and against the firmware
+(firmware/ir_transmitter under CPython): the firmware is the device.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from shared.ir_codes import (
 )
 
 FW = b"fake-ir 1.0"
+FIRMWARE_FW = "ir-tx 1.0"
 
 
 def fake_ir(answer_ping: bool = True, answer_ir: str = "ok"):
@@ -42,6 +45,11 @@ def fake_ir(answer_ping: bool = True, answer_ir: str = "ok"):
                 dev.write(b"BOOT noise\n")  # an unsolicited line the host must skip
                 dev.write(b"OK " + line[3:5] + b"\n")
     return handle
+
+
+def ir_device(factory, kind: str, **fake):
+    """A transmitter on a pty or TCP (``factory``): the fake (``fake_ir(**fake)``) or the firmware."""
+    return factory(fake_ir(**fake)) if kind == "fake" else factory(firmware="ir")
 
 
 def ir_lines(dev) -> list[bytes]:
@@ -86,19 +94,22 @@ def test_unknown_command_names_raise_a_value_error(bad):
 # -- the transmitter on the wire ---------------------------------------------------------
 
 
-def test_handshake_then_exact_code_bytes(pty_device):
-    dev = pty_device(fake_ir())
+def test_handshake_then_exact_code_bytes(pty_device, device_kind):
+    dev = ir_device(pty_device, device_kind)
+    fw = FW.decode() if device_kind == "fake" else FIRMWARE_FW
     with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.5) as tx:
-        assert tx.firmware == FW.decode()
+        assert tx.firmware == fw
         assert tx.send(0x86) and tx.send(0x8E)
         assert dev.lines() == [b"PING\n", b"IR 86\n", b"IR 8E\n"]
         assert tx.stats.sent == 2 and tx.stats.errors == 0
-        assert tx.stats.unexpected == 2  # the two BOOT lines were skipped, not fatal
-        assert tx.ping(0.5) == FW.decode()
+        # skipped, not fatal: the fake's BOOT line before each OK; the firmware's BOOT banner, unless it came
+        # before the port was opened (then the open flushed it, as with a board that does not reset on open)
+        assert tx.stats.unexpected == 2 if device_kind == "fake" else tx.stats.unexpected <= 1
+        assert tx.ping(0.5) == fw
 
 
-def test_transmitter_itself_honours_the_minimum_gap(pty_device):
-    dev = pty_device(fake_ir())
+def test_transmitter_itself_honours_the_minimum_gap(pty_device, device_kind):
+    dev = ir_device(pty_device, device_kind)
     with IrTransmitter(dev.port, min_gap_s=0.1, ack_timeout_s=0.5) as tx:
         for code in (0x86, 0x88, 0x8E):
             assert tx.send(code)
@@ -123,11 +134,11 @@ def test_device_not_answering_is_retried_once_then_counted(pty_device):
         assert commander.stats.errors == 1 and commander.last_sent is None
 
 
-def test_device_refusing_a_code_is_counted_without_retry(pty_device):
-    dev = pty_device(fake_ir(answer_ir="err"))
+def test_device_refusing_a_code_is_counted_without_retry(pty_device, device_kind):
+    dev = ir_device(pty_device, device_kind, answer_ir="err")   # the firmware refuses codes below 0x80
     with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.3) as tx:
-        assert tx.send(0x86) is False
-        assert ir_lines(dev) == [b"IR 86\n"]
+        assert tx.send(0x06) is False
+        assert ir_lines(dev) == [b"IR 06\n"]
         assert tx.stats.device_errors == 1 and tx.stats.errors == 1 and tx.stats.retries == 0
 
 
@@ -153,8 +164,8 @@ def test_missing_device_raises_a_clear_error_naming_the_port():
         IrTransmitter(url)
 
 
-def test_transmitter_reopens_a_lost_port(tcp_device):
-    dev = tcp_device(fake_ir())   # socket://127.0.0.1:PORT
+def test_transmitter_reopens_a_lost_port(tcp_device, device_kind):
+    dev = ir_device(tcp_device, device_kind)   # socket://127.0.0.1:PORT
     with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.1, reconnect_s=0.05) as tx:
         assert tx.send(0x86)
         dev.drop()                # the cable is pulled and plugged back in
@@ -179,8 +190,8 @@ def run_script(commander: IrCommander, script: list[tuple[float, str]], duration
         time.sleep(0.002)
 
 
-def test_commander_sends_on_change_in_order_with_the_gap(pty_device):
-    dev = pty_device(fake_ir())
+def test_commander_sends_on_change_in_order_with_the_gap(pty_device, device_kind):
+    dev = ir_device(pty_device, device_kind)
     gap = 0.15
     with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.5) as tx:  # the commander gates
         commander = IrCommander(tx, min_gap_s=gap, stale_s=1.0)
@@ -201,8 +212,8 @@ def test_commander_sends_on_change_in_order_with_the_gap(pty_device):
     assert (s.sent, s.dropped, s.errors, s.stale_stops) == (4, 1, 0, 0)
 
 
-def test_commander_stops_on_stale_commands_once_and_resumes(pty_device):
-    dev = pty_device(fake_ir())
+def test_commander_stops_on_stale_commands_once_and_resumes(pty_device, device_kind):
+    dev = ir_device(pty_device, device_kind)
     with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.5) as tx:
         commander = IrCommander(tx, min_gap_s=0.05, stale_s=0.2)
         run_script(commander, [(0.0, "turn_left"), (0.1, "turn_left")], duration_s=0.6)
@@ -215,8 +226,8 @@ def test_commander_stops_on_stale_commands_once_and_resumes(pty_device):
     assert commander.stats.sent == 3 and not commander.stale
 
 
-def test_unknown_command_is_rejected_and_nothing_is_sent(pty_device):
-    dev = pty_device(fake_ir())
+def test_unknown_command_is_rejected_and_nothing_is_sent(pty_device, device_kind):
+    dev = ir_device(pty_device, device_kind)
     with IrTransmitter(dev.port, min_gap_s=0.0, ack_timeout_s=0.5) as tx:
         commander = IrCommander(tx, min_gap_s=0.0, stale_s=1.0, stop_at_start=False)
         with pytest.raises(ValueError, match="moonwalk"):

@@ -2,7 +2,9 @@
 
 A fake motor MCU (tests/contract/conftest.py: a thread on a pty) sees the exact
 bytes the host writes; the expected lines are framed here independently of
-the code under test (:func:`mcu_line`).
+the code under test (:func:`mcu_line`). The tests taking ``device_kind`` run
+against the fake and against the firmware (firmware/motor_board under CPython,
+with simulated wheels, streaming its 50 Hz reports): the firmware is the device.
 """
 
 from __future__ import annotations
@@ -167,14 +169,19 @@ def test_unwrap32_signed_and_unsigned():
 # -- the driver over a pty ------------------------------------------------------------------------
 
 
+def motor_device(factory, kind: str):
+    """A silent fake MCU (it only records) or the firmware, on a pty or TCP (``factory``)."""
+    return factory() if kind == "fake" else factory(firmware="motor")
+
+
 def open_wheels(dev, **kw) -> SerialWheels:
     kw.setdefault("ready_timeout_s", None)
     kw.setdefault("stamps", "mcu")  # the unwrapped MCU timer: exact values to check
     return SerialWheels(dev.port, MODEL, **kw)
 
 
-def test_open_command_clamp_and_close_bytes(pty_device):
-    dev = pty_device()
+def test_open_command_clamp_and_close_bytes(pty_device, device_kind):
+    dev = motor_device(pty_device, device_kind)
     w = open_wheels(dev)
     assert w.set_speeds(1.5, -0.25) == (1.5, -0.25)
     assert w.set_speeds(30.0, 15.0) == (12.0, 6.0)
@@ -200,8 +207,8 @@ def test_encoder_stream_is_unwrapped_across_chunks_and_garbage(pty_device):
     assert w.parser.stats.bad_checksum == 2 and w.stats.samples == 4
 
 
-def test_watchdog_sends_zeros_after_the_timeout_fake_clock(pty_device):
-    dev = pty_device()
+def test_watchdog_sends_zeros_after_the_timeout_fake_clock(pty_device, device_kind):
+    dev = motor_device(pty_device, device_kind)
     now = [0.0]
     w = open_wheels(dev, cmd_timeout_s=0.5, keepalive_s=0.2, clock=lambda: now[0])
     assert w.tick(0.1) is False
@@ -218,8 +225,8 @@ def test_watchdog_sends_zeros_after_the_timeout_fake_clock(pty_device):
     w.close()
 
 
-def test_watchdog_sends_zeros_after_the_timeout_real_clock(pty_device):
-    dev = pty_device()
+def test_watchdog_sends_zeros_after_the_timeout_real_clock(pty_device, device_kind):
+    dev = motor_device(pty_device, device_kind)
     with open_wheels(dev, cmd_timeout_s=0.1, keepalive_s=0.05) as w:
         w.set_speeds(1.0, -1.0)
         t0 = time.monotonic()
