@@ -6,10 +6,17 @@ service calls, from its loop:
 
 - ``set_speeds(right_radps, left_radps)`` for each wheel command (wheel
   angular speeds, rad/s, positive drives Karel forward);
-- ``tick()`` often (>= 10 Hz): the watchdog. When ``set_speeds`` has not been
-  called for ``cmd_timeout_s`` it sends zero speeds itself, and repeats them
-  every ``keepalive_s`` while commands stay stale (a lost zero line cannot
-  leave Karel driving; it also feeds the MCU's own watchdog);
+- ``tick()`` often (>= 10 Hz, ``poll_rate_hz``): the keep-alive and the watchdog.
+  The board hears a line at least every ``keepalive_s`` (200 ms): when
+  nothing was written for that long, the current set points go out again
+  (zeros once stopped), so the board's own 500 ms watchdog never fires while
+  the host lives, with a margin of one lost line and 100 ms of latency
+  (docs/protocols.md §2.3). When ``set_speeds`` has not been called for
+  ``cmd_timeout_s`` with a moving set point, it sends zero speeds itself
+  (the backstop behind the service's command mux); zeros commanded by the
+  service are its stop, and only repeated, never timed out again;
+- the board going silent (no report for ``silence_s``) is counted in
+  ``silences`` and reported (``stream_ok`` false in :meth:`status`);
 - ``poll(now_ns)`` often (>= 50 Hz): the encoder reports received since the
   last call, as :class:`EncoderSample` ``(stamp_ns, right_ticks, left_ticks)``
   with unwrapped cumulative tick counts. ``stamp_ns`` is the instant the MCU
@@ -45,7 +52,7 @@ from services.wheels.protocol import DeviceError, EncoderReport, Hello, SpeedEnc
 from shared.config import checked
 from shared.errors import TandemError
 from shared.models import KarelModel
-from shared.serialport import ReconnectingPort
+from shared.serialport import IO_ERRORS, ReconnectingPort
 
 log = logging.getLogger(__name__)
 
@@ -72,8 +79,9 @@ class EncoderSample(NamedTuple):
 class WheelsStats:
     """Counters of one :class:`SerialWheels` (monotonic); parser and encoder have their own."""
     commands: int = 0        # S lines written for set_speeds
-    watchdog_stops: int = 0  # times commands went stale after having been given
-    keepalives: int = 0      # zero S lines written by the watchdog
+    watchdog_stops: int = 0  # times moving commands went stale (cmd_timeout_s) and zeros were sent
+    keepalives: int = 0      # S lines repeated because nothing was written for keepalive_s (or the watchdog's)
+    silences: int = 0        # times the encoder stream stopped for silence_s (a silent or hung board)
     samples: int = 0         # encoder reports delivered by poll()
     mcu_errors: int = 0      # ERR lines from the MCU
     mcu_resets: int = 0      # MCU reboots seen (HELLO or timer jump)
@@ -86,7 +94,7 @@ def _open(url: str, baud: int) -> serial.SerialBase:
     ser = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=0.2)
     try:
         ser.reset_input_buffer()  # reports buffered before we opened are stale
-    except (serial.SerialException, OSError):
+    except IO_ERRORS:
         pass
     return ser
 
@@ -106,6 +114,7 @@ class SerialWheels:
         clock_drift_ppm: float = 1000.0,
         stamps: Literal["host", "mcu"] = "host",
         reconnect_s: float = 1.0,
+        silence_s: float = 0.2,
         clock: Callable[[], float] = time.monotonic,
         host_clock_ns: Callable[[], int] = time.time_ns,
     ):
@@ -118,6 +127,7 @@ class SerialWheels:
         self.model = model
         self.cmd_timeout_s = float(cmd_timeout_s)
         self.keepalive_s = float(keepalive_s)
+        self.silence_s = float(silence_s)
         self._drift = float(clock_drift_ppm) * 1e-6
         self._clock = clock
         self._host_ns = host_clock_ns
@@ -129,8 +139,9 @@ class SerialWheels:
         self._lock = threading.RLock()
         self._closed = False
         self._last_cmd: float | None = None
-        self._last_zero: float | None = None
+        self._last_write = self._clock()
         self._stale = True
+        self._silent = False
         self._commanded = (0.0, 0.0)
         self._time = Unwrap32(signed=False)
         self._right = Unwrap32(signed=True)
@@ -146,13 +157,15 @@ class SerialWheels:
         # the port failed: reopened every reconnect_s (URL ports only); the MCU's state is then unknown
         try:
             self._link = ReconnectingPort(port, lambda url: _open(url, baud), label="wheel MCU",
-                                          reconnect_s=reconnect_s, clock=clock, on_reopen=self._reopened)
-        except (serial.SerialException, OSError, ValueError) as exc:
+                                          reconnect_s=reconnect_s, clock=clock, on_reopen=self._reopened,
+                                          on_error=self._io_error)
+        except (*IO_ERRORS, ValueError) as exc:
             raise WheelsDeviceError(str(port), f"cannot open the port ({exc}); is the MCU plugged in?") from None
         if not isinstance(port, str):
             port.timeout = 0
         self.port_name = self._link.name
-        self._send_zeros(self._clock())
+        self._opened = self._clock()
+        self._send_zeros(self._opened)
         if ready_timeout_s is not None:
             self._wait_ready(ready_timeout_s)
 
@@ -163,7 +176,7 @@ class SerialWheels:
         with self._lock:
             now = self._clock() if now is None else now
             r, l = self.encoder.limit(right_radps, left_radps)
-            if self._write(self.encoder.encode(r, l)):
+            if self._write(self.encoder.encode(r, l), now):
                 self.stats.commands += 1
             if self._stale and self._last_cmd is not None:
                 log.info("wheel MCU on %s: commands resumed", self.port_name)
@@ -173,34 +186,30 @@ class SerialWheels:
             return r, l
 
     def tick(self, now: float | None = None) -> bool:
-        """The command watchdog; ``True`` when it wrote zero speeds now."""
+        """The watchdog and the keep-alive; ``True`` when it wrote a line now."""
         with self._lock:
             if self._closed:
                 return False
             now = self._clock() if now is None else now
-            if not self._stale and (self._last_cmd is None or now - self._last_cmd > self.cmd_timeout_s):
+            self._check_stream(now)
+            moving = self._commanded != (0.0, 0.0)
+            if not self._stale and moving and now - self._last_cmd > self.cmd_timeout_s:
                 self._stale = True
                 self.stats.watchdog_stops += 1
                 log.warning("wheel MCU on %s: no wheel command for %.2f s, stopping",
                             self.port_name, self.cmd_timeout_s)
-                self._last_zero = None
-            if self._stale and (self._last_zero is None or now - self._last_zero >= self.keepalive_s):
-                self._send_zeros(now)
-                self.stats.keepalives += 1
-                return True
-            return False
+            elif now - self._last_write < self.keepalive_s:
+                return False
+            self._write(self.encoder.encode(*self.commanded), now)
+            self.stats.keepalives += 1
+            return True
 
     def close(self) -> None:
         """Send zero speeds and close the port (idempotent)."""
         with self._lock:
             if self._closed:
                 return
-            self._send_zeros(self._clock())
-            try:
-                if not self._link.broken:
-                    self._link.ser.flush()
-            except (serial.SerialException, OSError):
-                pass
+            self._send_zeros(self._clock(), flush=True)
             self._closed = True
             self._link.close()
 
@@ -263,12 +272,18 @@ class SerialWheels:
         return (self._clock() if now is None else now) - self._last_report_mono
 
     def status(self) -> dict[str, object]:
-        """Counters of the driver, the parser and the encoder, as one flat dict."""
+        """Counters of the driver, the parser and the encoder, as one flat dict (the wheels service's health).
+
+        The driver's ``watchdog_stops`` is ``driver_watchdog_stops`` here: the service counts its own."""
         with self._lock:
-            return {**asdict(self.stats),
+            stats = asdict(self.stats)
+            stats["driver_watchdog_stops"] = stats.pop("watchdog_stops")
+            age = self.stream_age_s()
+            return {**stats,
                     **{f"parser_{k}": v for k, v in asdict(self.parser.stats).items()},
                     **{f"encoder_{k}": v for k, v in asdict(self.encoder.stats).items()},
-                    "stale": self._stale, "firmware": self.firmware, "last_error": self.last_error}
+                    "stale": self._stale, "firmware": self.firmware, "last_error": self.last_error,
+                    "stream_ok": not self._silent, "stream_age_s": None if age == float("inf") else age}
 
     # -- internals ----------------------------------------------------------------
 
@@ -286,12 +301,20 @@ class SerialWheels:
                     f"no encoder report ('E ...') within {timeout_s:g} s; wrong port, baud or firmware?")
             time.sleep(0.005)
 
-    def _io_failed(self, what: str, exc: Exception) -> None:
+    def _io_error(self) -> None:
         self.stats.io_errors += 1
-        self._link.failed(what, exc)
 
-    def _usable(self) -> bool:
-        return not self._closed and self._link.usable()
+    def _check_stream(self, now: float) -> None:
+        """Report a board whose encoder stream stopped for ``silence_s`` (once per silence) and its return."""
+        last = self._opened if self._last_report_mono is None else self._last_report_mono
+        silent = now - last > self.silence_s
+        if silent and not self._silent:
+            self.stats.silences += 1
+            log.warning("wheel MCU on %s: no encoder report for %.2f s (board silent, hung or unplugged?)",
+                        self.port_name, now - last)
+        elif self._silent and not silent:
+            log.info("wheel MCU on %s: encoder reports are back", self.port_name)
+        self._silent = silent
 
     def _reopened(self) -> None:
         """The port is back, the MCU's state unknown: zeros first, a new baseline for the counts."""
@@ -300,30 +323,15 @@ class SerialWheels:
         self._reset_pending = self._last_report_host_ns is not None
         self._send_zeros(self._clock())
 
-    def _send_zeros(self, now: float) -> None:
-        self._last_zero = now
-        self._write(self.encoder.encode(0.0, 0.0))
+    def _send_zeros(self, now: float, flush: bool = False) -> None:
+        self._write(self.encoder.encode(0.0, 0.0), now, flush)
 
-    def _write(self, line: bytes) -> bool:
-        if not self._usable():
-            return False
-        try:
-            self._link.ser.write(line)
-            return True
-        except (serial.SerialException, OSError) as exc:
-            self._io_failed("write", exc)
-            return False
+    def _write(self, line: bytes, now: float, flush: bool = False) -> bool:
+        self._last_write = now      # a failed write counts too: the keep-alive is for the board, not the link
+        return not self._closed and self._link.write(line, flush=flush)
 
     def _read(self, host_ns: int | None) -> None:
-        if not self._usable():
-            return
-        try:
-            ser = self._link.ser
-            n = ser.in_waiting
-            data = ser.read(n) if n else b""
-        except (serial.SerialException, OSError) as exc:
-            self._io_failed("read", exc)
-            return
+        data = None if self._closed else self._link.read(block=False)
         if not data:
             return
         host_ns = self._host_ns() if host_ns is None else host_ns

@@ -6,7 +6,8 @@ In:   ``wheel_cmd_<source>`` for each source of :data:`shared.topics.COMMAND_SOU
       clamped to ±``max_wheel_radps`` (counted, ``clamped``). No source fresh
       stops the wheels at that instant (counted, ``watchdog_stops``).
 Out:  ``ticks`` (cumulative encoder counts and the encoders' resolution), every
-      reading the backend has, polled every ``1/rate_hz`` s; a backend that
+      reading the backend has, polled every ``1/rate_hz`` s (the serial board:
+      every ``1/hardware.poll_rate_hz`` s, 100 Hz); a backend that
       says when it has a reading (``on_reading``, the sim) is read at once.
 """
 
@@ -32,7 +33,9 @@ class WheelsNode(Node):
         if hasattr(self.backend, "on_reading"):
             self.backend.on_reading = lambda: self._publish(self.backend.readings())
         self.mux = CommandMux(self, topics.WHEEL_CMDS, cfg.timeouts_ms(), self._apply, self._valid)
-        self.every(1.0 / cfg.rate_hz, self.poll)
+        # the serial board is polled at its own rate: a report's arrival (its host stamp) is known to a poll period
+        rate = cfg.hardware.poll_rate_hz if cfg.backend == "hardware" else cfg.rate_hz
+        self.every(1.0 / rate, self.poll)
 
     @staticmethod
     def _valid(msg: WheelCmd) -> bool:

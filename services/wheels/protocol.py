@@ -28,6 +28,8 @@ import logging
 import math
 from dataclasses import dataclass
 
+from shared.serialport import OVERLONG, LineSplitter
+
 log = logging.getLogger(__name__)
 
 MAX_LINE_BYTES = 96
@@ -140,53 +142,33 @@ class WheelsParser:
     """Incremental line parser: feed bytes in any chunking, get messages out.
 
     ``feed`` never raises: bad lines are counted in :attr:`stats` (and logged
-    at debug level) and dropped. ``max_line_bytes`` bounds memory when the
-    line noise has no newlines.
+    at debug level) and dropped. A line is at most ``max_line_bytes`` bytes
+    with its LF (:class:`~shared.serialport.LineSplitter`, as the firmware counts).
     """
 
     def __init__(self, max_line_bytes: int = MAX_LINE_BYTES):
         self.max_line_bytes = max_line_bytes
         self.stats = ParserStats()
-        self._buf = bytearray()
-        self._discarding = False   # inside an overlong line, until the next newline
+        self._lines = LineSplitter(max_line_bytes)
 
     def reset(self) -> None:
         """Forget a partial line (after the port was reopened); counters are kept."""
-        self._buf.clear()
-        self._discarding = False
+        self._lines.reset()
 
     def feed(self, data: bytes) -> list[Message]:
         out: list[Message] = []
-        self._buf += data
-        while True:
-            i = self._buf.find(b"\n")
-            if i < 0:
-                break
-            line = bytes(self._buf[:i])
-            del self._buf[: i + 1]
-            if self._discarding:
-                self._discarding = False
+        for line in self._lines.feed(data):
+            self.stats.lines += 1
+            if line is OVERLONG:
+                self.stats.overlong += 1
+                log.debug("wheels parser: discarding an overlong line")
                 continue
             msg = self._line(line)
             if msg is not None:
                 out.append(msg)
-        if len(self._buf) > self.max_line_bytes:
-            if not self._discarding:
-                self.stats.lines += 1
-                self.stats.overlong += 1
-                log.debug("wheels parser: discarding an overlong line")
-            self._discarding = True
-            self._buf.clear()
         return out
 
     def _line(self, line: bytes) -> Message | None:
-        line = line.rstrip(b"\r")
-        if not line.strip():
-            return None
-        self.stats.lines += 1
-        if len(line) > self.max_line_bytes:
-            self.stats.overlong += 1
-            return None
         star = line.rfind(b"*")
         if star < 0 or len(line) - star != 3:
             self.stats.bad_checksum += 1

@@ -214,14 +214,43 @@ def test_watchdog_sends_zeros_after_the_timeout_fake_clock(pty_device, device_ki
     assert w.tick(0.1) is False
     assert w.tick(0.2) is True                        # never commanded: zeros kept up
     w.set_speeds(2.0, 2.0, now=1.0)
-    assert w.tick(1.3) is False and w.tick(1.5) is False and not w.stale
-    assert w.tick(1.51) is True and w.stale and w.commanded == (0.0, 0.0)
+    assert w.tick(1.1) is False
+    assert w.tick(1.21) is True and not w.stale       # nothing written for keepalive_s: the set point again
+    assert w.tick(1.4) is False and w.tick(1.42) is True
+    assert w.tick(1.51) is True and w.stale and w.commanded == (0.0, 0.0)   # 0.5 s after the command: zeros
     assert w.tick(1.6) is False
     assert w.tick(1.72) is True                       # repeated while stale
     w.set_speeds(1.0, 1.0, now=2.0)
-    assert w.tick(2.2) is False and w.commanded == (1.0, 1.0)
-    assert dev.wait_lines(6) == [ZEROS, ZEROS, mcu_line("S 2000 2000"), ZEROS, ZEROS, mcu_line("S 1000 1000")]
-    assert w.stats.watchdog_stops == 1 and w.stats.keepalives == 3
+    assert w.tick(2.1) is False and w.commanded == (1.0, 1.0)
+    s2000 = mcu_line("S 2000 2000")
+    assert dev.wait_lines(8) == [ZEROS, ZEROS, s2000, s2000, s2000, ZEROS, ZEROS, mcu_line("S 1000 1000")]
+    assert w.stats.watchdog_stops == 1 and w.stats.keepalives == 5
+    w.close()
+
+
+def test_the_services_stop_is_repeated_every_keepalive_not_timed_out_again(pty_device):
+    """The command mux's stop (zeros 450 ms after the last command) is final: its repeats start keepalive_s
+    later, not after another cmd_timeout_s; the board hears a line at least every keepalive_s + one tick."""
+    dev = pty_device()
+    now = [0.0]
+    w = open_wheels(dev, cmd_timeout_s=0.45, keepalive_s=0.2, clock=lambda: now[0])
+    writes = [0.0]
+    for k in range(300):                              # 3 s ticked at 100 Hz (poll_rate_hz)
+        t = k / 100
+        if k < 100 and k % 10 == 0:
+            w.set_speeds(1.0, 1.0, now=t)             # a source at 10 Hz for 1 s ...
+            writes.append(t)
+        if k == 135:
+            w.set_speeds(0.0, 0.0, now=t)             # ... and the mux's stop 450 ms after its last command
+            writes.append(t)
+        if w.tick(t):
+            writes.append(t)
+    gaps = [b - a for a, b in zip(writes, writes[1:], strict=False)]
+    assert max(gaps) <= 0.2 + 0.01 + 1e-9
+    zeros_after_stop = [t for t in writes if t > 1.35]
+    assert zeros_after_stop[0] == pytest.approx(1.55, abs=0.011)   # not 1.35 + 0.45 + ...
+    assert w.stats.watchdog_stops == 0 and not w.stale
+    assert set(dev.wait_lines(len(writes))[-len(zeros_after_stop) - 1:]) == {ZEROS}
     w.close()
 
 
@@ -234,9 +263,11 @@ def test_watchdog_sends_zeros_after_the_timeout_real_clock(pty_device, device_ki
             w.tick()
             time.sleep(0.002)
         got = dev.wait_lines(3)
-    assert got[:3] == [ZEROS, mcu_line("S 1000 -1000"), ZEROS]
+    assert got[:2] == [ZEROS, mcu_line("S 1000 -1000")]
+    first_zero = got.index(ZEROS, 2)
+    assert set(got[1:first_zero]) == {mcu_line("S 1000 -1000")}   # kept alive until the timeout
     times = [t for t, _ in dev.received]
-    assert 0.1 - 0.01 <= times[2] - times[1] < 0.2
+    assert 0.1 - 0.01 <= times[first_zero] - times[1] < 0.2
     assert w.stats.watchdog_stops == 1
 
 
