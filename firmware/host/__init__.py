@@ -131,6 +131,47 @@ class StreamIo:
         return data
 
 
+class SerialPipe:
+    """The host's end of an in-memory serial line to a firmware's :class:`StreamIo` (``pipe.io``), for the
+    drivers on a simulated clock: what the host writes is pushed to the firmware, what the firmware writes
+    waits in ``in_waiting``. A read that finds nothing calls ``wait(timeout)`` first (the test advances its
+    clock and steps the firmware there), as a real read blocks up to the port's timeout."""
+
+    def __init__(self, port: str = "sim://board", wait=None):
+        self.port = port
+        self.timeout = 0
+        self.wait = wait
+        self._rx = bytearray()
+        self.io = StreamIo(self._rx.extend)
+        self.written: list[bytes] = []
+        self.is_open = True
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._rx)
+
+    def read(self, n: int = 1) -> bytes:
+        if not self._rx and self.timeout and self.wait is not None:
+            self.wait(self.timeout)
+        data = bytes(self._rx[:n])
+        del self._rx[:n]
+        return data
+
+    def write(self, data: bytes) -> int:
+        self.written.append(bytes(data))
+        self.io.push(bytes(data))
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def reset_input_buffer(self) -> None:
+        self._rx.clear()
+
+    def close(self) -> None:
+        self.is_open = False
+
+
 # -- the IR transmitter on the host -------------------------------------------------------------------
 
 

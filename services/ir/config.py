@@ -51,6 +51,8 @@ class IrConfig:
     ack_timeout_ms: Annotated[float, Range(gt=0, le=5000)] = 150.0      # wait for OK/ERR after each IR line
     retries: Annotated[int, Range(ge=0, le=5)] = 1                   # re-sends after a missing answer
     handshake_timeout_ms: Positive = 2500.0  # PING/PONG at open (board reset on open ~2 s)
+    # an idle link is checked (PING) this often; the firmware stops the toy after 1000 ms without a line
+    keepalive_ms: Annotated[float, Range(gt=0, le=400)] = 250.0
 
     def validate(self) -> None:
         shortest = min(self.timeouts_ms().values())
@@ -87,6 +89,7 @@ class IrConfig:
             "ack_timeout_s": self.ack_timeout_ms / 1000.0,
             "retries": self.retries,
             "handshake_timeout_s": self.handshake_timeout_ms / 1000.0,
+            "keepalive_s": self.keepalive_ms / 1000.0,
         }
 
     def commander_kwargs(self) -> dict[str, Any]:

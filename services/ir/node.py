@@ -8,8 +8,9 @@ In:   ``ir_cmd_<source>`` for each source of :data:`shared.topics.COMMAND_SOURCE
       timer on the node's clock, not the next tick), within 0.5 s of the last
       command; no code but stop goes out within ``min_gap_ms`` before it, so
       the gap never holds the stop back.
-Out:  ``ir_sent``: every code actually emitted, stamped when it went out (the
-      humanoid filter predicts from these). The commander sends on change (at
+Out:  ``ir_sent``: every code actually emitted, stamped when its frame ended
+      (the transmitter's ``emitted_age_s``: the write plus the frame's length,
+      not the ``OK``'s arrival; the humanoid filter predicts from these). The commander sends on change (at
       once, the gap allowing) and as a refresh; it runs every ``1/rate_hz`` s on
       the node's clock.
 """
@@ -62,14 +63,24 @@ class IrNode(Node):
     def tick(self, _now_ns: int) -> None:
         went_out = self.commander.tick()
         if went_out is not None:
-            self.sent.put(IrCmd(stamp_ns=self.now_ns(), command=went_out.value))
+            self._sent(went_out.value)
+        keep_alive = getattr(self.tx, "keep_alive", None)   # the serial link's idle check
+        if keep_alive is not None:
+            keep_alive()
+
+    def _sent(self, command: str) -> None:
+        """Publish a code that went out, stamped when its frame ended (as far as the transmitter knows)."""
+        age = getattr(self.tx, "emitted_age_s", lambda: None)()
+        stamp = self.now_ns() - (0 if age is None else int(age * 1e9))
+        self.sent.put(IrCmd(stamp_ns=stamp, command=command))
 
     def health(self) -> dict:
-        return {**self.commander.status(), **self.mux.health()}
+        status = getattr(self.tx, "status", None)          # the serial transmitter's tx_* counters
+        return {**self.commander.status(), **(status() if callable(status) else {}), **self.mux.health()}
 
     def stop(self) -> None:
         if self.commander.shutdown():
-            self.sent.put(IrCmd(stamp_ns=self.now_ns(), command="stop"))
+            self._sent("stop")
         close = getattr(self.tx, "close", None)
         if close:
             close()

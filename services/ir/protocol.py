@@ -31,6 +31,20 @@ Timing and failure behaviour of :class:`IrTransmitter`:
   problem; only a code that is not 0..255 raises ``ValueError``.
 - Lines the host did not expect (a ``BOOT`` banner, a late ``OK`` for an
   earlier attempt) are logged at debug level and counted as ``unexpected``.
+- An I/O error is any of :data:`shared.serialport.IO_ERRORS` (a hung-up tty
+  raises ``termios.error`` from ``flush``). A send on a broken link reopens
+  it at once (a lost shutdown ``stop`` is worse than an open attempt), and a
+  write that fails is retried once on the reopened port.
+- ``keep_alive()`` (the ``ir`` service calls it at every tick) checks an idle
+  link: when nothing was written for ``keepalive_s`` it sends ``PING``
+  without waiting; the ``PONG`` is collected by later calls. No ``PONG``
+  within ``ack_timeout_s`` counts ``ping_failures`` and marks the link
+  down (``status()["tx_link_ok"]``); a broken link is reopened every
+  ``reconnect_s``. So a replug is found while idle, not by the next code,
+  and the firmware's stale-stop timer (docs/protocols.md §1.4) stays fed.
+- ``emitted_age_s()``: how long ago the last acknowledged frame ended (the
+  instant the toy has the code): the write of the acknowledged attempt
+  plus the frame's length (:func:`frame_s`), not the ``OK``'s arrival.
 
 A retry after a lost ``OK`` may emit the same code twice; Robosapien treats
 a repeated walk/turn/stop code as the same command, so that is harmless.
@@ -42,12 +56,12 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import serial
 
 from shared.errors import TandemError
-from shared.serialport import ReconnectingPort
+from shared.serialport import IO_ERRORS, OVERLONG, LineSplitter, ReconnectingPort
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +92,16 @@ class IrStats:
     device_errors: int = 0  # ERR lines received
     unexpected: int = 0    # lines received that answered nothing we asked
     io_errors: int = 0     # serial exceptions on read/write
+    pings: int = 0         # keep-alive PINGs on an idle link
+    ping_failures: int = 0  # keep-alive PINGs without a PONG within ack_timeout_s
+    device_stale_stops: int = 0  # STALE lines: the firmware stopped the toy itself (the host went quiet)
+    reconnects: int = 0    # the port reopened after an I/O error
+
+
+def frame_s(code: int) -> float:
+    """Length of the Robosapien frame of ``code`` (docs/protocols.md §1.4): 8 T + 5 T per 1-bit + 2 T per 0-bit."""
+    ones = bin(code & 0xFF).count("1")
+    return (8 + 5 * ones + 2 * (8 - ones)) / 1200.0
 
 
 def format_ir(code: int) -> bytes:
@@ -91,7 +115,7 @@ def open_port(port: str, baud: int, timeout_s: float) -> serial.SerialBase:
     """``serial.serial_for_url`` with errors turned into :class:`IrDeviceError`."""
     try:
         return serial.serial_for_url(port, baudrate=baud, timeout=timeout_s, write_timeout=0.5)
-    except (serial.SerialException, OSError, ValueError) as exc:
+    except (*IO_ERRORS, ValueError) as exc:
         raise IrDeviceError(port, f"cannot open the port ({exc}); is the transmitter plugged in?") from None
 
 
@@ -114,6 +138,7 @@ class IrTransmitter:
         handshake: bool = True,
         handshake_timeout_s: float = 2.5,
         ping_interval_s: float = 0.25,
+        keepalive_s: float = 0.25,
         reconnect_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
@@ -125,17 +150,23 @@ class IrTransmitter:
         self.retries = int(retries)
         self._clock = clock
         self._sleep = sleep
+        self.keepalive_s = float(keepalive_s)
         self._poll_s = min(0.02, self.ack_timeout_s / 4)
-        self._buf = bytearray()
+        self._lines = LineSplitter(MAX_LINE_BYTES)
         # the port failed: reopened every reconnect_s (URL ports only), no handshake (the next answer tells)
         self._link = ReconnectingPort(port, lambda url: open_port(url, baud, self._poll_s), label="IR transmitter",
-                                      reconnect_s=reconnect_s, clock=clock, on_reopen=self._buf.clear)
+                                      reconnect_s=reconnect_s, clock=clock, on_reopen=self._reopened,
+                                      on_error=self._io_error)
         if not isinstance(port, str):
             port.timeout = self._poll_s
         self.port_name = self._link.name
         self.stats = IrStats()
         self.firmware: str | None = None
         self._last_emit: float | None = None
+        self._emitted: float | None = None       # when the last acknowledged frame ended (estimate)
+        self._last_write = clock()
+        self._ping_due: float | None = None      # a keep-alive PING is out: its PONG is due by then
+        self.link_ok = True
         self._lock = threading.Lock()
         self._closed = False
         if handshake:
@@ -166,13 +197,14 @@ class IrTransmitter:
                     self.stats.retries += 1
                     self._log(logging.WARNING, "no answer to %r, retrying", line.decode().strip())
                 self._wait_gap()
-                if not self._write(line):
-                    break
+                if not self._write(line, reopen_now=True):
+                    continue                       # the retry reopens the port (a replugged device)
                 self._last_emit = self._clock()
                 answer = self._wait_for(lambda s: s.upper() == expect or s.startswith("ERR"),
                                         self.ack_timeout_s)
                 if answer is not None and answer.upper() == expect:
                     self.stats.sent += 1
+                    self._emitted = min(self._last_emit + frame_s(code), self._clock())
                     return True
                 if answer is not None:  # ERR ...
                     self.stats.device_errors += 1
@@ -190,6 +222,35 @@ class IrTransmitter:
                 return None
             answer = self._wait_for(lambda s: s.startswith("PONG"), timeout_s or self.ack_timeout_s)
             return None if answer is None else answer[4:].strip()
+
+    def keep_alive(self, now: float | None = None) -> None:
+        """Check an idle link (never blocks): a PING when nothing was written for ``keepalive_s``; its PONG,
+        the firmware's STALE lines and a port to reopen are handled by the later calls."""
+        with self._lock:
+            if self._closed:
+                return
+            now = self._clock() if now is None else now
+            self._background(self._read_lines(block=False))
+            if self._ping_due is not None and now > self._ping_due:
+                self._ping_due = None
+                self.stats.ping_failures += 1
+                if self.link_ok:
+                    log.warning("IR transmitter on %s: no PONG to the keep-alive PING; is it unplugged or hung?",
+                                self.port_name)
+                self.link_ok = False
+            if self._ping_due is None and now - self._last_write >= self.keepalive_s and self._write(b"PING\n"):
+                self.stats.pings += 1
+                self._ping_due = now + self.ack_timeout_s
+
+    def emitted_age_s(self) -> float | None:
+        """Seconds since the last acknowledged frame ended (``None`` before the first)."""
+        return None if self._emitted is None else max(0.0, self._clock() - self._emitted)
+
+    def status(self) -> dict[str, object]:
+        """The counters as ``tx_<name>`` (the ``ir`` service's health), the link state and the firmware."""
+        with self._lock:
+            return {**{f"tx_{k}": v for k, v in asdict(self.stats).items()},
+                    "tx_link_ok": self.link_ok and not self._link.broken, "tx_firmware": self.firmware}
 
     def close(self) -> None:
         """Close the port (idempotent). Does not send stop: the commander does that."""
@@ -234,20 +295,34 @@ class IrTransmitter:
         while (left := self._last_emit + self.min_gap_s - self._clock()) > 0:
             self._sleep(left)
 
-    def _io_failed(self, what: str, exc: Exception) -> None:
+    def _io_error(self) -> None:
         self.stats.io_errors += 1
-        self._link.failed(what, exc)
 
-    def _write(self, line: bytes) -> bool:
-        if not self._link.usable():
-            return False
-        try:
-            self._link.ser.write(line)
-            self._link.ser.flush()
-            return True
-        except (serial.SerialException, OSError) as exc:
-            self._io_failed("write", exc)
-            return False
+    def _reopened(self) -> None:
+        self.stats.reconnects = self._link.reconnects
+        self._lines.reset()
+        self._ping_due = None
+
+    def _write(self, line: bytes, reopen_now: bool = False) -> bool:
+        self._last_write = self._clock()
+        return self._link.write(line, flush=True, reopen_now=reopen_now)
+
+    def _background(self, lines: list[str]) -> list[str]:
+        """Handle the lines that answer no request (the keep-alive's PONG, STALE); the others are returned."""
+        rest = []
+        for text in lines:
+            if text.startswith("PONG") and self._ping_due is not None:
+                self._ping_due = None
+                if not self.link_ok:
+                    log.info("IR transmitter on %s: answering again", self.port_name)
+                self.link_ok = True
+            elif text.startswith("STALE"):
+                self.stats.device_stale_stops += 1
+                log.warning("IR transmitter on %s: the firmware stopped the toy itself (%r): the host was quiet",
+                            self.port_name, text)
+            else:
+                rest.append(text)
+        return rest
 
     def _wait_for(self, accept: Callable[[str], bool], timeout_s: float) -> str | None:
         """Read lines until one satisfies ``accept`` or ``timeout_s`` passes."""
@@ -256,31 +331,23 @@ class IrTransmitter:
             for text in self._read_lines():
                 if accept(text):
                     return text
-                self.stats.unexpected += 1
-                log.debug("IR transmitter on %s: ignoring line %r", self.port_name, text)
+                if self._background([text]):
+                    self.stats.unexpected += 1
+                    log.debug("IR transmitter on %s: ignoring line %r", self.port_name, text)
             if self._clock() >= deadline:
                 return None
 
-    def _read_lines(self) -> list[str]:
-        if self._link.broken:
-            self._sleep(self._poll_s)
+    def _read_lines(self, block: bool = True) -> list[str]:
+        chunk = self._link.read(block=block)
+        if chunk is None:                  # broken, not (yet) reopened
+            if block:
+                self._sleep(self._poll_s)
             return []
-        try:
-            ser = self._link.ser
-            chunk = ser.read(max(1, ser.in_waiting))
-        except (serial.SerialException, OSError) as exc:
-            self._io_failed("read", exc)
-            return []
-        self._buf += chunk
         out = []
-        while (i := self._buf.find(b"\n")) >= 0:
-            raw = bytes(self._buf[:i]).strip()
-            del self._buf[: i + 1]
-            if raw:
-                out.append(raw.decode("ascii", errors="replace"))
-        if len(self._buf) > MAX_LINE_BYTES:
-            self.stats.unexpected += 1
-            log.debug("IR transmitter on %s: discarding %d bytes without newline",
-                      self.port_name, len(self._buf))
-            self._buf.clear()
+        for raw in self._lines.feed(chunk):
+            if raw is OVERLONG:
+                self.stats.unexpected += 1
+                log.debug("IR transmitter on %s: discarding a line over %d bytes", self.port_name, MAX_LINE_BYTES)
+            else:
+                out.append(raw.strip().decode("ascii", errors="replace"))
         return out

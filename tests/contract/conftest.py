@@ -45,27 +45,57 @@ def start_firmware(kind: str | None, write: Callable[[bytes], None]) -> tuple[St
 class PtyDevice:
     """A fake serial device; ``received`` holds ``(monotonic_time, line)`` in order."""
 
-    def __init__(self, handler: Handler | None = None, firmware: str | None = None):
+    def __init__(self, handler: Handler | None = None, firmware: str | None = None, link: str | None = None):
+        """``link``: the port is this symlink to the pty (as udev's /dev/serial/by-id/...), so :meth:`replug`
+        can bring the device back under the same name."""
         self.handler = handler
-        self.master, self._slave = os.openpty()
-        tty.setraw(self._slave)  # no echo, no newline translation, before the host opens it
-        self.port = os.ttyname(self._slave)
+        self._nonblocking = firmware is not None
+        self._fd_lock = threading.Lock()   # a select() in progress holds the file open: hang_up waits for it
+        self._open_pty()
+        self.link = link
+        if link is not None:
+            os.symlink(self.pty_path, link)
+        self.port = link or self.pty_path
         self.received: list[tuple[float, bytes]] = []
         self.dropped = 0
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._buf = bytearray()
-        if firmware is not None:
-            os.set_blocking(self.master, False)   # a UART does not wait for its reader: full buffer, bytes lost
         self.io, self.firmware = start_firmware(firmware, self.write)
         self._thread = threading.Thread(target=self._run, name="pty-device", daemon=True)
         self._thread.start()
+
+    def _open_pty(self) -> None:
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo, no newline translation, before the host opens it
+        if self._nonblocking:
+            os.set_blocking(self.master, False)   # a UART does not wait for its reader: full buffer, bytes lost
+        self.pty_path = os.ttyname(self._slave)
 
     def write(self, data: bytes) -> None:
         try:
             os.write(self.master, data)
         except BlockingIOError:
             self.dropped += len(data)
+        except OSError:            # unplugged (between hang_up and replug): the bytes go nowhere
+            self.dropped += len(data)
+
+    def hang_up(self) -> None:
+        """The device disappears: the host's open tty hangs up (EIO; ``termios.error`` from its flush)."""
+        with self._fd_lock:
+            for fd in (self.master, self._slave):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    def replug(self) -> None:
+        """Hang up and come back as a new pty under the same symlink (the firmware keeps running)."""
+        self.hang_up()
+        self._open_pty()
+        tmp = self.link + ".new"
+        os.symlink(self.pty_path, tmp)
+        os.replace(tmp, self.link)
 
     def lines(self) -> list[bytes]:
         with self._cond:
@@ -97,12 +127,15 @@ class PtyDevice:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([self.master], [], [], 0.01)
-                if not ready:
+                with self._fd_lock:
+                    ready, _, _ = select.select([self.master], [], [], 0.01)
+                    chunk = os.read(self.master, 4096) if ready else b""
+                if not chunk:
+                    time.sleep(0.0005)      # let a hang_up waiting for the lock have it
                     continue
-                chunk = os.read(self.master, 4096)
-            except OSError:
-                return
+            except (OSError, ValueError):   # hung up (replug swaps the fds): wait for the new one
+                time.sleep(0.005)
+                continue
             now = time.monotonic()
             if self.io is not None:
                 self.io.push(chunk)
@@ -117,7 +150,7 @@ class PtyDevice:
                     try:
                         self.handler(self, line)
                     except OSError:
-                        return
+                        pass
 
 
 class TcpDevice:
@@ -229,8 +262,8 @@ def pty_device() -> Iterator[Callable[..., PtyDevice]]:
     """Factory: ``pty_device(handler)`` starts a fake device; all are stopped after the test."""
     made: list[PtyDevice] = []
 
-    def make(handler: Handler | None = None, firmware: str | None = None) -> PtyDevice:
-        dev = PtyDevice(handler, firmware)
+    def make(handler: Handler | None = None, firmware: str | None = None, link: str | None = None) -> PtyDevice:
+        dev = PtyDevice(handler, firmware, link)
         made.append(dev)
         return dev
 
