@@ -230,8 +230,8 @@ class SerialWheels:
         with self._lock:
             if self._closed:
                 return []
-            self.tick()
             self._read(now_ns)
+            self.tick()                  # after the read: the stream check sees what had arrived
             raw, self._pending = self._pending, []
             if self.stamps == "mcu":
                 return raw
