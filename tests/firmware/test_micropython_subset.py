@@ -5,8 +5,8 @@ from __future__ import annotations
 import ast
 import importlib.util
 import pathlib
-import shutil
 import subprocess
+import sys
 
 import pytest
 
@@ -31,10 +31,10 @@ def test_no_cpython_only_constructs(path):
             assert not CPYTHON_ONLY & {n.split(".")[0] for n in names}, f"{path.name}:{node.lineno}: {names}"
 
 
-@pytest.mark.skipif(shutil.which("mpy-cross") is None, reason="mpy-cross (pip install mpy-cross) not on PATH")
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_mpy_cross_compiles_it(path, tmp_path):
-    subprocess.run(["mpy-cross", "-o", str(tmp_path / "out.mpy"), str(path)], check=True)
+    """MicroPython's own compiler (the mpy-cross package of the dev extra) accepts every file."""
+    subprocess.run([sys.executable, "-m", "mpy_cross", "-o", str(tmp_path / "out.mpy"), str(path)], check=True)
 
 
 @pytest.mark.parametrize("board", ["ir_transmitter", "motor_board"])
