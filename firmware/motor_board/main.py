@@ -1,16 +1,14 @@
 """Boot file of Karel's motor board (Raspberry Pi Pico, MicroPython v1.22+): wires the board to motorfw.
 
-Copy to the board with the other files of this folder and firmware/common/lineproto.py
+Copy to the board with the other files of this folder and firmware/common/{lineproto,serialio}.py
 (docs/hardware.md). An H-bridge with two PWM inputs per motor (DRV8833 or TB6612 in
 IN/IN mode) and two quadrature encoders on pin IRQs (both edges of both channels).
 """
 
-import sys
-
 import encoder
 import machine
 import motorfw
-import uselect
+import serialio
 import utime
 
 PWM_HZ = 20000
@@ -66,37 +64,11 @@ class Irq:
         machine.enable_irq(state)
 
 
-class UsbIo:
-    def __init__(self):
-        self.poll = uselect.poll()
-        self.poll.register(sys.stdin, uselect.POLLIN)
-
-    def read(self):
-        out = b""
-        while self.poll.poll(0) and len(out) < 96:
-            out += sys.stdin.buffer.read(1)
-        return out
-
-    def write(self, data):
-        sys.stdout.buffer.write(data)
-
-
-class UartIo:
-    def __init__(self, uart_id):
-        self.uart = machine.UART(uart_id, baudrate=115200, bits=8, parity=None, stop=1)
-
-    def read(self):
-        return self.uart.read() or b""
-
-    def write(self, data):
-        self.uart.write(data)
-
-
 def run():
     motors = [Motor(*RIGHT_MOTOR), Motor(*LEFT_MOTOR, reverse=LEFT_REVERSED)]
     encoders = [attach(encoder.Quadrature(), *RIGHT_ENCODER),
                 attach(encoder.Quadrature(reverse=LEFT_REVERSED), *LEFT_ENCODER)]
-    io = UsbIo() if UART_ID is None else UartIo(UART_ID)
+    io = serialio.open_line(UART_ID, 96)
     board = motorfw.MotorBoard(io, utime, motors, encoders, Irq())
     board.boot()
     while True:
