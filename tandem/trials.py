@@ -114,14 +114,17 @@ class Trials:
         t0 = time.monotonic()
         print(f"{len(seeds)} trials of {self.scenario.stem} on the {self.args.profile} world, "
               f"{self.args.jobs} at a time; results in {self.out}", flush=True)
+        pool = ThreadPoolExecutor(max_workers=self.args.jobs)
         try:
-            with ThreadPoolExecutor(max_workers=self.args.jobs) as pool:
-                for fut in [pool.submit(self.one, i, seed) for i, seed in enumerate(seeds)]:
-                    while not fut.done():             # the main thread waits where Ctrl-C can reach it
-                        time.sleep(0.2)
+            for fut in [pool.submit(self.one, i, seed) for i, seed in enumerate(seeds)]:
+                while not fut.done():                 # the main thread waits where Ctrl-C can reach it
+                    time.sleep(0.2)
+                fut.result()
         except KeyboardInterrupt:
             self.stop_all()
             print(f"stopped: {len(self.rows)} of {len(seeds)} trials finished; their results are kept", flush=True)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)      # the trials not started yet never start
         self.rows.sort(key=lambda r: r["seed"])
         report = write_results(self.out, self.rows, self.meta(time.monotonic() - t0))
         print(report["line"], flush=True)
