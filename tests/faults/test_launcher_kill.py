@@ -20,6 +20,7 @@ def test_a_killed_launcher_takes_its_services_with_it_and_leaves_whole_recording
         run_dir = run.run_dir()
         assert wait_for(lambda: (run_dir / "bus.mcap").exists() and (run_dir / "bus.mcap").stat().st_size > 200_000,
                         40), run.output()
+        time.sleep(2.0)                  # two more of the recorder's 1 s flushes: a few hundred messages in the log
         children = children_of(run.proc.pid)
         assert len(children) >= 8, children
         os.kill(run.proc.pid, signal.SIGKILL)
