@@ -208,11 +208,13 @@ def launch(deploy: Path, scenario: Path, profile: str, seed: int, port: int, run
 
 
 def score(run_dir: Path, seed: int, wall_s: float, args) -> dict:
-    """One trial's row (docs/trials.md) from its run's summary."""
+    """One trial's row (docs/trials.md) from its run's summary: the summary.json its launcher wrote, or, when
+    there is none (a launcher that died), the summary made again from the run's bus log."""
     from tandem.summary import summarize
 
     try:
-        s = summarize(run_dir)
+        written = run_dir / "summary.json"
+        s = json.loads(written.read_text()) if written.exists() else summarize(run_dir)
     except (OSError, ValueError, ConfigError) as exc:
         s = {"error": str(exc)}
     sc = s.get("scenario", {})
