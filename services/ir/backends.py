@@ -1,4 +1,4 @@
-"""IR transmitter backends: anything with ``send(code) -> bool``.
+"""IR transmitter backends, each a :class:`services.ir.commander.Transmitter`.
 
 * :class:`SimTransmitter` hands the command to the simulated humanoid
   (``sim/actuator/humanoid``), as the real transmitter hands it to the toy.
@@ -7,13 +7,14 @@
 
 from __future__ import annotations
 
+from services.ir.commander import Transmitter
 from shared import topics
 from shared.ir_codes import command_for_code
 from shared.messages import IrCmd
 from shared.node import Node
 
 
-class SimTransmitter:
+class SimTransmitter(Transmitter):
     def __init__(self, node: Node):
         self._node = node
         self._pub = node.publisher(topics.SIM_HUMANOID_DRIVE)
@@ -21,9 +22,6 @@ class SimTransmitter:
     def send(self, code: int) -> bool:
         self._pub.put(IrCmd(stamp_ns=self._node.now_ns(), command=command_for_code(code).value))
         return True
-
-    def close(self) -> None:
-        pass
 
 
 def open_transmitter(cfg, node: Node):

@@ -55,7 +55,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Protocol
 
 from shared.ir_codes import CODES, IrCommand, UnknownCommandError, parse_command
 
@@ -63,10 +62,26 @@ log = logging.getLogger(__name__)
 HOLD_S = 1e-3      # the hold before a stop instant is a millisecond longer than the gap (clocks, timers)
 
 
-class Transmitter(Protocol):
-    """What the commander needs from a transmitter."""
+class Transmitter:
+    """A transmitter of IR codes: ``send`` is what the commander needs and each must do; the rest is what the
+    ``ir`` node asks of a serial link, no-ops for a link without them (the sim)."""
 
-    def send(self, code: int) -> bool: ...
+    def send(self, code: int) -> bool:
+        raise NotImplementedError
+
+    def keep_alive(self) -> None:
+        """Check an idle link (called every tick)."""
+
+    def emitted_age_s(self) -> float | None:
+        """Seconds since the last code's frame ended, if the link knows (``ir/sent`` is stamped then)."""
+        return None
+
+    def status(self) -> dict[str, object]:
+        """The link's counters for the service's health."""
+        return {}
+
+    def close(self) -> None:
+        """Release the link."""
 
 
 @dataclass

@@ -64,23 +64,18 @@ class IrNode(Node):
         went_out = self.commander.tick()
         if went_out is not None:
             self._sent(went_out.value)
-        keep_alive = getattr(self.tx, "keep_alive", None)   # the serial link's idle check
-        if keep_alive is not None:
-            keep_alive()
+        self.tx.keep_alive()                              # the serial link's idle check
 
     def _sent(self, command: str) -> None:
         """Publish a code that went out, stamped when its frame ended (as far as the transmitter knows)."""
-        age = getattr(self.tx, "emitted_age_s", lambda: None)()
+        age = self.tx.emitted_age_s()
         stamp = self.now_ns() - (0 if age is None else int(age * 1e9))
         self.sent.put(IrCmd(stamp_ns=stamp, command=command))
 
     def health(self) -> dict:
-        status = getattr(self.tx, "status", None)          # the serial transmitter's tx_* counters
-        return {**self.commander.status(), **(status() if callable(status) else {}), **self.mux.health()}
+        return {**self.commander.status(), **self.tx.status(), **self.mux.health()}   # tx_*: the serial link's
 
     def stop(self) -> None:
         if self.commander.shutdown():
             self._sent("stop")
-        close = getattr(self.tx, "close", None)
-        if close:
-            close()
+        self.tx.close()

@@ -60,6 +60,7 @@ from dataclasses import asdict, dataclass
 
 import serial
 
+from services.ir.commander import Transmitter
 from shared.errors import TandemError
 from shared.serialport import IO_ERRORS, OVERLONG, LineSplitter, ReconnectingPort
 
@@ -119,7 +120,7 @@ def open_port(port: str, baud: int, timeout_s: float) -> serial.SerialBase:
         raise IrDeviceError(port, f"cannot open the port ({exc}); is the transmitter plugged in?") from None
 
 
-class IrTransmitter:
+class IrTransmitter(Transmitter):
     """Sends IR codes through the serial IR transmitter; see the module docstring.
 
     ``port`` is a pyserial URL or device path (``/dev/ttyACM0``, ``socket://host:port``,

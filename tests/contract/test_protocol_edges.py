@@ -13,6 +13,7 @@ import time
 import pytest
 
 from firmware.host import MotorBoardSim, SerialPipe, SimClock, ir_transmitter
+from services.ir.commander import Transmitter
 from services.ir.config import IrConfig
 from services.ir.node import IrNode
 from services.ir.protocol import IrTransmitter, frame_s
@@ -191,7 +192,7 @@ def test_ir_sent_is_stamped_when_the_frame_ended_not_at_the_ok():
     assert rig.tx.emitted_age_s() == pytest.approx(rig.clock.monotonic() - frame_end_us * 1e-6, abs=1e-3)
     assert frame_s(0x86) == pytest.approx(0.0275)
 
-    class Tx:
+    class Tx(Transmitter):
         def send(self, code):
             return True
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from services.ir.commander import Transmitter as IrLink
 from services.ir.config import IrConfig
 from services.ir.node import IrNode
 from services.wheels.config import WheelsConfig
@@ -165,7 +166,7 @@ def test_the_serial_wheels_watchdog_must_not_cut_a_fresh_source():
 # -- the IR driver ---------------------------------------------------------------------------------------
 
 
-class Transmitter:
+class Transmitter(IrLink):
     def __init__(self, bus: LocalBus):
         self.bus, self.sent = bus, []
 
