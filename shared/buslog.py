@@ -128,6 +128,12 @@ def read_run_log(run_dir: str | Path) -> Iterator[tuple[str, bytes, int, int]]:
         yield from read_bus_log(path)
 
 
+def read_recording(path: str | Path) -> Iterator[tuple[str, bytes, int, int]]:
+    """A run folder's whole bus log (:func:`read_run_log`), or one segment file's (:func:`read_bus_log`)."""
+    path = Path(path)
+    return read_run_log(path) if path.is_dir() else read_bus_log(path)
+
+
 def _unfinished(path: Path) -> UnfinishedLog:
     return UnfinishedLog(f"{path} is unfinished (its recorder stopped without closing it): "
                          f"`tandem recover {Path(path).parent}` repairs it")

@@ -140,6 +140,14 @@ PLAN_ACTIONS = ("humanoid_forward", "humanoid_backward", "humanoid_turn_right", 
 EXECUTOR_STATES = ("idle", "running", "replanning", "done", "failed")
 #: the humanoid KF's states
 HUMANOID_KF_STATES = ("tracking", "marker lost")
+#: Karel's EKF's states: both inputs arriving, the lines silent (the pose follows the wheels alone), the wheels
+#: silent (no pose goes out: one is published per wheel sample)
+KAREL_EKF_STATES = ("running", "odometry only", "no wheels")
+#: the driver services a running deployment can swap to another backend (``tandem swap``)
+SWAPPABLE = ("camera", "wheels", "ir")
+#: what the launcher says it did to a running deployment (launcher.event): a swap begun (the old process is
+#: being stopped), done (the new one is alive), or rolled back (the new one did not start: the old one is back)
+LAUNCHER_EVENTS = ("swapping", "swapped", "rolled back")
 #: the command sources, highest priority first: each publishes the robots' commands on a key of its own
 #: (shared/topics.py), the actuator drivers' command mux arbitrates them (shared/mux.py)
 COMMAND_SOURCES = ("teleop", "executor", "mission")
@@ -329,6 +337,34 @@ class Status(Msg):
     state: str = f("str", "the publisher's state; its values depend on the topic (Status topics)")
     fields: dict[str, Any] = f("map", "named counters and values; the keys depend on the topic (Status topics)",
                                others=Spec("any", "int, float (may be ±infinity), str, bool, nil, a list or a map"))
+
+
+@message("launcher.swap")
+class SwapRequest(Msg):
+    """A request to the launcher: run one driver service on another backend (``tandem swap``)."""
+    service: str = f("str", "the driver service to swap: one of " + ", ".join(SWAPPABLE)
+                     + " (another name is refused with the reason)")
+    backend: str = f("str", "the backend it should run: one of its config's (sim, hardware, replay); another is "
+                            "refused, naming the key")
+    settings: dict[str, Any] = f("map", "settings of the service's section to change with it, by dotted key "
+                                        "(hardware.port, replay.recording, rate_hz)",
+                                 others=Spec("any", "the value: what the service's config takes for that key"),
+                                 special="{}: the section as it runs, only the backend changed")
+
+
+@message("launcher.event")
+class LauncherEvent(Msg):
+    """A change the launcher made to the running deployment, as it made it (the recording marks it); also the
+    reply to a swap that succeeded."""
+    event: str = f("str", "what happened", enum=LAUNCHER_EVENTS)
+    service: str = f("str", "the service it happened to")
+    backend: str = f("str", "the backend asked for (swapping, swapped) or the one that failed (rolled back)")
+    previous: str = f("str", "the backend it ran before (and runs again after a roll-back)")
+    settings: dict[str, Any] = f("map", "the settings changed with the backend, by dotted key",
+                                 others=Spec("any", "the value"))
+    pid: int = f("int", "the service's process now", special="0: none (swapping: the old one is being stopped)")
+    detail: str = f("str", "in words: the deploy file it runs (swapped) or why the new process failed (rolled "
+                           "back)")
 
 
 def _specs_of(cls: type[Msg]) -> dict[str, Spec]:

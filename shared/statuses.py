@@ -10,7 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import COMMAND_SOURCES, EXECUTOR_STATES, HUMANOID_KF_STATES, IR_COMMANDS, Spec
+from shared.messages import (
+    COMMAND_SOURCES,
+    EXECUTOR_STATES,
+    HUMANOID_KF_STATES,
+    IR_COMMANDS,
+    KAREL_EKF_STATES,
+    Spec,
+)
 
 
 @dataclass(frozen=True)
@@ -71,6 +78,9 @@ HUMANOID_KF_STATUS_SPEC = StatusOf(HUMANOID_KF_STATES, Spec("map", "the humanoid
     "lost_for_s": Spec("float", "time since the last accepted detection", unit="s",
                        special="+infinity (a msgpack float, not finite): no detection accepted yet"),
     "marker_lost": Spec("bool", "not initialized, or no detection accepted for lost_timeout_s (state marker lost)"),
+    "frame_age_s": Spec("float", "the node's clock minus the newest marker message's stamp (every frame has one, "
+                                 "the marker found or not): a silent camera or vision, not a hidden marker",
+                        unit="s", special="+infinity: no frame yet"),
     "stamp_ns": _nullable("int", "stamp of the filter's state", unit="ns", special="nil: no state nor command yet"),
     "gain_v": Spec("float", "the estimated walking-speed gain (1: the model's speed)", optional=True,
                    special="absent: not initialized"),
@@ -78,7 +88,7 @@ HUMANOID_KF_STATUS_SPEC = StatusOf(HUMANOID_KF_STATES, Spec("map", "the humanoid
                    special="absent: not initialized"),
 }))
 
-KAREL_EKF_STATUS_SPEC = StatusOf(("running",), Spec("map", "Karel EKF's counters and uncertainty", keys={
+KAREL_EKF_STATUS_SPEC = StatusOf(KAREL_EKF_STATES, Spec("map", "Karel EKF's counters and uncertainty", keys={
     **_counters("predictions", "updates", "accepted", "rejected_gate", "rejected_ambiguous", "rejected_duplicate",
                 "dropped_stale", "late_odometry", "out_of_order", "replayed_events", "rejected_invalid",
                 "skipped_same_view"),
@@ -86,6 +96,12 @@ KAREL_EKF_STATUS_SPEC = StatusOf(("running",), Spec("map", "Karel EKF's counters
     "pending_lines": Spec("int", "lines seen after the last wheel sample, waiting for the next one"),
     "trace_xy_m2": Spec("float", "σx² + σy² of the pose", unit="m²"),
     "std_theta_deg": Spec("float", "σθ of the pose", unit="deg"),
+    "ticks_age_s": Spec("float", "the node's clock minus the newest wheel sample's stamp: beyond stale_after_s "
+                                 "(1 s) the state is no wheels", unit="s",
+                        special="+infinity (a msgpack float): no wheel sample yet"),
+    "lines_age_s": Spec("float", "the node's clock minus the newest lines' stamp (a frame's, lines seen or not): "
+                                 "beyond stale_after_s the state is odometry only", unit="s",
+                        special="+infinity: no lines yet"),
 }, others=Spec("float", "with online calibration: calib_<name>_<unit> and calib_<name>_std_<unit> (or "
                         "calib_std_<name>_<unit>), the calibration states and their σ (pitch deg, height m, dt ms, "
                         "yaw deg, roll deg, lateral m, ... px)")))

@@ -15,6 +15,7 @@ from shared.messages import (
     COMMAND_SOURCES,
     Image,
     IrCmd,
+    LauncherEvent,
     Lines,
     Marker,
     Msg,
@@ -22,6 +23,7 @@ from shared.messages import (
     PlanRequest,
     Pose2D,
     Status,
+    SwapRequest,
     Ticks,
     Truth,
     WheelCmd,
@@ -140,6 +142,13 @@ SIM_KAREL_DRIVE = Topic("sim_karel_drive", "sim/actuator/karel", WheelCmd, "worl
                         "simulation only: wheel speeds the sim wheels apply")
 SIM_HUMANOID_DRIVE = Topic("sim_humanoid_drive", "sim/actuator/humanoid", IrCmd, "world",
                            "simulation only: gait the sim IR emitter applies")
+LAUNCHER_EVENT = Topic("launcher_event", "service/launcher/event", LauncherEvent, "",
+                       "what the launcher changed in the running deployment (a driver swapped), as it did it")
+DRIVER_SWAP = Query("driver_swap", "service/launcher/swap", SwapRequest, LauncherEvent,
+                    "queryable: ask the launcher to run one driver (camera, wheels, ir) on another backend; it "
+                    "checks the new section before it stops anything (an error reply naming the key), stops the "
+                    "old process, starts the new one and replies with the swapped event once it is alive, or "
+                    "restarts the old one and replies with an error when the new one does not start")
 SERVICE_STATUS = Topic("service_status", "service/*/status", Status, "",
                        "per-service health: counters (drops, overruns) and the keys it declares, 1 Hz; "
                        "a query gets the latest at once", SERVICE_STATUS_SPEC)
@@ -155,7 +164,7 @@ ALL: tuple[Topic | Query, ...] = (
     *WHEEL_CMDS.values(), TICKS, IMAGE, LINES, MARKER, KAREL_POSE, KAREL_POSE_ODOM, KAREL_POSE_GEOMETRIC, KAREL_EKF_STATUS,
     *IR_CMDS.values(), IR_SENT, HUMANOID_POSE, HUMANOID_POSE_REL, HUMANOID_POSE_GEOMETRIC, HUMANOID_KF_STATUS, PLAN,
     PLAN_REQUEST, PLAN_REQUEST_EXECUTOR, EXECUTOR_STATUS, MISSION_STATUS, TRUTH_KAREL, TRUTH_HUMANOID, SIM_KAREL_DRIVE,
-    SIM_HUMANOID_DRIVE, SERVICE_STATUS)
+    SIM_HUMANOID_DRIVE, LAUNCHER_EVENT, DRIVER_SWAP, SERVICE_STATUS)
 BY_NAME: dict[str, Topic | Query] = {t.name: t for t in ALL}
 
 

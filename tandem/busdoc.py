@@ -14,7 +14,17 @@ import json
 from shared import codec
 from shared.json_schema import UNDECODABLE
 from shared.messages import HEADER, MESSAGES, SCHEMAS, VERSION, Spec
-from shared.topics import ALL, COMMAND_SOURCES, FRAMES, IR_CMDS, WHEEL_CMDS, Query, Topic
+from shared.topics import (
+    ALL,
+    COMMAND_SOURCES,
+    DRIVER_SWAP,
+    FRAMES,
+    IR_CMDS,
+    LAUNCHER_EVENT,
+    WHEEL_CMDS,
+    Query,
+    Topic,
+)
 
 UNITS = """\
 Lengths are in metres (m) and angles in radians (rad), counter-clockwise positive, headings wrapped to
@@ -81,6 +91,23 @@ command of the highest-priority source still fresh ({order}), a source being fre
 fresh one at that instant, and when none is fresh the driver stops the robot at once (zero speeds, the IR
 `stop`), within 0.5 s of the last command. A command on the key of a source the driver does not obey is
 counted and ignored. The driver's service status reports `active_source` and per-source counts."""
+
+SWAP = """\
+The launcher serves {swap} (`tandem swap SERVICE --backend B [--set KEY=VALUE ...]`,
+[drivers.md](drivers.md) §5): the request (`launcher.swap`) names a driver (`camera`, `wheels`, `ir`), the
+backend it should run (`sim`, `hardware`, `replay`) and settings of its section by dotted key (`hardware.port`,
+`replay.recording`). The launcher checks the new section against the driver's config class before it stops
+anything: an unknown service or backend, an unknown key or a bad value gets at once an error reply naming it
+(e.g. `services.wheels.hardware: unknown key 'prot' (known: baud, ...)`), and so does a swap while another is
+under way or the deployment stops. Otherwise it stops the old process, starts the new one and waits for its
+liveliness token as at launch, then replies with the `swapped` event (a `launcher.event`: the new pid and the
+deploy file it runs, `<run>/config.<service>-<n>.toml`); when the new process exits (a config error: a port
+that is not there, a recording without the driver's stream) or is not alive within 20 s, it starts the old one
+again and replies with an error: `<service>: the <backend> backend did not start (<why>): rolled back to
+<previous> (pid <pid>)`. The reply can take the old process's stop (up to the launcher's grace, 5 s) and the
+new one's start: ask with a timeout of a minute. Each step goes out on {event} (`swapping`, then `swapped` or
+`rolled back`), which the recorder keeps (the bus log; a text line on `events/launcher` in the Rerun
+recording), and the launcher's status shows each driver's `backend` and `swaps`."""
 
 GENERAL_SPECIAL = """\
 - NaN and ±infinity never appear in a float field or an array (a payload with one is invalid); only the
@@ -165,7 +192,8 @@ def keys_markdown(namespace: str = "tandem") -> str:
         lines.append(f"| `{t.name}` | `{namespace}/{t.path}` | {schema} | {frame} | {t.doc} |")
     lines += ["", f"Liveliness tokens: `{namespace}/alive/<service>`. A query on `{namespace}/service/<name>/status`",
               "gets that service's latest status at once; the launcher answers on",
-              f"`{namespace}/service/launcher/status` with each service's process id, state and restarts.", "",
+              f"`{namespace}/service/launcher/status` with each service's process id, state and restarts (a",
+              "driver's also its `backend` and `swaps`; state `swapping` while a swap replaces it).", "",
               "## Command sources", "",
               COMMANDS.format(wheels=", ".join(f"`{namespace}/{t.path}`" for t in WHEEL_CMDS.values()),
                               ir=", ".join(f"`{namespace}/{t.path}`" for t in IR_CMDS.values()),
@@ -201,6 +229,8 @@ def keys_markdown(namespace: str = "tandem") -> str:
     for q in queries:
         lines += [f"- `{namespace}/{q.path}` ({q.name}): {q.doc}; request `{q.request.SCHEMA}`, reply "
                   f"`{q.reply.SCHEMA}`."]
+    lines += ["", "### Swapping a driver", "",
+              SWAP.format(swap=f"`{namespace}/{DRIVER_SWAP.path}`", event=f"`{namespace}/{LAUNCHER_EVENT.path}`")]
     lines += ["", "## Special values", "", GENERAL_SPECIAL]
     lines += _specials("header.", HEADER)
     for name in MESSAGES:

@@ -1,4 +1,4 @@
-"""tandem: launch the robots, look at the bus, plan, replay, run the experiments, calibrate.
+"""tandem: launch the robots, look at the bus, swap a driver, plan, replay, run the experiments, calibrate.
 
 A thin parser: the live tools (echo, list, hz, bw, info) are :mod:`tandem.introspect`.
 This module is the command line's own output, so it prints.
@@ -110,7 +110,7 @@ def cmd_plan(args: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tandem import introspect
+    from tandem import introspect, swap
 
     p = Parser(prog="tandem", description=__doc__.splitlines()[0],
                                 epilog="live tools exit 0 when done, 1 when nothing is running, 2 on a user error "
@@ -162,6 +162,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seconds", type=float, default=2.0, help="how long to measure the rate")
     live_args(sp)
     sp.set_defaults(func=introspect.info)
+
+    sp = sub.add_parser("swap", help="run one driver of a running deployment on another backend, the rest running on")
+    sp.add_argument("service", help="the driver: camera, wheels or ir")
+    sp.add_argument("--backend", required=True, help="the backend to run: sim, hardware or replay")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting of the driver's section to change with it, e.g. hardware.port=/dev/ttyACM1 or "
+                         "replay.recording=recordings/RUN (repeatable)")
+    sp.add_argument("--timeout", type=float, default=swap.TIMEOUT_S,
+                    help="seconds to wait for the launcher's answer (the old process's stop and the new one's start)")
+    live_args(sp)
+    sp.set_defaults(func=swap.main)
 
     sp = sub.add_parser("keys", help="list every bus key: name, key, schema, meaning")
     sp.add_argument("--markdown", action="store_true", help="the bus reference as Markdown (docs/bus.md)")

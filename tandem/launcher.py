@@ -22,12 +22,27 @@ mode (``[bus] mode = "client"``, a router in ``connect``; docs/deploy.md) there
 is no hub: the launcher is one more client of the router, with its own
 identity (``launcher``) when the deployment is secured, and checks before
 anything starts that every identity it runs has its credentials. Its own
-status (each service's process id, state and restarts) goes out every second
-on ``service/launcher/status`` and answers a query there (``tandem list``).
+status (each service's process id, state, restarts and, for a driver, its
+backend) goes out every second on ``service/launcher/status`` and answers a
+query there (``tandem list``).
+
+Live swap (``tandem swap``, :mod:`tandem.swap`): the launcher serves
+``service/launcher/swap``. A request names a driver (camera, wheels, ir), a
+backend and settings; the new section is checked against the driver's config
+class first (a refusal names the key, and nothing is stopped), then the run
+folder gets the deploy file the new process runs (``config.<service>-<n>.toml``:
+the run's deploy file with that section changed), the old process is stopped
+(as at shutdown: SIGINT, the grace period, SIGKILL), the new one started and
+waited for as at launch (its liveliness token). If it exits or is not alive in
+time, the old one is started again on its own deploy file (rolled back) and
+the reply is an error saying why. The rest of the deployment runs on
+throughout; each step is published on ``service/launcher/event`` (swapping,
+swapped, rolled back), which the recorder records. One swap at a time.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib
 import json
@@ -49,8 +64,11 @@ import zenoh
 from shared import codec
 from shared.bus import Bus
 from shared.config import dump_toml
-from shared.errors import ConfigError
+from shared.errors import ConfigError, DecodeError, TandemError
+from shared.messages import SWAPPABLE, LauncherEvent, SwapRequest
 from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy, read_deploy
+from shared.topics import DRIVER_SWAP, LAUNCHER_EVENT
+from tandem.swap import check_swap, swapped_section
 
 log = logging.getLogger("launcher")
 
@@ -76,17 +94,22 @@ def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(2)
 
 
+def config_of(dep: Deployment, name: str, policy: LaunchPolicy) -> object:
+    """A service's section, checked against its package's config class."""
+    module = policy.module or f"services.{name}"
+    try:
+        config_module = importlib.import_module(f"{module}.config")
+    except ModuleNotFoundError:
+        raise ConfigError(f"{dep.path}: services.{name}: no service package {module!r}") from None
+    return dep.service_config(name, config_module.CONFIG)
+
+
 def validate_services(dep: Deployment) -> dict[str, LaunchPolicy]:
     """Check every service section against its config class; return launch policies."""
     policies = {}
     for name in dep.services:
         policy = dep.launch_policy(name)
-        module = policy.module or f"services.{name}"
-        try:
-            config_module = importlib.import_module(f"{module}.config")
-        except ModuleNotFoundError:
-            raise ConfigError(f"{dep.path}: services.{name}: no service package {module!r}") from None
-        dep.service_config(name, config_module.CONFIG)
+        config_of(dep, name, policy)
         policies[name] = policy
     if dep.world or simulated(dep):
         # what the simulated world is: checked here so that a bad key stops the launch
@@ -113,6 +136,10 @@ def simulated(dep: Deployment) -> bool:
     return "world" in dep.services or any(s.get("backend") == "sim" for s in dep.services.values())
 
 
+class SwapFailed(TandemError):
+    """A swap whose new process did not start (the old one runs again), or that the stop cut short."""
+
+
 @dataclass
 class Child:
     name: str
@@ -123,7 +150,19 @@ class Child:
     exits: list[int] = field(default_factory=list)
     gave_up: bool = False
     config_error: str = ""             # the one-line error of a child that exited with code 2
+    backend: str = ""                  # a driver's backend ("" for the other services)
+    swaps: int = 0                     # times the service was swapped to another backend
+    swapping: bool = False             # a swap is replacing this process: not supervised meanwhile
     _pumping: threading.Thread | None = None
+
+    def successor(self, argv: list[str], backend: str) -> Child:
+        """The same service in a new process (a swap's new backend, or its roll-back): its history goes on."""
+        return Child(self.name, self.policy, argv, restarts=self.restarts, exits=self.exits, backend=backend,
+                     swaps=self.swaps)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid if self.proc is not None else 0
 
     def start(self, out_lock: threading.Lock) -> None:
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -192,6 +231,10 @@ class Launcher:
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
+        self._lock = threading.Lock()      # the children's table: the supervision against a swap's thread
+        self._swap_thread: threading.Thread | None = None
+        self._data: dict = {}              # the deploy file the services run now (a swap changes a section)
+        self._hub: Bus | None = None
         self._stopping = False
         self.failed = ""                  # why the run stopped early: a service that kept failing
 
@@ -234,8 +277,9 @@ class Launcher:
 
     def _run(self) -> int:
         resolved_path = self.run_dir / "config.toml"
+        self._data = self.resolved()
         resolved_path.write_text(f"# resolved deploy file of run {self.run_id} (from {self.source})\n"
-                                 + dump_toml(self.resolved()))
+                                 + dump_toml(self._data))
         dep = Deployment.load(resolved_path)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
@@ -248,19 +292,23 @@ class Launcher:
             log.info("run %s -> %s (hub %s)", self.run_id, self.run_dir, dep.run.hub)
         with Bus(hub_cfg, "launcher") as hub:
             assert hub.session is not None
+            self._hub = hub
             status_key = hub.keys.status_of("launcher")
             status_pub = hub.publisher(status_key, "status")
-            answering = hub.session.declare_queryable(status_key, lambda q: self._on_status_query(q, status_key))
+            self._events = hub.publisher(hub.keys.of(LAUNCHER_EVENT), LauncherEvent.SCHEMA)
+            answering = [hub.session.declare_queryable(status_key, lambda q: self._on_status_query(q, status_key)),
+                         hub.session.declare_queryable(hub.keys.of(DRIVER_SWAP), self._on_swap_query)]
             enabled = [n for n, p in self.policies.items() if p.enabled and self._wanted(p)]
             for group in self._stages(enabled):       # each stage is alive before the next starts
+                started = []
                 for name in group:
                     policy = self.policies[name]
-                    module = policy.module or f"services.{name}"
-                    argv = [sys.executable, "-m", module, "--deploy", str(resolved_path)]
-                    child = Child(name, policy, argv + (["--log-level", "WARNING"] if self.quiet else []))
+                    backend = str(getattr(config_of(dep, name, policy), "backend", ""))
+                    child = Child(name, policy, self._argv(name, resolved_path), backend=backend)
                     self.children[name] = child
                     child.start(self._out_lock)
-                self._wait_alive(hub, group, timeout_s=20.0)
+                    started.append(child)
+                self._wait_alive(hub, started, timeout_s=20.0)
             t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
             mission = hub.subscribe(hub.keys.executor_status, "status", latest=True) if self.scenario else None
             progress_due, finished_at, status_due = time.monotonic(), None, time.monotonic()
@@ -287,9 +335,11 @@ class Launcher:
                     log.info("the mission ended: stopping")
                     break
                 self._stop.wait(0.1)
-            self._stopping = True
+            with self._lock:                          # no swap starts a process from now on
+                self._stopping = True
             self._shutdown()
-            answering.undeclare()
+            for queryable in answering:
+                queryable.undeclare()
         self._write_summary()
         return 1 if self.failed else 0
 
@@ -297,9 +347,10 @@ class Launcher:
         """The launcher's status body and stamp: each service's process id, state and restarts."""
         services = {}
         for name, c in list(self.children.items()):
-            state = "running" if c.alive() else "gave up" if c.gave_up else "exited"
-            services[name] = {"pid": c.proc.pid if c.proc is not None else 0, "state": state,
-                              "restarts": c.restarts, "exit_codes": list(c.exits)}
+            state = "swapping" if c.swapping else "running" if c.alive() else "gave up" if c.gave_up else "exited"
+            services[name] = {"pid": c.pid, "state": state, "restarts": c.restarts, "exit_codes": list(c.exits)}
+            if c.backend:
+                services[name].update(backend=c.backend, swaps=c.swaps)
         return ({"state": "stopping" if self._stopping else "running",
                  "fields": {"pid": os.getpid(), "run_id": self.run_id, "hub": self.endpoint, "services": services}},
                 time.time_ns())
@@ -308,6 +359,112 @@ class Launcher:
         body, stamp_ns = self.status()
         with query:
             query.reply(key, codec.encode("status", body, stamp_ns))
+
+    # -- live swap (tandem swap) -------------------------------------------------------------------------------
+
+    def _on_swap_query(self, query: zenoh.Query) -> None:
+        """Zenoh's thread: a refusal is answered at once; an accepted swap runs in a thread of its own, which
+        answers when the new process is alive or the old one is back."""
+        try:
+            req = codec.decode_as(query.payload.to_bytes() if query.payload else b"", SwapRequest)
+            section, previous = self._accept_swap(req)
+        except (DecodeError, ConfigError) as exc:
+            with query:
+                query.reply_err(f"bad driver swap: {exc}" if isinstance(exc, DecodeError) else str(exc))
+            return
+        self._swap_thread = threading.Thread(target=self._swap_and_reply, args=(req, section, previous, query),
+                                             name=f"swap-{req.service}", daemon=True)
+        self._swap_thread.start()
+
+    def _accept_swap(self, req: SwapRequest) -> tuple[dict, Child]:
+        """The service's new section, checked, and the child it replaces (marked as swapping); ConfigError,
+        naming the key, for a swap that cannot be: nothing is stopped then."""
+        name = req.service
+        if name not in SWAPPABLE:
+            raise ConfigError(f"{name}: only a driver can be swapped ({', '.join(SWAPPABLE)})")
+        with self._lock:
+            if self._stopping:
+                raise ConfigError(f"{name}: the deployment is stopping")
+            busy = [c.name for c in self.children.values() if c.swapping]
+            if busy:
+                raise ConfigError(f"{name}: a swap of {busy[0]} is under way; ask again when it is done")
+            child = self.children.get(name)
+            if child is None:
+                raise ConfigError(f"{name}: not running in this deployment (run {self.run_id})")
+            section = swapped_section(self._data["services"][name], req.backend, req.settings)
+            check_swap(name, child.policy.module or f"services.{name}", section)
+            child.swapping = True
+        return section, child
+
+    def _swap_and_reply(self, req: SwapRequest, section: dict, old: Child, query: zenoh.Query) -> None:
+        with query:
+            try:
+                event = self.swap(req, section, old)
+            except SwapFailed as exc:
+                query.reply_err(str(exc))
+            except Exception as exc:       # a bug: the asker hears of it, the deployment goes on
+                log.exception("swapping %s failed", req.service)
+                query.reply_err(f"launcher failed: {exc}")
+            else:
+                query.reply(query.key_expr, codec.encode_msg(event))
+
+    def swap(self, req: SwapRequest, section: dict, old: Child) -> LauncherEvent:
+        """Stop ``old``, start the service on its new ``section``, wait for it as at launch; roll back to
+        ``old``'s deploy file when it does not come up (:class:`SwapFailed`, saying why)."""
+        name, hub = req.service, self._hub
+        assert hub is not None
+        data = copy.deepcopy(self._data)
+        data["services"][name] = section
+        path = self.run_dir / f"config.{name}-{old.swaps + 1}.toml"
+        path.write_text(f"# run {self.run_id}: the deploy file of {name}'s swap {old.swaps + 1} "
+                        f"({old.backend} -> {req.backend})\n" + dump_toml(data))
+        self._event("swapping", req, old.backend, 0, f"stopping pid {old.pid}")
+        log.info("swap: %s %s -> %s (%s)", name, old.backend, req.backend, path)
+        try:
+            self._stop_group([old])
+            deadline = time.monotonic() + 3.0          # the old token gone, so the new one is the new process's
+            while name in self._alive_names(hub) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            new = old.successor(self._argv(name, path), req.backend)
+            new.swaps += 1
+            if self._start(hub, new):
+                with self._lock:
+                    self._data = data
+                return self._event("swapped", req, old.backend, new.pid, f"runs {path}")
+            exited = new.proc is not None and new.proc.poll() is not None
+            if new.alive():
+                self._stop_group([new])
+            if self._stopping:
+                raise SwapFailed(f"{name}: the deployment is stopping")
+            new.drained(timeout_s=1.0)
+            why = new.config_error or (f"exit code {new.proc.returncode}" if exited and new.proc else
+                                       "not alive within 20 s")
+            back = old.successor(old.argv, old.backend)
+            self._start(hub, back)
+            self._event("rolled back", req, old.backend, back.pid, why)
+            raise SwapFailed(f"{name}: the {req.backend} backend did not start ({why}): rolled back to "
+                             f"{old.backend} (pid {back.pid})")
+        finally:
+            with self._lock:                          # whichever process it is now: supervised again
+                self.children[name].swapping = False
+
+    def _start(self, hub: Bus, child: Child, timeout_s: float = 20.0) -> bool:
+        """Start a swap's ``child`` in the children's table (not supervised until the swap ends) and wait for it
+        as at launch; False if it did not come up (or the deployment is stopping: nothing starts then)."""
+        with self._lock:
+            if self._stopping:
+                return False
+            child.swapping = True
+            self.children[child.name] = child
+            child.start(self._out_lock)
+        return self._wait_alive(hub, [child], timeout_s)
+
+    def _event(self, event: str, req: SwapRequest, previous: str, pid: int, detail: str) -> LauncherEvent:
+        """Publish what the launcher did (the recorder records it) and return it."""
+        msg = LauncherEvent(stamp_ns=time.time_ns(), event=event, service=req.service, backend=req.backend,
+                            previous=previous, settings=dict(req.settings), pid=pid, detail=detail)
+        self._events.put(msg.body(), msg.stamp_ns)
+        return msg
 
     def _progress(self, status) -> None:
         """The whole mission's progress: the humanoid's walk and the nominal time left to the goal, the ETA."""
@@ -326,47 +483,62 @@ class Launcher:
     def _wanted(self, policy: LaunchPolicy) -> bool:
         return policy.when == "always" or (policy.when == "scenario") == bool(self.scenario)
 
-    def _wait_alive(self, hub: Bus, names: list[str], timeout_s: float) -> None:
+    def _argv(self, name: str, deploy: Path) -> list[str]:
+        module = self.policies[name].module or f"services.{name}"
+        return [sys.executable, "-m", module, "--deploy", str(deploy),
+                *(["--log-level", "WARNING"] if self.quiet else [])]
+
+    @staticmethod
+    def _alive_names(hub: Bus) -> set[str]:
         assert hub.session is not None
+        replies = hub.session.liveliness().get(hub.keys.alive_all, timeout=0.5)
+        return {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
+
+    def _wait_alive(self, hub: Bus, children: list[Child], timeout_s: float) -> bool:
+        """Wait until every child's liveliness token is there; False when one exited or the time ran out."""
+        names = {c.name for c in children}
         deadline = time.monotonic() + timeout_s
-        while names and time.monotonic() < deadline and not self._stop.is_set():
-            replies = hub.session.liveliness().get(hub.keys.alive_all, timeout=0.5)
-            alive = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
-            if set(names) <= alive:
+        while names and time.monotonic() < deadline and not (self._stop.is_set() or self._stopping):
+            if names <= self._alive_names(hub):
                 time.sleep(0.5)        # tokens come with the session: let the subscriptions follow
-                return
-            if any(not self.children[n].alive() for n in names):
-                return
+                return all(c.alive() for c in children)
+            if any(not c.alive() for c in children):
+                return False
             time.sleep(0.05)
-        if names and not self._stop.is_set():
-            log.warning("%s not alive after %.0f s; going on", ", ".join(names), timeout_s)
+        if names and time.monotonic() >= deadline:
+            log.warning("%s not alive after %.0f s; going on", ", ".join(sorted(names)), timeout_s)
+        return not names
 
     def _supervise(self) -> None:
-        for child in self.children.values():
-            if child.alive() or child.gave_up or child.proc is None:
-                continue
-            rc = child.proc.returncode
-            child.exits.append(rc)
-            p = child.policy
-            wanted = p.restart == "always" or (p.restart == "on-failure" and rc != 0)
-            if rc == 2:                           # a config error: a restart would only fail the same way
-                child.gave_up = True
-                child.drained(timeout_s=1.0)
-                self.failed = self.failed or (f"{child.name}: {child.config_error or 'config error (exit code 2)'}"
-                                              f" (not restarted: the deployment stopped)")
-            elif not wanted:
-                log.info("%s exited with %s; policy %s: not restarting", child.name, rc, p.restart)
-                child.gave_up = True
-            elif child.restarts >= p.max_restarts:
-                log.error("%s exited with %s; gave up after %d restarts", child.name, rc, child.restarts)
-                child.gave_up = True
-                self.failed = self.failed or (f"{child.name} failed {child.restarts + 1} times (last exit code {rc}; "
-                                              f"its log is above): the deployment stopped")
-            else:
-                child.restarts += 1
-                log.warning("%s exited with %s; restart %d/%d", child.name, rc, child.restarts, p.max_restarts)
-                time.sleep(p.restart_delay_s)
-                child.start(self._out_lock)
+        with self._lock:
+            for child in self.children.values():
+                self._supervise_one(child)
+
+    def _supervise_one(self, child: Child) -> None:
+        if child.alive() or child.gave_up or child.proc is None or child.swapping:
+            return
+        rc = child.proc.returncode
+        child.exits.append(rc)
+        p = child.policy
+        wanted = p.restart == "always" or (p.restart == "on-failure" and rc != 0)
+        if rc == 2:                           # a config error: a restart would only fail the same way
+            child.gave_up = True
+            child.drained(timeout_s=1.0)
+            self.failed = self.failed or (f"{child.name}: {child.config_error or 'config error (exit code 2)'}"
+                                          f" (not restarted: the deployment stopped)")
+        elif not wanted:
+            log.info("%s exited with %s; policy %s: not restarting", child.name, rc, p.restart)
+            child.gave_up = True
+        elif child.restarts >= p.max_restarts:
+            log.error("%s exited with %s; gave up after %d restarts", child.name, rc, child.restarts)
+            child.gave_up = True
+            self.failed = self.failed or (f"{child.name} failed {child.restarts + 1} times (last exit code {rc}; "
+                                          f"its log is above): the deployment stopped")
+        else:
+            child.restarts += 1
+            log.warning("%s exited with %s; restart %d/%d", child.name, rc, child.restarts, p.max_restarts)
+            time.sleep(p.restart_delay_s)
+            child.start(self._out_lock)
 
     def _stop_group(self, children: list[Child]) -> None:
         for c in children:
@@ -386,6 +558,8 @@ class Launcher:
         return [[n for n in names if self.policies[n].stage == st] for st in stages]
 
     def _shutdown(self) -> None:
+        if self._swap_thread is not None:        # a swap under way ends first (it starts nothing now)
+            self._swap_thread.join(timeout=2 * self.grace_s + 5.0)
         for group in reversed(self._stages(list(self.children))):   # producers first, the recorder last
             self._stop_group([self.children[n] for n in group])
         for c in self.children.values():
@@ -394,5 +568,6 @@ class Launcher:
 
     def _write_summary(self) -> None:
         summary = {"run_id": self.run_id, "services": {
-            n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up} for n, c in self.children.items()}}
+            n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up,
+                **({"backend": c.backend, "swaps": c.swaps} if c.backend else {})} for n, c in self.children.items()}}
         (self.run_dir / "launcher.json").write_text(json.dumps(summary, indent=2))

@@ -7,6 +7,8 @@ re-publishes the driver streams from ``RUN_DIR/bus.mcap`` (encoder ticks,
 camera frames, IR codes sent, and the simulator's truth for scoring) with
 their original payloads, stamps included, at their original pace (or
 ``--speed``). The replay's own run folder gets its recording and bus log.
+(One driver's stream into a live deployment is that driver's ``replay``
+backend instead, re-stamped onto the live clock: :mod:`shared.playback`.)
 
 The replay's hub listens on the recorded deployment's ``[bus] hub_port`` (or
 ``--port``), so ``tandem echo``, ``list`` and the other live tools see it as
@@ -28,6 +30,7 @@ from shared.buslog import check_run_log, read_run_log
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError
 from shared.keys import Keys
+from shared.playback import Pace
 from tandem.launcher import free_port, new_run_id, require_free_port
 
 log = logging.getLogger("replay")
@@ -85,14 +88,13 @@ def replay(run_dir: str | Path, speed: float = 1.0, recordings: str | None = Non
             while time.monotonic() < deadline and not any(p.matched for p in pubs.values()):
                 time.sleep(0.05)
             time.sleep(0.5)
-            t0_log = t0_wall = None
+            pace: Pace | None = None
             sent = 0
             for key, payload, log_time, _stamp in read_run_log(run_dir):
                 if key not in wanted:
                     continue
-                if t0_log is None:
-                    t0_log, t0_wall = log_time, time.monotonic()
-                delay = (log_time - t0_log) * 1e-9 / speed - (time.monotonic() - t0_wall)
+                pace = pace or Pace(log_time, time.monotonic_ns(), speed)
+                delay = (pace.at(log_time) - time.monotonic_ns()) * 1e-9
                 if delay > 0:
                     time.sleep(delay)
                 pubs[key].put_raw(payload)

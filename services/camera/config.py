@@ -7,15 +7,16 @@ are the world's (``[world.camera]``, ``services/world/truth.py``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
 from shared.config import NonNegative, Positive, PositiveInt, Range
+from shared.playback import ReplaySettings
 
 
 @dataclass(frozen=True)
 class CameraConfig:
-    backend: Literal["sim", "hardware"] = "sim"
+    backend: Literal["sim", "hardware", "replay"] = "sim"
     rate_hz: Positive = 15.0
     latency_offset_ms: Annotated[float, Range(ge=0, lt=2000)] = 0.0   # ms subtracted from the host receive time to stamp a frame (both backends):
     #                                  the driver's assumed exposure-to-delivery latency
@@ -32,6 +33,11 @@ class CameraConfig:
     # recording keeps these bytes as they are, so a replay is bit for bit), or raw "mono8" / "bgr8"
     encoding: Literal["mono8", "bgr8", "jpeg"] = "jpeg"
     jpeg_quality: Annotated[int, Range(ge=1, le=100)] = 85   # 640x480 grey: ~45 KB a frame, 0.7 MB/s at 15 Hz
+    # replay backend: a recording's frames, as recorded, at the recorded pace, re-stamped (shared/playback.py)
+    replay: ReplaySettings = field(default_factory=ReplaySettings)
+
+    def validate(self) -> None:
+        self.replay.require(self.backend)
 
 
 CONFIG = CameraConfig

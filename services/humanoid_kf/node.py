@@ -15,8 +15,9 @@ Out:  ``humanoid_pose`` (world, with covariance), ``humanoid_pose_rel`` ((d, e, 
       with the image time (a frame without the marker publishes the prediction
       to its stamp: every estimate is a function of the streams, never of the
       wall clock); ``humanoid_pose_geometric`` (the inversion baseline);
-      ``humanoid_kf_status`` ("tracking" or "marker lost", with ``lost_for_s``)
-      at 1 Hz and on every change.
+      ``humanoid_kf_status`` ("tracking" or "marker lost", with ``lost_for_s``;
+      ``frame_age_s`` tells a silent camera from a hidden marker) at 1 Hz and on
+      every change.
 Order: a frame waits for both of Karel's streams at or after its stamp, a command
       for the next frame (at most ``max_wait_ms``), so that a replay gives the
       same estimates.
@@ -31,6 +32,7 @@ Bad:  a frame without Karel's pose near its stamp is skipped and counted
 from __future__ import annotations
 
 import logging
+import math
 
 from services.humanoid_kf.config import HumanoidServiceConfig
 from services.humanoid_kf.geometric import GeometricHumanoid
@@ -62,6 +64,7 @@ class HumanoidKfNode(Node):
         self.seq = NodeSequencer(self, ["ir_sent", "marker", "karel"], ["marker", "karel"], cfg.max_wait_ms,
                                  self._apply)
         self._state: str | None = None
+        self._newest_frame: int | None = None
         self.subscribe(topics.KAREL_POSE, self.on_karel_pose)
         if self.motion is not self.karel:
             self.subscribe(topics.KAREL_POSE_ODOM, self.on_karel_odometry)
@@ -91,6 +94,7 @@ class HumanoidKfNode(Node):
         self.seq.push("ir_sent", msg.stamp_ns, msg)
 
     def on_marker(self, msg: Marker) -> None:
+        self._newest_frame = msg.stamp_ns if self._newest_frame is None else max(self._newest_frame, msg.stamp_ns)
         self.seq.push("marker", msg.stamp_ns, msg)
 
     def _karel_advanced(self) -> None:
@@ -134,7 +138,9 @@ class HumanoidKfNode(Node):
             self.geo_out.put(Pose2D(stamp_ns=stamp, pose=self.geo.mu, cov=self.geo.Sigma))
 
     def publish_status(self, force: bool = False) -> None:
-        st = self.kf.status(self.now_ns())
+        now = self.now_ns()
+        st = self.kf.status(now)
+        st["frame_age_s"] = math.inf if self._newest_frame is None else max(0.0, (now - self._newest_frame) * 1e-9)
         state = "marker lost" if st["marker_lost"] else "tracking"
         if state != self._state or force:
             self.status_out.put(Status(stamp_ns=self.now_ns(), state=state, fields=st))

@@ -13,8 +13,9 @@ Contract (the bus shell in ``__main__.py`` wires it):
   fresh, never held back by the gap; counters (sent, errors, stale_stops,
   dropped, rejected) and the mux's (active_source, per-source counts).
 - Backends: ``hardware`` drives a serial IR transmitter
-  (:mod:`services.ir.protocol`, docs/protocols.md §1); ``sim`` and ``replay``
-  are wired by the service.
+  (:mod:`services.ir.protocol`, docs/protocols.md §1); ``sim`` drives the
+  simulated humanoid; ``replay`` re-publishes a recording's ``ir_sent`` codes,
+  re-stamped, and obeys no command (:mod:`shared.playback`).
 - Failure: an unknown command is a counted ``ValueError``; a transmitter that
   does not answer is retried once and then counted; a missing device at start
   is a clear :class:`~services.ir.protocol.IrDeviceError` naming the port.

@@ -27,6 +27,7 @@ from typing import Annotated, Any, Literal
 
 from shared.config import NonNegative, Positive, Range
 from shared.mux import MAX_TIMEOUT_MS, source_timeouts_ms
+from shared.playback import ReplaySettings
 from shared.topics import COMMAND_SOURCES
 
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
@@ -34,7 +35,7 @@ STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 @dataclass(frozen=True)
 class IrConfig:
-    backend: Literal["sim", "hardware"] = "sim"     # replay: `tandem replay` takes the driver's place
+    backend: Literal["sim", "hardware", "replay"] = "sim"
     # commander (all backends)
     min_gap_ms: NonNegative = 200.0          # least time between two IR codes
     sources: tuple[str, ...] = COMMAND_SOURCES    # the command sources obeyed, highest priority first
@@ -53,8 +54,12 @@ class IrConfig:
     handshake_timeout_ms: Positive = 2500.0  # PING/PONG at open (board reset on open ~2 s)
     # an idle link is checked (PING) this often; the firmware stops the toy after 1000 ms without a line
     keepalive_ms: Annotated[float, Range(gt=0, le=400)] = 250.0
+    # replay backend: a recording's ir_sent codes at the recorded pace, re-stamped (shared/playback.py); no
+    # command is obeyed and nothing is emitted
+    replay: ReplaySettings = field(default_factory=ReplaySettings)
 
     def validate(self) -> None:
+        self.replay.require(self.backend)
         shortest = min(self.timeouts_ms().values())
         if self.min_gap_ms >= shortest:
             raise ValueError(f"min_gap_ms ({self.min_gap_ms:g}) must be below every source's timeout "

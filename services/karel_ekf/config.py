@@ -106,6 +106,9 @@ class EstimatorConfig:
     # "latency": wheel samples are published at once, late lines applied by rollback; "stamp": wheel
     # samples also wait for the frame after them (published poses reproducible, but camera-latency old)
     ordering: Literal["latency", "stamp"] = "latency"
+    # an input silent this long is reported (the status's state): no lines, "odometry only"; no wheel sample,
+    # "no wheels" (a driver swapped, a camera unplugged)
+    stale_after_s: Positive = 1.0
     filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
 
     def validate(self) -> None:

@@ -4,7 +4,11 @@ In:   ``ticks`` (cumulative encoder counts), ``lines`` (floor lines and their
       covariances ``covs``, passed as R; the filter adds its calibration floor).
 Out:  ``karel_pose`` (EKF), ``karel_pose_odom`` and ``karel_pose_geometric``
       (the baselines of docs/thesis.md §5), one per wheel sample, stamped with
-      the sample's time; ``karel_ekf_status`` (the filter's counters), 1 Hz.
+      the sample's time; ``karel_ekf_status`` (the filter's counters), 1 Hz, in the state
+      "running", or "odometry only" when no lines came for ``stale_after_s`` (the pose
+      follows the wheels alone: the camera or vision is silent), or "no wheels" when no
+      wheel sample came for that long (no pose goes out); ``ticks_age_s`` and
+      ``lines_age_s`` say since when (a driver swap shows as such a gap).
 Order: ``ordering = "latency"`` (the default): a wheel sample is applied and
       published at once (the pose lags the wheels by nothing but the handling);
       a frame's lines, which arrive the camera's latency after their stamp,
@@ -101,6 +105,7 @@ class KarelEkfNode(Node):
         self.poses = {t: self.publisher(t) for t in self.filters}
         self.status_out = self.publisher(topics.KAREL_EKF_STATUS)
         self.increments = WheelIncrements(cfg.max_step_rad)
+        self.heard: dict[str, int | None] = {"ticks": None, "lines": None}   # the newest stamp of each input
         # lines wait for the tick at or after their stamp; with "stamp" ordering ticks wait for lines too
         self.seq = NodeSequencer(self, ["ticks", "lines"],
                                  ["ticks", "lines"] if cfg.ordering == "stamp" else ["ticks"], cfg.max_wait_ms,
@@ -131,10 +136,16 @@ class KarelEkfNode(Node):
         self.count("resumed")
 
     def on_ticks(self, msg: Ticks) -> None:
+        self._heard("ticks", msg.stamp_ns)
         self.seq.push("ticks", msg.stamp_ns, msg)
 
     def on_lines(self, msg: Lines) -> None:
+        self._heard("lines", msg.stamp_ns)
         self.seq.push("lines", msg.stamp_ns, msg)
+
+    def _heard(self, stream: str, stamp_ns: int) -> None:
+        last = self.heard[stream]
+        self.heard[stream] = stamp_ns if last is None else max(last, stamp_ns)
 
     def _apply(self, stamp: int, stream: str, msg) -> None:
         """In stamp order (the sequencer's)."""
@@ -168,8 +179,12 @@ class KarelEkfNode(Node):
             cov = f.Sigma if f.Sigma is not None else np.zeros((3, 3))
             self.poses[topic].put(Pose2D(stamp_ns=stamp, pose=f.mu, cov=cov))
 
-    def publish_status(self, _now_ns: int) -> None:
-        self.status_out.put(Status(stamp_ns=self.ekf.stamp_ns or 0, state="running", fields=self.ekf.status()))
+    def publish_status(self, now_ns: int) -> None:
+        ages = {f"{s}_age_s": math.inf if t is None else max(0.0, (now_ns - t) * 1e-9) for s, t in self.heard.items()}
+        stale = self.cfg.stale_after_s
+        state = ("no wheels" if ages["ticks_age_s"] > stale else "odometry only" if ages["lines_age_s"] > stale
+                 else "running")
+        self.status_out.put(Status(stamp_ns=self.ekf.stamp_ns or 0, state=state, fields={**self.ekf.status(), **ages}))
 
     def health(self) -> dict:
         return {"released_by_timeout": self.seq.seq.released_by_timeout}

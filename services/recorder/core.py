@@ -5,8 +5,9 @@ Everything is drawn at its full rate unless a decimation is asked for
 its covariance and its error against the truth, every camera frame (JPEG bytes
 as they came; raw frames are encoded) with the lines and marker found in it,
 the marker's features, the wheel ticks, every wheel and IR command (per source, and the IR codes
-emitted), the relative humanoid pose, the plan, the executor's state and
-every service's health. Poses, numbers and commands are gathered per entity
+emitted), the relative humanoid pose, the plan, the executor's state,
+every service's health and the launcher's events (a driver swapped: a text
+line on ``events/launcher``). Poses, numbers and commands are gathered per entity
 and sent as columns on :meth:`RerunLogger.flush` (``columns.py``); frames,
 overlays and plans are logged as they come.
 
@@ -297,6 +298,11 @@ class RerunLogger:
 
     def _on_mission_status(self, msg: Message) -> None:
         self._status("status/mission", msg)
+
+    def _on_launcher_event(self, msg: Message) -> None:
+        """A driver swapped (or a swap rolled back): a line of the run's log, at the instant it happened."""
+        self.rec.log("events/launcher", rr.TextLog(f"{msg['service']} {msg['event']}: {msg['previous']} -> "
+                                                   f"{msg['backend']} ({msg['detail']})"))
 
     def _on_karel_ekf_status(self, msg: Message) -> None:
         self._status("status/karel_ekf", msg)

@@ -15,12 +15,13 @@ from typing import Annotated, Literal
 from services.wheels.hardware_config import WheelsHardwareConfig
 from shared.config import Positive, Range
 from shared.mux import MAX_TIMEOUT_MS, source_timeouts_ms
+from shared.playback import ReplaySettings
 from shared.topics import COMMAND_SOURCES
 
 
 @dataclass(frozen=True)
 class WheelsConfig:
-    backend: Literal["sim", "hardware"] = "sim"   # replay: `tandem replay` takes the driver's place
+    backend: Literal["sim", "hardware", "replay"] = "sim"
     rate_hz: Positive = 50.0
     sources: tuple[str, ...] = COMMAND_SOURCES    # the command sources obeyed, highest priority first
     cmd_timeout_ms: Annotated[float, Range(gt=0, le=MAX_TIMEOUT_MS)] = 450.0
@@ -29,8 +30,11 @@ class WheelsConfig:
     source_timeout_ms: dict[str, float] = field(default_factory=dict)   # per source, e.g. {teleop = 300.0}
     max_wheel_radps: Positive = 12.0     # a set point beyond this is clamped to it (counted: clamped)
     hardware: WheelsHardwareConfig = field(default_factory=WheelsHardwareConfig)
+    # replay: a recording's ticks at the recorded pace, re-stamped (shared/playback.py); no command is obeyed
+    replay: ReplaySettings = field(default_factory=ReplaySettings)
 
     def validate(self) -> None:
+        self.replay.require(self.backend)
         timeouts = self.timeouts_ms()
         if self.backend == "hardware" and self.hardware.cmd_timeout_ms < max(timeouts.values()):
             raise ValueError(f"hardware.cmd_timeout_ms ({self.hardware.cmd_timeout_ms:g}) must not be below a "

@@ -24,6 +24,7 @@ from shared import codec, topics
 from shared.buslog import BusLogWriter
 from shared.errors import DecodeError
 from shared.json_schema import UNDECODABLE, message_schema, payload_as_json
+from shared.localbus import LocalBus
 from shared.messages import (
     EXECUTOR_STATES,
     MESSAGES,
@@ -31,6 +32,7 @@ from shared.messages import (
     PLAN_HEURISTICS,
     Image,
     IrCmd,
+    LauncherEvent,
     Lines,
     Marker,
     Msg,
@@ -38,6 +40,7 @@ from shared.messages import (
     PlanRequest,
     Pose2D,
     Status,
+    SwapRequest,
     Ticks,
     Truth,
     WheelCmd,
@@ -78,6 +81,10 @@ SAMPLES: list[Msg] = [
     PlanRequest(stamp_ns=T, scenario="s1", humanoid_start=np.zeros(3), karel_start=np.ones(3),
                 humanoid_goal=np.zeros(3)),
     STATUS,
+    SwapRequest(stamp_ns=T, service="wheels", backend="hardware", settings={"hardware.port": "/dev/ttyACM1"}),
+    LauncherEvent(stamp_ns=T, event="swapped", service="wheels", backend="hardware", previous="sim",
+                  settings={"hardware.port": "/dev/ttyACM1", "rate_hz": 40.0}, pid=4242,
+                  detail="runs recordings/r/config.wheels-1.toml"),
 ]
 
 
@@ -192,19 +199,43 @@ def test_the_executor_status_is_as_declared():
     assert body_errors(topics.EXECUTOR_STATUS, "lost", seen[0])            # a state it does not have
 
 
+def node_statuses(topic: topics.Topic) -> list[Status]:
+    """What the deployed node publishes on a status topic in 1.5 s of wheel samples (and nothing else)."""
+    from experiments.deployed import build, deployment
+    from tests.integration.harness import ROOT
+
+    dep = deployment(ROOT / "deploy/sim.toml")
+    bus = LocalBus()
+    for name in ("karel_ekf", "humanoid_kf"):
+        bus.add(build(name, dep))
+    out: list[Status] = []
+    bus.tap(topic, out.append)
+    for _ in range(75):
+        bus.publish(topics.TICKS, Ticks(stamp_ns=bus.now_ns, right=0, left=0, ticks_per_rev=4096))
+        bus.run_for(0.02)
+    return out
+
+
 def test_the_filters_status_is_as_declared():
+    for topic in (topics.KAREL_EKF_STATUS, topics.HUMANOID_KF_STATUS):     # as the nodes publish it
+        published = node_statuses(topic)
+        assert published, topic.name
+        for msg in published:
+            assert body_errors(topic, msg.state, msg.fields) == [] and undeclared(topic, msg.fields) == set()
     kf = HumanoidKF()
     st = kf.status(T)
     assert st["lost_for_s"] == math.inf                                     # the special value, on the wire
+    st["frame_age_s"] = math.inf                                            # the node's
     assert body_errors(topics.HUMANOID_KF_STATUS, "marker lost", st) == []
     assert undeclared(topics.HUMANOID_KF_STATUS, st) == set()
     ekf = KarelEKF(KarelEKFConfig(calibration_states="estimate", calib_yaw_std_deg=1.0), FloorGrid(), KarelModel())
     ekf.predict(T, 0.01, 0.01)
-    st = ekf.status()
+    st = {**ekf.status(), "ticks_age_s": 0.02, "lines_age_s": math.inf}    # the node adds the inputs' ages
     assert any(k.startswith("calib_std_yaw") for k in st)                   # the keys described as <other>
     assert body_errors(topics.KAREL_EKF_STATUS, "running", st) == []
     assert body_errors(topics.KAREL_EKF_STATUS, "running", {**st, "calib_x_m": "?"})
-    plain = KarelEKF(KarelEKFConfig(calibration_states="off"), FloorGrid(), KarelModel()).status()
+    plain = {**KarelEKF(KarelEKFConfig(calibration_states="off"), FloorGrid(), KarelModel()).status(),
+             "ticks_age_s": 0.0, "lines_age_s": 0.5}
     assert undeclared(topics.KAREL_EKF_STATUS, plain) == set() and body_errors(topics.KAREL_EKF_STATUS, "running",
                                                                                  plain) == []
 

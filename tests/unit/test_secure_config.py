@@ -15,6 +15,7 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from experiments.deployed import build, deployment
+from shared import topics
 from shared.bus import Bus, BusConfig, BusUnreachable
 from shared.config import dump_toml, from_dict
 from shared.errors import ConfigError
@@ -233,3 +234,14 @@ def test_only_the_commanders_command_and_only_the_drivers_sense():
     assert allowed("executor", "query", f"{K.plan_request}/executor")
     assert not allowed("planner", "put", WHEEL_CMD) and not allowed("karel_ekf", "put", K.humanoid_pose)
     assert not allowed("guest", "put", "elsewhere/karel/wheels/cmd") and not allowed("executor", "put", "@/x")
+
+
+def test_only_the_operator_swaps_a_driver_and_only_the_launcher_serves_it_and_says_so():
+    swap, event = K.of(topics.DRIVER_SWAP), K.of(topics.LAUNCHER_EVENT)
+    for identity in identities():
+        assert allowed(identity, "query", swap) == (identity == "teleop"), identity
+        for message in ("declare_queryable", "reply"):
+            assert allowed(identity, message, swap) == (identity == "launcher"), (identity, message)
+        assert allowed(identity, "put", event) == (identity == "launcher"), identity
+        assert allowed(identity, "declare_subscriber", event)            # the recorder records it, anyone watches
+    assert allowed("teleop", "reply", swap, flow="egress") and allowed("launcher", "query", swap, flow="egress")
