@@ -30,14 +30,15 @@ Live swap (``tandem swap``, :mod:`tandem.swap`): the launcher serves
 ``service/launcher/swap``. A request names a driver (camera, wheels, ir), a
 backend and settings; the new section is checked against the driver's config
 class first (a refusal names the key, and nothing is stopped), then the run
-folder gets the deploy file the new process runs (``config.<service>-<n>.toml``:
-the run's deploy file with that section changed), the old process is stopped
-(as at shutdown: SIGINT, the grace period, SIGKILL), the new one started and
-waited for as at launch (its liveliness token). If it exits or is not alive in
-time, the old one is started again on its own deploy file (rolled back) and
-the reply is an error saying why. The rest of the deployment runs on
-throughout; each step is published on ``service/launcher/event`` (swapping,
-swapped, rolled back), which the recorder records. One swap at a time.
+folder gets the deploy file the new process runs (``config.<service>-<n>.toml``
+for the run's n-th swap: the services' deploy file with that section
+changed), the old process is stopped (as at shutdown: SIGINT, the grace
+period, SIGKILL), the new one started and waited for as at launch (its
+liveliness token). If it exits or is not alive in time, the old one is
+started again on its own deploy file (rolled back) and the reply is an error
+saying why. The rest of the deployment runs on throughout; each step is
+published on ``service/launcher/event`` (swapping, swapped, rolled back),
+which the recorder records. One swap at a time, in one thread.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ import importlib
 import json
 import logging
 import os
+import queue
 import secrets
 import shutil
 import signal
@@ -231,8 +233,12 @@ class Launcher:
         self._stop = threading.Event()
         self._out_lock = threading.Lock()
         self.children: dict[str, Child] = {}
-        self._lock = threading.Lock()      # the children's table: the supervision against a swap's thread
-        self._swap_thread: threading.Thread | None = None
+        self._lock = threading.Lock()      # the children's table: the supervision against the swapper's thread
+        # the swaps run one at a time in one thread that lives as long as the run: a child's PR_SET_PDEATHSIG
+        # fires when the *thread* that started it ends, so a thread per swap would take its new process along
+        self._swaps: queue.Queue = queue.Queue()
+        self._swapper = threading.Thread(target=self._swap_worker, name="swapper", daemon=True)
+        self._swapped = 0                  # swaps asked so far (each gets its own deploy file)
         self._data: dict = {}              # the deploy file the services run now (a swap changes a section)
         self._hub: Bus | None = None
         self._stopping = False
@@ -296,6 +302,7 @@ class Launcher:
             status_key = hub.keys.status_of("launcher")
             status_pub = hub.publisher(status_key, "status")
             self._events = hub.publisher(hub.keys.of(LAUNCHER_EVENT), LauncherEvent.SCHEMA)
+            self._swapper.start()
             answering = [hub.session.declare_queryable(status_key, lambda q: self._on_status_query(q, status_key)),
                          hub.session.declare_queryable(hub.keys.of(DRIVER_SWAP), self._on_swap_query)]
             enabled = [n for n, p in self.policies.items() if p.enabled and self._wanted(p)]
@@ -363,7 +370,7 @@ class Launcher:
     # -- live swap (tandem swap) -------------------------------------------------------------------------------
 
     def _on_swap_query(self, query: zenoh.Query) -> None:
-        """Zenoh's thread: a refusal is answered at once; an accepted swap runs in a thread of its own, which
+        """Zenoh's thread: a refusal is answered at once; an accepted swap goes to the swapper's thread, which
         answers when the new process is alive or the old one is back."""
         try:
             req = codec.decode_as(query.payload.to_bytes() if query.payload else b"", SwapRequest)
@@ -372,9 +379,11 @@ class Launcher:
             with query:
                 query.reply_err(f"bad driver swap: {exc}" if isinstance(exc, DecodeError) else str(exc))
             return
-        self._swap_thread = threading.Thread(target=self._swap_and_reply, args=(req, section, previous, query),
-                                             name=f"swap-{req.service}", daemon=True)
-        self._swap_thread.start()
+        self._swaps.put((req, section, previous, query))
+
+    def _swap_worker(self) -> None:
+        while (job := self._swaps.get()) is not None:
+            self._swap_and_reply(*job)
 
     def _accept_swap(self, req: SwapRequest) -> tuple[dict, Child]:
         """The service's new section, checked, and the child it replaces (marked as swapping); ConfigError,
@@ -415,9 +424,10 @@ class Launcher:
         assert hub is not None
         data = copy.deepcopy(self._data)
         data["services"][name] = section
-        path = self.run_dir / f"config.{name}-{old.swaps + 1}.toml"
-        path.write_text(f"# run {self.run_id}: the deploy file of {name}'s swap {old.swaps + 1} "
-                        f"({old.backend} -> {req.backend})\n" + dump_toml(data))
+        self._swapped += 1
+        path = self.run_dir / f"config.{name}-{self._swapped}.toml"
+        path.write_text(f"# run {self.run_id}: the deploy file of swap {self._swapped}, {name} "
+                        f"{old.backend} -> {req.backend}\n" + dump_toml(data))
         self._event("swapping", req, old.backend, 0, f"stopping pid {old.pid}")
         log.info("swap: %s %s -> %s (%s)", name, old.backend, req.backend, path)
         try:
@@ -558,10 +568,11 @@ class Launcher:
         return [[n for n in names if self.policies[n].stage == st] for st in stages]
 
     def _shutdown(self) -> None:
-        if self._swap_thread is not None:        # a swap under way ends first (it starts nothing now)
-            self._swap_thread.join(timeout=2 * self.grace_s + 5.0)
         for group in reversed(self._stages(list(self.children))):   # producers first, the recorder last
             self._stop_group([self.children[n] for n in group])
+        if self._swapper.is_alive():             # a swap under way ends (it starts nothing now), then the thread:
+            self._swaps.put(None)                # the processes it started were stopped with the rest just now
+            self._swapper.join(timeout=2 * self.grace_s + 5.0)
         for c in self.children.values():
             if c.proc is not None and not c.gave_up:
                 c.exits.append(c.proc.returncode)

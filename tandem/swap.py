@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import copy
 import importlib
+import json
 import sys
 import tomllib
 from typing import Any
@@ -84,7 +85,7 @@ def check_swap(name: str, module: str, section: dict[str, Any]) -> Any:
 
 def describe(event: LauncherEvent) -> str:
     """A swap's answer in one line."""
-    changed = "".join(f" {k}={v}" for k, v in event.settings.items())
+    changed = "".join(f" {k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in event.settings.items())
     return f"{event.service}: {event.previous} -> {event.backend}{changed} (pid {event.pid}; {event.detail})"
 
 
