@@ -101,13 +101,14 @@ anything: an unknown service or backend, an unknown key or a bad value gets at o
 (e.g. `services.wheels.hardware: unknown key 'prot' (known: baud, ...)`), and so does a swap while another is
 under way or the deployment stops. Otherwise it stops the old process, starts the new one and waits for its
 liveliness token as at launch, then replies with the `swapped` event (a `launcher.event`: the new pid and the
-deploy file it runs, `<run>/config.<service>-<n>.toml` for the run's n-th swap); when the new process exits (a config error: a port
-that is not there, a recording without the driver's stream) or is not alive within 20 s, it starts the old one
-again and replies with an error: `<service>: the <backend> backend did not start (<why>): rolled back to
-<previous> (pid <pid>)`. The reply can take the old process's stop (up to the launcher's grace, 5 s) and the
-new one's start: ask with a timeout of a minute. Each step goes out on {event} (`swapping`, then `swapped` or
-`rolled back`), which the recorder keeps (the bus log; a text line on `events/launcher` in the Rerun
-recording), and the launcher's status shows each driver's `backend` and `swaps`."""
+deploy file it runs, `<run>/config.<service>-<n>.toml` for the run's n-th swap); when the new process exits
+(a config error: a port that is not there, a recording without the driver's stream) or is not alive within
+20 s, it starts the old one again and replies with an error: `<service>: the <backend> backend did not start
+(<why>): rolled back to <previous> (pid <pid>)`. The reply can take the old process's stop (up to the
+launcher's grace, 5 s) and the new one's start: ask with a timeout of a minute. Each step goes out on
+{event} (`swapping`, then `swapped` or `rolled back`), which the recorder keeps (the bus log; a text line
+on `events/launcher` in the Rerun recording), and the launcher's status shows each driver's `backend` and
+`swaps`."""
 
 GENERAL_SPECIAL = """\
 - NaN and ±infinity never appear in a float field or an array (a payload with one is invalid); only the
