@@ -138,6 +138,9 @@ def simulated(dep: Deployment) -> bool:
     return "world" in dep.services or any(s.get("backend") == "sim" for s in dep.services.values())
 
 
+SWAP_START_S = 20.0     # a swap's new process is alive within this (its token, as at launch), or rolled back
+
+
 class SwapFailed(TandemError):
     """A swap whose new process did not start (the old one runs again), or that the stop cut short."""
 
@@ -447,18 +450,19 @@ class Launcher:
             if self._stopping:
                 raise SwapFailed(f"{name}: the deployment is stopping")
             new.drained(timeout_s=1.0)
-            why = new.config_error or (f"exit code {new.proc.returncode}" if exited and new.proc else
-                                       "not alive within 20 s")
+            why = new.config_error or (f"exit code {new.proc.returncode}" if exited and new.proc is not None else
+                                       f"not alive within {SWAP_START_S:g} s")
             back = old.successor(old.argv, old.backend)
-            self._start(hub, back)
+            came_back = self._start(hub, back)
             self._event("rolled back", req, old.backend, back.pid, why)
             raise SwapFailed(f"{name}: the {req.backend} backend did not start ({why}): rolled back to "
-                             f"{old.backend} (pid {back.pid})")
+                             f"{old.backend} (pid {back.pid}" + ("" if came_back else ", not alive yet either: "
+                                                                 "restarted by its launch policy") + ")")
         finally:
             with self._lock:                          # whichever process it is now: supervised again
                 self.children[name].swapping = False
 
-    def _start(self, hub: Bus, child: Child, timeout_s: float = 20.0) -> bool:
+    def _start(self, hub: Bus, child: Child, timeout_s: float = SWAP_START_S) -> bool:
         """Start a swap's ``child`` in the children's table (not supervised until the swap ends) and wait for it
         as at launch; False if it did not come up (or the deployment is stopping: nothing starts then)."""
         with self._lock:
