@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 from shared import codec
-from shared.buslog import read_recording
 from shared.errors import ConfigError, DecodeError, TandemError
 from shared.node import Node
 from shared.topics import Topic
@@ -88,6 +87,9 @@ class PlaybackNode(Node):
 
     def _open(self) -> tuple[Iterator[Recorded], Recorded]:
         """The recording's messages of the topic from its first one (ConfigError: none, or no recording)."""
+        # imported here: every driver's config imports this module, and the MCAP reader would add a sixth to
+        # every driver's start (and restart)
+        from shared.buslog import read_recording
         path, where = Path(self.cfg.recording), f"services.{self.name}.replay.recording"
         if not path.exists():
             raise ConfigError(f"{where}: {path}: no such run folder or bus log")
