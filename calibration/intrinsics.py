@@ -38,6 +38,8 @@ MIN_VIEWS = 5
 MIN_TILT_SPREAD_DEG = 15.0     # the target's normals must spread at least this much (max pairwise angle)
 MAX_REL_STD_F = 0.01           # reject if std(f)/f exceeds this ...
 MAX_STD_C_PX = 5.0             # ... or std(cx), std(cy) exceeds this (pixels)
+#: the [model.camera] keys this calibration gives (its snippet's, in order)
+LENS_KEYS = ("width_px", "height_px", "focal_px", "cu_px", "cv_px", "k1", "k2", "p1", "p2", "k3")
 
 
 @dataclass(frozen=True)
@@ -98,10 +100,9 @@ class IntrinsicsResult:
         return np.array([[self.focal_px, 0, self.cu_px], [0, self.focal_px, self.cv_px], [0, 0, 1.0]])
 
     def camera_values(self) -> dict:
-        k1, k2, p1, p2, k3 = (float(v) for v in self.dist)
-        return {"width_px": int(self.image_size[0]), "height_px": int(self.image_size[1]),
-                "focal_px": self.focal_px, "cu_px": self.cu_px, "cv_px": self.cv_px,
-                "k1": k1, "k2": k2, "p1": p1, "p2": p2, "k3": k3}
+        values = (int(self.image_size[0]), int(self.image_size[1]), self.focal_px, self.cu_px, self.cv_px,
+                  *(float(v) for v in self.dist))
+        return dict(zip(LENS_KEYS, values, strict=True))
 
     def snippet(self) -> str:
         return toml_snippet(self.camera_values(),

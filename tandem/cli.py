@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -103,6 +104,29 @@ def cmd_certs(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from tandem.doctor import main as doctor_main
+
+    return doctor_main(args)
+
+
+def cmd_teleop(args: argparse.Namespace) -> int:
+    from tandem.teleop import main as teleop_main
+
+    return teleop_main(args)
+
+
+def positive(text: str) -> float:
+    """A positive finite number (seconds, a rate), else the option's one-line error."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a positive number, not {text!r}")
+    return value
+
+
 def cmd_plan(args: list[str]) -> int:
     from tandem.plan import main as plan_main
 
@@ -162,6 +186,25 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seconds", type=float, default=2.0, help="how long to measure the rate")
     live_args(sp)
     sp.set_defaults(func=introspect.info)
+
+    sp = sub.add_parser("doctor", help="check a hardware deployment before a mission: devices, camera, "
+                                       "calibration, floor lines, clocks")
+    sp.add_argument("deploy", help="deploy file (TOML), e.g. deploy/hardware.toml")
+    sp.add_argument("--timeout", type=positive, default=5.0, help="seconds each check may take at most")
+    sp.add_argument("--json", action="store_true", help="the rows as one JSON object")
+    sp.add_argument("--port", type=int, default=None,
+                    help="hub port of a running deployment (default: the deploy file's bus.hub_port)")
+    sp.add_argument("--connect", default="", help="endpoint to connect to instead of the hub on loopback")
+    sp.set_defaults(func=cmd_doctor)
+
+    sp = sub.add_parser("teleop", help="drive Karel and the humanoid from the keyboard (the teleop command keys)")
+    sp.add_argument("deploy", nargs="?", default="deploy/sim.toml", help="deploy file (namespace, hub port)")
+    sp.add_argument("--port", type=int, default=None,
+                    help="hub port of the deployment (default: the deploy file's bus.hub_port)")
+    sp.add_argument("--connect", default="", help="endpoint to connect to instead of the hub on loopback")
+    sp.add_argument("--rate", type=positive, default=10.0,
+                    help="commands a second while a robot is driven (its driver drops a source after 0.45 s)")
+    sp.set_defaults(func=cmd_teleop)
 
     sp = sub.add_parser("keys", help="list every bus key: name, key, schema, meaning")
     sp.add_argument("--markdown", action="store_true", help="the bus reference as Markdown (docs/bus.md)")

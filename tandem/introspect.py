@@ -72,9 +72,10 @@ def endpoint_of(args: argparse.Namespace, dep: Deployment) -> str:
 
 
 @contextmanager
-def connected(args: argparse.Namespace, dep: Deployment, wait_s: float = 0.3) -> Iterator[Bus]:
+def connected(args: argparse.Namespace, dep: Deployment, wait_s: float = 0.3, identity: str = "tools") -> Iterator[Bus]:
     """An open bus session with at least one peer or router; :class:`NothingRunning` if none comes.
-    In client mode the tool is a client of the router (identity ``tools`` when secured)."""
+    In client mode the tool is a client of the router (as ``identity`` when secured: ``tools``, or ``teleop``
+    for ``tandem teleop``, which commands)."""
     endpoint = endpoint_of(args, dep)
     if dep.bus.mode == "client":
         cfg = dataclasses.replace(dep.bus, connect=[args.connect] if args.connect else dep.bus.connect,
@@ -82,7 +83,7 @@ def connected(args: argparse.Namespace, dep: Deployment, wait_s: float = 0.3) ->
     else:
         cfg = dataclasses.replace(dep.bus, connect=[endpoint], listen=["tcp/127.0.0.1:0"])
     try:
-        bus = Bus(cfg, f"cli-{os.getpid()}", identity="tools").__enter__()
+        bus = Bus(cfg, f"cli-{os.getpid()}", identity=identity).__enter__()
     except BusUnreachable as exc:
         raise NothingRunning(str(exc)) from None
     with bus:

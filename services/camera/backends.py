@@ -4,8 +4,9 @@
   camera (``services.world.truth``: mount, lens, latency, exposure, image
   formation), as it was when the frame was exposed.
 * :class:`CvCamera` reads any source OpenCV opens (a V4L2 index, a file, a
-  stream URL) at the configured size, reopens a lost source after
-  ``reconnect_s`` and raises :class:`CameraError` naming the source when it
+  stream URL) at the configured size (a frame of another size is resized;
+  ``frame_size`` is the size the source delivered, which ``tandem doctor``
+  checks), reopens a lost source after ``reconnect_s`` and raises :class:`CameraError` naming the source when it
   cannot open at all.
 
 Both stamp a frame the same way: host receive time − ``latency_offset_ms``
@@ -113,6 +114,7 @@ def _source(text: str) -> int | str:
 class CvCamera:
     def __init__(self, cfg: CameraConfig, models: Models):
         self.cfg, self.size = cfg, (models.camera.width_px, models.camera.height_px)
+        self.frame_size: tuple[int, int] | None = None    # (width, height) of the last frame as the source gave it
         self.reconnects = 0
         self._lost_at: float | None = None
         self.cap = self._open()
@@ -146,7 +148,8 @@ class CvCamera:
             self.cap.release()
             self.cap, self._lost_at = None, time.monotonic()
             return None
-        if (frame.shape[1], frame.shape[0]) != self.size:
+        self.frame_size = (frame.shape[1], frame.shape[0])
+        if self.frame_size != self.size:
             frame = cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA)
         if self.cfg.encoding != "bgr8" and frame.ndim == 3:      # grey unless colour is asked for
             frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
