@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import os
 import select
-import shutil
 import sys
 import termios
 import time
@@ -204,6 +203,14 @@ class Link:
         return ", ".join(parts)
 
 
+def columns() -> int:
+    """The terminal's width now (it may have been resized; a COLUMNS variable may be stale), 80 if unknown."""
+    try:
+        return os.get_terminal_size(sys.stdout.fileno()).columns or 80
+    except (OSError, ValueError):
+        return 80
+
+
 def main(args: argparse.Namespace) -> int:
     """Connect, then read keys until ``q``; the stops go out however the loop ends."""
     dep = Deployment.load(args.deploy)
@@ -233,7 +240,7 @@ def main(args: argparse.Namespace) -> int:
                     link.send(teleop.held())
                     due = time.monotonic() + period
                 line = f"{teleop.describe()} | {link.muxes()} | {teleop.note}"
-                sys.stdout.write("\r" + line[:shutil.get_terminal_size().columns - 1] + "\x1b[K")
+                sys.stdout.write("\r" + line[:columns() - 1] + "\x1b[K")
                 sys.stdout.flush()
         except KeyboardInterrupt:
             pass

@@ -44,6 +44,10 @@ CASES = {
                                 "no profile 'glass'"),
     "trials: results already there": (["trials", "scenario1", "--seeds", "1", "--out", "{full}"],
                                       "exists and is not an empty folder"),
+    "doctor: missing deploy file": (["doctor", "no-such-deploy.toml"], "no-such-deploy.toml: no such file"),
+    "doctor: bad timeout": (["doctor", "deploy/hardware.toml", "--timeout", "0"],
+                            "argument --timeout: must be a positive number, not '0'"),
+    "teleop: bad rate": (["teleop", "--rate", "fast"], "argument --rate: must be a positive number, not 'fast'"),
     "keys: folder not writable": (["keys", "--json-schemas", "/proc/no/such"], "No such file or directory: /proc/no"),
 }
 

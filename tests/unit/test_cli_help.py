@@ -66,4 +66,4 @@ def test_tandem_help_lists_every_command_with_what_it_does():
     assert out.returncode == 0 and "``" not in out.stdout
     listed = dict(re.findall(r"^    (\w+)\s+(\S.*)$", out.stdout, re.M))
     assert {"launch", "echo", "list", "hz", "bw", "info", "keys", "replay", "plan", "experiment",
-            "calibrate", "marker", "recover"} <= set(listed), out.stdout
+            "calibrate", "marker", "recover", "doctor", "teleop"} <= set(listed), out.stdout
