@@ -103,9 +103,9 @@ LENS_FIX = ("tandem calibrate intrinsics photos/*.png --pattern chessboard --gri
 MOUNT_FIX = ("tandem calibrate floor f1.png --pose X,Y,THETA_DEG --deploy {deploy} --out mount.toml, then "
              "paste it into [model.camera] (docs/calibration.md §2)")
 WHEELS_FIX = ("plug the motor board in, check [services.wheels.hardware] port and baud (ls /dev/serial/by-id), "
-              "flash its firmware (docs/hardware.md §3)")
+              "flash its firmware (docs/hardware.md §4)")
 IR_FIX = ("plug the IR transmitter in, check [services.ir] port and baud (ls /dev/serial/by-id), "
-          "flash its firmware (docs/hardware.md §3)")
+          "flash its firmware (docs/hardware.md §4)")
 
 log = logging.getLogger("doctor")
 
@@ -164,7 +164,7 @@ def check_wheels(cfg: WheelsConfig, models: Models, timeout_s: float) -> list[Fi
     problems = []
     if abs(rate / E_RATE_HZ - 1) > E_RATE_TOLERANCE:
         problems.append((f"E reports at {rate:.1f} Hz, the protocol's are {E_RATE_HZ:g} Hz",
-                         "reflash the motor board (docs/hardware.md §3); watch its lines with miniterm"))
+                         "reflash the motor board (docs/hardware.md §4); watch its lines with miniterm"))
     if status["mcu_errors"]:
         problems.append((f"the board sent {status['mcu_errors']} ERR line(s), the last 'ERR {status['last_error']}'",
                          "see docs/protocols.md §2.2 for the reason; 'fault': the H-bridge's supply and wiring"))
