@@ -30,8 +30,10 @@ a secured deployment). This module is the command line's own output, so it print
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import select
+import signal
 import sys
 import termios
 import time
@@ -211,41 +213,60 @@ def columns() -> int:
         return 80
 
 
+def read_keys(fd: int) -> list[str]:
+    """The keys typed since the last read; ``q`` when the terminal is gone (end of input, hung up)."""
+    try:
+        data = os.read(fd, 64)
+    except OSError:
+        data = b""
+    return decode_keys(data) if data else ["q"]
+
+
+def drive(fd: int, teleop: Teleop, link: Link, period_s: float) -> None:
+    """Keys as they come, each engaged robot's command every ``period_s``, the status line, until quit."""
+    due = time.monotonic()
+    while not teleop.done:
+        if select.select([fd], [], [], max(0.0, due - time.monotonic()))[0]:
+            for key in read_keys(fd):
+                link.send(teleop.press(key))
+                if teleop.note == "help":
+                    print("\n" + HELP, flush=True)
+                if teleop.done:
+                    break
+        if time.monotonic() >= due:
+            link.send(teleop.held())
+            due = time.monotonic() + period_s
+        line = f"{teleop.describe()} | {link.muxes()} | {teleop.note}"
+        sys.stdout.write("\r" + line[:columns() - 1] + "\x1b[K")
+        sys.stdout.flush()
+
+
+def interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(args: argparse.Namespace) -> int:
-    """Connect, then read keys until ``q``; the stops go out however the loop ends."""
+    """Connect, then drive until ``q``; the stops go out however it ends (Ctrl-C, SIGTERM, the terminal
+    closed)."""
     dep = Deployment.load(args.deploy)
     fd = sys.stdin.fileno()
     if not os.isatty(fd):
         raise UsageError("tandem teleop reads the keyboard: run it in a terminal (its standard input is not one)")
     teleop = Teleop(dep.model.karel)
-    period = 1.0 / args.rate
     with connected(args, dep, identity="teleop") as bus:
         link = Link(bus)
         saved = termios.tcgetattr(fd)
         tty.setcbreak(fd)                  # keys one at a time, no echo; Ctrl-C still interrupts
-        print(HELP, flush=True)
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, interrupt)
         try:
-            due = time.monotonic()
-            while not teleop.done:
-                if select.select([fd], [], [], max(0.0, due - time.monotonic()))[0]:
-                    data = os.read(fd, 64)
-                    keys = decode_keys(data) if data else ["q"]            # end of input: quit
-                    for key in keys:
-                        link.send(teleop.press(key))
-                        if teleop.note == "help":
-                            print("\n" + HELP, flush=True)
-                        if teleop.done:
-                            break
-                if time.monotonic() >= due:
-                    link.send(teleop.held())
-                    due = time.monotonic() + period
-                line = f"{teleop.describe()} | {link.muxes()} | {teleop.note}"
-                sys.stdout.write("\r" + line[:columns() - 1] + "\x1b[K")
-                sys.stdout.flush()
-        except KeyboardInterrupt:
+            print(HELP, flush=True)
+            drive(fd, teleop, link, 1.0 / args.rate)
+        except (KeyboardInterrupt, OSError):           # Ctrl-C, a signal, a terminal gone
             pass
         finally:
             link.send(teleop.stops())
-            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-            print("\nteleop: stops sent, done", flush=True)
+            with contextlib.suppress(termios.error, OSError):
+                termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+                print("\nteleop: stops sent, done", flush=True)
     return 0
