@@ -442,7 +442,7 @@ class Job(threading.Thread):
             log.debug("check %s failed", self.rows[0][0], exc_info=True)
             (name, target), *rest = self.rows
             self.out = [Finding(name, target, PROBLEM, f"the check failed: {type(exc).__name__}: {exc}",
-                                "report it with this line"), *(Finding(n, t, NA, f"not checked: {name} failed")
+                                "an error no check expects: report this line"), *(Finding(n, t, NA, f"not checked: {name} failed")
                                                               for n, t in rest)]
 
     def findings(self, deadline: float, timeout_s: float) -> list[Finding]:
