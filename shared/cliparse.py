@@ -26,3 +26,16 @@ class _SubParsers(argparse._SubParsersAction):
     def __init__(self, *args, **kwargs):
         kwargs["parser_class"] = Parser
         super().__init__(*args, **kwargs)
+
+
+def speed_arg(text: str) -> float:
+    """``--speed``: a factor over real time, or ``max`` (0: no limit)."""
+    if text == "max":
+        return 0.0
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a factor over real time (2, 0.5) or max") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: a factor over real time must be positive and finite")
+    return value

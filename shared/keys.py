@@ -47,6 +47,15 @@ class Keys:
     def status_of(self, service: str) -> str:
         return f"{self.namespace}/service/{service}/status"
 
+    @property
+    def clock(self) -> str:
+        """The simulation clock's rounds, from the coordinator (shared.lockstep; docs/clock.md)."""
+        return f"{self.namespace}/clock"
+
+    def clock_ack(self, service: str) -> str:
+        """A service's acknowledgements of the simulation clock's phases (``*``: everyone's)."""
+        return f"{self.namespace}/clock/ack/{service}"
+
     def alive(self, service: str) -> str:
         """Liveliness token of a running service."""
         return f"{self.namespace}/alive/{service}"

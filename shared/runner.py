@@ -344,7 +344,10 @@ class ZenohRunner:
             except (OSError, ValueError) as exc:
                 log.warning("%s: cannot read %s (%s): starting afresh", self.node.name, self.state_path, exc)
         state, every_s = self.node.kept
-        self.queue.schedule(every_s, every_s, lambda _now: self._save(state))
+        self._every(every_s, lambda _now: self._save(state))
+
+    def _every(self, period_s: float, fn: Callable[[int], None]) -> None:
+        self.queue.schedule(period_s, period_s, fn)
 
     def _save(self, state: Callable[[], dict]) -> None:
         """Written whole or not at all (a process killed while writing leaves the previous state)."""
@@ -382,8 +385,12 @@ class ZenohRunner:
 def serve(svc: Service, node: Node) -> None:
     """Run ``node`` as this process's service on the deployment's bus, until stopped (its kept state in the
     run folder's ``state/``)."""
+    runner: type[ZenohRunner] = ZenohRunner
+    if svc.deployment.run.clock == "sim":         # the deployment's simulated time, in lockstep (shared.lockstep)
+        from shared.lockstep import LockstepRunner
+        runner = LockstepRunner
     with svc.bus() as bus:
-        ZenohRunner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
+        runner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
 
 
 def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:

@@ -69,6 +69,9 @@ class RunConfig:
     run_id: str = ""                 # filled in by the launcher
     run_dir: str = ""                # filled in by the launcher
     hub: str = ""                    # filled in by the launcher: discovery endpoint (none in client mode)
+    # "wall": the host's clock; "sim": simulated time from the launcher, every process in lockstep (docs/clock.md)
+    clock: Literal["wall", "sim"] = "wall"
+    speed: Annotated[float, Range(ge=0)] = 0.0   # sim clock: at most this many simulated seconds a second; 0: max
 
 
 def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -11,7 +11,7 @@ import logging
 import sys
 from pathlib import Path
 
-from shared.cliparse import Parser
+from shared.cliparse import Parser, speed_arg
 from shared.errors import TandemError
 from shared.json_schema import write_schemas
 from shared.keys import KEYS
@@ -25,7 +25,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if args.quiet:
         logging.getLogger().setLevel(logging.WARNING)
     launcher = Launcher(args.deploy, duration_s=args.duration, scenario=args.scenario, run_id=args.run_id,
-                        profile=args.profile, port=args.port, quiet=args.quiet)
+                        profile=args.profile, port=args.port, quiet=args.quiet, clock=args.clock, speed=args.speed)
     rc = launcher.run()
     recorder = launcher.children.get("recorder")
     if recorder is not None and any(code != 0 for code in recorder.exits) and launcher.run_dir.exists():
@@ -133,6 +133,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quiet", action="store_true", help="only warnings, errors and the final report; no progress lines")
     sp.add_argument("--profile", default=None,
                     help="the simulated world's profile (ideal, realistic, or a profile file); default: [world] profile")
+    sp.add_argument("--clock", choices=("wall", "sim"), default=None,
+                    help="wall: the host's clock; sim: simulated time, every process in lockstep, deterministic "
+                         "(default: [run] clock)")
+    sp.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
+                    help="simulated seconds per real second at most, or max (means --clock sim)")
     sp.set_defaults(func=cmd_launch)
 
     sp = sub.add_parser("echo", help="print decoded messages of a key live")

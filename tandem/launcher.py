@@ -50,6 +50,7 @@ from shared import codec
 from shared.bus import Bus
 from shared.config import dump_toml
 from shared.errors import ConfigError
+from shared.lockstep import SIM_T0_NS, Coordinator
 from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy, read_deploy
 
 log = logging.getLogger("launcher")
@@ -128,7 +129,8 @@ class Child:
     def start(self, out_lock: threading.Lock) -> None:
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True,
-                                     env={**os.environ, LAUNCHER_PID_ENV: str(os.getpid())})
+                                     env={**os.environ, LAUNCHER_PID_ENV: str(os.getpid()),
+                                          "PYTHONHASHSEED": "0"})   # a set of names iterates alike every run
         self._pumping = threading.Thread(target=self._pump, args=(self.proc, out_lock), daemon=True)
         self._pumping.start()
 
@@ -162,13 +164,29 @@ class Child:
 class Launcher:
     def __init__(self, deploy: str | Path, duration_s: float | None = None, scenario: str | None = None,
                  run_id: str | None = None, port: int | None = None, grace_s: float = 5.0,
-                 progress_s: float = 5.0, profile: str | None = None, quiet: bool = False):
-        """``quiet``: the services log warnings and errors only, and no progress line is printed."""
+                 progress_s: float = 5.0, profile: str | None = None, quiet: bool = False,
+                 clock: str | None = None, speed: float | None = None):
+        """``quiet``: the services log warnings and errors only, and no progress line is printed. ``clock``,
+        ``speed``: replace ``[run] clock`` and ``[run] speed`` (a speed means the simulation clock)."""
         self.source = Path(deploy)
         self.profile = profile
         self.dep = Deployment.load(self.source)
         if profile is not None:
             self.dep = dataclasses.replace(self.dep, world={**self.dep.world, "profile": profile})
+        if speed is not None and clock is None:
+            clock = "sim"
+        if clock is not None and clock not in ("wall", "sim"):
+            raise ConfigError(f"--clock {clock!r}: wall or sim")
+        if speed is not None and not speed >= 0:
+            raise ConfigError(f"--speed {speed:g}: a factor over real time (> 0), or max")
+        if clock == "wall" and speed is not None:
+            raise ConfigError("--speed needs the simulation clock (--clock sim)")
+        self.run_overrides = {k: v for k, v in (("clock", clock), ("speed", speed)) if v is not None}
+        self.dep = dataclasses.replace(self.dep, run=dataclasses.replace(self.dep.run, **self.run_overrides))
+        self.sim_clock = self.dep.run.clock == "sim"
+        if self.sim_clock and not simulated(self.dep):
+            raise ConfigError(f"{self.source}: [run] clock = \"sim\" needs a simulated world (services.world): "
+                              f"real devices keep the wall clock")
         self.policies = validate_services(self.dep)
         run = self.dep.run
         self.duration_s = run.duration_s if duration_s is None else duration_s
@@ -194,6 +212,7 @@ class Launcher:
         self.children: dict[str, Child] = {}
         self._stopping = False
         self.failed = ""                  # why the run stopped early: a service that kept failing
+        self.clock: Coordinator | None = None      # the simulation clock's coordinator (shared.lockstep)
 
     def resolved(self) -> dict:
         data = read_deploy(self.source)
@@ -205,6 +224,7 @@ class Launcher:
             data["world"] = truth.resolved_section(data.get("world", {}), self.source)
         run = data.setdefault("run", {})
         # the scenario by its absolute path: the run folder's tools (summary, replay) run from anywhere
+        run.update(self.run_overrides)
         run.update(run_id=self.run_id, run_dir=str(self.run_dir), hub="" if self.client_mode else self.endpoint,
                    duration_s=float(self.duration_s),
                    scenario=str(Path(self.scenario).resolve()) if self.scenario else "")
@@ -262,11 +282,21 @@ class Launcher:
                     child.start(self._out_lock)
                 self._wait_alive(hub, group, timeout_s=20.0)
             t_end = time.monotonic() + self.duration_s if self.duration_s > 0 else None
+            if self.sim_clock:                        # simulated time starts once everyone is in
+                self.clock = Coordinator(hub, enabled, alive=lambda n: self.children[n].alive(),
+                                         speed=dep.run.speed, until_ns=None if self.duration_s <= 0 else
+                                         SIM_T0_NS + int(self.duration_s * 1e9))
+                self.clock.start()
+                t_end = None
             mission = hub.subscribe(hub.keys.executor_status, "status", latest=True) if self.scenario else None
             progress_due, finished_at, status_due = time.monotonic(), None, time.monotonic()
             while not self._stop.is_set():
                 if t_end is not None and time.monotonic() >= t_end:
                     log.info("duration of %.1f s reached", self.duration_s)
+                    break
+                if self.clock is not None and self.clock.finished.is_set():
+                    log.info("simulated time ended at %.1f s (%s)", self.clock.sim_s,
+                             "the mission ended" if finished_at is not None else "the duration")
                     break
                 self._supervise()
                 if self.failed:                       # a service that cannot run: the run cannot either
@@ -283,11 +313,15 @@ class Launcher:
                         progress_due = time.monotonic() + self.progress_s
                     if ended:
                         finished_at = time.monotonic()
-                if finished_at is not None and time.monotonic() - finished_at > 2.0:
+                        if self.clock is not None:    # 2 s more of simulated time, then it stops: every run alike
+                            self.clock.stop_at(status.stamp_ns + 2_000_000_000)
+                if finished_at is not None and self.clock is None and time.monotonic() - finished_at > 2.0:
                     log.info("the mission ended: stopping")
                     break
                 self._stop.wait(0.1)
             self._stopping = True
+            if self.clock is not None:                # time stops first: the services' stops run at its end
+                self.clock.stop()
             self._shutdown()
             answering.undeclare()
         self._write_summary()
@@ -393,6 +427,11 @@ class Launcher:
                 c.exits.append(c.proc.returncode)
 
     def _write_summary(self) -> None:
-        summary = {"run_id": self.run_id, "services": {
-            n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up} for n, c in self.children.items()}}
+        summary: dict = {"run_id": self.run_id, "clock": "sim" if self.sim_clock else "wall"}
+        if self.clock is not None:
+            summary.update(sim_s=round(self.clock.sim_s, 3), sim_wall_s=round(self.clock.wall_s, 3),
+                           speed_factor=round(self.clock.speed_factor, 3), sim_rounds=self.clock.round,
+                           sim_pacing_s={n: round(v, 2) for n, v in self.clock.pacing.most_common()})
+        summary["services"] = {
+            n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up} for n, c in self.children.items()}
         (self.run_dir / "launcher.json").write_text(json.dumps(summary, indent=2))

@@ -1,9 +1,12 @@
 """tandem trials SCENARIO --seeds N --out DIR: N seeded missions, each the real multi-process deployment.
 
-Each trial is ``tandem launch DEPLOY --scenario SCENARIO --profile P`` with
-``[run] seed`` set (its own hub port on loopback, its run folder under
-``DIR/runs/``), until the executor reports the mission done or failed or
-``--max-seconds`` pass; its summary (tandem/summary.py) scores it. A trial
+Each trial is ``tandem launch DEPLOY --scenario SCENARIO --profile P --speed
+X`` with ``[run] seed`` set (its own hub port on loopback, its run folder
+under ``DIR/runs/``), until the executor reports the mission done or failed
+or ``--max-seconds`` of simulated time pass; its summary (tandem/summary.py)
+scores it. By default the trials run on the simulation clock as fast as the
+deployment allows (``--speed max``; docs/clock.md), so a trial run again from
+its seed is the same run; ``--clock wall`` runs them in real time instead. A trial
 **succeeds** when the executor reports the goal reached, the humanoid's true
 final position is within ``--goal-radius-m`` of the goal, and the visibility
 constraints held on the true poses for at least ``--visibility`` of the
@@ -33,10 +36,11 @@ import sys
 import tempfile
 import threading
 import time
+from argparse import ArgumentTypeError
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from shared.cliparse import Parser
+from shared.cliparse import Parser, speed_arg
 from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError, UsageError
 
@@ -61,6 +65,9 @@ def build_parser() -> Parser:
     p.add_argument("--visibility", type=float, default=0.95,
                    help="the least share of the mission with the visibility constraints held on the true poses")
     p.add_argument("--base-port", type=int, default=7600, help="trial i uses hub port base + i on loopback")
+    p.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim: simulated time, deterministic (default); wall: real time")
+    p.add_argument("--speed", default="max", help="with the sim clock: a factor over real time, or max")
     return p
 
 
@@ -85,6 +92,11 @@ def check(args) -> tuple[Path, Path]:
                          f"{CORES_PER_DEPLOYMENT}: at most {most}")
     if not 0.0 <= args.visibility <= 1.0:
         raise UsageError(f"--visibility {args.visibility}: a share, 0 to 1")
+    if args.clock == "sim":
+        try:
+            speed_arg(args.speed)
+        except ArgumentTypeError as exc:
+            raise UsageError(f"--speed {exc}") from None
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"--out {out}: exists and is not an empty folder (the results of another run?)")
@@ -102,6 +114,7 @@ class Trials:
 
     def __init__(self, args, scenario: Path, deploy: Path):
         self.args, self.scenario, self.deploy = args, scenario, deploy
+        self.speed: str | None = args.speed if args.clock == "sim" else None
         self.out = Path(args.out)
         self.rows: list[dict] = []
         self.running: dict[int, subprocess.Popen] = {}
@@ -134,7 +147,8 @@ class Trials:
         return {"scenario": self.scenario.stem, "scenario_file": str(self.scenario), "profile": self.args.profile,
                 "deploy": str(self.deploy), "seeds": self.args.seeds, "seed_start": self.args.seed_start,
                 "jobs": self.args.jobs, "goal_radius_m": self.args.goal_radius_m,
-                "visibility_min": self.args.visibility, "wall_s": wall_s}
+                "visibility_min": self.args.visibility, "clock": self.args.clock,
+                "speed": self.speed or "real time", "wall_s": wall_s}
 
     def one(self, index: int, seed: int) -> None:
         if self.stopping:
@@ -148,7 +162,7 @@ class Trials:
 
         try:
             wall_s = launch(self.deploy, self.scenario, self.args.profile, seed, self.args.base_port + index, runs,
-                            run_id, self.args.max_seconds, started)
+                            run_id, self.args.max_seconds, started, self.speed)
         finally:
             with self._lock:
                 self.running.pop(index, None)
@@ -182,9 +196,10 @@ class Trials:
 
 
 def launch(deploy: Path, scenario: Path, profile: str, seed: int, port: int, runs: Path, run_id: str,
-           max_seconds: float, started=None) -> float:
+           max_seconds: float, started=None, speed: str | None = None) -> float:
     """One mission: ``tandem launch`` of ``deploy`` with ``[run] seed``, its run folder ``runs/run_id`` and its
-    output in ``runs/run_id.log``, until it ends; its wall time. ``started(proc)`` gets the launcher's process."""
+    output in ``runs/run_id.log``, until it ends; its wall time. ``started(proc)`` gets the launcher's process;
+    ``speed`` (a factor or ``max``): on the simulation clock, else on the deploy file's."""
     data = read_toml(deploy)
     data.setdefault("run", {})["seed"] = seed
     data["run"]["recordings_dir"] = str(runs.resolve())
@@ -197,7 +212,8 @@ def launch(deploy: Path, scenario: Path, profile: str, seed: int, port: int, run
         with (runs / f"{run_id}.log").open("w") as log:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "tandem", "launch", str(config), "--scenario", str(scenario), "--profile",
-                 profile, "--duration", str(max_seconds), "--run-id", run_id, "--port", str(port), "--quiet"],
+                 profile, "--duration", str(max_seconds), "--run-id", run_id, "--port", str(port), "--quiet",
+                 *(["--speed", speed] if speed is not None else ["--clock", "wall"])],
                 cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
             if started is not None:
                 started(proc)

@@ -17,6 +17,12 @@ class PlannerServiceConfig:
     scenario: str = ""                      # scenario file; "" = the deployment's [run] scenario
     heuristic: Literal["team", "euclidean"] = "team"
     max_seconds: Positive = 5.0                # time budget of one plan request
+    # "expansions": the budget counts search expansions, max_seconds x expansions_per_s (the rate of a 2-core
+    # laptop), so a plan does not depend on the machine's speed or load (the simulation clock's runs are
+    # reproducible, docs/clock.md); the wall clock then only stops a search at 3 x max_seconds.
+    # "seconds": the budget is real time
+    budget: Literal["expansions", "seconds"] = "expansions"
+    expansions_per_s: PositiveInt = 100_000
     republish_s: Positive = 1.0                # the current plan is re-published this often
     open_max_seconds: Positive = 2.0           # budget of a request on the open key (plan/request; the executor's
                                             # key gets max_seconds): bounds the executor's wait behind one

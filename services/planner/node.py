@@ -189,6 +189,10 @@ def bridge(result: PlanResult, strict: Problem, min_steps: int = 2) -> PlanResul
     return result
 
 
+WALL_CAP = 3.0       # an expansion budget's search still stops at this many times max_seconds of real time
+MIN_SHARE = 1_000    # expansions an attempt gets at least
+
+
 def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
     """The plan JSON for one request, from the first tier whose rules the start satisfies.
 
@@ -216,19 +220,26 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
     if cfg.start_snap_m > 0 or cfg.start_snap_deg > 0:
         attempts += [(i, p, cfg.start_snap_m, cfg.start_snap_deg)
                      for i, p in enumerate(problems) if i >= SCENARIO_TIER]
-    deadline = time.monotonic() + cfg.max_seconds
+    pool = int(cfg.max_seconds * cfg.expansions_per_s) if cfg.budget == "expansions" else None
+    deadline = time.monotonic() + cfg.max_seconds * (WALL_CAP if pool is not None else 1.0)
     result, refused = None, ""
     for n, (i, problem, slack_m, slack_deg) in enumerate(attempts):
         last = n + 1 == len(attempts)
-        # the time left is shared by the attempts still to make, so that a search that cannot end under
-        # strict rules (a start hemmed in by the margins) leaves time for the looser ones
-        budget = max(0.1, (deadline - time.monotonic()) / (len(attempts) - n))
+        # the budget left is shared by the attempts still to make, so that a search that cannot end under
+        # strict rules (a start hemmed in by the margins) leaves some for the looser ones
+        cap = cfg.margin_max_expansions if i < SCENARIO_TIER and cfg.margin_max_expansions else None
+        if pool is None:
+            max_s = min(max(0.1, (deadline - time.monotonic()) / (len(attempts) - n)),
+                        max(0.1, deadline - time.monotonic()))
+        else:
+            max_s = max(0.1, deadline - time.monotonic())
+            share = max(MIN_SHARE, pool // (len(attempts) - n))
+            cap = share if cap is None else min(cap, share)
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
-                          max_seconds=min(budget, max(0.1, deadline - time.monotonic())),
-                          max_expansions=cfg.margin_max_expansions if i < SCENARIO_TIER and cfg.margin_max_expansions
-                          else None,
-                          start_slack_m=slack_m, start_slack_deg=slack_deg)
+                          max_seconds=max_s, max_expansions=cap, start_slack_m=slack_m, start_slack_deg=slack_deg)
+            if pool is not None:
+                pool = max(0, pool - result.expansions)
         except InvalidRequest as exc:
             refused = str(exc)
             log.warning("tier %d%s: %s%s", i + 1, " from a moved start" if slack_m or slack_deg else "", exc,

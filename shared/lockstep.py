@@ -1,0 +1,579 @@
+"""The simulation clock over the bus: every process of a deployment in lockstep (``[run] clock = "sim"``).
+
+With the wall clock a node's timers, stamps and staleness checks follow the
+host's clock, and which message a service sees first depends on thread timing
+and CPU load. With the simulation clock one coordinator (the launcher's
+:class:`Coordinator`) owns simulated time and every service process runs its
+node on a :class:`LockstepRunner`, in rounds (docs/clock.md):
+
+* **A round is one instant** t of simulated time. Every node that was sent
+  messages in the round before handles all of them first, sorted by (sender,
+  the sender's sequence number), never by arrival; then every node with a
+  timer due at t fires it (in due order, then the order it was scheduled).
+  What a round's handlers publish is the next round's input: a message
+  published at t is handled at the next instant t' > t at which any node has
+  a timer, so it takes at most the finest timer period of the deployment (the
+  world's physics step, 10 ms at 100 Hz) to travel and be handled, as a
+  message on a real bus takes its milliseconds. Then t moves to the earliest
+  timer due anywhere.
+* **Nothing is dropped and nothing is waited for by guess**: each message a
+  node publishes in a round carries a Zenoh attachment, its tag ``(round,
+  sender, seq)``; each node's acknowledgement of a round carries how many
+  messages it published on each key and when its next timer is due; the
+  coordinator, knowing every node's subscriptions, sends each node of the
+  next round the number of messages it must have before it starts. A node
+  waits for exactly that many.
+* **The same deploy file and seed give the same run**, at any speed and under
+  any load: every handler runs at a simulated instant and sees its inputs in
+  an order that no thread or CPU decides (``tests/integration/test_sim_clock.py``).
+* **Speed**: the coordinator holds simulated time to ``speed`` × real time
+  (0: as fast as the slowest node of each round allows). One round costs a
+  go message and one acknowledgement per node in it, whatever it computes.
+
+A query of a node to another (the executor's plan request) travels as two
+tagged messages (``<query key>/ask/<asker>``, ``<query key>/answer/<asker>``),
+so it is answered within two instants; the queryable stays declared
+for askers from outside (``tandem plan`` on a live run). What comes from
+outside the deployment (an untagged message, a query of a live tool) is
+handled between rounds, at the current simulated time.
+"""
+
+from __future__ import annotations
+
+import collections
+import heapq
+import itertools
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import zenoh
+
+from shared import codec
+from shared.bus import Bus
+from shared.errors import DecodeError
+from shared.messages import Msg
+from shared.node import Client, Node, Refused, Served
+from shared.runner import MAX_FUTURE_NS, ZenohRunner, _Counters, health_fields
+
+log = logging.getLogger(__name__)
+
+#: simulated time starts at 2000-01-01T00:00:00Z in every run (a fixed origin: stamps are identical run to run)
+SIM_T0_NS = 946_684_800 * 1_000_000_000
+WARN_WAIT_S = 10.0           # a round waited this long for its messages (or its nodes) is logged, and again
+
+
+def pack(obj: Any) -> bytes:
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def unpack(data: bytes) -> Any:
+    return msgpack.unpackb(data, raw=False, strict_map_key=False)
+
+
+@dataclass
+class _Round:
+    """What a node published in one round, for its acknowledgement."""
+    round: int
+    published: collections.Counter = field(default_factory=collections.Counter)
+
+
+class _TaggedPublisher:
+    """A publisher whose puts in a round carry the round's tag and are counted for its acknowledgement."""
+
+    def __init__(self, runner: LockstepRunner, session: zenoh.Session, key: str, schema: str, frame: str):
+        self.runner, self.session, self.key, self.schema, self.frame = runner, session, key, schema, frame
+        self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._seq = itertools.count(1)
+
+    def put(self, body: dict[str, Any], stamp_ns: int) -> None:
+        self.put_payload(codec.encode(self.schema, body, stamp_ns, self.frame, next(self._seq)))
+
+    def put_payload(self, payload: bytes, suffix: str = "") -> None:
+        """``payload`` on the key (``suffix``: on ``key/suffix``)."""
+        key = f"{self.key}/{suffix}" if suffix else self.key
+        rnd = self.runner._round
+        tag = None
+        if rnd is not None:                   # outside a round (a stop's last command): heard as from outside
+            self.runner._seq += 1
+            tag = pack([rnd.round, self.runner.node.name, self.runner._seq])
+            rnd.published[key] += 1
+        if suffix:
+            self.session.put(key, payload, attachment=tag, congestion_control=zenoh.CongestionControl.BLOCK)
+        else:
+            self._pub.put(payload, attachment=tag)
+
+
+class LockstepRunner(ZenohRunner):
+    """Binds one node to an open :class:`Bus` and runs its events in the coordinator's rounds."""
+
+    def __init__(self, node: Node, bus: Bus, stop: threading.Event, state_dir: Path | None = None):
+        self.t_ns = SIM_T0_NS
+        self._cv = threading.Condition()
+        self._timers: list = []             # heap of (due ns, order, period ns or None, fn)
+        self._order = itertools.count()
+        self._gos: collections.deque = collections.deque()
+        self._tagged: dict[int, list] = collections.defaultdict(list)   # per round: (sender, seq, slot, fn, args)
+        self._outside: collections.deque = collections.deque()   # (fn, args) from outside the deployment
+        self._round: _Round | None = None
+        self._seq = 0
+        self._joined = False
+        self._subscribed: list[str] = []
+        self._latest_inputs: set[int] = set()
+        self._pending: dict[int, collections.deque] = {}    # per client: its questions not yet answered
+        super().__init__(node, bus, stop, state_dir)
+
+    # -- binding ---------------------------------------------------------------------
+
+    def _bind(self) -> None:
+        node, bus, session = self.node, self.bus, self.bus.session
+        assert session is not None, "open the bus first"
+        keys = bus.keys
+        node._clock = lambda: self.t_ns
+        node._after = lambda delay_s, fn: self._schedule(int(delay_s * 1e9), None, lambda _now: fn())
+        for port in node.ports:
+            pub = self._publisher(keys.of(port.topic), port.topic.type.SCHEMA, port.topic.frame)
+            port._sink = lambda msg, pub=pub: pub.put(msg.body(), msg.stamp_ns)
+        for n, inp in enumerate(node.inputs):
+            key = keys.of(inp.topic)
+            counters = self.inputs.setdefault(inp.topic.name, _Counters())
+            if inp.latest:
+                self._latest_inputs.add(n)
+            self._listen(key, self._decoder(inp.topic.type, inp.handler, n, counters))
+        for raw in node.raw_inputs:
+            counters = self.inputs.setdefault(raw.path, _Counters())
+            self._listen(f"{keys.namespace}/{raw.path}", self._raw(raw.handler, counters))
+        for served in node.served:
+            key = keys.of(served.query)
+            self._subs.append(session.declare_queryable(key, lambda q, s=served: self._from_outside(self._answer, s, q)))
+            self._listen(f"{key}/ask/*", self._asked(served))
+        for client in node.clients:
+            key = keys.of(client.query)
+            ask = self._publisher(f"{key}/ask/{node.name}")
+            self._listen(f"{key}/answer/{node.name}", self._answered(client))
+            self._pending[id(client)] = collections.deque()
+            client._send = lambda msg, timeout_s, c=client, a=ask: self._ask(c, a, msg, timeout_s)
+        self._answers = {s.query.path: self._publisher(f"{keys.of(s.query)}/answer") for s in node.served}
+        for t in node.timers:
+            self._schedule(int(t.period_s * 1e9), int(t.period_s * 1e9), t.handler)
+        status_key = keys.status_of(node.name)
+        self._health = self._publisher(status_key, "status")
+        self._declared = self._declarations(status_key)
+        self._latest_health = ({"state": "starting", "fields": health_fields(node, 0, self.inputs, self._declared)},
+                               self.t_ns)
+        self._status_key = status_key
+        self._subs.append(session.declare_queryable(status_key, self._on_health_query))
+        self._schedule(1_000_000_000, 1_000_000_000, self._publish_health)
+        self._subs.append(session.declare_subscriber(keys.clock, self._on_go))
+        self._acks = session.declare_publisher(keys.clock_ack(node.name),
+                                               congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def _publisher(self, key: str, schema: str = "", frame: str = "") -> _TaggedPublisher:
+        assert self.bus.session is not None
+        return _TaggedPublisher(self, self.bus.session, key, schema, frame)
+
+    def _listen(self, key: str, on_sample: Callable[[zenoh.Sample], None]) -> None:
+        assert self.bus.session is not None
+        self._subscribed.append(key)
+        self._subs.append(self.bus.session.declare_subscriber(key, on_sample))
+
+    def _tag(self, sample: zenoh.Sample) -> tuple | None:
+        att = sample.attachment
+        return None if att is None else tuple(unpack(att.to_bytes()))
+
+    def _deliver(self, sample: zenoh.Sample, fn: Callable, args: tuple, counters: _Counters | None = None,
+                 slot: int = -1) -> None:
+        """Into its round's batch when tagged, else among the events from outside; counted as received when
+        handled (what has arrived of a round still going on is no one's business)."""
+        tag = self._tag(sample)
+        if counters is not None:
+            fn = _counted(fn, counters)
+        with self._cv:
+            if tag is None:
+                self._outside.append((fn, args))
+            else:
+                r, sender, seq = tag
+                self._tagged[r].append((sender, seq, slot, fn, args))
+            self._cv.notify()
+
+    def _decoder(self, cls: type[Msg], handler: Callable, slot: int, counters: _Counters) -> Callable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = codec.decode_as(sample.payload.to_bytes(), cls)
+            except DecodeError as exc:
+                counters.bad(str(sample.key_expr), exc)
+                msg = None
+            if msg is not None and sample.attachment is None and msg.stamp_ns > self.t_ns + MAX_FUTURE_NS:
+                counters.dropped_future += 1
+                msg = None
+            # a bad payload still counts as delivered (its round must not wait for it), handled as nothing
+            self._deliver(sample, handler if msg is not None else _nothing, (msg,), counters, slot)
+        return on_sample
+
+    def _raw(self, handler: Callable, counters: _Counters) -> Callable:
+        clock_keys = (self.bus.keys.clock, self.bus.keys.clock + "/")
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            if key == clock_keys[0] or key.startswith(clock_keys[1]):   # the lockstep's own traffic
+                return
+            self._deliver(sample, lambda k, b: handler(k, b, self.t_ns), (key, sample.payload.to_bytes()), counters)
+        return on_sample
+
+    def _asked(self, served: Served) -> Callable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            asker = str(sample.key_expr).rsplit("/", 1)[-1]
+            self._deliver(sample, self._answer_tagged, (served, asker, sample.payload.to_bytes()))
+        return on_sample
+
+    def _answered(self, client: Client) -> Callable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            self._deliver(sample, self._on_answer, (client, sample.payload.to_bytes()))
+        return on_sample
+
+    # -- queries between nodes: two tagged messages ---------------------------------------
+
+    def _ask(self, client: Client, ask: _TaggedPublisher, msg: Msg, timeout_s: float) -> None:
+        waiting = [True]                      # until answered, or expired in simulated time
+        self._pending[id(client)].append(waiting)
+        ask.put_payload(codec.encode_msg(msg))
+
+        def expire() -> None:
+            if waiting[0]:
+                waiting[0] = False
+                self._replied(client, None, f"{client.query.name}: no reply within {timeout_s:g} s")
+        self._schedule(int(timeout_s * 1e9), None, lambda _now: expire())
+
+    def _answer_tagged(self, served: Served, asker: str, payload: bytes) -> None:
+        try:
+            req = codec.decode_as(payload, served.query.request)
+            reply = codec.encode_msg(served.handler(req))
+        except (DecodeError, Refused) as exc:
+            reply = _error(str(exc), self.t_ns)
+        except Exception as exc:              # a bug: the asker hears of it, the process goes on
+            self.node.count("handler_errors")
+            log.exception("%s: answering %s failed", self.node.name, served.query.name)
+            reply = _error(f"{self.node.name} failed: {exc}", self.t_ns)
+        self._answers[served.query.path].put_payload(reply, asker)
+
+    def _on_answer(self, client: Client, payload: bytes) -> None:
+        pending = self._pending[id(client)]
+        if not pending:
+            return
+        waiting = pending.popleft()           # answers come in the order of the questions
+        if not waiting[0]:                    # its timeout has answered it already
+            return
+        waiting[0] = False
+        try:
+            msg = codec.decode(payload)
+            if msg.schema == "status":
+                self._replied(client, None, str(msg.body["fields"].get("error", "refused")))
+                return
+            cls = client.query.reply
+            if msg.schema != cls.SCHEMA:
+                raise DecodeError(f"{client.query.name}: a {msg.schema!r} reply, not {cls.SCHEMA!r}")
+            self._replied(client, cls.from_body(msg.stamp_ns, msg.body), None)
+        except DecodeError as exc:
+            self._replied(client, None, str(exc))
+
+    # -- time ------------------------------------------------------------------------------
+
+    def _schedule(self, delay_ns: int, period_ns: int | None, fn: Callable[[int], None]) -> None:
+        heapq.heappush(self._timers, (self.t_ns + max(0, delay_ns), next(self._order), period_ns, fn))
+
+    def _every(self, period_s: float, fn: Callable[[int], None]) -> None:
+        self._schedule(int(period_s * 1e9), int(period_s * 1e9), fn)
+
+    def _next_due(self) -> int | None:
+        return self._timers[0][0] if self._timers else None
+
+    def _from_outside(self, fn: Callable, *args: Any) -> None:
+        with self._cv:
+            self._outside.append((fn, args))
+            self._cv.notify()
+
+    def _on_go(self, sample: zenoh.Sample) -> None:
+        with self._cv:
+            self._gos.append(unpack(sample.payload.to_bytes()))
+            self._cv.notify()
+
+    def _ack(self, body: dict) -> None:
+        self._acks.put(pack({"node": self.node.name, **body}))
+
+    # -- running -------------------------------------------------------------------------
+
+    def run(self) -> None:
+        self._restore()
+        watcher = threading.Thread(target=lambda: (self.stop_flag.wait(), self._wake()), daemon=True)
+        watcher.start()
+        try:
+            hello_due = 0.0
+            while not self.stop_flag.is_set():
+                if not self._joined and time.monotonic() >= hello_due:
+                    # until the coordinator names it in a round (a put right after connecting can be lost)
+                    self._ack({"hello": True, "subscribes": self._subscribed})
+                    hello_due = time.monotonic() + 0.5
+                go = self._next_go(timeout_s=0.5)
+                if go is not None and self.node.name in go["members"]:
+                    self._step(go)
+        finally:
+            self._round = None
+            with self._cv:
+                left = [(fn, args) for batch in self._tagged.values() for *_, fn, args in sorted(batch)]
+                left += list(self._outside)
+                self._tagged.clear()
+                self._outside.clear()
+            for fn, args in left:            # what arrived before the stop is still handled (no data lost)
+                self._call(fn, args)
+            self._call(self.node.stop, ())
+            for sub in self._subs:
+                try:
+                    sub.undeclare()
+                except zenoh.ZError:
+                    pass
+
+    def _wake(self) -> None:
+        with self._cv:
+            self._cv.notify_all()
+
+    def _next_go(self, timeout_s: float) -> dict | None:
+        """The next go of the coordinator; meanwhile what comes from outside is handled, at the current time."""
+        deadline = time.monotonic() + timeout_s
+        while not self.stop_flag.is_set():
+            with self._cv:
+                if not self._gos and not self._outside:
+                    self._cv.wait(max(0.0, deadline - time.monotonic()))
+                if self._gos:
+                    return self._gos.popleft()
+                outside = list(self._outside)
+                self._outside.clear()
+            for fn, args in outside:
+                self._call(fn, args)
+            if time.monotonic() >= deadline:
+                return None
+        return None
+
+    def _step(self, go: dict) -> None:
+        """One round: the messages of the round before, then the timers due."""
+        r, t = go["round"], go["t_ns"]
+        self.t_ns = t
+        self._round = _Round(r)
+        if not self._joined:                 # the first round it is in: timers count from now, then it starts
+            self._joined = True
+            self._timers = [(t + (due - SIM_T0_NS), o, per, fn) for due, o, per, fn in self._timers]
+            heapq.heapify(self._timers)
+            self._call(self.node.start, ())
+        for fn, args in self._batch(r - 1, go["expect"][self.node.name]):
+            self._call(fn, args)
+        while self._timers and self._timers[0][0] <= t:
+            due, _, period, fn = heapq.heappop(self._timers)
+            if period is not None:
+                heapq.heappush(self._timers, (due + period, next(self._order), period, fn))
+            self._call(fn, (t,))
+        rnd, self._round = self._round, None
+        self._ack({"round": r, "published": dict(rnd.published), "next_due_ns": self._next_due()})
+
+    def _batch(self, r: int, expected: int) -> list[tuple[Callable, tuple]]:
+        """The ``expected`` messages of round ``r``, once all are in: by sender and sequence, a ``latest``
+        input's newest only."""
+        t0 = warned = time.monotonic()
+        with self._cv:
+            while len(self._tagged.get(r, ())) < expected and not self.stop_flag.is_set():
+                self._cv.wait(0.5)
+                if time.monotonic() - warned > WARN_WAIT_S:
+                    warned = time.monotonic()
+                    log.warning("%s: round %d: %d of %d messages after %.0f s", self.node.name, r,
+                                len(self._tagged.get(r, ())), expected, warned - t0)
+            batch = sorted(self._tagged.pop(r, ()), key=lambda e: e[:2])
+        newest = {slot: i for i, (_, _, slot, _, _) in enumerate(batch) if slot in self._latest_inputs}
+        return [(fn, args) for i, (_, _, slot, fn, args) in enumerate(batch)
+                if slot not in self._latest_inputs or newest[slot] == i]
+
+
+def _counted(fn: Callable, counters: _Counters) -> Callable:
+    def handle(*args: Any) -> None:
+        counters.received += 1
+        fn(*args)
+    return handle
+
+
+def _nothing(*_args: Any) -> None:
+    """A message that did not decode: it was counted, and its round has it."""
+
+
+def _error(reason: str, stamp_ns: int) -> bytes:
+    return codec.encode("status", {"state": "error", "fields": {"error": reason}}, stamp_ns)
+
+
+class Coordinator:
+    """Simulated time for the processes of one deployment: one round per instant, until stopped.
+
+    ``members`` names the processes to wait for before the first round;
+    ``alive(name)`` tells whether one still runs (a process that exits is
+    left out of the rounds, and joins again when its restart says hello).
+    ``speed``: simulated seconds per real second at most (0: no limit).
+    """
+
+    def __init__(self, bus: Bus, members: list[str], alive: Callable[[str], bool], speed: float = 0.0,
+                 until_ns: int | None = None):
+        assert bus.session is not None
+        self.bus, self.expected, self.alive, self.speed = bus, set(members), alive, speed
+        self.until_ns = until_ns
+        self.t_ns = SIM_T0_NS
+        self.round = 0
+        self.wall_s = 0.0
+        self.stopped = threading.Event()
+        self.finished = threading.Event()      # simulated time reached ``until_ns``
+        self._cv = threading.Condition()
+        self._acks: dict[str, dict] = {}
+        self._hellos: dict[str, list[str]] = {}
+        self._subs: dict[str, list[zenoh.KeyExpr]] = {}
+        self._next_due: dict[str, int | None] = {}
+        self._expect: dict[str, int] = {}        # messages of the last round each node must have
+        #: real seconds each node kept the clock waiting: from a round's go to its acknowledgement, when it was
+        #: the last of the round (who sets the pace)
+        self.pacing: collections.Counter = collections.Counter()
+        self._matches: dict[tuple[str, str], int] = {}
+        self._go = bus.session.declare_publisher(bus.keys.clock, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._sub = bus.session.declare_subscriber(bus.keys.clock_ack("*"), self._on_ack)
+        self._thread: threading.Thread | None = None
+
+    @property
+    def sim_s(self) -> float:
+        return (self.t_ns - SIM_T0_NS) / 1e9
+
+    @property
+    def speed_factor(self) -> float:
+        """Simulated seconds per real second so far."""
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        body = unpack(sample.payload.to_bytes())
+        with self._cv:
+            if body.get("hello"):
+                self._hellos[body["node"]] = body["subscribes"]
+            else:
+                self._acks[body["node"]] = body
+            self._cv.notify_all()
+
+    def stop_at(self, t_ns: int) -> None:
+        """Run no round after simulated time ``t_ns`` (then ``finished`` is set)."""
+        self.until_ns = t_ns if self.until_ns is None else min(self.until_ns, t_ns)
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="sim-clock", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self.stopped.set()
+        with self._cv:
+            self._cv.notify_all()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        try:
+            self._sub.undeclare()
+            self._go.undeclare()
+        except zenoh.ZError:
+            pass
+
+    def _admit(self) -> list[str]:
+        """The processes that said hello since the last round: they join this one."""
+        with self._cv:
+            new = {n: s for n, s in self._hellos.items() if n not in self._subs}
+            self._hellos.clear()
+        for name, subs in new.items():
+            self._subs[name] = [zenoh.KeyExpr(s) for s in subs]
+            self._next_due[name] = self.t_ns
+            self._matches = {k: v for k, v in self._matches.items() if k[0] != name}
+            log.info("sim clock: %s joins at t = %.3f s", name, self.sim_s)
+        return list(new)
+
+    def _run(self) -> None:
+        t_wait = time.monotonic()
+        while not self.stopped.is_set():            # everyone before the first round
+            self._admit()
+            if self.expected <= set(self._subs):
+                break
+            if time.monotonic() - t_wait > WARN_WAIT_S:
+                t_wait = time.monotonic()
+                log.warning("sim clock: waiting for %s", ", ".join(sorted(self.expected - set(self._subs))))
+            with self._cv:
+                self._cv.wait(0.1)
+        wall0 = time.monotonic()
+        while not self.stopped.is_set():
+            self._admit()
+            dues = [d for d in self._next_due.values() if d is not None]
+            if not dues:
+                log.error("sim clock: no node has a timer: time cannot move")
+                return
+            t = min(dues)
+            if self.until_ns is not None and t > self.until_ns:
+                self.finished.set()
+                return
+            if self.speed > 0:                       # no faster than ``speed`` x real time
+                ahead = (t - SIM_T0_NS) / 1e9 / self.speed - (time.monotonic() - wall0)
+                if ahead > 0 and self.stopped.wait(ahead):
+                    return
+            self.t_ns = t
+            self._round(t)
+            self.round += 1
+            self.wall_s = time.monotonic() - wall0
+
+    def _round(self, t: int) -> None:
+        """Send round ``self.round``'s go and collect its members' acknowledgements (a member that exits is
+        dropped); what they published is the next round's ``_expect``."""
+        members = {n: self._expect.get(n, 0) for n, d in self._next_due.items()
+                   if (d is not None and d <= t) or self._expect.get(n)}
+        self._go.put(pack({"round": self.round, "t_ns": t, "members": list(members), "expect": members}))
+        acks = self._collect(members)
+        published: collections.Counter = collections.Counter()
+        for name, ack in acks.items():
+            self._next_due[name] = ack["next_due_ns"]
+            published.update(ack["published"])
+        self._expect = {}
+        for name in self._subs:
+            n = sum(count * self._heard(name, key) for key, count in published.items())
+            if n:
+                self._expect[name] = n
+
+    def _heard(self, name: str, key: str) -> int:
+        """How many of ``name``'s subscriptions a message on ``key`` reaches."""
+        got = self._matches.get((name, key))
+        if got is None:
+            ke = zenoh.KeyExpr(key)
+            got = self._matches[(name, key)] = sum(1 for s in self._subs[name] if s.intersects(ke))
+        return got
+
+    def _collect(self, members: dict[str, int]) -> dict[str, dict]:
+        waiting, got = set(members), {}
+        t0 = warned = time.monotonic()
+        last = ""
+        while waiting and not self.stopped.is_set():
+            with self._cv:
+                for name in list(waiting):
+                    ack = self._acks.pop(name, None)
+                    if ack is not None and ack.get("round") == self.round:
+                        got[name] = ack
+                        waiting.discard(name)
+                        last = name
+                if waiting:
+                    self._cv.wait(0.2)
+            for name in list(waiting):
+                if not self.alive(name):
+                    log.warning("sim clock: %s exited: left out until it restarts", name)
+                    waiting.discard(name)
+                    self._subs.pop(name, None)
+                    self._next_due.pop(name, None)
+            if waiting and time.monotonic() - warned > WARN_WAIT_S:
+                warned = time.monotonic()
+                log.warning("sim clock: t = %.3f s round %d: waiting %.0f s for %s", self.sim_s, self.round,
+                            warned - t0, ", ".join(sorted(waiting)))
+        if last:
+            self.pacing[last] += time.monotonic() - t0
+        return got
