@@ -44,7 +44,6 @@ import collections
 import heapq
 import itertools
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable
