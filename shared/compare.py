@@ -36,3 +36,45 @@ def compare(a_dir: str | Path, b_dir: str | Path, name: str) -> dict:
     return {"common": len(common), "only_a": len(set(a) - set(b)), "only_b": len(set(b) - set(a)),
             "identical": int(np.sum(diff == 0.0)), "max_abs_diff": float(diff.max()),
             "p99_abs_diff": float(np.percentile(diff, 99))}
+
+
+#: what the simulation clock cannot make the same twice: the launcher's status (process ids, the wall clock),
+#: the recorder's (it also counts the launcher's), and the plan's compute time (docs/clock.md)
+WALL_CLOCK_KEYS = ("service/launcher/status", "service/recorder/status")
+WALL_CLOCK_FIELDS = ("seconds",)
+
+
+def run_differences(a_dir: str | Path, b_dir: str | Path, namespace: str = "tandem") -> dict[str, str]:
+    """Every key whose messages differ between two runs' bus logs (payload by payload, in the order recorded),
+    with how; ``{}`` when the runs are the same. A plan's ``seconds`` and the keys of WALL_CLOCK_KEYS are not
+    compared."""
+    skip = {f"{namespace}/{k}" for k in WALL_CLOCK_KEYS}
+
+    def payloads(run_dir: str | Path) -> dict[str, list[bytes]]:
+        out: dict[str, list[bytes]] = {}
+        for key, payload, _, _ in read_run_log(run_dir):
+            if key not in skip:
+                out.setdefault(key, []).append(payload)
+        return out
+
+    a, b = payloads(a_dir), payloads(b_dir)
+    diffs = {}
+    for key in sorted(set(a) | set(b)):
+        xa, xb = a.get(key, []), b.get(key, [])
+        if len(xa) != len(xb):
+            diffs[key] = f"{len(xa)} messages vs {len(xb)}"
+            continue
+        for i, (p, q) in enumerate(zip(xa, xb)):
+            if p != q and _without_wall(p) != _without_wall(q):
+                diffs[key] = f"message {i + 1} of {len(xa)} differs"
+                break
+    return diffs
+
+
+def _without_wall(payload: bytes) -> object:
+    try:
+        msg = codec.decode(payload)
+    except DecodeError:
+        return payload
+    body = {k: v for k, v in msg.body.items() if k not in WALL_CLOCK_FIELDS}
+    return msg.stamp_ns, msg.schema, repr(body)

@@ -336,7 +336,7 @@ class Launcher:
                               "restarts": c.restarts, "exit_codes": list(c.exits)}
         return ({"state": "stopping" if self._stopping else "running",
                  "fields": {"pid": os.getpid(), "run_id": self.run_id, "hub": self.endpoint, "services": services}},
-                time.time_ns())
+                self.clock.t_ns if self.clock is not None else time.time_ns())   # on the run's clock
 
     def _on_status_query(self, query: zenoh.Query, key: str) -> None:
         body, stamp_ns = self.status()

@@ -28,12 +28,12 @@ def test_two_seeded_trials_of_the_short_scenario_give_their_table_rate_and_figur
     assert [line.split(":")[0] for line in lines[1:3]] == ["trial 1/2 seed 11", "trial 2/2 seed 12"], lines
     assert "2 of 2 trials succeeded (100 %, 95 % CI 34–100 %)" in lines[-1], lines
     data = json.loads((out / "trials.json").read_text())
-    assert data["success_rate"] == 1.0 and 0.5 < data["speed_factor"] <= 1.05, data   # wall clock: real time
+    assert data["success_rate"] == 1.0 and data["speed_factor"] > 0 and data["clock"] == "sim", data
     assert [t["seed"] for t in data["trials"]] == [11, 12]
     for t in data["trials"]:
         assert t["goal_reached"] and t["final_error_m"] <= 0.10 and t["visibility_held"] >= 0.95, t
         assert t["marker_detected"] >= 0.95 and t["failure_reason"] == "" and t["run"] is None, t
-        assert 0 < t["time_to_goal_s"] < t["sim_duration_s"] <= t["wall_s"] + 1.0, t
+        assert 0 < t["time_to_goal_s"] < t["sim_duration_s"] and t["wall_s"] > 0, t
     assert (out / "trials.md").read_text().count("| ok |") == 2
     assert all((out / png).stat().st_size > 1000 for png in ("final-error.png", "time-to-goal.png", "paths.png"))
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["short-ideal-s11.log", "short-ideal-s12.log"]
