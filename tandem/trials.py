@@ -45,7 +45,10 @@ from shared.config import dump_toml, read_toml
 from shared.errors import ConfigError, UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
-CORES_PER_DEPLOYMENT = 2        # a simulated deployment keeps about 1.7 cores busy (bench/bench_pipeline.py)
+#: cores a trial needs: in real time a simulated deployment keeps about 1.2 busy (bench/bench_pipeline.py); on
+#: the simulation clock its rounds run one after the other, each as long as its slowest service, so it keeps
+#: about one busy, however fast it may go
+CORES_PER_DEPLOYMENT = {"wall": 2, "sim": 1}
 RECORD = ("failures", "all", "none")
 
 
@@ -86,10 +89,11 @@ def check(args) -> tuple[Path, Path]:
 
     if args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}: at least one trial")
-    most = max(1, (os.cpu_count() or 1) // CORES_PER_DEPLOYMENT)
+    per = CORES_PER_DEPLOYMENT[args.clock]
+    most = max(1, (os.cpu_count() or 1) // per)
     if not 1 <= args.jobs <= most:
-        raise UsageError(f"--jobs {args.jobs}: this machine has {os.cpu_count()} cores and a deployment needs about "
-                         f"{CORES_PER_DEPLOYMENT}: at most {most}")
+        raise UsageError(f"--jobs {args.jobs}: this machine has {os.cpu_count()} cores and a deployment on the "
+                         f"{args.clock} clock needs about {per}: at most {most}")
     if not 0.0 <= args.visibility <= 1.0:
         raise UsageError(f"--visibility {args.visibility}: a share, 0 to 1")
     if args.clock == "sim":
