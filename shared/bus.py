@@ -6,7 +6,7 @@
   the body with a header (source stamp, frame, sequence).
 * ``bus.request(key, schema, body, timeout_s)`` asks a queryable.
 
-Services do not use it directly: :func:`shared.runner.serve` binds their node
+Services do not use it directly: :func:`shared.serving.serve` binds their node
 to it. The tools (``tandem echo``, the benchmarks) read it through
 ``bus.subscribe(key)``, an :class:`Inbox`: the Zenoh callback only decodes and
 appends to a bounded deque, so a slow reader never stalls the session; bad

@@ -12,12 +12,12 @@ A node declares, in its constructor, what it reads and writes::
             ...
             self.lines.put(Lines(stamp_ns=msg.stamp_ns, ...))
 
-A runner binds it: :func:`shared.runner.serve` to the Zenoh bus (one process,
+A runner binds it: :func:`shared.serving.serve` to the Zenoh bus (one process,
 ``__main__.py``), :class:`shared.localbus.LocalBus` to an in-process bus on a
 simulated clock (tests, experiments). Either way the node wakes only when a
 message arrives, a timer is due or a query comes, one event at a time, and its
-clock (:meth:`Node.now_ns`) is the runner's: wall time on the bus, simulated
-time in process.
+clock (:meth:`Node.now_ns`) is the runner's: wall time on the bus (or the
+deployment's simulated time, ``shared.lockstep``), simulated time in process.
 """
 
 from __future__ import annotations

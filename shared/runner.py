@@ -1,6 +1,6 @@
-"""A node on the Zenoh bus: the one way a service process runs.
+"""A node on the Zenoh bus, on the wall clock: how a service process runs (``shared.serving``).
 
-``serve(svc, node)`` opens the service's bus session, declares a subscriber,
+``ZenohRunner(node, bus, stop).run()`` declares a subscriber,
 publisher or queryable per declaration of the node, then dispatches events one
 at a time on the calling thread until SIGINT/SIGTERM:
 
@@ -55,7 +55,6 @@ from shared.bus import Bus, NotServed
 from shared.errors import DecodeError
 from shared.messages import Msg
 from shared.node import Client, Node, Refused, Served
-from shared.runtime import Service, run
 from shared.topics import status_of
 
 log = logging.getLogger(__name__)
@@ -380,22 +379,3 @@ class ZenohRunner:
                     sub.undeclare()
                 except zenoh.ZError:
                     pass
-
-
-def serve(svc: Service, node: Node) -> None:
-    """Run ``node`` as this process's service on the deployment's bus, until stopped (its kept state in the
-    run folder's ``state/``)."""
-    runner: type[ZenohRunner] = ZenohRunner
-    if svc.deployment.run.clock == "sim":         # the deployment's simulated time, in lockstep (shared.lockstep)
-        from shared.lockstep import LockstepRunner
-        runner = LockstepRunner
-    with svc.bus() as bus:
-        runner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
-
-
-def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:
-    """A service process's whole ``main``: its settings, ``build(svc)`` its node, serve it on the bus."""
-    def main() -> None:
-        svc = Service(name, config_cls)
-        serve(svc, build(svc))
-    run(main)

@@ -5,7 +5,7 @@
 ``[services.<name>]`` and the shared ``[model.*]`` and ``[bus]`` sections,
 sets up logging prefixed with the service name, turns SIGINT/SIGTERM into a
 stop flag and dies with its launcher. The service's node runs on the bus with
-:func:`shared.runner.serve`; ``run(main)`` maps a ConfigError to exit code 2
+:func:`shared.serving.serve`; ``run(main)`` maps a ConfigError to exit code 2
 with a one-line message instead of a traceback (and a router that cannot be
 reached, in client mode, to exit code 1 with one line).
 

@@ -15,8 +15,8 @@ from services.camera.node import CameraNode
 from services.world.truth import realize_deployment
 from shared.errors import ConfigError
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

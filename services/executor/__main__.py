@@ -5,9 +5,9 @@ from __future__ import annotations
 from services.executor.config import ExecutorServiceConfig
 from services.executor.node import ExecutorNode
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
 from shared.scenario import load_setting
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from services.humanoid_kf.config import HumanoidServiceConfig
 from services.humanoid_kf.node import HumanoidKfNode
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

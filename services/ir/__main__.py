@@ -12,8 +12,8 @@ from services.ir.config import IrConfig
 from services.ir.node import IrNode
 from shared.errors import ConfigError, TandemError
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from services.karel_ekf.config import EstimatorConfig
 from services.karel_ekf.node import KarelEkfNode
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

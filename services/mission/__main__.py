@@ -5,8 +5,8 @@ from __future__ import annotations
 from services.mission.config import LoopConfig
 from services.mission.node import MissionNode
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

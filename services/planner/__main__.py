@@ -6,8 +6,8 @@ from services.planner.config import PlannerServiceConfig
 from services.planner.node import PlannerNode
 from services.planner.scenario import load_scenario
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

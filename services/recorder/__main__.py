@@ -10,8 +10,8 @@ from services.recorder.node import RecorderNode
 from shared.buslog import next_segment_index, segment
 from shared.keys import Keys
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from services.vision.config import VisionConfig
 from services.vision.node import VisionNode
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

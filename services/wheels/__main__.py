@@ -13,8 +13,8 @@ from services.wheels.node import WheelsNode
 from services.world.truth import load_truth
 from shared.errors import ConfigError, TandemError
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:

@@ -9,8 +9,8 @@ from services.world.core import World
 from services.world.node import WorldNode
 from services.world.truth import realize_deployment
 from shared.node import Node
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:
