@@ -342,16 +342,18 @@ class LockstepRunner(ZenohRunner):
             self._cv.notify_all()
 
     def _next_go(self, timeout_s: float) -> dict | None:
-        """The next go of the coordinator; meanwhile what comes from outside is handled, at the current time."""
+        """The next go of the coordinator; meanwhile what comes from outside is handled, at the current time
+        (once the node has started, in its first round)."""
         deadline = time.monotonic() + timeout_s
         while not self.stop_flag.is_set():
             with self._cv:
-                if not self._gos and not self._outside:
+                if not self._gos and not (self._outside and self._joined):
                     self._cv.wait(max(0.0, deadline - time.monotonic()))
                 if self._gos:
                     return self._gos.popleft()
-                outside = list(self._outside)
-                self._outside.clear()
+                outside = list(self._outside) if self._joined else []
+                if self._joined:
+                    self._outside.clear()
             for fn, args in outside:
                 self._call(fn, args)
             if time.monotonic() >= deadline:
