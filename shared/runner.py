@@ -1,6 +1,6 @@
-"""A node on the Zenoh bus: the one way a service process runs.
+"""A node on the Zenoh bus, on the wall clock: how a service process runs (``shared.serving``).
 
-``serve(svc, node)`` opens the service's bus session, declares a subscriber,
+``ZenohRunner(node, bus, stop).run()`` declares a subscriber,
 publisher or queryable per declaration of the node, then dispatches events one
 at a time on the calling thread until SIGINT/SIGTERM:
 
@@ -55,7 +55,6 @@ from shared.bus import Bus, NotServed
 from shared.errors import DecodeError
 from shared.messages import Msg
 from shared.node import Client, Node, Refused, Served
-from shared.runtime import Service, run
 from shared.topics import status_of
 
 log = logging.getLogger(__name__)
@@ -344,7 +343,10 @@ class ZenohRunner:
             except (OSError, ValueError) as exc:
                 log.warning("%s: cannot read %s (%s): starting afresh", self.node.name, self.state_path, exc)
         state, every_s = self.node.kept
-        self.queue.schedule(every_s, every_s, lambda _now: self._save(state))
+        self._every(every_s, lambda _now: self._save(state))
+
+    def _every(self, period_s: float, fn: Callable[[int], None]) -> None:
+        self.queue.schedule(period_s, period_s, fn)
 
     def _save(self, state: Callable[[], dict]) -> None:
         """Written whole or not at all (a process killed while writing leaves the previous state)."""
@@ -377,18 +379,3 @@ class ZenohRunner:
                     sub.undeclare()
                 except zenoh.ZError:
                     pass
-
-
-def serve(svc: Service, node: Node) -> None:
-    """Run ``node`` as this process's service on the deployment's bus, until stopped (its kept state in the
-    run folder's ``state/``)."""
-    with svc.bus() as bus:
-        ZenohRunner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
-
-
-def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:
-    """A service process's whole ``main``: its settings, ``build(svc)`` its node, serve it on the bus."""
-    def main() -> None:
-        svc = Service(name, config_cls)
-        serve(svc, build(svc))
-    run(main)

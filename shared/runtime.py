@@ -5,7 +5,7 @@
 ``[services.<name>]`` and the shared ``[model.*]`` and ``[bus]`` sections,
 sets up logging prefixed with the service name, turns SIGINT/SIGTERM into a
 stop flag and dies with its launcher. The service's node runs on the bus with
-:func:`shared.runner.serve`; ``run(main)`` maps a ConfigError to exit code 2
+:func:`shared.serving.serve`; ``run(main)`` maps a ConfigError to exit code 2
 with a one-line message instead of a traceback (and a router that cannot be
 reached, in client mode, to exit code 1 with one line).
 
@@ -69,6 +69,9 @@ class RunConfig:
     run_id: str = ""                 # filled in by the launcher
     run_dir: str = ""                # filled in by the launcher
     hub: str = ""                    # filled in by the launcher: discovery endpoint (none in client mode)
+    # "wall": the host's clock; "sim": simulated time from the launcher, every process in lockstep (docs/clock.md)
+    clock: Literal["wall", "sim"] = "wall"
+    speed: Annotated[float, Range(ge=0)] = 0.0   # sim clock: at most this many simulated seconds a second; 0: max
 
 
 def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

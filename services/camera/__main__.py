@@ -18,8 +18,8 @@ from shared import topics
 from shared.errors import ConfigError
 from shared.node import Node
 from shared.playback import PlaybackNode
-from shared.runner import run_service
 from shared.runtime import Service
+from shared.serving import run_service
 
 
 def build(svc: Service) -> Node:
