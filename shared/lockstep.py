@@ -328,14 +328,7 @@ class LockstepRunner(ZenohRunner):
                 left += list(self._outside)
                 self._tagged.clear()
                 self._outside.clear()
-            for fn, args in left:            # what arrived before the stop is still handled (no data lost)
-                self._call(fn, args)
-            self._call(self.node.stop, ())
-            for sub in self._subs:
-                try:
-                    sub.undeclare()
-                except zenoh.ZError:
-                    pass
+            self._finish(left)
 
     def _wake(self) -> None:
         with self._cv:

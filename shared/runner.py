@@ -371,11 +371,15 @@ class ZenohRunner:
                 if event is not None:
                     self._call(*event)
         finally:
-            for item in self.queue.drain():      # what arrived before the stop is still handled (no data lost)
-                self._call(*item)
-            self._call(self.node.stop, ())
-            for sub in self._subs:
-                try:
-                    sub.undeclare()
-                except zenoh.ZError:
-                    pass
+            self._finish(self.queue.drain())
+
+    def _finish(self, left: list[tuple[Callable, tuple]]) -> None:
+        """At the stop: what arrived before it is still handled (no data lost), then the node's ``stop``."""
+        for item in left:
+            self._call(*item)
+        self._call(self.node.stop, ())
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except zenoh.ZError:
+                pass
