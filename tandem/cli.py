@@ -86,6 +86,20 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_diff(args: argparse.Namespace) -> int:
+    from shared.compare import run_differences
+
+    for run in (args.run_a, args.run_b):
+        if not (Path(run) / "bus.mcap").exists():
+            raise TandemError(f"{run}: not a run folder (no bus.mcap)")
+    diffs = run_differences(args.run_a, args.run_b)
+    for key, how in diffs.items():
+        print(f"{key}: {how}")
+    print(f"{len(diffs)} key(s) differ" if diffs else "the same run: every recorded message is the same "
+          "(the wall-clock ones aside, docs/clock.md §3)")
+    return 1 if diffs else 0
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     from tandem.router import run_router
 
@@ -237,6 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="hub port of the replay (default: the run's bus.hub_port; 0: any free port)")
     sp.add_argument("--summary", action="store_true", help="print the run summary at the end")
     sp.set_defaults(func=cmd_replay)
+
+    sp = sub.add_parser("diff", help="are two runs the same run? every key whose recorded messages differ (exit 1)")
+    sp.add_argument("run_a", help="recordings/<run-id>")
+    sp.add_argument("run_b", help="recordings/<run-id>")
+    sp.set_defaults(func=cmd_diff)
 
     sp = sub.add_parser("router", help="a Zenoh router for a client-mode (secured) deployment, until Ctrl-C")
     sp.add_argument("config", help="the router's Zenoh config (JSON5), e.g. deploy/multihost/router.json5")

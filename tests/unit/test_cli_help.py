@@ -65,5 +65,5 @@ def test_tandem_help_lists_every_command_with_what_it_does():
     out = subprocess.run([sys.executable, "-m", "tandem", "--help"], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0 and "``" not in out.stdout
     listed = dict(re.findall(r"^    (\w+)\s+(\S.*)$", out.stdout, re.M))
-    assert {"launch", "echo", "list", "hz", "bw", "info", "keys", "replay", "plan", "experiment",
+    assert {"launch", "echo", "list", "hz", "bw", "info", "keys", "replay", "diff", "plan", "experiment",
             "calibrate", "marker", "recover", "doctor", "teleop"} <= set(listed), out.stdout

@@ -50,3 +50,17 @@ def test_a_plans_compute_time_is_not_compared_its_steps_are(tmp_path):
     write_run(tmp_path / "c", [(plan, "status", {"state": "no path", "fields": {}, "seconds": 0.8}, 5)])
     assert run_differences(tmp_path / "a", tmp_path / "b") == {}
     assert run_differences(tmp_path / "a", tmp_path / "c") == {plan: "message 1 of 1 differs"}
+
+
+def test_tandem_diff_says_same_or_names_each_key_and_exits_1(tmp_path, capsys):
+    from tandem.cli import main
+
+    write_run(tmp_path / "a", messages())
+    write_run(tmp_path / "b", messages())
+    write_run(tmp_path / "c", messages()[:2])
+    assert main(["diff", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "the same run" in capsys.readouterr().out
+    assert main(["diff", str(tmp_path / "a"), str(tmp_path / "c")]) == 1
+    assert capsys.readouterr().out.splitlines() == ["tandem/test/plan: 1 messages vs 0", "1 key(s) differ"]
+    assert main(["diff", str(tmp_path / "a"), str(tmp_path / "nothing")]) == 2
+    assert "not a run folder" in capsys.readouterr().err
