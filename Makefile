@@ -46,14 +46,16 @@ faults: $(STAMP)
 	TANDEM_FAULT_REPORT=docs/results/faults.md $(BIN)/python -m pytest -q -m "soak or not soak" $(FAULT_TESTS)
 
 # the success rates over seeds: both thesis scenarios on the realistic world, TRIALS_SEEDS seeded missions each
-# (seeds from 11: 1-2 are the tuning seeds), every one the whole deployment, about 4 minutes a trial; the
-# failed trials' recordings in recordings/trials/, the tables, JSON and figures copied to docs/results/trials/
+# (seeds from 11: 1-2 are the tuning seeds), every one the whole deployment on the simulation clock as fast as
+# it goes (docs/clock.md), TRIALS_JOBS at once (one per core at most); the failed trials' recordings in
+# recordings/trials/, the tables, JSON and figures copied to docs/results/trials/
 TRIALS_SEEDS ?= 20
+TRIALS_JOBS ?= 1
 trials: $(STAMP)
 	for s in scenario1 scenario2; do \
 	  out=recordings/trials/$$s-$$(date +%Y%m%d-%H%M%S); \
 	  $(BIN)/tandem trials $$s --seeds $(TRIALS_SEEDS) --seed-start 11 --profile realistic --record failures \
-	    --out $$out || exit 1; \
+	    --jobs $(TRIALS_JOBS) --out $$out || exit 1; \
 	  mkdir -p docs/results/trials/$$s && cp $$out/trials.md $$out/trials.json $$out/*.png docs/results/trials/$$s/; \
 	done
 
