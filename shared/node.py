@@ -68,10 +68,16 @@ class Input(Generic[M]):
 
 @dataclass
 class RawInput:
-    """Every payload under ``path`` (a key expression below the namespace), undecoded: ``handler(key, payload, recv_ns)``."""
+    """Every payload under ``path`` (a key expression below the namespace), undecoded: ``handler(key, payload, recv_ns)``.
+
+    ``batch_s`` > 0, for a node that need not answer at once (the recorder): a payload wakes the node only
+    once the oldest one waiting has waited ``batch_s``; until then they wait for its next event (a timer's,
+    say), and the node handles them one after another: one wake-up for many payloads, each woken process
+    costing ~0.1 ms of CPU. Their order and receive times are the same."""
     path: str
     handler: Callable[[str, bytes, int], None]
     depth: int = 100_000
+    batch_s: float = 0.0
 
 
 @dataclass
@@ -141,8 +147,9 @@ class Node:
                   depth: int = 1000) -> None:
         self.inputs.append(Input(topic, handler, latest, depth))
 
-    def subscribe_raw(self, path: str, handler: Callable[[str, bytes, int], None], depth: int = 100_000) -> None:
-        self.raw_inputs.append(RawInput(path, handler, depth))
+    def subscribe_raw(self, path: str, handler: Callable[[str, bytes, int], None], depth: int = 100_000,
+                      batch_s: float = 0.0) -> None:
+        self.raw_inputs.append(RawInput(path, handler, depth, batch_s))
 
     def every(self, period_s: float, handler: Callable[[int], None]) -> None:
         if not period_s > 0:

@@ -74,15 +74,19 @@ class _Queue:
         self.cv = threading.Condition()
         self._boxes: list[collections.deque] = []
         self._priority: list[int] = []
+        self._batch_s: list[float] = []
         self._timers: list = []                 # heap of (due monotonic s, order, period s or None, fn)
         self._order = itertools.count()
         self.stopped = False
         self.overruns = 0
 
-    def box(self, depth: int, priority: int = 0) -> int:
-        """A new box of at most ``depth`` items; a non-empty box of a higher ``priority`` goes first."""
+    def box(self, depth: int, priority: int = 0, batch_s: float = 0.0) -> int:
+        """A new box of at most ``depth`` items; a non-empty box of a higher ``priority`` goes first; with
+        ``batch_s`` > 0 an item wakes the dispatcher only once the box's oldest has waited that long (else the
+        next timer, or another box's item, does): the items then go one after another, for one wake-up."""
         self._boxes.append(collections.deque(maxlen=depth))
         self._priority.append(priority)
+        self._batch_s.append(batch_s)
         return len(self._boxes) - 1
 
     def put(self, box: int, item: Any) -> bool:
@@ -90,8 +94,10 @@ class _Queue:
         with self.cv:
             q = self._boxes[box]
             full = len(q) == q.maxlen
-            q.append((time.monotonic(), next(self._order), item))
-            self.cv.notify()
+            now = time.monotonic()
+            q.append((now, next(self._order), item))
+            if now - q[0][0] >= self._batch_s[box]:
+                self.cv.notify()
             return not full
 
     def offer(self, box: int, item: Any) -> int | None:
@@ -207,7 +213,7 @@ class ZenohRunner:
                 key, self._decoder(inp.topic.type, inp.handler, box, counters, inp.latest)))
         for raw in node.raw_inputs:
             counters = self.inputs.setdefault(raw.path, _Counters())
-            box = self.queue.box(raw.depth)
+            box = self.queue.box(raw.depth, batch_s=raw.batch_s)
             self._subs.append(session.declare_subscriber(f"{bus.keys.namespace}/{raw.path}",
                                                          self._raw(raw.handler, box, counters)))
         for served in node.served:

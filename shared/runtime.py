@@ -57,6 +57,9 @@ class LaunchPolicy:
     stage: int = 1                   # start order: 0 recorder, 1 consumers, 2 producers; stop in reverse
     nice: Annotated[int, Range(ge=0, le=19)] = 0   # CPU priority (os.nice): raise it for work that may lag
                                      # (the recorder, the planner) so the pose path keeps its latency
+    opencv_threads: Annotated[int, Range(ge=0, le=64)] = 0   # OpenCV's threads in the process (cv2.setNumThreads;
+                                     # 0: OpenCV's default, one per core). 1 for the image services on a shared
+                                     # host: the pool's workers spin between calls and cost more than they save
 
 
 @dataclass(frozen=True)
@@ -194,8 +197,13 @@ class Service:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
         die_with_launcher()
-        if name in self.deployment.services and (nice := self.deployment.launch_policy(name).nice) > 0:
-            os.nice(nice)
+        policy = self.deployment.launch_policy(name) if name in self.deployment.services else LaunchPolicy()
+        if policy.nice > 0:
+            os.nice(policy.nice)
+        if policy.opencv_threads > 0:
+            import cv2      # only a service that asks loads OpenCV here (the others may not use it at all)
+
+            cv2.setNumThreads(policy.opencv_threads)
 
     @classmethod
     def inprocess(cls, name: str, deployment: Deployment, config_cls: type[C] | None = None) -> Service:

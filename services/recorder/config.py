@@ -25,6 +25,8 @@ class RecorderConfig:
                                      # a killed recorder loses at most this much
     map_file: str = ""               # arena drawn in the map view ("" = floor area)
     depth: PositiveInt = 20000       # inbox bound; overflow is counted
+    batch_s: NonNegative = 0.1       # the payloads are handled in batches this far apart (a wake-up per payload,
+                                     # ~400 a second, cost the recorder ~5 % of a core); 0: each at once
 
 
 CONFIG = RecorderConfig

@@ -7,9 +7,11 @@ In:   everything under the namespace, undecoded (``**``): each payload goes
       drawn in Rerun (a message stamped beyond the services' future window is kept, not drawn:
       ``future_not_drawn``; ``core.py``: every message unless ``pose_hz`` or
       ``image_hz`` decimates; a drawing error is counted, ``rerun_errors``,
-      and the recording goes on). Every ``flush_s`` (1 s) the gathered rows go to Rerun, and
-      both files are written out up to then, so a killed recorder loses at
-      most that; a restarted one writes the next segment (bus-001.mcap,
+      and the recording goes on). The payloads are handled in batches
+      (``batch_s``, 0.1 s: one wake-up for many; each receive time is taken
+      as the payload comes). Every ``flush_s`` (1 s) the gathered rows go to
+      Rerun, and both files are written out up to then (everything received
+      before), so a killed recorder loses at most that; a restarted one writes the next segment (bus-001.mcap,
       run-001.rrd: shared.buslog) and never overwrites. A raw camera
       frame goes into the bus log as sent, or PNG or JPEG (``bus_log_frames``).
 Start: the subscription is live before Rerun is loaded and its recording opened
@@ -46,7 +48,7 @@ class RecorderNode(Node):
         self.rec = self.logger = None
         self.jpeg_quality = cfg.jpeg_quality
         self.buslog = BusLogWriter(buslog.segment(out, cfg.bus_log_name, segment))
-        self.subscribe_raw("**", self.on_payload, depth=cfg.depth)
+        self.subscribe_raw("**", self.on_payload, depth=cfg.depth, batch_s=cfg.batch_s)
         self.every(cfg.flush_s, self.flush)
 
     def start(self) -> None:

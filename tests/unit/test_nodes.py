@@ -225,3 +225,34 @@ def test_queries_of_a_higher_priority_go_first_and_a_full_queryable_box_refuses_
     while (event := q.next_event(0.05)) is not None:
         event[0](*event[1])
     assert ran == ["executor", "open 1", "open 2"]
+
+
+def test_a_batched_box_wakes_the_dispatcher_once_its_oldest_item_has_waited(monkeypatch):
+    """The recorder's box (``batch_s``): payloads coming every 1/256 s wake the sleeping dispatcher once per
+    1/8 s, not once each, and go out in their order, before a timer that fell due after them; an item of an
+    ordinary box wakes it at once."""
+    from shared import runner
+
+    clock = [100.0]                                    # steps that floats hold exactly
+    monkeypatch.setattr(runner.time, "monotonic", lambda: clock[0])
+    q = runner._Queue()
+    batched, plain = q.box(1000, batch_s=0.125), q.box(10)
+    wakes, handed = [], []
+    q.cv.notify = lambda n=1: wakes.append(clock[0])
+
+    def dispatch():                                    # what a woken dispatcher does: everything waiting
+        while (event := q.next_event(0.0)) is not None:
+            handed.append(event[1][0])
+
+    for i in range(100):
+        q.put(batched, (None, (i,)))
+        if wakes and wakes[-1] == clock[0]:
+            dispatch()
+        clock[0] += 1 / 256
+    assert [w - 100.0 for w in wakes] == [32 / 256, 65 / 256, 98 / 256]   # the oldest waited 1/8 s each time
+    assert handed == list(range(99))                   # item 99 waits on
+    q.schedule(0.0, None, lambda now: None)            # a timer falls due now, after item 99 came
+    assert q.next_event(0.0)[1] == (99,)
+    assert q.next_event(0.0)[0] is not None and not q._boxes[batched]
+    q.put(plain, (None, ("plain",)))
+    assert len(wakes) == 5                             # the timer's scheduling and the plain item: at once
