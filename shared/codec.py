@@ -83,13 +83,16 @@ _NP_DTYPES = {d: np.dtype(d) for d in DTYPES}
 LARGEST = max(cls.MAX_BYTES for cls in MESSAGES.values())
 
 
+_ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
+
+
 def _unpack_array(value: Any, want: tuple[int | None, ...], kind: str, where: str) -> np.ndarray:
-    if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
+    if not isinstance(value, dict) or value.keys() != _ARRAY_KEYS:
         raise DecodeError(f"{where}: expected an array map with dtype, shape, data")
     dtype, shape, data = value["dtype"], value["shape"], value["data"]
     if dtype not in DTYPES or not isinstance(shape, list) or not isinstance(data, bytes):
         raise DecodeError(f"{where}: bad array header dtype={dtype!r} shape={shape!r}")
-    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+    if not all(type(n) is int and n >= 0 for n in shape):          # (msgpack gives plain ints, never bools)
         raise DecodeError(f"{where}: bad array shape {shape!r}")
     if len(want) != len(shape) or any(w is not None and w != n for w, n in zip(want, shape)):
         raise DecodeError(f"{where}: shape {shape} does not match {kind}")
@@ -108,7 +111,7 @@ def _check(value: Any, spec: Spec, where: str) -> Any:
     if spec.minimum is not None and value < spec.minimum:
         raise DecodeError(f"{where}: {value!r} is below {spec.minimum}")
     if spec.maximum is not None:
-        big = float(np.abs(value).max(initial=0.0)) if isinstance(value, np.ndarray) else value
+        big = _largest(value) if isinstance(value, np.ndarray) else value
         if big > spec.maximum:
             raise DecodeError(f"{where}: {big!r} is beyond {spec.maximum:g}")
     if spec.max_rows is not None and len(value) > spec.max_rows:
@@ -119,6 +122,16 @@ def _check(value: Any, spec: Spec, where: str) -> Any:
         if bad:
             raise DecodeError(f"{where}: {bad[0]!r} is not one of {', '.join(map(repr, spec.enum))}")
     return value
+
+
+def _largest(arr: np.ndarray) -> float:
+    """The largest magnitude in an array (0 for none); a small float array's in Python, which is faster."""
+    if arr.dtype.kind == "f" and arr.size <= 32:
+        return max(map(abs, arr.ravel().tolist()), default=0.0)
+    return float(np.abs(arr).max(initial=0.0))
+
+
+_KINDS = {"str": str, "bool": bool, "bytes": bytes, "map": dict}
 
 
 def _check_kind(value: Any, kind: str, where: str) -> Any:
@@ -135,9 +148,8 @@ def _check_kind(value: Any, kind: str, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise DecodeError(f"{where}: expected int, got {type(value).__name__}")
         return value
-    kinds = {"str": str, "bool": bool, "bytes": bytes, "map": dict}
-    if kind in kinds:
-        if not isinstance(value, kinds[kind]):
+    if kind in _KINDS:
+        if not isinstance(value, _KINDS[kind]):
             raise DecodeError(f"{where}: expected {kind}, got {type(value).__name__}")
         return value
     if kind == "list[str]":
@@ -169,18 +181,24 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
         raise DecodeError(f"expected schema {expect!r}, got {schema!r}")
     if len(payload) > MESSAGES[schema].MAX_BYTES:
         raise DecodeError(f"a {schema} payload of {len(payload)} bytes, beyond its {MESSAGES[schema].MAX_BYTES}")
-    stamp, frame, seq = (_header_field(raw, name) for name in ("stamp_ns", "frame", "seq"))
+    stamp, frame, seq = _header_field(raw, "stamp_ns"), _header_field(raw, "frame"), _header_field(raw, "seq")
     body = raw.get("body")
     if not isinstance(body, dict):
         raise DecodeError("body must be a map")
     out: dict[str, Any] = {}
-    for name, spec in SCHEMAS[schema].items():
+    for name, spec, where in _fields(schema):
         if name not in body:
             if spec.optional:
                 continue
-            raise DecodeError(f"{schema}.{name}: missing")
-        out[name] = _check(body[name], spec, f"{schema}.{name}")
+            raise DecodeError(f"{where}: missing")
+        out[name] = _check(body[name], spec, where)
     return Message(schema, stamp, frame, seq, out)
+
+
+@cache
+def _fields(schema: str) -> tuple[tuple[str, Spec, str], ...]:
+    """A schema's body fields: (name, spec, the name errors give it)."""
+    return tuple((name, spec, f"{schema}.{name}") for name, spec in SCHEMAS[schema].items())
 
 
 def header(payload: bytes | bytearray | memoryview) -> tuple[str, int]:
@@ -195,7 +213,10 @@ def header(payload: bytes | bytearray | memoryview) -> tuple[str, int]:
 
 
 def _header_field(raw: dict, name: str) -> Any:
-    return _check(raw.get(name), HEADER[name], f"header {name}")
+    return _check(raw.get(name), HEADER[name], _HEADER_WHERE[name])
+
+
+_HEADER_WHERE = {name: f"header {name}" for name in HEADER}
 
 
 def encode_msg(msg: Msg, frame: str = "", seq: int = 0) -> bytes:

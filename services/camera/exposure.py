@@ -46,7 +46,7 @@ from services.camera.impairments import (
     vignetting_map,
 )
 from services.camera.raster import StandingView, camera_view, to_output
-from services.camera.render import add_noise, draw_scene, floor_light, light_floor, robot_shadows
+from services.camera.render import add_noise, as_prisms, draw_scene, floor_light, light_floor, robot_shadows
 from services.world.lens import TrueCamera
 from services.world.truth import CameraTruth, truth_seed
 from shared.models import Models
@@ -146,7 +146,7 @@ class Exposure:
     def __init__(self, models: Models, camera: TrueCamera, truth: CameraTruth, seed: int,
                  obstacles: Sequence[Sequence[float]] | None = None, samples: int = 3, supersample: int = 3):
         self.models, self.camera, self.truth = models, camera, truth
-        self.obstacles = list(obstacles or [])
+        self.obstacles = as_prisms(obstacles)          # built once: the boxes stand still
         self.samples, self.supersample = max(1, int(samples)), max(1, int(supersample))
         self.gain_seed = truth_seed(seed, "camera.gain")
         self.standing = StandingView()      # Karel's view without the humanoid, while Karel stands
@@ -212,16 +212,16 @@ def _blend(images: list[np.ndarray], weights: np.ndarray) -> np.ndarray:
     sum is that value (while Karel stands, only the humanoid's box moves).
     """
     first = images[0]
-    diff = np.zeros(first.shape, bool)
-    for img in images[1:]:
-        diff |= img != first
-    rows, cols = np.flatnonzero(diff.any(axis=1)), np.flatnonzero(diff.any(axis=0))
+    diff = cv2.absdiff(images[1], first)
+    for img in images[2:]:
+        diff = cv2.bitwise_or(diff, cv2.absdiff(img, first))
+    u, v, w, h = cv2.boundingRect(diff)                               # of the pixels that differ
     out = first.astype(np.float32)
-    if len(rows):
-        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    if w:
+        box = np.s_[v:v + h, u:u + w]
         wbox = box if weights.shape[2] > 1 else box[:1]             # per-pixel weights, or per row
-        acc = np.zeros(out[box].shape, np.float32)
-        for img, wk in zip(images, weights):
+        acc = first[box] * weights[0][wbox]
+        for img, wk in zip(images[1:], weights[1:]):
             acc += img[box] * wk[wbox]
         out[box] = acc
     return out

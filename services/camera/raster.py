@@ -105,15 +105,17 @@ def camera_view(camera: TrueCamera) -> View:
     return View(u0, v0, int(hi[0]) - u0 + 1, int(hi[1]) - v0 + 1, map_x, map_y)
 
 
-def _frustum(camera: TrueCamera, view: View, far: float | None) -> np.ndarray:
-    """Clip planes (a, b, c, d) in C around the canvas, inside where a·x + b·y + c·z + d >= 0."""
+@lru_cache(maxsize=16)
+def _frustum(camera: TrueCamera, far: float | None) -> tuple[tuple[float, float, float, float], ...]:
+    """Clip planes (a, b, c, d) in C around the canvas, inside where a·x + b·y + c·z + d >= 0 (once per camera)."""
+    view = camera_view(camera)
     m = FRUSTUM_MARGIN_PX
     ul, ur = (view.u0 - m - camera.cx) / camera.fx, (view.u0 + view.width + m - camera.cx) / camera.fx
     vt, vb = (view.v0 - m - camera.cy) / camera.fy, (view.v0 + view.height + m - camera.cy) / camera.fy
     planes = [[0, 0, 1, -NEAR_M], [1, 0, -ul, 0], [-1, 0, ur, 0], [0, 1, -vt, 0], [0, -1, vb, 0]]
     if far is not None:
         planes.append([0, 0, -1, far])
-    return np.array(planes, float)
+    return tuple(map(tuple, np.array(planes, float).tolist()))
 
 
 def _area2(q: list[tuple[float, float]]) -> float:
@@ -176,15 +178,15 @@ class Canvas:
         self.fx, self.fy = camera.fx, camera.fy
         self.cu, self.cv = camera.cx - view.u0, camera.cy - view.v0
         self.view = view
-        self.planes = _frustum(camera, view, None).tolist()
-        self.planes_far = _frustum(camera, view, far_m).tolist()
+        self.planes, self.planes_far = _frustum(camera, None), _frustum(camera, far_m)
 
     def _draw(self, q: list[tuple[float, float]], shade: int, solid: bool) -> None:
         """Fill canvas-pixel polygon q (pixel centres at integers)."""
         s = self.s
         q = [((x + 0.5) * s - 0.5, (y + 0.5) * s - 0.5) for x, y in q]
         q = _shrink(q) or q
-        pts = np.round(np.array(q) * (1 << _SHIFT)).astype(np.int32)
+        one = 1 << _SHIFT                   # rounded half to even, as np.round does
+        pts = np.array([(round(x * one), round(y * one)) for x, y in q], np.int32)
         if self.ops is not None:
             self.ops.append((pts, int(shade), solid))
             return

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import lru_cache
 from statistics import NormalDist
 
 import cv2
@@ -96,14 +97,20 @@ def add_noise(img: np.ndarray, noise_std: float, rng: np.random.Generator | int 
     """
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
     idx = np.frombuffer(gen.bytes(img.size), np.uint8).reshape(img.shape)
-    table = np.round(_NOISE_TABLE * noise_std)
-    pos = np.clip(table, 0, 255).astype(np.uint8)
-    neg = np.clip(-table, 0, 255).astype(np.uint8)
+    pos, neg = _noise_tables(float(noise_std))
     # each pixel gets either a positive or a negative part, so saturation is exact
     return cv2.subtract(cv2.add(img, cv2.LUT(idx, pos)), cv2.LUT(idx, neg))
 
 
-def _as_prisms(obstacles) -> list[Prism]:
+@lru_cache(maxsize=8)
+def _noise_tables(noise_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """The positive and negative parts of the rounded noise table (uint8 LUTs) for one std."""
+    table = np.round(_NOISE_TABLE * noise_std)
+    return np.clip(table, 0, 255).astype(np.uint8), np.clip(-table, 0, 255).astype(np.uint8)
+
+
+def as_prisms(obstacles) -> list[Prism]:
+    """Obstacles as prisms (each (x0, x1, y0, y1[, height]) or a :class:`Prism` already)."""
     return [o if isinstance(o, Prism) else obstacle_prism(o) for o in (obstacles or ())]
 
 
@@ -133,7 +140,7 @@ def draw_scene(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | Non
     r, t = camera.world_to_camera(karel_pose)
     eye = camera.eye_world(karel_pose)
     s = int(supersample)
-    boxes = _as_prisms(obstacles)
+    boxes = as_prisms(obstacles)
     human = None
     if humanoid_pose is not None:
         human = humanoid_prism(swayed(humanoid_pose, sway_m), models.humanoid, models.marker, roll_rad)
@@ -168,7 +175,9 @@ def draw_scene(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | Non
         img, cover = paint(order, mask).pixels()
     if cover is None:
         return img, None
-    return img, 1.0 - cover.astype(np.float32) * np.float32(1 / 255)
+    floor = cover.astype(np.float32)
+    floor *= np.float32(1 / 255)
+    return img, np.subtract(np.float32(1.0), floor, out=floor)
 
 
 def floor_light(camera: TrueCamera, karel_pose: Sequence[float], fmap: FloorMap,

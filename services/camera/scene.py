@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -71,6 +72,29 @@ class Prism:
     shade: int
     decals: tuple[tuple[np.ndarray, int], ...] = field(default_factory=tuple)
     decal_face: int = -1
+
+    @cached_property
+    def sides(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]]:
+        """Each side face: (its first footprint vertex, outward normal, polygon (4, 3), shade, has_decals).
+
+        Side faces get a slight shade variation by orientation so box edges show.
+        """
+        fp, h = self.footprint, self.height
+        n = len(fp)
+        out = []
+        for i in range(n):
+            a, b = fp[i], fp[(i + 1) % n]
+            normal = np.array([b[1] - a[1], a[0] - b[0]])  # outward for a CCW footprint
+            ang = math.atan2(normal[1], normal[0])
+            shade = int(np.clip(self.shade + 14.0 * math.cos(ang - 0.6), 0, 255))
+            poly = np.array([[a[0], a[1], 0.0], [b[0], b[1], 0.0], [b[0], b[1], h], [a[0], a[1], h]])
+            out.append((a, normal, poly, shade, i == self.decal_face))
+        return out
+
+    @cached_property
+    def top(self) -> tuple[np.ndarray, int]:
+        """The top face (polygon (N, 3)) and its shade."""
+        return np.column_stack([self.footprint, np.full(len(self.footprint), self.height)]), int(min(255, self.shade + 25))
 
 
 def heading(theta: float) -> np.ndarray:
@@ -170,25 +194,12 @@ def floor_strips(grid: FloorGrid) -> list[np.ndarray]:
 
 
 def prism_faces(prism: Prism, eye: np.ndarray) -> list[tuple[np.ndarray, int, bool]]:
-    """Faces of ``prism`` that face the point ``eye`` (3,): (polygon (4,3), shade, has_decals).
-
-    Side faces get a slight shade variation by orientation so box edges show.
-    """
-    fp, h = prism.footprint, prism.height
-    n = len(fp)
-    faces = []
-    for i in range(n):
-        a, b = fp[i], fp[(i + 1) % n]
-        normal = np.array([b[1] - a[1], a[0] - b[0]])  # outward for a CCW footprint
-        if float(normal @ (eye[:2] - a)) <= 0.0:
-            continue
-        ang = math.atan2(normal[1], normal[0])
-        shade = int(np.clip(prism.shade + 14.0 * math.cos(ang - 0.6), 0, 255))
-        poly = np.array([[a[0], a[1], 0.0], [b[0], b[1], 0.0], [b[0], b[1], h], [a[0], a[1], h]])
-        faces.append((poly, shade, i == prism.decal_face))
-    if eye[2] > h:
-        top = np.column_stack([fp, np.full(n, h)])
-        faces.append((top, int(min(255, prism.shade + 25)), False))
+    """Faces of ``prism`` that face the point ``eye`` (3,): (polygon (4,3), shade, has_decals) (the faces
+    are built once per prism: an obstacle's stay, only which of them face the eye changes)."""
+    faces = [(poly, shade, decals) for a, normal, poly, shade, decals in prism.sides
+             if float(normal @ (eye[:2] - a)) > 0.0]
+    if eye[2] > prism.height:
+        faces.append((*prism.top, False))
     return faces
 
 
@@ -199,6 +210,20 @@ def _separating_side(a: np.ndarray, b: np.ndarray, eye_xy: np.ndarray) -> int:
     eye's side of a separating line is the nearer (it can hide the other, never
     the reverse).
     """
+    found = _separating_axis(np.ascontiguousarray(a, float).tobytes(), np.ascontiguousarray(b, float).tobytes())
+    if found is None:
+        return 0
+    axis, mid, low_is_a = found
+    eye_low = float(eye_xy @ axis) < mid
+    return 1 if eye_low == low_is_a else -1
+
+
+@lru_cache(maxsize=256)
+def _separating_axis(a_bytes: bytes, b_bytes: bytes) -> tuple[np.ndarray, float, bool] | None:
+    """The first edge normal of footprint a, then b, that separates them: (axis, the middle of the gap along
+    it, whether a lies below it); None if they overlap. Kept for the footprints that stay (the obstacles):
+    only the eye's side of it changes from frame to frame."""
+    a, b = np.frombuffer(a_bytes).reshape(-1, 2), np.frombuffer(b_bytes).reshape(-1, 2)
     for poly in (a, b):
         for i in range(len(poly)):
             e = poly[(i + 1) % len(poly)] - poly[i]
@@ -207,9 +232,8 @@ def _separating_side(a: np.ndarray, b: np.ndarray, eye_xy: np.ndarray) -> int:
             if pa.max() <= pb.min() or pb.max() <= pa.min():
                 low_is_a = pa.max() <= pb.min()
                 mid = (pa.max() + pb.min()) / 2 if low_is_a else (pb.max() + pa.min()) / 2
-                eye_low = float(eye_xy @ axis) < mid
-                return 1 if eye_low == low_is_a else -1
-    return 0
+                return axis, mid, low_is_a
+    return None
 
 
 def back_to_front(prisms: Iterable[Prism], eye: np.ndarray) -> list[Prism]:
