@@ -4,10 +4,14 @@
 publisher or queryable per declaration of the node, then dispatches events one
 at a time on the calling thread until SIGINT/SIGTERM:
 
-* a subscriber's callback (Zenoh's thread) only decodes the payload into the
+* a subscriber's callback (Zenoh's thread) decodes the payload into the
   topic's message type and queues it; a payload that does not decode is
   counted (``inputs.<topic>.dropped_bad``) and dropped; a full queue drops its
   oldest message (``dropped_overflow``); ``latest`` inputs keep only the newest;
+  a message that finds the node idle (nothing waiting, no timer due, no event
+  being handled) is handled at once on that callback's thread instead, unless
+  its input keeps only the newest (``latest``, or a box of one): the same
+  order, one event at a time, a thread's wake-up saved;
 * the dispatcher runs whatever comes first in time: the oldest waiting
   message (arrival order across inputs) or the timer that fell due before it
   arrived (queries of a queryable served with a higher ``priority`` go before
@@ -67,7 +71,11 @@ class _Queue:
     ``next_event`` hands out whatever comes first in time: the oldest waiting
     message (by arrival) or the earliest due timer, so that a slow timer (a
     camera's render) cannot starve the messages it needs, nor a flood of
-    messages a timer.
+    messages a timer. ``run_now`` handles a message at once on the thread it
+    came on, when it is what the dispatcher would hand out next and the
+    dispatcher is idle: one event at a time still, in the same order, without
+    waking the dispatcher's thread for it (each wake-up of a process's thread
+    costs ~0.1 ms of CPU on a loaded host, and the time it takes).
     """
 
     def __init__(self) -> None:
@@ -79,6 +87,9 @@ class _Queue:
         self._order = itertools.count()
         self.stopped = False
         self.overruns = 0
+        self._dispatching = False               # the dispatcher is handling an event it handed out
+        self._direct = False                    # an event is being handled at once (run_now)
+        self._held = False                      # the dispatcher waits for that one to end
 
     def box(self, depth: int, priority: int = 0, batch_s: float = 0.0) -> int:
         """A new box of at most ``depth`` items; a non-empty box of a higher ``priority`` goes first; with
@@ -100,6 +111,23 @@ class _Queue:
                 self.cv.notify()
             return not full
 
+    def run_now(self, box: int, item: tuple[Callable, tuple], call: Callable[[Callable, tuple], None]) -> bool:
+        """``call(*item)`` at once on this thread if nothing waits, no timer is due and no event is being
+        handled (the dispatcher would hand it out next); else queue it as :meth:`put` does (its result)."""
+        with self.cv:
+            if (self.stopped or self._dispatching or self._direct or any(self._boxes)
+                    or (self._timers and self._timers[0][0] <= time.monotonic())):
+                return self.put(box, item)
+            self._direct = True
+        try:
+            call(*item)
+        finally:
+            with self.cv:
+                self._direct = False
+                if self._held or any(self._boxes) or (self._timers and self._timers[0][0] <= time.monotonic()):
+                    self.cv.notify()            # the dispatcher has work, or waits for this event's end
+        return True
+
     def offer(self, box: int, item: Any) -> int | None:
         """Queue ``item`` unless the box is full; None when queued, else how many items wait there."""
         with self.cv:
@@ -118,13 +146,22 @@ class _Queue:
     def next_event(self, max_wait_s: float = 0.5) -> tuple[Callable, tuple] | None:
         """The next thing to run, ``(fn, args)``; None after ``max_wait_s`` of nothing, or once stopped."""
         with self.cv:
+            self._dispatching = False
             deadline = time.monotonic() + max_wait_s
             while not self.stopped:
                 now = time.monotonic()
+                if self._direct:                # one event at a time: wait for the one run_now handles
+                    if now >= deadline:
+                        return None
+                    self._held = True
+                    self.cv.wait(deadline - now)
+                    self._held = False
+                    continue
                 heads = [(-p, q[0][:2], q) for p, q in zip(self._priority, self._boxes) if q]
                 oldest = min(heads, key=lambda h: h[:2])[2] if heads else None
                 due = self._timers[0][0] if self._timers else math.inf
                 if oldest is not None and oldest[0][0] <= due:
+                    self._dispatching = True
                     return oldest.popleft()[2]
                 if due <= now:
                     due, _, period, fn = heapq.heappop(self._timers)
@@ -134,6 +171,7 @@ class _Queue:
                             self.overruns += 1
                             nxt = now + period
                         heapq.heappush(self._timers, (nxt, next(self._order), period, fn))
+                    self._dispatching = True
                     return fn, (time.time_ns(),)
                 if now >= deadline:
                     return None
@@ -146,8 +184,10 @@ class _Queue:
             self.cv.notify_all()
 
     def drain(self) -> list:
-        """Every message still waiting, in arrival order (at shutdown)."""
+        """Every message still waiting, in arrival order (at shutdown, once stopped: after the event that
+        ``run_now`` may be handling)."""
         with self.cv:
+            self.cv.wait_for(lambda: not self._direct)
             items = sorted((entry for q in self._boxes for entry in q), key=lambda e: e[:2])
             for q in self._boxes:
                 q.clear()
@@ -210,7 +250,7 @@ class ZenohRunner:
             counters = self.inputs.setdefault(inp.topic.name, _Counters())
             box = self.queue.box(1 if inp.latest else inp.depth)
             self._subs.append(session.declare_subscriber(
-                key, self._decoder(inp.topic.type, inp.handler, box, counters, inp.latest)))
+                key, self._decoder(inp.topic.type, inp.handler, box, counters, inp.latest, inp.depth)))
         for raw in node.raw_inputs:
             counters = self.inputs.setdefault(raw.path, _Counters())
             box = self.queue.box(raw.depth, batch_s=raw.batch_s)
@@ -244,7 +284,10 @@ class ZenohRunner:
                 "asks": sorted({keys.of(c.query) for c in node.clients})}
 
     def _decoder(self, cls: type[Msg], handler: Callable, box: int, counters: _Counters,
-                 latest: bool) -> Callable:
+                 latest: bool, depth: int) -> Callable:
+        """The subscription's callback: decode, then handle at once if the node is idle (``run_now``), else
+        queue. An input that keeps only its newest message (``latest``, or a box of one: vision's frames)
+        always queues, so that a slower node drops what waits instead of falling behind."""
         def on_sample(sample: zenoh.Sample) -> None:
             counters.received += 1
             try:
@@ -255,8 +298,12 @@ class ZenohRunner:
             if msg.stamp_ns > time.time_ns() + MAX_FUTURE_NS:       # it would stall every later message
                 counters.dropped_future += 1
                 return
-            if not self.queue.put(box, (handler, (msg,))) and not latest:   # a latest input keeps only the newest
+            item = (handler, (msg,))
+            if latest:                                   # a latest input keeps only the newest
+                self.queue.put(box, item)
+            elif not (self.queue.run_now(box, item, self._call) if inline else self.queue.put(box, item)):
                 counters.dropped_overflow += 1
+        inline = not latest and depth > 1
         return on_sample
 
     def _raw(self, handler: Callable, box: int, counters: _Counters) -> Callable:

@@ -199,7 +199,7 @@ class Exposure:
             out = cv2.multiply(out, vignetting_map(cam.width_px, cam.height_px, t.vignetting_frac), scale=level)
         elif level != 1.0:
             out = out * np.float32(level)
-        img = cv2.convertScaleAbs(np.maximum(out, 0.0, out=out))     # rounded to nearest even, saturated at 255
+        img = cv2.convertScaleAbs(cv2.max(out, 0.0, dst=out))       # rounded to nearest even, saturated at 255
         if t.noise_std > 0:
             img = add_noise(img, t.noise_std, rng)
         return img

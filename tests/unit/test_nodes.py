@@ -256,3 +256,46 @@ def test_a_batched_box_wakes_the_dispatcher_once_its_oldest_item_has_waited(monk
     assert q.next_event(0.0)[0] is not None and not q._boxes[batched]
     q.put(plain, (None, ("plain",)))
     assert len(wakes) == 5                             # the timer's scheduling and the plain item: at once
+
+
+def test_a_message_that_finds_the_node_idle_is_handled_at_once_and_never_beside_another_event():
+    """run_now: on the caller's thread when nothing waits, no timer is due and no event runs; queued behind
+    what waits otherwise; and while it runs the dispatcher hands out nothing (one event at a time)."""
+    from shared.runner import _Queue
+
+    q = _Queue()
+    box = q.box(100)
+    ran = []
+
+    def call(fn, args):
+        fn(*args)
+
+    assert q.run_now(box, (ran.append, ("idle",)), call) and ran == ["idle"]        # at once, on this thread
+    q.put(box, (ran.append, ("waiting",)))
+    q.run_now(box, (ran.append, ("behind",)), call)                                 # something waits: queued
+    assert ran == ["idle"]
+    event = q.next_event(0.0)                                                        # the dispatcher takes one
+    q.run_now(box, (ran.append, ("while dispatching",)), call)                      # and is handling it: queued
+    event[0](*event[1])
+    while (event := q.next_event(0.0)) is not None:
+        event[0](*event[1])
+    assert ran == ["idle", "waiting", "behind", "while dispatching"]
+    q.schedule(0.0, None, lambda now: ran.append("timer"))                          # a timer is due: queued
+    q.run_now(box, (ran.append, ("after the timer",)), call)
+    while (event := q.next_event(0.0)) is not None:
+        event[0](*event[1])
+    assert ran[-2:] == ["timer", "after the timer"]
+
+    inside, release, handed = threading.Event(), threading.Event(), []
+    worker = threading.Thread(target=q.run_now, args=(box, (lambda: (inside.set(), release.wait(10)), ()), call))
+    worker.start()
+    assert inside.wait(10)                                                           # a handler runs at once...
+    q.schedule(0.0, None, lambda now: handed.append("timer"))
+    dispatcher = threading.Thread(target=lambda: handed.append(q.next_event(10)))
+    dispatcher.start()
+    dispatcher.join(0.2)
+    assert handed == [] and dispatcher.is_alive()                                    # ...and nothing beside it
+    release.set()
+    worker.join(10)
+    dispatcher.join(10)
+    assert handed and handed[0] is not None                                          # then the timer goes
