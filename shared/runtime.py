@@ -200,8 +200,8 @@ class Service:
         policy = self.deployment.launch_policy(name) if name in self.deployment.services else LaunchPolicy()
         if policy.nice > 0:
             os.nice(policy.nice)
-        if policy.opencv_threads > 0:
-            import cv2      # only a service that asks loads OpenCV here (the others may not use it at all)
+        if policy.opencv_threads > 0:      # only a service that asks loads OpenCV here (others may not use it)
+            import cv2
 
             cv2.setNumThreads(policy.opencv_threads)
 
