@@ -257,6 +257,9 @@ class PlanMsg(Msg):
     seconds: float = f("float", "planning time", unit="s")
     heuristic: str = f("str", "the search's heuristic", enum=(*PLAN_HEURISTICS, ""),
                        special='"": no search ran (an invalid request)')
+    weight: float | None = f("float", "the search's weight w: the plan costs at most w times the least under the "
+                                      "rules it was planned under (weighted A*, a re-plan's; docs/planner.md §11)",
+                             optional=True, minimum=1, special="absent or 1: optimal")
     humanoid_start: np.ndarray | None = f("array[3]", "the lattice pose the plan starts from: " + _PLAN_POSE_DOC,
                                           optional=True, columns=PLAN_POSE,
                                           special="absent (all three poses): an invalid request")
@@ -286,7 +289,9 @@ class PlanMsg(Msg):
                    exhausted=bool(plan.get("exhausted", False)),
                    cost=None if plan.get("cost") is None else float(plan["cost"]),
                    expansions=int(plan.get("expansions", 0)), seconds=float(plan.get("seconds", 0.0)),
-                   heuristic=str(plan.get("heuristic", "")), humanoid_start=pose(start.get("humanoid")),
+                   heuristic=str(plan.get("heuristic", "")),
+                   weight=None if plan.get("weight") is None else float(plan["weight"]),
+                   humanoid_start=pose(start.get("humanoid")),
                    karel_start=pose(start.get("karel")), humanoid_goal=pose(goal.get("humanoid")),
                    actions=[str(s["action"]) for s in steps],
                    humanoid_path=np.array([s["humanoid"] for s in steps], float).reshape(-1, 3),
@@ -297,7 +302,7 @@ class PlanMsg(Msg):
         """The plan JSON the executor loads (``start``, ``steps`` with their poses)."""
         out: dict[str, Any] = {"status": self.status, "reason": self.reason, "exhausted": self.exhausted,
                                "cost": self.cost, "expansions": self.expansions, "seconds": self.seconds,
-                               "heuristic": self.heuristic,
+                               "heuristic": self.heuristic, "weight": self.weight,
                                "steps": [{"action": a, "humanoid": h.tolist(), "karel": k.tolist()}
                                          for a, h, k in zip(self.actions, self.humanoid_path, self.karel_path)],
                                "concurrent": [int(i) for i in self.concurrent]}

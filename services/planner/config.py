@@ -37,9 +37,13 @@ class PlannerServiceConfig:
     distance_margin_m: Annotated[float, Range(ge=0, lt=0.2)] = 0.02         # the distance band planned this much inside on both sides
     goal_tolerance_m: Positive = 0.03          # plans end this close to the goal (the executor adds its own)
     margin_max_expansions: NonNegativeInt = 0    # > 0: a margin tier gives up after this many expansions and
-                                            # passes the request on (0: only its time share). 10 000 cut scenario
-                                            # 1's re-plan p95 from ~2 s to 0.7 s (bench_replan) but its mission
-                                            # then planned at the scenario's own limits: visibility held 93 %
+                                            # passes the request on (0: only its share of the budget). Before
+                                            # replan_weight, 10 000 cut scenario 1's re-plan p95 from ~2 s to 0.7 s
+                                            # but its mission then planned at the scenario's own limits: visibility
+                                            # held 93 %
+    replan_weight: Annotated[float, Range(ge=1, le=2)] = 1.05   # a re-plan (a plan in force, the same goal) is
+                                            # weighted A*: its cost at most this times its tier's optimum, found in
+                                            # thousands of expansions where A* takes up to a million (1: optimal)
     recovery_angle_deg: NonNegative = 8.0         # recovery tier: field of view and marker angle widened by this
     recovery_distance_m: NonNegative = 0.04       # ... and the distance band by this on both sides
     start_snap_m: Annotated[float, Range(ge=0, le=0.5)] = 0.04              # an estimated start that breaks a rule moves to the nearest valid one, at most this

@@ -11,7 +11,10 @@ Flood:  at most ``open_queue`` requests wait on the open key, one more is refuse
         answered (the same starts, or the same estimates, and goal) within
         ``coalesce_s`` gets that answer again (``coalesced``); the heuristic towards
         the scenario's goal is never evicted by requests for other goals
-        (docs/planner.md §10).
+        (docs/planner.md §12).
+Re-plan: a request towards the goal of the plan in force is searched with weighted A*
+        (``replan_weight``: a plan costing at most that times its tier's optimum, in
+        thousands of expansions); the first plan, and plans for other goals, are optimal.
 In:     ``humanoid_pose``, ``karel_pose`` (the current estimates).
 Out:    ``plan`` (the current plan), on every new plan and every ``republish_s``.
 Restart: the plan in force is kept every 2 s (``Node.keep``); a restarted
@@ -35,6 +38,7 @@ from services.planner.planner import InvalidRequest, Problem, plan, release_memo
 from services.planner.result import PlanResult
 from services.planner.scenario import Pose, Scenario
 from shared import topics
+from shared.geometry import wrap_scalar
 from shared.messages import PlanMsg, PlanRequest, Pose2D
 from shared.node import Node
 
@@ -98,7 +102,7 @@ class PlannerNode(Node):
             self.count("coalesced")
             return dataclasses.replace(self._last[3], stamp_ns=now)
         cfg = self.cfg if budget == self.cfg.max_seconds else dataclasses.replace(self.cfg, max_seconds=budget)
-        result = PlanMsg.from_json(now, answer(req, self.latest, self.problems, cfg))
+        result = PlanMsg.from_json(now, answer(req, self.latest, self.problems, cfg, replan=self._replans(req)))
         release_memory()               # the search's open and closed sets: back to the OS
         self._last = (key, budget, self.now_ns(), result)
         self.count("plans")
@@ -106,6 +110,14 @@ class PlannerNode(Node):
             self.current = result
             self.plans.put(result)
         return result
+
+    def _replans(self, req: PlanRequest) -> bool:
+        """Whether ``req`` is a re-plan: a plan is in force, towards the same goal."""
+        goal = None if self.current is None else self.current.humanoid_goal
+        if goal is None:
+            return False
+        x, y, th = req.humanoid_goal
+        return math.hypot(x - goal[0], y - goal[1]) < 1e-6 and abs(wrap_scalar(th - math.radians(goal[2]))) < 1e-6
 
     def republish(self, now_ns: int) -> None:
         if self.current is not None:
@@ -137,10 +149,11 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     whose search ends without a path (none exists under its rules, or its
     share of ``max_seconds`` ran out, or a margin tier's
     ``margin_max_expansions`` if set) passes the request on to the next. (From
-    a start hemmed in by the margins a margin tier's path can take a million
-    expansions, seconds, where the scenario's rules take a few thousand; the
-    margins are worth that wait: without them a mission keeps its visibility
-    constraints less of the time.)
+    a start hemmed in by the margins A* can take a million expansions under a
+    margin tier, seconds, where the scenario's rules take a few thousand; a
+    re-plan's weighted A* takes thousands there too. The margins are worth
+    keeping: without them a mission keeps its visibility constraints less of
+    the time.)
     The heuristics of every tier towards the scenario's goal are built at
     start, so that no request pays for them.
 
@@ -193,8 +206,13 @@ WALL_CAP = 3.0       # an expansion budget's search still stops at this many tim
 MIN_SHARE = 1_000    # expansions an attempt gets at least
 
 
-def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig) -> dict:
+def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], cfg: PlannerServiceConfig,
+           replan: bool = False) -> dict:
     """The plan JSON for one request, from the first tier whose rules the start satisfies.
+
+    A ``replan`` (a plan towards the same goal in force) searches every tier with
+    weighted A* (``cfg.replan_weight``): its plan costs at most that many times the
+    optimum under the rules of the tier that answers; otherwise the plan is optimal.
 
     The starts are estimates, a few cm off. When the start breaks the rules of
     every tier, the scenario's rules and then the recovery tier are tried once
@@ -237,7 +255,8 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
             cap = share if cap is None else min(cap, share)
         try:
             result = plan(problem, starts["humanoid"], starts["karel"], goal, heuristic=cfg.heuristic,
-                          max_seconds=max_s, max_expansions=cap, start_slack_m=slack_m, start_slack_deg=slack_deg)
+                          max_seconds=max_s, max_expansions=cap, start_slack_m=slack_m, start_slack_deg=slack_deg,
+                          weight=cfg.replan_weight if replan else 1.0)
             if pool is not None:
                 pool = max(0, pool - result.expansions)
         except InvalidRequest as exc:
@@ -252,8 +271,9 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
         return {"status": "invalid request", "reason": refused}
     if result.ok and i >= SCENARIO_TIER:
         result = bridge(result, problems[0])
-    log.info("plan: %s, cost %s, %d expansions, %.2f s", result.status, result.cost, result.expansions, result.seconds)
-    out = result.to_json()
+    log.info("plan: %s, cost %s, %d expansions, %.2f s, tier %d, weight %g", result.status, result.cost,
+             result.expansions, result.seconds, i + 1, result.weight)
+    out = result.to_json() | {"tier": i + 1}     # the tier that answered (tiers(): 1 the strictest)
     if result.ok:                          # where Karel may follow the humanoid, under the plan's own rules
         out["concurrent"] = karel_follows(problem.world, problem.params, result)
     return out

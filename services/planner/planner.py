@@ -157,7 +157,8 @@ def release_memory() -> None:
 
 def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goal: Pose,
          heuristic: Heuristic = "team", max_expansions: int | None = None,
-         max_seconds: float | None = None, start_slack_m: float = 0.0, start_slack_deg: float = 0.0) -> PlanResult:
+         max_seconds: float | None = None, start_slack_m: float = 0.0, start_slack_deg: float = 0.0,
+         weight: float = 1.0) -> PlanResult:
     """Plan the team from the start poses until the humanoid reaches ``humanoid_goal``.
 
     Poses are in the world frame W (metres, degrees). Start poses are snapped to
@@ -166,6 +167,8 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
     valid configuration nearest to it with each robot at most ``start_slack_m``
     from its pose and its heading at most ``start_slack_deg`` off is the start
     instead (:func:`nearest_valid`).
+    ``weight`` > 1: weighted A* (search.astar), a plan costing at most ``weight``
+    times the optimum instead of the optimum, usually found much sooner.
     Raises InvalidRequest when a start pose is outside the map or no such start
     exists; an infeasible or unreachable goal or an
     exhausted budget gives status "no path" with the reason. The budgets
@@ -204,7 +207,7 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
                       f"cannot reach it from its start")
         else:
             budget = params.max_expansions if max_expansions is None else max_expansions
-            outcome = astar(graph, graph.encode(h0, k0), h_humanoid, h_karel, goal_mask, budget, deadline)
+            outcome = astar(graph, graph.encode(h0, k0), h_humanoid, h_karel, goal_mask, budget, deadline, weight)
             watch.lap("search")
             reason = outcome.reason
             if outcome.path is not None and params.group_moves:
@@ -224,7 +227,7 @@ def plan(problem: Problem, humanoid_start: Pose, karel_start: Pose, humanoid_goa
     return PlanResult("no path" if reason else "ok", reason, cost,
                       outcome.expansions if outcome else 0, watch.total(), lat.pose(h0), lat.pose(k0),
                       humanoid_goal, tuple(steps), heuristic, outcome.reopened if outcome else 0, watch.laps,
-                      exhausted=bool(outcome and outcome.exhausted))
+                      exhausted=bool(outcome and outcome.exhausted), weight=weight)
 
 
 def nearest_valid(graph: TeamGraph, humanoid: Pose, karel: Pose, slack_m: float,

@@ -35,6 +35,7 @@ class PlanResult:
     reopened: int = 0                # closed nodes reached again more cheaply (0 for a consistent h)
     timing_s: dict[str, float] = field(default_factory=dict)   # graph, heuristic, search
     exhausted: bool = False          # "no path" because the budget ran out (a path may exist; ask again)
+    weight: float = 1.0              # the search's weight: the cost is at most this times the optimum (1: optimal)
 
     @property
     def ok(self) -> bool:
@@ -56,6 +57,7 @@ class PlanResult:
             "seconds": round(self.seconds, 4),
             "heuristic": self.heuristic,
             "exhausted": self.exhausted,
+            "weight": self.weight,
             "steps_per_robot": self.steps_per_robot(),
             "start": {"humanoid": self.humanoid_start.as_list(), "karel": self.karel_start.as_list()},
             "goal": {"humanoid": self.humanoid_goal.as_list()},

@@ -38,6 +38,7 @@ reference search of the tests recompute these rules from poses.
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from array import array
 from dataclasses import dataclass
@@ -53,6 +54,7 @@ from services.planner.actions import (
     KAREL_RIGHT,
 )
 from services.planner.heuristic import INF
+from services.planner.lattice import StepCosts
 from services.planner.team import TeamGraph
 
 CHECK_CLOCK_EVERY = 512      # expansions between deadline checks
@@ -76,19 +78,23 @@ NOT_UNDO = [0xFF & ~(1 << (a ^ 1)) for a in range(8)] + [0xFF] * (NO_ACTION - 7)
 class SearchOutcome:
     path: list[tuple[int, int]] | None    # [(action, configuration)] after the start; None: no path
     reason: str                           # why there is no path ("" when found)
-    cost_units: int
+    cost_units: int                       # g at the goal, in the search's units (÷ weight, rounded up)
     expansions: int
     reopened: int
     exhausted: bool = False               # the budget (expansions or time) ran out: a path may exist
 
 
 def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal: bytes,
-          max_expansions: int, deadline: float) -> SearchOutcome:
+          max_expansions: int, deadline: float, weight: float = 1.0) -> SearchOutcome:
     """Least-cost path from ``start`` to a configuration whose humanoid state h has ``goal[h]``.
 
     h(s) = h_humanoid[h] + h_karel[k] for s = h·N + k; a value ≥ INF in either
     marks a node that cannot reach the goal: such nodes sort last and are never
     expanded. ``deadline`` is a time.perf_counter() value.
+
+    ``weight`` w > 1 makes it weighted A*: nodes are ordered by g + w·h, which
+    returns a path costing at most w times the least (h admissible; see
+    :func:`weighted_costs`), usually after far fewer expansions.
     """
     n, nt = graph.n, graph.lattice.nt
     moves, near, sight = graph.pairs.moves, graph.sight.near_state, graph.sight.cache
@@ -96,8 +102,8 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
     hum, kar = graph.humanoid, graph.karel
     hum_forward_ok, hum_backward_ok = hum.space.forward_ok, hum.space.backward_ok
     kar_forward_ok, kar_backward_ok = kar.space.forward_ok, kar.space.backward_ok
-    hum_forward_cost, hum_backward_cost, hum_turn_cost = hum.costs.forward, hum.costs.backward, hum.costs.turn
-    kar_forward_cost, kar_backward_cost, kar_turn_cost = kar.costs.forward, kar.costs.backward, kar.costs.turn
+    hum_forward_cost, hum_backward_cost, hum_turn_cost = weighted_costs(hum.costs, weight)
+    kar_forward_cost, kar_backward_cost, kar_turn_cost = weighted_costs(kar.costs, weight)
     state_step = graph.state_step
     node_step = [d * n for d in state_step]                 # change of s for one humanoid forward step
     sight_step = [d // nt * n for d in state_step]          # ... and of its line-of-sight key
@@ -230,6 +236,26 @@ def astar(graph: TeamGraph, start: int, h_humanoid: array, h_karel: array, goal:
                 push(open_heap, (f2 << G_BITS) - g2 << NODE_BITS | s2)
     return SearchOutcome(None, f"goal unreachable: open list empty after {expansions} expansions", 0,
                          expansions, reopened)
+
+
+def weighted_costs(costs: StepCosts, weight: float) -> tuple[tuple[int, ...], tuple[int, ...], int]:
+    """A robot's (forward, backward, turn) step costs as the search adds them: each divided by ``weight``,
+    rounded up.
+
+    Ordering nodes by g/w + h is ordering them by g + w·h: weighted A*, without a
+    multiplication in the loop or a second heuristic table. The bound: when the
+    goal is popped, some node n of an optimal path P* is open, so the path found
+    costs at most w·(g'(n) + h(n)) ≤ g*(n) + w·m + w·h*(n) ≤ w·C* + w·m cost units,
+    m the steps of P* up to n (rounding up adds less than 1 unit a step, and a
+    step's true cost is at most w times its rounded one): (1 + ε)·C* to 1e-9 a step."""
+    if weight == 1.0:
+        return costs.forward, costs.backward, costs.turn
+    if not weight > 1.0:
+        raise ValueError(f"weighted A*: the weight must be at least 1, got {weight!r}")
+
+    def scaled(c: int) -> int:
+        return math.ceil(c / weight)
+    return tuple(map(scaled, costs.forward)), tuple(map(scaled, costs.backward)), scaled(costs.turn)
 
 
 def _f(entry: int) -> int:

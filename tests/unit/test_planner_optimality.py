@@ -155,3 +155,35 @@ def test_the_oracle_catches_an_inadmissible_heuristic():
     inflated = [array("q", (min(3 * v, 2 ** 50) for v in table)) for table in (h_h, h_k)]
     greedy = astar(graph, graph.encode(lat.snap(humanoid), lat.snap(karel)), *inflated, goal_mask, 10**6, math.inf)
     assert greedy.path is not None and greedy.cost_units * 1e-9 > optimal.cost + 0.1
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(small_problems(), st.sampled_from([1.05, 1.5, 3.0]))
+def test_weighted_astar_finds_a_valid_plan_within_its_bound(case, weight):
+    """Weighted A* (a re-plan's search, docs/planner.md §11): a plan where A* finds one, no dearer than
+    ``weight`` times the optimum, and valid by the checker."""
+    world, params, humanoid, karel, goal = case
+    problem = Problem(world, params)
+    optimal = plan(problem, humanoid, karel, goal)
+    weighted = plan(problem, humanoid, karel, goal, weight=weight)
+    assert check_plan(world, params, weighted, humanoid, karel, goal) == []
+    assert weighted.status == optimal.status and weighted.weight == weight and optimal.weight == 1.0
+    if optimal.ok:
+        assert optimal.cost - 1e-9 <= weighted.cost <= weight * optimal.cost + 1e-6
+
+
+def test_a_weight_buys_fewer_expansions_with_a_dearer_plan_inside_its_bound():
+    """The bound has teeth: on the fixed case above a weight of 3 returns a dearer plan, after fewer
+    expansions, and a weight below 1 is refused."""
+    world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.3, 0.5, 1.0, 1.2),))
+    params = PlannerParams(step_m=STEP_M, step_deg=30.0, K5=3.0)
+    humanoid, karel = Pose(*lattice_xy(3, 2), 270.0), Pose(*lattice_xy(3, 7), 270.0)
+    goal = Pose(*lattice_xy(9, 5), 0.0)
+    problem = Problem(world, params)
+    optimal = plan(problem, humanoid, karel, goal)
+    weighted = plan(problem, humanoid, karel, goal, weight=3.0)
+    assert check_plan(world, params, weighted, humanoid, karel, goal) == []
+    assert optimal.cost + 0.1 < weighted.cost <= 3.0 * optimal.cost
+    assert weighted.expansions < optimal.expansions
+    with pytest.raises(ValueError, match="weight must be at least 1"):
+        plan(problem, humanoid, karel, goal, weight=0.9)

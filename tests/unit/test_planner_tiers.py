@@ -1,15 +1,21 @@
 """The planner service's tiers of rules: every one bounds the true viewing angle at what the deployed vision
-can see (bench/bench_view_angle.py), the margin tiers inside it, the recovery tier not past it."""
+can see (bench/bench_view_angle.py), the margin tiers inside it, the recovery tier not past it. A re-plan
+(a plan towards the same goal in force) searches them with weighted A*, the first plan with A*."""
 
 from __future__ import annotations
 
 import math
 
-from services.planner.check import configuration_problems
+import numpy as np
+
+from services.planner.check import check_plan, configuration_problems
 from services.planner.config import PlannerServiceConfig
-from services.planner.node import tiers
-from services.planner.planner import Problem
+from services.planner.node import PlannerNode, tiers
+from services.planner.planner import Problem, plan
+from services.planner.result import PlanResult, Step
 from services.planner.scenario import Pose, load_scenario
+from shared.localbus import LocalBus
+from shared.messages import PlanMsg, PlanRequest
 
 SC = load_scenario("deploy/scenarios/scenario1.toml")
 
@@ -52,3 +58,51 @@ def test_a_goal_sent_in_radians_finds_the_heuristic_pinned_from_degrees():
     assert again.theta_deg != 60.0                                   # 59.99999999999999
     assert problem.heuristic(again, "team") is problem.heuristic(Pose(0.6, 1.5, 60.0), "team")
     assert len(problem._heuristics) == 1
+
+
+def as_result(msg: PlanMsg) -> PlanResult:
+    """The plan of a reply, for the checker."""
+    steps = tuple(Step(a, Pose(*h), Pose(*k)) for a, h, k in zip(msg.actions, msg.humanoid_path, msg.karel_path,
+                                                                  strict=True))
+    return PlanResult(msg.status, msg.reason, msg.cost, msg.expansions, msg.seconds, Pose(*msg.humanoid_start),
+                      Pose(*msg.karel_start), Pose(*msg.humanoid_goal), steps)
+
+
+def test_the_first_plan_is_optimal_and_a_replan_towards_its_goal_weighted_within_its_bound():
+    short = load_scenario("tests/data/short.toml")
+    cfg = PlannerServiceConfig(coalesce_s=0.0)
+    node = LocalBus().add(PlannerNode(cfg, short))    # on the bus's clock; not started: no tier's heuristic
+                                                      # is built before a request needs it
+
+    def rad(p: Pose) -> np.ndarray:
+        return np.array([p.x_m, p.y_m, math.radians(p.theta_deg)])
+
+    def ask(humanoid: Pose, goal: Pose) -> PlanMsg:
+        return node.on_request(PlanRequest(stamp_ns=0, humanoid_start=rad(humanoid), karel_start=rad(short.karel_start),
+                                           humanoid_goal=rad(goal)))
+
+    first = ask(short.humanoid_start, short.humanoid_goal)
+    assert first.status == "ok" and first.weight == 1.0 and node.current is first
+    drifted = Pose(short.humanoid_start.x_m + 0.02, short.humanoid_start.y_m - 0.01, 93.0)
+    again = ask(drifted, short.humanoid_goal)                          # a plan towards this goal is in force
+    assert again.status == "ok" and again.weight == cfg.replan_weight == 1.05
+    strict = node.problems[0]                                          # the start keeps the margins: tier 1
+    optimal = plan(strict, drifted, short.karel_start, short.humanoid_goal)
+    assert check_plan(short.world, strict.params, as_result(again), drifted, short.karel_start,
+                      short.humanoid_goal) == []
+    assert optimal.cost - 1e-9 <= again.cost <= cfg.replan_weight * optimal.cost
+    other = ask(drifted, Pose(0.9, 1.4, 0.0))                           # another goal: not a re-plan
+    assert other.status == "ok" and other.weight == 1.0
+
+
+def test_a_replan_from_a_start_hemmed_in_by_the_margins_takes_thousands_of_expansions():
+    """A drifted start of scenario 1 (bench_replan's, before the wall O1): under the margins A* needs more than
+    900 000 expansions, weighted A* some 8 000, for a plan the checker passes."""
+    sc = load_scenario("deploy/scenarios/scenario1.toml")
+    strict = Problem(sc.world, tiers(sc.params, PlannerServiceConfig())[0])
+    humanoid, karel = Pose(0.5417, 1.255, 59.4757), Pose(0.354, 0.973, 60.652)
+    plain = plan(strict, humanoid, karel, sc.humanoid_goal, max_expansions=50_000)
+    assert plain.exhausted
+    weighted = plan(strict, humanoid, karel, sc.humanoid_goal, weight=PlannerServiceConfig().replan_weight)
+    assert weighted.ok and weighted.expansions < 20_000
+    assert check_plan(sc.world, strict.params, weighted, humanoid, karel, sc.humanoid_goal) == []
