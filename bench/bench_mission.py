@@ -6,8 +6,8 @@ Run: ``python bench/bench_mission.py [--scenario 1 2] [--profile ideal realistic
 (experiments/deployed.py: world, wheels, camera, vision, both filters, IR, planner, executor) until the
 executor says done or failed. It is scored as a trial is (``tandem.summary.score_scenario``: time to goal,
 re-plans, visibility held on the true poses), and prints the planner's answers: how many came from each
-tier, and the re-plans' wall and CPU time (median, p95, max; the simulated clock stands still while the
-planner plans). The same seed gives the same mission on any machine (the planner's budget counts
+tier, and the re-plans' wall and CPU time (median, p95, max, and the CPU time in all: the simulated clock
+stands still while the planner plans, where the real robots would wait that long). The same seed gives the same mission on any machine (the planner's budget counts
 expansions); ``--weight 1`` re-plans with plain A* (docs/planner.md §11)."""
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ def mission(scenario: str, profile: str, seed: int, max_s: float, services: dict
     return {"score": score, "wall_s": wall, "answers": answers, "tiers": tiers,
             "planner": dict(nodes["planner"].counters),
             "replan_wall": [float(np.percentile(wall_s, q)) for q in (50, 95, 100)],
-            "replan_cpu": [float(np.percentile(cpu_s, q)) for q in (50, 95, 100)]}
+            "replan_cpu": [float(np.percentile(cpu_s, q)) for q in (50, 95, 100)],
+            "replan_cpu_total": float(cpu_s.sum())}
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -95,7 +96,8 @@ def main() -> int:
                       f"{s.get('final_position_error_m', float('nan')):.3f} m; the planner's {len(r['answers'])} "
                       f"answers by tier {r['tiers']}, re-plans' wall median / p95 / max "
                       f"{' / '.join(f'{t:.3f}' for t in r['replan_wall'])} s, CPU "
-                      f"{' / '.join(f'{t:.3f}' for t in r['replan_cpu'])} s; the run took {r['wall_s']:.0f} s",
+                      f"{' / '.join(f'{t:.3f}' for t in r['replan_cpu'])} s, {r['replan_cpu_total']:.2f} s in all; "
+                      f"the run took {r['wall_s']:.0f} s",
                       flush=True)
     return 0
 

@@ -58,7 +58,7 @@ def main() -> int:
         first = plan(problems[SCENARIO_TIER], sc.humanoid_start, sc.karel_start, sc.humanoid_goal).to_json()
         steps = first["steps"]
         picks = np.linspace(0, len(steps) - 2, args.samples).round().astype(int)
-        times, cpu, statuses, costs = [], [], {}, []
+        times, cpu, statuses, costs, by_tier = [], [], {}, [], {}
         for i in picks:
             drift = [rng.normal(0, 0.02 / math.sqrt(2), 2).tolist() + [rng.normal(0, 3.0)] for _ in range(2)]
             h = rad(np.add(steps[i]["humanoid"], drift[0]))
@@ -70,6 +70,7 @@ def main() -> int:
             cpu.append(time.process_time() - c0)
             statuses[reply["status"]] = statuses.get(reply["status"], 0) + 1
             costs.append(reply.get("cost"))
+            by_tier[reply.get("tier")] = by_tier.get(reply.get("tier"), 0) + 1
             if args.slow is not None and times[-1] > args.slow:
                 print(f"  step {i}: {times[-1]:.3f} s, {reply['status']}, {reply.get('expansions')} expansions "
                       f"in the last search, {reply.get('reason', '')}")
@@ -78,7 +79,7 @@ def main() -> int:
         print(f"{sc.name}: heuristics of {len(problems)} tiers built once in {built:.2f} s; first plan "
               f"{first['seconds']:.2f} s, {len(steps)} steps; {len(times)} re-plans from drifted starts along it: "
               f"median {p50:.3f} s, p95 {p95:.3f} s, max {worst:.3f} s (target p95 ≤ {TARGET_P95_S} s; CPU time median "
-              f"{np.percentile(cpu, 50):.3f} s, p95 {np.percentile(cpu, 95):.3f} s, max {max(cpu):.3f} s); {statuses}; "
+              f"{np.percentile(cpu, 50):.3f} s, p95 {np.percentile(cpu, 95):.3f} s, max {max(cpu):.3f} s); {statuses}, by tier {by_tier}; "
               f"weight {args.weight:g}, the plans' costs summed {sum(c for c in costs if c is not None):.4f}")
     return 0 if ok else 1
 

@@ -141,14 +141,20 @@ def test_team_astar_cost_equals_an_independent_reference_search(case):
         assert team.cost == pytest.approx(reference, abs=1e-6)
 
 
-def test_the_oracle_catches_an_inadmissible_heuristic():
-    """The comparisons above have teeth: with 3·h (inadmissible) A* returns a dearer plan here."""
+def fixed_case():
+    """A case where an inflated heuristic costs dearly: (world, params, humanoid, karel, goal), its problem and
+    its optimal plan."""
     world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.3, 0.5, 1.0, 1.2),))
     params = PlannerParams(step_m=STEP_M, step_deg=30.0, K5=3.0)
     humanoid, karel = Pose(*lattice_xy(3, 2), 270.0), Pose(*lattice_xy(3, 7), 270.0)
     goal = Pose(*lattice_xy(9, 5), 0.0)
     problem = Problem(world, params)
-    optimal = plan(problem, humanoid, karel, goal)
+    return (world, params, humanoid, karel, goal), problem, plan(problem, humanoid, karel, goal)
+
+
+def test_the_oracle_catches_an_inadmissible_heuristic():
+    """The comparisons above have teeth: with 3·h (inadmissible) A* returns a dearer plan here."""
+    (world, params, humanoid, karel, goal), problem, optimal = fixed_case()
     assert optimal.ok and optimal.cost == pytest.approx(reference_cost(world, params, humanoid, karel, goal))
     h_h, h_k, goal_mask = problem.heuristic(goal, "team")
     graph, lat = problem.graph, problem.graph.lattice
@@ -175,12 +181,7 @@ def test_weighted_astar_finds_a_valid_plan_within_its_bound(case, weight):
 def test_a_weight_buys_fewer_expansions_with_a_dearer_plan_inside_its_bound():
     """The bound has teeth: on the fixed case above a weight of 3 returns a dearer plan, after fewer
     expansions, and a weight below 1 is refused."""
-    world = WorldMap(0.0, SIDE_M, 0.0, SIDE_M, "small", (Obstacle("B", 0.3, 0.5, 1.0, 1.2),))
-    params = PlannerParams(step_m=STEP_M, step_deg=30.0, K5=3.0)
-    humanoid, karel = Pose(*lattice_xy(3, 2), 270.0), Pose(*lattice_xy(3, 7), 270.0)
-    goal = Pose(*lattice_xy(9, 5), 0.0)
-    problem = Problem(world, params)
-    optimal = plan(problem, humanoid, karel, goal)
+    (world, params, humanoid, karel, goal), problem, optimal = fixed_case()
     weighted = plan(problem, humanoid, karel, goal, weight=3.0)
     assert check_plan(world, params, weighted, humanoid, karel, goal) == []
     assert optimal.cost + 0.1 < weighted.cost <= 3.0 * optimal.cost
