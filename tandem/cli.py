@@ -1,4 +1,4 @@
-"""tandem: launch the robots, look at the bus, plan, replay, run the experiments, calibrate.
+"""tandem: launch the robots, look at the bus, swap a driver, plan, replay, run the experiments, calibrate.
 
 A thin parser: the live tools (echo, list, hz, bw, info) are :mod:`tandem.introspect`.
 This module is the command line's own output, so it prints.
@@ -86,6 +86,20 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_diff(args: argparse.Namespace) -> int:
+    from shared.compare import run_differences
+
+    for run in (args.run_a, args.run_b):
+        if not (Path(run) / "bus.mcap").exists():
+            raise TandemError(f"{run}: not a run folder (no bus.mcap)")
+    diffs = run_differences(args.run_a, args.run_b)
+    for key, how in diffs.items():
+        print(f"{key}: {how}")
+    print(f"{len(diffs)} key(s) differ" if diffs else "the same run: every recorded message is the same "
+          "(the wall-clock ones aside, docs/clock.md §3)")
+    return 1 if diffs else 0
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     from tandem.router import run_router
 
@@ -134,7 +148,7 @@ def cmd_plan(args: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tandem import introspect
+    from tandem import introspect, swap
 
     p = Parser(prog="tandem", description=__doc__.splitlines()[0],
                                 epilog="live tools exit 0 when done, 1 when nothing is running, 2 on a user error "
@@ -192,6 +206,17 @@ def build_parser() -> argparse.ArgumentParser:
     live_args(sp)
     sp.set_defaults(func=introspect.info)
 
+    sp = sub.add_parser("swap", help="run one driver of a running deployment on another backend, the rest running on")
+    sp.add_argument("service", help="the driver: camera, wheels or ir")
+    sp.add_argument("--backend", required=True, help="the backend to run: sim, hardware or replay")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting of the driver's section to change with it, e.g. hardware.port=/dev/ttyACM1 or "
+                         "replay.recording=recordings/RUN (repeatable)")
+    sp.add_argument("--timeout", type=float, default=swap.TIMEOUT_S,
+                    help="seconds to wait for the launcher's answer (the old process's stop and the new one's start)")
+    live_args(sp)
+    sp.set_defaults(func=swap.main)
+
     sp = sub.add_parser("doctor", help="check a hardware deployment before a mission: devices, camera, "
                                        "calibration, floor lines, clocks")
     sp.add_argument("deploy", help="deploy file (TOML), e.g. deploy/hardware.toml")
@@ -226,6 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="hub port of the replay (default: the run's bus.hub_port; 0: any free port)")
     sp.add_argument("--summary", action="store_true", help="print the run summary at the end")
     sp.set_defaults(func=cmd_replay)
+
+    sp = sub.add_parser("diff", help="are two runs the same run? every key whose recorded messages differ (exit 1)")
+    sp.add_argument("run_a", help="recordings/<run-id>")
+    sp.add_argument("run_b", help="recordings/<run-id>")
+    sp.set_defaults(func=cmd_diff)
 
     sp = sub.add_parser("router", help="a Zenoh router for a client-mode (secured) deployment, until Ctrl-C")
     sp.add_argument("config", help="the router's Zenoh config (JSON5), e.g. deploy/multihost/router.json5")

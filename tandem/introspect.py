@@ -75,7 +75,7 @@ def endpoint_of(args: argparse.Namespace, dep: Deployment) -> str:
 def connected(args: argparse.Namespace, dep: Deployment, wait_s: float = 0.3, identity: str = "tools") -> Iterator[Bus]:
     """An open bus session with at least one peer or router; :class:`NothingRunning` if none comes.
     In client mode the tool is a client of the router (as ``identity`` when secured: ``tools``, or ``teleop``
-    for ``tandem teleop``, which commands)."""
+    for ``tandem teleop``, which commands, and ``tandem swap``, which changes a driver)."""
     endpoint = endpoint_of(args, dep)
     if dep.bus.mode == "client":
         cfg = dataclasses.replace(dep.bus, connect=[args.connect] if args.connect else dep.bus.connect,
