@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +47,21 @@ class PlanResult:
         for step in self.steps:
             counts[step.robot] += 1
         return counts
+
+    @classmethod
+    def from_json(cls, plan: dict[str, Any]) -> PlanResult:
+        """The result of a plan JSON (``to_json``'s, or the plan message's ``PlanMsg.to_json``), for the checker."""
+        start = plan.get("start") or {}
+        none = Pose(math.nan, math.nan, math.nan)
+
+        def pose(p: Any) -> Pose:
+            return none if p is None else Pose(*map(float, p))
+        return cls(str(plan["status"]), str(plan.get("reason") or ""), plan.get("cost"), int(plan.get("expansions", 0)),
+                   float(plan.get("seconds", 0.0)), pose(start.get("humanoid")), pose(start.get("karel")),
+                   pose((plan.get("goal") or {}).get("humanoid")),
+                   tuple(Step(s["action"], pose(s["humanoid"]), pose(s["karel"])) for s in plan.get("steps") or ()),
+                   str(plan.get("heuristic", "team")), exhausted=bool(plan.get("exhausted", False)),
+                   weight=float(plan.get("weight") or 1.0))
 
     def to_json(self) -> dict[str, Any]:
         """Plain JSON-able data: status, cost, expansions, seconds, reason, steps, steps_per_robot, ..."""

@@ -48,6 +48,9 @@ def test_plan_requests(tmp_path, fault_report):
             assert {"action", "humanoid", "karel"} <= set(good["steps"][0])
             assert wait_for(lambda: plans, 5), "the current plan is published"
             assert plans[-1]["cost"] == good["cost"] and list(plans[-1]["actions"]) == [s["action"] for s in good["steps"]]
+            again = request(session, {"humanoid_start": pose(0.52, 0.79, 93), "karel_start": pose(0.5, 0.45, 90),
+                                      "humanoid_goal": pose(0.6, 1.5, 60)})
+            assert good["weight"] == 1.0 and again["status"] == "ok" and again["weight"] == 1.05, again  # a re-plan
 
             inside = request(session, {"humanoid_start": pose(2.3, 1.0, 90), "karel_start": pose(0.5, 0.45, 90),
                                        "humanoid_goal": pose(0.6, 1.5, 60)})

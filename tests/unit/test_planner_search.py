@@ -219,6 +219,10 @@ def test_json_of_a_plan(scenario1_coarse):
     first = data["steps"][0]
     assert first["action"] in ACTIONS and len(first["humanoid"]) == 3 and len(first["karel"]) == 3
     assert data["steps"][-1]["humanoid"] == result.steps[-1].humanoid.as_list()
+    again = PlanResult.from_json(data)                      # back, for the checker (a plan message's JSON too)
+    assert (again.steps, again.cost, again.humanoid_start, again.weight) == (result.steps, result.cost,
+                                                                            result.humanoid_start, 1.0)
+    checked(problem, again, scenario.humanoid_start, scenario.karel_start, scenario.humanoid_goal)
 
 
 def test_json_of_no_path(scenario1_coarse):

@@ -12,7 +12,7 @@ from services.planner.check import check_plan, configuration_problems
 from services.planner.config import PlannerServiceConfig
 from services.planner.node import PlannerNode, tiers
 from services.planner.planner import Problem, plan
-from services.planner.result import PlanResult, Step
+from services.planner.result import PlanResult
 from services.planner.scenario import Pose, load_scenario
 from shared.localbus import LocalBus
 from shared.messages import PlanMsg, PlanRequest
@@ -60,14 +60,6 @@ def test_a_goal_sent_in_radians_finds_the_heuristic_pinned_from_degrees():
     assert len(problem._heuristics) == 1
 
 
-def as_result(msg: PlanMsg) -> PlanResult:
-    """The plan of a reply, for the checker."""
-    steps = tuple(Step(a, Pose(*h), Pose(*k)) for a, h, k in zip(msg.actions, msg.humanoid_path, msg.karel_path,
-                                                                  strict=True))
-    return PlanResult(msg.status, msg.reason, msg.cost, msg.expansions, msg.seconds, Pose(*msg.humanoid_start),
-                      Pose(*msg.karel_start), Pose(*msg.humanoid_goal), steps)
-
-
 def test_the_first_plan_is_optimal_and_a_replan_towards_its_goal_weighted_within_its_bound():
     short = load_scenario("tests/data/short.toml")
     cfg = PlannerServiceConfig(coalesce_s=0.0)
@@ -88,7 +80,7 @@ def test_the_first_plan_is_optimal_and_a_replan_towards_its_goal_weighted_within
     assert again.status == "ok" and again.weight == cfg.replan_weight == 1.05
     strict = node.problems[0]                                          # the start keeps the margins: tier 1
     optimal = plan(strict, drifted, short.karel_start, short.humanoid_goal)
-    assert check_plan(short.world, strict.params, as_result(again), drifted, short.karel_start,
+    assert check_plan(short.world, strict.params, PlanResult.from_json(again.to_json()), drifted, short.karel_start,
                       short.humanoid_goal) == []
     assert optimal.cost - 1e-9 <= again.cost <= cfg.replan_weight * optimal.cost
     other = ask(drifted, Pose(0.9, 1.4, 0.0))                           # another goal: not a re-plan
