@@ -1,14 +1,16 @@
 """A whole mission in one process: what the planner's re-plans cost the team, deterministically.
 
-Run: ``python bench/bench_mission.py [--scenario 1 2] [--profile ideal realistic] [--seeds 1 2]
-[--max-s 600] [--weight W]``. Each mission runs the deployed nodes of ``deploy/sim.toml``
-(``deploy/sim-ideal.toml`` for the ideal profile) on the LocalBus's simulated clock
-(experiments/deployed.py: world, wheels, camera, vision, both filters, IR, planner, executor) until the
-executor says done or failed. It is scored as a trial is (``tandem.summary.score_scenario``: time to goal,
-re-plans, visibility held on the true poses), and prints the planner's answers: how many came from each
-tier, and the re-plans' wall and CPU time (median, p95, max, and the CPU time in all: the simulated clock
-stands still while the planner plans, where the real robots would wait that long). The same seed gives the same mission on any machine (the planner's budget counts
-expansions); ``--weight 1`` re-plans with plain A* (docs/planner.md §11)."""
+Run: ``python bench/bench_mission.py [--scenario 1 2] [--profile ideal [realistic]] [--seeds 1 [2]]
+[--max-s 600] [--weight W]`` (by default both scenarios, ideal world, seed 1: a minute or two; the
+comparison in docs/planner.md §11 ran ``--profile ideal realistic --seeds 1 2``). Each mission runs the
+deployed nodes of ``deploy/sim.toml`` (``deploy/sim-ideal.toml`` for the ideal profile) on the LocalBus's
+simulated clock (experiments/deployed.py: world, wheels, camera, vision, both filters, IR, planner,
+executor) until the executor says done or failed. It is scored as a trial is
+(``tandem.summary.score_scenario``: time to goal, re-plans, visibility held on the true poses), and prints
+the planner's answers: how many came from each tier, and the re-plans' wall and CPU time (median, p95,
+max, and the CPU time in all: the simulated clock stands still while the planner plans, where the real
+robots would wait that long). The same seed gives the same mission on any machine (the planner's budget
+counts expansions); ``--weight 1`` re-plans with plain A* (docs/planner.md §11)."""
 
 from __future__ import annotations
 
@@ -76,8 +78,8 @@ def mission(scenario: str, profile: str, seed: int, max_s: float, services: dict
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", nargs="*", default=["1", "2"])
-    ap.add_argument("--profile", nargs="*", default=["ideal", "realistic"])
-    ap.add_argument("--seeds", nargs="*", type=int, default=[1, 2])
+    ap.add_argument("--profile", nargs="*", default=["ideal"], choices=sorted(DEPLOY))
+    ap.add_argument("--seeds", nargs="*", type=int, default=[1])
     ap.add_argument("--max-s", type=float, default=600.0, help="simulated seconds before a mission is given up")
     ap.add_argument("--weight", type=float, default=None,
                     help="the planner's replan_weight (default: the deploy file's; 1: optimal re-plans)")

@@ -22,6 +22,10 @@ nodes plain A* pops, in the same order, and returns the same path; but most
 successors with f above the optimum are never generated at all (scenario 1
 pushes 0.12 M heap entries instead of 0.53 M).
 
+With a weight w > 1 (the service's re-plans, docs/planner.md §11) the step
+costs are divided by w, rounded up (``weighted_costs``): the nodes are then
+ordered by g + w·h, weighted A*, whose path costs at most w times the least.
+
 The loop generates the successors itself (the rules are in team.py's
 docstring), one block per action, since the search spends its time there.
 It skips the move that undoes the one that reached the node at its best g
@@ -247,7 +251,7 @@ def weighted_costs(costs: StepCosts, weight: float) -> tuple[tuple[int, ...], tu
     goal is popped, some node n of an optimal path P* is open, so the path found
     costs at most w·(g'(n) + h(n)) ≤ g*(n) + w·m + w·h*(n) ≤ w·C* + w·m cost units,
     m the steps of P* up to n (rounding up adds less than 1 unit a step, and a
-    step's true cost is at most w times its rounded one): (1 + ε)·C* to 1e-9 a step."""
+    step's true cost is at most w times its rounded one): w·C*, to w·1e-9 a step."""
     if weight == 1.0:
         return costs.forward, costs.backward, costs.turn
     if not weight > 1.0:
