@@ -21,11 +21,14 @@ def trials(out, *extra, port=None):
 
 def test_two_seeded_trials_of_the_short_scenario_give_their_table_rate_and_figures(tmp_path):
     out = tmp_path / "trials"
-    done = subprocess.run(trials(out, "--seeds", "2", "--seed-start", "11", "--record", "failures"), cwd=ROOT,
-                          capture_output=True, text=True, timeout=600)
+    # both at once: on the simulation clock a trial needs about one core
+    done = subprocess.run(trials(out, "--seeds", "2", "--seed-start", "11", "--record", "failures", "--jobs", "2"),
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     lines = done.stdout.strip().splitlines()
-    assert [line.split(":")[0] for line in lines[1:3]] == ["trial 1/2 seed 11", "trial 2/2 seed 12"], lines
+    heads = [line.split(":")[0] for line in lines[1:3]]
+    assert sorted(heads, key=lambda h: h[-2:]) in (["trial 1/2 seed 11", "trial 2/2 seed 12"],
+                                                   ["trial 2/2 seed 11", "trial 1/2 seed 12"]), lines
     assert "2 of 2 trials succeeded (100 %, 95 % CI 34–100 %)" in lines[-1], lines
     data = json.loads((out / "trials.json").read_text())
     assert data["success_rate"] == 1.0 and data["speed_factor"] > 0 and data["clock"] == "sim", data
