@@ -183,8 +183,19 @@ class LockstepRunner(ZenohRunner):
         self._subs.append(self.bus.session.declare_subscriber(key, on_sample))
 
     def _tag(self, sample: zenoh.Sample) -> tuple | None:
+        """``(round, sender, seq)`` of a message published in a round; None for one from outside, or one whose
+        attachment is not a tag (counted ``bad_tags``, and heard as from outside)."""
         att = sample.attachment
-        return None if att is None else tuple(unpack(att.to_bytes()))
+        if att is None:
+            return None
+        try:
+            r, sender, seq = unpack(att.to_bytes())
+            if isinstance(r, int) and isinstance(sender, str) and isinstance(seq, int):
+                return r, sender, seq
+        except (ValueError, TypeError, msgpack.UnpackException):
+            pass
+        self.node.count("bad_tags")
+        return None
 
     def _deliver(self, sample: zenoh.Sample, fn: Callable, args: tuple, counters: _Counters | None = None,
                  slot: int = -1) -> None:

@@ -1,0 +1,101 @@
+"""shared.lockstep over real Zenoh sessions on loopback: rounds, delivery at the next instant, tags."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from shared import codec, topics
+from shared.bus import Bus, BusConfig
+from shared.lockstep import SIM_T0_NS, Coordinator, LockstepRunner
+from shared.messages import Pose2D
+from shared.node import Node
+from tandem.launcher import free_port
+from tests.integration.harness import wait_for
+
+
+def pose(stamp_ns: int, x: float) -> Pose2D:
+    return Pose2D(stamp_ns=stamp_ns, pose=np.array([x, 0.0, 0.0]), cov=np.eye(3))
+
+
+class Source(Node):
+    """Every 0.1 s a pose on karel/pose."""
+
+    def __init__(self):
+        super().__init__("source")
+        self.out = self.publisher(topics.KAREL_POSE)
+        self.every(0.1, lambda now: self.out.put(pose(now, (now - SIM_T0_NS) / 1e9)))
+
+
+class Relay(Node):
+    """Each karel/pose doubled on humanoid/pose, as it is handled."""
+
+    def __init__(self):
+        super().__init__("relay")
+        self.out = self.publisher(topics.HUMANOID_POSE)
+        self.got: list[tuple[int, int]] = []            # (handled at, stamp), simulated ns from the start
+        self.subscribe(topics.KAREL_POSE, self.on)
+        self.every(0.05, lambda now: None)              # instants between the source's
+
+    def on(self, m: Pose2D) -> None:
+        self.got.append((self.now_ns() - SIM_T0_NS, m.stamp_ns - SIM_T0_NS))
+        self.out.put(pose(self.now_ns(), 2 * m.pose[0]))
+
+
+class Sink(Node):
+    def __init__(self):
+        super().__init__("sink")
+        self.got: list[tuple[int, float]] = []
+        self.subscribe(topics.HUMANOID_POSE, lambda m: self.got.append((self.now_ns() - SIM_T0_NS, m.pose[0])))
+
+
+def run_rounds(seconds: float, forge=None) -> tuple[list[Node], Coordinator]:
+    port = free_port()
+    stop = threading.Event()
+    with Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"], connect=[]), "launcher") as hub:
+        nodes, buses, threads = [Source(), Relay(), Sink()], [], []
+        for n in nodes:
+            bus = Bus(BusConfig(listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"]), n.name).__enter__()
+            buses.append(bus)
+            threads.append(threading.Thread(target=LockstepRunner(n, bus, stop).run, daemon=True))
+            threads[-1].start()
+        clock = Coordinator(hub, [n.name for n in nodes], alive=lambda _n: True,
+                            until_ns=SIM_T0_NS + int(seconds * 1e9))
+        clock.start()
+        if forge is not None:
+            forge(hub)
+        assert clock.finished.wait(60), "the rounds did not reach their end"
+        stop.set()
+        clock.stop()
+        for th in threads:
+            th.join(10)
+        for bus in buses:
+            bus.__exit__(None, None, None)
+    return nodes, clock
+
+
+def test_a_message_is_handled_at_the_next_instant_in_order_and_nothing_is_lost():
+    (source, relay, sink), clock = run_rounds(2.0)
+    # the source publishes at 0.1, 0.2, ... s; the relay handles each at the next instant (its own 50 ms tick)
+    # (the one published in the last round, at 2.0 s, is handled at the stop, at that instant: none lost)
+    assert relay.got == [(t + 50_000_000, t) for t in range(100_000_000, 2_000_000_000, 100_000_000)] + [
+        (2_000_000_000, 2_000_000_000)], relay.got
+    # and the sink the relay's 50 ms later again (the source's next instant or the relay's)
+    assert [t for t, _ in sink.got[:19]] == [t + 100_000_000 for t in range(100_000_000, 1_900_000_001, 100_000_000)]
+    assert [x for _, x in sink.got[:19]] == [2 * round(0.1 * k, 1) for k in range(1, 20)]
+    assert clock.sim_s == 2.0 and clock.round == 41          # the start at 0, then one per 50 ms instant
+
+
+def test_a_message_from_outside_or_with_a_forged_tag_is_heard_between_rounds_and_counted():
+    def forge(hub: Bus) -> None:
+        pub = hub.session.declare_publisher(hub.keys.of(topics.KAREL_POSE))
+        assert wait_for(lambda: pub.matching_status.matching, 5)   # a put before the match can be lost
+        payload = codec.encode_msg(pose(SIM_T0_NS, 99.0))
+        pub.put(payload, attachment=b"\xc1not a tag")
+        pub.put(payload)
+    (source, relay, sink), _ = run_rounds(1.0, forge)
+    assert relay.counters.get("bad_tags") == 1
+    outside = [stamp for _, stamp in relay.got if stamp == 0]
+    assert len(outside) == 2                                 # both heard, neither lost, no round waited for them
+    assert len(relay.got) == 10 + 2                          # the source's ten (the last at the stop) and these
