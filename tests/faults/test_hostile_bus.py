@@ -199,7 +199,12 @@ def run_fuzz(d: Deployment, n: int, rate_hz: float, report, settle_s: float = 60
           f"({sum(sent.values()) / seconds:.0f}/s), all counted {t_counted:.1f} s after the last; kinds "
           f"{dict(kinds)}; {skipped} generated ones decoded as valid and were left out; recorder undecodable "
           f"+{rec}, overflow +{overflow}")
-    assert {k: got.get(k, 0) for k in want} == want                     # every bad payload counted, exactly
+    if {k: got.get(k, 0) for k in want} != want:       # say whether they arrived at all (a link, or the counting)
+        received = deltas(before, after, "received")
+        short = {k: (want[k], got.get(k, 0), received.get(k, 0)) for k in want if got.get(k, 0) != want[k]}
+        silent = sorted(n for n in SERVICES if not after.get(n))
+        pytest.fail(f"(service, input): (sent, counted bad, received) {short}; no status answered from {silent}; "
+                    f"links of the test's session {len(list(d.session.info.peers_zid()))} peers")
     assert all(v == 0 for k, v in got.items() if k not in want), got      # and nothing else
     # the recorder kept and counted each, or (a flood beyond its pace on a loaded host) dropped it, counted
     assert rec <= bad_any <= rec + rec_overflow, (rec, rec_overflow, bad_any)
