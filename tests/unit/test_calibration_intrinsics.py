@@ -54,10 +54,13 @@ def _shade(target: Target, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     w, h = (2 * target.cols - 1) * s, (target.rows - 1) * s
     inside = (x > -2 * s) & (x < w + 2 * s) & (y > -2 * s) & (y < h + 2 * s)
     out[inside] = 225.0
-    centres = target.object_points()[:, :2]
-    r = 0.6 * s
-    for cx, cy in centres:
-        out[(x - cx) ** 2 + (y - cy) ** 2 < r * r] = 25.0
+    r = 0.6 * s          # dots at ((2j + i % 2) s, i s): a point can only be in the nearest dot of the rows round it
+    below = np.floor(y / s)
+    for i in (below, below + 1):
+        off = np.mod(i, 2) * s
+        j = np.round((x - off) / (2 * s))
+        hit = (i >= 0) & (i < target.rows) & (j >= 0) & (j < target.cols)
+        out[hit & ((x - (2 * j * s + off)) ** 2 + (y - i * s) ** 2 < r * r)] = 25.0
     return out
 
 

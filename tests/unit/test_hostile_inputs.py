@@ -81,7 +81,7 @@ class Barrage:
                         continue
                     self.fates["handled"] += 1
                     self._run(f"{name}/{what}: {label}", handler, msg)
-                self._run(f"{name}/{what}: the run after", bus.run_for, 0.2)
+                self._run(f"{name}/{what}: the run after", bus.run_for, 0.1)
         self.sent = {n: {p.topic.name: p.sent for p in node.ports} for n, node in self.nodes.items()}
         self._run("the run after everything", bus.run_for, 3.0)
         self.after = {n: {p.topic.name: p.sent - self.sent[n][p.topic.name] for p in node.ports}
