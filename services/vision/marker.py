@@ -32,6 +32,7 @@ Features (pixels): ``h_I`` = |top − bottom|; ``u_I`` = u(centre) − c_u;
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -300,25 +301,39 @@ def _candidates(gray: np.ndarray, min_area_px: float, max_area_px: float, aspect
 
 def detect_marker(image: np.ndarray, camera: CameraModel, marker: MarkerModel, *,
                   min_contrast: float = 40.0, border_px: float = 2.0, min_area_px: float = 60.0,
-                  max_area_fraction: float = 0.25) -> MarkerDetection | None:
+                  max_area_fraction: float = 0.25, origin: tuple[int, int] = (0, 0),
+                  frame_shape: tuple[int, int] | None = None) -> MarkerDetection | None:
     """Find the rhombus in a grey or BGR frame; None when absent, cut or implausible.
 
     camera: for the principal point (u_I). marker: its diagonals' ratio bounds
     the accepted shapes. min_contrast: grey levels between the light patch
     and the dark rhombus. border_px: every vertex must be this far inside the
     image. min_area_px, max_area_fraction: the rhombus's area bounds (px², and
-    a fraction of the image). With several valid candidates the one with the
+    a fraction of the frame). With several valid candidates the one with the
     highest contrast wins.
+
+    origin, frame_shape: ``image`` is the window of a frame (rows, cols) whose
+    pixel (0, 0) is the frame's (u, v) = ``origin`` (the vision node's search
+    window, :func:`services.vision.pipeline.find_marker_near`): the same checks
+    within the window, the area bound the frame's, the points in frame pixels.
     """
     gray = as_gray(image)
     aspect = marker.diag_v_m / marker.diag_h_m
-    max_area = max_area_fraction * gray.shape[0] * gray.shape[1]
+    rows, cols = frame_shape or gray.shape[:2]
+    max_area = max_area_fraction * rows * cols
+    du, dv = origin
+    if du:
+        camera = dataclasses.replace(camera, cu_px=camera.cu_px - du)     # u_I from the frame's principal point
     best = None
     for quad in _candidates(gray, min_area_px, max_area, aspect):
         det = _refine(gray, quad, camera, min_contrast, border_px, aspect)
         if det is not None and (best is None or det.contrast > best.contrast):
             best = det
-    return best
+    if best is None or origin == (0, 0):
+        return best
+    shift = lambda p: (p[0] + du, p[1] + dv)  # noqa: E731
+    return dataclasses.replace(best, top=shift(best.top), bottom=shift(best.bottom), left=shift(best.left),
+                               right=shift(best.right), centre=shift(best.centre))
 
 
 def exclusion_box(det: MarkerDetection, camera: CameraModel, marker: MarkerModel,

@@ -3,7 +3,9 @@
 In:   ``image`` (karel.image), a short queue (``queue_frames``): when vision
       falls behind, the oldest frames are dropped (counted by the runner).
 Out:  ``marker`` (found or not; the five points and the features h_I, u_I,
-      l1, l2), published as soon as it is found, then ``lines`` (floor lines
+      l1, l2), published as soon as it is found (searched first in a window
+      round the last frame's marker, undistorting only that window; the
+      whole frame when it is not there: ``window_hits``/``window_misses``), then ``lines`` (floor lines
       (ρ, α) in Karel's frame, their image segments and covariances), one each
       per frame.
 Bad:  an image that does not decode, or not of the camera model's size (checked on its header before
@@ -19,7 +21,7 @@ import logging
 import numpy as np
 
 from services.vision.config import VisionConfig
-from services.vision.pipeline import find_lines, find_marker, undistort
+from services.vision.pipeline import find_lines, find_marker, find_marker_near, search_window, undistort
 from services.vision.subpixel import as_gray
 from shared import topics
 from shared.images import decode_image
@@ -37,6 +39,7 @@ class VisionNode(Node):
         self.lines = self.publisher(topics.LINES)
         self.marker = self.publisher(topics.MARKER)
         self.subscribe(topics.IMAGE, self.on_image, depth=cfg.queue_frames)
+        self._window: tuple[int, int, int, int] | None = None    # where to look for the marker first
 
     def on_image(self, msg: Image) -> None:
         cam = self.models.camera
@@ -52,10 +55,17 @@ class VisionNode(Node):
             self.count("bad_images")
             log.warning("skipping an image: %s", exc)
             return
-        gray = undistort(gray, self.models.camera)
-        marker = find_marker(gray, self.models)
+        marker = full = None
+        if self._window is not None:         # first where the last frame had it: a tenth of the pixels
+            marker = find_marker_near(gray, self.models, self._window)
+            self.count("window_hits" if marker is not None else "window_misses")
+        if marker is None:
+            full = undistort(gray, cam)
+            marker = find_marker(full, self.models)
+        self._window = None if marker is None else search_window(marker, gray.shape)
         self.marker.put(marker_msg(msg.stamp_ns, marker))     # first: the humanoid's pose does not wait for lines
-        lines, _ = find_lines(gray, self.models, marker, max_range_m=self.cfg.max_range_m)
+        full = undistort(gray, cam) if full is None else full
+        lines, _ = find_lines(full, self.models, marker, max_range_m=self.cfg.max_range_m)
         if len(lines) > MAX_LINES:
             self.count("lines_cut", len(lines) - MAX_LINES)
             lines = lines[:MAX_LINES]

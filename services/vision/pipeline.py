@@ -15,6 +15,7 @@ pinhole model. Without coefficients the frame is used as it is.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -38,6 +39,33 @@ class FrameResult:
 def find_marker(gray: np.ndarray, models: Models) -> MarkerDetection | None:
     """The marker in an undistorted grey frame (:func:`undistort`), or None."""
     return detect_marker(gray, models.camera, models.marker)
+
+
+def find_marker_near(raw: np.ndarray, models: Models, box: tuple[int, int, int, int]) -> MarkerDetection | None:
+    """The marker searched only inside ``box`` (u0, v0, u1, v1) of the ideal-pinhole frame, from the frame as
+    it came (grey, distorted): only the box is undistorted (exactly :func:`undistort`'s pixels there)."""
+    u0, v0, u1, v1 = box
+    cam = models.camera
+    if cam.has_distortion:
+        m1, m2 = _undistort_maps(cam)
+        crop = cv2.remap(raw, m1[v0:v1, u0:u1], m2[v0:v1, u0:u1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    else:
+        crop = raw[v0:v1, u0:u1]
+    return detect_marker(crop, cam, models.marker, origin=(u0, v0), frame_shape=raw.shape[:2])
+
+
+def search_window(det: MarkerDetection, shape: tuple[int, int], grow: float = 0.5, pad_px: int = 24
+                  ) -> tuple[int, int, int, int] | None:
+    """Where to look for the marker first in the next frame: its vertices' box grown by ``grow`` of its size
+    and ``pad_px`` on every side (a frame at 15 Hz moves it ~20 px while Karel turns at 0.5 rad/s), within
+    the frame of ``shape`` (rows, cols); None when that is most of the frame anyway."""
+    pts = det.points()
+    (umin, vmin), (umax, vmax) = pts.min(axis=0), pts.max(axis=0)
+    gu, gv = grow * (umax - umin) + pad_px, grow * (vmax - vmin) + pad_px
+    rows, cols = shape
+    box = (max(0, int(umin - gu)), max(0, int(vmin - gv)), min(cols, int(math.ceil(umax + gu))),
+           min(rows, int(math.ceil(vmax + gv))))
+    return None if (box[2] - box[0]) * (box[3] - box[1]) > 0.5 * rows * cols else box
 
 
 def find_lines(gray: np.ndarray, models: Models, marker: MarkerDetection | None, *, max_range_m: float = 2.0

@@ -13,7 +13,8 @@ import pytest
 from services.camera.render import render
 from services.vision.features import features_from_poses
 from services.vision.lines import same_line, world_line_in_karel
-from services.vision.pipeline import process_frame, undistort
+from services.vision.pipeline import (_undistort_maps, find_marker, find_marker_near, process_frame, search_window,
+                                      undistort)
 from services.world.lens import TrueCamera
 from shared.models import CameraModel, Models
 
@@ -173,3 +174,33 @@ def test_undistort_skipped_without_coefficients_and_maps_points():
     v, u = np.mgrid[0:480, 0:640]
     centroid = np.array([(out * u).sum(), (out * v).sum()]) / out.sum()
     assert np.linalg.norm(centroid - ideal[0]) < 0.6, centroid
+
+
+def test_the_marker_found_in_a_search_window_is_the_whole_frames_within_a_fifth_of_a_pixel():
+    """The vision node looks first round the last frame's marker, undistorting only that window: the same
+    pixels there as the whole frame's undistortion, and the same marker, moved or not within the window."""
+    models = replace(MODELS, camera=CameraModel(k1=K1, k2=K2))
+    found = 0
+    for i, (karel, hp) in enumerate(POSES):
+        raw = distorted_render(karel, hp, seed=i)
+        full = undistort(raw, models.camera)
+        whole = find_marker(full, models)
+        if whole is None:
+            continue
+        found += 1
+        box = search_window(whole, raw.shape)
+        assert box is not None and (box[2] - box[0]) * (box[3] - box[1]) < 0.3 * raw.size, box
+        u0, v0, u1, v1 = box
+        m1, m2 = _undistort_maps(models.camera)
+        crop = cv2.remap(raw, m1[v0:v1, u0:u1], m2[v0:v1, u0:u1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        assert np.array_equal(crop, full[v0:v1, u0:u1])
+        for du, dv in ((0, 0), (14, -9), (-20, 12)):          # the window of a marker that moved since
+            shifted = (max(0, u0 + du), max(0, v0 + dv), min(640, u1 + du), min(480, v1 + dv))
+            near = find_marker_near(raw, models, shifted)
+            assert near is not None, (i, shifted)
+            assert np.abs(near.points() - whole.points()).max() < 0.2, (i, near.points() - whole.points())
+            f, g = near.features, whole.features
+            assert abs(f.u_I - g.u_I) < 0.2 and abs(f.h_I - g.h_I) < 0.2, (f, g)
+        far = (0, 0, 120, 100) if whole.centre[0] > 200 else (500, 0, 640, 100)
+        assert find_marker_near(raw, models, far) is None                 # not there: the node searches it all
+    assert found >= 5

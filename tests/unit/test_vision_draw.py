@@ -93,3 +93,32 @@ def test_the_vision_node_counts_and_skips_images_it_cannot_use():
     bus.publish(topics.IMAGE, Image(stamp_ns=3, **image_body(good, "jpeg")))
     bus.run_for(0.0)
     assert [m.stamp_ns for m in out] == [3]                   # and goes on with the next good one
+
+
+def test_the_vision_node_looks_round_the_last_marker_first_and_over_the_whole_frame_when_it_is_gone():
+    from services.vision.config import VisionConfig
+    from services.vision.node import VisionNode
+    from shared import topics
+    from shared.images import image_body
+    from shared.localbus import LocalBus
+    from shared.messages import Image
+
+    bus = LocalBus()
+    node = bus.add(VisionNode(VisionConfig(), MODELS))
+    out = []
+    bus.tap(topics.MARKER, out.append)
+    offset = MODELS.camera.offset_m
+    frames = [(2.5 + 0.01 * i, 1.5, 0.3 + 0.02 * i) for i in range(6)]       # Karel drives and turns behind it
+    humanoid = compose(frames[0], (offset + 0.42, 0.02, 0.0))
+    for i, karel in enumerate(frames):
+        img = render(karel, humanoid, None, MODELS, rng=i)
+        bus.publish(topics.IMAGE, Image(stamp_ns=i + 1, **image_body(img, "mono8")))
+        bus.run_for(0.0)
+        whole = detect_marker(img, MODELS.camera, MODELS.marker)
+        assert out[-1].found and np.abs(out[-1].points - whole.points()).max() < 0.2, i
+    assert node.counters.get("window_hits") == len(frames) - 1 and not node.counters.get("window_misses")
+    bus.publish(topics.IMAGE, Image(stamp_ns=10, **image_body(render(frames[-1], None, None, MODELS, rng=9),
+                                                                "mono8")))
+    bus.run_for(0.0)
+    assert not out[-1].found and node.counters["window_misses"] == 1     # gone: searched, then the whole frame
+    assert node._window is None
