@@ -119,8 +119,7 @@ def _frustum(camera: TrueCamera, far: float | None) -> tuple[tuple[float, float,
 
 
 def _area2(q: list[tuple[float, float]]) -> float:
-    n = len(q)
-    return sum(q[i][0] * q[(i + 1) % n][1] - q[(i + 1) % n][0] * q[i][1] for i in range(n))
+    return sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(q, q[1:] + q[:1]))
 
 
 def _shrink(q: list[tuple[float, float]]) -> list[tuple[float, float]] | None:
@@ -135,9 +134,7 @@ def _shrink(q: list[tuple[float, float]]) -> list[tuple[float, float]] | None:
         return None
     sgn = 1.0 if area2 > 0 else -1.0
     lines = []  # (nx, ny, c): outward unit normal and offset of each shrunk edge
-    n = len(q)
-    for i in range(n):
-        (x0, y0), (x1, y1) = q[i], q[(i + 1) % n]
+    for (x0, y0), (x1, y1) in zip(q, q[1:] + q[:1]):
         dx, dy = x1 - x0, y1 - y0
         length = math.hypot(dx, dy)
         if length < 1e-6:
@@ -147,8 +144,7 @@ def _shrink(q: list[tuple[float, float]]) -> list[tuple[float, float]] | None:
     if len(lines) < 3:
         return None
     out = []
-    for k in range(len(lines)):
-        (ax, ay, ac), (bx, by, bc) = lines[k - 1], lines[k]
+    for (ax, ay, ac), (bx, by, bc) in zip(lines[-1:] + lines[:-1], lines):
         det = ax * by - ay * bx
         if abs(det) < 1e-6:
             return None
@@ -170,6 +166,7 @@ class Canvas:
                  mask: bool = False, record: bool = False):
         self.s = s
         self.r, self.t = r.tolist(), t.tolist()
+        self._rt = (*self.r[0], *self.r[1], *self.r[2], *self.t)
         shape = (view.height * s, view.width * s)
         # recording: fills are kept as (points, shade, solid) in ``ops`` (for :func:`over_layer`), not drawn
         self.ops: list[tuple[np.ndarray, int, bool]] | None = [] if record else None
@@ -181,9 +178,7 @@ class Canvas:
         self.planes, self.planes_far = _frustum(camera, None), _frustum(camera, far_m)
 
     def _draw(self, q: list[tuple[float, float]], shade: int, solid: bool) -> None:
-        """Fill canvas-pixel polygon q (pixel centres at integers)."""
-        s = self.s
-        q = [((x + 0.5) * s - 0.5, (y + 0.5) * s - 0.5) for x, y in q]
+        """Fill polygon q, in supersampled pixels (see :meth:`_supersampled`)."""
         q = _shrink(q) or q
         one = 1 << _SHIFT                   # rounded half to even, as np.round does
         pts = np.array([(round(x * one), round(y * one)) for x, y in q], np.int32)
@@ -194,17 +189,23 @@ class Canvas:
         if solid and self.mask is not None:
             cv2.fillConvexPoly(self.mask, pts, 255, cv2.LINE_8, _SHIFT)
 
+    def _supersampled(self, q) -> list[tuple[float, float]]:
+        """Canvas-pixel points (pixel centres at integers) in the supersampled surface's pixels."""
+        s = self.s
+        return [((x + 0.5) * s - 0.5, (y + 0.5) * s - 0.5) for x, y in q]
+
     def fill(self, poly_w, shade: int, far: bool = False, solid: bool = True) -> None:
         """Fill a planar convex world polygon ((N, 3) m); ``solid`` False for the floor plane."""
-        (r0, r1, r2), (t0, t1, t2) = self.r, self.t
+        a0, a1, a2, b0, b1, b2, c0, c1, c2, t0, t1, t2 = self._rt
         pts = poly_w.tolist() if isinstance(poly_w, np.ndarray) else poly_w
-        pc = [(r0[0] * x + r0[1] * y + r0[2] * z + t0, r1[0] * x + r1[1] * y + r1[2] * z + t1,
-               r2[0] * x + r2[1] * y + r2[2] * z + t2) for x, y, z in pts]
+        pc = [(a0 * x + a1 * y + a2 * z + t0, b0 * x + b1 * y + b2 * z + t1, c0 * x + c1 * y + c2 * z + t2)
+              for x, y, z in pts]
         pc = _clip(pc, self.planes_far if far else self.planes)
         if len(pc) < 3:
             return
-        fx, fy, cu, cv = self.fx, self.fy, self.cu, self.cv
-        self._draw([(cu + fx * x / z, cv + fy * y / z) for x, y, z in pc], shade, solid)
+        fx, fy, cu, cv, s = self.fx, self.fy, self.cu, self.cv, self.s
+        self._draw([((cu + fx * x / z + 0.5) * s - 0.5, (cv + fy * y / z + 0.5) * s - 0.5) for x, y, z in pc],
+                   shade, solid)
 
     def background(self, floor_shade: int, wall_shade: int) -> None:
         """Floor everywhere, then the wall where a pixel's ray does not go down (above the horizon).
@@ -223,7 +224,7 @@ class Canvas:
         rect = [(-2.0, -2.0, 1.0), (w + 1.0, -2.0, 1.0), (w + 1.0, h + 1.0, 1.0), (-2.0, h + 1.0, 1.0)]
         poly = _clip(rect, [(a, b, c, 0.0)])
         if len(poly) >= 3:
-            self._draw([(x, y) for x, y, _ in poly], wall_shade, True)
+            self._draw(self._supersampled((x, y) for x, y, _ in poly), wall_shade, True)
 
     def _down(self, img: np.ndarray) -> np.ndarray:
         v = self.view
