@@ -56,7 +56,8 @@ class LaunchPolicy:
     when: Literal["always", "scenario", "no-scenario"] = "always"   # run only with / without a scenario
     stage: int = 1                   # start order: 0 recorder, 1 consumers, 2 producers; stop in reverse
     nice: Annotated[int, Range(ge=0, le=19)] = 0   # CPU priority (os.nice): raise it for work that may lag
-                                     # (the recorder, the planner) so the pose path keeps its latency
+                                     # (the recorder, the planner) so the pose path keeps its latency; not on the
+                                     # simulation clock, where each round waits for its slowest node
     opencv_threads: Annotated[int, Range(ge=0, le=64)] = 0   # OpenCV's threads in the process (cv2.setNumThreads;
                                      # 0: OpenCV's default, one per core). 1 for the image services on a shared
                                      # host: the pool's workers spin between calls and cost more than they save
@@ -201,8 +202,8 @@ class Service:
             signal.signal(sig, self._on_signal)
         die_with_launcher()
         policy = self.deployment.launch_policy(name) if name in self.deployment.services else LaunchPolicy()
-        if policy.nice > 0:
-            os.nice(policy.nice)
+        if policy.nice > 0 and self.deployment.run.clock != "sim":   # in lockstep every node holds the clock:
+            os.nice(policy.nice)                                       # no work may lag, a lower priority only waits
         if policy.opencv_threads > 0:      # only a service that asks loads OpenCV here (others may not use it)
             import cv2
 
