@@ -148,7 +148,7 @@ class Trials:
         return 130 if self.stopping else 0
 
     def meta(self, wall_s: float) -> dict:
-        return {"scenario": self.scenario.stem, "scenario_file": str(self.scenario), "profile": self.args.profile,
+        return {"scenario": self.scenario.stem, "scenario_file": shown(self.scenario), "profile": self.args.profile,
                 "deploy": str(self.deploy), "seeds": self.args.seeds, "seed_start": self.args.seed_start,
                 "jobs": self.args.jobs, "goal_radius_m": self.args.goal_radius_m,
                 "visibility_min": self.args.visibility, "clock": self.args.clock,
@@ -320,6 +320,11 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def shown(path: Path) -> str:
+    """``path`` as the results show it: from the repository's root when inside it (no machine's folders)."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def figures(out: Path, rows: list[dict], meta: dict) -> None:
     """The final-error histogram, the times to the goal, every trial's humanoid path on the map (matplotlib)."""
     try:
@@ -345,14 +350,15 @@ def figures(out: Path, rows: list[dict], meta: dict) -> None:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.bar([str(r["seed"]) for r in rows], [r["time_to_goal_s"] or 0.0 for r in rows],
+    ax.bar(range(len(rows)), [r["time_to_goal_s"] or 0.0 for r in rows],
            color=["tab:green" if r["success"] else "tab:red" for r in rows])
+    ax.set_xticks(range(len(rows)), [str(r["seed"]) for r in rows], fontsize=8 if len(rows) > 12 else None)
     ax.set(xlabel="seed (red: failed)", ylabel="time to the goal (s)", title=title)
     fig.tight_layout()
     fig.savefig(out / "time-to-goal.png", dpi=110)
     plt.close(fig)
 
-    sc = load_scenario(meta["scenario_file"])
+    sc = load_scenario(ROOT / meta["scenario_file"])      # (an absolute path stays itself)
     fig, ax = plt.subplots(figsize=(7, 6.5))
     draw_map(ax, sc.world)
     for r in rows:
