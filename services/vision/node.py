@@ -56,7 +56,7 @@ class VisionNode(Node):
             log.warning("skipping an image: %s", exc)
             return
         marker = full = None
-        if self._window is not None:         # first where the last frame had it: a tenth of the pixels
+        if self._window is not None:         # first where the last frame had it: about a tenth of the pixels
             marker = find_marker_near(gray, self.models, self._window)
             self.count("window_hits" if marker is not None else "window_misses")
         if marker is None:

@@ -13,8 +13,14 @@ import pytest
 from services.camera.render import render
 from services.vision.features import features_from_poses
 from services.vision.lines import same_line, world_line_in_karel
-from services.vision.pipeline import (_undistort_maps, find_marker, find_marker_near, process_frame, search_window,
-                                      undistort)
+from services.vision.pipeline import (
+    _undistort_maps,
+    find_marker,
+    find_marker_near,
+    process_frame,
+    search_window,
+    undistort,
+)
 from services.world.lens import TrueCamera
 from shared.models import CameraModel, Models
 
