@@ -18,7 +18,7 @@ confidence interval. ``--record failures`` keeps only the failed trials' run
 folders (``all``: every one; ``none``: none), so a failure can be watched
 (``tandem replay``, the Rerun recording) and re-run from its seed.
 
-Ctrl-C stops every running trial's processes (the launcher stops its
+Ctrl-C (or SIGTERM) stops every running trial's processes (the launcher stops its
 services) and keeps the finished trials' results.
 
 This module is the command line's own output, so it prints.
@@ -127,6 +127,8 @@ class Trials:
 
     def run(self) -> int:
         seeds = [self.args.seed_start + i for i in range(self.args.seeds)]
+        for sig in (signal.SIGINT, signal.SIGTERM):    # Ctrl-C or a kill stops the trials, keeping what finished,
+            signal.signal(sig, _interrupt)             # even when a background start left SIGINT ignored
         (self.out / "runs").mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
         print(f"{len(seeds)} trials of {self.scenario.stem} on the {self.args.profile} world, "
@@ -318,6 +320,10 @@ def markdown(report: dict) -> str:
                      f"{f(r['visibility_held'], '.1f', 100)} % | {f(r['marker_detected'], '.1f', 100)} % | "
                      f"{f(r['replans'], 'd')} | {r['restarts']} | {r['failure_reason'] or ''} |")
     return "\n".join(lines) + "\n"
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 def shown(path: Path) -> str:
