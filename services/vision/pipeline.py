@@ -44,14 +44,8 @@ def find_marker(gray: np.ndarray, models: Models) -> MarkerDetection | None:
 def find_marker_near(raw: np.ndarray, models: Models, box: tuple[int, int, int, int]) -> MarkerDetection | None:
     """The marker searched only inside ``box`` (u0, v0, u1, v1) of the ideal-pinhole frame, from the frame as
     it came (grey, distorted): only the box is undistorted (exactly :func:`undistort`'s pixels there)."""
-    u0, v0, u1, v1 = box
-    cam = models.camera
-    if cam.has_distortion:
-        m1, m2 = _undistort_maps(cam)
-        crop = cv2.remap(raw, m1[v0:v1, u0:u1], m2[v0:v1, u0:u1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    else:
-        crop = raw[v0:v1, u0:u1]
-    return detect_marker(crop, cam, models.marker, origin=(u0, v0), frame_shape=raw.shape[:2])
+    return detect_marker(undistort(raw, models.camera, box), models.camera, models.marker, origin=box[:2],
+                         frame_shape=raw.shape[:2])
 
 
 def search_window(det: MarkerDetection, shape: tuple[int, int], grow: float = 0.5, pad_px: int = 24
@@ -99,11 +93,13 @@ def _undistort_maps(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
                                        cv2.CV_16SC2)
 
 
-def undistort(gray: np.ndarray, camera: CameraModel) -> np.ndarray:
-    """The frame as the ideal pinhole K of ``camera`` would see it; unchanged without distortion."""
+def undistort(gray: np.ndarray, camera: CameraModel, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """The frame as the ideal pinhole K of ``camera`` would see it; unchanged without distortion. ``box``
+    (u0, v0, u1, v1): only that part of the ideal frame (the same pixels as the whole one's there)."""
+    u0, v0, u1, v1 = box or (0, 0, camera.width_px, camera.height_px)
     if not camera.has_distortion:
-        return gray
+        return gray if box is None else gray[v0:v1, u0:u1]
     if gray.shape != (camera.height_px, camera.width_px):
         raise ValueError(f"frame {gray.shape[::-1]} does not match the camera's {camera.width_px}x{camera.height_px}")
     m1, m2 = _undistort_maps(camera)
-    return cv2.remap(gray, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.remap(gray, m1[v0:v1, u0:u1], m2[v0:v1, u0:u1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
