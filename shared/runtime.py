@@ -56,7 +56,8 @@ class LaunchPolicy:
     when: Literal["always", "scenario", "no-scenario"] = "always"   # run only with / without a scenario
     stage: int = 1                   # start order: 0 recorder, 1 consumers, 2 producers; stop in reverse
     nice: Annotated[int, Range(ge=0, le=19)] = 0   # CPU priority (os.nice): raise it for work that may lag
-                                     # (the recorder, the planner) so the pose path keeps its latency; not on the
+                                     # (the recorder, the planner) so the pose path keeps its latency; from
+                                     # START_S after the start (a restart is back at full speed); not on the
                                      # simulation clock, where each round waits for its slowest node
     opencv_threads: Annotated[int, Range(ge=0, le=64)] = 0   # OpenCV's threads in the process (cv2.setNumThreads;
                                      # 0: OpenCV's default, one per core). 1 for the image services on a shared
@@ -168,6 +169,36 @@ def die_with_launcher() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+START_S = 3.0          # a niced service's first seconds at full priority: its imports, tables and first output
+
+
+def lower_priority_later(nice: int, after_s: float = START_S) -> threading.Thread:
+    """Lower this process's CPU priority by ``nice`` once ``after_s`` has passed, in every thread it has then.
+
+    A service that may lag in steady state (the recorder, the planner, the simulated camera) still starts at
+    full priority: a restarted one is back within the fault tests' 2 s on a loaded host, where a niced start
+    (imports, the camera's lens tables, the first frame) waits behind every busier process. Linux keeps a
+    priority per thread (``setpriority`` on each of ``/proc/self/task``; threads started later inherit
+    their creator's); elsewhere ``os.nice`` is the process's.
+    """
+    def lower() -> None:
+        time.sleep(after_s)
+        try:
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:
+            os.nice(nice)
+            return
+        for tid in tids:
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+            except OSError:            # a thread that ended meanwhile
+                pass
+
+    thread = threading.Thread(target=lower, name="lower-priority", daemon=True)
+    thread.start()
+    return thread
+
+
 STOP_GRACE_S = 8.0     # a stop that takes longer (a Zenoh session's close hanging on a dead hub) ends the process
 
 
@@ -203,7 +234,7 @@ class Service:
         die_with_launcher()
         policy = self.deployment.launch_policy(name) if name in self.deployment.services else LaunchPolicy()
         if policy.nice > 0 and self.deployment.run.clock != "sim":   # in lockstep every node holds the clock:
-            os.nice(policy.nice)                                       # no work may lag, a lower priority only waits
+            lower_priority_later(policy.nice)                          # no work may lag, a lower priority only waits
         if policy.opencv_threads > 0:      # only a service that asks loads OpenCV here (others may not use it)
             import cv2
 
