@@ -219,10 +219,13 @@ class NotServed(RequestError):
 class Bus:
     """One service's view of the bus."""
 
-    def __init__(self, config: BusConfig, service: str, identity: str = ""):
-        """``identity``: whose credentials a secured session presents (default: ``service``)."""
+    def __init__(self, config: BusConfig, service: str, identity: str = "", alive_at_open: bool = True):
+        """``identity``: whose credentials a secured session presents (default: ``service``).
+        ``alive_at_open``: declare the liveliness token with the session; False leaves it to :meth:`announce`
+        (a service's runner, once every subscription and queryable of its node is declared)."""
         self.config, self.service, self.keys = config, service, Keys(config.namespace)
         self.identity = identity or service
+        self.alive_at_open = alive_at_open
         self.session: zenoh.Session | None = None
         self._token = None
         self._subs: list[tuple[zenoh.Subscriber, Inbox]] = []
@@ -237,8 +240,16 @@ class Bus:
             raise BusUnreachable(f"no router reachable at {', '.join(self.config.connect)} within "
                                  f"{self.config.connect_timeout_ms} ms, or it refused {self.identity!r} "
                                  f"({str(exc).split(' at ')[0]})") from None
-        self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
+        if self.alive_at_open:
+            self.announce()
         return self
+
+    def announce(self) -> None:
+        """Declare the service's liveliness token (once): it is there to be seen only after what the session
+        declared before it (a peer learns a session's declarations in the order they were made)."""
+        assert self.session is not None, "open the bus first"
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
 
     def __exit__(self, *exc: object) -> None:
         self.close()

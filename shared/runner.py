@@ -233,6 +233,7 @@ class ZenohRunner:
         self.inputs: dict[str, _Counters] = {}
         self._subs: list = []
         self._bind()
+        bus.announce()         # alive once every input is declared: the launcher starts the next stage then
 
     # -- binding ---------------------------------------------------------------------
 

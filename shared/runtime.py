@@ -287,7 +287,7 @@ class Service:
         hub = self.deployment.run.hub
         if hub and hub not in bus_cfg.connect:
             bus_cfg = dataclasses.replace(bus_cfg, connect=[*bus_cfg.connect, hub])
-        return Bus(bus_cfg, self.name)
+        return Bus(bus_cfg, self.name, alive_at_open=False)      # the runner announces it, once bound
 
 
 def run(main: Callable[[], None]) -> None:

@@ -550,8 +550,8 @@ class Launcher:
         names = {c.name for c in children}
         deadline = time.monotonic() + timeout_s
         while names and time.monotonic() < deadline and not (self._stop.is_set() or self._stopping):
-            if names <= self._alive_names(hub):
-                time.sleep(0.5)        # tokens come with the session: let the subscriptions follow
+            if names <= self._alive_names(hub):       # a service's token follows its subscriptions
+                time.sleep(0.05)
                 return all(c.alive() for c in children)
             if any(not c.alive() for c in children):
                 return False

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import threading
 import time
 
 from services.planner.check import configuration_problems
@@ -65,8 +66,9 @@ class PlannerNode(Node):
 
     def start(self) -> None:
         """A restarted planner publishes the plan in force at once (the executor goes on with it); then the
-        graphs and the heuristics towards the scenario's goal are built, before the first request is answered
-        (requests wait in the queue meanwhile, and no request or re-plan pays for them)."""
+        graphs and the heuristics towards the scenario's goal are built: the strictest tier's before the first
+        request is answered (requests wait in the queue meanwhile), the other tiers' beside the answers, in a
+        thread of their own (a request that needs one of them waits for it; none pays for them twice)."""
         plan = (self.restored or {}).get("plan")
         if plan is not None:
             self.current = PlanMsg.from_json(self.now_ns(), plan)
@@ -80,9 +82,16 @@ class PlannerNode(Node):
 
     def _pin(self) -> None:
         t0 = time.monotonic()
-        for problem in self.problems:     # kept for good: requests for other goals never evict them
-            problem.pin(self.goal, self.cfg.heuristic)
-        log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
+        first, *others = self.problems      # kept for good: requests for other goals never evict them
+        first.pin(self.goal, self.cfg.heuristic)
+        log.info("heuristics of tier 1 ready in %.1f s", time.monotonic() - t0)
+
+        def pin_others() -> None:
+            for problem in others:
+                problem.pin(self.goal, self.cfg.heuristic)
+            log.info("heuristics of %d tiers ready in %.1f s", len(self.problems), time.monotonic() - t0)
+
+        threading.Thread(target=pin_others, name="planner-heuristics", daemon=True).start()
 
     def _estimate(self, robot: str, msg: Pose2D) -> None:
         self.latest[robot] = Pose.from_rad(*msg.pose)

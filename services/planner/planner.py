@@ -11,10 +11,10 @@ import ctypes
 import ctypes.util
 import logging
 import math
+import threading
 import time
 from array import array
 from dataclasses import dataclass
-from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -63,14 +63,20 @@ class Problem:
         self.world, self.params = world, params
         self._heuristics: dict[tuple, tuple[array, array, bytes]] = {}
         self._pinned: set[tuple] = set()
+        self._lock = threading.RLock()     # the graph and the heuristics are built once, by whichever thread asks
+        self._graph: TeamGraph | None = None
 
     @classmethod
     def of(cls, scenario: Scenario) -> Problem:
         return cls(scenario.world, scenario.params)
 
-    @cached_property
+    @property
     def graph(self) -> TeamGraph:
-        return TeamGraph(self.world, self.params)
+        if self._graph is None:
+            with self._lock:
+                if self._graph is None:
+                    self._graph = TeamGraph(self.world, self.params)
+        return self._graph
 
     def solvers(self) -> tuple[SoloCostToGo, SoloCostToGo]:
         """The humanoid's and Karel's solo cost-to-go solvers on this map."""
@@ -107,11 +113,17 @@ class Problem:
 
     def pin(self, goal: Pose, kind: Heuristic) -> None:
         """Build and keep the heuristic towards ``goal`` for good (requests for other goals never evict it)."""
-        self.heuristic(goal, kind)
-        self._pinned.add(_goal_key(goal, kind))
+        with self._lock:
+            self.heuristic(goal, kind)
+            self._pinned.add(_goal_key(goal, kind))
 
     def heuristic(self, goal: Pose, kind: Heuristic) -> tuple[array, array, bytes]:
-        """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state."""
+        """(h_humanoid, h_karel, goal mask) as flat lookups indexed by lattice state (a request waits here
+        while another thread builds them)."""
+        with self._lock:
+            return self._heuristic(goal, kind)
+
+    def _heuristic(self, goal: Pose, kind: Heuristic) -> tuple[array, array, bytes]:
         key = _goal_key(goal, kind)
         if key not in self._heuristics:
             if len(self._heuristics) >= KEEP_GOALS:        # ~25 MB each at the thesis resolution

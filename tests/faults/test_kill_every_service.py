@@ -3,9 +3,9 @@
 "Back" is measured from the kill: the restarted process answers its status query, and where the service
 has a stream of its own (the camera's frames, the EKF's poses...), its first message is on the bus. "The
 others never stop": while each service is down, the streams that do not depend on it keep flowing without
-a gap of more than a second, and every other service keeps its status going. What each service keeps over a
-restart is the business of tests/faults/test_restart_state.py (the EKF, the world) and
-tests/integration/test_planner_service.py (the plan).
+a gap of more than a second, and every service keeps its status going across all the others' outages.
+What each service keeps over a restart is the business of tests/faults/test_restart_state.py (the EKF,
+the world) and tests/integration/test_planner_service.py (the plan).
 """
 
 from __future__ import annotations
@@ -83,6 +83,12 @@ def max_gap(times: list[float], start: float, end: float) -> float:
     return max(b - a for a, b in zip(edges, edges[1:]))
 
 
+def max_gap_outside(times: list[float], start: float, end: float, outage: tuple[float, float]) -> float:
+    """The longest gap between ``times`` over [start, end] that does not overlap ``outage`` (kill, back)."""
+    edges = [start, *times, end]
+    return max((b - a for a, b in zip(edges, edges[1:]) if b <= outage[0] or a >= outage[1]), default=0.0)
+
+
 def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tmp_path, fault_report):
     scenario = str(ROOT / "deploy/scenarios/scenario1.toml")
     with launched(tmp_path, extra_args=["--scenario", scenario, "--duration", "300"]) as run:
@@ -94,7 +100,7 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
                     session.declare_subscriber(K.truth_humanoid, truth)]
             assert wait_for(lambda: len(seen.on(K.humanoid_pose)) > 30 and len(seen.on(K.plan)) > 0, 60), \
                 run.output()
-            back, gaps = {}, {}
+            back, gaps, outages = {}, {}, {}
             for service in ORDER:
                 old = pid_of(run.proc.pid, service)
                 assert old is not None, (service, run.output()[-3000:])
@@ -114,22 +120,24 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
                     time.sleep(1.0)
                     after = [(p, truth.nearest(st)) for t, st, p in humanoid.rows if t >= killed]
                     humanoid_errors = [math.hypot(p[0] - q[0], p[1] - q[1]) for p, q in after if q is not None]
-                time.sleep(1.0)                               # the others' streams across the whole outage
+                time.sleep(0.5)                               # the others' streams across the whole outage
                 now = time.monotonic()
+                outages[service] = (killed, killed + back[service])
                 gaps[service] = {name: max_gap(seen.on(key, killed, now), killed, now)
                                  for name, key in STREAMS.items() if service not in NEEDS[name]}
-                for other in ORDER:
-                    if other != service:
-                        gaps[service][f"{other} status"] = max_gap(seen.on(K.status_of(other), killed, now), killed, now)
+            # every service's status across all the others' outages, from the first kill on (its own excepted)
+            began, ended = min(t for t, _ in outages.values()), time.monotonic()
+            status_gaps = {s: max_gap_outside(seen.on(K.status_of(s), began, ended), began, ended, outages[s])
+                           for s in ORDER}
             for s in subs:
                 s.undeclare()
         restarts = {s: pid_of(run.proc.pid, s) is not None for s in ORDER}
     print("back after a SIGKILL (s):", {s: round(t, 2) for s, t in back.items()})
     print("longest gap of the others' streams (s):",
           {s: {k: round(v, 2) for k, v in g.items() if not k.endswith("status")} for s, g in gaps.items()})
-    print("longest gap of the others' statuses (s):",
-          {s: round(max(v for k, v in g.items() if k.endswith("status")), 2) for s, g in gaps.items()})
-    stream_gaps = [v for g in gaps.values() for k, v in g.items() if not k.endswith("status")]
+    print("longest gap of each service's status while the others were killed (s):",
+          {s: round(v, 2) for s, v in status_gaps.items()})
+    stream_gaps = [v for g in gaps.values() for v in g.values()]
     fault_report("SIGKILL of each service, in turn (scenario 1)",
                  f"back ≤ {RESTART_S:g} s; the streams that do not need it never pause > {GAP_S:g} s",
                  f"back in {min(back.values()):.1f}–{max(back.values()):.1f} s ("
@@ -142,7 +150,8 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
     assert not slow, f"back later than {RESTART_S} s: {slow}"
     # a status is published between handlers: the planner's waits for the plan it is computing (at most its
     # budget, max_seconds), the others' for at most a period and a slow handler
-    status_gap = {"planner status": PlannerServiceConfig().max_seconds + 1.0}
-    stalled = {s: {k: v for k, v in g.items() if v > (status_gap.get(k, 2.5) if k.endswith("status") else GAP_S)}
-               for s, g in gaps.items()}
+    stalled = {s: {k: v for k, v in g.items() if v > GAP_S} for s, g in gaps.items()}
     assert not any(stalled.values()), f"streams stopped while another service was down: {stalled}"
+    status_gap = {"planner": PlannerServiceConfig().max_seconds + 1.0}
+    silent = {s: v for s, v in status_gaps.items() if v > status_gap.get(s, 2.5)}
+    assert not silent, f"statuses stopped while other services were down: {silent}"

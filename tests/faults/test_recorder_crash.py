@@ -22,7 +22,7 @@ CLI = [sys.executable, "-m", "tandem"]
 
 
 def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path, fault_report):
-    with launched(tmp_path, extra_args=["--duration", "24"]) as run:
+    with launched(tmp_path, extra_args=["--duration", "60"]) as run:
         assert wait_for(lambda: run.recordings.exists() and any(run.recordings.iterdir()), 30), run.output()
         run_dir = run.run_dir()
         assert wait_for(lambda: (run_dir / "bus.mcap").exists() and (run_dir / "bus.mcap").stat().st_size > 200_000,
@@ -34,7 +34,9 @@ def test_a_killed_recorder_loses_at_most_a_second_and_its_run_recovers(tmp_path,
         time.sleep(0.3)
         cut = (run_dir / "bus.mcap").read_bytes()                 # what the killed recorder left
         assert wait_for(lambda: (p := pid_of(run.proc.pid, "recorder")) is not None and p != old, 10), run.output()
-        assert run.proc.wait(90) == 0, run.output()
+        new = run_dir / "bus-001.mcap"                              # the new recorder writes on: then stop the run
+        assert wait_for(lambda: new.exists() and new.stat().st_size > 100_000, 30), run.output()
+        assert run.stop(90) == 0, run.output()
         output = run.output()
     assert [p.name for p in segments(run_dir)] == ["bus.mcap", "bus-001.mcap"]
     assert [p.name for p in segments(run_dir, "run.rrd")] == ["run.rrd", "run-001.rrd"]

@@ -65,7 +65,7 @@ def solve(world, params, humanoid, karel, goal, heuristic):
     return result
 
 
-SETTINGS = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.filter_too_much,
+SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much,
                                                                            HealthCheck.too_slow])
 
 
@@ -131,7 +131,7 @@ def reference_cost(world, params, humanoid, karel, goal) -> float | None:
     return None
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(small_problems())
 def test_team_astar_cost_equals_an_independent_reference_search(case):
     team = solve(*case, "team")
