@@ -35,8 +35,16 @@ secure-demo: $(STAMP)
 	$(BIN)/python -m tandem launch deploy/multihost/sim.toml --duration $(SECURE_S) --summary || exit $$?; \
 	kill -INT $$router; wait $$router
 
+# the pure tests (unit, contract, firmware) on every core at once (pytest-xdist); then, one at a time, the
+# tests that launch whole deployments and measure latencies, restarts and gaps (a busy host would move them).
+# Both parts always run; the exit status is the first failure's.
+PARALLEL_TESTS ?= tests/unit tests/contract tests/firmware
+SERIAL_TESTS ?= tests/faults tests/integration
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	@status=0; \
+	$(BIN)/python -m pytest -q -n auto $(PARALLEL_TESTS) || status=$$?; \
+	$(BIN)/python -m pytest -q $(SERIAL_TESTS) || { s=$$?; [ $$status -ne 0 ] || status=$$s; }; \
+	exit $$status
 
 # the whole fault suite with its long soak (tests marked soak; `make test` runs the rest), and the table of
 # what it measured: docs/results/faults.md (the README's fault table)
