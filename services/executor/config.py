@@ -33,7 +33,10 @@ class ExecutorConfig:
                                           # the IR latency and the toy's stop delay
     time_margin: Annotated[float, Range(ge=1.0)] = 1.5              # time limit = margin * amount / nominal speed + extra
     time_extra_s: NonNegative = 0.5
-    align_tol_deg: Positive = 6.0            # before a walk: turn first when the heading is off by more
+    align_tol_deg: Positive = 6.0            # before a walk: turn first when the heading is off by more,
+    align_lateral_m: Positive = 0.025        # ... or when the walk would end this far off its line (and a turn
+                                             # of at least turn_rate·min_gap_s makes that less)
+    align_aim_max_deg: Positive = 10.0       # ... to the heading at the segment's end, at most this off the plan's
     humanoid_chain_turns: bool = True        # a walk right after a turn: its code replaces the turn's, no stop between
     # Karel controller (P on the pose estimate, clamped)
     karel_speed_mps: Positive = 0.15         # top forward speed
@@ -82,6 +85,9 @@ class ExecutorConfig:
             raise ValueError("karel_min_turn_rate_radps must not exceed karel_turn_rate_radps")
         if self.drift_heading_deg >= 180 or self.goal_heading_deg >= 180 or self.align_tol_deg >= 90:
             raise ValueError("heading tolerances must be below 180° (align_tol_deg below 90°)")
+        if self.align_aim_max_deg >= self.drift_heading_deg:
+            raise ValueError("align_aim_max_deg must be below drift_heading_deg, or aiming a walk back onto its "
+                             "line would itself count as drift")
         if self.karel_max_correction_deg >= self.drift_heading_deg:
             raise ValueError("karel_max_correction_deg must be below drift_heading_deg, or steering back onto "
                              "a leg would itself count as drift")
