@@ -373,9 +373,9 @@ class Executor:
             cap = math.radians(c.align_aim_max_deg)
             off = wrap_scalar(direction + math.atan2(-lateral, rest) - back - heading)
             target = wrap_scalar(heading + max(-cap, min(cap, off)))
-        need = wrap_scalar(target - h[2])
         if abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
             return target
+        need = wrap_scalar(target - h[2])
         shortest = self.models.humanoid.turn_rate_radps * c.min_gap_s
         done = h[2] + math.copysign(max(abs(need), shortest), need)
         if abs(end_lateral(h[2])) > c.align_lateral_m and abs(end_lateral(done)) < abs(end_lateral(h[2])):

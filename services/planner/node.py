@@ -164,7 +164,8 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     keeping: without them a mission keeps its visibility constraints less of
     the time.)
     The heuristics of every tier towards the scenario's goal are built at
-    start, so that no request pays for them.
+    start (tier 1's first, the others' beside the first answers: PlannerNode.start),
+    so that no request pays for them twice.
 
     Every tier also bounds the true viewing angle (the marker's face seen at most
     ``cfg.view_angle_max_deg`` off its normal; the scenario's own bound if

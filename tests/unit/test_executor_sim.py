@@ -281,6 +281,30 @@ def test_heading_off_before_a_walk_is_aligned_first():
     assert sim.ex.state == "done" and d < 0.03 and dth < 5.0
 
 
+def test_a_walk_started_off_its_line_aims_at_the_segments_end():
+    """The humanoid stands 3.5 cm left of its planned 0.36 m walk, on the planned heading (plan start given):
+    walking on would end 3.5 cm off, so it turns toward the segment's end first and ends near it; with the
+    lateral rule off it walks straight and ends off. 1 cm off is walked as it stands."""
+    plan = make_plan(H0, K0, [("humanoid_forward", 18)])
+    plan["start"] = {"humanoid": list(H0), "karel": list(K0)}
+    end = plan["steps"][-1]["humanoid"]
+
+    def walk(offset_m: float, cfg: ExecutorConfig | None = None) -> tuple[list, float]:
+        sim = Sim(h0=(H0[0], H0[1] + offset_m, 0.0), seed=15, est_noise=(0.0005, 0.1), cfg=cfg)
+        sim.ex.load(plan)
+        sim.run()
+        assert sim.ex.state == "done"
+        codes = [c.ir for (_, c, _, _), (_, prev, _, _) in zip(sim.log[1:], sim.log) if c.ir != prev.ir]
+        return [sim.log[0][1].ir, *codes], abs(sim.world.humanoid[1] - end[1])
+
+    codes, off = walk(0.035)
+    assert codes[0] == "turn_right" and "forward" in codes and off < 0.02, (codes, off)
+    codes, off_straight = walk(0.035, ExecutorConfig(align_lateral_m=1.0))
+    assert codes[0] == "forward" and off_straight > 0.03 and off < off_straight - 0.015, (codes, off_straight)
+    codes, _ = walk(0.01)
+    assert codes[0] == "forward", codes
+
+
 def test_karel_converges_onto_its_line_from_a_side_offset():
     """Karel starts 3 cm left of its planned leg (plan start given): the lateral term brings it onto the line."""
     plan = make_plan(H0, (1.3, 1.5, 0.0), [("karel_forward", 15)])
