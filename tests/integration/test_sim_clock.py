@@ -1,7 +1,8 @@
 """The simulation clock: the same deploy file and seed give the same run, at any speed and under CPU load.
 
 Two launches of the short scenario on the realistic world, every service its own process on a real Zenoh
-session: one as fast as it goes, one held to 1.5 x real time with a busy process beside it. Every message of
+session: one as fast as it goes, one held to 0.5 x real time (below what this deployment reaches on
+2 cores, about 0.7 x, so the hold really acts) with a busy process beside it. Every message of
 every key the recorder wrote must be the same in both (the launcher's and recorder's statuses and a plan's
 compute time excepted: shared.compare.WALL_CLOCK_KEYS).
 """
@@ -33,12 +34,12 @@ def test_two_runs_of_one_seed_at_different_speeds_one_beside_a_cpu_hog_are_the_s
     fast = launch(tmp_path, "fast", "max")
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        slow = launch(tmp_path, "slow", "1.5")
+        slow = launch(tmp_path, "slow", "0.5")
     finally:
         hog.kill()
         hog.wait()
     assert fast["clock"] == slow["clock"] == "sim"
-    assert slow["speed_factor"] <= 1.5 * 1.02, slow                    # held to its speed
+    assert slow["speed_factor"] <= 0.5 * 1.02, slow                    # held to its speed
     assert fast["sim_s"] == slow["sim_s"] and fast["sim_rounds"] == slow["sim_rounds"], (fast, slow)
     summary = [json.loads((tmp_path / r / "summary.json").read_text())["scenario"] for r in ("fast", "slow")]
     assert summary[0]["state"] == "done", summary[0]                   # the mission ended, the same way twice
