@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.executor.config import ExecutorConfig
-from services.executor.motion import HumanoidMotion, KarelLeg, Line, clamp
+from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp
 from services.executor.recovery import recovery_steps
 from services.executor.segments import (
     Pose,
@@ -345,42 +345,10 @@ class Executor:
         chained, self._chained = self._chained, False      # the turn before still fades into this heading
         if chained:
             return [walk]
-        target = self._aim(line, heading, seg.move == "backward", h)
+        target = align_target(line, heading, seg.move == "backward", h, c, m.humanoid.turn_rate_radps)
         if target is not None:
             return [HumanoidMotion("align", c, m, h, target=target, nominal=wrap_scalar(target - h[2])), walk]
         return [walk]
-
-    def _aim(self, line: Line, heading: float, backward: bool, h: Pose) -> float | None:
-        """The heading to turn to before a walk along ``line``, or None to walk on as the toy stands.
-
-        An align when the heading is more than ``align_tol_deg`` off the walk's, or when walking on would end
-        more than ``align_lateral_m`` off the line and the turn makes that less: the turn can be no shorter
-        than the IR's gap lets it (``turn_rate · min_gap_s``), so a smaller correction would overshoot. The
-        target points the walk at the segment's end (the lateral error at the start made good by the end),
-        at most ``align_aim_max_deg`` off the planned heading.
-        """
-        c = self.cfg
-        rest = line.length - line.along(h)
-        back = math.pi if backward else 0.0
-        direction = math.atan2(line.uy, line.ux)
-        lateral = line.lateral(h)
-
-        def end_lateral(theta: float) -> float:          # where walking at heading theta ends, off the line
-            return lateral + max(rest, 0.0) * math.sin(wrap_scalar(theta + back - direction))
-
-        target = heading
-        if rest > 1e-3:                                  # toward the end, at most align_aim_max_deg off the plan's
-            cap = math.radians(c.align_aim_max_deg)
-            off = wrap_scalar(direction + math.atan2(-lateral, rest) - back - heading)
-            target = wrap_scalar(heading + max(-cap, min(cap, off)))
-        if abs(wrap_scalar(heading - h[2])) > math.radians(c.align_tol_deg):
-            return target
-        need = wrap_scalar(target - h[2])
-        shortest = self.models.humanoid.turn_rate_radps * c.min_gap_s
-        done = h[2] + math.copysign(max(abs(need), shortest), need)
-        if abs(end_lateral(h[2])) > c.align_lateral_m and abs(end_lateral(done)) < abs(end_lateral(h[2])):
-            return target
-        return None
 
     def _run_humanoid(self, now: float, seg: Segment, h: Pose, k: Pose) -> None:
         if self._motions is None:

@@ -3,6 +3,7 @@
 - :class:`Line` and :class:`Turn`: progress along a straight leg (projection on
   the planned start → end line) and along a turn (heading change accumulated
   cycle by cycle from wrapped differences, so turns beyond 180° work).
+- :func:`align_target`: the turn before a walk, aiming it at its segment's end.
 - :class:`HumanoidMotion`: one IR command held until the estimate shows it
   done (remaining ≤ speed × (stop lead + the estimate's age)) or its time limit
   ``time_margin · amount / nominal speed + time_extra_s`` passes.
@@ -56,6 +57,39 @@ class Line:
         """Distance to the nearest point of the segment [a, b]."""
         t = clamp(self.along(p), 0.0, self.length)
         return math.hypot(p[0] - self.ax - t * self.ux, p[1] - self.ay - t * self.uy)
+
+
+def align_target(line: Line, heading: float, backward: bool, pose: Pose, cfg: ExecutorConfig,
+                 turn_rate: float) -> float | None:
+    """The heading to turn to before a walk along ``line`` (planned ``heading``), or None to walk on as the
+    toy stands at ``pose``.
+
+    An align when the heading is more than ``align_tol_deg`` off the walk's, or when walking on would end
+    more than ``align_lateral_m`` off the line and the turn makes that less: the turn can be no shorter
+    than the IR's gap lets it (``turn_rate · min_gap_s``), so a smaller correction would overshoot. The
+    target points the walk at the segment's end (the lateral error at the start made good by the end),
+    at most ``align_aim_max_deg`` off the planned heading.
+    """
+    rest = max(line.length - line.along(pose), 0.0)
+    back = math.pi if backward else 0.0
+    direction = math.atan2(line.uy, line.ux)
+    lateral = line.lateral(pose)
+
+    def end_lateral(theta: float) -> float:          # where walking at heading theta ends, off the line
+        return lateral + rest * math.sin(wrap_scalar(theta + back - direction))
+
+    target = heading
+    if rest > 1e-3:                                  # toward the end, at most align_aim_max_deg off the plan's
+        cap = math.radians(cfg.align_aim_max_deg)
+        target = wrap_scalar(heading + clamp(wrap_scalar(direction + math.atan2(-lateral, rest) - back - heading),
+                                             -cap, cap))
+    if abs(wrap_scalar(heading - pose[2])) > math.radians(cfg.align_tol_deg):
+        return target
+    need = wrap_scalar(target - pose[2])
+    done = pose[2] + math.copysign(max(abs(need), turn_rate * cfg.min_gap_s), need)
+    if abs(end_lateral(pose[2])) > cfg.align_lateral_m and abs(end_lateral(done)) < abs(end_lateral(pose[2])):
+        return target
+    return None
 
 
 class Turn:

@@ -78,15 +78,11 @@ def answers_status(session: zenoh.Session, service: str) -> bool:
     return any(r.ok is not None for r in session.get(K.status_of(service), timeout=0.25))
 
 
-def max_gap(times: list[float], start: float, end: float) -> float:
+def max_gap(times: list[float], start: float, end: float, outage: tuple[float, float] | None = None) -> float:
+    """The longest gap between ``times`` over [start, end], leaving out gaps that overlap ``outage`` (kill, back)."""
     edges = [start, *times, end]
-    return max(b - a for a, b in zip(edges, edges[1:]))
-
-
-def max_gap_outside(times: list[float], start: float, end: float, outage: tuple[float, float]) -> float:
-    """The longest gap between ``times`` over [start, end] that does not overlap ``outage`` (kill, back)."""
-    edges = [start, *times, end]
-    return max((b - a for a, b in zip(edges, edges[1:]) if b <= outage[0] or a >= outage[1]), default=0.0)
+    return max((b - a for a, b in zip(edges, edges[1:]) if outage is None or b <= outage[0] or a >= outage[1]),
+               default=0.0)
 
 
 def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tmp_path, fault_report):
@@ -127,7 +123,7 @@ def test_every_service_killed_in_turn_is_back_within_2_s_and_the_others_go_on(tm
                                  for name, key in STREAMS.items() if service not in NEEDS[name]}
             # every service's status across all the others' outages, from the first kill on (its own excepted)
             began, ended = min(t for t, _ in outages.values()), time.monotonic()
-            status_gaps = {s: max_gap_outside(seen.on(K.status_of(s), began, ended), began, ended, outages[s])
+            status_gaps = {s: max_gap(seen.on(K.status_of(s), began, ended), began, ended, outages[s])
                            for s in ORDER}
             for s in subs:
                 s.undeclare()
