@@ -21,6 +21,7 @@ import argparse
 import ctypes
 import dataclasses
 import functools
+import gc
 import hashlib
 import logging
 import os
@@ -197,6 +198,23 @@ def lower_priority_later(nice: int, after_s: float = START_S) -> threading.Threa
     thread = threading.Thread(target=lower, name="lower-priority", daemon=True)
     thread.start()
     return thread
+
+
+SWITCH_INTERVAL_S = 0.0005   # a thread waiting for the GIL gets it within this (Python's default: 5 ms)
+
+
+def settle_for_latency() -> None:
+    """Once a service's node is built and bound: its start-up heap frozen, a short GIL switch interval.
+
+    ``gc.freeze`` moves every object alive now (modules, tables, maps, the
+    node) out of the collector's generations, so a full collection no longer
+    walks them. A message handler that waits for the GIL (a callback thread of
+    the bus while another thread handles a frame) gets it within
+    ``SWITCH_INTERVAL_S`` instead of 5 ms.
+    """
+    gc.collect()
+    gc.freeze()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
 
 
 STOP_GRACE_S = 8.0     # a stop that takes longer (a Zenoh session's close hanging on a dead hub) ends the process

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from shared.lockstep import LockstepRunner
 from shared.node import Node
 from shared.runner import ZenohRunner
-from shared.runtime import Service, run
+from shared.runtime import Service, run, settle_for_latency
 
 
 def serve(svc: Service, node: Node) -> None:
@@ -22,7 +22,9 @@ def serve(svc: Service, node: Node) -> None:
     run folder's ``state/``)."""
     runner = LockstepRunner if svc.deployment.run.clock == "sim" else ZenohRunner
     with svc.bus() as bus:
-        runner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
+        bound = runner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None)
+        settle_for_latency()
+        bound.run()
 
 
 def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:

@@ -39,3 +39,21 @@ def test_the_camera_is_niced_on_the_wall_clock_only_after_its_start(tmp_path, cl
     at_start, *threads = (int(v) for v in done.stdout.split())
     assert at_start == base, done.stdout                # its start at full priority
     assert threads == [min(19, base + nice)], done.stdout     # then every thread it has, lowered
+
+
+SETTLE = """
+import gc, sys
+from shared.runtime import SWITCH_INTERVAL_S, settle_for_latency
+table = [[i] for i in range(50_000)]              # a start-up heap: the node's tables
+before = gc.get_freeze_count()
+settle_for_latency()
+print(before, gc.get_freeze_count(), sys.getswitchinterval() == SWITCH_INTERVAL_S)
+"""
+
+
+def test_a_settled_service_has_its_start_up_heap_frozen_and_a_short_switch_interval():
+    done = subprocess.run([sys.executable, "-c", SETTLE], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    before, frozen, short = done.stdout.split()
+    assert int(before) == 0 and int(frozen) > 50_000      # the tables are out of the collector's generations
+    assert short == "True"
