@@ -63,6 +63,10 @@ class LaunchPolicy:
     opencv_threads: Annotated[int, Range(ge=0, le=64)] = 0   # OpenCV's threads in the process (cv2.setNumThreads;
                                      # 0: OpenCV's default, one per core). 1 for the image services on a shared
                                      # host: the pool's workers spin between calls and cost more than they save
+    cpus: list[int] = field(default_factory=list)   # the host's CPUs it runs on, from START_S on as nice
+                                     # (os.sched_setaffinity; negative counts from the last: -1 is the last
+                                     # core; an index the host lacks is left out); empty: every CPU. Not on
+                                     # the simulation clock either
 
 
 @dataclass(frozen=True)
@@ -173,14 +177,16 @@ def die_with_launcher() -> None:
 START_S = 3.0          # a niced service's first seconds at full priority: its imports, tables and first output
 
 
-def lower_priority_later(nice: int, after_s: float = START_S) -> threading.Thread:
-    """Lower this process's CPU priority by ``nice`` once ``after_s`` has passed, in every thread it has then.
+def lower_priority_later(nice: int, cpus: list[int] | None = None, after_s: float = START_S) -> threading.Thread:
+    """Lower this process's CPU priority by ``nice`` and keep it to ``cpus`` (indices of the host's CPUs,
+    negative from the last) once ``after_s`` has passed, in every thread it has then.
 
-    A service that may lag in steady state (the recorder, the planner, the simulated camera) still starts at
-    full priority: a restarted one is back within the fault tests' 2 s on a loaded host, where a niced start
-    (imports, the camera's lens tables, the first frame) waits behind every busier process. Linux keeps a
-    priority per thread (``setpriority`` on each of ``/proc/self/task``; threads started later inherit
-    their creator's); elsewhere ``os.nice`` is the process's.
+    A service that may lag in steady state (the recorder, the planner, the simulated camera and world) still
+    starts at full priority on every CPU: a restarted one is back within the fault tests' 2 s on a loaded
+    host, where a niced start (imports, the camera's lens tables, the first frame) waits behind every busier
+    process. Linux keeps a priority and a CPU set per thread (``setpriority`` and ``sched_setaffinity`` on
+    each of ``/proc/self/task``; threads started later inherit their creator's); elsewhere ``os.nice`` is
+    the process's and the CPUs are not kept.
     """
     def lower() -> None:
         time.sleep(after_s)
@@ -189,15 +195,29 @@ def lower_priority_later(nice: int, after_s: float = START_S) -> threading.Threa
         except OSError:
             os.nice(nice)
             return
+        allowed = cpu_set(cpus or [])
         for tid in tids:
             try:
-                os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+                if nice:
+                    os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+                if allowed:
+                    os.sched_setaffinity(tid, allowed)
             except OSError:            # a thread that ended meanwhile
                 pass
 
     thread = threading.Thread(target=lower, name="lower-priority", daemon=True)
     thread.start()
     return thread
+
+
+def cpu_set(indices: list[int]) -> set[int]:
+    """The host CPUs of ``indices`` (of the CPUs this process may use, in order; negative from the last);
+    an index beyond them is left out with a warning, and none left is every CPU (an empty set)."""
+    have = sorted(os.sched_getaffinity(0))
+    out = {have[i] for i in indices if -len(have) <= i < len(have)}
+    if len(out) < len(set(indices)):
+        log.warning("cpus %s: this host has %d CPUs; kept %s", indices, len(have), sorted(out) or "all")
+    return out
 
 
 SWITCH_INTERVAL_S = 0.0005   # a thread waiting for the GIL gets it within this (Python's default: 5 ms)
@@ -251,8 +271,8 @@ class Service:
             signal.signal(sig, self._on_signal)
         die_with_launcher()
         policy = self.deployment.launch_policy(name) if name in self.deployment.services else LaunchPolicy()
-        if policy.nice > 0 and self.deployment.run.clock != "sim":   # in lockstep every node holds the clock:
-            lower_priority_later(policy.nice)                          # no work may lag, a lower priority only waits
+        if (policy.nice > 0 or policy.cpus) and self.deployment.run.clock != "sim":   # in lockstep every node
+            lower_priority_later(policy.nice, policy.cpus)     # holds the clock: no work may lag, it only waits
         if policy.opencv_threads > 0:      # only a service that asks loads OpenCV here (others may not use it)
             import cv2
 

@@ -10,6 +10,7 @@ import pytest
 
 from shared import codec, topics
 from shared.bus import Bus, BusConfig
+from shared.dispatch import EventQueue
 from shared.localbus import LocalBus
 from shared.messages import IrCmd, PlanMsg, PlanRequest, Pose2D, WheelCmd
 from shared.node import Node, Refused
@@ -189,9 +190,7 @@ def test_nodes_on_zenoh_deliver_typed_messages_count_bad_payloads_and_answer_que
 def test_a_slow_timer_does_not_starve_the_messages_it_needs():
     """The dispatcher runs whatever came first: a message that arrived before a timer fell due goes first,
     even when the timer is always late (a camera whose render takes longer than its period)."""
-    from shared.runner import _Queue
-
-    q = _Queue()
+    q = EventQueue()
     box = q.box(100)
     ran = []
     q.schedule(0.0, 0.01, lambda now: (ran.append("timer"), time.sleep(0.02)))   # always late
@@ -213,9 +212,7 @@ def test_a_slow_timer_does_not_starve_the_messages_it_needs():
 
 def test_queries_of_a_higher_priority_go_first_and_a_full_queryable_box_refuses_the_newest():
     """The planner's executor key (priority 1) before its open key; a full box keeps what waits."""
-    from shared.runner import _Queue
-
-    q = _Queue()
+    q = EventQueue()
     open_box, own_box = q.box(2), q.box(2, priority=1)
     ran = []
     assert q.offer(open_box, (ran.append, ("open 1",))) is None
@@ -231,11 +228,9 @@ def test_a_batched_box_wakes_the_dispatcher_once_its_oldest_item_has_waited(monk
     """The recorder's box (``batch_s``): payloads coming every 1/256 s wake the sleeping dispatcher once per
     1/8 s, not once each, and go out in their order, before a timer that fell due after them; an item of an
     ordinary box wakes it at once."""
-    from shared import runner
-
     clock = [100.0]                                    # steps that floats hold exactly
-    monkeypatch.setattr(runner.time, "monotonic", lambda: clock[0])
-    q = runner._Queue()
+    monkeypatch.setattr(time, "monotonic", lambda: clock[0])
+    q = EventQueue()
     batched, plain = q.box(1000, batch_s=0.125), q.box(10)
     wakes, handed = [], []
     q.cv.notify = lambda n=1: wakes.append(clock[0])
@@ -261,9 +256,7 @@ def test_a_batched_box_wakes_the_dispatcher_once_its_oldest_item_has_waited(monk
 def test_a_message_that_finds_the_node_idle_is_handled_at_once_and_never_beside_another_event():
     """run_now: on the caller's thread when nothing waits, no timer is due and no event runs; queued behind
     what waits otherwise; and while it runs the dispatcher hands out nothing (one event at a time)."""
-    from shared.runner import _Queue
-
-    q = _Queue()
+    q = EventQueue()
     box = q.box(100)
     ran = []
 
