@@ -52,6 +52,13 @@ class ExecutorConfig:
     karel_pos_tol_m: Positive = 0.008        # straight leg done within this of its end (along the leg)
     karel_heading_tol_deg: Positive = 2.0    # turn done within this of its end heading
     karel_settle_s: NonNegative = 0.2           # wheels at zero this long before the end-of-segment check
+    karel_gaze: bool = True                  # while the humanoid's segment runs and Karel stands, Karel turns in
+                                             # place to keep the humanoid near the camera's axis [ours]
+    karel_gaze_start_deg: Positive = 25.0    # ... once its bearing is beyond this
+    karel_gaze_stop_deg: Positive = 10.0     # ... until it is within this
+    karel_gaze_rate_radps: Positive = 0.3    # ... at most this fast
+    karel_gaze_max_deg: Positive = 12.0      # ... Karel's heading at most this off its planned one
+    karel_gaze_marker_deg: Positive = 35.0   # ... and the marker angle ψ never turned past this
     # drift and re-planning
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan
@@ -85,6 +92,11 @@ class ExecutorConfig:
             raise ValueError("karel_min_turn_rate_radps must not exceed karel_turn_rate_radps")
         if self.drift_heading_deg >= 180 or self.goal_heading_deg >= 180 or self.align_tol_deg >= 90:
             raise ValueError("heading tolerances must be below 180° (align_tol_deg below 90°)")
+        if self.karel_gaze_stop_deg >= self.karel_gaze_start_deg:
+            raise ValueError("karel_gaze_stop_deg must be below karel_gaze_start_deg")
+        if self.karel_gaze_max_deg >= self.drift_heading_deg:
+            raise ValueError("karel_gaze_max_deg must be below drift_heading_deg, or turning Karel to keep the "
+                             "humanoid in view would itself count as drift")
         if self.align_aim_max_deg >= self.drift_heading_deg:
             raise ValueError("align_aim_max_deg must be below drift_heading_deg, or aiming a walk back onto its "
                              "line would itself count as drift")

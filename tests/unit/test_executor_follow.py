@@ -22,7 +22,9 @@ def plan(concurrent):
 
 
 def run(concurrent, follows=True, seed=3):
-    sim = Sim(h0=H0, k0=K0, seed=seed, cfg=dataclasses.replace(ExecutorConfig(), karel_follows=follows))
+    """The plan with Karel's steps ``concurrent`` marked, Karel's gaze off (test_executor_sim has its own)."""
+    cfg = dataclasses.replace(ExecutorConfig(), karel_follows=follows, karel_gaze=False)
+    sim = Sim(h0=H0, k0=K0, seed=seed, cfg=cfg)
     sim.ex.load(plan(concurrent))
     sim.run()
     assert sim.ex.state == "done" and sim.ex.reason == "goal_reached", sim.ex.status()

@@ -117,7 +117,7 @@ def test_plan_is_executed_to_the_goal(seed, gain):
 
 
 def test_one_robot_moves_at_a_time_and_commands_repeat():
-    sim = Sim(seed=5)
+    sim = Sim(seed=5, cfg=ExecutorConfig(karel_gaze=False))
     sim.ex.load(make_plan(H0, K0, MOVES))
     sim.run()
     humanoid_cycles = karel_cycles = 0
@@ -303,6 +303,33 @@ def test_a_walk_started_off_its_line_aims_at_the_segments_end():
     assert codes[0] == "forward" and off_straight > 0.03 and off < off_straight - 0.015, (codes, off_straight)
     codes, _ = walk(0.01)
     assert codes[0] == "forward", codes
+
+
+def test_karel_standing_turns_to_keep_the_walking_humanoid_in_view():
+    """The humanoid turns 60° left and walks 0.3 m while Karel stands: the humanoid's bearing from the camera
+    grows to 29°. With the gaze on, Karel turns toward it in place (the wheels turning while the humanoid
+    walks), never more than karel_gaze_max_deg off its planned heading, and the bearing stays within
+    karel_gaze_start_deg; the plan holds (no re-plan) either way."""
+    plan = make_plan(H0, K0, [("humanoid_turn_left", 2), ("humanoid_forward", 15)])
+
+    def walk(gaze: bool) -> tuple[Sim, float]:
+        sim = Sim(seed=16, cfg=ExecutorConfig(karel_gaze=gaze))
+        sim.ex.load(plan)
+        sim.run()
+        assert sim.ex.state == "done" and sim.ex.replans == 0, sim.ex.status()
+        bearings = []
+        for _, _, h, k in sim.log:
+            cx, cy = k[0] + 0.08 * math.cos(k[2]), k[1] + 0.08 * math.sin(k[2])
+            bearings.append(abs(math.degrees(math.remainder(math.atan2(h[1] - cy, h[0] - cx) - k[2], 2 * math.pi))))
+        return sim, max(bearings)
+
+    still, widest_still = walk(False)
+    gazing, widest = walk(True)
+    start = ExecutorConfig().karel_gaze_start_deg
+    assert widest_still > start + 3.0 and widest <= start + 1.0, (widest_still, widest)
+    assert any(cmd.ir == "forward" and cmd.wheels != (0.0, 0.0) for _, cmd, _, _ in gazing.log)
+    assert all(abs(math.degrees(k[2])) <= ExecutorConfig().karel_gaze_max_deg + 1.0 for _, _, _, k in gazing.log)
+    assert all(cmd.wheels == (0.0, 0.0) for _, cmd, _, _ in still.log)
 
 
 def test_karel_converges_onto_its_line_from_a_side_offset():
