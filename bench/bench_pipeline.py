@@ -13,6 +13,12 @@ for ``--seconds``, listens from this separate process, and prints:
 * the recording's size per second (bus.mcap and run.rrd of the whole run).
 
     .venv/bin/python bench/bench_pipeline.py [--seconds 120] [--deploy deploy/sim.toml] [--json FILE]
+
+``--tree DIR`` runs the deployment of another checkout (its deploy file,
+scenario and services) and measures it the same way, for a before and after:
+
+    git worktree add ../before d46a339
+    .venv/bin/python bench/bench_pipeline.py --tree ../before --launcher shared.cli
 """
 
 from __future__ import annotations
@@ -74,15 +80,18 @@ def main() -> None:
     ap.add_argument("--scenario", default="deploy/scenarios/scenario1.toml")
     ap.add_argument("--deploy", default="deploy/sim.toml")
     ap.add_argument("--json", default=None, help="also write the figures here")
+    ap.add_argument("--tree", type=Path, default=ROOT, help="the checkout whose deployment runs (default: this one)")
+    ap.add_argument("--launcher", default="tandem", help="the module whose `launch` runs it: tandem, or shared.cli before 4435400")
     args = ap.parse_args()
+    tree = args.tree.resolve()
     port = free_port()
     out = tempfile.mkdtemp(prefix="tandem-bench-")
     deploy = Path(out) / "deploy.toml"
-    data = read_toml(ROOT / args.deploy)
+    data = read_toml(tree / args.deploy)
     data.setdefault("run", {})["recordings_dir"] = out
     deploy.write_text(dump_toml(data))
-    proc = subprocess.Popen([sys.executable, "-m", "tandem", "launch", str(deploy), "--scenario", args.scenario,
-                             "--port", str(port), "--duration", str(args.seconds + 30)], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-m", args.launcher, "launch", str(deploy), "--scenario", args.scenario,
+                             "--port", str(port), "--duration", str(args.seconds + 30)], cwd=tree,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         with Bus(BusConfig(connect=[f"tcp/127.0.0.1:{port}"]), "bench") as bus:
@@ -108,7 +117,7 @@ def main() -> None:
         proc.wait(60)
     recording = recording_rates(next(d for d in Path(out).iterdir() if d.is_dir()))
     figures = {
-        "window_s": wall, "deploy": args.deploy, "scenario": args.scenario,
+        "window_s": wall, "deploy": args.deploy, "scenario": args.scenario, "commit": commit_of(tree),
         # the system's own latency: from the frame (wheel sample) reaching the bus to the pose reaching us
         "humanoid_pose": percentiles(hop_latency(got["image"], got["humanoid_pose"])),
         "karel_control_pose": percentiles(hop_latency(got["ticks"], got["karel_pose"])),
@@ -137,6 +146,12 @@ def main() -> None:
           f"over the {recording['seconds']:.0f} s it spans")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
+
+
+def commit_of(tree: Path) -> str | None:
+    """The measured checkout's commit (short), or None outside git."""
+    done = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return done.stdout.strip() or None
 
 
 def recording_rates(run_dir: Path) -> dict:
