@@ -519,6 +519,9 @@ class Coordinator:
                 return
             t = min(dues)
             if self.until_ns is not None and t > self.until_ns:
+                if self._expect:           # the last round's messages, handled at its instant: none left in flight
+                    self._round(self.t_ns)
+                    self.round += 1
                 self.finished.set()
                 return
             if self.speed > 0:                       # no faster than ``speed`` x real time

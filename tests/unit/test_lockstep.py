@@ -78,13 +78,14 @@ def run_rounds(seconds: float, forge=None) -> tuple[list[Node], Coordinator]:
 def test_a_message_is_handled_at_the_next_instant_in_order_and_nothing_is_lost():
     (source, relay, sink), clock = run_rounds(2.0)
     # the source publishes at 0.1, 0.2, ... s; the relay handles each at the next instant (its own 50 ms tick)
-    # (the one published in the last round, at 2.0 s, is handled at the stop, at that instant: none lost)
+    # (the one published in the last round, at 2.0 s, is handled in one more round at that instant: none lost)
     assert relay.got == [(t + 50_000_000, t) for t in range(100_000_000, 2_000_000_000, 100_000_000)] + [
         (2_000_000_000, 2_000_000_000)], relay.got
     # and the sink the relay's 50 ms later again (the source's next instant or the relay's)
     assert [t for t, _ in sink.got[:19]] == [t + 100_000_000 for t in range(100_000_000, 1_900_000_001, 100_000_000)]
     assert [x for _, x in sink.got[:19]] == [2 * round(0.1 * k, 1) for k in range(1, 20)]
-    assert clock.sim_s == 2.0 and clock.round == 41          # the start at 0, then one per 50 ms instant
+    # the start at 0, one per 50 ms instant, and one more at 2.0 s for what the round at 2.0 s published
+    assert clock.sim_s == 2.0 and clock.round == 42
 
 
 def test_a_message_from_outside_or_with_a_forged_tag_is_heard_between_rounds_and_counted():
