@@ -215,7 +215,7 @@ def cpu_set(indices: list[int]) -> set[int]:
     an index beyond them is left out with a warning, and none left is every CPU (an empty set)."""
     have = sorted(os.sched_getaffinity(0))
     out = {have[i] for i in indices if -len(have) <= i < len(have)}
-    if len(out) < len(set(indices)):
+    if any(not -len(have) <= i < len(have) for i in indices):
         log.warning("cpus %s: this host has %d CPUs; kept %s", indices, len(have), sorted(out) or "all")
     return out
 
