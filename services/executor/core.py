@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.executor.config import ExecutorConfig
-from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp
+from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp, gaze_rate
 from services.executor.recovery import recovery_steps
 from services.executor.segments import (
     Pose,
@@ -407,35 +407,12 @@ class Executor:
             and not segs[i + 1].is_turn
 
     def _gaze(self, seg: Segment, h: Pose, k: Pose) -> tuple[float, float]:
-        """Karel's wheels while the humanoid's segment runs and Karel stands: a turn in place that keeps the
-        humanoid near the camera's axis (``karel_gaze``, [ours]), else zero.
-
-        The humanoid walks open-loop and drifts to the side of the camera's axis, where the plan has Karel
-        standing still: once its bearing from the camera is beyond ``karel_gaze_start_deg`` Karel turns
-        toward it (``karel_gaze_rate_radps`` at most) until it is within ``karel_gaze_stop_deg``, its heading
-        never more than ``karel_gaze_max_deg`` off the planned one (inside the drift tolerance: the plan
-        still holds) and the marker's angle ψ = θ_H − θ_R never turned past ``karel_gaze_marker_deg``.
-        """
-        c = self.cfg
-        if not c.karel_gaze:
+        """Karel's wheels while the humanoid's segment runs and Karel stands: zero, or a turn in place that
+        keeps the humanoid in view (``karel_gaze``, :func:`~services.executor.motion.gaze_rate`)."""
+        if not self.cfg.karel_gaze:
             return (0.0, 0.0)
-        off = self.models.camera.offset_m
-        cx, cy = k[0] + off * math.cos(k[2]), k[1] + off * math.sin(k[2])
-        bearing = wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])       # left of the axis > 0
-        if abs(bearing) > math.radians(c.karel_gaze_start_deg):
-            self._gazing = True
-        elif abs(bearing) < math.radians(c.karel_gaze_stop_deg):
-            self._gazing = False
-        if not self._gazing:
-            return (0.0, 0.0)
-        w = max(-c.karel_gaze_rate_radps, min(c.karel_gaze_rate_radps, c.karel_kp_heading_per_s * bearing))
-        dt = 1.0 / c.rate_hz
-        after = k[2] + w * dt
-        too_far = abs(wrap_scalar(after - seg.end_karel[2])) > math.radians(c.karel_gaze_max_deg)
-        psi_now, psi_after = abs(wrap_scalar(h[2] - k[2])), abs(wrap_scalar(h[2] - after))
-        if too_far or (psi_after > math.radians(c.karel_gaze_marker_deg) and psi_after > psi_now):
-            return (0.0, 0.0)
-        return self.models.karel.wheel_speeds(0.0, w)
+        self._gazing, w = gaze_rate(h, k, seg.end_karel[2], self._gazing, self.cfg, self.models.camera.offset_m)
+        return self.models.karel.wheel_speeds(0.0, w) if w else (0.0, 0.0)
 
     # -- Karel segments ---------------------------------------------------------------------
 

@@ -4,6 +4,7 @@
   the planned start → end line) and along a turn (heading change accumulated
   cycle by cycle from wrapped differences, so turns beyond 180° work).
 - :func:`align_target`: the turn before a walk, aiming it at its segment's end.
+- :func:`gaze_rate`: Karel's turn in place that keeps a walking humanoid in view.
 - :class:`HumanoidMotion`: one IR command held until the estimate shows it
   done (remaining ≤ speed × (stop lead + the estimate's age)) or its time limit
   ``time_margin · amount / nominal speed + time_extra_s`` passes.
@@ -90,6 +91,33 @@ def align_target(line: Line, heading: float, backward: bool, pose: Pose, cfg: Ex
     if abs(end_lateral(pose[2])) > cfg.align_lateral_m and abs(end_lateral(done)) < abs(end_lateral(pose[2])):
         return target
     return None
+
+
+def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: ExecutorConfig, camera_offset_m: float
+              ) -> tuple[bool, float]:
+    """(gazing, Karel's turn rate rad/s) while the humanoid's segment runs and the plan has Karel stand.
+
+    The humanoid walks open-loop and drifts to the side of the camera's axis: once its bearing from the
+    camera is beyond ``karel_gaze_start_deg`` Karel turns toward it (``karel_gaze_rate_radps`` at most)
+    until it is within ``karel_gaze_stop_deg``, its heading never more than ``karel_gaze_max_deg`` off
+    ``planned_heading`` (inside the drift tolerance: the plan still holds) and the marker's angle
+    ψ = θ_H − θ_R never turned past ``karel_gaze_marker_deg``. ``gazing``: the hysteresis state.
+    """
+    cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
+    bearing = wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])       # left of the axis > 0
+    if abs(bearing) > math.radians(cfg.karel_gaze_start_deg):
+        gazing = True
+    elif abs(bearing) < math.radians(cfg.karel_gaze_stop_deg):
+        gazing = False
+    if not gazing:
+        return False, 0.0
+    w = clamp(cfg.karel_kp_heading_per_s * bearing, -cfg.karel_gaze_rate_radps, cfg.karel_gaze_rate_radps)
+    after = k[2] + w / cfg.rate_hz
+    too_far = abs(wrap_scalar(after - planned_heading)) > math.radians(cfg.karel_gaze_max_deg)
+    psi_now, psi_after = abs(wrap_scalar(h[2] - k[2])), abs(wrap_scalar(h[2] - after))
+    if too_far or (psi_after > math.radians(cfg.karel_gaze_marker_deg) and psi_after > psi_now):
+        return True, 0.0
+    return True, w
 
 
 class Turn:
