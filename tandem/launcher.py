@@ -67,9 +67,10 @@ from shared import codec
 from shared.bus import Bus
 from shared.config import dump_toml
 from shared.errors import ConfigError, DecodeError, TandemError
-from shared.lockstep import SIM_T0_NS, Coordinator
+from shared.lockstep import SIM_T0_NS
 from shared.messages import SWAPPABLE, LauncherEvent, SwapRequest
 from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy, read_deploy
+from shared.sim_clock import Coordinator
 from shared.topics import DRIVER_SWAP, LAUNCHER_EVENT
 from tandem.swap import check_swap, swapped_section
 

@@ -8,9 +8,10 @@ import numpy as np
 
 from shared import codec, topics
 from shared.bus import Bus, BusConfig
-from shared.lockstep import SIM_T0_NS, Coordinator, LockstepRunner
+from shared.lockstep import SIM_T0_NS, LockstepRunner
 from shared.messages import Pose2D
 from shared.node import Node
+from shared.sim_clock import Coordinator
 from tandem.launcher import free_port
 from tests.integration.harness import wait_for
 
