@@ -224,7 +224,7 @@ SWITCH_INTERVAL_S = 0.0005   # a thread waiting for the GIL gets it within this 
 
 
 def settle_for_latency() -> None:
-    """Once a service's node is built and bound: its start-up heap frozen, a short GIL switch interval.
+    """Once a service's node is built, before it is bound: its start-up heap frozen, a short GIL switch interval.
 
     ``gc.freeze`` moves every object alive now (modules, tables, maps, the
     node) out of the collector's generations, so a full collection no longer

@@ -21,10 +21,9 @@ def serve(svc: Service, node: Node) -> None:
     """Run ``node`` as this process's service on the deployment's bus, until stopped (its kept state in the
     run folder's ``state/``)."""
     runner = LockstepRunner if svc.deployment.run.clock == "sim" else ZenohRunner
+    settle_for_latency()      # before the runner subscribes: a message handled at once must find the node resumed
     with svc.bus() as bus:
-        bound = runner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None)
-        settle_for_latency()
-        bound.run()
+        runner(node, bus, svc.stop, svc.run_dir / "state" if svc.run_dir else None).run()
 
 
 def run_service(name: str, config_cls: type, build: Callable[[Service], Node]) -> None:
