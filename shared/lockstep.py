@@ -47,6 +47,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -126,6 +127,7 @@ class LockstepRunner(ZenohRunner):
         self._subscribed: list[str] = []
         self._latest_inputs: set[int] = set()
         self._pending: dict[int, collections.deque] = {}    # per client: its questions not yet answered
+        self._worker: ThreadPoolExecutor | None = None       # Node.work's
         super().__init__(node, bus, stop, state_dir)
 
     # -- binding ---------------------------------------------------------------------
@@ -136,6 +138,7 @@ class LockstepRunner(ZenohRunner):
         keys = bus.keys
         node._clock = lambda: self.t_ns
         node._after = lambda delay_s, fn: self._schedule(int(delay_s * 1e9), None, lambda _now: fn())
+        node._work = self._offload
         for port in node.ports:
             pub = self._publisher(keys.of(port.topic), port.topic.type.SCHEMA, port.topic.frame)
             port._sink = lambda msg, pub=pub: pub.put(msg.body(), msg.stamp_ns)
@@ -300,6 +303,13 @@ class LockstepRunner(ZenohRunner):
     def _every(self, period_s: float, fn: Callable[[int], None]) -> None:
         self._schedule(int(period_s * 1e9), int(period_s * 1e9), fn)
 
+    def _offload(self, fn: Callable[[], Any], then: Callable[[Any], None], takes_s: float) -> None:
+        """``Node.work``: ``fn`` on the worker thread now, ``then`` with its result ``takes_s`` later."""
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix=f"{self.node.name}-work")
+        done = self._worker.submit(fn)
+        self._schedule(int(round(takes_s * 1e9)), None, lambda _now: then(done.result()))
+
     def _next_due(self) -> int | None:
         return self._timers[0][0] if self._timers else None
 
@@ -334,6 +344,8 @@ class LockstepRunner(ZenohRunner):
                     self._step(go)
         finally:
             self._round = None
+            if self._worker is not None:
+                self._worker.shutdown(wait=True)
             with self._cv:
                 left = [(fn, args) for batch in self._tagged.values() for *_, fn, args in sorted(batch)]
                 left += list(self._outside)

@@ -33,6 +33,7 @@ from shared.topics import Query, Topic
 
 M = TypeVar("M", bound=Msg)
 R = TypeVar("R", bound=Msg)
+T = TypeVar("T")
 log = logging.getLogger(__name__)
 
 
@@ -131,6 +132,7 @@ class Node:
         self.counters: dict[str, int] = {}
         self._clock: Callable[[], int] = time.time_ns
         self._after: Callable[[float, Callable[[], None]], None] | None = None
+        self._work: Callable[[Callable[[], Any], Callable[[Any], None], float], None] | None = None
         self.kept: tuple[Callable[[], dict[str, Any]], float] | None = None
         #: what this service's previous process kept (see :meth:`keep`), set by the runner before
         #: :meth:`start`; None on a first start and in process
@@ -181,6 +183,20 @@ class Node:
         if self._after is None:
             raise RuntimeError(f"{self.name}: not bound to a runner")
         self._after(max(0.0, delay_s), fn)
+
+    def work(self, fn: Callable[[], T], then: Callable[[T], None], takes_s: float) -> None:
+        """Compute ``fn()`` and hand its result to ``then(result)``: a handler's long computation.
+
+        On the wall clock (and in process) it is done at once, on the handler's thread: it takes what it
+        takes. On the simulation clock (:mod:`shared.lockstep`) ``fn`` runs on a worker thread beside the
+        other processes' rounds, and ``then`` is called ``takes_s`` of simulated time later, its modelled
+        duration (docs/clock.md §2). ``fn`` must not touch what the node's handlers change meanwhile: give
+        it its inputs, and change the node's state in ``then``.
+        """
+        if self._work is None:
+            then(fn())
+        else:
+            self._work(fn, then, max(0.0, takes_s))
 
     def count(self, what: str, n: int = 1) -> None:
         self.counters[what] = self.counters.get(what, 0) + n

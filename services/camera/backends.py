@@ -32,6 +32,7 @@ from shared.errors import TandemError
 from shared.messages import Truth
 from shared.models import Models
 from shared.node import Node
+from shared.offload import Offloaded, OffloadError, Pending
 
 log = logging.getLogger("camera")
 
@@ -44,15 +45,28 @@ class SimCamera:
     """The simulated webcam: the world's truth through the run's true camera, stamped like hardware.
 
     Every truth message is kept (:class:`~services.camera.exposure.TruthHistory`),
-    so a frame shows the scene as it was when it was exposed. The frame
-    arrives at the newest truth instant t (the simulated world's clock; with
-    the world at 100 Hz it trails the host clock by at most a step); its first
-    row started exposing at t − L, L = the run's latency
-    (``realized.camera_latency_ms``) + N(0, ``latency_jitter_ms``), ≥ 0. A
-    fraction ``drop_fraction`` of frames is lost. The frame is stamped as
-    :class:`CvCamera` stamps: arrival − ``cfg.latency_offset_ms`` (the
-    driver's assumed latency). The ideal profile (no latency, no exposure, no
-    drops, offset 0) stamps each frame with the truth instant it shows.
+    so a frame shows the scene as it was when it was exposed. A frame is read
+    at each grab t; its first row started exposing at t0 = a − L, a its
+    arrival, L = the run's latency (``realized.camera_latency_ms``) +
+    N(0, ``latency_jitter_ms``), ≥ 0, and its last row ended at t0 + S (S the
+    exposure and readout span). It arrives at a = t, or, when the truth the
+    camera has been sent does not reach t − L + S yet (the world's newest
+    instant N trails t by up to a truth period), as late as it does:
+    a = min(t, N + L − S). A fraction ``drop_fraction`` of frames is lost.
+    The frame is stamped as :class:`CvCamera` stamps: a −
+    ``cfg.latency_offset_ms`` (the driver's assumed latency). The ideal
+    profile (no latency, no exposure, no drops, offset 0) stamps each frame
+    with the truth instant it shows.
+
+    **Rendered ahead.** The next frame's drop and latency are drawn when a
+    frame is read. As soon as the truth covers the next frame's exposure
+    (usually ~45 ms before it is due, the latency being longer than the
+    exposure), its scene is taken from the history and rendered by the
+    camera's render process (:mod:`shared.offload`); the grab that reads it
+    waits for it. The frame is the same as one rendered at the grab (a pure
+    function of the scene and the pixel noise's generator, which the frames
+    use one after another), but on the simulation clock the rendering
+    overlaps the rounds of the other processes (docs/clock.md §2).
     """
 
     def __init__(self, node: Node | None, models: Models, arena: Arena, cfg: CameraConfig, seed: int,
@@ -60,17 +74,26 @@ class SimCamera:
         self.models, self.cfg = models, cfg
         self.realized = realized
         self.obstacles = [(o.x0, o.x1, o.y0, o.y1, arena.obstacle_height_m) for o in arena.obstacles]
-        self.rng = np.random.default_rng(seed)
+        draws, noise = np.random.SeedSequence(seed).spawn(2)
+        self.rng = np.random.default_rng(draws)        # which frames are lost, their latency
         camera = realized.camera if realized is not None else TrueCamera.like(models.camera)
         self.truth: CameraTruth = realized.truth.camera if realized is not None else CameraTruth()
         self.latency_ms = realized.camera_latency_ms if realized is not None else 0.0
-        self.exposure = Exposure(models, camera, self.truth, realized.seed if realized is not None else seed,
-                                 self.obstacles, samples=cfg.exposure_samples,
-                                 supersample=cfg.supersample if self._instant() else cfg.exposure_supersample)
+        settings = (models, camera, self.truth, realized.seed if realized is not None else seed, self.obstacles,
+                    cfg.exposure_samples, cfg.supersample if self._instant() else cfg.exposure_supersample)
+        self.exposure = Exposure(*settings)          # the frames' timing (the renderer's twin is in the worker)
+        self._settings = settings, noise
+        self._worker = Offloaded(FrameRenderer, settings, noise, name="camera-render")
+        self.render_failures = 0
         t = self.truth
         keep_s = 1.0 + (self.latency_ms + 5 * t.latency_jitter_ms + t.exposure_ms + t.readout_ms) * 1e-3
         self.history = TruthHistory(keep_s)
         self.dropped = 0
+        self.period_ns = int(1e9 / cfg.rate_hz)        # the grab timer's period (shared.node.Node.every)
+        self._next = self._draw()        # the next frame's (lost, latency ms)
+        self._due: int | None = None     # when the next frame is read (None before the first grab)
+        self._job: tuple[int, Pending] | None = None   # the next frame (arrival, its render), rendering ahead
+        self._hits = 0                   # the standing view's hits, as of the last frame
         if node is not None:         # the world's truth, as it is published
             node.subscribe(topics.TRUTH_KAREL, lambda m: self.take(karel=[m]))
             node.subscribe(topics.TRUTH_HUMANOID, lambda m: self.take(humanoid=[m]))
@@ -84,27 +107,89 @@ class SimCamera:
             self.history.add_karel(m.stamp_ns, m.pose)
         for m in humanoid:
             self.history.add_humanoid(m.stamp_ns, m.pose, m.sway_m or 0.0, m.roll_rad or 0.0)
+        self._ahead()
 
-    def grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
-        arrival = self.history.newest_ns()
-        if arrival is None:
-            return None
-        arrival = min(arrival, now_ns)
+    def _draw(self) -> tuple[bool, float]:
+        """A frame's draws: whether it is lost, and its latency (ms, ≥ 0)."""
         t = self.truth
         if t.drop_fraction > 0 and self.rng.random() < t.drop_fraction:
-            self.dropped += 1
+            return True, 0.0
+        jitter = self.rng.normal(0.0, t.latency_jitter_ms) if t.latency_jitter_ms > 0 else 0.0
+        return False, max(0.0, self.latency_ms + jitter)
+
+    def _arrival(self, read_ns: int) -> tuple[int, int] | None:
+        """(arrival, t0) of the next frame if it were read at ``read_ns`` with the truth had so far."""
+        newest = self.history.newest_ns()
+        if newest is None:
             return None
-        latency = self.latency_ms + (self.rng.normal(0.0, t.latency_jitter_ms) if t.latency_jitter_ms > 0 else 0.0)
-        t0 = arrival - int(round(max(0.0, latency) * 1e6))
-        img = self.exposure.frame(self.history.at, t0, self.rng)
-        return arrival - int(round(self.cfg.latency_offset_ms * 1e6)), img
+        latency_ns = int(round(self._next[1] * 1e6))
+        arrival = min(read_ns, newest + latency_ns - self.exposure.span_ns)
+        return arrival, arrival - latency_ns
+
+    def _ahead(self) -> None:
+        """Start rendering the next frame once the truth reaches its last row's exposure (its arrival is
+        then the grab's instant, whatever truth comes later)."""
+        if self._job is not None or self._due is None or self._next[0]:
+            return
+        times = self._arrival(self._due)
+        if times is None or times[0] < self._due:
+            return
+        self._job = times[0], self._render(times[1])
+
+    def _render(self, t0_ns: int) -> Pending:
+        return self._worker.call("render", self.exposure.scene(self.history.at, t0_ns), t0_ns)
+
+    def grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
+        try:
+            return self._grab(now_ns)
+        except OffloadError as exc:          # the render process failed or died: this frame is lost, a new one
+            self.render_failures += 1        # renders the next
+            log.error("%s: starting a new render process", exc)
+            self._worker.close()
+            self._worker = Offloaded(FrameRenderer, *self._settings, name="camera-render")
+            self._job = None
+            return None
+
+    def _grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
+        job, self._job = self._job, None
+        self._due = now_ns + self.period_ns
+        lost, _ = self._next
+        if job is not None and abs(job[0] - now_ns) > self.period_ns // 2:   # not this grab's: rendered anew
+            job[1].result()
+            job = None
+        if job is None and not lost:
+            times = self._arrival(now_ns)
+            if times is None:
+                return None                      # no truth yet: the draws wait for the first frame
+            job = times[0], self._render(times[1])
+        frame = None
+        if job is not None:           # on the wall clock the timer's jitter moves the arrival, not the scene
+            img, self._hits = job[1].result()
+            frame = min(job[0], now_ns) - int(round(self.cfg.latency_offset_ms * 1e6)), img
+        self.dropped += lost
+        self._next = self._draw()
+        self._ahead()
+        return frame
 
     def status(self) -> dict:
-        """Health fields: frames lost, renders served from Karel's standing view."""
-        return {"dropped": self.dropped, "standing_view_hits": self.exposure.standing.hits}
+        """Health fields: frames lost, renders served from Karel's standing view, render processes lost."""
+        return {"dropped": self.dropped, "standing_view_hits": self._hits, "render_failures": self.render_failures}
 
     def close(self) -> None:
-        pass
+        self._worker.close()
+
+
+class FrameRenderer:
+    """The camera's frames, in its render worker (:mod:`shared.offload`): an
+    :class:`~services.camera.exposure.Exposure` and the pixel noise's generator."""
+
+    def __init__(self, settings: tuple, noise: np.random.SeedSequence):
+        self.exposure = Exposure(*settings)
+        self.rng = np.random.default_rng(noise)
+
+    def render(self, scene: list, t0_ns: int) -> tuple[np.ndarray, int]:
+        """The frame and the standing view's hits so far."""
+        return self.exposure.render(scene, t0_ns, self.rng), self.exposure.standing.hits
 
 
 def _source(text: str) -> int | str:

@@ -167,10 +167,18 @@ class Exposure:
     def frame(self, poses_at: Callable[[int], ScenePoses], t0_ns: int,
               rng: np.random.Generator | int | None = None) -> np.ndarray:
         """The (H, W) uint8 frame whose first row starts exposing at ``t0_ns`` (host ns)."""
+        return self.render(self.scene(poses_at, t0_ns), t0_ns, rng)
+
+    def scene(self, poses_at: Callable[[int], ScenePoses], t0_ns: int) -> list[ScenePoses]:
+        """The scene at each render instant of the frame starting at ``t0_ns`` (all :meth:`render` needs)."""
+        return [poses_at(tk) for tk in self.instants_ns(t0_ns)]
+
+    def render(self, scene: list[ScenePoses], t0_ns: int, rng: np.random.Generator | int | None = None
+               ) -> np.ndarray:
+        """The frame of :meth:`frame` from its :meth:`scene` (a pure function of them and ``rng``)."""
         t, cam = self.truth, self.camera
         instants = self.instants_ns(t0_ns)
         mid = len(instants) // 2
-        scene = [poses_at(tk) for tk in instants]
         lit = self.look.lights_floor
         moved = any(not _same(scene[0], p) for p in scene[1:])
         images, floor = [], None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from dataclasses import replace
 
@@ -67,6 +69,43 @@ def test_the_scene_is_the_one_at_exposure_time_and_the_stamp_is_arrival_minus_th
     assert stamp == arrival - 100_000_000                        # host receive time − latency_offset_ms
     assert shown(img, arrival - 120_000_000) == 0.0              # exposed 120 ms (the true latency) earlier
     assert shown(img, stamp) > 0.3                               # not the instant the stamp claims
+
+
+def test_a_frame_waits_for_the_truth_it_must_show_and_arrives_as_late_as_it_comes():
+    # a = min(t, N + L − S): with 30 ms of latency and 50 ms of exposure the last row ends 20 ms after the read
+    truth = replace(CLEAN, latency_ms=30.0, exposure_ms=50.0)
+    cam = sim(truth)
+    feed(cam, T0 + 1_000_000_000)
+    stamp, _ = cam.grab(T0 + 1_005_000_000)
+    assert stamp == T0 + 1_000_000_000 + 30_000_000 - cam.exposure.span_ns
+
+
+def test_the_next_frame_is_rendered_ahead_once_the_truth_covers_it_and_is_the_frame_rendered_at_its_grab():
+    truth = replace(CLEAN, latency_ms=120.0, exposure_ms=20.0, readout_ms=20.0)
+    period = int(1e9 / 15)
+    t1, t2 = T0 + 1_000_000_000, T0 + 1_000_000_000 + period
+    ahead, at_grab = sim(truth), sim(truth)
+    feed(ahead, t2)
+    feed(at_grab, t2)
+    assert ahead.grab(t1) is not None
+    assert ahead._job is not None and ahead._job[0] == t2         # the truth covers frame 2: rendering already
+    stamp, img = ahead.grab(t2)
+    stamp_b, img_b = at_grab.grab(t2)                            # its first grab: rendered there and then
+    assert stamp == stamp_b == t2
+    assert np.array_equal(img, img_b)
+    assert shown(img, t2 - 100_000_000) < shown(img, t2)         # the scene as it was mid-exposure
+
+
+def test_a_render_process_that_dies_loses_its_frame_and_a_new_one_renders_the_next():
+    cam = sim(CLEAN)
+    feed(cam, T0 + 1_000_000_000)
+    assert cam.grab(T0 + 1_000_000_000) is not None
+    cam._job = None
+    os.kill(cam._worker._proc.pid, signal.SIGKILL)
+    cam._worker._proc.join(5)
+    assert cam.grab(T0 + 1_000_000_000) is None and cam.render_failures == 1
+    assert cam.grab(T0 + 1_000_000_000) is not None and cam.status()["render_failures"] == 1
+    cam.close()
 
 
 def test_latency_jitter_changes_the_instant_shown():

@@ -51,11 +51,30 @@ class Sink(Node):
         self.subscribe(topics.HUMANOID_POSE, lambda m: self.got.append((self.now_ns() - SIM_T0_NS, m.pose[0])))
 
 
-def run_rounds(seconds: float, forge=None) -> tuple[list[Node], Coordinator]:
+class Worker(Node):
+    """Every 0.1 s a computation that Node.work models as taking 30 ms; its result goes out on humanoid/pose."""
+
+    def __init__(self):
+        super().__init__("worker")
+        self.out = self.publisher(topics.HUMANOID_POSE)
+        self.done: list[tuple[int, int, str]] = []      # (started at, then called at, the computing thread)
+        self.every(0.1, self.tick)
+        self.every(0.01, lambda now: None)             # the world's step: instants in between
+
+    def tick(self, now: int) -> None:
+        started = now - SIM_T0_NS
+        self.work(lambda: (started, threading.current_thread().name), self.then, 0.03)
+
+    def then(self, result: tuple[int, str]) -> None:
+        self.done.append((result[0], self.now_ns() - SIM_T0_NS, result[1]))
+        self.out.put(pose(self.now_ns(), result[0] / 1e9))
+
+
+def run_rounds(seconds: float, forge=None, nodes: list[Node] | None = None) -> tuple[list[Node], Coordinator]:
     port = free_port()
     stop = threading.Event()
     with Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"], connect=[]), "launcher") as hub:
-        nodes, buses, threads = [Source(), Relay(), Sink()], [], []
+        nodes, buses, threads = nodes or [Source(), Relay(), Sink()], [], []
         for n in nodes:
             bus = Bus(BusConfig(listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"]), n.name).__enter__()
             buses.append(bus)
@@ -101,3 +120,22 @@ def test_a_message_from_outside_or_with_a_forged_tag_is_heard_between_rounds_and
     outside = [stamp for _, stamp in relay.got if stamp == 0]
     assert len(outside) == 2                                 # both heard, neither lost, no round waited for them
     assert len(relay.got) == 10 + 2                          # the source's ten (the last at the stop) and these
+
+
+def test_work_runs_off_the_rounds_and_hands_its_result_over_its_modelled_time_later():
+    (worker, sink), _ = run_rounds(1.0, nodes=[Worker(), Sink()])
+    main = {t.name for t in threading.enumerate()}
+    assert [(a, b) for a, b, _ in worker.done] == [(t, t + 30_000_000) for t in range(100_000_000, 1_000_000_000,
+                                                                                       100_000_000)]
+    assert all(name.startswith("worker-work") for *_, name in worker.done) and not main & {worker.done[0][2]}
+    # published when handed over, heard at the next instant (the worker's 10 ms step)
+    assert [t for t, _ in sink.got] == [t + 40_000_000 for t in range(100_000_000, 1_000_000_000, 100_000_000)]
+
+
+def test_work_is_done_at_once_on_the_handler_thread_in_process():
+    from shared.localbus import LocalBus
+    bus = LocalBus(t0_ns=SIM_T0_NS)
+    worker = bus.add(Worker())
+    bus.run_until(SIM_T0_NS + 250_000_000)
+    assert [(a, b) for a, b, _ in worker.done] == [(100_000_000, 100_000_000), (200_000_000, 200_000_000)]
+    assert worker.done[0][2] == threading.current_thread().name
