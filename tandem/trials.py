@@ -165,6 +165,9 @@ class Trials:
         def started(proc: subprocess.Popen) -> None:
             with self._lock:
                 self.running[index] = proc
+                late = self.stopping                   # Ctrl-C came while this one was being launched
+            if late:
+                _interrupt_group(proc)
 
         try:
             wall_s = launch(self.deploy, self.scenario, self.args.profile, seed, self.args.base_port + index, runs,
@@ -186,19 +189,23 @@ class Trials:
 
     def stop_all(self) -> None:
         """SIGINT to every running launcher (it stops its services), then wait for them."""
-        self.stopping = True
         with self._lock:
+            self.stopping = True
             procs = list(self.running.values())
         for proc in procs:
-            try:
-                os.killpg(proc.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
+            _interrupt_group(proc)
         for proc in procs:
             try:
                 proc.wait(30)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _interrupt_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+    except ProcessLookupError:
+        pass
 
 
 def launch(deploy: Path, scenario: Path, profile: str, seed: int, port: int, runs: Path, run_id: str,

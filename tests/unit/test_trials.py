@@ -64,3 +64,29 @@ def test_the_results_have_their_stable_names_a_row_per_trial_and_the_figures(tmp
 ])
 def test_a_failure_names_its_reason(summary, scenario, reached, miss, vis, expected):
     assert failure_reason(summary, scenario, reached, miss, vis, ARGS) == expected
+
+
+def test_a_trial_launched_while_ctrl_c_stops_the_others_is_stopped_too(tmp_path, monkeypatch):
+    import signal
+    import subprocess
+    import sys
+
+    import tandem.trials as trials
+
+    launched = []
+
+    def fake_launch(*args, **kwargs):           # Ctrl-C lands after the trial began launching, before it ran
+        run.stop_all()
+        proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+        launched.append(proc)
+        args[8](proc)                            # started(proc), as launch() calls it
+        proc.wait(10)
+        return 0.0
+
+    monkeypatch.setattr(trials, "launch", fake_launch)
+    args = SimpleNamespace(speed="max", clock="sim", out=str(tmp_path), seed_start=1, seeds=1, jobs=1,
+                           base_port=7600, max_seconds=10.0, profile="ideal", record="none")
+    run = trials.Trials(args, tmp_path / "scenario1.toml", tmp_path / "sim.toml")
+    run.one(0, 1)
+    assert launched[0].returncode == -signal.SIGINT   # interrupted at once, not left to run on
+    assert run.rows == [] and run.running == {}
