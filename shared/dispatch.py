@@ -31,8 +31,11 @@ class EventQueue:
     costs ~0.1 ms of CPU on a loaded host, and the time it takes).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, opened: bool = True) -> None:
+        """``opened`` False: :meth:`run_now` queues everything until :meth:`open` (the runner opens the
+        queue once its node has restored its state and started)."""
         self.cv = threading.Condition()
+        self.opened = opened
         self._boxes: list[collections.deque] = []
         self._priority: list[int] = []
         self._batch_s: list[float] = []
@@ -68,7 +71,7 @@ class EventQueue:
         """``call(*item)`` at once on this thread if nothing waits, no timer is due and no event is being
         handled (the dispatcher would hand it out next); else queue it as :meth:`put` does (its result)."""
         with self.cv:
-            if (self.stopped or self._dispatching or self._direct or any(self._boxes)
+            if (not self.opened or self.stopped or self._dispatching or self._direct or any(self._boxes)
                     or (self._timers and self._timers[0][0] <= time.monotonic())):
                 return self.put(box, item)
             self._direct = True
@@ -80,6 +83,10 @@ class EventQueue:
                 if self._held or any(self._boxes) or (self._timers and self._timers[0][0] <= time.monotonic()):
                     self.cv.notify()            # the dispatcher has work, or waits for this event's end
         return True
+
+    def open(self) -> None:
+        with self.cv:
+            self.opened = True
 
     def offer(self, box: int, item: Any) -> int | None:
         """Queue ``item`` unless the box is full; None when queued, else how many items wait there."""

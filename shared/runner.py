@@ -97,7 +97,7 @@ class ZenohRunner:
         """``state_dir``: where the node's :meth:`~shared.node.Node.keep` state is saved and found again."""
         self.node, self.bus, self.stop_flag = node, bus, stop
         self.state_path = None if state_dir is None else Path(state_dir) / f"{node.name}.json"
-        self.queue = EventQueue()
+        self.queue = EventQueue(opened=False)   # nothing is handled before the node has resumed and started
         self.inputs: dict[str, _Counters] = {}
         self._subs: list = []
         self._bind()
@@ -285,6 +285,7 @@ class ZenohRunner:
     def run(self) -> None:
         self._restore()
         self.node.start()
+        self.queue.open()
         watcher = threading.Thread(target=lambda: (self.stop_flag.wait(), self.queue.stop()), daemon=True)
         watcher.start()
         try:

@@ -279,6 +279,12 @@ def test_a_message_that_finds_the_node_idle_is_handled_at_once_and_never_beside_
         event[0](*event[1])
     assert ran[-2:] == ["timer", "after the timer"]
 
+    closed = EventQueue(opened=False)            # the runner's, until its node has resumed its state and started
+    early = closed.box(10)
+    assert closed.run_now(early, (ran.append, ("before the start",)), call) and ran[-1] == "after the timer"
+    closed.open()
+    assert closed.next_event(0.0)[1] == ("before the start",)                       # queued, handled in turn
+
     inside, release, handed = threading.Event(), threading.Event(), []
     worker = threading.Thread(target=q.run_now, args=(box, (lambda: (inside.set(), release.wait(10)), ()), call))
     worker.start()
