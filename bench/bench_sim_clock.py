@@ -4,7 +4,8 @@ Launches ``deploy/sim.toml`` with a scenario (default: scenario 1) on a profile 
 ``--speed max`` on the simulation clock (docs/clock.md), every service its own process on Zenoh, the
 recorder off unless ``--recorder``, for ``--duration`` simulated seconds or until the mission ends, and
 prints the speed factor (simulated seconds per real second, from the rounds' start: the services' start-up
-is not in it), the rounds per simulated second and who kept the clock waiting (``sim_pacing_s``).
+is not in it), the rounds per simulated second, who kept the clock waiting (``sim_pacing_s``) and how
+many rounds each service was in (``sim_rounds_of``).
 
     .venv/bin/python bench/bench_sim_clock.py [--duration 60] [--scenario deploy/scenarios/scenario1.toml]
         [--profile realistic] [--recorder] [--json FILE]
@@ -52,12 +53,15 @@ def main() -> int:
     out = {"scenario": args.scenario, "profile": args.profile, "recorder": args.recorder, "seed": args.seed,
            "sim_s": clock["sim_s"], "rounds_wall_s": clock["sim_wall_s"], "launch_wall_s": round(wall, 1),
            "speed_factor": clock["speed_factor"], "rounds_per_sim_s": round(clock["sim_rounds"] / clock["sim_s"], 1),
-           "pacing_s": clock["sim_pacing_s"]}
+           "pacing_s": clock["sim_pacing_s"],
+           "rounds_of_per_sim_s": {n: round(k / clock["sim_s"], 1) for n, k in clock["sim_rounds_of"].items()}}
     print(f"{args.scenario} on the {args.profile} world, recorder {'on' if args.recorder else 'off'}: "
           f"{out['sim_s']:.1f} s simulated in {out['rounds_wall_s']:.1f} s of rounds "
           f"({out['launch_wall_s']:.0f} s with start and stop): {out['speed_factor']:.2f}x real time, "
           f"{out['rounds_per_sim_s']:.0f} rounds per simulated second")
     print("  kept the clock waiting (s): " + ", ".join(f"{n} {v:.1f}" for n, v in out["pacing_s"].items()))
+    print("  rounds per simulated second each was in: "
+          + ", ".join(f"{n} {v:.0f}" for n, v in out["rounds_of_per_sim_s"].items()))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0

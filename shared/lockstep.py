@@ -125,6 +125,7 @@ class LockstepRunner(ZenohRunner):
         self._seq = 0
         self._joined = False
         self._subscribed: list[str] = []
+        self._subscribed_latest: list[str] = []   # a latest input's keys: its messages make no round of their own
         self._latest_inputs: set[int] = set()
         self._pending: dict[int, collections.deque] = {}    # per client: its questions not yet answered
         self._worker: ThreadPoolExecutor | None = None       # Node.work's
@@ -147,7 +148,7 @@ class LockstepRunner(ZenohRunner):
             counters = self.inputs.setdefault(inp.topic.name, _Counters())
             if inp.latest:
                 self._latest_inputs.add(n)
-            self._listen(key, self._decoder(inp.topic.type, inp.handler, n, counters))
+            self._listen(key, self._decoder(inp.topic.type, inp.handler, n, counters), latest=inp.latest)
         for raw in node.raw_inputs:
             counters = self.inputs.setdefault(raw.path, _Counters())
             self._listen(f"{keys.namespace}/{raw.path}", self._raw(raw.handler, counters))
@@ -180,9 +181,9 @@ class LockstepRunner(ZenohRunner):
         assert self.bus.session is not None
         return _TaggedPublisher(self, self.bus.session, key, schema, frame)
 
-    def _listen(self, key: str, on_sample: Callable[[zenoh.Sample], None]) -> None:
+    def _listen(self, key: str, on_sample: Callable[[zenoh.Sample], None], latest: bool = False) -> None:
         assert self.bus.session is not None
-        self._subscribed.append(key)
+        (self._subscribed_latest if latest else self._subscribed).append(key)
         self._subs.append(self.bus.session.declare_subscriber(key, on_sample))
 
     def _tag(self, sample: zenoh.Sample) -> tuple | None:
@@ -337,7 +338,7 @@ class LockstepRunner(ZenohRunner):
             while not self.stop_flag.is_set():
                 if not self._joined and time.monotonic() >= hello_due:
                     # until the coordinator names it in a round (a put right after connecting can be lost)
-                    self._ack({"hello": True, "subscribes": self._subscribed})
+                    self._ack({"hello": True, "subscribes": self._subscribed, "latest": self._subscribed_latest})
                     hello_due = time.monotonic() + 0.5
                 go = self._next_go(timeout_s=0.5)
                 if go is not None and self.node.name in go["members"]:
@@ -397,20 +398,30 @@ class LockstepRunner(ZenohRunner):
         self._ack({"round": r, "published": dict(rnd.published), "next_due_ns": self._next_due()})
 
     def _batch(self, r: int, expected: int) -> list[tuple[Callable, tuple]]:
-        """The ``expected`` messages of round ``r``, once all are in: by sender and sequence, a ``latest``
-        input's newest only."""
+        """The ``expected`` messages of round ``r`` and before, once all are in: those of a ``latest`` input
+        from rounds before ``r`` (they wait for the node's next round) its newest only, first; then round
+        ``r``'s by sender and sequence, a ``latest`` input's newest only."""
         t0 = warned = time.monotonic()
         with self._cv:
-            while len(self._tagged.get(r, ())) < expected and not self.stop_flag.is_set():
+            while self._held(r) < expected and not self.stop_flag.is_set():
                 self._cv.wait(0.5)
                 if time.monotonic() - warned > WARN_WAIT_S:
                     warned = time.monotonic()
                     log.warning("%s: round %d: %d of %d messages after %.0f s", self.node.name, r,
-                                len(self._tagged.get(r, ())), expected, warned - t0)
+                                self._held(r), expected, warned - t0)
+            earlier = [e for k in sorted(k for k in self._tagged if k < r)      # round by round
+                       for e in sorted(self._tagged.pop(k), key=lambda e: e[:2])]
             batch = sorted(self._tagged.pop(r, ()), key=lambda e: e[:2])
-        newest = {slot: i for i, (_, _, slot, _, _) in enumerate(batch) if slot in self._latest_inputs}
-        return [(fn, args) for i, (_, _, slot, fn, args) in enumerate(batch)
-                if slot not in self._latest_inputs or newest[slot] == i]
+        return _newest_of_latest(earlier, self._latest_inputs) + _newest_of_latest(batch, self._latest_inputs)
+
+    def _held(self, r: int) -> int:
+        return sum(len(v) for k, v in self._tagged.items() if k <= r)
+
+
+def _newest_of_latest(batch: list[tuple], latest: set[int]) -> list[tuple[Callable, tuple]]:
+    """``(fn, args)`` of a sorted batch of ``(sender, seq, slot, fn, args)``, a latest slot's last only."""
+    newest = {slot: i for i, (_, _, slot, _, _) in enumerate(batch) if slot in latest}
+    return [(fn, args) for i, (_, _, slot, fn, args) in enumerate(batch) if slot not in latest or newest[slot] == i]
 
 
 def _counted(fn: Callable, counters: _Counters) -> Callable:

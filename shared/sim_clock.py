@@ -45,11 +45,14 @@ class Coordinator:
         self._acks: dict[str, dict] = {}
         self._hellos: dict[str, list[str]] = {}
         self._subs: dict[str, list[zenoh.KeyExpr]] = {}
+        self._latest_subs: dict[str, list[zenoh.KeyExpr]] = {}   # latest inputs: handled at the node's next round
+        self._deferred: collections.Counter = collections.Counter()  # their messages each node has not had yet
         self._next_due: dict[str, int | None] = {}
         self._expect: dict[str, int] = {}        # messages of the last round each node must have
         #: real seconds each node kept the clock waiting: from a round's go to its acknowledgement, when it was
         #: the last of the round (who sets the pace)
         self.pacing: collections.Counter = collections.Counter()
+        self.memberships: collections.Counter = collections.Counter()    # how many rounds each node was in
         self._matches: dict[tuple[str, str], int] = {}
         self._go = bus.session.declare_publisher(bus.keys.clock, congestion_control=zenoh.CongestionControl.BLOCK)
         self._sub = bus.session.declare_subscriber(bus.keys.clock_ack("*"), self._on_ack)
@@ -68,7 +71,7 @@ class Coordinator:
         body = unpack(sample.payload.to_bytes())
         with self._cv:
             if body.get("hello"):
-                self._hellos[body["node"]] = body["subscribes"]
+                self._hellos[body["node"]] = (body["subscribes"], body.get("latest", []))
             else:
                 self._acks[body["node"]] = body
             self._cv.notify_all()
@@ -98,9 +101,11 @@ class Coordinator:
         with self._cv:
             new = {n: s for n, s in self._hellos.items() if n not in self._subs}
             self._hellos.clear()
-        for name, subs in new.items():
+        for name, (subs, latest) in new.items():
             self._subs[name] = [zenoh.KeyExpr(s) for s in subs]
+            self._latest_subs[name] = [zenoh.KeyExpr(s) for s in latest]
             self._next_due[name] = self.t_ns
+            self._deferred.pop(name, None)
             self._matches = {k: v for k, v in self._matches.items() if k[0] != name}
             log.info("sim clock: %s joins at t = %.3f s", name, self.sim_s)
         return list(new)
@@ -142,9 +147,10 @@ class Coordinator:
     def _round(self, t: int) -> None:
         """Send round ``self.round``'s go and collect its members' acknowledgements (a member that exits is
         dropped); what they published is the next round's ``_expect``."""
-        members = {n: self._expect.get(n, 0) for n, d in self._next_due.items()
+        members = {n: self._expect.get(n, 0) + self._deferred.pop(n, 0) for n, d in self._next_due.items()
                    if (d is not None and d <= t) or self._expect.get(n)}
         self._go.put(pack({"round": self.round, "t_ns": t, "members": list(members), "expect": members}))
+        self.memberships.update(members.keys())
         acks = self._collect(members)
         published: collections.Counter = collections.Counter()
         for name, ack in acks.items():
@@ -152,16 +158,22 @@ class Coordinator:
             published.update(ack["published"])
         self._expect = {}
         for name in self._subs:
-            n = sum(count * self._heard(name, key) for key, count in published.items())
+            heard = [self._heard(name, key) for key in published]
+            n = sum(count * now for count, (now, _) in zip(published.values(), heard))
             if n:
                 self._expect[name] = n
+            later = sum(count * deferred for count, (_, deferred) in zip(published.values(), heard))
+            if later:
+                self._deferred[name] += later
 
-    def _heard(self, name: str, key: str) -> int:
-        """How many of ``name``'s subscriptions a message on ``key`` reaches."""
+    def _heard(self, name: str, key: str) -> tuple[int, int]:
+        """How many of ``name``'s subscriptions a message on ``key`` reaches: its ordinary inputs (they make
+        the next round one of its rounds) and its latest inputs (handled whenever its next round comes)."""
         got = self._matches.get((name, key))
         if got is None:
             ke = zenoh.KeyExpr(key)
-            got = self._matches[(name, key)] = sum(1 for s in self._subs[name] if s.intersects(ke))
+            got = self._matches[(name, key)] = (sum(1 for s in self._subs[name] if s.intersects(ke)),
+                                                sum(1 for s in self._latest_subs[name] if s.intersects(ke)))
         return got
 
     def _collect(self, members: dict[str, int]) -> dict[str, dict]:
@@ -183,6 +195,7 @@ class Coordinator:
                     log.warning("sim clock: %s exited: left out until it restarts", name)
                     waiting.discard(name)
                     self._subs.pop(name, None)
+                    self._deferred.pop(name, None)
                     self._next_due.pop(name, None)
             if waiting and time.monotonic() - warned > WARN_WAIT_S:
                 warned = time.monotonic()

@@ -624,7 +624,8 @@ class Launcher:
         if self.clock is not None:
             summary.update(sim_s=round(self.clock.sim_s, 3), sim_wall_s=round(self.clock.wall_s, 3),
                            speed_factor=round(self.clock.speed_factor, 3), sim_rounds=self.clock.round,
-                           sim_pacing_s={n: round(v, 2) for n, v in self.clock.pacing.most_common()})
+                           sim_pacing_s={n: round(v, 2) for n, v in self.clock.pacing.most_common()},
+                           sim_rounds_of={n: k for n, k in self.clock.memberships.most_common()})
         summary["services"] = {
             n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up,
                 **({"backend": c.backend, "swaps": c.swaps} if c.backend else {})} for n, c in self.children.items()}

@@ -70,6 +70,22 @@ class Worker(Node):
         self.out.put(pose(self.now_ns(), result[0] / 1e9))
 
 
+class Glancer(Node):
+    """Keeps only the newest karel/pose (a latest input) and looks at it every 0.35 s."""
+
+    def __init__(self):
+        super().__init__("glancer")
+        self.newest: float | None = None
+        self.handled = 0
+        self.seen: list[tuple[int, float | None]] = []
+        self.subscribe(topics.KAREL_POSE, self.on, latest=True)
+        self.every(0.35, lambda now: self.seen.append((now - SIM_T0_NS, self.newest)))
+
+    def on(self, m: Pose2D) -> None:
+        self.newest = float(m.pose[0])
+        self.handled += 1
+
+
 def run_rounds(seconds: float, forge=None, nodes: list[Node] | None = None) -> tuple[list[Node], Coordinator]:
     port = free_port()
     stop = threading.Event()
@@ -139,3 +155,16 @@ def test_work_is_done_at_once_on_the_handler_thread_in_process():
     bus.run_until(SIM_T0_NS + 250_000_000)
     assert [(a, b) for a, b, _ in worker.done] == [(100_000_000, 100_000_000), (200_000_000, 200_000_000)]
     assert worker.done[0][2] == threading.current_thread().name
+
+
+def test_a_latest_input_waits_for_the_nodes_next_round_and_is_then_what_it_would_have_been():
+    (source, glancer), clock = run_rounds(2.0, nodes=[Source(), Glancer()])
+    # at each look, the newest pose published before that instant (every 0.1 s, x = its time), as if each
+    # had been handled in the round after it
+    assert glancer.seen == [(t, round(((t - 1) // 100_000_000) * 0.1, 1))
+                            for t in range(350_000_000, 2_000_000_000, 350_000_000)]
+    # the glancer was in no round for a pose alone: the start, its 5 looks and its status's 1 s timer (of 24
+    # rounds), and in each it handled at most two (the newest of the rounds before, the newest of the last)
+    members = clock.memberships["glancer"]
+    assert members <= 1 + 5 + 2 + 1 and clock.round == 24, (members, clock.round)
+    assert glancer.handled <= 2 * members < 20
