@@ -28,6 +28,8 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
+import cv2
+
 from shared.errors import TandemError
 
 
@@ -53,7 +55,6 @@ class Pending:
 
 class Offloaded:
     def __init__(self, factory: Callable[..., Any], *args: Any, name: str = "offload"):
-        import cv2                              # the child keeps the parent's OpenCV thread count
         ctx = multiprocessing.get_context("spawn")    # never fork a process that runs Zenoh's threads
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, args=(child, factory, args, cv2.getNumThreads()), name=name,
@@ -93,8 +94,7 @@ class Offloaded:
 
 def _serve(conn, factory: Callable[..., Any], args: tuple, cv_threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import cv2
-    cv2.setNumThreads(cv_threads)
+    cv2.setNumThreads(cv_threads)                 # the parent's (a launch option), not OpenCV's default
     obj = factory(*args)
     while True:
         try:

@@ -26,6 +26,7 @@ from typing import Any
 
 from services.executor.config import ExecutorConfig
 from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp, gaze_rate
+from services.executor.progress import mission_left, nominal_s
 from services.executor.recovery import recovery_steps
 from services.executor.segments import (
     Pose,
@@ -222,43 +223,21 @@ class Executor:
         self._nominal_s = [self._nominal(seg) for seg in self.segments]
         log.info("executor: %d steps in %d segments", len(self._steps), len(self.segments))
 
-    def _nominal(self, seg) -> float:
-        """A segment's duration under the command model: its amount at the robot's commanded rate."""
+    def _nominal(self, seg: Segment) -> float:
         h, c = self.models.humanoid, self.cfg
-        if seg.robot == "humanoid":
-            rate = h.turn_rate_radps if seg.is_turn else h.walk_speed_mps
-        else:
-            rate = c.karel_turn_rate_radps if seg.is_turn else c.karel_speed_mps
-        return abs(seg.amount) / rate
+        return nominal_s(seg, h.walk_speed_mps, h.turn_rate_radps, c.karel_speed_mps, c.karel_turn_rate_radps)
 
     def _remaining(self) -> tuple[float, float] | None:
-        """(the humanoid's walk left to the goal m, the mission's nominal time left s), or None before a plan.
-
-        The rest of the current plan (its current segment's undone part and the
-        segments after it), and when the plan ends short of the goal (a bridge),
-        the straight walk from its end to the goal.
-        """
-        segs = self.segments
+        """(walk left m, nominal time left s) to the goal (services.executor.progress), None before a plan."""
         if self.state == "done":
             return 0.0, 0.0
-        if not segs or self.index >= len(segs):
+        if not self.segments or self.index >= len(self.segments):
             return None
-        left = {self.index: 1.0 - self._seg_progress, self.index + 1: 1.0 - self._k_progress}
-        if self._partner() is None:
-            del left[self.index + 1]
-        walk = time_s = 0.0
-        i = self.index
-        while i < len(segs):
-            f, sg = left.get(i, 1.0), segs[i]
-            t = f * self._nominal_s[i]
-            if sg.robot == "humanoid" and not sg.is_turn:
-                walk += f * abs(sg.amount)
-            if i + 1 < len(segs) and segs[i + 1].follows and sg.robot == "humanoid":    # a pair: together
-                t = max(t, left.get(i + 1, 1.0) * self._nominal_s[i + 1])
-                i += 1
-            time_s += t
-            i += 1
-        return walk + self._beyond_m, time_s + self._beyond_m / self.models.humanoid.walk_speed_mps
+        done = {self.index: self._seg_progress}
+        if self._partner() is not None:
+            done[self.index + 1] = self._k_progress
+        return mission_left(self.segments, self._nominal_s, self.index, done, self._beyond_m,
+                            self.models.humanoid.walk_speed_mps)
 
     def _set_final(self, state: str, reason: str, detail: str) -> None:
         self.state, self.reason, self.detail = state, reason, detail
