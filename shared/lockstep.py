@@ -125,7 +125,7 @@ class LockstepRunner(ZenohRunner):
         self._seq = 0
         self._joined = False
         self._subscribed: list[str] = []
-        self._subscribed_latest: list[str] = []   # a latest input's keys: its messages make no round of their own
+        self._subscribed_kept: list[str] = []     # kept inputs' keys: their messages make no round of their own
         self._latest_inputs: set[int] = set()
         self._pending: dict[int, collections.deque] = {}    # per client: its questions not yet answered
         self._worker: ThreadPoolExecutor | None = None       # Node.work's
@@ -148,7 +148,7 @@ class LockstepRunner(ZenohRunner):
             counters = self.inputs.setdefault(inp.topic.name, _Counters())
             if inp.latest:
                 self._latest_inputs.add(n)
-            self._listen(key, self._decoder(inp.topic.type, inp.handler, n, counters), latest=inp.latest)
+            self._listen(key, self._decoder(inp.topic.type, inp.handler, n, counters), kept=inp.kept)
         for raw in node.raw_inputs:
             counters = self.inputs.setdefault(raw.path, _Counters())
             self._listen(f"{keys.namespace}/{raw.path}", self._raw(raw.handler, counters))
@@ -181,9 +181,9 @@ class LockstepRunner(ZenohRunner):
         assert self.bus.session is not None
         return _TaggedPublisher(self, self.bus.session, key, schema, frame)
 
-    def _listen(self, key: str, on_sample: Callable[[zenoh.Sample], None], latest: bool = False) -> None:
+    def _listen(self, key: str, on_sample: Callable[[zenoh.Sample], None], kept: bool = False) -> None:
         assert self.bus.session is not None
-        (self._subscribed_latest if latest else self._subscribed).append(key)
+        (self._subscribed_kept if kept else self._subscribed).append(key)
         self._subs.append(self.bus.session.declare_subscriber(key, on_sample))
 
     def _tag(self, sample: zenoh.Sample) -> tuple | None:
@@ -338,7 +338,7 @@ class LockstepRunner(ZenohRunner):
             while not self.stop_flag.is_set():
                 if not self._joined and time.monotonic() >= hello_due:
                     # until the coordinator names it in a round (a put right after connecting can be lost)
-                    self._ack({"hello": True, "subscribes": self._subscribed, "latest": self._subscribed_latest})
+                    self._ack({"hello": True, "subscribes": self._subscribed, "kept": self._subscribed_kept})
                     hello_due = time.monotonic() + 0.5
                 go = self._next_go(timeout_s=0.5)
                 if go is not None and self.node.name in go["members"]:
@@ -398,9 +398,9 @@ class LockstepRunner(ZenohRunner):
         self._ack({"round": r, "published": dict(rnd.published), "next_due_ns": self._next_due()})
 
     def _batch(self, r: int, expected: int) -> list[tuple[Callable, tuple]]:
-        """The ``expected`` messages of round ``r`` and before, once all are in: those of a ``latest`` input
-        from rounds before ``r`` (they wait for the node's next round) its newest only, first; then round
-        ``r``'s by sender and sequence, a ``latest`` input's newest only."""
+        """The ``expected`` messages of round ``r`` and before, once all are in: a kept input's from rounds
+        before ``r`` (they wait for the node's next round), its newest only, first; then round ``r``'s by
+        sender and sequence, a latest input's newest only."""
         t0 = warned = time.monotonic()
         with self._cv:
             while self._held(r) < expected and not self.stop_flag.is_set():

@@ -60,11 +60,13 @@ class Port(Generic[M]):
 
 @dataclass
 class Input(Generic[M]):
-    """A subscription: ``handler(msg)`` for every message (``latest``: only the newest waiting one)."""
+    """A subscription: ``handler(msg)`` for every message (``latest``: only the newest waiting one; ``kept``:
+    a latest input whose handler only keeps the message, see :meth:`Node.subscribe`)."""
     topic: Topic[M]
     handler: Callable[[M], None]
     latest: bool = False
     depth: int = 1000
+    kept: bool = False
 
 
 @dataclass
@@ -146,8 +148,14 @@ class Node:
         return port
 
     def subscribe(self, topic: Topic[M], handler: Callable[[M], None], *, latest: bool = False,
-                  depth: int = 1000) -> None:
-        self.inputs.append(Input(topic, handler, latest, depth))
+                  depth: int = 1000, kept: bool = False) -> None:
+        """``handler(msg)`` for each message (``latest``: only the newest waiting; ``depth``: at most this many
+        waiting). ``kept``: a latest input whose handler only keeps the message for the node's other events (it
+        publishes nothing and schedules nothing); on the simulation clock its messages then wait for the node's
+        next round instead of making one of their own (docs/clock.md §1)."""
+        if kept and not latest:
+            raise ValueError(f"{self.name}: a kept input is a latest input ({topic.name})")
+        self.inputs.append(Input(topic, handler, latest, depth, kept))
 
     def subscribe_raw(self, path: str, handler: Callable[[str, bytes, int], None], depth: int = 100_000,
                       batch_s: float = 0.0) -> None:

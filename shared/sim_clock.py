@@ -45,7 +45,7 @@ class Coordinator:
         self._acks: dict[str, dict] = {}
         self._hellos: dict[str, list[str]] = {}
         self._subs: dict[str, list[zenoh.KeyExpr]] = {}
-        self._latest_subs: dict[str, list[zenoh.KeyExpr]] = {}   # latest inputs: handled at the node's next round
+        self._kept_subs: dict[str, list[zenoh.KeyExpr]] = {}     # kept inputs: handled at the node's next round
         self._deferred: collections.Counter = collections.Counter()  # their messages each node has not had yet
         self._next_due: dict[str, int | None] = {}
         self._expect: dict[str, int] = {}        # messages of the last round each node must have
@@ -71,7 +71,7 @@ class Coordinator:
         body = unpack(sample.payload.to_bytes())
         with self._cv:
             if body.get("hello"):
-                self._hellos[body["node"]] = (body["subscribes"], body.get("latest", []))
+                self._hellos[body["node"]] = (body["subscribes"], body.get("kept", []))
             else:
                 self._acks[body["node"]] = body
             self._cv.notify_all()
@@ -101,9 +101,9 @@ class Coordinator:
         with self._cv:
             new = {n: s for n, s in self._hellos.items() if n not in self._subs}
             self._hellos.clear()
-        for name, (subs, latest) in new.items():
+        for name, (subs, kept) in new.items():
             self._subs[name] = [zenoh.KeyExpr(s) for s in subs]
-            self._latest_subs[name] = [zenoh.KeyExpr(s) for s in latest]
+            self._kept_subs[name] = [zenoh.KeyExpr(s) for s in kept]
             self._next_due[name] = self.t_ns
             self._deferred.pop(name, None)
             self._matches = {k: v for k, v in self._matches.items() if k[0] != name}
@@ -168,12 +168,12 @@ class Coordinator:
 
     def _heard(self, name: str, key: str) -> tuple[int, int]:
         """How many of ``name``'s subscriptions a message on ``key`` reaches: its ordinary inputs (they make
-        the next round one of its rounds) and its latest inputs (handled whenever its next round comes)."""
+        the next round one of its rounds) and its kept inputs (handled whenever its next round comes)."""
         got = self._matches.get((name, key))
         if got is None:
             ke = zenoh.KeyExpr(key)
             got = self._matches[(name, key)] = (sum(1 for s in self._subs[name] if s.intersects(ke)),
-                                                sum(1 for s in self._latest_subs[name] if s.intersects(ke)))
+                                                sum(1 for s in self._kept_subs[name] if s.intersects(ke)))
         return got
 
     def _collect(self, members: dict[str, int]) -> dict[str, dict]:

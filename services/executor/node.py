@@ -57,9 +57,9 @@ class ExecutorNode(Node):
         self._last_state = None
         self._t0_ns = 0
         self._status_due_ns = 0
-        self.subscribe(topics.HUMANOID_POSE, self.on_humanoid, latest=True)
-        self.subscribe(topics.KAREL_POSE, self.on_karel, latest=True)
-        self.subscribe(topics.HUMANOID_KF_STATUS, self.on_kf_status, latest=True)
+        self.subscribe(topics.HUMANOID_POSE, self.on_humanoid, latest=True, kept=True)
+        self.subscribe(topics.KAREL_POSE, self.on_karel, latest=True, kept=True)
+        self.subscribe(topics.HUMANOID_KF_STATUS, self.on_kf_status, latest=True, kept=True)
         self.every(1.0 / cfg.control.rate_hz, self.control)
 
     def start(self) -> None:

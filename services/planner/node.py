@@ -54,8 +54,8 @@ class PlannerNode(Node):
         self.latest: dict[str, Pose] = {}
         self.current: PlanMsg | None = None
         self.plans = self.publisher(topics.PLAN)
-        self.subscribe(topics.HUMANOID_POSE, lambda m: self._estimate("humanoid", m), latest=True)
-        self.subscribe(topics.KAREL_POSE, lambda m: self._estimate("karel", m), latest=True)
+        self.subscribe(topics.HUMANOID_POSE, lambda m: self._estimate("humanoid", m), latest=True, kept=True)
+        self.subscribe(topics.KAREL_POSE, lambda m: self._estimate("karel", m), latest=True, kept=True)
         self._last: tuple[tuple, float, int, PlanMsg] | None = None   # (request key, budget, when, answer)
         self.serve(topics.PLAN_REQUEST, lambda req: self.on_request(req, cfg.open_max_seconds),
                    depth=cfg.open_queue)

@@ -71,14 +71,14 @@ class Worker(Node):
 
 
 class Glancer(Node):
-    """Keeps only the newest karel/pose (a latest input) and looks at it every 0.35 s."""
+    """Keeps only the newest karel/pose (a kept input) and looks at it every 0.35 s."""
 
     def __init__(self):
         super().__init__("glancer")
         self.newest: float | None = None
         self.handled = 0
         self.seen: list[tuple[int, float | None]] = []
-        self.subscribe(topics.KAREL_POSE, self.on, latest=True)
+        self.subscribe(topics.KAREL_POSE, self.on, latest=True, kept=True)
         self.every(0.35, lambda now: self.seen.append((now - SIM_T0_NS, self.newest)))
 
     def on(self, m: Pose2D) -> None:
@@ -157,7 +157,7 @@ def test_work_is_done_at_once_on_the_handler_thread_in_process():
     assert worker.done[0][2] == threading.current_thread().name
 
 
-def test_a_latest_input_waits_for_the_nodes_next_round_and_is_then_what_it_would_have_been():
+def test_a_kept_input_waits_for_the_nodes_next_round_and_is_then_what_it_would_have_been():
     (source, glancer), clock = run_rounds(2.0, nodes=[Source(), Glancer()])
     # at each look, the newest pose published before that instant (every 0.1 s, x = its time), as if each
     # had been handled in the round after it
