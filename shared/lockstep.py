@@ -122,6 +122,7 @@ class LockstepRunner(ZenohRunner):
         self._tagged: dict[int, list] = collections.defaultdict(list)   # per round: (sender, seq, slot, fn, args)
         self._outside: collections.deque = collections.deque()   # (fn, args) from outside the deployment
         self._round: _Round | None = None
+        self._awaiting: int | None = None    # the round whose messages the node waits for (else none wakes it)
         self._seq = 0
         self._joined = False
         self._subscribed: list[str] = []
@@ -211,10 +212,12 @@ class LockstepRunner(ZenohRunner):
         with self._cv:
             if tag is None:
                 self._outside.append((fn, args))
+                self._cv.notify()
             else:
                 r, sender, seq = tag
                 self._tagged[r].append((sender, seq, slot, fn, args))
-            self._cv.notify()
+                if self._awaiting is not None and r <= self._awaiting:    # only a round's batch waits for these
+                    self._cv.notify()
 
     def _decoder(self, cls: type[Msg], handler: Callable, slot: int, counters: _Counters) -> Callable:
         def on_sample(sample: zenoh.Sample) -> None:
@@ -403,12 +406,14 @@ class LockstepRunner(ZenohRunner):
         sender and sequence, a latest input's newest only."""
         t0 = warned = time.monotonic()
         with self._cv:
+            self._awaiting = r
             while self._held(r) < expected and not self.stop_flag.is_set():
                 self._cv.wait(0.5)
                 if time.monotonic() - warned > WARN_WAIT_S:
                     warned = time.monotonic()
                     log.warning("%s: round %d: %d of %d messages after %.0f s", self.node.name, r,
                                 self._held(r), expected, warned - t0)
+            self._awaiting = None
             earlier = [e for k in sorted(k for k in self._tagged if k < r)      # round by round
                        for e in sorted(self._tagged.pop(k), key=lambda e: e[:2])]
             batch = sorted(self._tagged.pop(r, ()), key=lambda e: e[:2])

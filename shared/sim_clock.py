@@ -43,6 +43,8 @@ class Coordinator:
         self.finished = threading.Event()      # simulated time reached ``until_ns``
         self._cv = threading.Condition()
         self._acks: dict[str, dict] = {}
+        self._unacked: set[str] = set()          # the members of the round going on that have not acknowledged
+        self._last = ""                          # and the one that acknowledged last
         self._hellos: dict[str, list[str]] = {}
         self._subs: dict[str, list[zenoh.KeyExpr]] = {}
         self._kept_subs: dict[str, list[zenoh.KeyExpr]] = {}     # kept inputs: handled at the node's next round
@@ -72,9 +74,14 @@ class Coordinator:
         with self._cv:
             if body.get("hello"):
                 self._hellos[body["node"]] = (body["subscribes"], body.get("kept", []))
+                self._cv.notify_all()
             else:
                 self._acks[body["node"]] = body
-            self._cv.notify_all()
+                if body["node"] in self._unacked:
+                    self._unacked.discard(body["node"])
+                    if not self._unacked:            # the round's last: one wake-up a round, not one an ack
+                        self._last = body["node"]
+                        self._cv.notify_all()
 
     def stop_at(self, t_ns: int) -> None:
         """Run no round after simulated time ``t_ns`` (then ``finished`` is set)."""
@@ -149,6 +156,8 @@ class Coordinator:
         dropped); what they published is the next round's ``_expect``."""
         members = {n: self._expect.get(n, 0) + self._deferred.pop(n, 0) for n, d in self._next_due.items()
                    if (d is not None and d <= t) or self._expect.get(n)}
+        with self._cv:
+            self._unacked, self._last = set(members), ""
         self._go.put(pack({"round": self.round, "t_ns": t, "members": list(members), "expect": members}))
         self.memberships.update(members.keys())
         acks = self._collect(members)
@@ -182,18 +191,20 @@ class Coordinator:
         last = ""
         while waiting and not self.stopped.is_set():
             with self._cv:
+                if self._unacked:
+                    self._cv.wait(0.2)
                 for name in list(waiting):
                     ack = self._acks.pop(name, None)
                     if ack is not None and ack.get("round") == self.round:
                         got[name] = ack
                         waiting.discard(name)
-                        last = name
-                if waiting:
-                    self._cv.wait(0.2)
+                last = self._last
             for name in list(waiting):
                 if not self.alive(name):
                     log.warning("sim clock: %s exited: left out until it restarts", name)
                     waiting.discard(name)
+                    with self._cv:
+                        self._unacked.discard(name)
                     self._subs.pop(name, None)
                     self._deferred.pop(name, None)
                     self._next_due.pop(name, None)
