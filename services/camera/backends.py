@@ -1,4 +1,6 @@
-"""Camera backends. Each offers ``grab(now_ns) -> (stamp_ns, image) | None`` and ``close()``.
+"""Camera backends. Each offers ``grab(now_ns) -> (stamp_ns, image) | None`` and ``close()``; the image is
+an array, or its karel.image body already encoded as the node's ``encoding`` says (the sim camera encodes
+in its render process).
 
 * :class:`SimCamera` renders the world's truth through the run's *true*
   camera (``services.world.truth``: mount, lens, latency, exposure, image
@@ -29,6 +31,7 @@ from services.world.truth import CameraTruth, Realized
 from shared import topics
 from shared.arena import Arena
 from shared.errors import TandemError
+from shared.images import image_body
 from shared.messages import Truth
 from shared.models import Models
 from shared.node import Node
@@ -82,8 +85,8 @@ class SimCamera:
         settings = (models, camera, self.truth, realized.seed if realized is not None else seed, self.obstacles,
                     cfg.exposure_samples, cfg.supersample if self._instant() else cfg.exposure_supersample)
         self.exposure = Exposure(*settings)          # the frames' timing (the renderer's twin is in the worker)
-        self._settings = settings, noise
-        self._worker = Offloaded(FrameRenderer, settings, noise, name="camera-render")
+        self._settings = settings, noise, (cfg.encoding, cfg.jpeg_quality)
+        self._worker = Offloaded(FrameRenderer, *self._settings, name="camera-render")
         self.render_failures = 0
         t = self.truth
         keep_s = 1.0 + (self.latency_ms + 5 * t.latency_jitter_ms + t.exposure_ms + t.readout_ms) * 1e-3
@@ -139,7 +142,8 @@ class SimCamera:
     def _render(self, t0_ns: int) -> Pending:
         return self._worker.call("render", self.exposure.scene(self.history.at, t0_ns), t0_ns)
 
-    def grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
+    def grab(self, now_ns: int) -> tuple[int, dict] | None:
+        """(stamp, the frame's karel.image body), or None: no frame (lost, or no truth yet)."""
         try:
             return self._grab(now_ns)
         except OffloadError as exc:          # the render process failed or died: this frame is lost, a new one
@@ -150,7 +154,7 @@ class SimCamera:
             self._job = None
             return None
 
-    def _grab(self, now_ns: int) -> tuple[int, np.ndarray] | None:
+    def _grab(self, now_ns: int) -> tuple[int, dict] | None:
         job, self._job = self._job, None
         self._due = now_ns + self.period_ns
         lost, _ = self._next
@@ -181,15 +185,17 @@ class SimCamera:
 
 class FrameRenderer:
     """The camera's frames, in its render worker (:mod:`shared.offload`): an
-    :class:`~services.camera.exposure.Exposure` and the pixel noise's generator."""
+    :class:`~services.camera.exposure.Exposure`, the pixel noise's generator, and the encoding of the
+    frames on the bus (JPEG as a webcam's MJPEG mode sends them, by default)."""
 
-    def __init__(self, settings: tuple, noise: np.random.SeedSequence):
+    def __init__(self, settings: tuple, noise: np.random.SeedSequence, encoding: tuple[str, int]):
         self.exposure = Exposure(*settings)
         self.rng = np.random.default_rng(noise)
+        self.encoding = encoding
 
-    def render(self, scene: list, t0_ns: int) -> tuple[np.ndarray, int]:
-        """The frame and the standing view's hits so far."""
-        return self.exposure.render(scene, t0_ns, self.rng), self.exposure.standing.hits
+    def render(self, scene: list, t0_ns: int) -> tuple[dict, int]:
+        """The frame's karel.image body and the standing view's hits so far."""
+        return image_body(self.exposure.render(scene, t0_ns, self.rng), *self.encoding), self.exposure.standing.hits
 
 
 def _source(text: str) -> int | str:

@@ -31,7 +31,9 @@ class CameraNode(Node):
         frame = self.cam.grab(now_ns)
         if frame is not None and frame[0] > self._last_stamp:
             self._last_stamp = frame[0]
-            self.images.put(Image(stamp_ns=frame[0], **image_body(frame[1], self.cfg.encoding, self.cfg.jpeg_quality)))
+            body = frame[1] if isinstance(frame[1], dict) else image_body(frame[1], self.cfg.encoding,
+                                                                          self.cfg.jpeg_quality)
+            self.images.put(Image(stamp_ns=frame[0], **body))
             self.count("frames")
 
     def health(self) -> dict:

@@ -15,6 +15,7 @@ from services.camera.backends import CvCamera, SimCamera
 from services.camera.config import CameraConfig
 from services.camera.render import render
 from services.world.truth import CameraTruth, WorldTruth, realize
+from shared.images import decode_image
 from shared.maps import floor_area
 from shared.messages import Truth
 from shared.models import Models
@@ -31,8 +32,15 @@ def karel_at(t_ns: int) -> tuple[float, float, float]:
 
 
 def sim(truth: CameraTruth, cfg: CameraConfig | None = None, seed: int = 3) -> SimCamera:
+    """A sim camera sending raw frames (its render process encodes them as the config says)."""
     real = realize(WorldTruth(camera=truth), seed, 160, 120)
-    return SimCamera(None, MODELS, floor_area(MODELS), cfg or CameraConfig(), seed, real)
+    return SimCamera(None, MODELS, floor_area(MODELS), replace(cfg or CameraConfig(), encoding="mono8"), seed, real)
+
+
+def grab(cam: SimCamera, t_ns: int) -> tuple[int, np.ndarray] | None:
+    """A grab's stamp and pixels."""
+    got = cam.grab(t_ns)
+    return None if got is None else (got[0], decode_image(got[1]))
 
 
 def feed(cam: SimCamera, until_ns: int, since_ns: int = T0, step_ns: int = 10_000_000) -> None:
@@ -55,7 +63,7 @@ def test_ideal_profile_shows_and_stamps_the_newest_truth():
     cam = sim(CLEAN)
     assert cam.grab(T0) is None                                  # no truth yet
     feed(cam, T0 + 500_000_000)
-    stamp, img = cam.grab(T0 + 503_000_000)
+    stamp, img = grab(cam, T0 + 503_000_000)
     assert stamp == T0 + 500_000_000                             # the truth instant it shows
     assert shown(img, stamp) == 0.0                              # exactly that scene
 
@@ -64,7 +72,7 @@ def test_the_scene_is_the_one_at_exposure_time_and_the_stamp_is_arrival_minus_th
     truth = replace(CLEAN, latency_ms=120.0)
     cam = sim(truth, CameraConfig(latency_offset_ms=100.0))
     feed(cam, T0 + 1_000_000_000)
-    stamp, img = cam.grab(T0 + 1_000_000_000)
+    stamp, img = grab(cam, T0 + 1_000_000_000)
     arrival = T0 + 1_000_000_000
     assert stamp == arrival - 100_000_000                        # host receive time − latency_offset_ms
     assert shown(img, arrival - 120_000_000) == 0.0              # exposed 120 ms (the true latency) earlier
@@ -89,8 +97,8 @@ def test_the_next_frame_is_rendered_ahead_once_the_truth_covers_it_and_is_the_fr
     feed(at_grab, t2)
     assert ahead.grab(t1) is not None
     assert ahead._job is not None and ahead._job[0] == t2         # the truth covers frame 2: rendering already
-    stamp, img = ahead.grab(t2)
-    stamp_b, img_b = at_grab.grab(t2)                            # its first grab: rendered there and then
+    stamp, img = grab(ahead, t2)
+    stamp_b, img_b = grab(at_grab, t2)                            # its first grab: rendered there and then
     assert stamp == stamp_b == t2
     assert np.array_equal(img, img_b)
     assert shown(img, t2 - 100_000_000) < shown(img, t2)         # the scene as it was mid-exposure
@@ -111,7 +119,7 @@ def test_a_render_process_that_dies_loses_its_frame_and_a_new_one_renders_the_ne
 def test_latency_jitter_changes_the_instant_shown():
     cam = sim(replace(CLEAN, latency_ms=100.0, latency_jitter_ms=10.0))
     feed(cam, T0 + 1_000_000_000)
-    frames = [cam.grab(T0 + 1_000_000_000)[1] for _ in range(4)]
+    frames = [grab(cam, T0 + 1_000_000_000)[1] for _ in range(4)]
     assert any(not np.array_equal(frames[0], f) for f in frames[1:])
 
 
