@@ -77,7 +77,9 @@ def test_a_trial_launched_while_ctrl_c_stops_the_others_is_stopped_too(tmp_path,
 
     def fake_launch(*args, **kwargs):           # Ctrl-C lands after the trial began launching, before it ran
         run.stop_all()
-        proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+        proc = subprocess.Popen([sys.executable, "-c", "import signal, time; "       # as the launcher, it takes
+                                 "signal.signal(signal.SIGINT, signal.SIG_DFL); time.sleep(30)"],   # SIGINT even
+                                start_new_session=True)                        # where it starts ignored (xdist)
         launched.append(proc)
         args[8](proc)                            # started(proc), as launch() calls it
         proc.wait(10)
