@@ -50,6 +50,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: about one busy, however fast it may go
 CORES_PER_DEPLOYMENT = {"wall": 2, "sim": 1}
 RECORD = ("failures", "all", "none")
+STOP_GRACE_S = 30.0          # a launcher stops its services within this after SIGINT, or is killed
 
 
 def build_parser() -> Parser:
@@ -166,8 +167,11 @@ class Trials:
             with self._lock:
                 self.running[index] = proc
                 late = self.stopping                   # Ctrl-C came while this one was being launched
-            if late:
+            if late:                                   # it may not heed SIGINT yet (or ever: started ignored)
                 _interrupt_group(proc)
+                timer = threading.Timer(STOP_GRACE_S, _kill_group, (proc,))
+                timer.daemon = True
+                timer.start()
 
         try:
             wall_s = launch(self.deploy, self.scenario, self.args.profile, seed, self.args.base_port + index, runs,
@@ -196,9 +200,9 @@ class Trials:
             _interrupt_group(proc)
         for proc in procs:
             try:
-                proc.wait(30)
+                proc.wait(STOP_GRACE_S)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
+                _kill_group(proc)
 
 
 def _interrupt_group(proc: subprocess.Popen) -> None:
@@ -206,6 +210,15 @@ def _interrupt_group(proc: subprocess.Popen) -> None:
         os.killpg(proc.pid, signal.SIGINT)
     except ProcessLookupError:
         pass
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """SIGKILL to a launcher's group that has not stopped by now."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def launch(deploy: Path, scenario: Path, profile: str, seed: int, port: int, runs: Path, run_id: str,

@@ -77,18 +77,19 @@ def test_a_trial_launched_while_ctrl_c_stops_the_others_is_stopped_too(tmp_path,
 
     def fake_launch(*args, **kwargs):           # Ctrl-C lands after the trial began launching, before it ran
         run.stop_all()
-        proc = subprocess.Popen([sys.executable, "-c", "import signal, time; "       # as the launcher, it takes
-                                 "signal.signal(signal.SIGINT, signal.SIG_DFL); time.sleep(30)"],   # SIGINT even
-                                start_new_session=True)                        # where it starts ignored (xdist)
+        proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
         launched.append(proc)
         args[8](proc)                            # started(proc), as launch() calls it
         proc.wait(10)
         return 0.0
 
     monkeypatch.setattr(trials, "launch", fake_launch)
+    monkeypatch.setattr(trials, "STOP_GRACE_S", 1.0)
     args = SimpleNamespace(speed="max", clock="sim", out=str(tmp_path), seed_start=1, seeds=1, jobs=1,
                            base_port=7600, max_seconds=10.0, profile="ideal", record="none")
     run = trials.Trials(args, tmp_path / "scenario1.toml", tmp_path / "sim.toml")
     run.one(0, 1)
-    assert launched[0].returncode == -signal.SIGINT   # interrupted at once, not left to run on
+    # interrupted at once, or killed after the grace where SIGINT came before it could heed it (or it ignores
+    # SIGINT from its start, as under pytest-xdist): never left to run on
+    assert launched[0].returncode in (1, -signal.SIGINT, -signal.SIGKILL)
     assert run.rows == [] and run.running == {}
