@@ -1,6 +1,6 @@
 """Camera backends. Each offers ``grab(now_ns) -> (stamp_ns, image) | None`` and ``close()``; the image is
 an array, or its karel.image body already encoded as the node's ``encoding`` says (the sim camera encodes
-in its render process).
+on its render thread).
 
 * :class:`SimCamera` renders the world's truth through the run's *true*
   camera (``services.world.truth``: mount, lens, latency, exposure, image
@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -35,7 +36,6 @@ from shared.images import image_body
 from shared.messages import Truth
 from shared.models import Models
 from shared.node import Node
-from shared.offload import Offloaded, OffloadError, Pending
 
 log = logging.getLogger("camera")
 
@@ -64,9 +64,9 @@ class SimCamera:
     **Rendered ahead.** The next frame's drop and latency are drawn when a
     frame is read. As soon as the truth covers the next frame's exposure
     (usually ~45 ms before it is due, the latency being longer than the
-    exposure), its scene is taken from the history and rendered by the
-    camera's render process (:mod:`shared.offload`); the grab that reads it
-    waits for it. The frame is the same as one rendered at the grab (a pure
+    exposure), its scene is taken from the history and rendered on the
+    camera's render thread (OpenCV's calls let go of the GIL); the grab that
+    reads it waits for it. The frame is the same as one rendered at the grab (a pure
     function of the scene and the pixel noise's generator, which the frames
     use one after another), but on the simulation clock the rendering
     overlaps the rounds of the other processes (docs/clock.md §2).
@@ -85,9 +85,8 @@ class SimCamera:
         settings = (models, camera, self.truth, realized.seed if realized is not None else seed, self.obstacles,
                     cfg.exposure_samples, cfg.supersample if self._instant() else cfg.exposure_supersample)
         self.exposure = Exposure(*settings)          # the frames' timing (the renderer's twin is in the worker)
-        self._settings = settings, noise, (cfg.encoding, cfg.jpeg_quality)
-        self._worker = Offloaded(FrameRenderer, *self._settings, name="camera-render")
-        self.render_failures = 0
+        self._renderer = FrameRenderer(settings, noise, (cfg.encoding, cfg.jpeg_quality))
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="camera-render")
         t = self.truth
         keep_s = 1.0 + (self.latency_ms + 5 * t.latency_jitter_ms + t.exposure_ms + t.readout_ms) * 1e-3
         self.history = TruthHistory(keep_s)
@@ -95,7 +94,7 @@ class SimCamera:
         self.period_ns = int(1e9 / cfg.rate_hz)        # the grab timer's period (shared.node.Node.every)
         self._next = self._draw()        # the next frame's (lost, latency ms)
         self._due: int | None = None     # when the next frame is read (None before the first grab)
-        self._job: tuple[int, Pending] | None = None   # the next frame (arrival, its render), rendering ahead
+        self._job: tuple[int, Future] | None = None   # the next frame (arrival, its render), rendering ahead
         self._hits = 0                   # the standing view's hits, as of the last frame
         if node is not None:         # the world's truth, as it is published
             node.subscribe(topics.TRUTH_KAREL, lambda m: self.take(karel=[m]))
@@ -139,22 +138,11 @@ class SimCamera:
             return
         self._job = times[0], self._render(times[1])
 
-    def _render(self, t0_ns: int) -> Pending:
-        return self._worker.call("render", self.exposure.scene(self.history.at, t0_ns), t0_ns)
+    def _render(self, t0_ns: int) -> Future:
+        return self._worker.submit(self._renderer.render, self.exposure.scene(self.history.at, t0_ns), t0_ns)
 
     def grab(self, now_ns: int) -> tuple[int, dict] | None:
         """(stamp, the frame's karel.image body), or None: no frame (lost, or no truth yet)."""
-        try:
-            return self._grab(now_ns)
-        except OffloadError as exc:          # the render process failed or died: this frame is lost, a new one
-            self.render_failures += 1        # renders the next
-            log.error("%s: starting a new render process", exc)
-            self._worker.close()
-            self._worker = Offloaded(FrameRenderer, *self._settings, name="camera-render")
-            self._job = None
-            return None
-
-    def _grab(self, now_ns: int) -> tuple[int, dict] | None:
         job, self._job = self._job, None
         self._due = now_ns + self.period_ns
         lost, _ = self._next
@@ -176,15 +164,15 @@ class SimCamera:
         return frame
 
     def status(self) -> dict:
-        """Health fields: frames lost, renders served from Karel's standing view, render processes lost."""
-        return {"dropped": self.dropped, "standing_view_hits": self._hits, "render_failures": self.render_failures}
+        """Health fields: frames lost, renders served from Karel's standing view."""
+        return {"dropped": self.dropped, "standing_view_hits": self._hits}
 
     def close(self) -> None:
-        self._worker.close()
+        self._worker.shutdown(wait=True)
 
 
 class FrameRenderer:
-    """The camera's frames, in its render worker (:mod:`shared.offload`): an
+    """The camera's frames, on its render thread: an
     :class:`~services.camera.exposure.Exposure`, the pixel noise's generator, and the encoding of the
     frames on the bus (JPEG as a webcam's MJPEG mode sends them, by default)."""
 

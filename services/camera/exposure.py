@@ -32,7 +32,7 @@ import collections
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -150,8 +150,14 @@ class Exposure:
         self.samples, self.supersample = max(1, int(samples)), max(1, int(supersample))
         self.gain_seed = truth_seed(seed, "camera.gain")
         self.standing = StandingView()      # Karel's view without the humanoid, while Karel stands
-        self.look = FloorLook.build(models.floor, truth_seed(seed, "camera.floor"), truth.tape_width_std_m,
-                                    truth.tape_wear_frac, truth.floor_texture_grey, truth.shadow_strength_frac)
+        self._floor_seed = truth_seed(seed, "camera.floor")
+
+    @cached_property
+    def look(self) -> FloorLook:
+        """The run's floor (tape, texture, shadow strength), built when the first frame is rendered."""
+        t = self.truth
+        return FloorLook.build(self.models.floor, self._floor_seed, t.tape_width_std_m, t.tape_wear_frac,
+                               t.floor_texture_grey, t.shadow_strength_frac)
 
     @property
     def span_ns(self) -> int:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import time
 from dataclasses import replace
 
@@ -102,18 +100,6 @@ def test_the_next_frame_is_rendered_ahead_once_the_truth_covers_it_and_is_the_fr
     assert stamp == stamp_b == t2
     assert np.array_equal(img, img_b)
     assert shown(img, t2 - 100_000_000) < shown(img, t2)         # the scene as it was mid-exposure
-
-
-def test_a_render_process_that_dies_loses_its_frame_and_a_new_one_renders_the_next():
-    cam = sim(CLEAN)
-    feed(cam, T0 + 1_000_000_000)
-    assert cam.grab(T0 + 1_000_000_000) is not None
-    cam._job = None
-    os.kill(cam._worker._proc.pid, signal.SIGKILL)
-    cam._worker._proc.join(5)
-    assert cam.grab(T0 + 1_000_000_000) is None and cam.render_failures == 1
-    assert cam.grab(T0 + 1_000_000_000) is not None and cam.status()["render_failures"] == 1
-    cam.close()
 
 
 def test_latency_jitter_changes_the_instant_shown():
