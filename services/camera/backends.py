@@ -84,7 +84,7 @@ class SimCamera:
         self.latency_ms = realized.camera_latency_ms if realized is not None else 0.0
         settings = (models, camera, self.truth, realized.seed if realized is not None else seed, self.obstacles,
                     cfg.exposure_samples, cfg.supersample if self._instant() else cfg.exposure_supersample)
-        self.exposure = Exposure(*settings)          # the frames' timing (the renderer's twin is in the worker)
+        self.exposure = Exposure(*settings)          # the frames' timing (the render thread has its own)
         self._renderer = FrameRenderer(settings, noise, (cfg.encoding, cfg.jpeg_quality))
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="camera-render")
         t = self.truth
