@@ -82,10 +82,11 @@ class SimCamera:
         camera = realized.camera if realized is not None else TrueCamera.like(models.camera)
         self.truth: CameraTruth = realized.truth.camera if realized is not None else CameraTruth()
         self.latency_ms = realized.camera_latency_ms if realized is not None else 0.0
-        settings = (models, camera, self.truth, realized.seed if realized is not None else seed, self.obstacles,
-                    cfg.exposure_samples, cfg.supersample if self._instant() else cfg.exposure_supersample)
-        self.exposure = Exposure(*settings)          # the frames' timing (the render thread has its own)
-        self._renderer = FrameRenderer(settings, noise, (cfg.encoding, cfg.jpeg_quality))
+        self.exposure = Exposure(models, camera, self.truth, realized.seed if realized is not None else seed,
+                                 self.obstacles, samples=cfg.exposure_samples,
+                                 supersample=cfg.supersample if self._instant() else cfg.exposure_supersample)
+        # one Exposure: this thread reads its timing (scene, span), the render thread renders with it
+        self._renderer = FrameRenderer(self.exposure, noise, (cfg.encoding, cfg.jpeg_quality))
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="camera-render")
         t = self.truth
         keep_s = 1.0 + (self.latency_ms + 5 * t.latency_jitter_ms + t.exposure_ms + t.readout_ms) * 1e-3
@@ -176,8 +177,8 @@ class FrameRenderer:
     :class:`~services.camera.exposure.Exposure`, the pixel noise's generator, and the encoding of the
     frames on the bus (JPEG as a webcam's MJPEG mode sends them, by default)."""
 
-    def __init__(self, settings: tuple, noise: np.random.SeedSequence, encoding: tuple[str, int]):
-        self.exposure = Exposure(*settings)
+    def __init__(self, exposure: Exposure, noise: np.random.SeedSequence, encoding: tuple[str, int]):
+        self.exposure = exposure
         self.rng = np.random.default_rng(noise)
         self.encoding = encoding
 
