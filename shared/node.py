@@ -135,7 +135,7 @@ class Node:
         self._clock: Callable[[], int] = time.time_ns
         self._after: Callable[[float, Callable[[], None]], None] | None = None
         self._work: Callable[[Callable[[], Any], Callable[[Any], None], float], None] | None = None
-        self.kept: tuple[Callable[[], dict[str, Any]], float] | None = None
+        self.saved_state: tuple[Callable[[], dict[str, Any]], float] | None = None   # (state(), every_s): keep()
         #: what this service's previous process kept (see :meth:`keep`), set by the runner before
         #: :meth:`start`; None on a first start and in process
         self.restored: dict[str, Any] | None = None
@@ -172,7 +172,7 @@ class Node:
     def keep(self, state: Callable[[], dict[str, Any]], every_s: float = 1.0) -> None:
         """Save ``state()`` (plain JSON values) every ``every_s`` where a restarted process of this service
         finds it as :attr:`restored` (on the bus: the run folder's ``state/<service>.json``)."""
-        self.kept = (state, every_s)
+        self.saved_state = (state, every_s)
 
     def client(self, query: Query[M, R], on_reply: Callable[[R], None], on_error: Callable[[str], None],
                on_unserved: Callable[[str], None] | None = None) -> Client[M, R]:

@@ -256,7 +256,7 @@ class ZenohRunner:
             log.exception("%s: a handler failed", self.node.name)
 
     def _restore(self) -> None:
-        if self.node.kept is None or self.state_path is None:
+        if self.node.saved_state is None or self.state_path is None:
             return
         if self.state_path.exists():
             try:
@@ -264,7 +264,7 @@ class ZenohRunner:
                 log.info("%s: resuming from the state its previous process kept", self.node.name)
             except (OSError, ValueError) as exc:
                 log.warning("%s: cannot read %s (%s): starting afresh", self.node.name, self.state_path, exc)
-        state, every_s = self.node.kept
+        state, every_s = self.node.saved_state
         self._every(every_s, lambda _now: self._save(state))
 
     def _every(self, period_s: float, fn: Callable[[int], None]) -> None:
