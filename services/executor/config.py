@@ -61,10 +61,6 @@ class ExecutorConfig:
     karel_gaze_marker_deg: Positive = 35.0   # ... and the marker angle ψ never turned past this
     karel_gaze_follow: bool = True           # ... and also while Karel, following the humanoid, stands (held
                                              # back by the humanoid's progress, or its own leg done) [ours]
-    karel_gaze_hold_deg: Positive = 40.0     # ... and, following, Karel stops along its straight leg to turn
-                                             # toward the humanoid once its bearing is beyond this (the planned
-                                             # field of view), while the humanoid walks [ours]
-    karel_gaze_resume_deg: Positive = 35.0   # ... until the bearing is within this again
     karel_follow_shift_m: NonNegative = 0.03  # following, Karel's straight leg moves aside with the humanoid's
                                              # drift off its line, at most this (below drift_pos_m; 0: off) [ours]
     # drift and re-planning
@@ -102,8 +98,6 @@ class ExecutorConfig:
             raise ValueError("heading tolerances must be below 180° (align_tol_deg below 90°)")
         if self.karel_gaze_stop_deg >= self.karel_gaze_start_deg:
             raise ValueError("karel_gaze_stop_deg must be below karel_gaze_start_deg")
-        if self.karel_gaze_resume_deg >= self.karel_gaze_hold_deg:
-            raise ValueError("karel_gaze_resume_deg must be below karel_gaze_hold_deg")
         if self.karel_gaze_max_deg >= self.drift_heading_deg:
             raise ValueError("karel_gaze_max_deg must be below drift_heading_deg, or turning Karel to keep the "
                              "humanoid in view would itself count as drift")

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.executor.config import ExecutorConfig
-from services.executor.motion import (HumanoidMotion, KarelLeg, Line, align_target, camera_bearing, clamp, follow_shift,
-                                      gaze_rate)
+from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp, follow_shift, gaze_rate
 from services.executor.progress import mission_left, nominal_s
 from services.executor.recovery import recovery_steps
 from services.executor.segments import (
@@ -123,7 +122,6 @@ class Executor:
         self._h_done, self._h_done_at = False, 0.0     # the humanoid's part of a pair is over (and when)
         self._kphase, self._kphase_since = "", 0.0      # Karel's part: "go" | "settle" | "done"
         self._k_progress = 0.0
-        self._holding = False                           # Karel stopped along its leg to turn toward the humanoid
 
     def reset(self) -> None:
         """Forget the plan and the re-plan count (a new mission); the IR timing is kept."""
@@ -448,9 +446,6 @@ class Executor:
                      len(self.segments), kseg.move, math.degrees(kseg.amount) if kseg.is_turn else kseg.amount,
                      "°" if kseg.is_turn else "m")
         wheels = (0.0, 0.0)
-        if self._kphase == "go" and self._hold_for_view(kseg, h, k):
-            self._leg.hold()                                    # the humanoid walks out of view: Karel turns to it
-            return self._gaze(kseg, h, k, following=True)
         if self._kphase == "go":
             shift = 0.0 if kseg.is_turn else follow_shift(hseg, self._leg.line, h, self.cfg.karel_follow_shift_m)
             v, w, finished = self._leg.control(now, k, cap, shift)
@@ -473,22 +468,6 @@ class Executor:
             self.index += 1                                  # the pair's end: Karel's segment ends both
             self._end_segment(now, h, k)
         return wheels
-
-    def _hold_for_view(self, kseg: Segment, h: Pose, k: Pose) -> bool:
-        """Following, Karel stops along its straight leg while the walking humanoid's bearing is beyond
-        ``karel_gaze_hold_deg`` (until it is within ``karel_gaze_resume_deg``): going on it would see the
-        humanoid at the edge of the camera's field or past it; standing, the gaze turns it toward the
-        humanoid. Never once the humanoid's segment is done, nor with the gaze off."""
-        c = self.cfg
-        if kseg.is_turn or self._h_done or not (c.karel_gaze and c.karel_gaze_follow):
-            self._holding = False
-            return False
-        bearing = abs(math.degrees(camera_bearing(h, k, self.models.camera.offset_m)))
-        if bearing > c.karel_gaze_hold_deg:
-            self._holding = True
-        elif bearing < c.karel_gaze_resume_deg:
-            self._holding = False
-        return self._holding
 
     # -- checks -------------------------------------------------------------------------
 

@@ -94,12 +94,6 @@ def align_target(line: Line, heading: float, backward: bool, pose: Pose, cfg: Ex
     return None
 
 
-def camera_bearing(h: Pose, k: Pose, camera_offset_m: float) -> float:
-    """The humanoid's bearing from Karel's camera, off its axis (rad, left > 0)."""
-    cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
-    return wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])
-
-
 def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: ExecutorConfig, camera_offset_m: float
               ) -> tuple[bool, float]:
     """(gazing, Karel's turn rate rad/s) while the humanoid's segment runs and the plan has Karel stand.
@@ -110,7 +104,8 @@ def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: Execu
     ``planned_heading`` (inside the drift tolerance: the plan still holds) and the marker's angle
     ψ = θ_H − θ_R never turned past ``karel_gaze_marker_deg``. ``gazing``: the hysteresis state.
     """
-    bearing = camera_bearing(h, k, camera_offset_m)
+    cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
+    bearing = wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])       # left of the axis > 0
     if abs(bearing) > math.radians(cfg.karel_gaze_start_deg):
         gazing = True
     elif abs(bearing) < math.radians(cfg.karel_gaze_stop_deg):
@@ -258,10 +253,6 @@ class KarelLeg:
         herr = wrap_scalar(desired - pose[2])
         w = clamp(c.karel_kp_heading_per_s * herr, -c.karel_turn_rate_radps, c.karel_turn_rate_radps)
         return self.direction * v_line * max(0.0, math.cos(herr)), w, False
-
-    def hold(self) -> None:
-        """Karel stands this cycle (its wheels commanded elsewhere): the brake's lag restarts from rest."""
-        self._speed = 0.0
 
     def _brake(self, err: float, tol: float, held: bool, decel: float, lo: float, hi: float) -> float | None:
         """The signed speed along the leg for a remainder ``err``: None when the leg is done (within ``tol``),

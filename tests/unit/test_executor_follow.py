@@ -8,7 +8,7 @@ import math
 import pytest
 
 from services.executor.config import ExecutorConfig
-from services.executor.motion import Line, camera_bearing, follow_shift
+from services.executor.motion import Line, follow_shift
 from tests.unit.test_executor_sim import MOVING, Sim, make_plan
 
 H0, K0 = (2.0, 1.5, 0.0), (1.6, 1.5, 0.0)
@@ -130,28 +130,3 @@ def test_following_karel_standing_turns_to_keep_the_humanoid_in_view():
     assert turns >= 5 and widest <= cfg0.karel_gaze_max_deg + 1.0, (turns, widest)
     turns_off, widest_off = pair(False)
     assert turns_off == 0 and widest_off < 3.0, (turns_off, widest_off)
-
-
-def test_following_karel_stops_to_turn_toward_a_humanoid_walking_out_of_view():
-    """The humanoid walks at 30° to Karel's leg: following, Karel would see it ever farther off its camera's axis
-    (past the planned 40°: the plan breaks its margins, to make the case). With karel_gaze_hold_deg Karel stops along its leg once the bearing passes 40°
-    and turns toward the humanoid: while the humanoid walks the bearing stays near 40°; the pair still ends
-    where planned."""
-    h0 = (2.0, 1.7, 30.0)
-
-    def pair(hold_deg):
-        cfg = dataclasses.replace(ExecutorConfig(), karel_follow_shift_m=0.0, karel_gaze_hold_deg=hold_deg)
-        sim = Sim(h0=h0, k0=K0, seed=3, cfg=cfg)
-        p = make_plan(h0, K0, [("humanoid_forward", 8), ("karel_forward", 10)])
-        p["concurrent"] = [8]
-        sim.ex.load(p)
-        sim.run()
-        assert sim.ex.state == "done" and sim.ex.replans == 0, sim.ex.status()
-        bearings = [abs(math.degrees(camera_bearing(h, k, 0.08))) for _, cmd, h, k in sim.log
-                    if cmd.status["karel_following"] and cmd.ir == "forward"]
-        kgoal = p["steps"][-1]["karel"]
-        assert math.hypot(sim.world.karel[0] - kgoal[0], sim.world.karel[1] - kgoal[1]) < 0.03
-        return max(bearings)
-
-    held, going = pair(40.0), pair(89.0)
-    assert going > 42.5 and held < 41.5, (held, going)
