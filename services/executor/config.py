@@ -59,10 +59,6 @@ class ExecutorConfig:
     karel_gaze_rate_radps: Positive = 0.3    # ... at most this fast
     karel_gaze_max_deg: Positive = 12.0      # ... Karel's heading at most this off its planned one
     karel_gaze_marker_deg: Positive = 35.0   # ... and the marker angle ψ never turned past this
-    karel_gaze_follow: bool = True           # ... and also while Karel, following the humanoid, stands (held
-                                             # back by the humanoid's progress, or its own leg done) [ours]
-    karel_follow_shift_m: NonNegative = 0.03  # following, Karel's straight leg moves aside with the humanoid's
-                                             # drift off its line, at most this (below drift_pos_m; 0: off) [ours]
     # drift and re-planning
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan
@@ -101,9 +97,6 @@ class ExecutorConfig:
         if self.karel_gaze_max_deg >= self.drift_heading_deg:
             raise ValueError("karel_gaze_max_deg must be below drift_heading_deg, or turning Karel to keep the "
                              "humanoid in view would itself count as drift")
-        if self.karel_follow_shift_m >= self.drift_pos_m:
-            raise ValueError("karel_follow_shift_m must be below drift_pos_m, or following the humanoid's drift "
-                             "would itself count as drift")
         if self.align_aim_max_deg >= self.drift_heading_deg:
             raise ValueError("align_aim_max_deg must be below drift_heading_deg, or aiming a walk back onto its "
                              "line would itself count as drift")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.executor.config import ExecutorConfig
-from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp, follow_shift, gaze_rate
+from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp, gaze_rate
 from services.executor.progress import mission_left, nominal_s
 from services.executor.recovery import recovery_steps
 from services.executor.segments import (
@@ -385,12 +385,10 @@ class Executor:
         return self._partner() is None and i + 1 < len(segs) and segs[i + 1].robot == "humanoid" \
             and not segs[i + 1].is_turn
 
-    def _gaze(self, seg: Segment, h: Pose, k: Pose, following: bool = False) -> tuple[float, float]:
+    def _gaze(self, seg: Segment, h: Pose, k: Pose) -> tuple[float, float]:
         """Karel's wheels while the humanoid's segment runs and Karel stands: zero, or a turn in place that
-        keeps the humanoid in view (``karel_gaze``, :func:`~services.executor.motion.gaze_rate`), its heading
-        kept near ``seg``'s planned one. ``following``: Karel stands within its own segment run with the
-        humanoid's (``karel_gaze_follow``)."""
-        if not self.cfg.karel_gaze or (following and not self.cfg.karel_gaze_follow):
+        keeps the humanoid in view (``karel_gaze``, :func:`~services.executor.motion.gaze_rate`)."""
+        if not self.cfg.karel_gaze:
             return (0.0, 0.0)
         self._gazing, w = gaze_rate(h, k, seg.end_karel[2], self._gazing, self.cfg, self.models.camera.offset_m)
         return self.models.karel.wheel_speeds(0.0, w) if w else (0.0, 0.0)
@@ -447,8 +445,7 @@ class Executor:
                      "°" if kseg.is_turn else "m")
         wheels = (0.0, 0.0)
         if self._kphase == "go":
-            shift = 0.0 if kseg.is_turn else follow_shift(hseg, self._leg.line, h, self.cfg.karel_follow_shift_m)
-            v, w, finished = self._leg.control(now, k, cap, shift)
+            v, w, finished = self._leg.control(now, k, cap)
             self._k_progress = self._leg.progress(k)
             free_since = max(self._leg.started, self._h_done_at)     # its time limit counts once it may finish
             if not finished and self._h_done and now - free_since > self._leg.time_limit_s:
@@ -456,14 +453,10 @@ class Executor:
                 finished = True
             if finished:
                 self._kphase, self._kphase_since = "settle", now
-            elif v or w:
+            else:
                 wheels = self.models.karel.wheel_speeds(v, w)
-            elif not kseg.is_turn:
-                wheels = self._gaze(kseg, h, k, following=True)    # held back by the humanoid: Karel stands
         if self._kphase == "settle" and now - self._kphase_since >= self.cfg.karel_settle_s:
             self._kphase = "done"
-        if self._kphase == "done" and not self._h_done:
-            wheels = self._gaze(kseg, h, k, following=True)        # its leg done, the humanoid still walks
         if self._h_done and self._kphase == "done":
             self.index += 1                                  # the pair's end: Karel's segment ends both
             self._end_segment(now, h, k)

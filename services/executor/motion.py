@@ -5,7 +5,6 @@
   cycle by cycle from wrapped differences, so turns beyond 180° work).
 - :func:`align_target`: the turn before a walk, aiming it at its segment's end.
 - :func:`gaze_rate`: Karel's turn in place that keeps a walking humanoid in view.
-- :func:`follow_shift`: Karel's leg moved aside with the humanoid's drift while it follows.
 - :class:`HumanoidMotion`: one IR command held until the estimate shows it
   done (remaining ≤ speed × (stop lead + the estimate's age)) or its time limit
   ``time_margin · amount / nominal speed + time_extra_s`` passes.
@@ -121,18 +120,6 @@ def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: Execu
     return True, w
 
 
-def follow_shift(hseg: Segment, kline: Line, h: Pose, limit_m: float) -> float:
-    """How far Karel's straight leg ``kline`` moves to the left while Karel follows the humanoid's segment
-    ``hseg``: the humanoid's own drift off its walk's line, as seen across Karel's, at most ``limit_m``
-    either way (0 while the humanoid turns). The humanoid walks open-loop and drifts to the side; Karel
-    drifting with it keeps the pair's planned geometry, the humanoid near the camera's axis."""
-    if hseg.is_turn or limit_m <= 0:
-        return 0.0
-    hline = Line(hseg.start_humanoid, hseg.end_humanoid, hseg.start_humanoid[2])
-    across = hline.ux * kline.ux + hline.uy * kline.uy        # the humanoid's left normal · Karel's
-    return clamp(hline.lateral(h) * across, -limit_m, limit_m)
-
-
 class Turn:
     """Heading change toward an absolute target, tracked cumulatively (turns beyond 180° work)."""
 
@@ -222,13 +209,11 @@ class KarelLeg:
         self.started: float | None = None
         self._speed = 0.0              # the last commanded speed along the leg (m/s, or rad/s for a turn)
 
-    def control(self, now: float, pose: Pose, cap: float = 1.0, shift_m: float = 0.0) -> tuple[float, float, bool]:
+    def control(self, now: float, pose: Pose, cap: float = 1.0) -> tuple[float, float, bool]:
         """(v m/s, w rad/s, finished) for this cycle.
 
         ``cap`` < 1: go no further than that fraction of the leg for now (Karel
         following the humanoid): hold there, unfinished, until the cap grows.
-        ``shift_m``: a straight leg steers onto its line moved this far to the left (Karel following the
-        humanoid's drift, :func:`follow_shift`).
         """
         c = self.cfg
         if self.started is None:
@@ -247,7 +232,7 @@ class KarelLeg:
             return 0.0, 0.0, True
         if v_line == 0.0:
             return 0.0, 0.0, False
-        lateral = self.line.lateral(pose) - shift_m
+        lateral = self.line.lateral(pose)
         correction = min(math.atan(c.karel_k_lateral_per_m * abs(lateral)), math.radians(c.karel_max_correction_deg))
         desired = self.heading_ref - math.copysign(correction, v_line * lateral)
         herr = wrap_scalar(desired - pose[2])
