@@ -32,9 +32,12 @@ class Coordinator:
     """
 
     def __init__(self, bus: Bus, members: list[str], alive: Callable[[str], bool], speed: float = 0.0,
-                 until_ns: int | None = None):
+                 until_ns: int | None = None, cpu: Callable[[], dict[str, tuple[int, float]]] | None = None):
         assert bus.session is not None
         self.bus, self.expected, self.alive, self.speed = bus, set(members), alive, speed
+        #: ``cpu()``: each process's (pid, CPU seconds so far); then ``cpu_s_of``: the CPU seconds each spent
+        #: while the rounds ran (from the first round to the last)
+        self._cpu, self.cpu_s_of = cpu, {}
         self.until_ns = until_ns
         self.t_ns = SIM_T0_NS
         self.round = 0
@@ -129,27 +132,39 @@ class Coordinator:
             with self._cv:
                 self._cv.wait(0.1)
         wall0 = time.monotonic()
+        cpu0 = self._cpu() if self._cpu is not None else {}
+        ended = False
+        try:
+            ended = self._rounds(wall0)
+        finally:
+            if self._cpu is not None:
+                self.cpu_s_of = cpu_spent(cpu0, self._cpu())
+            if ended:
+                self.finished.set()
+
+    def _rounds(self, wall0: float) -> bool:
+        """The rounds, until stopped (False) or past ``until_ns`` (True)."""
         while not self.stopped.is_set():
             self._admit()
             dues = [d for d in self._next_due.values() if d is not None]
             if not dues:
                 log.error("sim clock: no node has a timer: time cannot move")
-                return
+                return False
             t = min(dues)
             if self.until_ns is not None and t > self.until_ns:
                 if self._expect:           # the last round's messages, handled at its instant: none left in flight
                     self._round(self.t_ns)
                     self.round += 1
-                self.finished.set()
-                return
+                return True
             if self.speed > 0:                       # no faster than ``speed`` x real time
                 ahead = (t - SIM_T0_NS) / 1e9 / self.speed - (time.monotonic() - wall0)
                 if ahead > 0 and self.stopped.wait(ahead):
-                    return
+                    return False
             self.t_ns = t
             self._round(t)
             self.round += 1
             self.wall_s = time.monotonic() - wall0
+        return False
 
     def _round(self, t: int) -> None:
         """Send round ``self.round``'s go and collect its members' acknowledgements (a member that exits is
@@ -215,3 +230,13 @@ class Coordinator:
         if last:
             self.pacing[last] += time.monotonic() - t0
         return got
+
+
+def cpu_spent(before: dict[str, tuple[int, float]], after: dict[str, tuple[int, float]]) -> dict[str, float]:
+    """CPU seconds each process spent between two ``(pid, CPU s)`` snapshots (a process restarted
+    meanwhile, a new pid: all of its own)."""
+    out = {}
+    for name, (pid, cpu) in after.items():
+        pid0, cpu0 = before.get(name, (0, 0.0))
+        out[name] = round(cpu - (cpu0 if pid0 == pid else 0.0), 2)
+    return out

@@ -75,6 +75,7 @@ from shared.topics import DRIVER_SWAP, LAUNCHER_EVENT
 from tandem.swap import check_swap, swapped_section
 
 log = logging.getLogger("launcher")
+CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100    # /proc/<pid>/stat's CPU time unit
 
 
 def free_port() -> int:
@@ -344,7 +345,7 @@ class Launcher:
             if self.sim_clock:                        # simulated time starts once everyone is in
                 self.clock = Coordinator(hub, enabled, alive=lambda n: self.children[n].alive(),
                                          speed=dep.run.speed, until_ns=None if self.duration_s <= 0 else
-                                         SIM_T0_NS + int(self.duration_s * 1e9))
+                                         SIM_T0_NS + int(self.duration_s * 1e9), cpu=self._cpu_now)
                 self.clock.start()
                 t_end = None
             mission = hub.subscribe(hub.keys.executor_status, "status", latest=True) if self.scenario else None
@@ -619,13 +620,30 @@ class Launcher:
             if c.proc is not None and not c.gave_up:
                 c.exits.append(c.proc.returncode)
 
+    def _cpu_now(self) -> dict[str, tuple[int, float]]:
+        """Each running service's (pid, CPU seconds so far), and the launcher's own (its coordinator's
+        thread among them); on Linux (``/proc``), else the launcher's alone."""
+        t = os.times()
+        out = {"launcher": (os.getpid(), t.user + t.system)}
+        with self._lock:
+            procs = [(n, c.pid) for n, c in self.children.items() if c.alive()]
+        for name, pid in procs:
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            out[name] = (pid, (int(fields[11]) + int(fields[12])) / CLK_TCK)
+        return out
+
     def _write_summary(self) -> None:
         summary: dict = {"run_id": self.run_id, "clock": "sim" if self.sim_clock else "wall"}
         if self.clock is not None:
             summary.update(sim_s=round(self.clock.sim_s, 3), sim_wall_s=round(self.clock.wall_s, 3),
                            speed_factor=round(self.clock.speed_factor, 3), sim_rounds=self.clock.round,
                            sim_pacing_s={n: round(v, 2) for n, v in self.clock.pacing.most_common()},
-                           sim_rounds_of={n: k for n, k in self.clock.memberships.most_common()})
+                           sim_rounds_of={n: k for n, k in self.clock.memberships.most_common()},
+                           sim_cpu_s_of=dict(sorted(self.clock.cpu_s_of.items(), key=lambda kv: -kv[1])))
         summary["services"] = {
             n: {"restarts": c.restarts, "exit_codes": c.exits, "gave_up": c.gave_up,
                 **({"backend": c.backend, "swaps": c.swaps} if c.backend else {})} for n, c in self.children.items()}

@@ -10,6 +10,7 @@ compute time excepted: shared.compare.WALL_CLOCK_KEYS).
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -41,6 +42,10 @@ def test_two_runs_of_one_seed_at_different_speeds_one_beside_a_cpu_hog_are_the_s
     assert fast["clock"] == slow["clock"] == "sim"
     assert slow["speed_factor"] <= 0.5 * 1.02, slow                    # held to its speed
     assert fast["sim_s"] == slow["sim_s"] and fast["sim_rounds"] == slow["sim_rounds"], (fast, slow)
+    cpu = fast["sim_cpu_s_of"]                                          # what each process spent in the rounds
+    assert {"launcher", "world", "camera", "vision", "karel_ekf", "executor"} <= set(cpu), cpu
+    assert all(v > 0 for v in cpu.values()), cpu
+    assert sum(cpu.values()) <= fast["sim_wall_s"] * (os.cpu_count() or 1) + 1.0, (cpu, fast["sim_wall_s"])
     summary = [json.loads((tmp_path / r / "summary.json").read_text())["scenario"] for r in ("fast", "slow")]
     assert summary[0]["state"] == "done", summary[0]                   # the mission ended, the same way twice
     assert summary[0] == summary[1]

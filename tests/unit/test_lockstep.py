@@ -168,3 +168,25 @@ def test_a_kept_input_waits_for_the_nodes_next_round_and_is_then_what_it_would_h
     members = clock.memberships["glancer"]
     assert members <= 1 + 5 + 2 + 1 and clock.round == 24, (members, clock.round)
     assert glancer.handled <= 2 * members < 20
+
+
+def test_the_coordinator_counts_the_cpu_each_process_spent_while_the_rounds_ran():
+    """``cpu()`` snapshots at the first round and after the last: ``cpu_s_of`` is their difference (all of a
+    process's own when its pid changed: a restart), set before ``finished``."""
+    snaps = iter([{"a": (10, 1.0), "b": (11, 2.0)}, {"a": (10, 1.75), "b": (12, 0.5), "c": (13, 0.25)}])
+    port = free_port()
+    stop = threading.Event()
+    with Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"], connect=[]), "launcher") as hub:
+        node = Source()
+        bus = Bus(BusConfig(listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"]), node.name).__enter__()
+        th = threading.Thread(target=LockstepRunner(node, bus, stop).run, daemon=True)
+        th.start()
+        clock = Coordinator(hub, [node.name], alive=lambda _n: True, until_ns=SIM_T0_NS + 300_000_000,
+                            cpu=lambda: next(snaps))
+        clock.start()
+        assert clock.finished.wait(60)
+        assert clock.cpu_s_of == {"a": 0.75, "b": 0.5, "c": 0.25}
+        stop.set()
+        clock.stop()
+        th.join(10)
+        bus.__exit__(None, None, None)
