@@ -141,8 +141,8 @@ EXECUTOR_STATES = ("idle", "running", "replanning", "done", "failed")
 #: the humanoid KF's states
 HUMANOID_KF_STATES = ("tracking", "marker lost")
 #: Karel's EKF's states: both inputs arriving, the lines silent (the pose follows the wheels alone), the wheels
-#: silent (no pose goes out: one is published per wheel sample)
-KAREL_EKF_STATES = ("running", "odometry only", "no wheels")
+#: silent (no pose goes out: one is published per wheel sample), Karel stalled (its wheels turn, its view stands still)
+KAREL_EKF_STATES = ("running", "odometry only", "no wheels", "stalled")
 #: the driver services a running deployment can swap to another backend (``tandem swap``)
 SWAPPABLE = ("camera", "wheels", "ir")
 #: what the launcher says it did to a running deployment (launcher.event): a swap begun (the old process is

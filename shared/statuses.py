@@ -102,6 +102,9 @@ KAREL_EKF_STATUS_SPEC = StatusOf(KAREL_EKF_STATES, Spec("map", "Karel EKF's coun
     "lines_age_s": Spec("float", "the node's clock minus the newest lines' stamp (a frame's, lines seen or not): "
                                  "beyond stale_after_s the state is odometry only", unit="s",
                         special="+infinity: no lines yet"),
+    "stalled": Spec("bool", "Karel's wheels turn but its view of the floor stands still (state stalled): the "
+                            "pose keeps its turn, not its motion (services/karel_ekf/stall.py)"),
+    **_counters("stalls", "stall_checks"),
 }, others=Spec("float", "with online calibration: calib_<name>_<unit> and calib_<name>_std_<unit> (or "
                         "calib_std_<name>_<unit>), the calibration states and their σ (pitch deg, height m, dt ms, "
                         "yaw deg, roll deg, lateral m, ... px)")))

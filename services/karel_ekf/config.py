@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 
+from services.karel_ekf.stall import StallConfig
 from shared.config import NonNegative, Positive, Probability, Range
 
 
@@ -110,6 +111,8 @@ class EstimatorConfig:
     # "no wheels" (a driver swapped, a camera unplugged)
     stale_after_s: Positive = 1.0
     filter: KarelEKFConfig = field(default_factory=KarelEKFConfig)
+    # a stalled Karel (its wheels turn, its view of the floor stands still: services/karel_ekf/stall.py)
+    stall: StallConfig = field(default_factory=StallConfig)
 
     def validate(self) -> None:
         if self.ordering not in ("latency", "stamp"):

@@ -34,6 +34,7 @@ Bad:  a counter jump larger than ``max_step_rad`` (device reset, wrap misread)
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import math
@@ -43,6 +44,7 @@ import numpy as np
 from services.karel_ekf.baselines import GeometricCorrection, OdometryOnly
 from services.karel_ekf.config import EstimatorConfig
 from services.karel_ekf.ekf import KarelEKF
+from services.karel_ekf.stall import StallMonitor
 from shared import topics
 from shared.messages import Lines, Pose2D, Status, Ticks
 from shared.models import Models
@@ -51,6 +53,7 @@ from shared.scenario import Pose
 from shared.sequencer import NodeSequencer
 
 log = logging.getLogger("karel_ekf")
+RECENT_POSES = 400     # the EKF's poses of the last ~8 s of wheel samples (50 Hz): where a stall began
 
 
 class WheelIncrements:
@@ -84,6 +87,14 @@ class WheelIncrements:
         self.last, self.last_stamp_ns, self._gap_rate = (int(counts[0]), int(counts[1])), int(stamp_ns), max_rate_radps
 
 
+def turn_only(inc: tuple[float, float], odo) -> tuple[float, float]:
+    """The wheel increments with the motion they would drive taken out and their turn kept (a stalled Karel:
+    its footprint is round, so a box stops its motion, not its turn)."""
+    _, dth = odo.body(*inc)
+    half = 0.5 * dth * odo.b            # each wheel's arc of the turn in place
+    return half / odo.r_r, -half / odo.r_l
+
+
 class EncoderJump(ValueError):
     def __init__(self, d_r: float, d_l: float):
         super().__init__(f"an encoder jump of ({d_r:.1f}, {d_l:.1f}) rad")
@@ -105,6 +116,8 @@ class KarelEkfNode(Node):
         self.poses = {t: self.publisher(t) for t in self.filters}
         self.status_out = self.publisher(topics.KAREL_EKF_STATUS)
         self.increments = WheelIncrements(cfg.max_step_rad)
+        self.stall = StallMonitor(cfg.stall, self.ekf.odo)
+        self.recent: collections.deque[tuple[int, np.ndarray]] = collections.deque(maxlen=RECENT_POSES)
         self.heard: dict[str, int | None] = {"ticks": None, "lines": None}   # the newest stamp of each input
         # lines wait for the tick at or after their stamp; with "stamp" ordering ticks wait for lines too
         self.seq = NodeSequencer(self, ["ticks", "lines"],
@@ -160,6 +173,23 @@ class KarelEkfNode(Node):
             covs = None        # R = the configured default when the covariances do not match
         for f in self.filters.values():
             f.update_lines(stamp, msg.lines, R=covs)
+        if self.stall.frame(stamp, msg.lines):
+            self._stalled(stamp)
+
+    def _stalled(self, stamp: int) -> None:
+        """Karel stands, its wheels slipping: its pose goes back to where the view stopped moving (the
+        EKF's at the stall's first still frame, its heading kept), and from now until the view moves
+        again the wheels turn it but do not move it (:meth:`_apply_ticks`)."""
+        since = self.stall.since_ns
+        back = next((mu for t, mu in reversed(self.recent) if t <= since), None) if since is not None else None
+        self.count("stalls")
+        log.warning("karel_ekf: Karel is stalled (its wheels turn, its view of the floor stands still since "
+                    "%.2f s)%s", (stamp - (since or stamp)) * 1e-9,
+                    "; its pose goes back %.3f m" % math.hypot(*(self.ekf.mu[:2] - back[:2])) if back is not None
+                    else "")
+        if back is not None:
+            mu = self.ekf.mu
+            self.ekf.reset(max(stamp, self.ekf.stamp_ns or stamp), [back[0], back[1], mu[2]], self.ekf.Sigma)
 
     def _apply_ticks(self, stamp: int, msg: Ticks) -> None:
         last = self.increments.last_stamp_ns
@@ -174,17 +204,21 @@ class KarelEkfNode(Node):
             return
         if inc is None:
             return
+        self.stall.wheels(*inc)
         for topic, f in self.filters.items():
-            f.predict(stamp, *inc)
+            f.predict(stamp, *(turn_only(inc, f.odo) if f is self.ekf and self.stall.stalled else inc))
             cov = f.Sigma if f.Sigma is not None else np.zeros((3, 3))
             self.poses[topic].put(Pose2D(stamp_ns=stamp, pose=f.mu, cov=cov))
+        self.recent.append((stamp, self.ekf.mu))
 
     def publish_status(self, now_ns: int) -> None:
         ages = {f"{s}_age_s": math.inf if t is None else max(0.0, (now_ns - t) * 1e-9) for s, t in self.heard.items()}
         stale = self.cfg.stale_after_s
         state = ("no wheels" if ages["ticks_age_s"] > stale else "odometry only" if ages["lines_age_s"] > stale
-                 else "running")
-        self.status_out.put(Status(stamp_ns=self.ekf.stamp_ns or 0, state=state, fields={**self.ekf.status(), **ages}))
+                 else "stalled" if self.stall.stalled else "running")
+        stall = {"stalled": self.stall.stalled, "stalls": self.stall.stalls, "stall_checks": self.stall.checks}
+        self.status_out.put(Status(stamp_ns=self.ekf.stamp_ns or 0, state=state,
+                                   fields={**self.ekf.status(), **ages, **stall}))
 
     def health(self) -> dict:
         return {"released_by_timeout": self.seq.seq.released_by_timeout}

@@ -230,12 +230,13 @@ def test_the_filters_status_is_as_declared():
     assert undeclared(topics.HUMANOID_KF_STATUS, st) == set()
     ekf = KarelEKF(KarelEKFConfig(calibration_states="estimate", calib_yaw_std_deg=1.0), FloorGrid(), KarelModel())
     ekf.predict(T, 0.01, 0.01)
-    st = {**ekf.status(), "ticks_age_s": 0.02, "lines_age_s": math.inf}    # the node adds the inputs' ages
+    node_adds = {"stalled": False, "stalls": 0, "stall_checks": 0}          # the node adds the stall monitor's
+    st = {**ekf.status(), "ticks_age_s": 0.02, "lines_age_s": math.inf, **node_adds}    # and the inputs' ages
     assert any(k.startswith("calib_std_yaw") for k in st)                   # the keys described as <other>
     assert body_errors(topics.KAREL_EKF_STATUS, "running", st) == []
     assert body_errors(topics.KAREL_EKF_STATUS, "running", {**st, "calib_x_m": "?"})
     plain = {**KarelEKF(KarelEKFConfig(calibration_states="off"), FloorGrid(), KarelModel()).status(),
-             "ticks_age_s": 0.0, "lines_age_s": 0.5}
+             "ticks_age_s": 0.0, "lines_age_s": 0.5, **node_adds}
     assert undeclared(topics.KAREL_EKF_STATUS, plain) == set() and body_errors(topics.KAREL_EKF_STATUS, "running",
                                                                                  plain) == []
 
