@@ -58,7 +58,8 @@ starting or fading (a steady gait is one midpoint step per ``step`` call):
 Collisions: a step that would put a footprint disc (``footprint_radius_m`` of
 each truth) into an obstacle, across the border, or into the other robot is
 refused (counted in ``blocked``). Karel stays where it is (its wheels spin, the
-encoders count). The humanoid keeps the turn and the free component of the
+encoders count) but keeps the step's turn: its footprint is round, so turning
+never runs into anything. The humanoid keeps the turn and the free component of the
 step: its feet slide along the wall (the x-only, then the y-only part of the
 step, else the turn alone), so that a toy pressed against a wall can still
 turn away from it, as a real one does.
@@ -243,7 +244,8 @@ class World:
         if self._free(new, k.footprint_radius_m, self.humanoid, self.ht.footprint_radius_m):
             self.karel = new
         elif moved > 0.0:
-            self.blocked["karel"] += 1
+            self.blocked["karel"] += 1          # its motion stopped, its wheels slipping; its footprint is round,
+            self.karel = np.array([self.karel[0], self.karel[1], _wrap(th)])    # so it still turns
 
     # humanoid ----------------------------------------------------------
     def _apply_due(self, t: float) -> None:

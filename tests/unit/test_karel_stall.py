@@ -77,6 +77,25 @@ def test_lines_that_move_as_the_wheels_say_are_no_stall_and_end_one():
     assert not mon2.stalled and mon2.stalls == 1
 
 
+def test_a_stalled_karel_turning_in_place_stays_stalled_until_it_moves_again():
+    """Karel's footprint is round: a box stops its motion, not its turn. Stalled, it turns 40° in place (the
+    lines turning as the wheels say) and is still stalled; then it drives off, the lines moving: free."""
+    mon = StallMonitor(StallConfig(), ODO)
+    drive(mon, 20, lambda i: grid_lines(0.5, 0.5, 0.0))
+    assert mon.stalled
+    turn = ODO.body(STEP_RAD, -STEP_RAD)[1]         # one sample's turn in place
+    th, i = 0.0, 100
+    while math.degrees(th) < 40:
+        mon.wheels(STEP_RAD, -STEP_RAD)
+        th += turn
+        i += 1
+        mon.frame(i, grid_lines(0.5, 0.5, th))
+    assert mon.stalled and i > 105
+    step = forward_m(2)
+    drive(mon, 20, lambda i: grid_lines(0.5 + (i + 1) * step * math.cos(th), 0.5 + (i + 1) * step * math.sin(th), th))
+    assert not mon.stalled and mon.stalls == 1
+
+
 def test_what_moves_with_karel_or_along_its_way_says_nothing():
     step = forward_m(2)
     # a line that stays put in Karel's frame (an edge of the humanoid it follows) beside floor lines that move
@@ -87,10 +106,11 @@ def test_what_moves_with_karel_or_along_its_way_says_nothing():
     mon = StallMonitor(StallConfig(), ODO)
     drive(mon, 60, lambda i: grid_lines(0.5, 0.5, 0.0, xs=(), ys=(1.0, 0.0)))
     assert mon.checks == 0 and mon.stalls == 0
-    # one telling line is not enough (min_lines 2)
-    mon = StallMonitor(StallConfig(), ODO)
-    drive(mon, 60, lambda i: grid_lines(0.5, 0.5, 0.0, xs=(1.0,), ys=()))
-    assert mon.checks > 0 and mon.stalls == 0
+    # one line across the way standing still is enough by default, not with min_lines 2
+    for min_lines, stalls in ((1, 1), (2, 0)):
+        mon = StallMonitor(StallConfig(min_lines=min_lines), ODO)
+        drive(mon, 60, lambda i: grid_lines(0.5, 0.5, 0.0, xs=(1.0,), ys=()))
+        assert mon.checks > 0 and mon.stalls == stalls, min_lines
 
 
 def test_the_node_keeps_a_stalled_karel_where_it_stands_and_says_so():

@@ -158,6 +158,18 @@ def test_collision_with_the_other_robot_is_refused_and_counted():
     assert w.karel[0] < 2.3 - 0.27 + 1e-9 and w.blocked["karel"] > 0
 
 
+def test_a_blocked_karel_keeps_its_turn_and_its_wheels_turn_on():
+    """Pressed against the humanoid, Karel driving an arc stays where it is, but turns (its footprint is
+    round) and its encoders count its wheels' slip."""
+    w = make(k0=(2.0, 2.0, 0.0), h0=(2.28, 2.0, 0.0))
+    w.set_wheel_speeds(12.0, 8.0)
+    run(w, 0.5)
+    assert w.blocked["karel"] > 0
+    assert math.hypot(w.karel[0] - 2.0, w.karel[1] - 2.0) < 0.01
+    assert w.karel[2] > math.radians(10)
+    assert min(w.wheel_angles) > 3.0
+
+
 # --- humanoid ------------------------------------------------------------
 
 def test_per_run_speed_gain_shows_in_the_distance_walked():
