@@ -178,8 +178,9 @@ class KarelEkfNode(Node):
 
     def _stalled(self, stamp: int) -> None:
         """Karel stands, its wheels slipping: its pose goes back to where the view stopped moving (the
-        EKF's at the stall's first still frame, its heading kept), and from now until the view moves
-        again the wheels turn it but do not move it (:meth:`_apply_ticks`)."""
+        EKF's at the stall's first still frame, its heading kept), its covariance grown by the stall
+        config's ``reset_std_*``, and from now until the view moves again the wheels turn it but do not
+        move it (:meth:`_apply_ticks`)."""
         since = self.stall.since_ns
         back = next((mu for t, mu in reversed(self.recent) if t <= since), None) if since is not None else None
         self.count("stalls")
@@ -187,9 +188,10 @@ class KarelEkfNode(Node):
                     "%.2f s)%s", (stamp - (since or stamp)) * 1e-9,
                     "; its pose goes back %.3f m" % math.hypot(*(self.ekf.mu[:2] - back[:2])) if back is not None
                     else "")
-        if back is not None:
-            mu = self.ekf.mu
-            self.ekf.reset(max(stamp, self.ekf.stamp_ns or stamp), [back[0], back[1], mu[2]], self.ekf.Sigma)
+        c = self.cfg.stall
+        grown = self.ekf.Sigma + np.diag([c.reset_std_m ** 2, c.reset_std_m ** 2, math.radians(c.reset_std_deg) ** 2])
+        mu = self.ekf.mu if back is None else np.array([back[0], back[1], self.ekf.mu[2]])
+        self.ekf.reset(max(stamp, self.ekf.stamp_ns or stamp), mu, grown)
 
     def _apply_ticks(self, stamp: int, msg: Ticks) -> None:
         last = self.increments.last_stamp_ns

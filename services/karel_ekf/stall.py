@@ -46,6 +46,10 @@ class StallConfig:
     tol_deg: Positive = 1.5                  # ... and this close in angle matches it
     min_lines: PositiveInt = 1               # unmoved lines that should have moved, for a vote "still"
     votes: Annotated[int, Range(ge=1, le=20)] = 2    # votes "still" with no "moving" between: stalled
+    # found stalled, the pose goes back to where the view stopped moving, with this much more uncertainty
+    # (the stall may have begun before the view could tell): the lines, gated out meanwhile, pull it home
+    reset_std_m: Positive = 0.10
+    reset_std_deg: Positive = 5.0
 
     def validate(self) -> None:
         if self.tol_m >= self.check_m / 2:
