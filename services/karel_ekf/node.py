@@ -25,6 +25,10 @@ Restart: every 0.2 s the node keeps each filter's pose and covariance and
       restarted process resumes from them, not from the start pose, and takes
       the first wheel step after the gap whole (bounded by the wheels' top
       speed over the gap).
+Stall: a :class:`~services.karel_ekf.stall.StallMonitor` compares each frame's lines with what the
+      wheels say Karel saw; when they stand still while the wheels drive on (Karel pushing against a box),
+      the EKF's pose goes back to where they stopped moving, its covariance grows, and until they move
+      again the wheel samples turn it but do not move it (state "stalled"; docs/estimators.md §3).
 Bad:  a counter jump larger than ``max_step_rad`` (device reset, wrap misread)
       is dropped and counted (``dropped_jumps``), and so is a wheel sample stamped before the previous
       one (``dropped_old_ticks``: one driver's samples come in order, so it is a replay or a forgery, and
