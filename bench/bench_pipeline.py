@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -42,15 +41,9 @@ sys.path.insert(0, str(ROOT))
 from shared import codec  # noqa: E402
 from shared.bus import Bus, BusConfig  # noqa: E402
 from shared.config import dump_toml, read_toml  # noqa: E402
+from shared.runtime import process_cpu_s  # noqa: E402
 from tandem.launcher import free_port  # noqa: E402
 from tests.integration.harness import children_of, wait_for  # noqa: E402
-
-TICK_S = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK_S
 
 
 def rss_mb(pid: int) -> float:
@@ -103,11 +96,11 @@ def main() -> None:
                 inbox.drain()
             procs = {cmd.split("-m services.")[1].split()[0]: pid for pid, cmd in children_of(proc.pid).items()
                      if "-m services." in cmd}
-            cpu0 = {n: cpu_seconds(p) for n, p in procs.items()}
+            cpu0 = {n: process_cpu_s(p) for n, p in procs.items()}
             t0 = time.monotonic()
             time.sleep(args.seconds)
             wall = time.monotonic() - t0
-            cpu = {n: (cpu_seconds(p) - cpu0[n]) / wall for n, p in procs.items()}
+            cpu = {n: (process_cpu_s(p) - cpu0[n]) / wall for n, p in procs.items()}
             mem = {n: rss_mb(p) for n, p in procs.items()}
             got = {name: [(codec.decode(p).stamp_ns, recv) for _, p, recv in inbox.drain()]
                    for name, inbox in inboxes.items()}

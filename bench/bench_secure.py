@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from shared import codec  # noqa: E402
 from shared.keys import Keys  # noqa: E402
+from shared.runtime import process_cpu_s  # noqa: E402
 from tests.integration.harness import client_session, launched, secured_run, secured_session, wait_for  # noqa: E402
 
 K = Keys()
@@ -47,23 +48,18 @@ class Arrivals:
             self.latency_ms.append((now_ns - msg.stamp_ns) / 1e6)
 
 
-def cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / 100.0        # utime + stime, clock ticks of 10 ms
-
-
 def measure(session, seconds: float, router_pid: int | None = None) -> dict:
     poses, images = Arrivals(), Arrivals()
     subs = [session.declare_subscriber(K.karel_pose, poses), session.declare_subscriber(K.image, images)]
     assert wait_for(lambda: len(poses.t) > 50 and len(images.t) > 10, 60), "no data"
-    n_pose, n_img, cpu0, t0 = len(poses.t), len(images.t), cpu_s(router_pid) if router_pid else 0.0, time.monotonic()
+    n_pose, n_img, cpu0, t0 = len(poses.t), len(images.t), process_cpu_s(router_pid) if router_pid else 0.0, time.monotonic()
     time.sleep(seconds)
     dt = time.monotonic() - t0
     out = {"pose_hz": (len(poses.t) - n_pose) / dt, "image_hz": (len(images.t) - n_img) / dt,
            "latency_p50_ms": float(np.percentile(poses.latency_ms[n_pose:], 50)),
            "latency_p99_ms": float(np.percentile(poses.latency_ms[n_pose:], 99))}
     if router_pid:
-        out["router_cpu_pct"] = 100.0 * (cpu_s(router_pid) - cpu0) / dt
+        out["router_cpu_pct"] = 100.0 * (process_cpu_s(router_pid) - cpu0) / dt
     for s in subs:
         s.undeclare()
     out["_poses"] = poses

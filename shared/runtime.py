@@ -210,6 +210,13 @@ def lower_priority_later(nice: int, cpus: list[int] | None = None, after_s: floa
     return thread
 
 
+def process_cpu_s(pid: int) -> float:
+    """The CPU seconds (user + system) process ``pid`` has spent so far, from ``/proc/<pid>/stat`` (Linux);
+    OSError when there is no such process (or no ``/proc``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def cpu_set(indices: list[int]) -> set[int]:
     """The host CPUs of ``indices`` (of the CPUs this process may use, in order; negative from the last);
     an index beyond them is left out with a warning, and none left is every CPU (an empty set)."""

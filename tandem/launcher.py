@@ -69,13 +69,12 @@ from shared.config import dump_toml
 from shared.errors import ConfigError, DecodeError, TandemError
 from shared.lockstep import SIM_T0_NS
 from shared.messages import SWAPPABLE, LauncherEvent, SwapRequest
-from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy, read_deploy
+from shared.runtime import LAUNCHER_PID_ENV, Deployment, LaunchPolicy, process_cpu_s, read_deploy
 from shared.sim_clock import Coordinator
 from shared.topics import DRIVER_SWAP, LAUNCHER_EVENT
 from tandem.swap import check_swap, swapped_section
 
 log = logging.getLogger("launcher")
-CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100    # /proc/<pid>/stat's CPU time unit
 
 
 def free_port() -> int:
@@ -629,11 +628,9 @@ class Launcher:
             procs = [(n, c.pid) for n, c in self.children.items() if c.alive()]
         for name, pid in procs:
             try:
-                with open(f"/proc/{pid}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except (OSError, IndexError):
+                out[name] = (pid, process_cpu_s(pid))
+            except (OSError, IndexError, ValueError):
                 continue
-            out[name] = (pid, (int(fields[11]) + int(fields[12])) / CLK_TCK)
         return out
 
     def _write_summary(self) -> None:

@@ -185,16 +185,17 @@ class KarelEkfNode(Node):
         EKF's at the stall's first still frame, its heading kept), its covariance grown by the stall
         config's ``reset_std_*``, and from now until the view moves again the wheels turn it but do not
         move it (:meth:`_apply_ticks`)."""
-        since = self.stall.since_ns
-        back = next((mu for t, mu in reversed(self.recent) if t <= since), None) if since is not None else None
+        since = self.stall.since_ns          # set by the votes that found the stall
+        back = next((mu for t, mu in reversed(self.recent) if t <= since), None)
+        mu = self.ekf.mu
         self.count("stalls")
-        log.warning("karel_ekf: Karel is stalled (its wheels turn, its view of the floor stands still since "
-                    "%.2f s)%s", (stamp - (since or stamp)) * 1e-9,
-                    "; its pose goes back %.3f m" % math.hypot(*(self.ekf.mu[:2] - back[:2])) if back is not None
-                    else "")
+        log.warning("karel_ekf: Karel is stalled: its wheels turn, its view of the floor stands still since "
+                    "%.2f s; its pose goes back %.3f m", (stamp - since) * 1e-9,
+                    0.0 if back is None else math.hypot(mu[0] - back[0], mu[1] - back[1]))
         c = self.cfg.stall
         grown = self.ekf.Sigma + np.diag([c.reset_std_m ** 2, c.reset_std_m ** 2, math.radians(c.reset_std_deg) ** 2])
-        mu = self.ekf.mu if back is None else np.array([back[0], back[1], self.ekf.mu[2]])
+        if back is not None:
+            mu[:2] = back[:2]
         self.ekf.reset(max(stamp, self.ekf.stamp_ns or stamp), mu, grown)
 
     def _apply_ticks(self, stamp: int, msg: Ticks) -> None:
