@@ -261,3 +261,52 @@ def test_status_reports_the_whole_missions_walk_and_time_left_and_a_replan_does_
     ex.load(replan)
     after = ex.update(2.0, (2.1, 1.5, 0.0), K0, True).status["walk_left_m"]
     assert after == pytest.approx(0.3, abs=1e-6) and abs(after - before) < 0.15  # no reset to a new plan's length
+
+
+def _walk_beside(h0, k0, n=10):
+    """A walk of the humanoid along +x from h0 while Karel stands at k0."""
+    steps = [{"action": "humanoid_forward", "humanoid": [h0[0] + 0.02 * (i + 1), h0[1], 0.0], "karel": list(k0)}
+             for i in range(n)]
+    return {"status": "ok", "cost": 0.2, "steps": steps, "start": {"humanoid": list(h0), "karel": list(k0)}}
+
+
+def _bearing_deg(h, k, offset=0.08):
+    cx, cy = k[0] + offset * math.cos(k[2]), k[1] + offset * math.sin(k[2])
+    return math.degrees(math.remainder(math.atan2(h[1] - cy, h[0] - cx) - k[2], 2 * math.pi))
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_the_humanoid_drifting_toward_the_edge_of_the_view_is_re_planned_before_it_leaves(on):
+    """The plan keeps the humanoid 34.5° off the camera's axis. Estimates 4 cm to the side and Karel turned
+    8° away (each inside its drift tolerance) put it at 47° from the axis, past drift_bearing_deg: the
+    executor stops both to re-plan with reason "view"; with the check off (0) the walk goes on."""
+    h0, k0 = (2.0, 1.72, 0.0), (1.6, 1.5, 0.0)
+    assert _bearing_deg(h0, k0) == pytest.approx(34.5, abs=0.1)
+    cfg = ExecutorConfig(drift_bearing_deg=42.0 if on else 0.0)
+    ex = Executor(cfg, Models())
+    ex.load(_walk_beside(h0, k0))
+    h, k = (2.02, 1.76, 0.0), (1.6, 1.5, math.radians(-8.0))
+    assert _bearing_deg(h, k) > 46.0
+    log = feed(ex, 0.0, 1.0, h=h, k=k)
+    reasons = [c.replan.reason for _, c in log if c.replan is not None]
+    if on:
+        assert reasons == ["view"] and ex.reason == "view" and all(c.ir == "stop" for _, c in log[-5:])
+        assert "the plan's at most 34.5°" in ex.detail, ex.detail
+    else:
+        assert not reasons and ex.state == "running" and log[-1][1].ir != "stop"
+
+
+def test_a_plan_that_starts_past_the_bearing_limit_is_held_only_to_its_own_bearing_plus_the_slack():
+    """A bridge back into view starts with the humanoid 44° off the axis: at 45° the team is on its plan
+    (no re-plan), at 3° beyond the plan's own bearing it has drifted (reason "view")."""
+    k0 = (1.6, 1.5, 0.0)
+    h0 = (2.0, 1.5 + 0.32 * math.tan(math.radians(44.0)), 0.0)
+
+    def replans(extra_deg):
+        ex = Executor(ExecutorConfig(), Models())
+        ex.load(_walk_beside(h0, k0))
+        k = (1.6, 1.5, math.radians(-extra_deg))
+        return [c.replan.reason for _, c in feed(ex, 0.0, 1.0, h=h0, k=k) if c.replan is not None]
+
+    assert replans(1.0) == []
+    assert replans(3.5) == ["view"]
