@@ -111,7 +111,6 @@ class Executor:
         self.pending_replan: ReplanRequest | None = None
         self._request_sent = False
         self._drift = (0.0, 0.0)
-        self._first_bearing: float | None = None   # the humanoid's estimated bearing when the plan started (rad)
         self._seg_progress = 0.0
         self._recovering = False
         self._reset_pair()
@@ -272,8 +271,6 @@ class Executor:
         return Commands(None if self._ir is None else str(self._ir), wheels, self.status(now), request)
 
     def _run(self, now: float, h: Pose, k: Pose) -> tuple[float, float]:
-        if self._first_bearing is None:
-            self._first_bearing = abs(bearing(h, k, self.models.camera.offset_m))
         if self.segments is None:
             self._build(*infer_start(self._steps, h, k))
         if not self.segments:
@@ -525,15 +522,12 @@ class Executor:
     def _check_view(self, now: float, seg: Segment, h: Pose, k: Pose, partner: Segment | None) -> bool:
         """The humanoid's estimated bearing from the camera against the plan's: trigger a re-plan (reason
         ``view``) and return False when it is beyond ``drift_bearing_deg`` and ``drift_bearing_slack_deg``
-        beyond the largest bearing the plan itself has at the ends of the segment (and of its partner's),
-        and beyond the estimated one when the plan started (a plan's start snaps to the lattice: its
-        headings are up to 15° off the estimates, and so may be its bearings)."""
+        beyond the largest bearing the plan itself has at the ends of the segment (and of its partner's)."""
         if not self.cfg.drift_bearing_deg:
             return True
         offset = self.models.camera.offset_m
-        ends = [(s.start_humanoid, s.start_karel) for s in (seg, partner) if s]
-        ends += [(s.end_humanoid, s.end_karel) for s in (seg, partner) if s]
-        planned = max([abs(bearing(hp, kp, offset)) for hp, kp in ends] + [self._first_bearing or 0.0])
+        planned = max(abs(bearing(s.start_humanoid, s.start_karel, offset)) for s in (seg, partner) if s)
+        planned = max(planned, *(abs(bearing(s.end_humanoid, s.end_karel, offset)) for s in (seg, partner) if s))
         now_deg, planned_deg = math.degrees(abs(bearing(h, k, offset))), math.degrees(planned)
         if now_deg > max(self.cfg.drift_bearing_deg, planned_deg + self.cfg.drift_bearing_slack_deg):
             self._trigger(now, "view", f"the humanoid's bearing {now_deg:.1f}° from the camera in segment "

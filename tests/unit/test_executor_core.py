@@ -285,10 +285,9 @@ def test_the_humanoid_drifting_toward_the_edge_of_the_view_is_re_planned_before_
     cfg = ExecutorConfig(drift_bearing_deg=42.0 if on else 0.0)
     ex = Executor(cfg, Models())
     ex.load(_walk_beside(h0, k0))
-    ex.update(0.0, h0, k0, True)
     h, k = (2.02, 1.76, 0.0), (1.6, 1.5, math.radians(-8.0))
     assert _bearing_deg(h, k) > 46.0
-    log = feed(ex, 0.05, 1.0, h=h, k=k)
+    log = feed(ex, 0.0, 1.0, h=h, k=k)
     reasons = [c.replan.reason for _, c in log if c.replan is not None]
     if on:
         assert reasons == ["view"] and ex.reason == "view" and all(c.ir == "stop" for _, c in log[-5:])
@@ -306,27 +305,8 @@ def test_a_plan_that_starts_past_the_bearing_limit_is_held_only_to_its_own_beari
     def replans(extra_deg):
         ex = Executor(ExecutorConfig(), Models())
         ex.load(_walk_beside(h0, k0))
-        ex.update(0.0, h0, k0, True)
         k = (1.6, 1.5, math.radians(-extra_deg))
-        return [c.replan.reason for _, c in feed(ex, 0.05, 1.0, h=h0, k=k) if c.replan is not None]
+        return [c.replan.reason for _, c in feed(ex, 0.0, 1.0, h=h0, k=k) if c.replan is not None]
 
     assert replans(1.0) == []
     assert replans(3.5) == ["view"]
-
-
-def test_a_re_plan_from_a_team_past_the_limit_is_held_to_the_bearing_it_started_from():
-    """A re-plan's start snaps Karel's heading to the lattice: the plan has the humanoid 40° off the axis,
-    the estimates 44.5° (Karel turned 4.5° from its planned heading, inside the drift tolerance). The team
-    that stands where it re-planned is on its plan; 3° beyond where it started, it has drifted."""
-    k0 = (1.6, 1.5, 0.0)
-    h0 = (2.0, 1.5 + 0.32 * math.tan(math.radians(40.0)), 0.0)
-
-    def replans(turned_deg):
-        ex = Executor(ExecutorConfig(), Models())
-        ex.load(_walk_beside(h0, k0))
-        ex.update(0.0, h0, (1.6, 1.5, math.radians(-4.5)), True)          # where the plan starts from
-        k = (1.6, 1.5, math.radians(-turned_deg))
-        return [c.replan.reason for _, c in feed(ex, 0.05, 1.0, h=h0, k=k) if c.replan is not None]
-
-    assert replans(4.5) == [] and replans(6.5) == []
-    assert replans(8.0) == ["view"]
