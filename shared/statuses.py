@@ -37,7 +37,7 @@ def _nullable(kind: str, doc: str, **more: Any) -> Spec:
 
 EXECUTOR_STATUS_SPEC = StatusOf(EXECUTOR_STATES, Spec("map", "the executor's status dict (docs/executor.md §6)", keys={
     "state": Spec("str", "as the message's state", enum=EXECUTOR_STATES),
-    "reason": Spec("str", "machine-readable reason of the state (drift, view, marker_lost, goal_missed, recovered, "
+    "reason": Spec("str", "machine-readable reason of the state (drift, marker_lost, goal_missed, recovered, "
                           "bridge_end, plan_timeout, plan_failed, bad_plan, too_many_replans, empty_plan, "
                           "goal_reached)", special='"": none yet'),
     "detail": Spec("str", "human-readable detail of the reason"),

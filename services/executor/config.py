@@ -63,9 +63,6 @@ class ExecutorConfig:
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
-    drift_bearing_deg: Annotated[float, Range(ge=0, lt=90)] = 42.0   # the humanoid's bearing from the camera
-                                            # beyond this (0: off) and
-    drift_bearing_slack_deg: NonNegative = 3.0   # ... this far beyond the plan's own in the segment -> replan
     karel_follows: bool = True             # drive Karel's run with the humanoid's before it where the plan allows
                                             # (its `concurrent` steps), Karel's progress never ahead of the humanoid's
     marker_timeout_s: Positive = 2.0         # marker unseen this long while running -> replan

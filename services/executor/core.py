@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.executor.config import ExecutorConfig
-from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, bearing, clamp, gaze_rate
+from services.executor.motion import HumanoidMotion, KarelLeg, Line, align_target, clamp, gaze_rate
 from services.executor.progress import mission_left, nominal_s
 from services.executor.recovery import recovery_steps
 from services.executor.segments import (
@@ -54,7 +54,7 @@ STOP = IrCommand.STOP
 @dataclass(frozen=True)
 class ReplanRequest:
     """Why and from where to plan again; poses are estimates with both robots stopped."""
-    reason: str          # "drift" | "view" | "marker_lost" | "goal_missed" | "recovered" | "bridge_end" | "plan_timeout"
+    reason: str          # "drift" | "marker_lost" | "goal_missed" | "recovered" | "bridge_end" | "plan_timeout"
     detail: str
     humanoid: Pose       # (x m, y m, theta rad)
     karel: Pose
@@ -517,22 +517,6 @@ class Executor:
                 self._trigger(now, "drift", f"{robot} {dist:.3f} m{deg} off the plan in segment "
                               f"{self.index + 1} ({'moving' if moving else 'end'})")
                 return False
-        return self._check_view(now, seg, h, k, partner)
-
-    def _check_view(self, now: float, seg: Segment, h: Pose, k: Pose, partner: Segment | None) -> bool:
-        """The humanoid's estimated bearing from the camera against the plan's: trigger a re-plan (reason
-        ``view``) and return False when it is beyond ``drift_bearing_deg`` and ``drift_bearing_slack_deg``
-        beyond the largest bearing the plan itself has at the ends of the segment (and of its partner's)."""
-        if not self.cfg.drift_bearing_deg:
-            return True
-        offset = self.models.camera.offset_m
-        planned = max(abs(bearing(s.start_humanoid, s.start_karel, offset)) for s in (seg, partner) if s)
-        planned = max(planned, *(abs(bearing(s.end_humanoid, s.end_karel, offset)) for s in (seg, partner) if s))
-        now_deg, planned_deg = math.degrees(abs(bearing(h, k, offset))), math.degrees(planned)
-        if now_deg > max(self.cfg.drift_bearing_deg, planned_deg + self.cfg.drift_bearing_slack_deg):
-            self._trigger(now, "view", f"the humanoid's bearing {now_deg:.1f}° from the camera in segment "
-                          f"{self.index + 1}, the plan's at most {planned_deg:.1f}°")
-            return False
         return True
 
     # -- re-planning ------------------------------------------------------------------------

@@ -4,7 +4,6 @@
   the planned start → end line) and along a turn (heading change accumulated
   cycle by cycle from wrapped differences, so turns beyond 180° work).
 - :func:`align_target`: the turn before a walk, aiming it at its segment's end.
-- :func:`bearing`: the humanoid's bearing from Karel's camera.
 - :func:`gaze_rate`: Karel's turn in place that keeps a walking humanoid in view.
 - :class:`HumanoidMotion`: one IR command held until the estimate shows it
   done (remaining ≤ speed × (stop lead + the estimate's age)) or its time limit
@@ -94,12 +93,6 @@ def align_target(line: Line, heading: float, backward: bool, pose: Pose, cfg: Ex
     return None
 
 
-def bearing(h: Pose, k: Pose, camera_offset_m: float) -> float:
-    """The humanoid's bearing from Karel's camera, ``camera_offset_m`` ahead of its centre (rad, left > 0)."""
-    cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
-    return wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])
-
-
 def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: ExecutorConfig, camera_offset_m: float
               ) -> tuple[bool, float]:
     """(gazing, Karel's turn rate rad/s) while the humanoid's segment runs and the plan has Karel stand.
@@ -110,14 +103,15 @@ def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: Execu
     ``planned_heading`` (inside the drift tolerance: the plan still holds) and the marker's angle
     ψ = θ_H − θ_R never turned past ``karel_gaze_marker_deg``. ``gazing``: the hysteresis state.
     """
-    b = bearing(h, k, camera_offset_m)
-    if abs(b) > math.radians(cfg.karel_gaze_start_deg):
+    cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
+    bearing = wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])       # left of the axis > 0
+    if abs(bearing) > math.radians(cfg.karel_gaze_start_deg):
         gazing = True
-    elif abs(b) < math.radians(cfg.karel_gaze_stop_deg):
+    elif abs(bearing) < math.radians(cfg.karel_gaze_stop_deg):
         gazing = False
     if not gazing:
         return False, 0.0
-    w = clamp(cfg.karel_kp_heading_per_s * b, -cfg.karel_gaze_rate_radps, cfg.karel_gaze_rate_radps)
+    w = clamp(cfg.karel_kp_heading_per_s * bearing, -cfg.karel_gaze_rate_radps, cfg.karel_gaze_rate_radps)
     after = k[2] + w / cfg.rate_hz
     too_far = abs(wrap_scalar(after - planned_heading)) > math.radians(cfg.karel_gaze_max_deg)
     psi_now, psi_after = abs(wrap_scalar(h[2] - k[2])), abs(wrap_scalar(h[2] - after))
