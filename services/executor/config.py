@@ -59,8 +59,6 @@ class ExecutorConfig:
     karel_gaze_rate_radps: Positive = 0.3    # ... at most this fast
     karel_gaze_max_deg: Positive = 12.0      # ... Karel's heading at most this off its planned one
     karel_gaze_marker_deg: Positive = 35.0   # ... and the marker angle ψ never turned past this
-    karel_shift_max_m: NonNegative = 0.03    # Karel's straight legs move aside with the humanoid's estimated
-                                             # deviation from its plan, at most this (0: off) [ours]
     # drift and re-planning
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan
@@ -102,9 +100,6 @@ class ExecutorConfig:
         if self.align_aim_max_deg >= self.drift_heading_deg:
             raise ValueError("align_aim_max_deg must be below drift_heading_deg, or aiming a walk back onto its "
                              "line would itself count as drift")
-        if self.karel_shift_max_m >= self.drift_pos_m:
-            raise ValueError("karel_shift_max_m must be below drift_pos_m, or Karel moving aside with the "
-                             "humanoid would itself count as drift")
         if self.karel_max_correction_deg >= self.drift_heading_deg:
             raise ValueError("karel_max_correction_deg must be below drift_heading_deg, or steering back onto "
                              "a leg would itself count as drift")

@@ -405,7 +405,7 @@ class Executor:
         if self._ir != STOP:
             return (0.0, 0.0)          # the humanoid is not yet commanded still
         if self._phase == "go":
-            v, w, finished = self._leg.control(now, k, shift=self._shift(seg, None, h))
+            v, w, finished = self._leg.control(now, k)
             self._seg_progress = self._leg.progress(k)
             if not finished and now - self._leg.started > self._leg.time_limit_s:
                 log.warning("executor: karel %s timed out after %.2f s", seg.move, now - self._leg.started)
@@ -418,24 +418,6 @@ class Executor:
         if now - self._phase_since >= self.cfg.karel_settle_s:
             self._end_segment(now, h, k)
         return (0.0, 0.0)
-
-    def _shift(self, kseg: Segment, hseg: Segment | None, h: Pose) -> float:
-        """How far left of its planned line Karel's straight leg goes (m): the humanoid's estimated deviation
-        from where the plan has it, across Karel's leg, at most ``karel_shift_max_m``, so that the two keep
-        the plan's formation (the toy walks open-loop and cannot turn by less than about 7°, so its walks
-        end some centimetres off their lines). While the humanoid walks (``hseg``, Karel following), its
-        deviation is from its planned line; while it stands, from its planned position."""
-        m = self.cfg.karel_shift_max_m
-        if not m or self._leg is None or self._leg.line is None:
-            return 0.0
-        if hseg is not None and not hseg.is_turn:
-            walk = Line(hseg.start_humanoid, hseg.end_humanoid, hseg.start_humanoid[2])
-            off = walk.lateral(h)
-            dx, dy = -walk.uy * off, walk.ux * off
-        else:
-            dx, dy = h[0] - kseg.start_humanoid[0], h[1] - kseg.start_humanoid[1]
-        leg = self._leg.line
-        return clamp(-leg.uy * dx + leg.ux * dy, -m, m)
 
     def _next_is_karel(self) -> bool:
         """The segment after the current (Karel's) one is Karel's too: no settle is needed before it."""
@@ -463,7 +445,7 @@ class Executor:
                      "°" if kseg.is_turn else "m")
         wheels = (0.0, 0.0)
         if self._kphase == "go":
-            v, w, finished = self._leg.control(now, k, cap, self._shift(kseg, hseg, h))
+            v, w, finished = self._leg.control(now, k, cap)
             self._k_progress = self._leg.progress(k)
             free_since = max(self._leg.started, self._h_done_at)     # its time limit counts once it may finish
             if not finished and self._h_done and now - free_since > self._leg.time_limit_s:

@@ -209,12 +209,11 @@ class KarelLeg:
         self.started: float | None = None
         self._speed = 0.0              # the last commanded speed along the leg (m/s, or rad/s for a turn)
 
-    def control(self, now: float, pose: Pose, cap: float = 1.0, shift: float = 0.0) -> tuple[float, float, bool]:
+    def control(self, now: float, pose: Pose, cap: float = 1.0) -> tuple[float, float, bool]:
         """(v m/s, w rad/s, finished) for this cycle.
 
         ``cap`` < 1: go no further than that fraction of the leg for now (Karel
         following the humanoid): hold there, unfinished, until the cap grows.
-        ``shift``: a straight leg steers onto its line moved this far to its left (m).
         """
         c = self.cfg
         if self.started is None:
@@ -233,7 +232,7 @@ class KarelLeg:
             return 0.0, 0.0, True
         if v_line == 0.0:
             return 0.0, 0.0, False
-        lateral = self.line.lateral(pose) - shift
+        lateral = self.line.lateral(pose)
         correction = min(math.atan(c.karel_k_lateral_per_m * abs(lateral)), math.radians(c.karel_max_correction_deg))
         desired = self.heading_ref - math.copysign(correction, v_line * lateral)
         herr = wrap_scalar(desired - pose[2])

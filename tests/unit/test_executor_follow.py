@@ -64,29 +64,3 @@ def test_a_pair_ends_where_both_runs_end(seed):
     sim = run([10], seed=seed)
     kgoal = plan([10])["steps"][-1]["karel"]
     assert math.hypot(sim.world.karel[0] - kgoal[0], sim.world.karel[1] - kgoal[1]) < 0.05
-
-
-def test_karel_following_moves_aside_with_the_humanoids_drift():
-    """The toy veers 2.5 cm to the left of its line while it walks 0.2 m with Karel following: Karel's leg
-    moves aside with it (karel_shift_max_m), so the formation stays the plan's and the humanoid's bearing
-    from the camera grows less; with the shift off Karel keeps its own line."""
-    def run_with(shift_m):
-        cfg = dataclasses.replace(ExecutorConfig(), karel_gaze=False, karel_shift_max_m=shift_m)
-        sim = Sim(h0=H0, k0=K0, seed=3, cfg=cfg, est_noise=(0.0, 0.0))
-        p = make_plan(H0, K0, [("humanoid_forward", 10), ("karel_forward", 10)])
-        p["concurrent"] = [10]
-        sim.ex.load(p)
-
-        def veer(s):
-            st = s.ex.status()
-            if st["robot"] == "humanoid" and st["move"] == "forward" and s.world.humanoid[1] < H0[1] + 0.025:
-                s.world.humanoid[1] += 0.0015
-        sim.run(hook=veer)
-        assert sim.ex.state == "done" and sim.ex.replans == 0, sim.ex.status()
-        h, k = sim.world.humanoid, sim.world.karel
-        cx, cy = k[0] + 0.08 * math.cos(k[2]), k[1] + 0.08 * math.sin(k[2])
-        return h[1] - k[1], abs(math.degrees(math.atan2(h[1] - cy, h[0] - cx) - k[2]))
-
-    (apart, bearing), (apart_still, bearing_still) = run_with(0.03), run_with(0.0)
-    assert abs(apart) < 0.008 and apart_still == pytest.approx(0.025, abs=0.005), (apart, apart_still)
-    assert bearing < bearing_still - 1.0, (bearing, bearing_still)
