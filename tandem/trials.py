@@ -182,6 +182,7 @@ class Trials:
         if self.stopping:
             return                                     # a trial cut short is no result
         row = score(runs / run_id, seed, wall_s, self.args)
+        row["run"] = str((runs / run_id).relative_to(self.out))    # DIR's own: the folder may move
         if self.args.record == "none" or (self.args.record == "failures" and row["success"]):
             shutil.rmtree(runs / run_id, ignore_errors=True)
             row["run"] = None
@@ -268,7 +269,7 @@ def score(run_dir: Path, seed: int, wall_s: float, args) -> dict:
            "final_error_m": miss, "final_heading_error_deg": sc.get("final_heading_error_deg"),
            "visibility_held": vis, "marker_detected": sc.get("marker_detected_fraction"),
            "replans": sc.get("replans"), "restarts": sum((s.get("restarts") or {}).values()),
-           "time_over_nominal": sc.get("time_over_nominal"), "run": str(run_dir),
+           "time_over_nominal": sc.get("time_over_nominal"),
            "humanoid_path": sc.get("humanoid_path", [])}
     row["success"] = bool(reached and vis is not None and vis >= args.visibility)
     row["failure_reason"] = "" if row["success"] else failure_reason(s, sc, reached, miss, vis, args)

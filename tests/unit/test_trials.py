@@ -93,3 +93,25 @@ def test_a_trial_launched_while_ctrl_c_stops_the_others_is_stopped_too(tmp_path,
     # SIGINT from its start, as under pytest-xdist): never left to run on
     assert launched[0].returncode in (1, -signal.SIGINT, -signal.SIGKILL)
     assert run.rows == [] and run.running == {}
+
+
+def test_a_kept_failures_run_folder_is_named_relative_to_the_results_folder(tmp_path, monkeypatch):
+    """trials.json names a kept run as runs/<trial> inside DIR (no path of the machine that ran it)."""
+    import json
+
+    import tandem.trials as trials
+
+    def fake_launch(deploy, scenario, profile, seed, port, runs, run_id, *rest):
+        (runs / run_id).mkdir(parents=True)
+        (runs / run_id / "summary.json").write_text(json.dumps({"scenario": {"state": "failed", "reason": "x"}}))
+        return 1.0
+
+    monkeypatch.setattr(trials, "launch", fake_launch)
+    args = SimpleNamespace(speed="max", clock="sim", out=str(tmp_path), seed_start=1, seeds=2, jobs=1,
+                           base_port=7600, max_seconds=10.0, profile="ideal", record="failures",
+                           goal_radius_m=0.1, visibility=0.95)
+    run = trials.Trials(args, tmp_path / "scenario1.toml", tmp_path / "sim.toml")
+    run.one(0, 7)
+    (row,) = run.rows
+    assert not row["success"] and row["run"] == "runs/scenario1-ideal-s7", row["run"]
+    assert (tmp_path / row["run"] / "summary.json").is_file()
