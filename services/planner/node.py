@@ -74,8 +74,10 @@ class PlannerNode(Node):
             self.current = PlanMsg.from_json(self.now_ns(), plan)
             self.plans.put(self.current)
             self.count("resumed")
-            # once more when the bus has matched the new process's publisher (a put right after it is declared
-            # can be lost), before the heuristics hold the node for seconds
+            # again once the bus has matched the new process's publisher (a put right after it is declared
+            # can be lost; matching takes some tenths of a second), before the heuristics hold the node for
+            # seconds: at 0.2 s, and at 0.5 s for a slow match
+            self.after(0.2, lambda: self.republish(self.now_ns()))
             self.after(0.5, lambda: (self.republish(self.now_ns()), self._pin()))
             return
         self._pin()
