@@ -182,10 +182,10 @@ class Trials:
         if self.stopping:
             return                                     # a trial cut short is no result
         row = score(runs / run_id, seed, wall_s, self.args)
-        row["run"] = str((runs / run_id).relative_to(self.out))    # DIR's own: the folder may move
-        if self.args.record == "none" or (self.args.record == "failures" and row["success"]):
+        kept = self.args.record == "all" or (self.args.record == "failures" and not row["success"])
+        if not kept:
             shutil.rmtree(runs / run_id, ignore_errors=True)
-            row["run"] = None
+        row["run"] = str((runs / run_id).relative_to(self.out)) if kept else None    # DIR's own: it may move
         with self._lock:
             self.rows.append(row)
             ok = sum(r["success"] for r in self.rows)
