@@ -49,8 +49,12 @@ class Keys:
 
     @property
     def clock(self) -> str:
-        """The simulation clock's rounds, from the coordinator (shared.lockstep; docs/clock.md)."""
+        """Where the simulation clock's traffic lies (shared.lockstep; docs/clock.md)."""
         return f"{self.namespace}/clock"
+
+    def clock_go(self, service: str) -> str:
+        """The coordinator's go of a round, to one of its members."""
+        return f"{self.namespace}/clock/go/{service}"
 
     def clock_ack(self, service: str) -> str:
         """A service's acknowledgements of the simulation clock's phases (``*``: everyone's)."""

@@ -174,7 +174,7 @@ class LockstepRunner(ZenohRunner):
         self._status_key = status_key
         self._subs.append(session.declare_queryable(status_key, self._on_health_query))
         self._schedule(1_000_000_000, 1_000_000_000, self._publish_health)
-        self._subs.append(session.declare_subscriber(keys.clock, self._on_go))
+        self._subs.append(session.declare_subscriber(keys.clock_go(node.name), self._on_go))
         self._acks = session.declare_publisher(keys.clock_ack(node.name),
                                                congestion_control=zenoh.CongestionControl.BLOCK)
 

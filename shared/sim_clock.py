@@ -1,6 +1,6 @@
 """The simulation clock's coordinator, in the launcher: one lockstep round per instant (docs/clock.md).
 
-Each round it sends a go on ``tandem/clock`` naming the round's members and the
+Each round it sends a go to each member, on ``tandem/clock/go/<service>``, naming the round's members and the
 messages each must have, collects the members' acknowledgements, and moves
 simulated time to the earliest timer due anywhere; the members run
 :class:`shared.lockstep.LockstepRunner`.
@@ -59,7 +59,7 @@ class Coordinator:
         self.pacing: collections.Counter = collections.Counter()
         self.memberships: collections.Counter = collections.Counter()    # how many rounds each node was in
         self._matches: dict[tuple[str, str], int] = {}
-        self._go = bus.session.declare_publisher(bus.keys.clock, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._gos: dict[str, zenoh.Publisher] = {}      # each member's go key: a round wakes its members only
         self._sub = bus.session.declare_subscriber(bus.keys.clock_ack("*"), self._on_ack)
         self._thread: threading.Thread | None = None
 
@@ -102,7 +102,8 @@ class Coordinator:
             self._thread.join(5.0)
         try:
             self._sub.undeclare()
-            self._go.undeclare()
+            for pub in self._gos.values():
+                pub.undeclare()
         except zenoh.ZError:
             pass
 
@@ -167,13 +168,20 @@ class Coordinator:
         return False
 
     def _round(self, t: int) -> None:
-        """Send round ``self.round``'s go and collect its members' acknowledgements (a member that exits is
-        dropped); what they published is the next round's ``_expect``."""
+        """Send round ``self.round``'s go to its members (each on its own key: the others sleep on) and
+        collect their acknowledgements (a member that exits is dropped); what they published is the next
+        round's ``_expect``."""
         members = {n: self._expect.get(n, 0) + self._deferred.pop(n, 0) for n, d in self._next_due.items()
                    if (d is not None and d <= t) or self._expect.get(n)}
+        payload = pack({"round": self.round, "t_ns": t, "members": list(members), "expect": members})
         with self._cv:
             self._unacked, self._last = set(members), ""
-        self._go.put(pack({"round": self.round, "t_ns": t, "members": list(members), "expect": members}))
+        for name in members:
+            pub = self._gos.get(name)
+            if pub is None:
+                pub = self._gos[name] = self.bus.session.declare_publisher(
+                    self.bus.keys.clock_go(name), congestion_control=zenoh.CongestionControl.BLOCK)
+            pub.put(payload)
         self.memberships.update(members.keys())
         acks = self._collect(members)
         published: collections.Counter = collections.Counter()
