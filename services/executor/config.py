@@ -59,6 +59,8 @@ class ExecutorConfig:
     karel_gaze_rate_radps: Positive = 0.3    # ... at most this fast
     karel_gaze_max_deg: Positive = 12.0      # ... Karel's heading at most this off its planned one
     karel_gaze_marker_deg: Positive = 35.0   # ... and the marker angle ψ never turned past this
+    karel_gaze_balance: bool = False         # turn toward the heading that leaves bearing and ψ equally far
+                                             # inside their limits, instead of centring the bearing (motion.py)
     # drift and re-planning
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan

@@ -102,20 +102,30 @@ def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: Execu
     until it is within ``karel_gaze_stop_deg``, its heading never more than ``karel_gaze_max_deg`` off
     ``planned_heading`` (inside the drift tolerance: the plan still holds) and the marker's angle
     ψ = θ_H − θ_R never turned past ``karel_gaze_marker_deg``. ``gazing``: the hysteresis state.
+
+    With ``karel_gaze_balance`` the two limits are kept alike: a turn of Karel by δ moves both the bearing
+    β and ψ by −δ, so the turn that leaves the worse of them least is δ* = (β + ψ)/2, which leaves each
+    |β − ψ|/2 (Karel then faces midway between the line of sight and the humanoid's heading). Karel turns
+    toward it once the worse of |β|, |ψ| is beyond ``karel_gaze_start_deg``, until it is within
+    ``karel_gaze_stop_deg`` or δ* within ``karel_heading_tol_deg``; ψ needs no guard of its own.
     """
     cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
     bearing = wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])       # left of the axis > 0
-    if abs(bearing) > math.radians(cfg.karel_gaze_start_deg):
+    psi = wrap_scalar(h[2] - k[2])
+    balance = cfg.karel_gaze_balance
+    worst, turn = (max(abs(bearing), abs(psi)), 0.5 * (bearing + psi)) if balance else (abs(bearing), bearing)
+    if worst > math.radians(cfg.karel_gaze_start_deg):
         gazing = True
-    elif abs(bearing) < math.radians(cfg.karel_gaze_stop_deg):
+    elif worst < math.radians(cfg.karel_gaze_stop_deg) or (balance and
+                                                           abs(turn) < math.radians(cfg.karel_heading_tol_deg)):
         gazing = False
     if not gazing:
         return False, 0.0
-    w = clamp(cfg.karel_kp_heading_per_s * bearing, -cfg.karel_gaze_rate_radps, cfg.karel_gaze_rate_radps)
+    w = clamp(cfg.karel_kp_heading_per_s * turn, -cfg.karel_gaze_rate_radps, cfg.karel_gaze_rate_radps)
     after = k[2] + w / cfg.rate_hz
     too_far = abs(wrap_scalar(after - planned_heading)) > math.radians(cfg.karel_gaze_max_deg)
-    psi_now, psi_after = abs(wrap_scalar(h[2] - k[2])), abs(wrap_scalar(h[2] - after))
-    if too_far or (psi_after > math.radians(cfg.karel_gaze_marker_deg) and psi_after > psi_now):
+    psi_after = abs(wrap_scalar(h[2] - after))
+    if too_far or (not balance and psi_after > math.radians(cfg.karel_gaze_marker_deg) and psi_after > abs(psi)):
         return True, 0.0
     return True, w
 
