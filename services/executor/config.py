@@ -61,6 +61,7 @@ class ExecutorConfig:
     karel_gaze_marker_deg: Positive = 35.0   # ... and the marker angle ψ never turned past this
     karel_gaze_balance: bool = False         # turn toward the heading that leaves bearing and ψ equally far
                                              # inside their limits, instead of centring the bearing (motion.py)
+    karel_gaze_min_distance_m: Positive = 0.25   # ... never turning the camera closer than this to the humanoid
     # drift and re-planning
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan

@@ -107,7 +107,10 @@ def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: Execu
     β and ψ by −δ, so the turn that leaves the worse of them least is δ* = (β + ψ)/2, which leaves each
     |β − ψ|/2 (Karel then faces midway between the line of sight and the humanoid's heading). Karel turns
     toward it once the worse of |β|, |ψ| is beyond ``karel_gaze_start_deg``, until it is within
-    ``karel_gaze_stop_deg`` or δ* within ``karel_heading_tol_deg``; ψ needs no guard of its own.
+    ``karel_gaze_stop_deg`` or δ* within ``karel_heading_tol_deg``; ψ needs no guard of its own. The
+    camera sits ahead of Karel's centre, so turning toward the humanoid brings it closer: the turn stops
+    rather than take the camera nearer than ``karel_gaze_min_distance_m`` (the distance band's lower end
+    is near at the thesis's starts).
     """
     cx, cy = k[0] + camera_offset_m * math.cos(k[2]), k[1] + camera_offset_m * math.sin(k[2])
     bearing = wrap_scalar(math.atan2(h[1] - cy, h[0] - cx) - k[2])       # left of the axis > 0
@@ -127,6 +130,12 @@ def gaze_rate(h: Pose, k: Pose, planned_heading: float, gazing: bool, cfg: Execu
     psi_after = abs(wrap_scalar(h[2] - after))
     if too_far or (not balance and psi_after > math.radians(cfg.karel_gaze_marker_deg) and psi_after > abs(psi)):
         return True, 0.0
+    if balance:
+        near = math.hypot(h[0] - cx, h[1] - cy)
+        near_after = math.hypot(h[0] - k[0] - camera_offset_m * math.cos(after),
+                                h[1] - k[1] - camera_offset_m * math.sin(after))
+        if near_after < cfg.karel_gaze_min_distance_m and near_after < near:
+            return True, 0.0
     return True, w
 
 

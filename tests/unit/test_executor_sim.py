@@ -14,6 +14,7 @@ import pytest
 
 from services.executor.config import ExecutorConfig
 from services.executor.core import Executor
+from services.executor.motion import gaze_rate
 from services.world.config import WorldConfig
 from services.world.core import World
 from services.world.truth import load_truth, realize
@@ -330,6 +331,45 @@ def test_karel_standing_turns_to_keep_the_walking_humanoid_in_view():
     assert any(cmd.ir == "forward" and cmd.wheels != (0.0, 0.0) for _, cmd, _, _ in gazing.log)
     assert all(abs(math.degrees(k[2])) <= ExecutorConfig().karel_gaze_max_deg + 1.0 for _, _, _, k in gazing.log)
     assert all(cmd.wheels == (0.0, 0.0) for _, cmd, _, _ in still.log)
+
+
+def _gaze_until_still(bearing_deg: float, psi_deg: float, balance: bool, distance_m: float = 0.4
+                      ) -> tuple[float, float, float]:
+    """Karel at the origin facing +x, the humanoid ``distance_m`` from the camera at ``bearing_deg`` (left
+    > 0) with heading ψ = ``psi_deg`` relative to Karel; Karel turns at the gaze's rate (20 Hz) until it
+    stops. Returns (bearing, ψ, Karel's turn), degrees."""
+    cfg = ExecutorConfig(karel_gaze_balance=balance)
+    b = math.radians(bearing_deg)
+    h = (0.08 + distance_m * math.cos(b), distance_m * math.sin(b), math.radians(psi_deg))
+    k, gazing = [0.0, 0.0, 0.0], False
+    for _ in range(400):
+        gazing, w = gaze_rate(h, tuple(k), 0.0, gazing, cfg, 0.08)
+        if w == 0.0:
+            break
+        k[2] += w / cfg.rate_hz
+    cx, cy = 0.08 * math.cos(k[2]), 0.08 * math.sin(k[2])
+    return (math.degrees(math.remainder(math.atan2(h[1] - cy, h[0] - cx) - k[2], 2 * math.pi)),
+            math.degrees(math.remainder(h[2] - k[2], 2 * math.pi)), math.degrees(k[2]))
+
+
+def test_the_balanced_gaze_keeps_bearing_and_marker_angle_alike_inside_their_limits():
+    """The humanoid 20° left of the camera's axis, its heading 40° left of Karel's (ψ near the thesis's
+    45°): centring the bearing does nothing (it is within 25°), the balanced gaze turns Karel left until
+    both are within 32°. Where the two already balance (β = 30°, ψ = −30°) the balanced gaze leaves Karel
+    still, while centring turns it until ψ reaches its guard (35°). Close by it does not turn toward the
+    humanoid: that would bring the camera, ahead of Karel's centre, nearer still."""
+    _, _, turned = _gaze_until_still(20.0, 40.0, balance=False)
+    assert turned == 0.0
+    b, psi, turned = _gaze_until_still(20.0, 40.0, balance=True)
+    assert 8.0 < turned <= ExecutorConfig().karel_gaze_max_deg + 0.5, (b, psi, turned)
+    assert max(abs(b), abs(psi)) < 32.0, (b, psi, turned)
+    b, psi, turned = _gaze_until_still(30.0, -30.0, balance=True)
+    assert abs(turned) < 3.0, (b, psi, turned)
+    b, psi, turned = _gaze_until_still(30.0, -30.0, balance=False)
+    assert turned > 3.0 and abs(psi) > 33.0, (b, psi, turned)
+    # close by, turning toward the humanoid would bring the camera nearer than karel_gaze_min_distance_m
+    _, _, turned = _gaze_until_still(20.0, 40.0, balance=True, distance_m=0.23)
+    assert turned == 0.0
 
 
 def test_karel_converges_onto_its_line_from_a_side_offset():

@@ -149,3 +149,49 @@ def test_obstacle_formats():
     assert not np.array_equal(four, render(karel, None, None, MODELS, noise_std=0))
     with pytest.raises(ValueError):
         render(karel, None, [(2.0, 2.6, 0.0)], MODELS)
+
+
+def test_quads_filled_at_once_are_filled_exactly_as_one_by_one():
+    """Canvas.fill_quads projects and shrinks the quads wholly in view in numpy: on random floor quads
+    round a camera (some in view, some cut by the frustum, some behind it, thin and tiny ones), and on the
+    realistic world's tape, every pixel and every recorded fill is the same as filling them one by one."""
+    from services.camera.impairments import tape_strips
+    from services.camera.raster import Canvas, camera_view
+    from services.world.lens import TrueCamera
+
+    models = Models()
+    camera = TrueCamera.like(models.camera)
+    rng = np.random.default_rng(3)
+    tape = tape_strips(models.floor, 60, 200, width_std_m=0.003, wear_frac=0.15, seed=4)
+    for trial in range(40):
+        karel = (rng.uniform(0.5, 4.0), rng.uniform(0.5, 4.0), rng.uniform(-math.pi, math.pi))
+        r, t = world_to_camera(karel, camera)
+        if trial % 2:
+            polys, shades = tape.visible(r, t, Canvas(camera, camera_view(camera), r, t, 3, 6.0).planes_far)
+        else:
+            centre = np.array(karel[:2]) + rng.normal(0.0, 1.0, (60, 1, 2))
+            size = np.exp(rng.uniform(np.log(1e-4), np.log(0.5), (60, 1, 2)))
+            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)[None] * size + centre
+            polys = np.concatenate([corners, np.zeros((60, 4, 1))], axis=2)
+            shades = rng.integers(0, 256, 60).tolist()
+        assert len(polys)
+        for record in (False, True):
+            one, many = (Canvas(camera, camera_view(camera), r, t, 3, 6.0, mask=True, record=record)
+                         for _ in range(2))
+            if not record:
+                for canvas in (one, many):
+                    canvas.background(180, 120)
+            for poly, shade in zip(polys, shades):
+                one.fill(poly, shade, far=True, solid=bool(shade % 2))
+            runs = [(i, bool(shade % 2)) for i, shade in enumerate(shades)]   # runs of one solidity, in order
+            start = 0
+            for i in range(1, len(runs) + 1):
+                if i == len(runs) or runs[i][1] != runs[start][1]:
+                    many.fill_quads(polys[start:i], shades[start:i], far=True, solid=runs[start][1])
+                    start = i
+            if record:
+                assert len(one.ops) == len(many.ops)
+                for (p1, s1, b1), (p2, s2, b2) in zip(one.ops, many.ops):
+                    assert np.array_equal(p1, p2) and s1 == s2 and b1 == b2
+            else:
+                assert np.array_equal(one.img, many.img) and np.array_equal(one.mask, many.mask)
