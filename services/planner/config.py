@@ -46,6 +46,9 @@ class PlannerServiceConfig:
                                             # thousands of expansions where A* takes up to a million (1: optimal)
     recovery_angle_deg: NonNegative = 8.0         # recovery tier: field of view and marker angle widened by this
     recovery_distance_m: NonNegative = 0.04       # ... and the distance band by this on both sides
+    bridge_ends: Literal["strictest", "first_gain"] = "strictest"   # a bridge is cut where the team keeps every
+                                            # rule of tier 1 again, or (first_gain) where it keeps one more of those
+                                            # its start broke and breaks no other (node.bridge)
     start_snap_m: Annotated[float, Range(ge=0, le=0.5)] = 0.04              # an estimated start that breaks a rule moves to the nearest valid one, at most this
                                             # (below the executor's drift_pos_m, or the plan's first step is drift)
     start_snap_deg: Annotated[float, Range(ge=0, lt=45)] = 10.0            # ... and a heading between two lattice headings may round the other way

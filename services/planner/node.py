@@ -195,21 +195,31 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
     return [margins(1.0), margins(0.5), params, recovery]
 
 
-def bridge(result: PlanResult, strict: Problem, min_steps: int = 2) -> PlanResult:
+def bridge(result: PlanResult, strict: Problem, min_steps: int = 2, ends: str = "strictest") -> PlanResult:
     """``result`` cut after its first step (from the ``min_steps``-th on) whose configuration keeps
     ``strict``'s rules, if its start breaks them; unchanged otherwise (or when no such step is
     found before the last). The first step often only takes up the start's snap to the lattice (the
     executor has nothing to do), so a bridge of one step would leave the estimates where they were.
-    The cost stays the whole path's (the executor's progress test compares plans to the goal)."""
-    def ok(h: Pose, k: Pose) -> bool:
-        return not configuration_problems(strict.world, strict.params, h, k)
+    The cost stays the whole path's (the executor's progress test compares plans to the goal).
 
-    if ok(result.humanoid_start, result.karel_start):
+    ``ends="first_gain"``: cut instead after the first such step that keeps one more kind of the rules
+    the start broke and breaks no kind it kept (the camera–marker distance back inside the margins,
+    say, while Karel is still nearer the border than they want): the re-plan from there answers under
+    the strictest tier that start allows, where the rest of the bridge would have stayed at the limits
+    of its own looser rules (at the thesis's start, the distance band's lower end: docs/planner.md §11).
+    """
+    def kinds(h: Pose, k: Pose) -> set[str]:
+        return {p.kind for p in configuration_problems(strict.world, strict.params, h, k)}
+
+    broken = kinds(result.humanoid_start, result.karel_start)
+    if not broken:
         return result
     for j, step in enumerate(result.steps[:-1]):
-        if j + 1 >= min_steps and ok(step.humanoid, step.karel):
-            log.info("a bridge: the plan is cut after step %d of %d, back inside the strictest rules",
-                     j + 1, len(result.steps))
+        now = kinds(step.humanoid, step.karel) if j + 1 >= min_steps else broken
+        if not now or (ends == "first_gain" and now < broken):
+            log.info("a bridge: the plan is cut after step %d of %d, %s", j + 1, len(result.steps),
+                     "back inside the strictest rules" if not now else f"keeping {', '.join(sorted(broken - now))} "
+                     "of the strictest rules again")
             return dataclasses.replace(result, steps=result.steps[:j + 1])
     return result
 
@@ -282,7 +292,7 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
     if result is None:
         return {"status": "invalid request", "reason": refused}
     if result.ok and i >= SCENARIO_TIER:
-        result = bridge(result, problems[0])
+        result = bridge(result, problems[0], ends=cfg.bridge_ends)
     log.info("plan: %s, cost %s, %d expansions, %.2f s, tier %d, weight %g", result.status, result.cost,
              result.expansions, result.seconds, i + 1, result.weight)
     out = result.to_json() | {"tier": i + 1}     # the tier that answered (tiers(): 1 the strictest)

@@ -123,3 +123,31 @@ def test_a_plan_from_a_start_outside_the_strictest_rules_is_cut_where_it_keeps_t
                           for s in cut.steps[1:-1])
     inside = plan(scenario_rules, full.steps[j - 1].humanoid, full.steps[j - 1].karel, goal, max_seconds=20.0)
     assert bridge(inside, strict) is inside                                  # a start inside: no cut
+
+
+def test_a_bridge_may_end_where_its_start_keeps_one_more_of_the_strictest_rules():
+    """The thesis's start: Karel 5 cm from the border and the camera 0.22 m from the marker, so the start
+    breaks tier 1's clearance and distance margins (deploy/sim.toml's 4 cm). Under the scenario's rules the
+    plan walks the humanoid away first; the bridge cut at the first gain ends there (the distance back
+    inside the margins, Karel still by the border), where the strictest cut waits for the border's margin
+    too, further along."""
+    from services.planner.config import PlannerServiceConfig
+    from services.planner.node import bridge, tiers
+
+    cfg = PlannerServiceConfig(distance_margin_m=0.04)
+    strict, scenario_rules = (Problem(SC.world, p) for p in tiers(SC.params, cfg)[0:3:2])
+    hum, kar = SC.humanoid_start, SC.karel_start
+    kinds = {p.kind for p in configuration_problems(SC.world, strict.params, hum, kar)}
+    assert kinds == {"border", "distance"}, kinds
+    full = plan(scenario_rules, hum, kar, Pose(1.0, 2.0, 90.0), max_seconds=20.0)
+    assert full.ok and len(full.steps) > 5
+    early = bridge(full, strict, ends="first_gain")
+    j = len(early.steps)
+    assert 2 <= j < len(full.steps) and early.steps == full.steps[:j] and early.cost == full.cost
+    last = {p.kind for p in configuration_problems(SC.world, strict.params, early.steps[-1].humanoid,
+                                                     early.steps[-1].karel)}
+    assert last < kinds and "distance" not in last, last
+    late = bridge(full, strict)
+    assert len(late.steps) > j
+    assert not configuration_problems(SC.world, strict.params, late.steps[-1].humanoid, late.steps[-1].karel) \
+        or len(late.steps) == len(full.steps)
