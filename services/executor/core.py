@@ -473,7 +473,7 @@ class Executor:
             return
         if self.index == len(self.segments) - 1 and self._bridge:
             self._phase = ""
-            self._trigger(now, "bridge_end", "the team is back inside the strictest rules")
+            self._trigger(now, "bridge_end", "the team is back inside stricter rules")
             return
         if self.index == len(self.segments) - 1:
             goal = seg.end_humanoid
