@@ -128,18 +128,17 @@ class TapeStrips:
     polys: np.ndarray
     shades: np.ndarray
 
-    def visible(self, r: np.ndarray, t: np.ndarray, planes: Sequence[Sequence[float]]) -> tuple[np.ndarray, list[int]]:
-        """The strips not entirely outside one of the clip ``planes`` (camera frame, p_C = r p_W + t):
-        ((M, 4, 3) corners, M shades), in drawing order.
+    def visible(self, r: np.ndarray, t: np.ndarray, planes: Sequence[Sequence[float]]) -> list[tuple[np.ndarray, int]]:
+        """The strips not entirely outside one of the clip ``planes`` (camera frame, p_C = r p_W + t).
 
         A vectorized pre-cull, so that only the few strips in view reach the
-        per-polygon clipping.
+        per-polygon clipping; drawing order is kept.
         """
         pc = self.polys @ np.asarray(r).T + np.asarray(t)               # (K, 4, 3)
         keep = np.ones(len(pc), bool)
         for a, b, c, d in planes:
             keep &= (pc @ np.array([a, b, c]) + d).max(axis=1) >= 0.0
-        return self.polys[keep], self.shades[keep].tolist()
+        return [(self.polys[i], int(self.shades[i])) for i in np.flatnonzero(keep)]
 
 
 def _rect(x0: float, x1: float, y0: float, y1: float) -> np.ndarray:

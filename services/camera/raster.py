@@ -155,37 +155,6 @@ def _shrink(q: list[tuple[float, float]]) -> list[tuple[float, float]] | None:
     return out
 
 
-def _shrunk_fixed(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_shrink` of K quads at once ((K, 4) supersampled pixels), in fixed point: ((K, 4, 2) int32,
-    (K,) True where an edge is too short, for which :func:`_shrink` drops the edge (not done here)).
-
-    The same operations as :func:`_shrink` in the same order, so the same floats; where it would return
-    None (too thin to shrink) the quad is kept as it is, as :meth:`Canvas._draw` does. Call it under
-    ``np.errstate(all="ignore")``: a degenerate quad's rows divide by zero, and are not used.
-    """
-    un, vn = np.roll(u, -1, axis=1), np.roll(v, -1, axis=1)       # each edge's far end
-
-    def area2(x, y, xn, yn):
-        t = x * yn - xn * y
-        return t[:, 0] + t[:, 1] + t[:, 2] + t[:, 3]              # summed left to right, as sum() does
-    a2 = area2(u, v, un, vn)
-    sgn = np.where(a2 > 0, 1.0, -1.0)[:, None]
-    dx, dy = un - u, vn - v
-    length = np.array(list(map(math.hypot, dx.ravel().tolist(), dy.ravel().tolist()))).reshape(dx.shape)
-    plain = (length < 1e-6).any(axis=1)
-    nx, ny = sgn * dy / length, -sgn * dx / length
-    c = nx * u + ny * v - 0.5 * np.maximum(np.abs(nx), np.abs(ny))
-    ax, ay, ac = np.roll(nx, 1, axis=1), np.roll(ny, 1, axis=1), np.roll(c, 1, axis=1)   # the edge before
-    det = ax * ny - ay * nx
-    qu, qv = (ac * ny - c * ay) / det, (ax * c - nx * ac) / det
-    b2 = area2(qu, qv, np.roll(qu, -1, axis=1), np.roll(qv, -1, axis=1))
-    ok = (np.abs(a2) >= 1e-9) & (np.abs(det) >= 1e-6).all(axis=1) & ~(b2 * a2 <= 0) & ~(np.abs(b2) > np.abs(a2))
-    one = 1 << _SHIFT
-    keep = ok[:, None]
-    pts = np.stack([np.where(keep, qu, u), np.where(keep, qv, v)], axis=2) * one
-    return np.rint(pts).astype(np.int32), plain
-
-
 class Canvas:
     """Supersampled drawing surface; world polygons in, coverage-correct pixels out.
 
@@ -212,10 +181,7 @@ class Canvas:
         """Fill polygon q, in supersampled pixels (see :meth:`_supersampled`)."""
         q = _shrink(q) or q
         one = 1 << _SHIFT                   # rounded half to even, as np.round does
-        self._put(np.array([(round(x * one), round(y * one)) for x, y in q], np.int32), shade, solid)
-
-    def _put(self, pts: np.ndarray, shade: int, solid: bool) -> None:
-        """Fill the fixed-point polygon ``pts`` ((N, 2) int32, ``_SHIFT`` fractional bits)."""
+        pts = np.array([(round(x * one), round(y * one)) for x, y in q], np.int32)
         if self.ops is not None:
             self.ops.append((pts, int(shade), solid))
             return
@@ -240,34 +206,6 @@ class Canvas:
         fx, fy, cu, cv, s = self.fx, self.fy, self.cu, self.cv, self.s
         self._draw([((cu + fx * x / z + 0.5) * s - 0.5, (cv + fy * y / z + 0.5) * s - 0.5) for x, y, z in pc],
                    shade, solid)
-
-    def fill_quads(self, polys: np.ndarray, shades, far: bool = False, solid: bool = True) -> None:
-        """Fill planar convex world quads ((K, 4, 3) m) in order, exactly as :meth:`fill` one by one would.
-
-        The quads wholly inside the clip planes (most of the floor's tape pieces) are moved to the camera,
-        projected and shrunk in numpy, in the same floating-point operations in the same order as
-        :meth:`fill` and :func:`_shrink` (their sums left to right, ``math.hypot`` for the edges'
-        lengths), so every fill gets the same fixed-point vertices; the others go through :meth:`fill`.
-        """
-        if not len(polys):
-            return
-        a0, a1, a2, b0, b1, b2, c0, c1, c2, t0, t1, t2 = self._rt
-        x, y, z = polys[..., 0], polys[..., 1], polys[..., 2]
-        px, py, pz = a0 * x + a1 * y + a2 * z + t0, b0 * x + b1 * y + b2 * z + t1, c0 * x + c1 * y + c2 * z + t2
-        inside = np.ones(len(polys), bool)
-        for a, b, c, d in (self.planes_far if far else self.planes):
-            inside &= (a * px + b * py + c * pz + d).min(axis=1) >= 0.0
-        fx, fy, cu, cv, s = self.fx, self.fy, self.cu, self.cv, self.s
-        with np.errstate(all="ignore"):        # the rows of quads outside are computed, never used
-            u, v = (cu + fx * px / pz + 0.5) * s - 0.5, (cv + fy * py / pz + 0.5) * s - 0.5
-            pts, plain = _shrunk_fixed(u, v)
-        for i, shade in enumerate(shades):
-            if not inside[i]:
-                self.fill(polys[i], shade, far, solid)
-            elif plain[i]:                      # a short edge, which _shrink leaves out: its own path
-                self._draw(list(zip(u[i].tolist(), v[i].tolist())), shade, solid)
-            else:
-                self._put(pts[i], shade, solid)
 
     def background(self, floor_shade: int, wall_shade: int) -> None:
         """Floor everywhere, then the wall where a pixel's ray does not go down (above the horizon).

@@ -114,12 +114,6 @@ def as_prisms(obstacles) -> list[Prism]:
     return [o if isinstance(o, Prism) else obstacle_prism(o) for o in (obstacles or ())]
 
 
-@lru_cache(maxsize=8)
-def _model_strips(grid) -> np.ndarray:
-    """The model grid's strips ((K, 4, 3) m; built once per grid)."""
-    return np.array(floor_strips(grid), float).reshape(-1, 4, 3)
-
-
 def _paint_prism(canvas: Canvas, prism: Prism, eye: np.ndarray) -> None:
     for poly, shade, has_decals in prism_faces(prism, eye):
         canvas.fill(poly, shade)
@@ -156,10 +150,11 @@ def draw_scene(karel_pose: Sequence[float], humanoid_pose: Sequence[float] | Non
         canvas = Canvas(camera, view, r, t, s, far_m, mask)
         canvas.background(SHADES["floor"], SHADES["wall"])
         if tape is None:
-            strips = _model_strips(models.floor)
-            canvas.fill_quads(strips, [SHADES["floor_line"]] * len(strips), far=True, solid=False)
+            for strip in floor_strips(models.floor):
+                canvas.fill(strip, SHADES["floor_line"], far=True, solid=False)
         else:
-            canvas.fill_quads(*tape.visible(r, t, canvas.planes_far), far=True, solid=False)
+            for strip, shade in tape.visible(r, t, canvas.planes_far):
+                canvas.fill(strip, shade, far=True, solid=False)
         for prism in prisms:
             _paint_prism(canvas, prism, eye)
         return canvas
