@@ -149,4 +149,3 @@ def test_obstacle_formats():
     assert not np.array_equal(four, render(karel, None, None, MODELS, noise_std=0))
     with pytest.raises(ValueError):
         render(karel, None, [(2.0, 2.6, 0.0)], MODELS)
-
