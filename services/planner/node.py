@@ -151,10 +151,10 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
 
-    A plan of tiers 3-4 (at or past the limits) from a start that breaks
-    tier 1's rules is a bridge: it is cut where the team keeps tier 1's rules
-    again (see :func:`bridge`), so it walks no further along such a path than
-    it must; the executor re-plans at its end.
+    A plan of tiers 3-4 (at or past the limits; from ``cfg.bridge_tier`` on)
+    from a start that breaks tier 1's rules is a bridge: it is cut where the
+    team keeps tier 1's rules again (see :func:`bridge`), so it walks no
+    further along such a path than it must; the executor re-plans at its end.
 
     A request goes to the first tier whose rules its start satisfies; a tier
     whose search ends without a path (none exists under its rules, or its
@@ -291,7 +291,7 @@ def answer(req: PlanRequest, latest: dict[str, Pose], problems: list[Problem], c
         log.warning("%s under tier %d; trying looser rules", result.reason or result.status, i + 1)
     if result is None:
         return {"status": "invalid request", "reason": refused}
-    if result.ok and i >= SCENARIO_TIER:
+    if result.ok and i + 1 >= cfg.bridge_tier:
         result = bridge(result, problems[0], ends=cfg.bridge_ends)
     log.info("plan: %s, cost %s, %d expansions, %.2f s, tier %d, weight %g", result.status, result.cost,
              result.expansions, result.seconds, i + 1, result.weight)

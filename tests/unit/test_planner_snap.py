@@ -151,3 +151,38 @@ def test_a_bridge_may_end_where_its_start_keeps_one_more_of_the_strictest_rules(
     assert len(late.steps) > j
     assert not configuration_problems(SC.world, strict.params, late.steps[-1].humanoid, late.steps[-1].karel) \
         or len(late.steps) == len(full.steps)
+
+
+def test_a_half_margin_plan_from_the_thesis_start_is_a_bridge_from_bridge_tier_2_on():
+    """Near the thesis's start, as the estimates put it (Karel by the border, the camera 0.233 m from the
+    marker where it truly is 0.215 m), tier 1 refuses the start and tier 2 answers. Kept whole, its plan has
+    the team walk the whole mission on half the margins; with ``bridge_tier = 2`` it is cut where tier 1's
+    rules hold again, and the executor re-plans there."""
+    from services.planner.config import PlannerServiceConfig
+    from services.planner.node import answer, tiers
+    from shared.messages import PlanRequest
+
+    def rad(p: Pose) -> np.ndarray:
+        return np.array([p.x_m, p.y_m, math.radians(p.theta_deg)])
+
+    goal = Pose(1.0, 2.0, 90.0)
+    h = SC.humanoid_start
+    th = math.radians(h.theta_deg)
+    seen = Pose(h.x_m + 0.018 * math.cos(th), h.y_m + 0.018 * math.sin(th), h.theta_deg)
+    req = PlanRequest(stamp_ns=0, humanoid_start=rad(seen), karel_start=rad(SC.karel_start),
+                      humanoid_goal=rad(goal))
+    out = {}
+    for tier in (3, 2):
+        cfg = PlannerServiceConfig(distance_margin_m=0.04, bridge_tier=tier)
+        problems = [Problem(SC.world, p) for p in tiers(SC.params, cfg)]
+        out[tier] = answer(req, {}, problems, cfg)
+        assert out[tier]["status"] == "ok" and out[tier]["tier"] == 2, out[tier].get("reason")
+    whole, cut = out[3]["steps"], out[2]["steps"]
+    strict = tiers(SC.params, PlannerServiceConfig(distance_margin_m=0.04))[0]
+
+    def broken(step: dict) -> list:
+        return configuration_problems(SC.world, strict, Pose(*step["humanoid"]), Pose(*step["karel"]))
+
+    assert 2 <= len(cut) < len(whole) and cut == whole[:len(cut)]
+    assert not broken(cut[-1]) and all(broken(s) for s in cut[1:-1])
+    assert math.dist(whole[-1]["humanoid"][:2], (goal.x_m, goal.y_m)) < 0.05      # tier 3's rule: kept whole
