@@ -66,8 +66,9 @@ class ExecutorConfig:
     drift_pos_m: Positive = 0.05             # either robot this far from the plan -> replan (< the planner margin)
     drift_heading_deg: Positive = 15.0       # either robot's heading this far off -> replan
     check_drift_continuously: bool = True  # also check while moving (else only between segments)
-    karel_follows: bool = True             # drive Karel's run with the humanoid's before it where the plan allows
-                                            # (its `concurrent` steps), Karel's progress never ahead of the humanoid's
+    karel_follows: bool = False            # drive Karel's run with the humanoid's before it where the plan allows
+                                            # (its `concurrent` steps), Karel's progress never ahead of the humanoid's;
+                                            # off: one robot at a time, Karel gazing while the humanoid moves (§4)
     marker_timeout_s: Positive = 2.0         # marker unseen this long while running -> replan
     max_replans: NonNegativeInt = 20                 # more re-plans than this in a row without progress -> failed
     progress_frac: Annotated[float, Range(ge=0, lt=1)] = 0.02           # progress: a plan whose cost is this fraction below the best so far

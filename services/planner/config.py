@@ -46,9 +46,9 @@ class PlannerServiceConfig:
                                             # thousands of expansions where A* takes up to a million (1: optimal)
     recovery_angle_deg: NonNegative = 8.0         # recovery tier: field of view and marker angle widened by this
     recovery_distance_m: NonNegative = 0.04       # ... and the distance band by this on both sides
-    bridge_tier: Annotated[int, Range(ge=2, le=4)] = 3   # a plan of this tier or a looser one, from a start that
+    bridge_tier: Annotated[int, Range(ge=2, le=4)] = 2   # a plan of this tier or a looser one, from a start that
                                             # breaks tier 1's rules, is a bridge (node.bridge; 2: half the
-                                            # margins' plans too, 3: the scenario's rules and recovery)
+                                            # margins' plans too, 3: only the scenario's rules and recovery)
     bridge_ends: Literal["strictest", "first_gain"] = "strictest"   # a bridge is cut where the team keeps every
                                             # rule of tier 1 again, or (first_gain) where it keeps one more of those
                                             # its start broke and breaks no other (node.bridge)
