@@ -151,10 +151,11 @@ def tiers(params: PlannerParams, cfg: PlannerServiceConfig) -> list[PlannerParam
        the camera's real field of view), for a team that drifted just outside
        them: its plan leads back inside, and the next re-plan is strict again.
 
-    A plan of tiers 3-4 (at or past the limits; from ``cfg.bridge_tier`` on)
-    from a start that breaks tier 1's rules is a bridge: it is cut where the
-    team keeps tier 1's rules again (see :func:`bridge`), so it walks no
-    further along such a path than it must; the executor re-plans at its end.
+    A plan of a looser tier (``cfg.bridge_tier`` or after it: tiers 2-4 by
+    default) from a start that breaks tier 1's rules is a bridge: it is cut
+    where the team keeps tier 1's rules again (see :func:`bridge`), so it
+    walks no further along such a path than it must; the executor re-plans
+    at its end.
 
     A request goes to the first tier whose rules its start satisfies; a tier
     whose search ends without a path (none exists under its rules, or its

@@ -185,4 +185,4 @@ def test_a_half_margin_plan_from_the_thesis_start_is_a_bridge_from_bridge_tier_2
 
     assert 2 <= len(cut) < len(whole) and cut == whole[:len(cut)]
     assert not broken(cut[-1]) and all(broken(s) for s in cut[1:-1])
-    assert math.dist(whole[-1]["humanoid"][:2], (goal.x_m, goal.y_m)) < 0.05      # tier 3's rule: kept whole
+    assert math.dist(whole[-1]["humanoid"][:2], (goal.x_m, goal.y_m)) < 0.05      # bridge_tier = 3: kept whole
