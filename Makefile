@@ -54,7 +54,7 @@ faults: $(STAMP)
 	TANDEM_FAULT_REPORT=docs/results/faults.md $(BIN)/python -m pytest -q -m "soak or not soak" $(FAULT_TESTS)
 
 # the success rates over seeds: both thesis scenarios on the realistic world, TRIALS_SEEDS seeded missions each
-# (seeds from 11: 1-2 are the tuning seeds), every one the whole deployment on the simulation clock as fast as
+# (seeds 11-30: 1-10 and 31 on are the tuning seeds), every one the whole deployment on the simulation clock as fast as
 # it goes (docs/clock.md), TRIALS_JOBS at once (one per core at most); the failed trials' recordings in
 # recordings/trials/, the tables, JSON and figures copied to docs/results/trials/
 TRIALS_SEEDS ?= 20
