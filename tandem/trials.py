@@ -19,7 +19,9 @@ folders (``all``: every one; ``none``: none), so a failure can be watched
 (``tandem replay``, the Rerun recording) and re-run from its seed.
 
 Ctrl-C (or SIGTERM) stops every running trial's processes (the launcher stops its
-services) and keeps the finished trials' results.
+services) and keeps the finished trials' results. ``--resume`` goes on from them:
+the same call on the same ``DIR`` runs only the seeds ``DIR`` lacks, then
+tallies all of them (``DIR/paths.json`` keeps the humanoid paths of the figures).
 
 This module is the command line's own output, so it prints.
 """
@@ -63,6 +65,9 @@ def build_parser() -> Parser:
     p.add_argument("--jobs", type=int, default=1, help="trials at once (each needs about two cores)")
     p.add_argument("--record", choices=RECORD, default="failures", help="whose run folders to keep")
     p.add_argument("--out", required=True, help="a new or empty folder for the results")
+    p.add_argument("--resume", action="store_true",
+                   help="DIR holds these trials' results so far (stopped, or fewer seeds): run only the seeds "
+                        "it lacks, then tally them all")
     p.add_argument("--max-seconds", type=float, default=900.0, help="a trial that runs longer is stopped: failed")
     p.add_argument("--goal-radius-m", type=float, default=0.10,
                    help="the humanoid's true final position must be this close to the goal")
@@ -103,15 +108,54 @@ def check(args) -> tuple[Path, Path]:
         except ArgumentTypeError as exc:
             raise UsageError(f"--speed {exc}") from None
     out = Path(args.out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"--out {out}: exists and is not an empty folder (the results of another run?)")
+    if not getattr(args, "resume", False) and out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"--out {out}: exists and is not an empty folder (the results of another run? "
+                         f"--resume goes on from them)")
     scenario = resolve_scenario(args.scenario)
     load_scenario(scenario)                                     # a malformed scenario stops here
     deploy = Path(args.deploy) if Path(args.deploy).is_file() else ROOT / args.deploy
     if not deploy.is_file():
         raise ConfigError(f"--deploy {args.deploy}: no such file")
     load_truth({**read_toml(deploy).get("world", {}), "profile": args.profile}, deploy)   # an unknown profile
+    if getattr(args, "resume", False):
+        earlier(args, scenario, deploy)                          # results of other trials stop here
     return scenario, deploy
+
+
+#: what must be the same for trials to be tallied together (``--resume``)
+SAME_CALL = ("scenario", "profile", "deploy", "goal_radius_m", "visibility_min", "clock", "speed")
+
+
+def earlier(args, scenario: Path, deploy: Path) -> list[dict]:
+    """The finished trials ``--out`` holds (``--resume``), with their humanoid paths, when they are trials of
+    this call; else one line of what differs."""
+    out = Path(args.out)
+    try:
+        report = json.loads((out / "trials.json").read_text())
+        rows = report["trials"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--resume: {out / 'trials.json'} cannot be read ({exc})") from None
+    now = call_settings(args, scenario, deploy)
+    for name in SAME_CALL:
+        if report.get(name) != now[name]:
+            raise UsageError(f"--resume: {out} holds trials with {name} {report.get(name)!r}, not {now[name]!r}")
+    wanted = range(args.seed_start, args.seed_start + args.seeds)
+    outside = sorted(r["seed"] for r in rows if r["seed"] not in wanted)
+    if outside:
+        raise UsageError(f"--resume: {out} holds seeds {outside} outside {wanted.start}–{wanted.stop - 1}")
+    try:
+        paths = json.loads((out / "paths.json").read_text())
+    except (OSError, ValueError):
+        paths = {}                                               # the figures then lack those trials' paths
+    return [{**r, "humanoid_path": paths.get(str(r["seed"]), [])} for r in rows]
+
+
+def call_settings(args, scenario: Path, deploy: Path) -> dict:
+    """The call's settings as the results name them (``SAME_CALL`` among them)."""
+    return {"scenario": scenario.stem, "scenario_file": shown(scenario), "profile": args.profile,
+            "deploy": shown(deploy.resolve()), "seeds": args.seeds, "seed_start": args.seed_start, "jobs": args.jobs,
+            "goal_radius_m": args.goal_radius_m, "visibility_min": args.visibility, "clock": args.clock,
+            "speed": args.speed if args.clock == "sim" else "real time"}
 
 
 class Trials:
@@ -121,13 +165,28 @@ class Trials:
         self.args, self.scenario, self.deploy = args, scenario, deploy
         self.speed: str | None = args.speed if args.clock == "sim" else None
         self.out = Path(args.out)
-        self.rows: list[dict] = []
+        self.rows: list[dict] = earlier(args, scenario, deploy) if getattr(args, "resume", False) else []
+        self.wall_before = self._wall_before()
+        self.commit = code_version()
         self.running: dict[int, subprocess.Popen] = {}
         self.stopping = False
         self._lock = threading.Lock()
 
+    def _wall_before(self) -> float:
+        """The earlier calls' wall time (``--resume``), so that the speed factor counts all of it."""
+        if not self.rows:
+            return 0.0
+        return float(json.loads((self.out / "trials.json").read_text()).get("wall_s") or 0.0)
+
     def run(self) -> int:
-        seeds = [self.args.seed_start + i for i in range(self.args.seeds)]
+        done = {r["seed"] for r in self.rows}
+        seeds = [s for s in range(self.args.seed_start, self.args.seed_start + self.args.seeds) if s not in done]
+        if done:
+            print(f"{self.out} holds {len(done)} of these {self.args.seeds} trials: running the other "
+                  f"{len(seeds)}", flush=True)
+            others = sorted({str(r.get("commit")) for r in self.rows} - {str(self.commit)})
+            if others:
+                print(f"note: those ran code {', '.join(others)}, these run {self.commit}", flush=True)
         for sig in (signal.SIGINT, signal.SIGTERM):    # Ctrl-C or a kill stops the trials, keeping what finished,
             signal.signal(sig, _interrupt)             # even when a background start left SIGINT ignored
         (self.out / "runs").mkdir(parents=True, exist_ok=True)
@@ -142,20 +201,17 @@ class Trials:
                 fut.result()
         except KeyboardInterrupt:
             self.stop_all()
-            print(f"stopped: {len(self.rows)} of {len(seeds)} trials finished; their results are kept", flush=True)
+            print(f"stopped: {len(self.rows) - len(done)} of {len(seeds)} trials finished; their results are kept",
+                  flush=True)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)      # the trials not started yet never start
         self.rows.sort(key=lambda r: r["seed"])
-        report = write_results(self.out, self.rows, self.meta(time.monotonic() - t0))
+        report = write_results(self.out, self.rows, self.meta(self.wall_before + time.monotonic() - t0))
         print(report["line"], flush=True)
         return 130 if self.stopping else 0
 
     def meta(self, wall_s: float) -> dict:
-        return {"scenario": self.scenario.stem, "scenario_file": shown(self.scenario), "profile": self.args.profile,
-                "deploy": str(self.deploy), "seeds": self.args.seeds, "seed_start": self.args.seed_start,
-                "jobs": self.args.jobs, "goal_radius_m": self.args.goal_radius_m,
-                "visibility_min": self.args.visibility, "clock": self.args.clock,
-                "speed": self.speed or "real time", "wall_s": wall_s}
+        return {**call_settings(self.args, self.scenario, self.deploy), "wall_s": wall_s}
 
     def one(self, index: int, seed: int) -> None:
         if self.stopping:
@@ -186,6 +242,7 @@ class Trials:
         if not kept:
             shutil.rmtree(runs / run_id, ignore_errors=True)
         row["run"] = str((runs / run_id).relative_to(self.out)) if kept else None    # DIR's own: it may move
+        row["commit"] = self.commit
         with self._lock:
             self.rows.append(row)
             ok = sum(r["success"] for r in self.rows)
@@ -204,6 +261,24 @@ class Trials:
                 proc.wait(STOP_GRACE_S)
             except subprocess.TimeoutExpired:
                 _kill_group(proc)
+
+
+#: the files whose changes change what a trial does
+CODE_PATHS = ("services", "shared", "tandem", "deploy", "pyproject.toml")
+
+
+def code_version() -> str | None:
+    """The commit the trials run (``+changes`` when its code has changes not committed), or None outside git."""
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, timeout=30)
+    try:
+        head = git("rev-parse", "--short=7", "HEAD")
+        if head.returncode != 0:
+            return None
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("+changes" if changed else "")
 
 
 def _interrupt_group(proc: subprocess.Popen) -> None:
@@ -323,6 +398,7 @@ def write_results(out: Path, rows: list[dict], meta: dict) -> dict:
                       + (f" ({100 * k / n:.0f} %, 95 % CI {100 * lo:.0f}–{100 * hi:.0f} %)" if n else "")
                       + f"; {sim:.0f} s simulated in {meta['wall_s']:.0f} s")
     (out / "trials.json").write_text(json.dumps(report, indent=2))
+    (out / "paths.json").write_text(json.dumps({str(r["seed"]): r.get("humanoid_path") or [] for r in rows}))
     (out / "trials.md").write_text(markdown(report))
     figures(out, rows, meta)
     return report

@@ -44,6 +44,8 @@ CASES = {
                                 "no profile 'glass'"),
     "trials: results already there": (["trials", "scenario1", "--seeds", "1", "--out", "{full}"],
                                       "exists and is not an empty folder"),
+    "trials: nothing to resume": (["trials", "scenario1", "--seeds", "1", "--out", "{out}", "--resume"],
+                                  "--resume: "),
     "doctor: missing deploy file": (["doctor", "no-such-deploy.toml"], "no-such-deploy.toml: no such file"),
     "doctor: bad timeout": (["doctor", "deploy/hardware.toml", "--timeout", "0"],
                             "argument --timeout: must be a positive number, not '0'"),

@@ -6,6 +6,7 @@ The misuses are in tests/unit/test_cli_errors.py; a real trials run in tests/int
 from __future__ import annotations
 
 import json
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -115,3 +116,63 @@ def test_a_kept_failures_run_folder_is_named_relative_to_the_results_folder(tmp_
     (row,) = run.rows
     assert not row["success"] and row["run"] == "runs/scenario1-ideal-s7", row["run"]
     assert (tmp_path / row["run"] / "summary.json").is_file()
+
+
+def resumable(tmp_path, **over):
+    """The arguments of ``tandem trials scenario1 --seeds 4 --seed-start 1 --resume --out tmp_path``."""
+    args = SimpleNamespace(scenario="scenario1", deploy="deploy/sim.toml", speed="max", clock="sim",
+                           out=str(tmp_path), seed_start=1, seeds=4, jobs=1, base_port=7600, max_seconds=10.0,
+                           profile="realistic", record="none", goal_radius_m=0.1, visibility=0.95, resume=True)
+    for k, v in over.items():
+        setattr(args, k, v)
+    return args
+
+
+SCENARIO, DEPLOY = ROOT / "deploy/scenarios/scenario1.toml", ROOT / "deploy/sim.toml"
+
+
+def test_resume_runs_only_the_seeds_the_folder_lacks_and_tallies_them_all(tmp_path, monkeypatch):
+    import tandem.trials as trials
+
+    first = trials.Trials(resumable(tmp_path, resume=False, seeds=2), SCENARIO, DEPLOY)
+    write_results(tmp_path, [row(1, True), row(2, False, humanoid_path=[[3.0, 3.0]])], first.meta(100.0))
+    launched = []
+
+    def fake_launch(deploy, scenario, profile, seed, port, runs, run_id, *rest):
+        launched.append(seed)
+        (runs / run_id).mkdir(parents=True)
+        (runs / run_id / "summary.json").write_text(json.dumps({"truth_humanoid_duration_s": 200.0, "scenario": {
+            "state": "done", "final_position_error_m": 0.02, "visibility_held_fraction": 0.99,
+            "time_to_goal_s": 190.0, "humanoid_path": [[float(seed), 1.0]]}}))
+        return 50.0
+
+    monkeypatch.setattr(trials, "launch", fake_launch)
+    monkeypatch.setattr(trials.signal, "signal", lambda *a: None)      # pytest keeps its own Ctrl-C
+    trials.check(resumable(tmp_path))
+    assert trials.Trials(resumable(tmp_path), SCENARIO, DEPLOY).run() == 0
+    assert launched == [3, 4]
+    data = json.loads((tmp_path / "trials.json").read_text())
+    assert [t["seed"] for t in data["trials"]] == [1, 2, 3, 4] and data["successes"] == 3
+    assert data["seeds"] == 4 and data["wall_s"] > 100.0 and data["trials"][1]["failure_reason"]
+    assert data["trials"][2]["commit"] == trials.code_version()
+    paths = json.loads((tmp_path / "paths.json").read_text())
+    assert paths == {"1": [[0.2, 0.5], [1.0, 1.0], [2.0, 1.2]], "2": [[3.0, 3.0]], "3": [[3.0, 1.0]],
+                     "4": [[4.0, 1.0]]}
+    launched.clear()
+    assert trials.Trials(resumable(tmp_path), SCENARIO, DEPLOY).run() == 0    # all there: nothing runs
+    assert launched == [] and json.loads((tmp_path / "trials.json").read_text())["trials_run"] == 4
+
+
+@pytest.mark.parametrize("over, expected", [
+    ({"profile": "ideal"}, "holds trials with profile 'realistic', not 'ideal'"),
+    ({"seed_start": 2}, "holds seeds [1] outside 2–5"),
+    ({"visibility": 0.9}, "holds trials with visibility_min 0.95, not 0.9"),
+])
+def test_resume_refuses_the_results_of_other_trials_in_one_line(tmp_path, over, expected):
+    import tandem.trials as trials
+    from shared.errors import UsageError
+
+    first = trials.Trials(resumable(tmp_path, resume=False, seeds=2), SCENARIO, DEPLOY)
+    write_results(tmp_path, [row(1, True)], first.meta(100.0))
+    with pytest.raises(UsageError, match=re.escape(expected)):
+        trials.check(resumable(tmp_path, **over))
