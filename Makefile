@@ -56,14 +56,16 @@ faults: $(STAMP)
 # the success rates over seeds: both thesis scenarios on the realistic world, TRIALS_SEEDS seeded missions each
 # (seeds 11-30: 1-10 and 31 on are the tuning seeds), every one the whole deployment on the simulation clock as fast as
 # it goes (docs/clock.md), TRIALS_JOBS at once (one per core at most); the failed trials' recordings in
-# recordings/trials/, the tables, JSON and figures copied to docs/results/trials/
+# TRIALS_OUT/<scenario>/, the tables, JSON and figures copied to docs/results/trials/. A stopped run goes on
+# from its finished trials: make trials TRIALS_OUT=<its folder> (tandem trials --resume, docs/trials.md)
 TRIALS_SEEDS ?= 20
 TRIALS_JOBS ?= 1
+TRIALS_OUT ?= recordings/trials/$(shell date +%Y%m%d-%H%M%S)
 trials: $(STAMP)
 	for s in scenario1 scenario2; do \
-	  out=recordings/trials/$$s-$$(date +%Y%m%d-%H%M%S); \
+	  out=$(TRIALS_OUT)/$$s; resume=$$([ -f $$out/trials.json ] && echo --resume); \
 	  $(BIN)/tandem trials $$s --seeds $(TRIALS_SEEDS) --seed-start 11 --profile realistic --record failures \
-	    --jobs $(TRIALS_JOBS) --out $$out || exit 1; \
+	    --jobs $(TRIALS_JOBS) --out $$out $$resume || exit 1; \
 	  mkdir -p docs/results/trials/$$s && cp $$out/trials.md $$out/trials.json $$out/*.png docs/results/trials/$$s/; \
 	done
 
