@@ -186,7 +186,9 @@ class Trials:
                   f"{len(seeds)}", flush=True)
             others = sorted({str(r.get("commit")) for r in self.rows} - {str(self.commit)})
             if others:
-                print(f"note: those ran code {', '.join(others)}, these run {self.commit}", flush=True)
+                same = all(same_code(c, self.commit) for c in others)
+                print(f"note: those ran commit {', '.join(others)}, these run {self.commit}: "
+                      f"{'the same code' if same else 'the code differs'}", flush=True)
         for sig in (signal.SIGINT, signal.SIGTERM):    # Ctrl-C or a kill stops the trials, keeping what finished,
             signal.signal(sig, _interrupt)             # even when a background start left SIGINT ignored
         (self.out / "runs").mkdir(parents=True, exist_ok=True)
@@ -279,6 +281,18 @@ def code_version() -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return head.stdout.strip() + ("+changes" if changed else "")
+
+
+def same_code(a: str | None, b: str | None) -> bool:
+    """Whether two commits of :func:`code_version` hold the same code (neither with changes not committed)."""
+    if not a or not b or a == "None" or "+" in a + b:
+        return False
+    try:
+        diff = subprocess.run(["git", "-C", str(ROOT), "diff", "--quiet", a, b, "--", *CODE_PATHS],
+                              capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return diff.returncode == 0
 
 
 def _interrupt_group(proc: subprocess.Popen) -> None:

@@ -131,7 +131,7 @@ def resumable(tmp_path, **over):
 SCENARIO, DEPLOY = ROOT / "deploy/scenarios/scenario1.toml", ROOT / "deploy/sim.toml"
 
 
-def test_resume_runs_only_the_seeds_the_folder_lacks_and_tallies_them_all(tmp_path, monkeypatch):
+def test_resume_runs_only_the_seeds_the_folder_lacks_and_tallies_them_all(tmp_path, monkeypatch, capsys):
     import tandem.trials as trials
 
     first = trials.Trials(resumable(tmp_path, resume=False, seeds=2), SCENARIO, DEPLOY)
@@ -151,6 +151,8 @@ def test_resume_runs_only_the_seeds_the_folder_lacks_and_tallies_them_all(tmp_pa
     trials.check(resumable(tmp_path))
     assert trials.Trials(resumable(tmp_path), SCENARIO, DEPLOY).run() == 0
     assert launched == [3, 4]
+    told = capsys.readouterr().out
+    assert "holds 2 of these 4 trials: running the other 2" in told and "the code differs" in told, told
     data = json.loads((tmp_path / "trials.json").read_text())
     assert [t["seed"] for t in data["trials"]] == [1, 2, 3, 4] and data["successes"] == 3
     assert data["seeds"] == 4 and data["wall_s"] > 100.0 and data["trials"][1]["failure_reason"]
@@ -176,3 +178,15 @@ def test_resume_refuses_the_results_of_other_trials_in_one_line(tmp_path, over, 
     write_results(tmp_path, [row(1, True)], first.meta(100.0))
     with pytest.raises(UsageError, match=re.escape(expected)):
         trials.check(resumable(tmp_path, **over))
+
+
+def test_resumed_trials_are_told_apart_by_their_code():
+    import tandem.trials as trials
+
+    head = trials.code_version()
+    if head is None or head.endswith("+changes"):          # outside git, or code not committed
+        assert not trials.same_code(head, head)
+    else:
+        assert trials.same_code(head, head)
+    assert not trials.same_code(None, head) and not trials.same_code("None", head)
+    assert not trials.same_code(f"{head}+changes", head) and not trials.same_code("0000000", head)
