@@ -2,13 +2,13 @@
 
 Launches ``deploy/sim.toml`` with a scenario (default: scenario 1) on a profile (default: realistic) at
 ``--speed max`` on the simulation clock (docs/clock.md), every service its own process on Zenoh, the
-recorder off unless ``--recorder``, for ``--duration`` simulated seconds or until the mission ends, and
+recorder off unless ``--recorder``, until the mission ends (or ``--duration`` simulated seconds), and
 prints the speed factor (simulated seconds per real second, from the rounds' start: the services' start-up
 is not in it), the rounds per simulated second, who kept the clock waiting (``sim_pacing_s``), how
 many rounds each service was in (``sim_rounds_of``) and the CPU seconds each spent per simulated second
 (``sim_cpu_s_of``; with the machine's cores, the speed at which the work would keep all of them busy).
 
-    .venv/bin/python bench/bench_sim_clock.py [--duration 60] [--scenario deploy/scenarios/scenario1.toml]
+    .venv/bin/python bench/bench_sim_clock.py [--duration 900] [--scenario deploy/scenarios/scenario1.toml]
         [--profile realistic] [--recorder] [--json FILE]
 """
 
@@ -31,7 +31,8 @@ from tandem.launcher import free_port  # noqa: E402
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--duration", type=float, default=60.0, help="simulated seconds at most")
+    p.add_argument("--duration", type=float, default=900.0,
+                   help="simulated seconds at most (scenario 1's mission ends after about 225 s: the whole of it)")
     p.add_argument("--scenario", default="deploy/scenarios/scenario1.toml")
     p.add_argument("--profile", default="realistic")
     p.add_argument("--seed", type=int, default=11)
