@@ -62,7 +62,7 @@ def build_parser() -> Parser:
     p.add_argument("--seed-start", type=int, default=1, help="the first seed (then +1 per trial)")
     p.add_argument("--profile", default="realistic", help="the world's profile: ideal, realistic or a profile file")
     p.add_argument("--deploy", default="deploy/sim.toml", help="the deploy file every trial launches")
-    p.add_argument("--jobs", type=int, default=1, help="trials at once (each needs about two cores)")
+    p.add_argument("--jobs", type=int, default=1, help="trials at once (on the simulation clock each keeps about one core busy, in real time two)")
     p.add_argument("--record", choices=RECORD, default="failures", help="whose run folders to keep")
     p.add_argument("--out", required=True, help="a new or empty folder for the results")
     p.add_argument("--resume", action="store_true",
