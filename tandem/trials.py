@@ -126,9 +126,9 @@ def check(args) -> tuple[Path, Path]:
 SAME_CALL = ("scenario", "profile", "deploy", "goal_radius_m", "visibility_min", "clock", "speed")
 
 
-def earlier(args, scenario: Path, deploy: Path) -> list[dict]:
-    """The finished trials ``--out`` holds (``--resume``), with their humanoid paths, when they are trials of
-    this call; else one line of what differs."""
+def earlier(args, scenario: Path, deploy: Path) -> tuple[list[dict], float]:
+    """The finished trials ``--out`` holds (``--resume``), with their humanoid paths, and the wall seconds they
+    took, when they are trials of this call; else one line of what differs."""
     out = Path(args.out)
     try:
         report = json.loads((out / "trials.json").read_text())
@@ -147,7 +147,8 @@ def earlier(args, scenario: Path, deploy: Path) -> list[dict]:
         paths = json.loads((out / "paths.json").read_text())
     except (OSError, ValueError):
         paths = {}                                               # the figures then lack those trials' paths
-    return [{**r, "humanoid_path": paths.get(str(r["seed"]), [])} for r in rows]
+    return ([{**r, "humanoid_path": paths.get(str(r["seed"]), [])} for r in rows],
+            float(report.get("wall_s") or 0.0))
 
 
 def call_settings(args, scenario: Path, deploy: Path) -> dict:
@@ -165,18 +166,12 @@ class Trials:
         self.args, self.scenario, self.deploy = args, scenario, deploy
         self.speed: str | None = args.speed if args.clock == "sim" else None
         self.out = Path(args.out)
-        self.rows: list[dict] = earlier(args, scenario, deploy) if getattr(args, "resume", False) else []
-        self.wall_before = self._wall_before()
+        # --resume: the earlier calls' trials, and their wall time (the speed factor counts all of it)
+        self.rows, self.wall_before = earlier(args, scenario, deploy) if getattr(args, "resume", False) else ([], 0.0)
         self.commit = code_version()
         self.running: dict[int, subprocess.Popen] = {}
         self.stopping = False
         self._lock = threading.Lock()
-
-    def _wall_before(self) -> float:
-        """The earlier calls' wall time (``--resume``), so that the speed factor counts all of it."""
-        if not self.rows:
-            return 0.0
-        return float(json.loads((self.out / "trials.json").read_text()).get("wall_s") or 0.0)
 
     def run(self) -> int:
         done = {r["seed"] for r in self.rows}
@@ -269,15 +264,17 @@ class Trials:
 CODE_PATHS = ("services", "shared", "tandem", "deploy", "pyproject.toml")
 
 
+def _git(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, timeout=30)
+
+
 def code_version() -> str | None:
     """The commit the trials run (``+changes`` when its code has changes not committed), or None outside git."""
-    def git(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, timeout=30)
     try:
-        head = git("rev-parse", "--short=7", "HEAD")
+        head = _git("rev-parse", "--short=7", "HEAD")
         if head.returncode != 0:
             return None
-        changed = git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS).stdout.strip()
+        changed = _git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return head.stdout.strip() + ("+changes" if changed else "")
@@ -288,8 +285,7 @@ def same_code(a: str | None, b: str | None) -> bool:
     if not a or not b or a == "None" or "+" in a + b:
         return False
     try:
-        diff = subprocess.run(["git", "-C", str(ROOT), "diff", "--quiet", a, b, "--", *CODE_PATHS],
-                              capture_output=True, timeout=30)
+        diff = _git("diff", "--quiet", a, b, "--", *CODE_PATHS)
     except (OSError, subprocess.SubprocessError):
         return False
     return diff.returncode == 0
